@@ -1,0 +1,1 @@
+"""Pure physics kernels: arrays in, arrays out, no ASE objects."""
