@@ -179,7 +179,9 @@ def chain_force(delta):
     if np.any((d < 0) | (d > DELTA_MAX_CHAIN * (1 + 1e-12))):
         raise ValueError("chain indentation must lie in [0, 2/e]")
     d = np.minimum(d, DELTA_MAX_CHAIN)
-    w = lambertw(np.maximum(-0.5 * d, -1.0 / np.e), k=-1).real
+    z = -0.5 * d
+    # scipy returns NaN exactly at the branch point z = −1/e, where W = −1.
+    w = np.where(z <= -1.0 / np.e, -1.0, lambertw(np.maximum(z, -1.0 / np.e), k=-1).real)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(d > 0, -4.0 * np.pi * d / w, 0.0)
 

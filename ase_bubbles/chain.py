@@ -1,0 +1,77 @@
+"""Building a line of bubbles on the axis between the caps.
+
+Units: lengths in D.
+"""
+
+import numpy as np
+from ase import Atoms
+
+from .validation import check_int, check_number
+
+#: Default width of the cell's xy face in D: wide enough for every packing (4-2-2 has
+#: centre radius √(3/8) ≈ 0.61) to sit inside the box that ``ase gui`` draws.
+DEFAULT_WIDTH = 3.0
+
+
+def make_chain(n, length=None, diameters=None, perturbation=0.0, seed=None, width=DEFAULT_WIDTH, symbol="X"):
+    """A straight chain of ``n`` bubbles on the axis, the caps given by the cell.
+
+    Centres are spaced so that neighbouring surfaces and the caps share the
+    free length equally; at ``length = sum(diameters)`` they just touch.
+
+    Parameters
+    ----------
+    n : int
+        Number of bubbles (≥ 1).
+    length : float, optional
+        Cap separation L in D (default: the sum of the diameters, just touching).
+    diameters : sequence of float, optional
+        Bubble diameters in D (default: all 1).  Stored in ``atoms.info['diameters']``.
+    perturbation : float
+        Amplitude in D of a seeded random transverse displacement that breaks the
+        symmetry of the straight chain (0 for an exactly straight chain).
+    seed : int, optional
+        Seed of the perturbation.
+    width : float
+        Width of the square xy face of the cell in D; the axis is at its centre.
+    symbol : str
+        Chemical symbol used for the bubbles (``'X'``; see the gui config).
+
+    Returns
+    -------
+    ase.Atoms
+        Cell ``diag(width, width, L)``, no periodicity.
+    """
+    n = check_int("n (number of bubbles)", n, low=1)
+    if diameters is None:
+        diameters = np.ones(n)
+    diameters = np.asarray(diameters, dtype=float)
+    if diameters.shape != (n,) or not np.all(np.isfinite(diameters)) or np.any(diameters <= 0):
+        raise ValueError(f"diameters must be {n} finite numbers > 0 (in D), got {diameters!r}")
+    total = float(diameters.sum())
+    length = total if length is None else check_number("length (cap separation in D)", length, low=0.0, low_open=True)
+    perturbation = check_number("perturbation (D)", perturbation, low=0.0)
+    width = check_number("width (D)", width, low=0.0, low_open=True)
+
+    gap = (length - total) / (n + 1)
+    z = gap * np.arange(1, n + 1) + np.cumsum(diameters) - 0.5 * diameters
+    positions = np.zeros((n, 3))
+    positions[:, 0] = positions[:, 1] = 0.5 * width
+    positions[:, 2] = z
+    if perturbation > 0:
+        positions[:, :2] += perturbation * np.random.default_rng(seed).uniform(-1, 1, (n, 2))
+    atoms = Atoms([symbol] * n, positions=positions,
+                  cell=np.diag([width, width, length]), pbc=False)
+    atoms.info["diameters"] = diameters.tolist()
+    return atoms
+
+
+def bubble_diameters(atoms):
+    """Diameters in D from ``atoms.info['diameters']`` (default 1 for every bubble)."""
+    d = atoms.info.get("diameters")
+    if d is None:
+        return np.ones(len(atoms))
+    d = np.asarray(d, dtype=float)
+    if d.shape != (len(atoms),) or not np.all(np.isfinite(d)) or np.any(d <= 0):
+        raise ValueError(f"atoms.info['diameters'] must be {len(atoms)} finite numbers > 0 (D)")
+    return d

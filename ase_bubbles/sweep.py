@@ -1,0 +1,296 @@
+"""Quasi-static compression (or expansion) sweeps between the caps.
+
+The protocol of the source paper (§3.1–3.3): start from a straight chain, move
+the upper cap by ΔL, relax, record, repeat — each step starting from the
+previous relaxed configuration.  Here each relaxation is an ASE optimiser run
+(FIRE by default) with step sizes set for the project's reduced units, the new
+step starts from the old configuration stretched affinely in z (so that the
+caps' displacement is shared by the whole chain, not felt only by the end
+bubbles), and every relaxed state is tested for stability: if the lowest
+Hessian eigenvalue is negative (a saddle such as the straight chain past its
+buckling threshold), the configuration is pushed along that mode and relaxed
+again.
+
+A step that does not reach ``fmax`` in ``max_steps`` optimiser steps is
+retried from the last good state in 2, 4, ... sub-steps (``refine`` levels).
+If it still fails it is recorded with ``converged = False`` and a warning
+(``on_failure='flag'``, the default) or the sweep stops with
+:class:`SweepError` after writing what it has (``on_failure='raise'``).  It is
+never recorded as converged.
+
+Units: lengths in D, forces in k_b·D or γD.
+"""
+
+import json
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from ase.calculators.singlepoint import SinglePointCalculator
+from ase.optimize import BFGS, FIRE, LBFGS
+
+from . import __version__
+from .caps import cap_separation, cell_axis, set_cap_separation
+from .chain import bubble_diameters
+from .stability import lowest_mode
+from .storage import SCHEMA_VERSION, SweepRecorder
+from .system import model_name
+from .trap import trap_of
+from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
+from .validation import check_choice, check_int, check_number
+
+#: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
+#: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
+OPTIMIZERS = {
+    "fire": (FIRE, {"dt": 0.1, "dtmax": 0.5, "maxstep": 0.05}),
+    "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
+    "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
+}
+
+#: Default force tolerance (force unit): well below the smallest forces of interest.
+DEFAULT_FMAX = 1e-6
+
+
+class SweepError(RuntimeError):
+    """A sweep step could not be relaxed (raised with ``on_failure='raise'``)."""
+
+
+@dataclass
+class RelaxResult:
+    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force."""
+
+    converged: bool
+    steps: int
+    fmax: float
+
+
+def max_force(atoms):
+    """Largest total force (trap included) on any bubble, in the force unit."""
+    return float(np.sqrt((atoms.get_forces() ** 2).sum(axis=1).max()))
+
+
+def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, **options):
+    """Relax ``atoms`` with an ASE optimiser set for reduced units.
+
+    Parameters
+    ----------
+    fmax : float
+        Force tolerance (k_b·D or γD).
+    optimizer : {'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser.
+    max_steps : int
+        Optimiser steps allowed.
+    **options :
+        Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
+        in force/D for BFGS).
+
+    Returns
+    -------
+    RelaxResult
+    """
+    cls, defaults = OPTIMIZERS[optimizer]
+    opt = cls(atoms, logfile=None, **{**defaults, **options})
+    converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    return RelaxResult(converged, int(opt.nsteps), max_force(atoms))
+
+
+def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-7, kick=1e-3, max_kicks=6, **options):
+    """Relax, then push along unstable modes until the lowest eigenvalue is ≥ −``eig_tol``.
+
+    ``kick`` is the largest displacement (D) of a bubble along the mode.
+    Returns ``(RelaxResult, lowest_eigenvalue)``.
+    """
+    result = relax(atoms, fmax, optimizer, max_steps, **options)
+    steps = result.steps
+    for _ in range(max_kicks):
+        if not result.converged:
+            break
+        value, mode = lowest_mode(atoms)
+        if value >= -eig_tol:
+            return RelaxResult(True, steps, result.fmax), value
+        mode = mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))])  # deterministic sign
+        atoms.positions = atoms.positions + kick * mode / np.abs(mode).max()
+        result = relax(atoms, fmax, optimizer, max_steps, **options)
+        steps += result.steps
+    if result.converged:
+        value, _ = lowest_mode(atoms)
+        return RelaxResult(value >= -eig_tol, steps, result.fmax), value
+    return RelaxResult(False, steps, result.fmax), float("nan")
+
+
+def _move_cap(atoms, length):
+    """Set L and stretch the z coordinates affinely (the predictor of the next step)."""
+    old = cap_separation(atoms)
+    atoms.positions[:, 2] *= length / old
+    set_cap_separation(atoms, length)
+
+
+def sweep_lengths(start, to, step):
+    """Cap separations from ``start`` to ``to`` (both included) in steps of ``step`` (D)."""
+    count = int(np.floor(abs(to - start) / step + 1e-9))
+    lengths = start + np.sign(to - start) * step * np.arange(count + 1)
+    if abs(lengths[-1] - to) > 1e-9 * max(1.0, abs(to)):
+        lengths = np.append(lengths, to)
+    return lengths
+
+
+@dataclass
+class SweepResult:
+    """What a sweep recorded, as arrays (see :mod:`ase_bubbles.storage` for the meaning)."""
+
+    data: dict
+    attrs: dict
+    frames: list
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["data"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000,
+          stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
+          checkpoint_seconds=10.0, extra_attrs=None, **options):
+    """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The chain with its calculator and (usually) a :class:`RadialConfinement`.
+    to : float
+        Final cap separation L/D (> 0).
+    step : float
+        |ΔL| per recorded step in D (> 0).
+    start : float, optional
+        First cap separation in D (default: the current ``atoms.cell[2, 2]``).
+        Must not exceed the sum of the diameters: beyond it the bubbles do not
+        touch both caps and the chain is not held in z.
+    fmax : float
+        Force tolerance of each relaxation (force unit).
+    optimizer : {'fire', 'bfgs', 'lbfgs'}
+    max_steps : int
+        Optimiser steps per relaxation attempt.
+    stability : bool
+        Test each relaxed state with the lowest Hessian eigenvalue and leave saddles.
+    refine : int
+        Levels of sub-step halving tried when a step does not converge.
+    on_failure : {'flag', 'raise'}
+        What to do with a step that still does not converge (see module doc).
+    h5, traj : str, optional
+        HDF5 and ASE trajectory output paths.
+    progress : bool
+        Show a tqdm progress bar.
+    checkpoint_seconds : float
+        Interval of the atomic checkpoints of the output files.
+    extra_attrs : dict, optional
+        More root attributes for the HDF5 file.
+    **options :
+        Optimiser settings (see :func:`relax`).
+
+    Returns
+    -------
+    SweepResult
+    """
+    # All checks before any work.
+    if atoms.calc is None:
+        raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
+    total = float(bubble_diameters(atoms).sum())
+    start = cap_separation(atoms) if start is None else check_number(
+        "start (first cap separation in D)", start, low=0.0, low_open=True)
+    if start > total + 1e-12:
+        raise ValueError(f"start must lie in (0, {total:g}] D (the sum of the diameters), got {start:g}")
+    to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
+    step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
+    fmax = check_number("fmax (force tolerance)", fmax, low=0.0, low_open=True)
+    check_choice("optimizer", optimizer, tuple(OPTIMIZERS))
+    check_choice("on_failure", on_failure, ("flag", "raise"))
+    max_steps = check_int("max_steps", max_steps, low=1)
+    refine = check_int("refine", refine, low=0)
+    if not np.all(np.isfinite(atoms.positions)):
+        raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
+
+    lengths = sweep_lengths(start, to, step)
+    trap = trap_of(atoms)
+    model = model_name(atoms.calc)
+    params = {key: value for key, value in atoms.calc.parameters.items()}
+    run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
+                  "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure}
+    attrs = {
+        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
+        **{f"param_{key}": value for key, value in params.items()},
+        **{f"sweep_{key}": value for key, value in run_params.items()},
+        "optimizer_options": dict(options),
+        "diameters": bubble_diameters(atoms).tolist(),
+        "axis": cell_axis(atoms).tolist(),
+        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
+        "units_energy": ENERGY_UNIT.get(model, "model unit"),
+        "schema_version": SCHEMA_VERSION, "package_version": __version__,
+        **(extra_attrs or {}),
+    }
+    recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds)
+    info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
+                   "diameters": attrs["diameters"], "axis": attrs["axis"]}
+
+    def attempt(target, level):
+        """Relax at ``target`` from the current state, halving the approach on failure."""
+        saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
+        _move_cap(atoms, target)
+        result, value = (stabilise(atoms, fmax, optimizer, max_steps, **options) if stability
+                         else (relax(atoms, fmax, optimizer, max_steps, **options), float("nan")))
+        if result.converged or level >= refine or saved_length == target:
+            return result, value
+        atoms.positions = saved_positions
+        set_cap_separation(atoms, saved_length)
+        middle = 0.5 * (saved_length + target)
+        first, _ = attempt(middle, level + 1)
+        second, value = attempt(target, level + 1)
+        return RelaxResult(second.converged and first.converged, first.steps + second.steps + result.steps,
+                           second.fmax), value
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(lengths), unit="step", desc=f"{model} N={len(atoms)}")
+    try:
+        for length in lengths:
+            result, value = attempt(float(length), 0)
+            if not result.converged:
+                message = (f"step at L = {length:.6g} D did not converge: max force {result.fmax:.3g} "
+                           f"> fmax {fmax:.3g} after {result.steps} optimiser steps")
+                if on_failure == "raise":
+                    raise SweepError(message)
+                warnings.warn(message, RuntimeWarning, stacklevel=2)
+            energy = float(atoms.get_potential_energy())
+            forces = atoms.get_forces()
+            res = atoms.calc.results
+            radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+            row = {
+                "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
+                "cap_force": np.asarray(res["cap_forces"], dtype=float),
+                "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
+                "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
+                "max_radial": float(radial.max()),
+            }
+            frame = atoms.copy()
+            frame.set_constraint()
+            frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+            frame.info.update(info_common)
+            frame.info.update({
+                "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
+                "fmax": result.fmax, "cap_force": row["cap_force"].tolist(),
+                "contacts": row["contacts"].tolist(), "lowest_eigenvalue": value,
+            })
+            recorder.append(row, frame)
+            if bar is not None:
+                bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
+                bar.update()
+    except BaseException:
+        recorder.write(complete=False)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    recorder.write(complete=True)
+    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames)

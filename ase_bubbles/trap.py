@@ -1,0 +1,93 @@
+"""The cylindrically symmetric harmonic trap of a spinning liquid-filled tube.
+
+A bubble whose centre sits at distance r_perp from the axis feels the radial
+body force F = −k r_perp (buoyancy in the centrifugal field, k = V Δρ ω²; source
+paper §3), with energy ½ k r_perp².  Written the way ASE's own
+:class:`ase.constraints.Hookean` is: a small serialisable constraint that adds
+to the forces and to the potential energy.
+
+Units: k in (force unit)/D — with the project's reduced units this is the
+paper's ratio k/k_b (soft spheres, forces in k_b·D) or k/γ (Morse–Witten,
+forces in γD); lengths in D.
+"""
+
+import numpy as np
+from ase.constraints import FixConstraint
+from ase.constraints.constraint import slice2enlist
+
+from .validation import check_number
+
+
+class RadialConfinement(FixConstraint):
+    """Harmonic radial trap towards an axis parallel to z.
+
+    Parameters
+    ----------
+    k : float
+        Trap constant (≥ 0) in force per D: the paper's k/k_b or k/γ.
+    axis : (2,) sequence of float
+        (x, y) of the axis in D.  :func:`ase_bubbles.chain.make_chain` puts the
+        axis at the centre of the cell's xy face; use
+        :func:`ase_bubbles.caps.cell_axis` to read it.
+    indices : sequence of int, optional
+        Bubbles that feel the trap (default: all).
+    """
+
+    def __init__(self, k, axis=(0.0, 0.0), indices=None):
+        self.k = check_number("k", k, low=0.0)
+        axis = np.asarray(axis, dtype=float)
+        if axis.shape != (2,) or not np.all(np.isfinite(axis)):
+            raise ValueError(f"axis must be two finite numbers (x, y) in D, got {axis!r}")
+        self.axis = axis
+        self.indices = None if indices is None else np.asarray(indices, dtype=int)
+
+    def _offsets(self, atoms):
+        xy = atoms.positions[:, :2] if self.indices is None else atoms.positions[self.indices, :2]
+        return xy - self.axis
+
+    def adjust_positions(self, atoms, new):
+        pass
+
+    def adjust_momenta(self, atoms, momenta):
+        pass
+
+    def adjust_forces(self, atoms, forces):
+        if self.indices is None:
+            forces[:, :2] -= self.k * self._offsets(atoms)
+        else:
+            np.add.at(forces[:, :2], self.indices, -self.k * self._offsets(atoms))
+
+    def adjust_potential_energy(self, atoms):
+        return 0.5 * self.k * float(np.sum(self._offsets(atoms) ** 2))
+
+    def get_removed_dof(self, atoms):
+        return 0
+
+    def index_shuffle(self, atoms, ind):
+        old = np.arange(len(atoms)) if self.indices is None else self.indices
+        kept = set(old.tolist())
+        self.indices = np.array([new for new, o in slice2enlist(ind, len(atoms)) if o in kept], dtype=int)
+
+    def todict(self):
+        return {
+            "name": "RadialConfinement",
+            "kwargs": {
+                "k": self.k,
+                "axis": self.axis.tolist(),
+                "indices": None if self.indices is None else self.indices.tolist(),
+            },
+        }
+
+    def copy(self):
+        return RadialConfinement(**self.todict()["kwargs"])
+
+    def __repr__(self):
+        return f"RadialConfinement(k={self.k:g}, axis={self.axis.tolist()})"
+
+
+def trap_of(atoms):
+    """The :class:`RadialConfinement` attached to ``atoms``, or ``None``."""
+    for c in atoms.constraints:
+        if isinstance(c, RadialConfinement):
+            return c
+    return None
