@@ -26,7 +26,8 @@ def make_chain(n, length=None, diameters=None, perturbation=0.0, seed=None, widt
     length : float, optional
         Cap separation L in D (default: the sum of the diameters, just touching).
     diameters : sequence of float, optional
-        Bubble diameters in D (default: all 1).  Stored in ``atoms.info['diameters']``.
+        Bubble diameters in D (default: all 1).  Stored as the per-atom array
+        ``atoms.arrays['diameters']`` (so slicing and reordering keep them).
     perturbation : float
         Amplitude in D of a seeded random transverse displacement that breaks the
         symmetry of the straight chain (0 for an exactly straight chain).
@@ -62,16 +63,15 @@ def make_chain(n, length=None, diameters=None, perturbation=0.0, seed=None, widt
         positions[:, :2] += perturbation * np.random.default_rng(seed).uniform(-1, 1, (n, 2))
     atoms = Atoms([symbol] * n, positions=positions,
                   cell=np.diag([width, width, length]), pbc=False)
-    atoms.info["diameters"] = diameters.tolist()
+    atoms.new_array("diameters", diameters)
     return atoms
 
 
 def bubble_diameters(atoms):
-    """Diameters in D from ``atoms.info['diameters']`` (default 1 for every bubble)."""
-    d = atoms.info.get("diameters")
+    """Diameters in D from ``atoms.arrays['diameters']`` (default 1 for every bubble)."""
+    d = atoms.arrays.get("diameters")
     if d is None:
         return np.ones(len(atoms))
-    d = np.asarray(d, dtype=float)
-    if d.shape != (len(atoms),) or not np.all(np.isfinite(d)) or np.any(d <= 0):
-        raise ValueError(f"atoms.info['diameters'] must be {len(atoms)} finite numbers > 0 (D)")
+    if not (np.isfinite(d).all() and (d > 0).all()):
+        raise ValueError("atoms.arrays['diameters'] must be finite numbers > 0 (D)")
     return d

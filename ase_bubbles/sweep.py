@@ -62,6 +62,7 @@ class RelaxResult:
     converged: bool
     steps: int
     fmax: float
+    reason: str = ""
 
 
 def max_force(atoms):
@@ -91,31 +92,34 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, **options)
     cls, defaults = OPTIMIZERS[optimizer]
     opt = cls(atoms, logfile=None, **{**defaults, **options})
     converged = bool(opt.run(fmax=fmax, steps=max_steps))
-    return RelaxResult(converged, int(opt.nsteps), max_force(atoms))
+    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
 
 
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-7, kick=1e-3, max_kicks=6, **options):
+def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, kick=1e-3, max_kicks=6, **options):
     """Relax, then push along unstable modes until the lowest eigenvalue is ≥ −``eig_tol``.
 
-    ``kick`` is the largest displacement (D) of a bubble along the mode.
-    Returns ``(RelaxResult, lowest_eigenvalue)``.
+    ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
+    (e.g. the rotation about the axis, exactly zero).  ``kick`` is the largest
+    displacement (D) of a bubble along the mode; it triples on each further
+    kick, since a barely unstable mode gives forces below ``fmax`` at small
+    amplitude.  Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not
+    converged if a saddle remains.
     """
     result = relax(atoms, fmax, optimizer, max_steps, **options)
-    steps = result.steps
-    for _ in range(max_kicks):
+    steps, value = result.steps, float("nan")
+    for attempt in range(max_kicks + 1):
         if not result.converged:
-            break
+            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
         value, mode = lowest_mode(atoms)
         if value >= -eig_tol:
             return RelaxResult(True, steps, result.fmax), value
+        if attempt == max_kicks:
+            break
         mode = mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))])  # deterministic sign
-        atoms.positions = atoms.positions + kick * mode / np.abs(mode).max()
+        atoms.positions = atoms.positions + kick * 3**attempt * mode / np.abs(mode).max()
         result = relax(atoms, fmax, optimizer, max_steps, **options)
         steps += result.steps
-    if result.converged:
-        value, _ = lowest_mode(atoms)
-        return RelaxResult(value >= -eig_tol, steps, result.fmax), value
-    return RelaxResult(False, steps, result.fmax), float("nan")
+    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
 
 
 def _move_cap(atoms, length):
@@ -245,20 +249,21 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         middle = 0.5 * (saved_length + target)
         first, _ = attempt(middle, level + 1)
         second, value = attempt(target, level + 1)
-        return RelaxResult(second.converged and first.converged, first.steps + second.steps + result.steps,
-                           second.fmax), value
+        worst = second if not second.converged else first
+        return RelaxResult(first.converged and second.converged, first.steps + second.steps + result.steps,
+                           second.fmax, worst.reason), value
 
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(lengths), unit="step", desc=f"{model} N={len(atoms)}")
+        bar = tqdm(total=len(lengths), unit="step", desc=f"{model} N={len(atoms)}", disable=None)
     try:
         for length in lengths:
             result, value = attempt(float(length), 0)
             if not result.converged:
-                message = (f"step at L = {length:.6g} D did not converge: max force {result.fmax:.3g} "
-                           f"> fmax {fmax:.3g} after {result.steps} optimiser steps")
+                message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+                           f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
                 if on_failure == "raise":
                     raise SweepError(message)
                 warnings.warn(message, RuntimeWarning, stacklevel=2)

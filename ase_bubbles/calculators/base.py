@@ -10,7 +10,6 @@ These extra keys are not stored by ASE's file formats (the sweep records them
 itself).  Units: lengths in D, forces and energies in the model's unit.
 """
 
-import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation
@@ -29,17 +28,15 @@ class BubbleCalculator(Calculator):
         old = self.atoms
         if old is None or len(old) != len(atoms):
             return list(all_changes)
-        changes = []
-        if not np.array_equal(old.positions, atoms.positions):
-            changes.append("positions")
-        if not np.array_equal(old.numbers, atoms.numbers):
-            changes.append("numbers")
-        if not np.array_equal(old.cell.array, atoms.cell.array):
-            changes.append("cell")
-        if not np.array_equal(old.pbc, atoms.pbc):
-            changes.append("pbc")
-        if old.info.get("diameters") != atoms.info.get("diameters"):
-            changes.append("numbers")  # per-bubble sizes change the system like numbers do
+        changes = [name for name, a, b in (
+            ("positions", old.positions, atoms.positions),
+            ("numbers", old.numbers, atoms.numbers),
+            ("cell", old.cell.array, atoms.cell.array),
+            ("pbc", old.pbc, atoms.pbc),
+        ) if not (a == b).all()]
+        d_old, d_new = old.arrays.get("diameters"), atoms.arrays.get("diameters")
+        if (d_old is None) != (d_new is None) or d_old is not None and not (d_old == d_new).all():
+            changes.append("numbers")  # per-bubble sizes change the system as numbers do
         return changes
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):

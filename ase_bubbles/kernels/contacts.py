@@ -5,26 +5,28 @@ Units: radius R = 1, lengths in R, forces in γR, energies in γR².
 Each contact c carries one force f_c ≥ 0 (Newton's third law built in).  Its
 direction from a bubble's centre is the centre line (or minus the wall
 normal), so all angles θ follow from the centres alone (physics.md §3.2).  The
-forces minimise the convex potential
+forces minimise the potential
 
     Φ(f) = Σ_c n_c Ŝ(f_c) + ½ Σ_m Σ_{c≠c' on m} G(θ_cc') f_c f_c' − Σ_c o_c f_c,
 
 with Ŝ(f) = (f²/8π)[ln(8π/f) − 1/3] = −∫₀^f s, n_c = 2 sides (bubble–bubble)
 or 1 (wall), and the centre overlap o_c = 2 − |Y_m − Y_i| or o_c = 1 − h.
-∂Φ/∂f_c is the surface gap along the centre line (bulge of other contacts
+∂Φ/∂f_c is the surface gap along the centre line (bulge of the other contacts
 included), so the KKT conditions f ≥ 0, gap ≥ 0, f·gap = 0 are the contact
-complementarity of physics.md §3.2.  At the minimum the stored energy of
-physics.md §3.3 is E(Y) = −Φ*(Y), hence (envelope theorem) −∇E = ∇_Y Φ at
-fixed f: contact forces along the centre lines plus the bending term from
-∂G/∂Y.  Morse & Witten 1993; Lacasse, Grest & Levine 1996.
+complementarity of physics.md §3.2.  The Hessian diag(−n_c s′(f_c)) + K,
+K_cc' = G(θ_cc') for contacts sharing a bubble, is positive definite while the
+model is valid, so Φ is convex and the solution unique.  At the minimum the
+stored energy of physics.md §3.3 is E(Y) = −Φ*(Y), hence (envelope theorem)
+−∇E = ∇_Y Φ at fixed f: contact forces along the centre lines plus a bending
+term from ∂G/∂Y.  Morse & Witten 1993; Lacasse, Grest & Levine 1996.
 
 Contact convention: ``pairs[c] = (m, i)``; i ≥ 0 is a bubble (m < i), i < 0
 is wall w = −1 − i (so −1 is the first wall).  Bubble–bubble contacts come
-first, in lexicographic order.
+first, in lexicographic order, then wall contacts by bubble.
 """
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -34,10 +36,15 @@ from scipy.spatial import cKDTree
 
 from . import morse_witten as mw
 
-_FOUR_PI = 4.0 * np.pi
-_F_FLOOR = 1e-14      # Hessian of Ŝ is evaluated at max(f, floor): s′(0) = −inf
+_INV_8PI = 1.0 / mw.EIGHT_PI
+_F_CAP = mw.F_MAX_MONOTONE
+_F_FLOOR = 1e-14        # Ŝ″ is evaluated at max(f, floor): s′(0) = −inf
 _COS_MAX = 1.0 - 1e-12  # keeps G finite for (ill-posed) coincident directions
 _BRUTE_FORCE_MAX = 128  # bubbles; cKDTree above
+try:  # the ufunc itself: np.clip's Python wrapper costs microseconds
+    from numpy._core.umath import clip as _clip
+except ImportError:  # numpy < 2
+    from numpy.core.umath import clip as _clip
 
 
 class ContactSolveError(RuntimeError):
@@ -49,7 +56,7 @@ class ContactSolveError(RuntimeError):
 
 
 class IllPosedContactsError(ContactSolveError):
-    """Hessian of Φ not positive definite: no unique solution (physics.md §3.4, §6)."""
+    """Φ not convex at the solution: no unique solution (physics.md §3.4, §6)."""
 
 
 class ModelValidityError(ContactSolveError):
@@ -66,60 +73,18 @@ def cap_walls(length):
                      [[0.0, 0.0, length], [0.0, 0.0, -1.0]]])
 
 
+def _as_walls(walls):
+    w = np.asarray(walls, dtype=float).reshape(-1, 2, 3)
+    if not np.isfinite(w).all():
+        raise ValueError("wall planes must be finite")
+    if np.any(np.abs(np.einsum("wk,wk->w", w[:, 1], w[:, 1]) - 1.0) > 1e-9):
+        raise ValueError("wall normals must be unit vectors")
+    return w
+
+
 @lru_cache(maxsize=64)
 def _triu(m):
     return np.triu_indices(m, 1)
-
-
-@dataclass
-class ContactGeometry:
-    """Candidate contacts of a configuration (R units).
-
-    ``pairs`` (C, 2), ``n_sides`` (C,) 2 or 1, ``distance`` (C,) centre
-    distance or centre-to-wall distance h, ``direction`` (C, 3) unit vector
-    from m towards the contact, ``overlap`` (C,) o_c.  Sides (one per bubble
-    touching a contact): ``side_bubble``, ``side_contact``, ``side_other``
-    (the other bubble, or the bubble itself for a wall), ``side_dir``,
-    ``side_invd`` (1/distance, 0 for walls: a wall direction is fixed).
-    Couplings (pairs of sides on one bubble): ``cpl_sides`` (P, 2),
-    ``cpl_contacts`` (P, 2), ``cpl_cos`` (P,), ``cpl_green`` (P,).
-    """
-
-    n_bubbles: int
-    n_walls: int
-    pairs: np.ndarray
-    n_sides: np.ndarray
-    distance: np.ndarray
-    direction: np.ndarray
-    overlap: np.ndarray
-    side_bubble: np.ndarray
-    side_contact: np.ndarray
-    side_other: np.ndarray
-    side_dir: np.ndarray
-    side_invd: np.ndarray
-    cpl_sides: np.ndarray
-    cpl_contacts: np.ndarray
-    cpl_cos: np.ndarray
-    cpl_green: np.ndarray
-
-    @property
-    def keys(self):
-        """Integer key per contact, unique for (m, i) given M and the wall count."""
-        return _pair_keys(self.pairs, self.n_bubbles, self.n_walls)
-
-    def coupling_matrix(self, sparse=False):
-        """K_cc' = G(θ_cc') for contacts sharing a bubble (zero diagonal)."""
-        c = self.cpl_contacts
-        n = len(self.pairs)
-        if sparse:
-            rows = np.concatenate([c[:, 0], c[:, 1]])
-            cols = np.concatenate([c[:, 1], c[:, 0]])
-            g = np.concatenate([self.cpl_green, self.cpl_green])
-            return sp.csr_matrix((g, (rows, cols)), shape=(n, n))
-        k = np.zeros((n, n))
-        k[c[:, 0], c[:, 1]] = self.cpl_green
-        k[c[:, 1], c[:, 0]] = self.cpl_green
-        return k
 
 
 def _pair_keys(pairs, n_bubbles, n_walls):
@@ -127,17 +92,87 @@ def _pair_keys(pairs, n_bubbles, n_walls):
     return pairs[:, 0] * (n_bubbles + n_walls) + np.where(i >= 0, i, n_bubbles - 1 - i)
 
 
-def _as_walls(walls):
-    w = np.asarray(walls, dtype=float).reshape(-1, 2, 3)
-    if not np.isfinite(w).all():
-        raise ValueError("wall planes must be finite")
-    norm = np.linalg.norm(w[:, 1], axis=1)
-    if np.any(np.abs(norm - 1.0) > 1e-9):
-        raise ValueError("wall normals must be unit vectors")
-    return w
+class ContactTopology:
+    """Index arrays that depend only on which contacts are candidates.
+
+    ``pairs`` (C, 2); ``n_sides`` (C,) 2 or 1; ``n_bb`` bubble–bubble count;
+    sides (one per bubble touching a contact; bubble–bubble m sides, then i
+    sides, then wall sides): ``side_bubble``, ``side_contact``,
+    ``side_other`` (partner bubble, the bubble itself for a wall);
+    ``cpl_sides`` / ``cpl_contacts`` (P, 2): pairs of sides on one bubble and
+    their contacts.  Reused between calls while the candidate set is unchanged.
+    """
+
+    def __init__(self, n_bubbles, n_walls, bi, bj, wm, ww, signature):
+        nb, nw = len(bi), len(wm)
+        self.n_bubbles, self.n_walls, self.n_bb = n_bubbles, n_walls, nb
+        self.signature, self.wall_index = signature, ww
+        self.pairs = np.empty((nb + nw, 2), dtype=np.intp)
+        self.pairs[:nb, 0], self.pairs[:nb, 1] = bi, bj
+        self.pairs[nb:, 0], self.pairs[nb:, 1] = wm, -1 - ww
+        self.n_sides = np.concatenate([np.full(nb, 2.0), np.ones(nw)])
+        cb = np.arange(nb)
+        self.side_bubble = np.concatenate([bi, bj, wm])
+        self.side_contact = np.concatenate([cb, cb, nb + np.arange(nw)])
+        self.side_other = np.concatenate([bj, bi, wm])
+        # all pairs of sides within each bubble: sort by bubble, pair every
+        # side with the later sides of its group
+        order = np.argsort(self.side_bubble, kind="stable")
+        ends = np.cumsum(np.bincount(self.side_bubble, minlength=n_bubbles))
+        pos = np.arange(len(order))
+        later = ends[self.side_bubble[order]] - pos - 1
+        first = np.repeat(pos, later)
+        second = first + 1 + np.arange(len(first)) - np.repeat(np.cumsum(later) - later, later)
+        self.cpl_sides = np.stack([order[first], order[second]], axis=1)
+        self.cpl_contacts = self.side_contact[self.cpl_sides]
+        c, n = self.cpl_contacts, nb + nw
+        self.k_flat = np.concatenate([c[:, 0] * n + c[:, 1], c[:, 1] * n + c[:, 0]])
+
+    @property
+    def keys(self):
+        """Integer key per contact, unique for (m, i) given M and the wall count."""
+        return _pair_keys(self.pairs, self.n_bubbles, self.n_walls)
 
 
-def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None):
+@dataclass
+class ContactGeometry:
+    """Candidate contacts of one configuration (R units).
+
+    ``topology`` (:class:`ContactTopology`); per contact ``distance`` (centre
+    distance, or centre-to-wall distance h), ``direction`` (unit vector from m
+    towards the contact), ``overlap`` o_c; per side ``side_dir`` (from the
+    side's bubble to the contact) and ``side_invd`` (1/distance, 0 for a wall,
+    whose direction is fixed); per coupling ``cpl_cos`` = cos θ and
+    ``cpl_green`` = G(θ).
+    """
+
+    topology: ContactTopology
+    distance: np.ndarray
+    direction: np.ndarray
+    overlap: np.ndarray
+    side_dir: np.ndarray
+    side_invd: np.ndarray
+    cpl_cos: np.ndarray
+    cpl_green: np.ndarray
+
+    @property
+    def pairs(self):
+        return self.topology.pairs
+
+    def coupling_matrix(self, sparse=False):
+        """K_cc' = G(θ_cc') for contacts sharing a bubble (zero diagonal)."""
+        t = self.topology
+        n = len(t.pairs)
+        g2 = np.concatenate([self.cpl_green, self.cpl_green])
+        if sparse:
+            return sp.csr_matrix((g2, np.divmod(t.k_flat, n)), shape=(n, n))
+        k = np.zeros(n * n)
+        k[t.k_flat] = g2
+        return k.reshape(n, n)
+
+
+def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
+                  topology=None):
     """Candidate contacts from bubble centres and wall planes (R units).
 
     Parameters
@@ -147,86 +182,77 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
         domain], e.g. :func:`cap_walls`; any orientation is allowed.
     active : (M,) bool, optional; inactive bubbles get no contacts.
     cutoff : centre distance (R) below which a bubble pair is a candidate.
-        A contact needs |Y_m − Y_i| ≤ 2 + b_m + b_i, the bulge b ≤ |G_min| Σf
-        ≈ 0.047 Σf; 2.5 covers Σf ≈ 5 γR per bubble, beyond the model's
-        validity.  :func:`solve_contacts` checks the bound and widens the
-        cutoff when needed, so the cutoff only affects speed.
-    wall_cutoff : centre-to-wall distance h below which a wall is a
+        A contact needs |Y_m − Y_i| ≤ 2 + b_m + b_i with the bulge
+        b ≤ |G_min| Σ_c f_c ≈ 0.047 Σ_c f_c; 2.5 covers Σf ≈ 5 γR per bubble,
+        beyond the model's validity.  :func:`solve_contacts` checks this bound
+        and widens the cutoff when needed, so the cutoff only affects speed.
+    wall_cutoff : centre-to-wall distance h below which a wall contact is a
         candidate; default cutoff / 2.
+    topology : a previous :class:`ContactTopology`, reused if the candidate
+        set is unchanged.
 
     Raises
     ------
-    ValueError : non-finite input, wrong shapes, coincident centres.
+    ValueError : non-finite input, wrong shapes, non-unit normals,
+        coincident centres.
     """
+    return _candidates(centres, _as_walls(walls), active, cutoff,
+                       0.5 * cutoff if wall_cutoff is None else wall_cutoff, topology)
+
+
+def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
     y = np.asarray(centres, dtype=float)
     if y.ndim != 2 or y.shape[1] != 3:
         raise ValueError("centres must be an (M, 3) array")
     if not np.isfinite(y).all():
         raise ValueError("centres must be finite")
-    w = _as_walls(walls)
     m_tot = len(y)
-    wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
-    idx = np.arange(m_tot) if active is None else np.flatnonzero(active)
-    ya = y[idx]
+    idx = None if active is None else np.flatnonzero(active)
+    ya = y if idx is None else y[idx]
 
-    if len(idx) <= _BRUTE_FORCE_MAX:
-        a, b = _triu(len(idx))
+    if len(ya) <= _BRUTE_FORCE_MAX:
+        a, b = _triu(len(ya))
         diff = ya[b] - ya[a]
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        keep = d < cutoff
-        a, b, diff, d = a[keep], b[keep], diff[keep], d[keep]
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        keep = d2 < cutoff * cutoff
+        sel = np.flatnonzero(keep)
+        a, b, diff, d = a[sel], b[sel], diff[sel], np.sqrt(d2[sel])
     else:
-        ab = cKDTree(ya).query_pairs(cutoff, output_type="ndarray")
-        ab = ab[np.lexsort((ab[:, 1], ab[:, 0]))] if len(ab) else ab.reshape(0, 2)
+        ab = cKDTree(ya).query_pairs(cutoff, output_type="ndarray").reshape(-1, 2)
+        ab = ab[np.lexsort((ab[:, 1], ab[:, 0]))]
         a, b = ab[:, 0], ab[:, 1]
         diff = ya[b] - ya[a]
         d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    if np.any(d < 1e-9):
+        keep = ab
+    if len(d) and d.min() < 1e-9:
         raise ValueError("coincident bubble centres")
-    bi, bj = idx[a], idx[b]
-    u = diff / d[:, None]
-
     h = ya @ w[:, 1].T - np.einsum("wk,wk->w", w[:, 0], w[:, 1])
-    wm, ww = np.nonzero(h < wall_cutoff)
+    wmask = h < wall_cutoff
+    wm, ww = np.nonzero(wmask)
     hw = h[wm, ww]
-    wm = idx[wm]
 
-    nb, nw = len(bi), len(wm)
-    pairs = np.empty((nb + nw, 2), dtype=np.intp)
-    pairs[:nb, 0], pairs[:nb, 1] = bi, bj
-    pairs[nb:, 0], pairs[nb:, 1] = wm, -1 - ww
-    direction = np.concatenate([u, -w[ww, 1]])
-    distance = np.concatenate([d, hw])
-    n_sides = np.concatenate([np.full(nb, 2.0), np.ones(nw)])
-    overlap = np.concatenate([2.0 - d, 1.0 - hw])
-
-    cb = np.arange(nb)
-    side_bubble = np.concatenate([bi, bj, wm])
-    side_contact = np.concatenate([cb, cb, nb + np.arange(nw)])
-    side_other = np.concatenate([bj, bi, wm])
-    side_dir = np.concatenate([u, -u, -w[ww, 1]])
+    t = topology
+    if not (t is not None and t.n_bubbles == m_tot and t.n_walls == len(w)
+            and _same(t.signature, (keep, wmask, idx))):
+        bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
+        t = ContactTopology(m_tot, len(w), bi, bj, wmi, ww, (keep, wmask, idx))
+    u = diff / d[:, None]
+    nw_dir = -w[ww, 1]
+    side_dir = np.concatenate([u, -u, nw_dir])
+    s = t.cpl_sides
+    cos = np.minimum(np.einsum("ij,ij->i", side_dir[s[:, 0]], side_dir[s[:, 1]]), _COS_MAX)
     invd = 1.0 / d
-    side_invd = np.concatenate([invd, invd, np.zeros(nw)])
-
-    # all pairs of sides within each bubble: sort by bubble, pair each side
-    # with the later sides of its group
-    order = np.argsort(side_bubble, kind="stable")
-    counts = np.bincount(side_bubble, minlength=m_tot)
-    ends = np.cumsum(counts)[side_bubble[order]]
-    pos = np.arange(len(order))
-    later = ends - pos - 1
-    first = np.repeat(pos, later)
-    second = first + 1 + np.arange(len(first)) - np.repeat(np.cumsum(later) - later, later)
-    s1, s2 = order[first], order[second]
-    cos = np.minimum(np.einsum("ij,ij->i", side_dir[s1], side_dir[s2]), _COS_MAX)
     return ContactGeometry(
-        n_bubbles=m_tot, n_walls=len(w), pairs=pairs, n_sides=n_sides,
-        distance=distance, direction=direction, overlap=overlap,
-        side_bubble=side_bubble, side_contact=side_contact, side_other=side_other,
-        side_dir=side_dir, side_invd=side_invd,
-        cpl_sides=np.stack([s1, s2], axis=1),
-        cpl_contacts=np.stack([side_contact[s1], side_contact[s2]], axis=1),
+        topology=t, distance=np.concatenate([d, hw]),
+        direction=np.concatenate([u, nw_dir]), overlap=np.concatenate([2.0 - d, 1.0 - hw]),
+        side_dir=side_dir, side_invd=np.concatenate([invd, invd, np.zeros(len(hw))]),
         cpl_cos=cos, cpl_green=mw.green_cos(cos))
+
+
+def _same(sig_a, sig_b):
+    return all((x is None and y is None) or
+               (x is not None and y is not None and x.shape == y.shape and np.array_equal(x, y))
+               for x, y in zip(sig_a, sig_b))
 
 
 @dataclass
@@ -235,163 +261,233 @@ class ContactSolution:
 
     Fields
     ------
-    geometry : :class:`ContactGeometry` of the candidates.
-    pairs : (C, 2) contact pairs (m, i); i < 0 is wall −1 − i.
-    forces : (C,) f_c ≥ 0.
-    gaps : (C,) surface gap along the centre line, ∂Φ/∂f_c (≈ 0 where f > 0).
-    x : (C, 2) displacements x_m(c), x_i(c) = s(f_c) − Σ G f (0 for a wall's side).
-    points : (C, 3) contact points Y_m + (1 + x_m) u_c.
-    p : (C,) the paper's p, point = p Y_m + (1 − p) Y_i (Y_i = foot on a wall).
+    geometry : :class:`ContactGeometry` of the candidate contacts.
+    centres : (M, 3) the centres solved for.
+    forces : (C,) f_c ≥ 0 per candidate contact (``pairs``).
+    gaps : (C,) surface gap along the centre line, ∂Φ/∂f_c (0 where f > 0).
     energy : stored energy −Φ* = Σ_bubbles E_bubble (physics.md §3.3).
-    bubble_energies : (M,) E_bubble per bubble.
-    iterations, residual, converged : Newton iterations, KKT residual
+    iterations, residual, converged : Newton steps, KKT residual
         max|f − clip(f − gap, 0, F_MAX)|, whether residual ≤ tol.
+
+    Derived (computed on first access): ``pairs``, ``x``, ``points``, ``p``,
+    ``bubble_energies``, ``wall_loads``, :meth:`centre_forces`.
     """
 
     geometry: ContactGeometry
-    pairs: np.ndarray
+    centres: np.ndarray
     forces: np.ndarray
     gaps: np.ndarray
-    x: np.ndarray
-    points: np.ndarray
-    p: np.ndarray
     energy: float
-    bubble_energies: np.ndarray
     iterations: int
     residual: float
     converged: bool
 
     @property
-    def wall_loads(self):
-        """(W,) total normal force each wall carries, γR."""
+    def pairs(self):
+        """(C, 2) contact pairs (m, i); i < 0 is wall −1 − i."""
+        return self.geometry.topology.pairs
+
+    @cached_property
+    def _side_x(self):
+        g, t, f = self.geometry, self.geometry.topology, self.forces
+        s, c = t.cpl_sides, t.cpl_contacts
+        ns = len(t.side_bubble)
+        bulge = (np.bincount(s[:, 0], g.cpl_green * f[c[:, 1]], minlength=ns)
+                 + np.bincount(s[:, 1], g.cpl_green * f[c[:, 0]], minlength=ns))
+        return mw.self_term(f[t.side_contact]) - bulge
+
+    @cached_property
+    def x(self):
+        """(C, 2) displacements x_m(c), x_i(c) = s(f_c) − Σ_{c'} G f_c' in R
+        (column 1 is 0 for a wall).  physics.md §3.1."""
+        nb, xs = self.geometry.topology.n_bb, self._side_x
+        x = np.zeros((len(self.forces), 2))
+        x[:nb, 0], x[:nb, 1], x[nb:, 0] = xs[:nb], xs[nb:2 * nb], xs[2 * nb:]
+        return x
+
+    @property
+    def points(self):
+        """(C, 3) contact points Y_m + (1 + x_m) u_c (R)."""
         g = self.geometry
-        wall = self.pairs[:, 1] < 0
-        return np.bincount(-1 - self.pairs[wall, 1], self.forces[wall], minlength=g.n_walls)
+        return self.centres[self.pairs[:, 0]] + (1.0 + self.x[:, :1]) * g.direction
+
+    @property
+    def p(self):
+        """(C,) the paper's p: point = p Y_m + (1 − p) Y_i, p = 1 − (1 + x_m)/|Y_m − Y_i|
+        (= (1 + x_i)/|Y_m − Y_i| in contact); for a wall Y_i is the foot on the wall."""
+        return 1.0 - (1.0 + self.x[:, 0]) / self.geometry.distance
+
+    @property
+    def bubble_energies(self):
+        """(M,) E_bubble = Σ (f²/8π)[ln(8π/f) − 4/3] + ½ Σ G f f′ per bubble, γR²."""
+        g, t, f = self.geometry, self.geometry.topology, self.forces
+        c = t.cpl_contacts
+        m = t.n_bubbles
+        return (np.bincount(t.side_bubble, mw.contact_energy(f[t.side_contact]), minlength=m)
+                + np.bincount(t.side_bubble[t.cpl_sides[:, 0]],
+                              g.cpl_green * f[c[:, 0]] * f[c[:, 1]], minlength=m))
+
+    @property
+    def wall_loads(self):
+        """(W,) total normal force each wall carries, γR (= −∂E/∂(wall offset))."""
+        t = self.geometry.topology
+        return np.bincount(t.wall_index, self.forces[t.n_bb:], minlength=t.n_walls)
 
     def centre_forces(self, mode="contact"):
         """(M, 3) forces on the bubble centres, γR.
 
         mode='contact': the paper's sum of contact forces, f_c along the
-        centre line away from the partner (wall: along its normal).
-        mode='gradient': −∇E exactly, i.e. the above plus the many-body
-        bending term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (physics.md §3.3).
+        centre line away from the partner (wall: along its normal); Newton's
+        third law holds contact by contact.
+        mode='gradient': −∇E exactly = the above plus the many-body bending
+        term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (physics.md §3.3).
         """
-        g = self.geometry
-        f = self.forces
-        fs = f[g.side_contact]
-        # on each side's bubble: −f u (u points from the bubble to the contact)
+        g, t = self.geometry, self.geometry.topology
+        fs = self.forces[t.side_contact]
         vec = -fs[:, None] * g.side_dir
+        idx = t.side_bubble
         if mode == "gradient":
-            s1, s2 = g.cpl_sides[:, 0], g.cpl_sides[:, 1]
+            s1, s2 = t.cpl_sides[:, 0], t.cpl_sides[:, 1]
             w = mw.green_cos_derivative(g.cpl_cos) * fs[s1] * fs[s2]
             u1, u2, c = g.side_dir[s1], g.side_dir[s2], g.cpl_cos[:, None]
             a = (w * g.side_invd[s1])[:, None] * (u2 - c * u1)
             b = (w * g.side_invd[s2])[:, None] * (u1 - c * u2)
-            idx = np.concatenate([g.side_bubble, g.side_other[s1], g.side_other[s2],
-                                  g.side_bubble[s1]])
+            idx = np.concatenate([idx, t.side_other[s1], t.side_other[s2], t.side_bubble[s1]])
             vec = np.concatenate([vec, a, b, -(a + b)])
         elif mode != "contact":
             raise ValueError("mode must be 'contact' or 'gradient'")
-        else:
-            idx = g.side_bubble
-        out = np.empty((g.n_bubbles, 3))
+        out = np.empty((t.n_bubbles, 3))
         for k in range(3):
-            out[:, k] = np.bincount(idx, vec[:, k], minlength=g.n_bubbles)
+            out[:, k] = np.bincount(idx, vec[:, k], minlength=t.n_bubbles)
         return out
 
 
-def _warm_forces(geom, warm_start):
-    """Initial forces: warm start matched by contact pair, else f(o/n) from the
-    straight-chain inverse (exact for a straight chain)."""
-    o, n = geom.overlap, geom.n_sides
+def _initial_forces(geom, warm_start):
+    """Warm start matched by contact pair; other contacts start from the
+    straight-chain inverse f(o/n), exact for a straight chain."""
+    t, o = geom.topology, geom.overlap
+    if isinstance(warm_start, ContactSolution) and warm_start.geometry.topology is t:
+        return warm_start.forces.copy()
     f = np.zeros(len(o))
     have = np.zeros(len(o), dtype=bool)
     if warm_start is not None:
         if isinstance(warm_start, ContactSolution):
             wp, wf = warm_start.pairs, warm_start.forces
         elif isinstance(warm_start, dict):
-            wp = np.array(list(warm_start.keys()), dtype=np.intp).reshape(-1, 2)
-            wf = np.array(list(warm_start.values()), dtype=float)
+            wp, wf = list(warm_start.keys()), list(warm_start.values())
         else:
-            wp, wf = (np.asarray(a) for a in warm_start)
+            wp, wf = warm_start
+        wp = np.asarray(wp, dtype=np.intp).reshape(-1, 2)
+        wf = np.asarray(wf, dtype=float).reshape(-1)
+        ok = (wp[:, 0] < t.n_bubbles) & (wp[:, 1] < t.n_bubbles) & (wp[:, 1] >= -t.n_walls)
+        wp, wf = wp[ok], wf[ok]
         if len(wp):
-            wk = _pair_keys(wp, geom.n_bubbles, geom.n_walls)
+            wk = _pair_keys(wp, t.n_bubbles, t.n_walls)
             srt = np.argsort(wk)
-            wk, wf = wk[srt], np.asarray(wf, dtype=float)[srt]
-            k = geom.keys
+            wk, wf = wk[srt], wf[srt]
+            k = t.keys
             j = np.minimum(np.searchsorted(wk, k), len(wk) - 1)
             have = wk[j] == k
-            f[have] = np.clip(wf[j[have]], 0.0, mw.F_MAX_MONOTONE)
+            f[have] = np.clip(wf[j[have]], 0.0, _F_CAP)
     cold = ~have & (o > 0)
     if cold.any():
-        f[cold] = mw.chain_force(np.minimum(o[cold] / n[cold], 0.5))
+        f[cold] = mw.chain_force(np.minimum(o[cold] / t.n_sides[cold], 0.5))
     return f
 
 
 def _factor_solve(h, k, free, rhs, sparse):
-    """Solve (diag(h) + K)_FF x = rhs.  Returns (x, positive_definite)."""
+    """Solve (diag(h) + K)_FF x = rhs; returns (x, positive_definite).
+
+    free : index array or None (all free).
+    """
     if sparse:
-        hff = (k[free][:, free] + sp.diags(h[free])).tocsc()
+        kff = k if free is None else k[free][:, free]
+        hff = (kff + sp.diags(h if free is None else h[free])).tocsc()
         lu = splu(hff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options=dict(SymmetricMode=True))
         # symmetric ordering without pivoting: U's diagonal holds the LDLᵀ pivots
         return lu.solve(rhs), bool(np.all(lu.U.diagonal() > 0))
-    hff = k[np.ix_(free, free)] if not free.all() else k.copy()
-    hff.flat[::len(hff) + 1] += h[free]
+    if free is None:
+        hff = k.copy()
+        hff.flat[::len(hff) + 1] += h
+    else:
+        hff = k[free[:, None], free]
+        hff.flat[::len(hff) + 1] += h[free]
     c, info = dpotrf(hff, lower=0, clean=0, overwrite_a=1)
     return (dpotrs(c, rhs)[0], True) if info == 0 else (None, False)
 
 
-def _newton(o, n, k, f, tol, max_iter, sparse):
-    """Projected Newton for min Φ(f) on 0 ≤ f ≤ F_MAX (Bertsekas 1982).
+class _Phi:
+    """Φ(f), its gradient (the gaps) and KKT residual on 0 ≤ f ≤ F_MAX."""
 
-    Returns (f, gap, iterations, residual, positive_definite).
+    def __init__(self, o, n, k):
+        self.o, self.n, self.k = o, n, k
+        wn = n / (24.0 * np.pi)
+        self.w5, self.w6, self.w11 = 5.0 * wn, 6.0 * wn, 11.0 * wn
+
+    def point(self, f):
+        lf = np.log(np.maximum(f, _F_FLOOR) * _INV_8PI)
+        kf = self.k @ f
+        g = kf - self.o - f * (self.w5 + self.w6 * lf)
+        r = np.abs(f - _clip(f - g, 0.0, _F_CAP)).max() if len(f) else 0.0
+        return f, lf, kf, g, r
+
+    def value(self, pt):
+        f, lf, kf = pt[:3]
+        return (0.5 * kf - self.o) @ f - (self.n * f * f) @ (lf + 1.0 / 3.0) * _INV_8PI
+
+    def hess_diag(self, pt):
+        return -self.w11 - self.w6 * pt[1]     # −n s′(f), at max(f, floor)
+
+
+def _newton(phi, f, tol, max_iter, sparse):
+    """Safeguarded projected Newton (Bertsekas 1982) for min Φ, 0 ≤ f ≤ F_MAX.
+
+    A full step is taken if it halves the best residual so far; otherwise
+    Armijo backtracking on Φ (convex) along the projected path.
+    Returns (point, iterations, positive_definite of the last Hessian).
     """
-    cap = mw.F_MAX_MONOTONE
-    wn = n / (24.0 * np.pi)
-
-    def state(f):
-        lf = np.log(np.maximum(f, _F_FLOOR) / mw.EIGHT_PI)
-        kf = k @ f
-        ff = f * f
-        phi = -(n * (ff * lf + ff / 3.0)).sum() / mw.EIGHT_PI + 0.5 * (f @ kf) - o @ f
-        return lf, kf, phi
-
-    lf, kf, phi = state(f)
-    pd = None
-    for it in range(max_iter + 1):
-        g = kf - o - wn * (5.0 * f + 6.0 * f * lf)
-        r = np.abs(f - np.clip(f - g, 0.0, cap)).max()
-        if r <= tol or it == max_iter:
-            return f, g, it, r, pd
+    pt = phi.point(f)
+    r_best, pd, k = pt[4], None, phi.k
+    for it in range(max_iter):
+        f, lf, kf, g, r = pt
+        if r <= tol:
+            return pt, it, pd
         eps = min(r, 1e-3)
-        at_bound = ((f <= eps) & (g > 0)) | ((f >= cap - eps) & (g < 0))
-        d = np.zeros_like(f)
-        d[at_bound] = np.where(g[at_bound] > 0, 0.0, cap) - f[at_bound]
-        free = ~at_bound
-        h = -wn * (11.0 + 6.0 * lf)        # −n s′(f), floored at f = _F_FLOOR
-        rhs = -(g + (k @ d if at_bound.any() else 0.0))[free]
+        bound = (f <= eps) & (g > 0)
+        if f.max() > _F_CAP - eps:
+            bound |= (f >= _F_CAP - eps) & (g < 0)
+        h = phi.hess_diag(pt)
+        if bound.any():
+            d = np.where(g > 0, -f, _F_CAP - f) * bound
+            free = np.flatnonzero(~bound)
+            rhs = -(g + k @ d)[free]
+        else:
+            d, free, rhs = None, None, -g
         shift = 0.0
         while True:
             x, pd = _factor_solve(h + shift, k, free, rhs, sparse)
             if pd:
                 break
-            # not convex here: take a regularised descent step, report later
+            # Φ not convex here: regularise to get a descent step, report at the end
             shift = max(2.0 * shift, 1e-3 * (1.0 + np.abs(h).max()))
-            if shift > 1e6:
+            if shift > 1e8:
                 raise IllPosedContactsError("contact Hessian cannot be regularised")
         pd = shift == 0.0
-        d[free] = x
-        alpha = 1.0
-        for _ in range(40):
-            f_new = np.clip(f + alpha * d, 0.0, cap)
-            lf_new, kf_new, phi_new = state(f_new)
-            # Armijo on Φ (convex); slack for round-off near the solution
-            if phi_new <= phi + 1e-4 * (g @ (f_new - f)) + 1e-15 * (1.0 + abs(phi)):
-                break
-            alpha *= 0.5
-        f, lf, kf, phi = f_new, lf_new, kf_new, phi_new
-    raise AssertionError("unreachable")
+        if d is None:
+            d = x
+        else:
+            d[free] = x
+        new = phi.point(_clip(f + d, 0.0, _F_CAP))
+        if new[4] > 0.5 * r_best:
+            phi0, alpha = phi.value(pt), 1.0
+            while (phi.value(new) > phi0 + 1e-4 * (g @ (new[0] - f)) + 1e-15 * (1.0 + abs(phi0))
+                   and alpha > 1e-10):
+                alpha *= 0.5
+                new = phi.point(_clip(f + alpha * d, 0.0, _F_CAP))
+        pt = new
+        r_best = min(r_best, pt[4])
+    return pt, max_iter, pd
 
 
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
@@ -411,15 +507,18 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     walls : (W, 2, 3) planes [point, unit inward normal], e.g. :func:`cap_walls`.
     active, cutoff, wall_cutoff : candidate selection, see :func:`find_contacts`.
         The cutoffs are widened automatically if the bulge bound
-        2 + b_m + b_i (b = |G_min| Σ_c f_c) shows a contact could lie beyond them.
-    warm_start : previous :class:`ContactSolution`, dict {(m, i): f} or
-        (pairs, forces); unmatched contacts start from the chain inverse f(o/n).
-    tol : KKT tolerance on max|f − clip(f − gap, 0, F_MAX)| (R and γR ~ O(1)).
-    max_iter : Newton iterations.
+        2 + 2 max_m b_m (b_m = |G_min| Σ_{c on m} f_c) shows that a contact
+        could lie beyond them.
+    warm_start : previous :class:`ContactSolution` (fastest: its topology is
+        reused), dict {(m, i): f} or (pairs, forces); other contacts start
+        from the chain inverse f(o/n).
+    tol : KKT tolerance on max|f − clip(f − gap, 0, F_MAX)| (γR and R, O(1)).
+    max_iter : Newton steps.
     min_angle : smallest angle (rad) between two loaded contacts of a bubble.
+        Facets have angular radius ≈ (f/2π)^½; 30° keeps them apart up to f ≈ 0.4
+        and is never reached by non-overlapping neighbours (≥ 60°).
     max_valid_force : largest acceptable f (γR); None disables the check.
-        Beyond :data:`~ase_bubbles.kernels.morse_witten.F_MAX_MONOTONE` the
-        problem is not convex and the solver always refuses.
+        The solver always refuses f ≥ F_MAX_MONOTONE, where Φ stops being convex.
     sparse_threshold : number of candidate contacts above which scipy.sparse
         is used (a chain then costs O(M)).
 
@@ -429,80 +528,61 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
 
     Raises
     ------
-    ValueError : NaN/inf input, coincident centres.
-    IllPosedContactsError : two loaded contacts closer than min_angle, or Φ
-        not convex at the solution (facets too close, or forces too large).
-    ModelValidityError : a force reaches F_MAX_MONOTONE or max_valid_force.
-    NotConvergedError : tolerance not met in max_iter iterations.
-    All ContactSolveError carry ``.result`` (None if nothing was solved).
+    ValueError : NaN/inf input, coincident centres, bad walls.
+    IllPosedContactsError : two loaded contacts of a bubble closer than
+        min_angle, or the Hessian not positive definite at the solution.
+    ModelValidityError : a force reaches F_MAX_MONOTONE or exceeds max_valid_force.
+    NotConvergedError : tolerance not met in max_iter steps.
+    Each ContactSolveError carries ``.result`` (the unconverged/invalid solution).
     """
-    y = np.asarray(centres, dtype=float)
-    walls = _as_walls(walls)
+    w = _as_walls(walls)
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
+    topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
-        geom = find_contacts(y, walls, active=active, cutoff=cutoff,
-                             wall_cutoff=wall_cutoff)
-        sparse = len(geom.pairs) > sparse_threshold
-        k = geom.coupling_matrix(sparse)
-        f, gap, it, res, pd = _newton(geom.overlap, geom.n_sides, k,
-                                      _warm_forces(geom, warm_start), tol, max_iter, sparse)
-        b = np.sort(np.bincount(geom.side_bubble, f[geom.side_contact],
-                                minlength=len(y)))[::-1] * -mw.GREEN_MIN
-        b1, b2 = (b[0] if len(b) else 0.0), (b[1] if len(b) > 1 else 0.0)
-        if 2.0 + b1 + b2 < cutoff and 1.0 + b1 < wall_cutoff:
+        geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo)
+        t = geom.topology
+        sparse = len(t.pairs) > sparse_threshold
+        phi = _Phi(geom.overlap, t.n_sides, geom.coupling_matrix(sparse))
+        pt, it, pd = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter, sparse)
+        f = pt[0]
+        b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
+                                        minlength=t.n_bubbles).max(initial=0.0)
+        if 2.0 + 2.0 * b < cutoff and 1.0 + b < wall_cutoff:
             break
-        cutoff = max(cutoff, 2.0 + b1 + b2 + 0.1)
-        wall_cutoff = max(wall_cutoff, 1.0 + b1 + 0.05)
-        warm_start = (geom.pairs, f)
+        cutoff = max(cutoff, 2.0 + 2.0 * b + 0.1)
+        wall_cutoff = max(wall_cutoff, 1.0 + b + 0.05)
+        warm_start, topo = (t.pairs, f), None
 
-    result = _assemble(y, geom, k, f, gap, it, res, tol)
-    loaded = f > 0
-    c1, c2 = geom.cpl_contacts[:, 0], geom.cpl_contacts[:, 1]
-    close = loaded[c1] & loaded[c2] & (geom.cpl_cos > np.cos(min_angle))
+    res = float(pt[4])
+    result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
+                             forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
+                             iterations=it, residual=res, converged=res <= tol)
+    close = geom.cpl_cos > np.cos(min_angle)
     if close.any():
-        j = np.flatnonzero(close)[0]
-        raise IllPosedContactsError(
-            f"contacts {geom.pairs[c1[j]].tolist()} and {geom.pairs[c2[j]].tolist()} "
-            f"are {np.degrees(np.arccos(geom.cpl_cos[j])):.3g} deg apart "
-            f"(min_angle {np.degrees(min_angle):.3g})", result)
+        c = t.cpl_contacts
+        close &= (f[c[:, 0]] > 0) & (f[c[:, 1]] > 0)
+        if close.any():
+            j = np.flatnonzero(close)[0]
+            raise IllPosedContactsError(
+                f"loaded contacts {t.pairs[c[j, 0]].tolist()} and {t.pairs[c[j, 1]].tolist()} "
+                f"are {np.degrees(np.arccos(geom.cpl_cos[j])):.3g} deg apart on one bubble "
+                f"(min_angle {np.degrees(min_angle):.3g} deg)", result)
     if res > tol:
         raise NotConvergedError(f"KKT residual {res:.3g} > tol {tol:.3g} after {it} "
-                                "iterations", result)
-    if np.any(f >= mw.F_MAX_MONOTONE * (1 - 1e-12)):
+                                "Newton steps", result)
+    f_max = f.max(initial=0.0)
+    if f_max >= _F_CAP * (1.0 - 1e-12):
         raise ModelValidityError(
-            f"a contact force reached F_MAX_MONOTONE = {mw.F_MAX_MONOTONE:.4g} gamma*R: "
-            "overlap too large for the Morse-Witten model", result)
-    if pd is not True:
-        h = -geom.n_sides * mw.self_term_derivative(np.maximum(f, _F_FLOOR))
-        pd = _factor_solve(h, k, loaded, np.zeros(loaded.sum()), sparse)[1] \
-            if loaded.any() else True
-    if not pd:
+            f"a contact force reached F_MAX_MONOTONE = {_F_CAP:.4g} gamma*R: the overlap "
+            "is too large for the Morse-Witten model", result)
+    if pd is None and f_max > 0:
+        loaded = np.flatnonzero(f > 0)
+        pd = _factor_solve(phi.hess_diag(pt), phi.k, loaded, np.zeros(len(loaded)), sparse)[1]
+    if pd is False:
         raise IllPosedContactsError(
-            "contact Hessian not positive definite at the solution (max f = "
-            f"{f.max():.3g} gamma*R): the contact problem has no unique solution", result)
-    if max_valid_force is not None and np.any(f > max_valid_force):
-        raise ModelValidityError(f"max contact force {f.max():.4g} gamma*R exceeds "
+            f"contact Hessian not positive definite at the solution (max f = {f_max:.3g} "
+            "gamma*R): the contact problem has no unique solution", result)
+    if max_valid_force is not None and f_max > max_valid_force:
+        raise ModelValidityError(f"max contact force {f_max:.4g} gamma*R exceeds "
                                  f"max_valid_force = {max_valid_force:.4g}", result)
     return result
-
-
-def _assemble(y, geom, k, f, gap, it, res, tol):
-    """Derived quantities of the solution (R units)."""
-    nb = int((geom.pairs[:, 1] >= 0).sum())
-    s1, s2 = geom.cpl_sides[:, 0], geom.cpl_sides[:, 1]
-    c1, c2 = geom.cpl_contacts[:, 0], geom.cpl_contacts[:, 1]
-    gf1, gf2 = geom.cpl_green * f[c1], geom.cpl_green * f[c2]
-    ns = len(geom.side_bubble)
-    fs = f[geom.side_contact]
-    xs = mw.self_term(fs) - np.bincount(s1, gf2, minlength=ns) - np.bincount(s2, gf1, minlength=ns)
-    x = np.zeros((len(f), 2))
-    x[:nb, 0], x[:nb, 1], x[nb:, 0] = xs[:nb], xs[nb:2 * nb], xs[2 * nb:]
-    m = geom.pairs[:, 0]
-    points = y[m] + (1.0 + x[:, 0, None]) * geom.direction
-    p = 1.0 - (1.0 + x[:, 0]) / geom.distance
-    phi = (geom.n_sides * mw.self_potential(f)).sum() + 0.5 * f @ (k @ f) - geom.overlap @ f
-    e_b = (np.bincount(geom.side_bubble, mw.contact_energy(fs), minlength=geom.n_bubbles)
-           + np.bincount(geom.side_bubble[s1], gf1 * f[c2], minlength=geom.n_bubbles))
-    return ContactSolution(geometry=geom, pairs=geom.pairs, forces=f, gaps=gap, x=x,
-                           points=points, p=p, energy=float(-phi), bubble_energies=e_b,
-                           iterations=it, residual=float(res), converged=bool(res <= tol))

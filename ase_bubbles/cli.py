@@ -1,0 +1,163 @@
+"""Command line: ``ase-bubbles sweep | demo | plot | gui-config``.
+
+Units: lengths (``--from``, ``--to``, ``--step``) in bubble diameters D; ``--k``
+is the dimensionless trap ratio k/k_b (soft spheres) or k/γ (Morse–Witten);
+``--fmax`` in k_b·D or γD.
+"""
+
+import argparse
+import os
+import sys
+import time
+from importlib import resources
+
+import numpy as np
+
+from .calculators import MODELS
+from .sweep import DEFAULT_FMAX, OPTIMIZERS
+
+
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+DEMO = {"model": "soft", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.01}
+
+
+def _positive(text):
+    value = float(text)
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _nonnegative(text):
+    value = float(text)
+    if not np.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _count(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+    return value
+
+
+def _add_sweep_options(p, required):
+    p.add_argument("--model", choices=sorted(MODELS), default=DEMO["model"],
+                   help="soft: soft spheres (Durian's bubble model); mw: Morse-Witten bubbles")
+    p.add_argument("--n", type=_count, required=required, default=DEMO["n"], help="number of bubbles N")
+    p.add_argument("--k", type=_nonnegative, required=required, default=DEMO["k"],
+                   help="trap strength as the ratio k/k_b (soft) or k/gamma (mw)")
+    p.add_argument("--from", dest="start", type=_positive, default=None,
+                   help="first cap separation L/D (default N: just touching)")
+    p.add_argument("--to", type=_positive, required=required, default=DEMO["to"], help="last cap separation L/D")
+    p.add_argument("--step", type=_positive, required=required, default=DEMO["step"],
+                   help="|Delta L| per recorded step, in D")
+    p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
+                   help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
+    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_parser():
+    parser = _Parser(
+        prog="ase-bubbles",
+        description="Compress a line of bubbles or soft spheres held on the axis of a spinning tube "
+                    "(harmonic radial trap) between two flat caps, and record every relaxed step. "
+                    "Lengths in bubble diameters D; trap strength as k/k_b or k/gamma.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("sweep", help="one compression (or expansion) sweep",
+                       description="Relax a chain at each cap separation from --from to --to and write an "
+                                   "HDF5 file (and optionally an ASE trajectory and a plot).")
+    _add_sweep_options(p, required=True)
+    p.add_argument("--out", required=True, help="HDF5 output file")
+    p.add_argument("--traj", help="ASE trajectory output (open with ase gui)")
+    p.add_argument("--plot", help="PNG of cap force and contacts vs L")
+
+    p = sub.add_parser("demo", help="the main job on defaults: N=10 soft spheres, k/k_b=0.4, L 10 -> 3",
+                       description="Run the default sweep and write OUTDIR/demo.h5, demo.traj and demo.png.")
+    _add_sweep_options(p, required=False)
+    p.add_argument("--outdir", default="out", help="output folder (default ./out)")
+
+    p = sub.add_parser("plot", help="plot a sweep HDF5 file")
+    p.add_argument("file", help="sweep HDF5 file")
+    p.add_argument("--out", required=True, help="PNG output")
+
+    sub.add_parser("gui-config", help="print the path of the ase gui config that draws bubbles at true size")
+    return parser
+
+
+def summary_table(data, max_rows=25):
+    """Text table of the steps where the contact pattern changes (lengths in D)."""
+    contacts = data["contacts"]
+    keys = [tuple(np.bincount(c, minlength=13)) for c in contacts]
+    rows = [0] + [s for s in range(1, len(keys)) if keys[s] != keys[s - 1]]
+    if len(rows) > max_rows:
+        rows = rows[:: int(np.ceil(len(rows) / max_rows))]
+    lines = [f"{'L/D':>8} {'cap force':>11} {'contacts (mean/max)':>20} {'max r':>8} {'converged':>9}"]
+    for s in rows:
+        lines.append(f"{data['length'][s]:8.3f} {data['cap_force'][s].mean():11.4g} "
+                     f"{contacts[s].mean():11.2f} / {contacts[s].max():<6d} {data['max_radial'][s]:8.4f} "
+                     f"{str(bool(data['converged'][s])):>9}")
+    return "\n".join(lines)
+
+
+def _run_sweep(args, out, traj, plot):
+    from .plotting import plot_sweep
+    from .system import make_system
+    from .sweep import sweep
+
+    params = {"law": args.law} if args.model == "soft" else {}
+    atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
+    t0 = time.perf_counter()
+    result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
+                   h5=out, traj=traj, progress=not args.no_progress)
+    elapsed = time.perf_counter() - t0
+    if plot:
+        plot_sweep(result.data, result.attrs, plot)
+    print(summary_table(result.data))
+    ok = int(result.converged.sum())
+    print(f"{len(result.length)} steps ({ok} converged) in {elapsed:.1f} s; wrote "
+          + ", ".join(p for p in (out, traj, plot) if p))
+    return 0 if ok == len(result.length) else 1
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "gui-config":
+            print(resources.files("ase_bubbles") / "data" / "gui.ini")
+            return 0
+        if args.command == "plot":
+            from .plotting import plot_sweep
+            from .storage import read_sweep
+
+            plot_sweep(*read_sweep(args.file), args.out)
+            print(f"wrote {args.out}")
+            return 0
+        if args.command == "demo":
+            os.makedirs(args.outdir, exist_ok=True)
+            base = os.path.join(args.outdir, "demo")
+            return _run_sweep(args, base + ".h5", base + ".traj", base + ".png")
+        return _run_sweep(args, args.out, args.traj, args.plot)
+    except (ValueError, OSError) as exc:
+        print(f"ase-bubbles: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ase-bubbles: interrupted; the output files hold every finished step", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

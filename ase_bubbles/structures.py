@@ -1,0 +1,440 @@
+"""Recognise the structure of a line of bubbles from its contact graph and geometry.
+
+Units: lengths in bubble diameters D (positions and L read directly as L/D),
+angles in radians.
+
+Method (source paper §3.3: "homogeneous structures in which all bubbles, except
+the ones in contact with a hard wall, are in the same environment";
+physics.md §5)
+---------------------------------------------------------------------------
+
+1. **Contacts.**  Taken from ``contacts`` when given (the calculator's list),
+   else from distances: bubbles i, j touch if |Y_i − Y_j| < D (1 + contact_tol);
+   a bubble touches the lower cap if z < 1/2 + cap_tol, the upper one if
+   z > L − 1/2 − cap_tol.
+2. **Layers.**  Bubbles sorted by z are cut into layers wherever consecutive
+   heights differ by more than ``layer_tol``: single bubbles for the chain,
+   zipper and helix, pairs for 2-2-0 and 4-2-2, triples for 3-3-0.
+3. **End layers and core.**  The end layers are those up to the highest layer
+   holding a bubble on the lower cap, and from the lowest layer holding one on
+   the upper cap; the core is everything in between.
+4. **Pattern.**  A homogeneous structure has core layers of one size m and
+   every core bubble has, counting only contacts with core bubbles, the same
+   multiset of layer offsets of its neighbours -- its pattern, truncated where
+   the core ends:
+
+   =======  ===  ============================================
+   1-1-0    m=1  ±1 (straight or buckled chain)
+   2-1-1    m=1  ±1, ±2 (zipper, twisted zipper)
+   3-2-1    m=1  ±1, ±2, ±3 (Boerdijk–Coxeter helix)
+   2-2-0    m=2  0 (partner), ±1 twice (5 contacts)
+   4-2-2    m=2  ±1 twice, ±2 once (6 contacts)
+   3-3-0    m=3  0 twice, ±1 twice (6 contacts)
+   =======  ===  ============================================
+
+   The core must span at least (largest offset + 1) layers.  The pattern is
+   also matched on *all* bubbles (truncated at the chain ends, every layer of
+   size m): if that holds the end bubbles join the pattern
+   (``ends_in_pattern``), which makes the "-B" variants: '2-2-0-B' (end dimers
+   on the caps) versus '2-2-0-A' (end bubbles off the pattern, e.g. on the axis
+   touching the end dimer), '3-2-1-B' (end bubbles on the helix, the uniform
+   helix of Table A1) versus '3-2-1' (end bubbles off it).  The paper does not
+   define the ends of its 3-2-1 and 3-2-1-B; this rule is the one it states for
+   2-2-0, applied uniformly.
+5. **Geometry.**  1-1-0 is 'straight' if every bubble is within
+   ``straight_tol`` of the axis, else 'buckled'.  2-1-1 is 'twisted zipper' if
+   the planarity exceeds ``planarity_tol`` or |twist| exceeds ``twist_tol``,
+   else 'zipper'.
+6. **Doublet.**  Not homogeneous, but recognised: consecutive bubbles (z order)
+   all touch, the only other contacts are (r, r+2) and (r+1, r+3) -- one rhombus
+   of 4 bubbles -- and the line is planar.
+7. Anything else is 'inhomogeneous', with a short ``description``: a partially
+   closed zipper (chain plus i±2 contacts), a chain with gaps, or a mixture of
+   local environments (each bubble's own layer-offset multiset compared with the
+   untruncated patterns).
+
+Planarity is the RMS distance of the centres from the best-fitting plane that
+contains the axis (smallest singular value of the transverse coordinates over
+√N).  Twist is the mean rotation per bubble of the transverse direction along z:
+each layer's orientation is arg Σ (x + iy)^p over its bubbles (p = 2 for layers
+of one or two, p = m for m ≥ 3), and twist = arg Σ conj(w_k) w_{k+1} / (p m)
+over consecutive layers of the commonest size m whose bubbles are off the axis
+(the transverse direction is an undirected line, so a planar zig-zag has twist
+0 and the range is (−π/(2m), π/(2m)] for p = 2).  For the achiral layered
+structures (2-2-0, 4-2-2, 3-3-0) consecutive layers turn by exactly half the
+orientation period, so their twist is ±π/(2m) with a meaningless sign.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .kernels.neighbours import candidate_pairs
+from .validation import check_no_coincident, check_number, check_positions
+
+#: Every label :func:`classify` can return.
+LABELS = ("straight", "buckled", "doublet", "zipper", "twisted zipper", "2-2-0-A", "2-2-0-B",
+          "3-2-1", "3-2-1-B", "4-2-2", "3-3-0", "inhomogeneous")
+
+#: Phyllotactic patterns: notation -> (layer size m, {layer offset: number of contacts}).
+PATTERNS = {
+    "3-3-0": (3, {0: 2, -1: 2, 1: 2}),
+    "4-2-2": (2, {-2: 1, -1: 2, 1: 2, 2: 1}),
+    "2-2-0": (2, {0: 1, -1: 2, 1: 2}),
+    "3-2-1": (1, {-3: 1, -2: 1, -1: 1, 1: 1, 2: 1, 3: 1}),
+    "2-1-1": (1, {-2: 1, -1: 1, 1: 1, 2: 1}),
+    "1-1-0": (1, {-1: 1, 1: 1}),
+}
+
+_NAMES = {
+    "2-1-1": "zipper", "2-2-0": "tetrahedral 2-2-0", "3-2-1": "three-spiral 3-2-1 (Boerdijk–Coxeter helix)",
+    "4-2-2": "four-pillar 4-2-2", "3-3-0": "layered triangular 3-3-0",
+}
+
+
+@dataclass(frozen=True)
+class ClassifierParams:
+    """Thresholds of :func:`classify` (lengths in D, angles in rad).
+
+    Attributes
+    ----------
+    contact_tol : float
+        Bubbles i, j touch if |Y_i − Y_j| < D (1 + contact_tol) (default 0.02:
+        picks up exact hard-sphere contacts and Morse–Witten contacts that form
+        slightly beyond D; 0 is exact for soft spheres, whose contacts overlap).
+    cap_tol : float
+        A bubble touches a cap if its centre is closer than 1/2 + cap_tol (D)
+        to it (default 0.02).
+    layer_tol : float
+        Heights closer than this (D) belong to one layer (default 0.15, well
+        below the smallest single-bubble spacing, 1/√10 ≈ 0.32 of 3-2-1).
+    straight_tol : float
+        Largest distance from the axis (D) of any bubble of a straight chain
+        (default 0.01).
+    planarity_tol : float
+        RMS distance (D) from the best plane through the axis below which the
+        line is planar (default 0.02).
+    twist_tol : float
+        |twist| per bubble (rad) above which a zipper is twisted (default 0.02).
+    """
+
+    contact_tol: float = 0.02
+    cap_tol: float = 0.02
+    layer_tol: float = 0.15
+    straight_tol: float = 0.01
+    planarity_tol: float = 0.02
+    twist_tol: float = 0.02
+
+    def __post_init__(self):
+        for name in ("contact_tol", "cap_tol", "straight_tol", "planarity_tol", "twist_tol"):
+            check_number(f"ClassifierParams.{name}", getattr(self, name), low=0.0)
+        check_number("ClassifierParams.layer_tol (D)", self.layer_tol, low=0.0)
+
+
+@dataclass
+class Classification:
+    """Result of :func:`classify`.  Per-bubble arrays are in the input order; lengths in D.
+
+    Attributes
+    ----------
+    label : str
+        One of :data:`LABELS`.
+    notation : str
+        Phyllotactic notation ('1-1-0', '2-1-1', '2-2-0', '3-2-1', '4-2-2',
+        '3-3-0') or '' (buckled, doublet, inhomogeneous).
+    homogeneous : bool
+        Every core bubble has the pattern's environment (the doublet is not).
+    description : str
+        Short text, e.g. 'partially closed zipper (4 of 8 zipped)'.
+    bubble_contacts, cap_contacts : (N,) int arrays
+        Bubble–bubble and bubble–cap contacts (0, 1 or 2) of each bubble.
+    middle_contacts : int
+        Bubble–bubble contacts in the middle section (source paper, Table 1):
+        the largest number over the bubbles of the central layer (odd number
+        of layers) or the two central layers (even number).
+    pairs : (P, 2) int array
+        Touching bubble pairs (i < j) used.
+    order : (N,) int array
+        Bubble indices sorted by z.
+    layer : (N,) int array
+        Layer index of each bubble (0 at the lower cap).
+    layer_sizes : tuple of int
+        Bubbles per layer.
+    core : (N,) bool array
+        Bubbles outside the end layers.
+    environment : tuple of str
+        Notation whose untruncated pattern each bubble has, or ''.
+    ends_in_pattern : bool or None
+        The pattern holds for all bubbles including the end layers (None: no pattern).
+    n_zipped : int
+        Bubbles touching the bubble two places away in z order (i±2 contacts).
+    planarity : float
+        RMS distance of the centres from the best plane through the axis (D).
+    max_transverse, transverse_rms : float
+        Largest and RMS distance of the centres from the axis (D).
+    twist : float
+        Mean rotation of the transverse direction per bubble (rad); 0 if no
+        two consecutive layers are off the axis.
+    length : float
+        Cap separation used (D): ``L``, or inferred as the z span plus 1.
+    params : ClassifierParams
+    """
+
+    label: str
+    notation: str
+    homogeneous: bool
+    description: str
+    bubble_contacts: np.ndarray
+    cap_contacts: np.ndarray
+    middle_contacts: int
+    pairs: np.ndarray
+    order: np.ndarray
+    layer: np.ndarray
+    layer_sizes: tuple
+    core: np.ndarray
+    environment: tuple
+    ends_in_pattern: object
+    n_zipped: int
+    planarity: float
+    max_transverse: float
+    transverse_rms: float
+    twist: float
+    length: float
+    params: ClassifierParams = field(repr=False)
+
+
+def _contacts_from_list(contacts, z, z_mid, n):
+    """Bubble pairs (i < j) and cap contacts (N, 2) from a list of pairs, j < 0 = a cap.
+
+    The cap of an entry is the one nearer to the bubble.  Returns ``caps=None``
+    if the list has no cap entries.
+    """
+    arr = np.asarray(contacts, dtype=float).reshape(-1, 2) if len(contacts) else np.zeros((0, 2))
+    if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+        raise ValueError("contacts must be integer pairs (i, j); j < 0 means a cap")
+    arr = arr.astype(int)
+    if np.any(arr >= n):
+        raise ValueError(f"contacts: bubble index out of range for N = {n}")
+    neg = arr < 0
+    if np.any(neg.all(axis=1)):
+        raise ValueError("contacts: a pair needs at least one bubble index >= 0")
+    bub = arr[~neg.any(axis=1)]
+    if np.any(bub[:, 0] == bub[:, 1]):
+        raise ValueError("contacts: a bubble cannot touch itself")
+    pairs = np.unique(np.sort(bub, axis=1), axis=0).reshape(-1, 2)
+    if not neg.any():
+        return pairs, None
+    caps = np.zeros((n, 2), dtype=int)
+    for b in np.where(neg[:, 0], arr[:, 1], arr[:, 0])[neg.any(axis=1)]:
+        caps[b, int(z[b] > z_mid)] = 1
+    return pairs, caps
+
+
+def _layers(zs, tol):
+    """Layer index of each height in sorted order ``zs``: a new layer after every gap > tol."""
+    return np.concatenate([[0], np.cumsum(np.diff(zs) > tol)]).astype(int)
+
+
+def _match(pattern, layer, sizes, nbrs, lo, hi):
+    """Do all bubbles in layers lo..hi have ``pattern`` (truncated to lo..hi) among themselves?"""
+    m, offsets = PATTERNS[pattern]
+    if hi - lo < max(offsets) or any(s != m for s in sizes[lo:hi + 1]):
+        return False
+    for b in np.flatnonzero((layer >= lo) & (layer <= hi)):
+        want = {d: c for d, c in offsets.items() if lo <= layer[b] + d <= hi}
+        got = Counter(int(layer[c] - layer[b]) for c in nbrs[b] if lo <= layer[c] <= hi)
+        if got != want:
+            return False
+    return True
+
+
+def _twist(u, layer, sizes, tol):
+    """Mean rotation per bubble (rad) of the transverse direction of consecutive layers."""
+    sizes = np.asarray(sizes)
+    m = int(Counter(sizes.tolist()).most_common(1)[0][0])
+    p = 2 if m <= 2 else m
+    w = np.array([np.sum(u[layer == k] ** p) for k in range(len(sizes))])
+    ok = (sizes == m) & (np.abs(w) / m > tol**p)
+    good = ok[:-1] & ok[1:]
+    if not good.any():
+        return 0.0
+    c = np.sum(np.conj(w[:-1][good]) * w[1:][good])
+    return float(np.angle(c) / (p * m))
+
+
+def _runs(ranks):
+    """Number of runs of consecutive integers in a sorted sequence."""
+    ranks = np.asarray(ranks)
+    return 0 if len(ranks) == 0 else 1 + int(np.sum(np.diff(ranks) > 1))
+
+
+def classify(positions, L=None, contacts=None, axis=None, params=None):
+    """Classify a line of N bubbles between caps at z = 0 and z = L.
+
+    Parameters
+    ----------
+    positions : (N, 3) array or ase.Atoms
+        Bubble centres in D.  For Atoms, L defaults to ``cell[2, 2]`` and the
+        axis to the centre of the cell's xy face (the project's conventions).
+    L : float, optional
+        Cap separation in D.  If None (and not from Atoms) the caps are taken to
+        touch the outermost bubbles: at min z − 1/2 and max z + 1/2.
+    contacts : sequence of (i, j), optional
+        Touching pairs from the calculator; j < 0 (or i < 0) marks a contact of
+        the other index with a cap (the nearer one).  If given, distances are not
+        used for bubble pairs; if it holds no cap entry, cap contacts come from z.
+    axis : (2,) sequence of float, optional
+        (x, y) of the tube axis in D (default (0, 0), or the cell centre for Atoms).
+    params : ClassifierParams, optional
+        Thresholds (defaults documented there).
+
+    Returns
+    -------
+    Classification
+        See the module notes for the method.
+
+    Raises
+    ------
+    ValueError
+        Positions not finite or not (N, 3), coincident centres, bad contacts.
+    """
+    params = ClassifierParams() if params is None else params
+    if hasattr(positions, "get_positions"):
+        from .caps import cap_separation, cell_axis
+
+        atoms = positions
+        positions = atoms.get_positions()
+        if L is None and atoms.cell[2, 2] > 0:
+            L = cap_separation(atoms)
+        if axis is None:
+            axis = cell_axis(atoms)
+    pos = check_positions(positions)
+    if pos.ndim != 2 or pos.shape[1] != 3 or len(pos) < 1:
+        raise ValueError(f"positions must be an (N, 3) array with N >= 1, got shape {pos.shape}")
+    axis = np.zeros(2) if axis is None else np.asarray(axis, dtype=float)
+    if axis.shape != (2,) or not np.all(np.isfinite(axis)):
+        raise ValueError(f"axis must be two finite numbers (x, y) in D, got {axis!r}")
+    n = len(pos)
+    z = pos[:, 2]
+    xy = pos[:, :2] - axis
+    r = np.hypot(xy[:, 0], xy[:, 1])
+
+    if L is None:
+        z_lo, z_hi = z.min() - 0.5, z.max() + 0.5
+    else:
+        z_lo, z_hi = 0.0, check_number("L (cap separation in D)", L, low=0.0, low_open=True)
+
+    i, j, _, dist = candidate_pairs(pos, 1.0 + params.contact_tol)
+    check_no_coincident(i, j, dist)
+    caps = None
+    if contacts is not None:
+        pairs, caps = _contacts_from_list(contacts, z, 0.5 * (z_lo + z_hi), n)
+    else:
+        pairs = np.column_stack([i, j]).astype(int).reshape(-1, 2)
+    if caps is None:
+        caps = np.column_stack([z - z_lo < 0.5 + params.cap_tol, z_hi - z < 0.5 + params.cap_tol]).astype(int)
+
+    nbrs = [[] for _ in range(n)]
+    for a, b in pairs:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    bubble_contacts = np.array([len(x) for x in nbrs], dtype=int)
+
+    order = np.argsort(z, kind="stable")
+    rank = np.empty(n, dtype=int)
+    rank[order] = np.arange(n)
+    layer = np.empty(n, dtype=int)
+    layer[order] = _layers(z[order], params.layer_tol)
+    n_layers = int(layer.max()) + 1
+    sizes = tuple(int(s) for s in np.bincount(layer, minlength=n_layers))
+    bottom = int(layer[caps[:, 0] > 0].max()) if caps[:, 0].any() else -1
+    top = int(layer[caps[:, 1] > 0].min()) if caps[:, 1].any() else n_layers
+    core = (layer > bottom) & (layer < top)
+
+    # geometry
+    planarity = float(np.linalg.svd(xy, compute_uv=False)[-1] / np.sqrt(n)) if n > 1 else 0.0
+    max_transverse = float(r.max())
+    twist = _twist(xy[:, 0] + 1j * xy[:, 1], layer, sizes, params.straight_tol)
+    planar = planarity <= params.planarity_tol
+
+    # rank (z order) contact offsets: chain, zipper and doublet bookkeeping
+    rank_pairs = {(min(rank[a], rank[b]), max(rank[a], rank[b])) for a, b in pairs}
+    offsets = Counter(q - p for p, q in rank_pairs)
+    zipped = sorted({p for p, q in rank_pairs if q - p == 2} | {q for p, q in rank_pairs if q - p == 2})
+    path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
+
+    environment = []
+    for b in range(n):
+        got = Counter(int(layer[c] - layer[b]) for c in nbrs[b])
+        env = [name for name, (m, want) in PATTERNS.items() if sizes[layer[b]] == m and got == Counter(want)]
+        environment.append(env[0] if env else "")
+
+    central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
+    middle_contacts = int(bubble_contacts[central].max())
+
+    notation, ends = "", None
+    for name in PATTERNS:
+        full = _match(name, layer, sizes, nbrs, 0, n_layers - 1)
+        if full or _match(name, layer, sizes, nbrs, bottom + 1, top - 1):
+            notation, ends = name, full
+            break
+
+    homogeneous = bool(notation)
+    tail = "end bubbles in the pattern" if ends else "end bubbles not part of it"
+    if notation == "1-1-0":
+        if max_transverse < params.straight_tol:
+            label, description = "straight", "straight chain on the axis"
+        else:
+            label, notation = "buckled", ""
+            description = (f"{'planar' if planar else 'non-planar'} buckled chain "
+                           f"(max. transverse displacement {max_transverse:.3g} D)")
+    elif notation == "2-1-1":
+        if planar and abs(twist) <= params.twist_tol:
+            label = "zipper"
+            description = "closed zipper, " + ("end bubbles zipped too" if ends else "all but the end bubbles zipped")
+        else:
+            label = "twisted zipper"
+            description = f"twisted zipper, twist {twist:.3g} rad per bubble"
+    elif notation in ("2-2-0", "3-2-1"):
+        label = notation + ("-B" if ends else ("-A" if notation == "2-2-0" else ""))
+        description = f"{_NAMES[notation]}, {tail}"
+    elif notation:
+        label, description = notation, _NAMES[notation]
+    else:
+        label = "inhomogeneous"
+        inner = [k for k in zipped if 0 < k < n - 1]
+        rhombus = (offsets.get(2, 0) == 2 and set(offsets) <= {1, 2} and path_gaps == 0
+                   and len(zipped) == 4 and zipped[3] - zipped[0] == 3)
+        if n == 1:
+            label, notation, homogeneous = "straight", "1-1-0", True
+            description = "single bubble on the axis"
+            if max_transverse >= params.straight_tol:
+                label, notation, homogeneous = "inhomogeneous", "", False
+                description = "single bubble off the axis"
+        elif rhombus and planar:
+            label = "doublet"
+            description = (f"doublet: one rhombus, bubbles {zipped[0]}-{zipped[3]} in z order "
+                           f"({len(inner)} of {n - 2} zipped)")
+        elif path_gaps == 0 and set(offsets) <= {1, 2}:
+            segs = _runs(zipped)
+            description = (f"partially closed zipper ({len(inner)} of {n - 2} zipped"
+                           + (f", {segs} segments" if segs > 1 else "") + ")"
+                           + ("" if planar else ", non-planar"))
+        elif set(offsets) <= {1}:
+            description = f"chain with {path_gaps} gap{'s' if path_gaps > 1 else ''} between consecutive bubbles"
+        else:
+            kinds = Counter(environment[b] for b in order)
+            parts = [f"{k} x{c}" for k, c in kinds.items() if k]
+            rest = kinds.get("", 0)
+            description = ("mixture of " + ", ".join(parts) if parts else "no homogeneous environment") + (
+                f"; {rest} bubbles in no pattern" if rest and parts else "")
+
+    return Classification(
+        label=label, notation=notation, homogeneous=homogeneous, description=description,
+        bubble_contacts=bubble_contacts, cap_contacts=caps.sum(axis=1), middle_contacts=middle_contacts,
+        pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
+        ends_in_pattern=ends, n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
+        transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
+        length=float(z_hi - z_lo), params=params,
+    )
