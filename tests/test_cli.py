@@ -1,0 +1,48 @@
+"""The command line: a real sweep, and one-line errors with exit status 2."""
+
+import subprocess
+import sys
+
+import pytest
+
+from ase_bubbles.cli import main
+from ase_bubbles.storage import read_sweep
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "ase_bubbles.cli", *args], capture_output=True, text=True)
+
+
+def test_sweep_command_writes_files(tmp_path):
+    out, traj, png = tmp_path / "r.h5", tmp_path / "r.traj", tmp_path / "r.png"
+    code = main(["sweep", "--model", "soft", "--n", "6", "--k", "0.3", "--to", "5", "--step", "0.25",
+                 "--optimizer", "lbfgs", "--out", str(out), "--traj", str(traj), "--plot", str(png),
+                 "--no-progress"])
+    assert code == 0
+    data, attrs = read_sweep(out)
+    assert len(data["length"]) == 5 and attrs["complete"]
+    assert traj.stat().st_size > 0 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("args, word", [
+    (["sweep", "--n", "10", "--k", "-1", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--k"),
+    (["sweep", "--n", "0", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--n"),
+    (["sweep", "--n", "10", "--k", "nan", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--k"),
+    (["sweep", "--model", "lj", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--model"),
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--optimizer", "sgd", "--out", "x.h5"],
+     "--optimizer"),
+    (["sweep", "--n", "10", "--k", "0.4", "--from", "12", "--to", "3", "--step", "0.1", "--out", "x.h5"], "start"),
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "-3", "--step", "0.1", "--out", "x.h5"], "--to"),
+])
+def test_bad_arguments_exit_2_with_one_line(args, word, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", *args], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0]
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_help_names_units():
+    proc = run("sweep", "--help")
+    assert proc.returncode == 0 and "L/D" in proc.stdout and "k/k_b" in proc.stdout

@@ -1,0 +1,188 @@
+"""Compression sweeps: buckling where the theory puts it, recording, failure handling."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from importlib import resources
+
+import h5py
+import numpy as np
+import pytest
+
+from ase_bubbles.calculators import SoftSpheres
+from ase_bubbles.storage import DATASETS, read_sweep
+from ase_bubbles.sweep import SweepError, sweep, sweep_lengths
+from ase_bubbles.system import make_system
+
+
+def soft_buckling_length(n, k, k_b=1.0, k_w=1.0):
+    """physics.md §2: L_c = N − F_c[(N−1)/k_b + 2/k_w], F_c = k/(λ_max + k/k_b)."""
+    lam = 2 + 2 * np.cos(np.pi / n)
+    force = k / (lam + k / k_b)
+    return n - force * ((n - 1) / k_b + 2 / k_w)
+
+
+@pytest.mark.parametrize("k", [0.1, 0.4])
+@pytest.mark.parametrize("perturbation", [0.0, 1e-6])
+def test_buckling_within_two_steps_of_analytic(k, perturbation):
+    n, step = 10, 0.01
+    l_c = soft_buckling_length(n, k)
+    atoms = make_system("soft", n, k, perturbation=perturbation)
+    result = sweep(atoms, to=l_c - 0.05, step=step, optimizer="lbfgs")
+    assert result.converged.all()
+    buckled = result.max_radial > 1e-4
+    first = result.length[np.argmax(buckled)]
+    assert buckled.any() and not buckled[0]
+    assert abs(first - l_c) <= 2 * step + 1e-9, (first, l_c)
+    # beyond onset the straight chain is a saddle: negative curvature was detected and left
+    assert (result.lowest_eigenvalue[buckled] > -1e-4).all()
+
+
+def test_symmetric_chain_without_stability_check_stays_on_the_saddle():
+    """The hard case the stability check exists for: an exactly straight chain never buckles."""
+    n, k = 10, 0.4
+    atoms = make_system("soft", n, k, perturbation=0.0)
+    result = sweep(atoms, to=soft_buckling_length(n, k) - 0.2, step=0.05, optimizer="lbfgs", stability=False)
+    assert result.max_radial.max() < 1e-12
+
+
+def test_sweep_files_schema_and_trajectory_round_trip(tmp_path):
+    h5, traj = str(tmp_path / "run.h5"), str(tmp_path / "run.traj")
+    atoms = make_system("soft", 6, 0.3, perturbation=1e-3, seed=3)
+    result = sweep(atoms, to=4.5, step=0.25, optimizer="bfgs", h5=h5, traj=traj)
+    data, attrs = read_sweep(h5)
+    steps = len(sweep_lengths(6.0, 4.5, 0.25))
+    assert set(DATASETS) <= set(data)
+    assert data["positions"].shape == (steps, 6, 3) and data["cap_force"].shape == (steps, 2)
+    assert data["contacts"].shape == (steps, 6) and data["contacts"].dtype.kind == "i"
+    assert data["converged"].dtype == bool and data["converged"].all()
+    assert attrs["model"] == "soft" and attrs["n"] == 6 and attrs["k"] == pytest.approx(0.3)
+    assert attrs["complete"] and attrs["units_length"].startswith("D")
+    assert attrs["param_k_b"] == 1.0 and attrs["param_law"] == "hooke"
+    np.testing.assert_allclose(data["length"], result.length)
+    # compression increases the cap force (monotone for a soft chain far from transitions at start)
+    assert data["cap_force"][1, 0] > data["cap_force"][0, 0]
+
+    script = textwrap.dedent(f"""
+        import json, sys
+        from ase.io import read
+        frames = read({traj!r}, ":")
+        assert "ase_bubbles" not in sys.modules
+        out = [dict(L=f.info["L"], converged=f.info["converged"], e=f.get_potential_energy(),
+                    fz=f.get_forces()[:, 2].tolist(), z=f.positions[:, 2].tolist(),
+                    cell=f.cell[2, 2], cons=len(f.constraints)) for f in frames]
+        print(json.dumps(out))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                          cwd=str(tmp_path), env={**os.environ, "PYTHONPATH": ""})
+    frames = json.loads(proc.stdout)
+    assert len(frames) == steps
+    for s, f in enumerate(frames):
+        assert f["L"] == pytest.approx(data["length"][s]) == pytest.approx(f["cell"])
+        assert f["e"] == pytest.approx(data["energy"][s], rel=1e-12)
+        np.testing.assert_allclose(f["z"], data["positions"][s, :, 2])
+        # stored forces are the total ones: relaxed, so below the tolerance
+        assert np.abs(f["fz"]).max() <= data["fmax"][s] + 1e-15
+        assert f["cons"] == 0 and f["converged"]
+
+
+def test_gui_config_draws_true_size():
+    path = str(resources.files("ase_bubbles") / "data" / "gui.ini")
+    script = textwrap.dedent(f"""
+        from pathlib import Path
+        from ase.config import Config
+        from ase.gui.images import Images
+        from ase import Atoms
+        images = Images(config=Config.read(Path({path!r})))
+        images.initialize([Atoms("X2", positions=[[0, 0, 0], [0, 0, 1]])])
+        print(images.covalent_radii[0] * images.atom_scale)
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert float(out.stdout) == pytest.approx(0.5)
+
+
+class FailingSoftSpheres(SoftSpheres):
+    """Soft spheres that raise after a number of force calls (a simulated crash)."""
+
+    def __init__(self, fail_after, **kwargs):
+        super().__init__(**kwargs)
+        self.fail_after = fail_after
+        self.count = 0
+
+    def compute(self, positions, length):
+        self.count += 1
+        if self.count > self.fail_after:
+            raise KeyboardInterrupt("simulated interrupt")
+        return super().compute(positions, length)
+
+
+def test_interrupted_sweep_leaves_valid_partial_files(tmp_path):
+    h5, traj = str(tmp_path / "run.h5"), str(tmp_path / "run.traj")
+    atoms = make_system("soft", 6, 0.3)
+    atoms.calc = FailingSoftSpheres(fail_after=400)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(atoms, to=3.0, step=0.05, optimizer="bfgs", h5=h5, traj=traj)
+    data, attrs = read_sweep(h5)
+    assert attrs["complete"] is False or attrs["complete"] == np.False_
+    assert 0 < len(data["length"]) < len(sweep_lengths(6, 3, 0.05))
+    from ase.io import read
+
+    assert len(read(traj, ":")) == len(data["length"])
+    assert not glob.glob(str(tmp_path / ".*tmp"))
+
+
+def test_unconverged_steps_are_flagged_or_raise(tmp_path):
+    atoms = make_system("soft", 6, 0.3, perturbation=1e-3)
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        result = sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=1, fmax=1e-9)
+    assert not result.converged[1:].any()
+    assert (result.fmax[1:] > 1e-9).all()
+
+    h5 = str(tmp_path / "fail.h5")
+    atoms = make_system("soft", 6, 0.3, perturbation=1e-3)
+    with pytest.raises(SweepError, match="did not converge"):
+        sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=0, fmax=1e-9, on_failure="raise", h5=h5)
+    with h5py.File(h5) as f:
+        assert not f.attrs["complete"]
+
+
+def test_expansion_sweep_releases_the_chain():
+    atoms = make_system("soft", 5, 0.3, length=4.5, perturbation=1e-4)
+    result = sweep(atoms, to=5.0, step=0.1, optimizer="lbfgs")
+    assert np.all(np.diff(result.length) > 0)
+    assert result.cap_force[-1].max() < 1e-9 < result.cap_force[0].min()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"to": 11.0}, r"to \(final cap separation in D\) must lie in \(0, 10\]"),
+    ({"to": -1.0}, r"to \(final"),
+    ({"to": 5.0, "start": 10.5}, r"start must lie in \(0, 10\]"),
+    ({"to": 5.0, "step": 0.0}, "step"),
+    ({"to": 5.0, "step": float("nan")}, "step"),
+    ({"to": 5.0, "optimizer": "sgd"}, "optimizer"),
+    ({"to": 5.0, "fmax": -1}, "fmax"),
+])
+def test_sweep_bad_input_before_any_work(kwargs, match, tmp_path):
+    atoms = make_system("soft", 10, 0.4)
+    calls = []
+    atoms.calc.compute = lambda *a: calls.append(1)
+    h5 = tmp_path / "x.h5"
+    with pytest.raises(ValueError, match=match):
+        sweep(atoms, **{"step": 0.1, "h5": str(h5), **kwargs})
+    assert not calls and not h5.exists()
+
+
+def test_make_system_bad_input():
+    with pytest.raises(ValueError, match="model"):
+        make_system("lj", 10, 0.4)
+    with pytest.raises(ValueError, match="k"):
+        make_system("soft", 10, -0.4)
+    with pytest.raises(ValueError, match="n"):
+        make_system("soft", 0, 0.4)
+    atoms = make_system("soft", 4, 0.4)
+    atoms.positions[2, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        sweep(atoms, to=3.5, step=0.1)
