@@ -1,0 +1,445 @@
+"""Ideal structures (ase_bubbles.ideal) and the structure classifier (ase_bubbles.structures).
+
+Lengths in D.  The builders are checked against neighbour rules and geometric
+facts stated independently here (physics.md §5); the classifier is checked on
+the builders' output and on structures constructed in this file, after
+rotation about the axis, reflection, relabelling, perturbation and compression.
+"""
+
+import math
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ase_bubbles import ideal
+from ase_bubbles.structures import LABELS, ClassifierParams, classify
+
+SQ3 = math.sqrt(3.0)
+EPS = 0.003  # perturbation amplitude (D), uniform per coordinate
+
+CASES = [(label, n) for label in ideal.BUILDERS for n in (10, 12) if not (label == "3-3-0" and n == 10)]
+NOTATION = {"straight": "1-1-0", "buckled": "", "doublet": "", "zipper": "2-1-1", "twisted zipper": "2-1-1",
+            "2-2-0-A": "2-2-0", "2-2-0-B": "2-2-0", "3-2-1": "3-2-1", "3-2-1-B": "3-2-1",
+            "4-2-2": "4-2-2", "3-3-0": "3-3-0"}
+# Source paper Table 1: contacts of a bubble in the middle section.
+MIDDLE = {"straight": 2, "buckled": 2, "doublet": 3, "zipper": 4, "twisted zipper": 4, "2-2-0-A": 5,
+          "2-2-0-B": 5, "3-2-1": 6, "3-2-1-B": 6, "4-2-2": 6, "3-3-0": 6}
+
+
+# ---------------------------------------------------------------- helpers
+
+def contact_set(pos, tol=1e-9):
+    """Touching pairs of a hard packing; asserts that nothing overlaps."""
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    iu = np.triu_indices(len(pos), 1)
+    assert d[iu].min() > 1 - tol, "overlapping spheres"
+    return {(int(i), int(j)) for i, j in zip(*iu) if d[i, j] < 1 + tol}
+
+
+def length_of(pos):
+    return float(pos[:, 2].max() + 0.5)
+
+
+def rotate(pos, angle):
+    c, s = math.cos(angle), math.sin(angle)
+    out = pos.copy()
+    out[:, 0], out[:, 1] = c * pos[:, 0] - s * pos[:, 1], s * pos[:, 0] + c * pos[:, 1]
+    return out
+
+
+def reflect(pos, L):
+    """z -> L - z, x -> -x (a rotation by π about the y axis)."""
+    out = pos.copy()
+    out[:, 2] = L - out[:, 2]
+    out[:, 0] *= -1
+    return out
+
+
+def variants(pos, L, rng):
+    """The same structure seen in different ways: (name, positions, L)."""
+    perm = rng.permutation(len(pos))
+    noisy = lambda p: p + rng.uniform(-EPS, EPS, p.shape)  # noqa: E731
+    squash = pos * [1, 1, 0.98]
+    yield "identity", pos, L
+    yield "rotated", rotate(pos, rng.uniform(0, 2 * np.pi)), L
+    yield "reflected", reflect(pos, L), L
+    yield "permuted", pos[perm], L
+    yield "perturbed", noisy(pos), L
+    yield "squashed 2%", noisy(rotate(squash, 1.0))[perm], 0.98 * L
+    yield "everything", noisy(rotate(reflect(pos, L), rng.uniform(0, 2 * np.pi)))[perm], L
+
+
+def zigzag(n_zip, z0, x0=SQ3 / 4):
+    """n_zip spheres of a planar zipper (x = ±√3/4, spacing 1/2) from height z0."""
+    j = np.arange(n_zip)
+    return np.column_stack([x0 * (-1.0) ** j, np.zeros(n_zip), z0 + 0.5 * j])
+
+
+def chain_with_rhombi(n, starts):
+    """Straight chain with a planar rhombus (i, i+3 on the axis) starting at each index in ``starts``."""
+    pos, z, i = [], 0.5, 0
+    while i < n:
+        if i in starts:
+            pos += [[0, 0, z], [0.5, 0, z + SQ3 / 2], [-0.5, 0, z + SQ3 / 2]]
+            z, i = z + SQ3, i + 3
+        else:
+            pos.append([0, 0, z])
+            z, i = z + 1.0, i + 1
+    return np.array(pos, dtype=float)
+
+
+# Independent constructions from physics.md §5 (not through ase_bubbles.ideal).
+
+def own_zipper(n):
+    """Closed zipper: end spheres on the axis, the rest a planar zig-zag."""
+    body = zigzag(n - 2, 0.5 + math.sqrt(13) / 4)
+    return np.vstack([[0, 0, 0.5], body, [0, 0, body[-1, 2] + math.sqrt(13) / 4]])
+
+
+def own_layers(n, per_layer, radius, gap, turn):
+    out = []
+    for k in range(n // per_layer):
+        for p in range(per_layer):
+            a = k * turn + 2 * np.pi * p / per_layer
+            out.append([radius * math.cos(a), radius * math.sin(a), 0.5 + k * gap])
+    return np.array(out)
+
+
+def own_helix(n):
+    """Boerdijk–Coxeter helix by stacking regular tetrahedra face to face."""
+    p = [np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.5, SQ3 / 2, 0.0]),
+         np.array([0.5, SQ3 / 6, math.sqrt(2 / 3)])]
+    while len(p) < n:
+        a, b, c = p[-3:]
+        normal = np.cross(b - a, c - a)
+        normal /= np.linalg.norm(normal)
+        p.append(p[-4] - 2 * np.dot(p[-4] - a, normal) * normal)
+    return np.array(p)
+
+
+OWN = {
+    "straight": lambda n: np.column_stack([np.zeros(n), np.zeros(n), 0.5 + np.arange(n)]),
+    "doublet": lambda n: chain_with_rhombi(n, {(n - 4) // 2}),
+    "zipper": own_zipper,
+    "2-2-0-B": lambda n: own_layers(n, 2, 0.5, 1 / math.sqrt(2), np.pi / 2),
+    "4-2-2": lambda n: own_layers(n, 2, math.sqrt(3 / 8), 0.5, np.pi / 2),
+    "3-3-0": lambda n: own_layers(n, 3, 1 / SQ3, math.sqrt(2 / 3), np.pi / 3),
+}
+
+
+def expected_contacts(label, n):
+    """Touching pairs of the builders' output (rows in z order, layer-major), from the rules of physics.md §5."""
+    path = {(i, i + 1) for i in range(n - 1)}
+    if label in ("straight", "buckled"):
+        return path
+    if label == "doublet":
+        k = (n - 4) // 2
+        return path | {(k, k + 2), (k + 1, k + 3)}
+    if label in ("zipper", "twisted zipper"):  # end spheres on the axis, inner i touches i±2
+        return path | {(i, i + 2) for i in range(1, n - 3)}
+    if label == "3-2-1-B":
+        return {(i, j) for i in range(n) for j in range(i + 1, min(i + 4, n))}
+    if label == "3-2-1":
+        return {(i, j) for i in range(1, n - 1) for j in range(i + 1, min(i + 4, n - 1))} | {(0, 1), (n - 2, n - 1)}
+
+    def layered(m, first, count, rule):
+        idx = range(first, first + count)
+        return {(i, j) for i in idx for j in idx if i < j and rule((i - first) // m, (i - first) % m,
+                                                                  (j - first) // m, (j - first) % m)}
+
+    dimer220 = lambda k, p, l, q: l == k or l == k + 1  # noqa: E731
+    if label == "2-2-0-B":
+        return layered(2, 0, n, dimer220)
+    if label == "2-2-0-A":
+        return layered(2, 1, n - 2, dimer220) | {(0, 1), (0, 2), (n - 3, n - 1), (n - 2, n - 1)}
+    # Sphere p of layer k sits at angle k·turn + p·2π/m (the builders' documented order).
+    if label == "4-2-2":  # layers ±1 both; two layers up (turned 180°) the sphere right above
+        return layered(2, 0, n, lambda k, p, l, q: l == k + 1 or (l == k + 2 and q != p))
+    if label == "3-3-0":  # own triangle; in the next layer the two at ±60°
+        return layered(3, 0, n, lambda k, p, l, q: l == k or (l == k + 1 and (q - p) % 3 != 1))
+    raise KeyError(label)
+
+
+# ---------------------------------------------------------------- ideal builders
+
+@pytest.mark.parametrize("label, n", CASES + [(lab, 9) for lab in ("straight", "doublet", "zipper", "3-2-1",
+                                                                  "3-2-1-B", "4-2-2")])
+def test_builder_neighbour_lists(label, n):
+    pos = ideal.build(label, n)
+    assert pos.shape == (n, 3)
+    assert np.all(np.diff(pos[:, 2]) >= 0)
+    assert pos[:, 2].min() == pytest.approx(0.5)
+    assert contact_set(pos) == expected_contacts(label, n)
+
+
+@pytest.mark.parametrize("label", ["straight", "doublet", "zipper", "2-2-0-B", "4-2-2", "3-3-0"])
+def test_builder_matches_independent_construction(label):
+    n = 12
+    mine, theirs = OWN[label](n), ideal.build(label, n)
+    d = np.linalg.norm(mine[:, None] - theirs[None], axis=-1)
+    assert d.min(axis=1).max() < 1e-12 and d.min(axis=0).max() < 1e-12
+
+
+def test_helix_is_a_stack_of_regular_tetrahedra():
+    pos = ideal.boerdijk_coxeter(12)
+    for i in range(len(pos) - 4):
+        a, b, c = pos[i + 1:i + 4]
+        normal = np.cross(b - a, c - a)
+        normal /= np.linalg.norm(normal)
+        mirrored = pos[i] - 2 * np.dot(pos[i] - a, normal) * normal
+        assert mirrored == pytest.approx(pos[i + 4], abs=1e-12)
+    own = own_helix(12)
+    assert np.sort(np.linalg.norm(own[:, None] - own[None], axis=-1).ravel()) == pytest.approx(
+        np.sort(np.linalg.norm(pos[:, None] - pos[None], axis=-1).ravel()), abs=1e-12)
+
+
+def test_zipper_strip_of_equilateral_triangles():
+    pos = ideal.zipper(12)
+    assert np.abs(pos[:, 1]).max() < 1e-15 and pos[0, 0] == pos[-1, 0] == 0
+    for i in range(1, 9):
+        tri = pos[i:i + 3]
+        sides = [np.linalg.norm(tri[a] - tri[b]) for a, b in ((0, 1), (1, 2), (0, 2))]
+        assert sides == pytest.approx([1, 1, 1], abs=1e-12)
+
+
+def test_layer_geometry():
+    for label, m, turn in (("2-2-0-B", 2, 90), ("4-2-2", 2, 90), ("3-3-0", 3, 60)):
+        pos = ideal.build(label, 12).reshape(-1, m, 3)
+        assert np.ptp(pos[:, :, 2], axis=1) == pytest.approx(0, abs=1e-12)  # layers are flat
+        phase = np.degrees(np.arctan2(pos[:, 0, 1], pos[:, 0, 0]))
+        assert np.mod(np.diff(phase), 360) == pytest.approx(turn, abs=1e-9)
+
+
+def test_compression_and_atoms():
+    pos = ideal.build("4-2-2", 10, compression=0.97)
+    assert min(np.linalg.norm(pos[:, None] - pos[None], axis=-1)[np.triu_indices(10, 1)]) == pytest.approx(0.97)
+    atoms = ideal.build("4-2-2", 10, compression=0.97, as_atoms=True)
+    assert atoms.cell[2, 2] == pytest.approx(0.97 * 3.0)
+    assert atoms.info["structure"] == "4-2-2"
+    assert classify(atoms).label == "4-2-2"
+
+
+@pytest.mark.parametrize("call", [lambda: ideal.buckled_chain(10, amplitude=0.49),
+                                  lambda: ideal.tetrahedral_220(9), lambda: ideal.triangular_330(10),
+                                  lambda: ideal.doublet(10, first=7), lambda: ideal.zipper(10, twist=3.0),
+                                  lambda: ideal.build("4-2-2", 10, compression=0)])
+def test_builder_rejects(call):
+    with pytest.raises(ValueError):
+        call()
+
+
+# ---------------------------------------------------------------- classifier on ideal structures
+
+@pytest.mark.parametrize("label, n", CASES)
+def test_classify_ideal_builders(label, n):
+    rng = np.random.default_rng(zlib.crc32(f"{label}{n}".encode()))
+    for compression in (1.0, 0.99, 0.97):
+        pos = ideal.build(label, n, compression=compression)
+        L = ideal.ideal_length(pos, compression)
+        for name, p, length in variants(pos, L, rng):
+            res = classify(p, length)
+            assert res.label == label, (name, compression, res.description)
+            assert res.notation == NOTATION[label]
+            assert res.homogeneous == (label != "doublet")
+            assert res.middle_contacts == MIDDLE[label]
+
+
+@pytest.mark.parametrize("label", list(OWN))
+def test_classify_independent_constructions(label):
+    rng = np.random.default_rng(7)
+    for n in (10, 12):
+        if label == "3-3-0" and n == 10:
+            continue
+        pos = OWN[label](n)
+        for name, p, length in variants(pos, length_of(pos), rng):
+            assert classify(p, length).label == label, name
+
+
+def test_classify_tetrahedra_stack():
+    """The face-to-face tetrahedra, put on the axis with the helix's own symmetry."""
+    own = own_helix(12)
+    built = ideal.boerdijk_coxeter(12)
+    # Align: Kabsch fit of the independent helix onto the built one, then classify the fit.
+    a, b = own - own.mean(0), built - built.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    rot = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
+    fitted = a @ rot + built.mean(0)
+    assert fitted == pytest.approx(built, abs=1e-9)
+    assert classify(fitted, length_of(fitted)).label == "3-2-1-B"
+
+
+@settings(max_examples=60, deadline=None)
+@given(label=st.sampled_from([c[0] for c in CASES]), big=st.booleans(), seed=st.integers(0, 2**32 - 1),
+       compression=st.floats(0.97, 1.0))
+def test_classify_random_views(label, big, seed, compression):
+    n = 12 if big or label == "3-3-0" else 10
+    rng = np.random.default_rng(seed)
+    pos = ideal.build(label, n, compression=compression)
+    L = ideal.ideal_length(pos, compression)
+    p = rotate(pos, rng.uniform(0, 2 * np.pi))
+    if rng.random() < 0.5:
+        p = reflect(p, L)
+    p = (p + rng.uniform(-EPS, EPS, p.shape))[rng.permutation(n)]
+    assert classify(p, L).label == label
+
+
+def test_twist_is_chiral():
+    pos = ideal.twisted_zipper(12, twist=0.2)
+    L = ideal.ideal_length(pos)
+    t = classify(pos, L).twist
+    assert t == pytest.approx(0.2, abs=1e-9)
+    assert classify(reflect(pos, L), L).twist == pytest.approx(t)  # proper rotation
+    mirror = pos * [-1, 1, 1]
+    assert classify(mirror, L).twist == pytest.approx(-t)
+    assert classify(ideal.zipper(12)).twist == pytest.approx(0, abs=1e-12)
+    assert classify(ideal.boerdijk_coxeter(12)).twist == pytest.approx(ideal.BC_TWIST - np.pi, abs=1e-9)
+
+
+def test_planarity():
+    pos = ideal.zipper(10)
+    assert classify(rotate(pos, 0.7)).planarity == pytest.approx(0, abs=1e-12)
+    r = classify(ideal.tetrahedral_220(12))
+    assert r.planarity == pytest.approx(0.5 / math.sqrt(2), abs=1e-12)  # isotropic: radius/√2
+    assert r.max_transverse == pytest.approx(0.5) and r.transverse_rms == pytest.approx(0.5)
+
+
+def test_contacts_and_layers_reported():
+    pos = ideal.tetrahedral_220(10, variant="A")
+    r = classify(pos, ideal.ideal_length(pos))
+    assert r.bubble_contacts.tolist() == [2, 4, 4, 5, 5, 5, 5, 4, 4, 2]
+    assert r.cap_contacts.tolist() == [1] + [0] * 8 + [1]
+    assert r.layer_sizes == (1, 2, 2, 2, 2, 1)
+    assert r.core.tolist() == [False] + [True] * 8 + [False]
+    assert r.environment[4] == "2-2-0" and r.environment[0] == ""
+    assert r.ends_in_pattern is False
+    assert len(r.pairs) == sum(r.bubble_contacts) // 2
+    assert r.length == pytest.approx(ideal.ideal_length(pos))
+
+
+# ---------------------------------------------------------------- contact lists, Atoms, axis
+
+@pytest.mark.parametrize("label", ["zipper", "2-2-0-B", "3-2-1", "3-3-0"])
+def test_contact_list_input(label):
+    pos = ideal.build(label, 12, compression=0.98)
+    L = ideal.ideal_length(pos, 0.98)
+    pairs = sorted(contact_set(pos / 0.98))
+    z = pos[:, 2]
+    caps = [(i, -1) for i in np.flatnonzero(z < 0.5)] + [(-2, i) for i in np.flatnonzero(z > L - 0.5)]
+    far = pos * [1, 1, 1.1]  # distances say nothing: only the list counts
+    assert classify(far, 1.1 * L, contacts=pairs + caps).label == label
+    assert classify(pos, L, contacts=pairs).label == label  # caps from z
+    del pairs[len(pairs) // 2]  # one missing contact in the middle breaks the pattern
+    assert classify(pos, L, contacts=np.array(pairs)).label == "inhomogeneous"
+
+
+def test_axis_and_default_length():
+    pos = ideal.build("3-2-1", 12)
+    shifted = pos + [1.5, -0.25, 3.0]  # caps unknown: inferred from the outermost bubbles
+    r = classify(shifted, axis=(1.5, -0.25))
+    assert r.label == "3-2-1" and r.length == pytest.approx(ideal.ideal_length(pos))
+
+
+@pytest.mark.parametrize("bad", [dict(positions=np.full((3, 3), np.nan)), dict(positions=np.zeros((3, 2))),
+                                 dict(positions=np.zeros((2, 3))),
+                                 dict(positions=ideal.straight_chain(3), contacts=[(0, 5)]),
+                                 dict(positions=ideal.straight_chain(3), contacts=[(-1, -2)]),
+                                 dict(positions=ideal.straight_chain(3), contacts=[(1, 1)]),
+                                 dict(positions=ideal.straight_chain(3), L=-1.0),
+                                 dict(positions=ideal.straight_chain(3), axis=(0, 0, 0))])
+def test_bad_input(bad):
+    with pytest.raises(ValueError):
+        classify(**bad)
+
+
+# ---------------------------------------------------------------- parameters
+
+def test_params_are_explicit_and_checked():
+    p = ClassifierParams()
+    assert (p.contact_tol, p.cap_tol, p.layer_tol, p.straight_tol, p.planarity_tol, p.twist_tol) == (
+        0.02, 0.02, 0.15, 0.01, 0.02, 0.02)
+    with pytest.raises(ValueError):
+        ClassifierParams(contact_tol=-0.1)
+    buckled = ideal.buckled_chain(10, amplitude=0.02)
+    assert classify(buckled).label == "buckled"
+    assert classify(buckled, params=ClassifierParams(straight_tol=0.05)).label == "straight"
+    twisted = ideal.twisted_zipper(10, twist=0.01)
+    assert classify(twisted).label == "zipper"
+    assert classify(twisted, params=ClassifierParams(twist_tol=0.005)).label == "twisted zipper"
+    # a nearly touching i, i+2 pair counts as a contact only within contact_tol
+    near = ideal.buckled_chain(12, amplitude=0.42)
+    gap = min(np.linalg.norm(near[2:] - near[:-2], axis=1)) - 1
+    assert 0.02 < gap < 0.2
+    assert classify(near, params=ClassifierParams(contact_tol=0.9 * gap)).label == "buckled"
+    assert classify(near, params=ClassifierParams(contact_tol=1.1 * gap)).label != "buckled"
+
+
+# ---------------------------------------------------------------- mixtures and special cases
+
+def test_half_zipper_half_chain():
+    body = zigzag(6, 0.5 + math.sqrt(13) / 4)
+    top = body[-1, 2] + math.sqrt(13) / 4 + np.arange(5)
+    pos = np.vstack([[0, 0, 0.5], body, np.column_stack([np.zeros(5), np.zeros(5), top])])
+    contact_set(pos)  # a valid hard packing
+    rng = np.random.default_rng(3)
+    for name, p, L in variants(pos, length_of(pos), rng):
+        r = classify(p, L)
+        assert r.label == "inhomogeneous" and not r.homogeneous and r.notation == "", name
+        assert r.description == "partially closed zipper (6 of 10 zipped)", name
+        assert r.n_zipped == 6
+
+
+def test_two_rhombi_are_not_a_doublet():
+    pos = chain_with_rhombi(12, {2, 7})
+    r = classify(pos)
+    assert r.label == "inhomogeneous"
+    assert r.description == "partially closed zipper (8 of 10 zipped, 2 segments)"
+
+
+def test_doublet_description():
+    r = classify(ideal.doublet(10))
+    assert r.label == "doublet" and "(4 of 8 zipped)" in r.description and not r.homogeneous
+
+
+def test_mixture_of_environments():
+    bottom = ideal.tetrahedral_220(6)
+    top = zigzag(8, bottom[-1, 2] + 1.0)
+    pos = np.vstack([bottom, top])
+    r = classify(pos)
+    assert r.label == "inhomogeneous"
+    assert "2-2-0" in r.description and "2-1-1" in r.description, r.description
+
+
+def test_loose_chain_has_gaps():
+    n = 6
+    pos = np.column_stack([np.zeros(n), np.zeros(n), 0.5 + 1.1 * np.arange(n)])
+    r = classify(pos, L=1.1 * n)
+    assert r.label == "inhomogeneous" and r.description == "chain with 5 gaps between consecutive bubbles"
+
+
+def test_non_planar_buckled_chain():
+    a, n = 0.2, 10
+    phi = np.arange(n) * np.pi / 2
+    pos = np.column_stack([a * np.cos(phi), a * np.sin(phi), 0.5 + np.arange(n) * math.sqrt(1 - 2 * a * a)])
+    r = classify(pos)
+    assert r.label == "buckled" and "non-planar" in r.description
+
+
+def test_non_planar_doublet_is_inhomogeneous():
+    pos = ideal.doublet(10)
+    pos[:2, 1] += 0.3  # move the chain below the rhombus out of its plane, keeping contacts
+    r = classify(pos, params=ClassifierParams(contact_tol=0.1))
+    assert r.label == "inhomogeneous"
+
+
+def test_short_chains():
+    assert classify(np.array([[0.0, 0.0, 0.5]]), L=1.0).label == "straight"
+    assert classify(np.array([[0.2, 0.0, 0.5]]), L=1.0).label == "inhomogeneous"
+    assert classify(ideal.straight_chain(2)).label == "straight"
+    assert classify(ideal.straight_chain(3), L=3.0).label == "straight"
+
+
+def test_labels_listed():
+    assert set(ideal.BUILDERS) | {"inhomogeneous"} == set(LABELS)
