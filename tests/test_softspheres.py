@@ -182,3 +182,18 @@ def test_calculator_bad_input():
         make_chain(0)
     with pytest.raises(ValueError, match="length"):
         make_chain(3, length=-1.0)
+
+
+@pytest.mark.parametrize("law", ["hooke", "hertz"])
+def test_dense_and_sparse_pair_paths_agree(law):
+    from ase_bubbles.kernels.softspheres import _dense_pairs, _sparse_pairs
+
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0, 2.5, (30, 3))
+    radii = rng.uniform(0.4, 0.6, 30)
+    dense, sparse = _dense_pairs(pos, radii, 1.3, law), _sparse_pairs(pos, radii, 1.3, law)
+    assert len(sparse[3]) > 20
+    np.testing.assert_allclose(dense[0], sparse[0], atol=1e-13)
+    np.testing.assert_allclose(dense[1], sparse[1], rtol=1e-13)
+    np.testing.assert_array_equal(dense[2], sparse[2])
+    np.testing.assert_array_equal(dense[3], sparse[3])

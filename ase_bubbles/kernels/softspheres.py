@@ -21,6 +21,9 @@ from .neighbours import candidate_pairs, scatter_pair_forces
 
 LAWS = ("hooke", "hertz")
 
+#: Up to this many spheres the pair terms are evaluated as dense (N, N) arrays.
+DENSE_MAX = 48
+
 
 def overlap_energy_force(delta, k, law):
     """Energy V(δ) and repulsive force magnitude dV/dδ of overlaps δ ≥ 0 (δ in D)."""
@@ -61,26 +64,47 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
     """
     n = len(positions)
     radii = 0.5 * diameters
+    if n <= DENSE_MAX:
+        forces, e_pair, contacts, pairs = _dense_pairs(positions, radii, k_b, law)
+    else:
+        forces, e_pair, contacts, pairs = _sparse_pairs(positions, radii, k_b, law)
+
+    z = positions[:, 2]
+    d_caps = np.maximum(np.stack([radii - z, z + radii - length]), 0.0)  # (2, N): bottom, top
+    e_caps, f_caps = overlap_energy_force(d_caps, k_w, law)
+    forces[:, 2] += f_caps[0] - f_caps[1]
+    contacts = contacts + (d_caps > 0).sum(axis=0)
+    return e_pair + e_caps.sum(), forces, f_caps.sum(axis=1), contacts, pairs
+
+
+def _sparse_pairs(positions, radii, k_b, law):
+    """Pair forces, energy, contact numbers and pair list from a neighbour search."""
+    n = len(positions)
     i, j, vec, dist = candidate_pairs(positions, 2.0 * radii.max())
     check_no_coincident(i, j, dist)
     delta = radii[i] + radii[j] - dist
     touching = np.flatnonzero(delta > 0.0)
     i, j, vec, dist, delta = i[touching], j[touching], vec[touching], dist[touching], delta[touching]
     e_pair, f_pair = overlap_energy_force(delta, k_b, law)
-    fvec = (f_pair / dist)[:, None] * vec
-    forces = scatter_pair_forces(n, i, j, fvec)
+    forces = scatter_pair_forces(n, i, j, (f_pair / dist)[:, None] * vec)
+    contacts = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    return forces, e_pair.sum(), contacts, np.column_stack([i, j])
 
-    z = positions[:, 2]
-    d_bottom = np.maximum(radii - z, 0.0)
-    d_top = np.maximum(z + radii - length, 0.0)
-    e_bottom, f_bottom = overlap_energy_force(d_bottom, k_w, law)
-    e_top, f_top = overlap_energy_force(d_top, k_w, law)
-    forces[:, 2] += f_bottom - f_top
 
-    contacts = np.bincount(i, minlength=n) + np.bincount(j, minlength=n) + (d_bottom > 0) + (d_top > 0)
-    energy = e_pair.sum() + e_bottom.sum() + e_top.sum()
-    cap_forces = np.array([f_bottom.sum(), f_top.sum()])
-    return energy, forces, cap_forces, contacts, np.column_stack([i, j])
+def _dense_pairs(positions, radii, k_b, law):
+    """The same as :func:`_sparse_pairs` with (N, N) arrays: fewer, larger numpy calls for short chains."""
+    diff = positions[:, None, :] - positions[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    np.fill_diagonal(dist, np.inf)
+    if dist.min() < 1e-9:
+        i, j = np.unravel_index(np.argmin(dist), dist.shape)
+        check_no_coincident(np.array([min(i, j)]), np.array([max(i, j)]), np.array([dist[i, j]]))
+    delta = np.maximum(radii[:, None] + radii[None, :] - dist, 0.0)
+    e_pair, f_pair = overlap_energy_force(delta, k_b, law)
+    forces = np.einsum("ij,ijk->ik", f_pair / dist, diff)
+    touching = delta > 0.0
+    return forces, 0.5 * e_pair.sum(), touching.sum(axis=1), np.argwhere(np.triu(touching))
+
 
 
 def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke"):
