@@ -25,6 +25,7 @@ is wall w = −1 − i (so −1 is the first wall).  Bubble–bubble contacts co
 first, in lexicographic order, then wall contacts by bubble.
 """
 
+import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
@@ -73,13 +74,25 @@ def cap_walls(length):
                      [[0.0, 0.0, length], [0.0, 0.0, -1.0]]])
 
 
-def _as_walls(walls):
-    w = np.asarray(walls, dtype=float).reshape(-1, 2, 3)
-    if not np.isfinite(w).all():
-        raise ValueError("wall planes must be finite")
-    if np.any(np.abs(np.einsum("wk,wk->w", w[:, 1], w[:, 1]) - 1.0) > 1e-9):
-        raise ValueError("wall normals must be unit vectors")
-    return w
+def _finite(a):
+    # one reduction; the exact test only if the sum is not finite
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+
+
+class _Walls:
+    """Validated planes: h(Y) = Y·n − P·n is the centre-to-wall distance."""
+
+    def __init__(self, walls):
+        w = np.asarray(walls, dtype=float).reshape(-1, 2, 3)
+        if not _finite(w):
+            raise ValueError("wall planes must be finite")
+        n = w[:, 1]
+        if np.abs(np.einsum("wk,wk->w", n, n) - 1.0).max(initial=0.0) > 1e-9:
+            raise ValueError("wall normals must be unit vectors")
+        self.count = len(w)
+        self.normals_t = np.ascontiguousarray(n.T)
+        self.offsets = np.einsum("wk,wk->w", w[:, 0], n)
+        self.directions = -n    # from a bubble's centre towards the wall
 
 
 @lru_cache(maxsize=64)
@@ -96,9 +109,11 @@ class ContactTopology:
     """Index arrays that depend only on which contacts are candidates.
 
     ``pairs`` (C, 2); ``n_sides`` (C,) 2 or 1; ``n_bb`` bubble–bubble count;
-    sides (one per bubble touching a contact; bubble–bubble m sides, then i
-    sides, then wall sides): ``side_bubble``, ``side_contact``,
-    ``side_other`` (partner bubble, the bubble itself for a wall);
+    ``wall_index`` wall of each wall contact; sides (one per bubble touching
+    a contact: m sides of the bubble–bubble contacts, then their i sides,
+    then wall sides): ``side_bubble``, ``side_contact``, ``side_sign`` (+1 if
+    the side's direction is the contact's ``direction``, −1 for i sides),
+    ``side_other`` (partner bubble; the bubble itself for a wall);
     ``cpl_sides`` / ``cpl_contacts`` (P, 2): pairs of sides on one bubble and
     their contacts.  Reused between calls while the candidate set is unchanged.
     """
@@ -111,9 +126,11 @@ class ContactTopology:
         self.pairs[:nb, 0], self.pairs[:nb, 1] = bi, bj
         self.pairs[nb:, 0], self.pairs[nb:, 1] = wm, -1 - ww
         self.n_sides = np.concatenate([np.full(nb, 2.0), np.ones(nw)])
+        self.contact_radius_sum = self.n_sides  # o_c = (2 or 1) − distance
         cb = np.arange(nb)
         self.side_bubble = np.concatenate([bi, bj, wm])
         self.side_contact = np.concatenate([cb, cb, nb + np.arange(nw)])
+        self.side_sign = np.concatenate([np.ones(nb), -np.ones(nb), np.ones(nw)])
         self.side_other = np.concatenate([bj, bi, wm])
         # all pairs of sides within each bubble: sort by bubble, pair every
         # side with the later sides of its group
@@ -125,6 +142,7 @@ class ContactTopology:
         second = first + 1 + np.arange(len(first)) - np.repeat(np.cumsum(later) - later, later)
         self.cpl_sides = np.stack([order[first], order[second]], axis=1)
         self.cpl_contacts = self.side_contact[self.cpl_sides]
+        self.cpl_sign = self.side_sign[self.cpl_sides].prod(axis=1)
         c, n = self.cpl_contacts, nb + nw
         self.k_flat = np.concatenate([c[:, 0] * n + c[:, 1], c[:, 1] * n + c[:, 0]])
 
@@ -140,24 +158,32 @@ class ContactGeometry:
 
     ``topology`` (:class:`ContactTopology`); per contact ``distance`` (centre
     distance, or centre-to-wall distance h), ``direction`` (unit vector from m
-    towards the contact), ``overlap`` o_c; per side ``side_dir`` (from the
-    side's bubble to the contact) and ``side_invd`` (1/distance, 0 for a wall,
-    whose direction is fixed); per coupling ``cpl_cos`` = cos θ and
-    ``cpl_green`` = G(θ).
+    towards the contact), ``overlap`` o_c = 2 − distance or 1 − h; per
+    coupling ``cpl_cos`` = cos θ and ``cpl_green`` = G(θ).  Per side:
+    ``side_dir`` (from the side's bubble to the contact) and ``side_invd``
+    (1/distance; 0 for a wall, whose direction is fixed).
     """
 
     topology: ContactTopology
     distance: np.ndarray
     direction: np.ndarray
     overlap: np.ndarray
-    side_dir: np.ndarray
-    side_invd: np.ndarray
     cpl_cos: np.ndarray
     cpl_green: np.ndarray
 
     @property
     def pairs(self):
         return self.topology.pairs
+
+    @property
+    def side_dir(self):
+        t = self.topology
+        return t.side_sign[:, None] * self.direction[t.side_contact]
+
+    @property
+    def side_invd(self):
+        t = self.topology
+        return np.where(t.side_other != t.side_bubble, 1.0 / self.distance[t.side_contact], 0.0)
 
     def coupling_matrix(self, sparse=False):
         """K_cc' = G(θ_cc') for contacts sharing a bubble (zero diagonal)."""
@@ -196,7 +222,7 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
     ValueError : non-finite input, wrong shapes, non-unit normals,
         coincident centres.
     """
-    return _candidates(centres, _as_walls(walls), active, cutoff,
+    return _candidates(centres, _Walls(walls), active, cutoff,
                        0.5 * cutoff if wall_cutoff is None else wall_cutoff, topology)
 
 
@@ -204,7 +230,7 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
     y = np.asarray(centres, dtype=float)
     if y.ndim != 2 or y.shape[1] != 3:
         raise ValueError("centres must be an (M, 3) array")
-    if not np.isfinite(y).all():
+    if not _finite(y):
         raise ValueError("centres must be finite")
     m_tot = len(y)
     idx = None if active is None else np.flatnonzero(active)
@@ -212,7 +238,7 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
 
     if len(ya) <= _BRUTE_FORCE_MAX:
         a, b = _triu(len(ya))
-        diff = ya[b] - ya[a]
+        diff = ya.take(b, axis=0) - ya.take(a, axis=0)
         d2 = np.einsum("ij,ij->i", diff, diff)
         keep = d2 < cutoff * cutoff
         sel = np.flatnonzero(keep)
@@ -226,33 +252,33 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
         keep = ab
     if len(d) and d.min() < 1e-9:
         raise ValueError("coincident bubble centres")
-    h = ya @ w[:, 1].T - np.einsum("wk,wk->w", w[:, 0], w[:, 1])
+    h = np.dot(ya, w.normals_t) - w.offsets
     wmask = h < wall_cutoff
     wm, ww = np.nonzero(wmask)
     hw = h[wm, ww]
 
     t = topology
-    if not (t is not None and t.n_bubbles == m_tot and t.n_walls == len(w)
+    if not (t is not None and t.n_bubbles == m_tot and t.n_walls == w.count
             and _same(t.signature, (keep, wmask, idx))):
         bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
-        t = ContactTopology(m_tot, len(w), bi, bj, wmi, ww, (keep, wmask, idx))
-    u = diff / d[:, None]
-    nw_dir = -w[ww, 1]
-    side_dir = np.concatenate([u, -u, nw_dir])
-    s = t.cpl_sides
-    cos = np.minimum(np.einsum("ij,ij->i", side_dir[s[:, 0]], side_dir[s[:, 1]]), _COS_MAX)
-    invd = 1.0 / d
-    return ContactGeometry(
-        topology=t, distance=np.concatenate([d, hw]),
-        direction=np.concatenate([u, nw_dir]), overlap=np.concatenate([2.0 - d, 1.0 - hw]),
-        side_dir=side_dir, side_invd=np.concatenate([invd, invd, np.zeros(len(hw))]),
-        cpl_cos=cos, cpl_green=mw.green_cos(cos))
+        t = ContactTopology(m_tot, w.count, bi, bj, wmi, ww, (keep, wmask, idx))
+    distance = np.concatenate([d, hw])
+    direction = np.concatenate([diff / d[:, None], w.directions.take(ww, axis=0)])
+    c = t.cpl_contacts
+    cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction[c[:, 0]], direction[c[:, 1]]),
+                     _COS_MAX)
+    # G(c) = −(1/4π){1/2 + c[4/3 + ln((1 − c)/2)]}, c < 1 here (mw.green_cos)
+    green = (0.5 + cos * (4.0 / 3.0 + np.log(0.5 - 0.5 * cos))) * (-0.25 / np.pi)
+    return ContactGeometry(topology=t, distance=distance, direction=direction,
+                           overlap=t.contact_radius_sum - distance, cpl_cos=cos, cpl_green=green)
 
 
 def _same(sig_a, sig_b):
-    return all((x is None and y is None) or
-               (x is not None and y is not None and x.shape == y.shape and np.array_equal(x, y))
-               for x, y in zip(sig_a, sig_b))
+    for x, y in zip(sig_a, sig_b):
+        if (x is None) != (y is None) or (x is not None and (
+                x.shape != y.shape or not (x == y).all())):
+            return False
+    return True
 
 
 @dataclass
@@ -344,14 +370,16 @@ class ContactSolution:
         """
         g, t = self.geometry, self.geometry.topology
         fs = self.forces[t.side_contact]
-        vec = -fs[:, None] * g.side_dir
+        side_dir = g.side_dir
+        vec = -fs[:, None] * side_dir
         idx = t.side_bubble
         if mode == "gradient":
             s1, s2 = t.cpl_sides[:, 0], t.cpl_sides[:, 1]
             w = mw.green_cos_derivative(g.cpl_cos) * fs[s1] * fs[s2]
-            u1, u2, c = g.side_dir[s1], g.side_dir[s2], g.cpl_cos[:, None]
-            a = (w * g.side_invd[s1])[:, None] * (u2 - c * u1)
-            b = (w * g.side_invd[s2])[:, None] * (u1 - c * u2)
+            u1, u2, c = side_dir[s1], side_dir[s2], g.cpl_cos[:, None]
+            invd = g.side_invd
+            a = (w * invd[s1])[:, None] * (u2 - c * u1)
+            b = (w * invd[s2])[:, None] * (u1 - c * u2)
             idx = np.concatenate([idx, t.side_other[s1], t.side_other[s2], t.side_bubble[s1]])
             vec = np.concatenate([vec, a, b, -(a + b)])
         elif mode != "contact":
@@ -418,23 +446,32 @@ def _factor_solve(h, k, free, rhs, sparse):
 
 
 class _Phi:
-    """Φ(f), its gradient (the gaps) and KKT residual on 0 ≤ f ≤ F_MAX."""
+    """Φ(f), its gradient (the gaps) and the KKT residual on 0 ≤ f ≤ F_MAX.
+
+    With ℓ = ln f:  n s(f) = n f (5 + 6ℓ − 6 ln 8π)/24π,
+    −n s′(f) = −n (11 + 6ℓ − 6 ln 8π)/24π,  n Ŝ(f) = −n f² (ℓ + 1/3 − ln 8π)/8π.
+    """
 
     def __init__(self, o, n, k):
         self.o, self.n, self.k = o, n, k
         wn = n / (24.0 * np.pi)
-        self.w5, self.w6, self.w11 = 5.0 * wn, 6.0 * wn, 11.0 * wn
+        ln8pi = np.log(mw.EIGHT_PI)
+        self.w6 = 6.0 * wn
+        self.w5 = (5.0 - 6.0 * ln8pi) * wn
+        self.w11 = (11.0 - 6.0 * ln8pi) * wn
+        self.n8 = n * _INV_8PI
+        self.c3 = 1.0 / 3.0 - ln8pi
 
     def point(self, f):
-        lf = np.log(np.maximum(f, _F_FLOOR) * _INV_8PI)
+        lf = np.log(np.maximum(f, _F_FLOOR))
         kf = self.k @ f
         g = kf - self.o - f * (self.w5 + self.w6 * lf)
-        r = np.abs(f - _clip(f - g, 0.0, _F_CAP)).max() if len(f) else 0.0
+        r = np.maximum.reduce(np.abs(f - _clip(f - g, 0.0, _F_CAP)), initial=0.0)
         return f, lf, kf, g, r
 
     def value(self, pt):
         f, lf, kf = pt[:3]
-        return (0.5 * kf - self.o) @ f - (self.n * f * f) @ (lf + 1.0 / 3.0) * _INV_8PI
+        return (0.5 * kf - self.o) @ f - (self.n8 * f * f) @ (lf + self.c3)
 
     def hess_diag(self, pt):
         return -self.w11 - self.w6 * pt[1]     # −n s′(f), at max(f, floor)
@@ -443,9 +480,11 @@ class _Phi:
 def _newton(phi, f, tol, max_iter, sparse):
     """Safeguarded projected Newton (Bertsekas 1982) for min Φ, 0 ≤ f ≤ F_MAX.
 
-    A full step is taken if it halves the best residual so far; otherwise
-    Armijo backtracking on Φ (convex) along the projected path.
-    Returns (point, iterations, positive_definite of the last Hessian).
+    ε-active set: contacts with f ≤ ε and gap > 0 (or at the cap with gap < 0)
+    are sent to their bound; Newton on the rest.  A full step is taken if it
+    halves the best residual so far, otherwise Armijo backtracking on Φ
+    (convex) along the projected path.  Returns (point, steps, whether the
+    last Hessian was positive definite; None if no step was needed).
     """
     pt = phi.point(f)
     r_best, pd, k = pt[4], None, phi.k
@@ -455,18 +494,19 @@ def _newton(phi, f, tol, max_iter, sparse):
             return pt, it, pd
         eps = min(r, 1e-3)
         bound = (f <= eps) & (g > 0)
-        if f.max() > _F_CAP - eps:
+        upper = np.maximum.reduce(f) > _F_CAP - eps
+        if upper:
             bound |= (f >= _F_CAP - eps) & (g < 0)
         h = phi.hess_diag(pt)
-        if bound.any():
-            d = np.where(g > 0, -f, _F_CAP - f) * bound
+        if np.logical_or.reduce(bound):
+            d = (np.where(g > 0, 0.0, _F_CAP) - f) * bound if upper else -f * bound
             free = np.flatnonzero(~bound)
             rhs = -(g + k @ d)[free]
         else:
             d, free, rhs = None, None, -g
         shift = 0.0
         while True:
-            x, pd = _factor_solve(h + shift, k, free, rhs, sparse)
+            x, pd = _factor_solve(h + shift if shift else h, k, free, rhs, sparse)
             if pd:
                 break
             # Φ not convex here: regularise to get a descent step, report at the end
@@ -535,7 +575,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     NotConvergedError : tolerance not met in max_iter steps.
     Each ContactSolveError carries ``.result`` (the unconverged/invalid solution).
     """
-    w = _as_walls(walls)
+    w = _Walls(walls)
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
     topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
