@@ -1,7 +1,16 @@
 """ase_bubbles: confined lines of bubbles and soft spheres as an ASE plugin.
 
 Units: lengths in bubble diameters D; forces in k_b·D (soft spheres) or γD
-(Morse–Witten); energies in k_b·D² or γD².  See :mod:`ase_bubbles.units`.
+(Morse–Witten); energies in k_b·D² or γD²; the trap strength as the ratio k/k_b
+or k/γ.  See :mod:`ase_bubbles.units`.
 """
 
 __version__ = "0.1.0"
+
+from .calculators import SoftSpheres  # noqa: E402  (registers the calculators with ASE)
+from .chain import make_chain  # noqa: E402
+from .sweep import relax, sweep  # noqa: E402
+from .system import make_system  # noqa: E402
+from .trap import RadialConfinement  # noqa: E402
+
+__all__ = ["SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]
