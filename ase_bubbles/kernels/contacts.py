@@ -79,8 +79,12 @@ def _finite(a):
     return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
 
 
-class _Walls:
-    """Validated planes: h(Y) = Y·n − P·n is the centre-to-wall distance."""
+class Walls:
+    """Validated wall planes (R units); h(Y) = Y·n − P·n is the centre-to-wall
+    distance.  Build once and pass to :func:`solve_contacts` to skip the checks.
+
+    walls : (W, 2, 3) array-like of [point, unit normal into the domain].
+    """
 
     def __init__(self, walls):
         w = np.asarray(walls, dtype=float).reshape(-1, 2, 3)
@@ -205,7 +209,7 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
     ----------
     centres : (M, 3) array, bubble centres in R.
     walls : (W, 2, 3) array-like of planes [point, unit normal into the
-        domain], e.g. :func:`cap_walls`; any orientation is allowed.
+        domain], e.g. :func:`cap_walls`, any orientation; or a :class:`Walls`.
     active : (M,) bool, optional; inactive bubbles get no contacts.
     cutoff : centre distance (R) below which a bubble pair is a candidate.
         A contact needs |Y_m − Y_i| ≤ 2 + b_m + b_i with the bulge
@@ -222,7 +226,8 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
     ValueError : non-finite input, wrong shapes, non-unit normals,
         coincident centres.
     """
-    return _candidates(centres, _Walls(walls), active, cutoff,
+    w = walls if isinstance(walls, Walls) else Walls(walls)
+    return _candidates(centres, w, active, cutoff,
                        0.5 * cutoff if wall_cutoff is None else wall_cutoff, topology)
 
 
@@ -242,10 +247,11 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
         d2 = np.einsum("ij,ij->i", diff, diff)
         keep = d2 < cutoff * cutoff
         sel = np.flatnonzero(keep)
-        a, b, diff, d = a[sel], b[sel], diff[sel], np.sqrt(d2[sel])
+        diff, d = diff[sel], np.sqrt(d2[sel])
     else:
         ab = cKDTree(ya).query_pairs(cutoff, output_type="ndarray").reshape(-1, 2)
         ab = ab[np.lexsort((ab[:, 1], ab[:, 0]))]
+        sel = None
         a, b = ab[:, 0], ab[:, 1]
         diff = ya[b] - ya[a]
         d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
@@ -260,6 +266,8 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
     t = topology
     if not (t is not None and t.n_bubbles == m_tot and t.n_walls == w.count
             and _same(t.signature, (keep, wmask, idx))):
+        if sel is not None:
+            a, b = a[sel], b[sel]
         bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
         t = ContactTopology(m_tot, w.count, bi, bj, wmi, ww, (keep, wmask, idx))
     distance = np.concatenate([d, hw])
@@ -423,18 +431,16 @@ def _initial_forces(geom, warm_start):
     return f
 
 
-def _factor_solve(h, k, free, rhs, sparse):
-    """Solve (diag(h) + K)_FF x = rhs; returns (x, positive_definite).
-
-    free : index array or None (all free).
-    """
+def _factorize(h, k, free, sparse):
+    """Factor (diag(h) + K)_FF; returns a solver x = H_FF⁻¹ b, or None if H_FF
+    is not positive definite.  free : index array, or None for all."""
     if sparse:
         kff = k if free is None else k[free][:, free]
-        hff = (kff + sp.diags(h if free is None else h[free])).tocsc()
-        lu = splu(hff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+        lu = splu((kff + sp.diags(h if free is None else h[free])).tocsc(),
+                  permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options=dict(SymmetricMode=True))
         # symmetric ordering without pivoting: U's diagonal holds the LDLᵀ pivots
-        return lu.solve(rhs), bool(np.all(lu.U.diagonal() > 0))
+        return lu.solve if np.all(lu.U.diagonal() > 0) else None
     if free is None:
         hff = k.copy()
         hff.flat[::len(hff) + 1] += h
@@ -442,7 +448,7 @@ def _factor_solve(h, k, free, rhs, sparse):
         hff = k[free[:, None], free]
         hff.flat[::len(hff) + 1] += h[free]
     c, info = dpotrf(hff, lower=0, clean=0, overwrite_a=1)
-    return (dpotrs(c, rhs)[0], True) if info == 0 else (None, False)
+    return (lambda rhs: dpotrs(c, rhs)[0]) if info == 0 else None
 
 
 class _Phi:
@@ -476,6 +482,10 @@ class _Phi:
     def hess_diag(self, pt):
         return -self.w11 - self.w6 * pt[1]     # −n s′(f), at max(f, floor)
 
+    def third_diag(self, f, free):
+        w6 = self.w6 if free is None else self.w6[free]
+        return -w6 / np.maximum(f if free is None else f[free], _F_FLOOR)  # −n s″ = −n/4πf
+
 
 def _newton(phi, f, tol, max_iter, sparse):
     """Safeguarded projected Newton (Bertsekas 1982) for min Φ, 0 ≤ f ≤ F_MAX.
@@ -505,15 +515,18 @@ def _newton(phi, f, tol, max_iter, sparse):
         else:
             d, free, rhs = None, None, -g
         shift = 0.0
-        while True:
-            x, pd = _factor_solve(h + shift if shift else h, k, free, rhs, sparse)
-            if pd:
-                break
+        while (solve := _factorize(h + shift if shift else h, k, free, sparse)) is None:
             # Φ not convex here: regularise to get a descent step, report at the end
             shift = max(2.0 * shift, 1e-3 * (1.0 + np.abs(h).max()))
             if shift > 1e8:
                 raise IllPosedContactsError("contact Hessian cannot be regularised")
         pd = shift == 0.0
+        x = solve(rhs)
+        # Chebyshev correction with the same factor: Φ is quadratic but for the
+        # diagonal Ŝ, so g(f + x) ≈ g + Hx + ½ Ŝ‴ x²; kept only if small
+        x2 = solve(-0.5 * phi.third_diag(f, free) * x * x)
+        if np.maximum.reduce(np.abs(x2) - 0.5 * np.abs(x), initial=-1.0) <= 0.0:
+            x += x2
         if d is None:
             d = x
         else:
@@ -544,7 +557,8 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     Parameters
     ----------
     centres : (M, 3) bubble centres in R.
-    walls : (W, 2, 3) planes [point, unit inward normal], e.g. :func:`cap_walls`.
+    walls : (W, 2, 3) planes [point, unit inward normal], e.g. :func:`cap_walls`,
+        or a prepared :class:`Walls`.
     active, cutoff, wall_cutoff : candidate selection, see :func:`find_contacts`.
         The cutoffs are widened automatically if the bulge bound
         2 + 2 max_m b_m (b_m = |G_min| Σ_{c on m} f_c) shows that a contact
@@ -575,7 +589,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     NotConvergedError : tolerance not met in max_iter steps.
     Each ContactSolveError carries ``.result`` (the unconverged/invalid solution).
     """
-    w = _Walls(walls)
+    w = walls if isinstance(walls, Walls) else Walls(walls)
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
     topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
@@ -597,7 +611,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
                              forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
                              iterations=it, residual=res, converged=res <= tol)
-    close = geom.cpl_cos > np.cos(min_angle)
+    close = geom.cpl_cos > math.cos(min_angle)
     if close.any():
         c = t.cpl_contacts
         close &= (f[c[:, 0]] > 0) & (f[c[:, 1]] > 0)
@@ -617,7 +631,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
             "is too large for the Morse-Witten model", result)
     if pd is None and f_max > 0:
         loaded = np.flatnonzero(f > 0)
-        pd = _factor_solve(phi.hess_diag(pt), phi.k, loaded, np.zeros(len(loaded)), sparse)[1]
+        pd = _factorize(phi.hess_diag(pt), phi.k, loaded, sparse) is not None
     if pd is False:
         raise IllPosedContactsError(
             f"contact Hessian not positive definite at the solution (max f = {f_max:.3g} "
