@@ -13,8 +13,11 @@ physics.md §5)
    a bubble touches the lower cap if z < 1/2 + cap_tol, the upper one if
    z > L − 1/2 − cap_tol.
 2. **Layers.**  Bubbles sorted by z are cut into layers wherever consecutive
-   heights differ by more than ``layer_tol``: single bubbles for the chain,
-   zipper and helix, pairs for 2-2-0 and 4-2-2, triples for 3-3-0.
+   heights differ by more than ``layer_tol``: pairs for 2-2-0 and 4-2-2,
+   triples for 3-3-0.  The single-bubble patterns (chain, zipper, helix) use
+   the z order itself (every bubble its own layer), so that two consecutive
+   bubbles at nearly equal height, as in a strongly buckled chain, do not
+   merge.
 3. **End layers and core.**  The end layers are those up to the highest layer
    holding a bubble on the lower cap, and from the lowest layer holding one on
    the upper cap; the core is everything in between.
@@ -44,7 +47,10 @@ physics.md §5)
 5. **Geometry.**  1-1-0 is 'straight' if every bubble is within
    ``straight_tol`` of the axis, else 'buckled'.  2-1-1 is 'twisted zipper' if
    the planarity exceeds ``planarity_tol`` or |twist| exceeds ``twist_tol``,
-   else 'zipper'.
+   else 'zipper' (soft-sphere sweeps also give non-planar zippers whose two
+   halves twist in opposite senses: 'twisted zipper' with twist ≈ 0 and a
+   large ``max_local_twist``).  4-2-2 and 3-3-0 are told apart by their layer
+   size (pairs, triples) and offsets.
 6. **Doublet.**  Not homogeneous, but recognised: consecutive bubbles (z order)
    all touch, the only other contacts are (r, r+2) and (r+1, r+3) -- one rhombus
    of 4 bubbles -- and the line is planar.
@@ -67,6 +73,7 @@ orientation period, so their twist is ±π/(2m) with a meaningless sign.
 
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -100,12 +107,15 @@ class ClassifierParams:
     Attributes
     ----------
     contact_tol : float
-        Bubbles i, j touch if |Y_i − Y_j| < D (1 + contact_tol) (default 0.02:
-        picks up exact hard-sphere contacts and Morse–Witten contacts that form
-        slightly beyond D; 0 is exact for soft spheres, whose contacts overlap).
+        Bubbles i, j touch if |Y_i − Y_j| < D (1 + contact_tol) (default 0.005:
+        absorbs rounding of exact hard-sphere contacts and Morse–Witten contacts
+        that form just beyond D).  Soft spheres touch only if they overlap: use
+        0, or pass the calculator's pairs, for their exact contact set; relaxed
+        soft chains near a transition have gaps of 0.4–1.5 % that a larger
+        tolerance would count as contacts.
     cap_tol : float
         A bubble touches a cap if its centre is closer than 1/2 + cap_tol (D)
-        to it (default 0.02).
+        to it (default 0.005).
     layer_tol : float
         Heights closer than this (D) belong to one layer (default 0.15, well
         below the smallest single-bubble spacing, 1/√10 ≈ 0.32 of 3-2-1).
@@ -119,8 +129,8 @@ class ClassifierParams:
         |twist| per bubble (rad) above which a zipper is twisted (default 0.02).
     """
 
-    contact_tol: float = 0.02
-    cap_tol: float = 0.02
+    contact_tol: float = 0.005
+    cap_tol: float = 0.005
     layer_tol: float = 0.15
     straight_tol: float = 0.01
     planarity_tol: float = 0.02
@@ -176,6 +186,9 @@ class Classification:
     twist : float
         Mean rotation of the transverse direction per bubble (rad); 0 if no
         two consecutive layers are off the axis.
+    max_local_twist : float
+        Largest |rotation| per bubble between two consecutive layers (rad):
+        large with ``twist`` ≈ 0 when two parts twist in opposite senses.
     length : float
         Cap separation used (D): ``L``, or inferred as the z span plus 1.
     params : ClassifierParams
@@ -194,12 +207,13 @@ class Classification:
     layer_sizes: tuple
     core: np.ndarray
     environment: tuple
-    ends_in_pattern: object
+    ends_in_pattern: Optional[bool]
     n_zipped: int
     planarity: float
     max_transverse: float
     transverse_rms: float
     twist: float
+    max_local_twist: float
     length: float
     params: ClassifierParams = field(repr=False)
 
@@ -250,7 +264,7 @@ def _match(pattern, layer, sizes, nbrs, lo, hi):
 
 
 def _twist(u, layer, sizes, tol):
-    """Mean rotation per bubble (rad) of the transverse direction of consecutive layers."""
+    """Mean and largest local rotation per bubble (rad) of the transverse direction of consecutive layers."""
     sizes = np.asarray(sizes)
     m = int(Counter(sizes.tolist()).most_common(1)[0][0])
     p = 2 if m <= 2 else m
@@ -258,9 +272,18 @@ def _twist(u, layer, sizes, tol):
     ok = (sizes == m) & (np.abs(w) / m > tol**p)
     good = ok[:-1] & ok[1:]
     if not good.any():
-        return 0.0
-    c = np.sum(np.conj(w[:-1][good]) * w[1:][good])
-    return float(np.angle(c) / (p * m))
+        return 0.0, 0.0
+    c = np.conj(w[:-1][good]) * w[1:][good]
+    return float(np.angle(c.sum()) / (p * m)), float(np.abs(np.angle(c)).max() / (p * m))
+
+
+def _ends(layer, caps):
+    """Layer sizes, highest layer on the lower cap (−1: none), lowest on the upper cap."""
+    n_layers = int(layer.max()) + 1
+    sizes = tuple(int(s) for s in np.bincount(layer, minlength=n_layers))
+    bottom = int(layer[caps[:, 0] > 0].max()) if caps[:, 0].any() else -1
+    top = int(layer[caps[:, 1] > 0].min()) if caps[:, 1].any() else n_layers
+    return sizes, bottom, top
 
 
 def _runs(ranks):
@@ -346,39 +369,47 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     rank[order] = np.arange(n)
     layer = np.empty(n, dtype=int)
     layer[order] = _layers(z[order], params.layer_tol)
-    n_layers = int(layer.max()) + 1
-    sizes = tuple(int(s) for s in np.bincount(layer, minlength=n_layers))
-    bottom = int(layer[caps[:, 0] > 0].max()) if caps[:, 0].any() else -1
-    top = int(layer[caps[:, 1] > 0].min()) if caps[:, 1].any() else n_layers
-    core = (layer > bottom) & (layer < top)
+    # Patterns of single bubbles are matched in z order (ranks), so that two
+    # consecutive bubbles at nearly equal height do not count as a layer.
+    by_rank, by_height = (rank,) + _ends(rank, caps), (layer,) + _ends(layer, caps)
+    sizes, n_layers = by_height[1], len(by_height[1])
 
     # geometry
     planarity = float(np.linalg.svd(xy, compute_uv=False)[-1] / np.sqrt(n)) if n > 1 else 0.0
     max_transverse = float(r.max())
-    twist = _twist(xy[:, 0] + 1j * xy[:, 1], layer, sizes, params.straight_tol)
+    twist, max_local_twist = _twist(xy[:, 0] + 1j * xy[:, 1], layer, sizes, params.straight_tol)
     planar = planarity <= params.planarity_tol
 
     # rank (z order) contact offsets: chain, zipper and doublet bookkeeping
     rank_pairs = {(min(rank[a], rank[b]), max(rank[a], rank[b])) for a, b in pairs}
     offsets = Counter(q - p for p, q in rank_pairs)
-    zipped = sorted({p for p, q in rank_pairs if q - p == 2} | {q for p, q in rank_pairs if q - p == 2})
+    zip_starts = sorted(p for p, q in rank_pairs if q - p == 2)
+    zipped = sorted(set(zip_starts) | {p + 2 for p in zip_starts})
     path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
 
     environment = []
     for b in range(n):
-        got = Counter(int(layer[c] - layer[b]) for c in nbrs[b])
-        env = [name for name, (m, want) in PATTERNS.items() if sizes[layer[b]] == m and got == Counter(want)]
-        environment.append(env[0] if env else "")
+        env = ""
+        for name, (m, want) in PATTERNS.items():
+            lay, lay_sizes = (by_rank if m == 1 else by_height)[:2]
+            if lay_sizes[lay[b]] == m and Counter(int(lay[c] - lay[b]) for c in nbrs[b]) == Counter(want):
+                env = name
+                break
+        environment.append(env)
 
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())
 
     notation, ends = "", None
-    for name in PATTERNS:
-        full = _match(name, layer, sizes, nbrs, 0, n_layers - 1)
-        if full or _match(name, layer, sizes, nbrs, bottom + 1, top - 1):
+    for name, (m, _) in PATTERNS.items():
+        lay, lay_sizes, bottom, top = by_rank if m == 1 else by_height
+        full = _match(name, lay, lay_sizes, nbrs, 0, len(lay_sizes) - 1)
+        if full or _match(name, lay, lay_sizes, nbrs, bottom + 1, top - 1):
             notation, ends = name, full
             break
+    else:
+        lay, lay_sizes, bottom, top = by_height
+    core = (lay > bottom) & (lay < top)
 
     homogeneous = bool(notation)
     tail = "end bubbles in the pattern" if ends else "end bubbles not part of it"
@@ -395,7 +426,11 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
             description = "closed zipper, " + ("end bubbles zipped too" if ends else "all but the end bubbles zipped")
         else:
             label = "twisted zipper"
-            description = f"twisted zipper, twist {twist:.3g} rad per bubble"
+            if abs(twist) > params.twist_tol:
+                description = f"twisted zipper, twist {twist:.3g} rad per bubble"
+            else:
+                description = (f"non-planar zipper without net twist (local twist up to "
+                               f"{max_local_twist:.3g} rad per bubble)")
     elif notation in ("2-2-0", "3-2-1"):
         label = notation + ("-B" if ends else ("-A" if notation == "2-2-0" else ""))
         description = f"{_NAMES[notation]}, {tail}"
@@ -417,7 +452,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
             description = (f"doublet: one rhombus, bubbles {zipped[0]}-{zipped[3]} in z order "
                            f"({len(inner)} of {n - 2} zipped)")
         elif path_gaps == 0 and set(offsets) <= {1, 2}:
-            segs = _runs(zipped)
+            segs = _runs(zip_starts)
             description = (f"partially closed zipper ({len(inner)} of {n - 2} zipped"
                            + (f", {segs} segments" if segs > 1 else "") + ")"
                            + ("" if planar else ", non-planar"))
@@ -435,6 +470,6 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         bubble_contacts=bubble_contacts, cap_contacts=caps.sum(axis=1), middle_contacts=middle_contacts,
         pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
         ends_in_pattern=ends, n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
-        transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
+        transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist, max_local_twist=max_local_twist,
         length=float(z_hi - z_lo), params=params,
     )

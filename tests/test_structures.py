@@ -18,7 +18,14 @@ from ase_bubbles import ideal
 from ase_bubbles.structures import LABELS, ClassifierParams, classify
 
 SQ3 = math.sqrt(3.0)
-EPS = 0.003  # perturbation amplitude (D), uniform per coordinate
+# Perturbation amplitude (D), uniform per coordinate.  A contact distance moves by
+# at most 2√3·eps: 0.0035 D at contact (below the default contact_tol, 0.005),
+# ~0.014 D for a structure compressed by 3 % (its contacts sit at 0.97 D).
+EPS = 0.001
+
+
+def eps_for(compression):
+    return EPS + 0.1 * (1.0 - compression)
 
 CASES = [(label, n) for label in ideal.BUILDERS for n in (10, 12) if not (label == "3-3-0" and n == 10)]
 NOTATION = {"straight": "1-1-0", "buckled": "", "doublet": "", "zipper": "2-1-1", "twisted zipper": "2-1-1",
@@ -58,10 +65,10 @@ def reflect(pos, L):
     return out
 
 
-def variants(pos, L, rng):
+def variants(pos, L, rng, eps=EPS):
     """The same structure seen in different ways: (name, positions, L)."""
     perm = rng.permutation(len(pos))
-    noisy = lambda p: p + rng.uniform(-EPS, EPS, p.shape)  # noqa: E731
+    noisy = lambda p: p + rng.uniform(-eps, eps, p.shape)  # noqa: E731
     squash = pos * [1, 1, 0.98]
     yield "identity", pos, L
     yield "rotated", rotate(pos, rng.uniform(0, 2 * np.pi)), L
@@ -239,7 +246,7 @@ def test_classify_ideal_builders(label, n):
     for compression in (1.0, 0.99, 0.97):
         pos = ideal.build(label, n, compression=compression)
         L = ideal.ideal_length(pos, compression)
-        for name, p, length in variants(pos, L, rng):
+        for name, p, length in variants(pos, L, rng, eps_for(compression)):
             res = classify(p, length)
             assert res.label == label, (name, compression, res.description)
             assert res.notation == NOTATION[label]
@@ -282,7 +289,8 @@ def test_classify_random_views(label, big, seed, compression):
     p = rotate(pos, rng.uniform(0, 2 * np.pi))
     if rng.random() < 0.5:
         p = reflect(p, L)
-    p = (p + rng.uniform(-EPS, EPS, p.shape))[rng.permutation(n)]
+    eps = eps_for(compression)
+    p = (p + rng.uniform(-eps, eps, p.shape))[rng.permutation(n)]
     assert classify(p, L).label == label
 
 
@@ -359,7 +367,7 @@ def test_bad_input(bad):
 def test_params_are_explicit_and_checked():
     p = ClassifierParams()
     assert (p.contact_tol, p.cap_tol, p.layer_tol, p.straight_tol, p.planarity_tol, p.twist_tol) == (
-        0.02, 0.02, 0.15, 0.01, 0.02, 0.02)
+        0.005, 0.005, 0.15, 0.01, 0.02, 0.02)
     with pytest.raises(ValueError):
         ClassifierParams(contact_tol=-0.1)
     buckled = ideal.buckled_chain(10, amplitude=0.02)
@@ -431,7 +439,7 @@ def test_non_planar_doublet_is_inhomogeneous():
     pos = ideal.doublet(10)
     pos[:2, 1] += 0.3  # move the chain below the rhombus out of its plane, keeping contacts
     r = classify(pos, params=ClassifierParams(contact_tol=0.1))
-    assert r.label == "inhomogeneous"
+    assert r.label == "inhomogeneous" and r.bubble_contacts[1] == 2
 
 
 def test_short_chains():
@@ -443,3 +451,42 @@ def test_short_chains():
 
 def test_labels_listed():
     assert set(ideal.BUILDERS) | {"inhomogeneous"} == set(LABELS)
+
+
+def test_strongly_buckled_pair_at_equal_height_is_still_buckled():
+    """Before a doublet forms, two middle bubbles sit side by side at nearly equal z."""
+    x, dz = 0.495, 0.14  # |B − C| ≈ 1, A–C and B–D still open
+    h = math.sqrt(1 - x * x)
+    z_b = 3.5 + h
+    mid = [[0, 0, 3.5], [x, 0, z_b], [-x, 0, z_b + dz], [0, 0, z_b + dz + h]]
+    below = [[0, 0, 0.5 + k] for k in range(3)]
+    above = [[0, 0, mid[-1][2] + 1 + k] for k in range(3)]
+    pos = np.array(below + mid + above)
+    r = classify(pos)
+    assert r.layer_sizes.count(2) == 1  # B and C share a height layer ...
+    assert r.label == "buckled"  # ... but the chain pattern is matched in z order
+
+
+def test_non_planar_zipper_without_net_twist():
+    """Opposite twists in the two halves (seen in soft-sphere sweeps): twisted, net twist 0."""
+    ideal_pos = ideal.zipper(12)
+    contacts = sorted(contact_set(ideal_pos))
+    angle = 0.4 * np.abs(np.arange(12) - 5.5) / 5.5
+    pos = np.array([rotate(p[None], a)[0] for p, a in zip(ideal_pos, angle)])
+    r = classify(pos, contacts=contacts)
+    assert r.label == "twisted zipper" and abs(r.twist) < 1e-12
+    assert r.max_local_twist == pytest.approx(0.4 / 5.5)
+    assert "without net twist" in r.description
+
+
+def test_soft_sphere_calculator_pairs():
+    """The project's soft-sphere calculator reports overlapping pairs: usable as ``contacts``."""
+    from ase_bubbles.calculators.softspheres import SoftSpheres
+
+    for label in ("zipper", "2-2-0-B", "3-3-0"):
+        atoms = ideal.build(label, 12, compression=0.98, as_atoms=True)
+        atoms.calc = SoftSpheres()
+        atoms.get_potential_energy()
+        r = classify(atoms, contacts=atoms.calc.results["pairs"])
+        assert r.label == label
+        assert np.array_equal(r.bubble_contacts + r.cap_contacts, atoms.calc.results["contacts"])
