@@ -1,0 +1,153 @@
+"""Bubble shapes from the Morse–Witten theory, as triangle meshes.
+
+The theory is linear, so the surface of a bubble with point forces f_c at
+contacts in directions u_c is the superposition of the single-contact
+displacement fields (Morse & Witten 1993; source paper §3.2, Figure 2):
+
+    ρ(n̂) = R [1 − Σ_c f_c G(n̂·u_c)]                      (units R, forces γR)
+
+replaced near each contact by a flat facet, the plane n̂·u_c ρ = R (1 + x_c)
+where x_c is the contact's surface displacement from the contact solve.  G
+diverges (logarithmically) towards the contact; to leading order the field
+touches the facet plane tangentially at the angle θ_c with sin²θ_c = f/2π (the
+facet radius of physics.md §3.4), so the facet is the cone θ < θ_c, with θ_c
+found as the closest approach of field and plane along the contact's own
+profile (the other contacts' smooth background held at its value at u_c).
+
+Lengths of the returned meshes are in D.
+"""
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.spatial import ConvexHull
+
+from .kernels.morse_witten import green_cos
+from .units import RADIUS
+
+
+def unit_sphere(resolution=2000):
+    """A triangulated unit sphere: (V, 3) Fibonacci-lattice vertices and (F, 3) faces."""
+    k = np.arange(resolution) + 0.5
+    polar = np.arccos(1.0 - 2.0 * k / resolution)
+    azimuth = np.pi * (1.0 + 5**0.5) * k
+    vertices = np.column_stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)])
+    faces = ConvexHull(vertices).simplices
+    # orient every face outwards
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    inward = np.einsum("ij,ij->i", normals, vertices[faces].mean(axis=1)) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return vertices, faces
+
+
+def facet_angles(directions, forces, offsets):
+    """Facet half-angles θ_c (rad) of each contact: where the field meets the plane.
+
+    Along the contact's own profile the field is 1 − f G(cos θ) − B with the
+    background B = Σ_{c'≠c} f_c' G(u_c·u_c'), the plane (1 + x_c)/cos θ; θ_c
+    maximises field − plane (their tangency, exact to leading order in f).
+    """
+    u = np.asarray(directions, dtype=float)
+    forces = np.asarray(forces, dtype=float)
+    g = green_cos(np.clip(u @ u.T, -1.0, 1.0))
+    np.fill_diagonal(g, 0.0)
+    background = g @ forces
+    angles = np.zeros(len(forces))
+    for c, (f, b, x) in enumerate(zip(forces, background, offsets)):
+        if f <= 0:
+            continue
+        gap = lambda t, f=f, b=b, x=x: -(1.0 - f * green_cos(np.cos(t)) - b - (1.0 + x) / np.cos(t))
+        top = min(1.2, 4.0 * np.sqrt(f / (2 * np.pi)) + 0.05)
+        angles[c] = minimize_scalar(gap, bounds=(1e-9, top), method="bounded", options={"xatol": 1e-10}).x
+    return angles
+
+
+def surface_radius(normals, directions, forces, offsets):
+    """Radius ρ(n̂) in R of a deformed bubble along unit ``normals`` (V, 3).
+
+    Parameters
+    ----------
+    directions : (C, 3) unit vectors from the centre to the contacts
+    forces : (C,) contact forces in γR
+    offsets : (C,) surface displacements x_c (R) at the contacts: the facet
+        plane lies at distance 1 + x_c from the centre along u_c.
+    """
+    normals = np.asarray(normals, dtype=float)
+    if len(forces) == 0:
+        return np.ones(len(normals))
+    directions = np.asarray(directions, dtype=float)
+    offsets = np.asarray(offsets, dtype=float)
+    cos = np.clip(normals @ directions.T, -1.0, 1.0)  # (V, C)
+    with np.errstate(invalid="ignore"):
+        rho = 1.0 - (green_cos(cos) * forces).sum(axis=1)
+    with np.errstate(divide="ignore"):
+        plane = np.where(cos > 0, (1.0 + offsets) / cos, np.inf)
+    rho = np.minimum(np.where(np.isfinite(rho), rho, np.inf), plane.min(axis=1))
+    in_facet = cos > np.cos(facet_angles(directions, forces, offsets))
+    on = in_facet.any(axis=1)
+    return np.where(on, np.where(in_facet, plane, np.inf).min(axis=1), rho)
+
+
+def bubble_mesh(centre, directions, forces, offsets, resolution=2000):
+    """Triangle mesh of one bubble: vertices (V, 3) in D and faces (F, 3).
+
+    ``centre`` in D; ``directions``, ``forces`` (γR) and ``offsets`` (R) as in
+    :func:`surface_radius`.
+    """
+    sphere, faces = unit_sphere(resolution)
+    rho = surface_radius(sphere, directions, forces, offsets)
+    return np.asarray(centre, dtype=float) + RADIUS * rho[:, None] * sphere, faces
+
+
+def write_obj(path, meshes):
+    """Write meshes [(vertices, faces), ...] as one Wavefront OBJ, one object per bubble (D)."""
+    from .storage import atomic_write
+
+    with atomic_write(path) as tmp, open(tmp, "w") as out:
+        out.write("# ase_bubbles Morse-Witten bubble shapes; lengths in bubble diameters D\n")
+        base = 1
+        for index, (vertices, faces) in enumerate(meshes):
+            out.write(f"o bubble_{index}\n")
+            out.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices)
+            out.writelines(f"f {a + base} {b + base} {c + base}\n" for a, b, c in faces)
+            base += len(vertices)
+    return path
+
+
+def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
+    """Render meshes with matplotlib (shaded, one colour per bubble); save to ``path`` if given."""
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = None
+    if ax is None:
+        fig = plt.figure(figsize=(4, 7))
+        ax = fig.add_subplot(projection="3d")
+    colours = plt.get_cmap(cmap)
+    light = LightSource(azdeg=225, altdeg=45)
+    allv = np.concatenate([v for v, _ in meshes])
+    for index, (vertices, faces) in enumerate(meshes):
+        tri = vertices[faces]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-300
+        shade = light.shade_normals(normals, fraction=0.9)
+        base = np.array(colours(index % colours.N)[:3])
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=shade[:, None] * base, edgecolors="none"))
+    centre = 0.5 * (allv.max(axis=0) + allv.min(axis=0))
+    half = 0.5 * (allv.max(axis=0) - allv.min(axis=0)).max()
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - half, c + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_axis_off()
+    if path is not None and fig is not None:
+        from .storage import atomic_write
+
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=150, format="png", bbox_inches="tight")
+        plt.close(fig)
+    return ax

@@ -1,0 +1,64 @@
+"""Bubble shapes: closed meshes, flat facets where the contact solve puts them, volume kept."""
+
+import numpy as np
+import pytest
+
+from ase_bubbles.kernels.morse_witten import chain_indentation
+from ase_bubbles.shapes import bubble_mesh, facet_angles, surface_radius, unit_sphere, write_obj
+
+
+def mesh_volume(vertices, faces):
+    tri = vertices[faces]
+    return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+
+
+def test_unit_sphere_is_closed_and_outward():
+    v, f = unit_sphere(800)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert (counts == 2).all()
+    assert mesh_volume(v, f) == pytest.approx(4 * np.pi / 3, rel=1e-2)
+
+
+def test_free_bubble_is_a_sphere_of_radius_half():
+    v, f = bubble_mesh([1.0, 2.0, 3.0], np.zeros((0, 3)), np.zeros(0), np.zeros(0), resolution=500)
+    np.testing.assert_allclose(np.linalg.norm(v - [1, 2, 3], axis=1), 0.5)
+
+
+@pytest.mark.parametrize("force", [0.02, 0.1])
+def test_two_antipodal_contacts(force):
+    """A chain bubble: facets at 1 − Δ(f) (R) along ±z, the volume of the sphere to O(f²)."""
+    u = np.array([[0, 0, 1.0], [0, 0, -1.0]])
+    x = -chain_indentation(force) * np.ones(2)
+    v, f = bubble_mesh(np.zeros(3), u, force * np.ones(2), x, resolution=6000)
+    r = 2 * v  # in R
+    plane = 1 + x[0]
+    assert r[:, 2].max() <= plane * (1 + 1e-12) and -r[:, 2].max() <= plane * (1 + 1e-12)
+    on_facet = np.abs(r[:, 2] - plane) < 1e-12
+    assert on_facet.sum() >= 3  # a flat facet, not a point
+    # physics.md §3.4: facet radius² ≈ f/2π (R = 1); the mesh resolves it to its spacing
+    theta = facet_angles(u, force * np.ones(2), x)
+    np.testing.assert_allclose(np.sin(theta), np.sqrt(force / (2 * np.pi)), rtol=0.25)
+    spacing = np.sqrt(4 * np.pi / 6000)
+    facet_radius = np.hypot(r[on_facet, 0], r[on_facet, 1]).max()
+    # beyond θ_c the field can sit a hair outside the plane, which then still bounds it
+    assert np.sin(theta[0]) - spacing < facet_radius < np.sin(theta[0]) + spacing
+    # the surface is continuous at the facet rim (field and plane meet tangentially)
+    rim = np.array([[np.sin(theta[0] * s), 0, np.cos(theta[0] * s)] for s in (0.999, 1.001)])
+    inner, outer = surface_radius(rim, u, force * np.ones(2), x)
+    assert abs(inner - outer) < 1e-3 * force
+    sphere = mesh_volume(*unit_sphere(6000))
+    assert abs(mesh_volume(r, f) / sphere - 1) < 0.3 * force**2 + 1e-4
+    # squeezed along z, the bubble bulges at the equator by −2 f G(π/2) = 2f/8π
+    rho = surface_radius(np.array([[1.0, 0, 0]]), u, force * np.ones(2), x)
+    np.testing.assert_allclose(rho, 1 + 2 * force / (8 * np.pi), rtol=1e-12)
+
+
+def test_write_obj(tmp_path):
+    meshes = [bubble_mesh([0, 0, z], np.zeros((0, 3)), np.zeros(0), np.zeros(0), resolution=200) for z in (0.5, 1.5)]
+    path = write_obj(str(tmp_path / "b.obj"), meshes)
+    text = open(path).read().splitlines()
+    assert sum(line.startswith("o ") for line in text) == 2
+    assert sum(line.startswith("v ") for line in text) == 400
+    faces = [list(map(int, line.split()[1:])) for line in text if line.startswith("f ")]
+    assert min(map(min, faces)) == 1 and max(map(max, faces)) == 400
