@@ -45,6 +45,7 @@ from functools import partial
 
 import numpy as np
 
+from .kernels.neighbours import candidate_pairs
 from .validation import check_choice, check_int, check_number
 
 SQRT3 = math.sqrt(3.0)
@@ -69,13 +70,11 @@ def _finish(pos, name, compression, as_atoms):
     """Check the packing is hard (no overlap, inside the caps), scale, convert."""
     pos = np.asarray(pos, dtype=float)
     compression = check_number("compression (contact distance in D)", compression, low=0.0, low_open=True)
-    if len(pos) > 1:
-        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-        d[np.diag_indices(len(pos))] = np.inf
-        if d.min() < 1.0 - _HARD_TOL:
-            i, j = np.unravel_index(np.argmin(d), d.shape)
-            raise ValueError(f"{name}: spheres {i} and {j} would overlap (distance {d.min():.4f} D); "
-                             "reduce the amplitude or twist")
+    i, j, _, dist = candidate_pairs(pos, 1.0 - _HARD_TOL)
+    if len(dist):
+        k = np.argmin(dist)
+        raise ValueError(f"{name}: spheres {i[k]} and {j[k]} would overlap (distance {dist[k]:.4f} D); "
+                         "reduce the amplitude or twist")
     pos = pos[np.argsort(pos[:, 2], kind="stable")] * compression
     if not as_atoms:
         return pos
