@@ -493,15 +493,14 @@ def _newton(phi, f, tol, max_iter, sparse):
     ε-active set: contacts with f ≤ ε and gap > 0 (or at the cap with gap < 0)
     are sent to their bound; Newton on the rest.  A full step is taken if it
     halves the best residual so far, otherwise Armijo backtracking on Φ
-    (convex) along the projected path.  Returns (point, steps, whether the
-    last Hessian was positive definite; None if no step was needed).
+    (convex) along the projected path.  Returns (point, steps).
     """
     pt = phi.point(f)
-    r_best, pd, k = pt[4], None, phi.k
+    r_best, k = pt[4], phi.k
     for it in range(max_iter):
         f, lf, kf, g, r = pt
         if r <= tol:
-            return pt, it, pd
+            return pt, it
         eps = min(r, 1e-3)
         bound = (f <= eps) & (g > 0)
         upper = np.maximum.reduce(f) > _F_CAP - eps
@@ -516,11 +515,9 @@ def _newton(phi, f, tol, max_iter, sparse):
             d, free, rhs = None, None, -g
         shift = 0.0
         while (solve := _factorize(h + shift if shift else h, k, free, sparse)) is None:
-            # Φ not convex here: regularise to get a descent step, report at the end
+            # Φ not convex here: regularise to get a descent step (the convexity
+            # of Φ is certified after convergence, in solve_contacts)
             shift = max(2.0 * shift, 1e-3 * (1.0 + np.abs(h).max()))
-            if shift > 1e8:
-                raise IllPosedContactsError("contact Hessian cannot be regularised")
-        pd = shift == 0.0
         x = solve(rhs)
         # Chebyshev correction with the same factor: Φ is quadratic but for the
         # diagonal Ŝ, so g(f + x) ≈ g + Hx + ½ Ŝ‴ x²; kept only if small
@@ -540,7 +537,21 @@ def _newton(phi, f, tol, max_iter, sparse):
                 new = phi.point(_clip(f + alpha * d, 0.0, _F_CAP))
         pt = new
         r_best = min(r_best, pt[4])
-    return pt, max_iter, pd
+    return pt, max_iter
+
+
+def _convex_up_to(phi, f_max, sparse):
+    """Whether Φ is convex on the box [0, f_max]^C, i.e. H(f_max) ≻ 0.
+
+    −s′ decreases with f, so H(f) ⪰ H(f_max) on the box; then no other KKT
+    point has all forces ≤ f_max.  Gershgorin first, Cholesky/LDLᵀ if needed.
+    """
+    h = phi.hess_diag(phi.point(np.full(len(phi.o), f_max)))
+    k = phi.k
+    rows = np.asarray(abs(k).sum(axis=1)).ravel()
+    if np.all(h > rows):
+        return True
+    return _factorize(h, k, None, sparse) is not None
 
 
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
@@ -584,7 +595,8 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     ------
     ValueError : NaN/inf input, coincident centres, bad walls.
     IllPosedContactsError : two loaded contacts of a bubble closer than
-        min_angle, or the Hessian not positive definite at the solution.
+        min_angle, or Φ not convex on [0, max f]^C (its Hessian there not
+        positive definite), so that the solution need not be unique.
     ModelValidityError : a force reaches F_MAX_MONOTONE or exceeds max_valid_force.
     NotConvergedError : tolerance not met in max_iter steps.
     Each ContactSolveError carries ``.result`` (the unconverged/invalid solution).
@@ -597,7 +609,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         t = geom.topology
         sparse = len(t.pairs) > sparse_threshold
         phi = _Phi(geom.overlap, t.n_sides, geom.coupling_matrix(sparse))
-        pt, it, pd = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter, sparse)
+        pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter, sparse)
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
                                         minlength=t.n_bubbles).max(initial=0.0)
@@ -629,13 +641,10 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         raise ModelValidityError(
             f"a contact force reached F_MAX_MONOTONE = {_F_CAP:.4g} gamma*R: the overlap "
             "is too large for the Morse-Witten model", result)
-    if pd is None and f_max > 0:
-        loaded = np.flatnonzero(f > 0)
-        pd = _factorize(phi.hess_diag(pt), phi.k, loaded, sparse) is not None
-    if pd is False:
+    if f_max > 0 and not _convex_up_to(phi, f_max, sparse):
         raise IllPosedContactsError(
-            f"contact Hessian not positive definite at the solution (max f = {f_max:.3g} "
-            "gamma*R): the contact problem has no unique solution", result)
+            f"Phi is not convex for forces up to max f = {f_max:.3g} gamma*R: the contact "
+            "problem has no unique solution (facets too close, or forces too large)", result)
     if max_valid_force is not None and f_max > max_valid_force:
         raise ModelValidityError(f"max contact force {f_max:.4g} gamma*R exceeds "
                                  f"max_valid_force = {max_valid_force:.4g}", result)
