@@ -57,7 +57,8 @@ class ContactSolveError(RuntimeError):
 
 
 class IllPosedContactsError(ContactSolveError):
-    """Φ not convex at the solution: no unique solution (physics.md §3.4, §6)."""
+    """Loaded contacts of one bubble too close, or Φ not convex: the solution
+    need not be unique (physics.md §3.4, §6)."""
 
 
 class ModelValidityError(ContactSolveError):
@@ -130,7 +131,6 @@ class ContactTopology:
         self.pairs[:nb, 0], self.pairs[:nb, 1] = bi, bj
         self.pairs[nb:, 0], self.pairs[nb:, 1] = wm, -1 - ww
         self.n_sides = np.concatenate([np.full(nb, 2.0), np.ones(nw)])
-        self.contact_radius_sum = self.n_sides  # o_c = (2 or 1) − distance
         cb = np.arange(nb)
         self.side_bubble = np.concatenate([bi, bj, wm])
         self.side_contact = np.concatenate([cb, cb, nb + np.arange(nw)])
@@ -275,10 +275,10 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
     c = t.cpl_contacts
     cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction[c[:, 0]], direction[c[:, 1]]),
                      _COS_MAX)
-    # G(c) = −(1/4π){1/2 + c[4/3 + ln((1 − c)/2)]}, c < 1 here (mw.green_cos)
-    green = (0.5 + cos * (4.0 / 3.0 + np.log(0.5 - 0.5 * cos))) * (-0.25 / np.pi)
+    # overlap: radii meeting at the contact (2, or 1 at a wall) minus the distance
     return ContactGeometry(topology=t, distance=distance, direction=direction,
-                           overlap=t.contact_radius_sum - distance, cpl_cos=cos, cpl_green=green)
+                           overlap=t.n_sides - distance, cpl_cos=cos,
+                           cpl_green=mw.green_cos_open(cos))
 
 
 def _same(sig_a, sig_b):
@@ -518,6 +518,8 @@ def _newton(phi, f, tol, max_iter, sparse):
             # Φ not convex here: regularise to get a descent step (the convexity
             # of Φ is certified after convergence, in solve_contacts)
             shift = max(2.0 * shift, 1e-3 * (1.0 + np.abs(h).max()))
+            if shift > 1e12:
+                raise IllPosedContactsError("contact Hessian cannot be regularised")
         x = solve(rhs)
         # Chebyshev correction with the same factor: Φ is quadratic but for the
         # diagonal Ŝ, so g(f + x) ≈ g + Hx + ½ Ŝ‴ x²; kept only if small
@@ -546,7 +548,7 @@ def _convex_up_to(phi, f_max, sparse):
     −s′ decreases with f, so H(f) ⪰ H(f_max) on the box; then no other KKT
     point has all forces ≤ f_max.  Gershgorin first, Cholesky/LDLᵀ if needed.
     """
-    h = phi.hess_diag(phi.point(np.full(len(phi.o), f_max)))
+    h = -phi.w11 - phi.w6 * math.log(f_max)
     k = phi.k
     rows = np.asarray(abs(k).sum(axis=1)).ravel()
     if np.all(h > rows):

@@ -73,6 +73,14 @@ def contact_energy(f):
     return -(f * flogf(f) + 4.0 * f * f / 3.0) / EIGHT_PI
 
 
+def green_cos_open(c):
+    """G(c) = −(1/4π){1/2 + c[4/3 + ln((1−c)/2)]} for c = cos θ < 1, unchecked.
+
+    The hot-path form of :func:`green_cos` (no guards; c ≥ 1 gives nan/inf).
+    """
+    return (0.5 + c * (4.0 / 3.0 + np.log(0.5 - 0.5 * c))) * (-0.25 / np.pi)
+
+
 def green_cos(c):
     """G as a function of c = cos θ: −(1/4π){1/2 + 4c/3 + c ln[(1−c)/2]}.
 
@@ -81,7 +89,7 @@ def green_cos(c):
     """
     c = np.asarray(c, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        g = -(0.5 + 4.0 * c / 3.0 + c * np.log(0.5 * (1.0 - c))) / (4.0 * np.pi)
+        g = green_cos_open(c)
     return np.where(c >= 1.0, np.inf, g)
 
 
