@@ -21,10 +21,8 @@ physics.md §5)
 3. **End layers and core.**  The end layers are those up to the highest layer
    holding a bubble on the lower cap, and from the lowest layer holding one on
    the upper cap; the core is everything in between.
-4. **Pattern.**  A homogeneous structure has core layers of one size m and
-   every core bubble has, counting only contacts with core bubbles, the same
-   multiset of layer offsets of its neighbours -- its pattern, truncated where
-   the core ends:
+4. **Pattern.**  Each pattern is a layer size m and the multiset of layer
+   offsets of a bubble's neighbours:
 
    =======  ===  ============================================
    1-1-0    m=1  ±1 (straight or buckled chain)
@@ -35,15 +33,27 @@ physics.md §5)
    3-3-0    m=3  0 twice, ±1 twice (6 contacts)
    =======  ===  ============================================
 
-   The core must span at least (largest offset + 1) layers.  The pattern is
-   also matched on *all* bubbles (truncated at the chain ends, every layer of
-   size m): if that holds the end bubbles join the pattern
-   (``ends_in_pattern``), which makes the "-B" variants: '2-2-0-B' (end dimers
-   on the caps) versus '2-2-0-A' (end bubbles off the pattern, e.g. on the axis
-   touching the end dimer), '3-2-1-B' (end bubbles on the helix, the uniform
-   helix of Table A1) versus '3-2-1' (end bubbles off it).  The paper does not
-   define the ends of its 3-2-1 and 3-2-1-B; this rule is the one it states for
-   2-2-0, applied uniformly.
+   A structure is homogeneous in a pattern if one of these holds (tried in
+   this order; the checked layers must have size m):
+
+   a. every bubble has the pattern, truncated at the chain ends -- the end
+      bubbles join it (``ends_in_pattern = True``);
+   b. every core bubble has it, counting all its contacts, truncated at the
+      chain ends -- the paper's rule, end bubbles exempt;
+   c. every core bubble has it among core bubbles, truncated at the core ends
+      -- end bubbles off the pattern that also take contacts from their
+      neighbours, e.g. on the axis touching the end dimer (2-2-0-A).
+
+   In (b) and (c) at least one checked bubble must show the complete
+   (untruncated) pattern, so a short core cannot hide missing contacts; (a)
+   also accepts a whole chain shorter than that.  With N = 10 or 12 this means
+   that 4-2-2 and 3-3-0 are found through (a) or (b) only.
+
+   "-B" variants are those whose end bubbles join the pattern (a): '2-2-0-B'
+   (end dimers on the caps) versus '2-2-0-A', '3-2-1-B' (end bubbles on the
+   helix: the uniform helix of Table A1) versus '3-2-1' (end bubbles off it).
+   The paper states this for 2-2-0 and does not define the ends of its 3-2-1
+   and 3-2-1-B; the rule is applied uniformly here.
 5. **Geometry.**  1-1-0 is 'straight' if every bubble is within
    ``straight_tol`` of the axis, else 'buckled'.  2-1-1 is 'twisted zipper' if
    the planarity exceeds ``planarity_tol`` or |twist| exceeds ``twist_tol``,
@@ -66,9 +76,9 @@ each layer's orientation is arg Σ (x + iy)^p over its bubbles (p = 2 for layers
 of one or two, p = m for m ≥ 3), and twist = arg Σ conj(w_k) w_{k+1} / (p m)
 over consecutive layers of the commonest size m whose bubbles are off the axis
 (the transverse direction is an undirected line, so a planar zig-zag has twist
-0 and the range is (−π/(2m), π/(2m)] for p = 2).  For the achiral layered
-structures (2-2-0, 4-2-2, 3-3-0) consecutive layers turn by exactly half the
-orientation period, so their twist is ±π/(2m) with a meaningless sign.
+0; the range is (−π/(p m), π/(p m)]).  For the achiral layered structures
+(2-2-0, 4-2-2, 3-3-0) consecutive layers turn by exactly half the orientation
+period, so their twist sits at ±π/(p m) with a meaningless sign.
 """
 
 from collections import Counter
@@ -250,17 +260,48 @@ def _layers(zs, tol):
     return np.concatenate([[0], np.cumsum(np.diff(zs) > tol)]).astype(int)
 
 
-def _match(pattern, layer, sizes, nbrs, lo, hi):
-    """Do all bubbles in layers lo..hi have ``pattern`` (truncated to lo..hi) among themselves?"""
+def _match(pattern, layer, sizes, nbrs, lo, hi, window, complete=True):
+    """Do all bubbles in layers lo..hi have ``pattern``, counting contacts inside ``window``?
+
+    ``window = (a, b)``: only contacts with layers a..b count and the pattern is
+    truncated to them.  Layers lo..hi must all have the pattern's size, and
+    (if ``complete``) one of them must see its complete pattern inside the
+    window; else the window need only span reach + 1 layers.
+    """
     m, offsets = PATTERNS[pattern]
-    if hi - lo < max(offsets) or any(s != m for s in sizes[lo:hi + 1]):
+    reach = max(offsets)
+    a, b = window
+    if lo > hi or any(s != m for s in sizes[lo:hi + 1]):
         return False
-    for b in np.flatnonzero((layer >= lo) & (layer <= hi)):
-        want = {d: c for d, c in offsets.items() if lo <= layer[b] + d <= hi}
-        got = Counter(int(layer[c] - layer[b]) for c in nbrs[b] if lo <= layer[c] <= hi)
+    if (max(lo, a + reach) > min(hi, b - reach)) if complete else (b - a < reach):
+        return False
+    for k in np.flatnonzero((layer >= lo) & (layer <= hi)):
+        want = {d: c for d, c in offsets.items() if a <= layer[k] + d <= b}
+        got = Counter(int(layer[c] - layer[k]) for c in nbrs[k] if a <= layer[c] <= b)
         if got != want:
             return False
     return True
+
+
+def _find_pattern(nbrs, by_rank, by_height):
+    """First pattern of :data:`PATTERNS` that holds, and whether the end bubbles join it.
+
+    Tried in turn: (1) every bubble, truncated at the chain ends (ends join;
+    also a chain too short to show a complete environment);
+    (2) the core bubbles with all their contacts, truncated at the chain ends
+    (end bubbles exempt, the paper's rule); (3) the core bubbles among
+    themselves, truncated at the core ends (end bubbles off the pattern that
+    take contacts from their neighbours, e.g. on the axis).
+    """
+    for name, (m, _) in PATTERNS.items():
+        layer, sizes, bottom, top = by_rank if m == 1 else by_height
+        last = len(sizes) - 1
+        if _match(name, layer, sizes, nbrs, 0, last, (0, last), complete=False):
+            return name, True, (layer, bottom, top)
+        for window in ((0, last), (bottom + 1, top - 1)):
+            if _match(name, layer, sizes, nbrs, bottom + 1, top - 1, window):
+                return name, False, (layer, bottom, top)
+    return "", None, (by_height[0], by_height[2], by_height[3])
 
 
 def _twist(u, layer, sizes, tol):
@@ -400,15 +441,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())
 
-    notation, ends = "", None
-    for name, (m, _) in PATTERNS.items():
-        lay, lay_sizes, bottom, top = by_rank if m == 1 else by_height
-        full = _match(name, lay, lay_sizes, nbrs, 0, len(lay_sizes) - 1)
-        if full or _match(name, lay, lay_sizes, nbrs, bottom + 1, top - 1):
-            notation, ends = name, full
-            break
-    else:
-        lay, lay_sizes, bottom, top = by_height
+    notation, ends, (lay, bottom, top) = _find_pattern(nbrs, by_rank, by_height)
     core = (lay > bottom) & (lay < top)
 
     homogeneous = bool(notation)

@@ -490,3 +490,27 @@ def test_soft_sphere_calculator_pairs():
         r = classify(atoms, contacts=atoms.calc.results["pairs"])
         assert r.label == label
         assert np.array_equal(r.bubble_contacts + r.cap_contacts, atoms.calc.results["contacts"])
+
+
+def test_end_bubbles_are_exempt_but_their_neighbours_are_not():
+    """The paper's rule: bubbles on a cap may have any environment, the others may not."""
+    pos = ideal.four_pillar_422(12, compression=0.98)
+    L = ideal.ideal_length(pos, 0.98)
+    pairs = sorted(contact_set(pos / 0.98))
+    caps = [(0, -1), (1, -1), (10, -2), (11, -2)]
+    squeezed = pairs + [(0, 1), (10, 11)]  # end dimers squeezed into contact
+    r = classify(pos, L, contacts=squeezed + caps)
+    assert r.label == "4-2-2" and r.ends_in_pattern is False
+    assert classify(pos, L, contacts=pairs + caps).ends_in_pattern is True
+    # A core bubble that lost its contact with an end bubble is not in the pattern.
+    (lost,) = [p for p in pairs if p[0] == 0 and p[1] in (4, 5)]  # bubble 0 and the one two layers up
+    assert classify(pos, L, contacts=[p for p in squeezed if p != lost] + caps).label == "inhomogeneous"
+
+
+def test_short_core_does_not_hide_missing_contacts():
+    """Two bubbles on each cap leave a core of 6 helix bubbles: none shows all 6 contacts."""
+    pos = ideal.boerdijk_coxeter(10)
+    pairs = [p for p in sorted(contact_set(pos)) if p != (1, 4)]  # rank 4 loses its i-3 contact
+    caps = [(0, -1), (1, -1), (8, -2), (9, -2)]
+    assert classify(pos, contacts=sorted(contact_set(pos)) + caps).notation == "3-2-1"
+    assert classify(pos, contacts=pairs + caps).label == "inhomogeneous"
