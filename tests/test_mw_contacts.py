@@ -95,7 +95,7 @@ def solve_or_skip(y, walls, **kw):
 # --- straight chain (physics.md §4) -------------------------------------------
 
 @pytest.mark.parametrize("m", [1, 2, 5, 12])
-@pytest.mark.parametrize("f", [0.01, 0.2, 1.0])
+@pytest.mark.parametrize("f", [1e-6, 0.01, 0.2, 1.0])     # 1e-6: towards hard spheres
 def test_straight_chain_forces_energy_points(m, f):
     y, length = straight_chain(m, f)
     sol = ct.solve_contacts(y, ct.cap_walls(length))
@@ -140,7 +140,7 @@ def test_straight_chain_force_from_length(m, l_over_d):
         pytest.approx(-sol.wall_loads[1], rel=1e-7)
 
 
-def test_long_chain_uses_sparse_path_and_scales_linearly():
+def test_long_chain_uses_band_path_and_scales_linearly():
     f = 0.2
     times = {}
     for m in (250, 1000):
@@ -231,7 +231,7 @@ def test_kkt_and_energy_identity_random(seed, m):
     walls = ct.cap_walls(length)
     sol = solve_or_skip(y, walls)
     tol = 1e-12
-    assert sol.converged and sol.residual <= tol
+    assert sol.converged and sol.residual <= tol * sol.forces.max(initial=0)
     assert np.all(sol.forces >= 0)
     gaps = independent_gaps(sol, y, walls)
     for (m_, i), f, g in zip(sol.pairs, sol.forces, sol.gaps):
@@ -347,14 +347,21 @@ def test_kdtree_candidates_match_brute_force():
     assert sorted(map(tuple, geo.pairs.tolist())) == expect
 
 
-def test_sparse_and_dense_paths_agree():
-    y, length = random_cluster(11, 9)
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_band_and_dense_paths_agree(seed):
+    y, length = random_cluster(seed, 9)
     walls = ct.cap_walls(length)
     dense = ct.solve_contacts(y, walls)
-    sparse = ct.solve_contacts(y, walls, sparse_threshold=0)
-    assert np.allclose(dense.forces, sparse.forces, atol=1e-12)
-    assert np.allclose(dense.centre_forces("gradient"), sparse.centre_forces("gradient"),
+    band = ct.solve_contacts(y, walls, band_threshold=0)
+    assert (band.forces == 0).any()           # bound contacts pinned in the band
+    assert np.allclose(dense.forces, band.forces, atol=1e-12)
+    assert np.allclose(dense.centre_forces("gradient"), band.centre_forces("gradient"),
                        atol=1e-12)
+    # the ill-posed wedge is caught on the band path too
+    u = np.array([[np.sin(5e-4), 0, -np.cos(5e-4)], [-np.sin(5e-4), 0, -np.cos(5e-4)]])
+    with pytest.raises(ct.IllPosedContactsError):
+        ct.solve_contacts(np.zeros((1, 3)), walls_towards(u, 0.97), min_angle=0.0,
+                          band_threshold=0)
 
 
 # --- contacts that appear and vanish (physics.md §3.2, §6) ---------------------------
@@ -385,6 +392,10 @@ def test_bulge_makes_contact_beyond_2r(cutoff):
     sol = ct.solve_contacts(y, walls, cutoff=cutoff)   # 2.0 < d: widened internally
     assert side_force(sol) > 1e-3
     assert sol.converged
+    # the paper's force: f along the centre line, equal and opposite
+    fc = sol.centre_forces("contact")
+    assert np.allclose(fc[:, 0], [-side_force(sol), side_force(sol)], atol=1e-14)
+    assert np.allclose(fc[:, 1:], 0, atol=1e-14)
     gaps = independent_gaps(sol, y, walls)
     assert min(gaps.values()) >= -1e-12
 

@@ -31,8 +31,8 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.sparse.linalg import splu
+from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
 from . import morse_witten as mw
@@ -41,7 +41,7 @@ _INV_8PI = 1.0 / mw.EIGHT_PI
 _F_CAP = mw.F_MAX_MONOTONE
 _F_FLOOR = 1e-14        # Ŝ″ is evaluated at max(f, floor): s′(0) = −inf
 _COS_MAX = 1.0 - 1e-12  # keeps G finite for (ill-posed) coincident directions
-_BRUTE_FORCE_MAX = 128  # bubbles; cKDTree above
+_BRUTE_FORCE_MAX = 50   # bubbles; cKDTree above (measured crossover ≈ 55)
 try:  # the ufunc itself: np.clip's Python wrapper costs microseconds
     from numpy._core.umath import clip as _clip
 except ImportError:  # numpy < 2
@@ -189,15 +189,12 @@ class ContactGeometry:
         t = self.topology
         return np.where(t.side_other != t.side_bubble, 1.0 / self.distance[t.side_contact], 0.0)
 
-    def coupling_matrix(self, sparse=False):
-        """K_cc' = G(θ_cc') for contacts sharing a bubble (zero diagonal)."""
+    def coupling_matrix(self):
+        """Dense K_cc' = G(θ_cc') for contacts sharing a bubble (zero diagonal)."""
         t = self.topology
         n = len(t.pairs)
-        g2 = np.concatenate([self.cpl_green, self.cpl_green])
-        if sparse:
-            return sp.csr_matrix((g2, np.divmod(t.k_flat, n)), shape=(n, n))
         k = np.zeros(n * n)
-        k[t.k_flat] = g2
+        k[t.k_flat] = np.concatenate([self.cpl_green, self.cpl_green])
         return k.reshape(n, n)
 
 
@@ -301,7 +298,7 @@ class ContactSolution:
     gaps : (C,) surface gap along the centre line, ∂Φ/∂f_c (0 where f > 0).
     energy : stored energy −Φ* = Σ_bubbles E_bubble (physics.md §3.3).
     iterations, residual, converged : Newton steps, KKT residual
-        max|f − clip(f − gap, 0, F_MAX)|, whether residual ≤ tol.
+        max|f − clip(f − gap, 0, F_MAX)|, whether residual ≤ tol · max f.
 
     Derived (computed on first access): ``pairs``, ``x``, ``points``, ``p``,
     ``bubble_energies``, ``wall_loads``, :meth:`centre_forces`.
@@ -431,24 +428,85 @@ def _initial_forces(geom, warm_start):
     return f
 
 
-def _factorize(h, k, free, sparse):
-    """Factor (diag(h) + K)_FF; returns a solver x = H_FF⁻¹ b, or None if H_FF
-    is not positive definite.  free : index array, or None for all."""
-    if sparse:
-        kff = k if free is None else k[free][:, free]
-        lu = splu((kff + sp.diags(h if free is None else h[free])).tocsc(),
-                  permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options=dict(SymmetricMode=True))
-        # symmetric ordering without pivoting: U's diagonal holds the LDLᵀ pivots
-        return lu.solve if np.all(lu.U.diagonal() > 0) else None
-    if free is None:
-        hff = k.copy()
-        hff.flat[::len(hff) + 1] += h
-    else:
-        hff = k[free[:, None], free]
-        hff.flat[::len(hff) + 1] += h[free]
-    c, info = dpotrf(hff, lower=0, clean=0, overwrite_a=1)
-    return (lambda rhs: dpotrs(c, rhs)[0]) if info == 0 else None
+class _DenseHessian:
+    """H = diag(h) + K with dense K; Cholesky (LAPACK potrf) of the free block."""
+
+    def __init__(self, geom):
+        self.k = geom.coupling_matrix()
+        self.row_abs = np.abs(self.k).sum(axis=1)
+
+    def matvec(self, f):
+        return self.k @ f
+
+    def factor(self, h, free):
+        """Solver x = H_FF⁻¹ b (free: index array, None for all), or None if
+        H_FF is not positive definite."""
+        if free is None:
+            hff = self.k.copy()
+            hff.flat[::len(hff) + 1] += h
+        else:
+            hff = self.k[free[:, None], free]
+            hff.flat[::len(hff) + 1] += h[free]
+        c, info = dpotrf(hff, lower=0, clean=0, overwrite_a=1)
+        return (lambda rhs: dpotrs(c, rhs)[0]) if info == 0 else None
+
+
+class _BandHessian:
+    """H = diag(h) + K as a band matrix after reverse Cuthill–McKee ordering;
+    Cholesky (LAPACK pbtrf).  A line of bubbles has a small bandwidth, so a
+    step costs O(C).  Bound contacts are pinned (identity rows)."""
+
+    def __init__(self, geom):
+        t = geom.topology
+        if getattr(t, "band", None) is None:
+            t.band = _band_structure(t)
+        self.perm, self.u, self.diag_at, self.cpl_at = t.band
+        c, n = t.cpl_contacts, len(t.pairs)
+        self.c1, self.c2, self.g, self.n = c[:, 0], c[:, 1], geom.cpl_green, n
+        self.off = np.zeros((self.u + 1) * n)
+        self.off[self.cpl_at] = self.g
+        ag = np.abs(self.g)
+        self.row_abs = np.bincount(self.c1, ag, n) + np.bincount(self.c2, ag, n)
+
+    def matvec(self, f):
+        gf2, gf1 = self.g * f[self.c2], self.g * f[self.c1]
+        return np.bincount(self.c1, gf2, self.n) + np.bincount(self.c2, gf1, self.n)
+
+    def factor(self, h, free):
+        buf = self.off.copy()
+        if free is None:
+            buf[self.diag_at] = h
+        else:
+            pinned = np.ones(self.n, dtype=bool)
+            pinned[free] = False
+            buf[self.cpl_at[pinned[self.c1] | pinned[self.c2]]] = 0.0
+            buf[self.diag_at] = np.where(pinned, 1.0, h)
+        ab = buf.reshape((self.u + 1, self.n), order="F")
+        c, info = dpbtrf(ab, lower=0, overwrite_ab=1)
+        if info != 0:
+            return None
+        perm, n = self.perm, self.n
+
+        def solve(rhs):
+            b = np.zeros(n)
+            b[perm if free is None else perm[free]] = rhs
+            x = dpbtrs(c, b[:, None], lower=0)[0][:, 0]
+            return x[perm] if free is None else x[perm[free]]
+        return solve
+
+
+def _band_structure(t):
+    """RCM position of each contact, bandwidth u, and flat (Fortran) indices of
+    the diagonal and of each coupling in LAPACK upper band storage."""
+    c, n = t.cpl_contacts, len(t.pairs)
+    graph = sp.csr_matrix((np.ones(len(c)), (c[:, 0], c[:, 1])), shape=(n, n))
+    order = reverse_cuthill_mckee(graph + graph.T, symmetric_mode=True)
+    pos = np.empty(n, dtype=np.intp)
+    pos[order] = np.arange(n)
+    i, j = np.minimum(pos[c[:, 0]], pos[c[:, 1]]), np.maximum(pos[c[:, 0]], pos[c[:, 1]])
+    u = int((j - i).max(initial=0))
+    # element (row i, column j ≥ i) lives at ab[u + i − j, j]
+    return pos, u, u + pos * (u + 1), (u + i - j) + j * (u + 1)
 
 
 class _Phi:
@@ -458,8 +516,8 @@ class _Phi:
     −n s′(f) = −n (11 + 6ℓ − 6 ln 8π)/24π,  n Ŝ(f) = −n f² (ℓ + 1/3 − ln 8π)/8π.
     """
 
-    def __init__(self, o, n, k):
-        self.o, self.n, self.k = o, n, k
+    def __init__(self, o, n, hess):
+        self.o, self.n, self.hess = o, n, hess
         wn = n / (24.0 * np.pi)
         ln8pi = np.log(mw.EIGHT_PI)
         self.w6 = 6.0 * wn
@@ -470,7 +528,7 @@ class _Phi:
 
     def point(self, f):
         lf = np.log(np.maximum(f, _F_FLOOR))
-        kf = self.k @ f
+        kf = self.hess.matvec(f)
         g = kf - self.o - f * (self.w5 + self.w6 * lf)
         r = np.maximum.reduce(np.abs(f - _clip(f - g, 0.0, _F_CAP)), initial=0.0)
         return f, lf, kf, g, r
@@ -487,34 +545,36 @@ class _Phi:
         return -w6 / np.maximum(f if free is None else f[free], _F_FLOOR)  # −n s″ = −n/4πf
 
 
-def _newton(phi, f, tol, max_iter, sparse):
+def _newton(phi, f, tol, max_iter):
     """Safeguarded projected Newton (Bertsekas 1982) for min Φ, 0 ≤ f ≤ F_MAX.
 
+    Converged when the KKT residual max|f − clip(f − gap, 0, F_MAX)| ≤ tol·max f.
     ε-active set: contacts with f ≤ ε and gap > 0 (or at the cap with gap < 0)
     are sent to their bound; Newton on the rest.  A full step is taken if it
     halves the best residual so far, otherwise Armijo backtracking on Φ
     (convex) along the projected path.  Returns (point, steps).
     """
     pt = phi.point(f)
-    r_best, k = pt[4], phi.k
+    r_best, hess = pt[4], phi.hess
     for it in range(max_iter):
         f, lf, kf, g, r = pt
-        if r <= tol:
+        f_max = np.maximum.reduce(f, initial=0.0)
+        if r <= tol * f_max:
             return pt, it
         eps = min(r, 1e-3)
         bound = (f <= eps) & (g > 0)
-        upper = np.maximum.reduce(f) > _F_CAP - eps
+        upper = f_max > _F_CAP - eps
         if upper:
             bound |= (f >= _F_CAP - eps) & (g < 0)
         h = phi.hess_diag(pt)
         if np.logical_or.reduce(bound):
             d = (np.where(g > 0, 0.0, _F_CAP) - f) * bound if upper else -f * bound
             free = np.flatnonzero(~bound)
-            rhs = -(g + k @ d)[free]
+            rhs = -(g + hess.matvec(d))[free]
         else:
             d, free, rhs = None, None, -g
         shift = 0.0
-        while (solve := _factorize(h + shift if shift else h, k, free, sparse)) is None:
+        while (solve := hess.factor(h + shift if shift else h, free)) is None:
             # Φ not convex here: regularise to get a descent step (the convexity
             # of Φ is certified after convergence, in solve_contacts)
             shift = max(2.0 * shift, 1e-3 * (1.0 + np.abs(h).max()))
@@ -542,28 +602,27 @@ def _newton(phi, f, tol, max_iter, sparse):
     return pt, max_iter
 
 
-def _convex_up_to(phi, f_max, sparse):
+def _convex_up_to(phi, f_max):
     """Whether Φ is convex on the box [0, f_max]^C, i.e. H(f_max) ≻ 0.
 
     −s′ decreases with f, so H(f) ⪰ H(f_max) on the box; then no other KKT
-    point has all forces ≤ f_max.  Gershgorin first, Cholesky/LDLᵀ if needed.
+    point has all forces ≤ f_max.  Gershgorin first, Cholesky if needed.
     """
     h = -phi.w11 - phi.w6 * math.log(f_max)
-    k = phi.k
-    rows = np.asarray(abs(k).sum(axis=1)).ravel()
-    if np.all(h > rows):
+    if np.all(h > phi.hess.row_abs):
         return True
-    return _factorize(h, k, None, sparse) is not None
+    return phi.hess.factor(h, None) is not None
 
 
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
-                   max_valid_force=mw.F_MAX_MONOTONE, sparse_threshold=200):
+                   max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64):
     """Solve the Morse–Witten contact problem exactly (physics.md §3.2).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
-    Newton: ε-active set, Cholesky (dense) or symmetric sparse LU of the
-    Hessian diag(−n_c s′(f_c)) + K, Armijo backtracking on Φ.  Φ is convex
+    Newton: ε-active set, Cholesky of the Hessian diag(−n_c s′(f_c)) + K
+    (dense, or banded after reverse Cuthill–McKee ordering for large
+    systems), Chebyshev correction, Armijo backtracking on Φ.  Φ is convex
     while the model is valid, so the answer is unique and independent of the
     warm start.  Lengths in R, forces in γR, energies in γR².
 
@@ -579,15 +638,17 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     warm_start : previous :class:`ContactSolution` (fastest: its topology is
         reused), dict {(m, i): f} or (pairs, forces); other contacts start
         from the chain inverse f(o/n).
-    tol : KKT tolerance on max|f − clip(f − gap, 0, F_MAX)| (γR and R, O(1)).
+    tol : relative KKT tolerance: max|f − clip(f − gap, 0, F_MAX)| ≤ tol · max f
+        (forces γR and gaps R are both O(f); relative, so that the hard-sphere
+        limit f → 0 is resolved as well).
     max_iter : Newton steps.
     min_angle : smallest angle (rad) between two loaded contacts of a bubble.
         Facets have angular radius ≈ (f/2π)^½; 30° keeps them apart up to f ≈ 0.4
         and is never reached by non-overlapping neighbours (≥ 60°).
     max_valid_force : largest acceptable f (γR); None disables the check.
         The solver always refuses f ≥ F_MAX_MONOTONE, where Φ stops being convex.
-    sparse_threshold : number of candidate contacts above which scipy.sparse
-        is used (a chain then costs O(M)).
+    band_threshold : number of candidate contacts above which the banded
+        Cholesky is used (a line of bubbles then costs O(M)).
 
     Returns
     -------
@@ -609,9 +670,9 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     while True:
         geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo)
         t = geom.topology
-        sparse = len(t.pairs) > sparse_threshold
-        phi = _Phi(geom.overlap, t.n_sides, geom.coupling_matrix(sparse))
-        pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter, sparse)
+        hess = (_BandHessian if len(t.pairs) > band_threshold else _DenseHessian)(geom)
+        phi = _Phi(geom.overlap, t.n_sides, hess)
+        pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter)
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
                                         minlength=t.n_bubbles).max(initial=0.0)
@@ -622,9 +683,10 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         warm_start, topo = (t.pairs, f), None
 
     res = float(pt[4])
+    f_max = f.max(initial=0.0)
     result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
                              forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
-                             iterations=it, residual=res, converged=res <= tol)
+                             iterations=it, residual=res, converged=res <= tol * f_max)
     close = geom.cpl_cos > math.cos(min_angle)
     if close.any():
         c = t.cpl_contacts
@@ -635,15 +697,14 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
                 f"loaded contacts {t.pairs[c[j, 0]].tolist()} and {t.pairs[c[j, 1]].tolist()} "
                 f"are {np.degrees(np.arccos(geom.cpl_cos[j])):.3g} deg apart on one bubble "
                 f"(min_angle {np.degrees(min_angle):.3g} deg)", result)
-    if res > tol:
-        raise NotConvergedError(f"KKT residual {res:.3g} > tol {tol:.3g} after {it} "
-                                "Newton steps", result)
-    f_max = f.max(initial=0.0)
+    if not result.converged:
+        raise NotConvergedError(f"KKT residual {res:.3g} > tol * max f = {tol * f_max:.3g} "
+                                f"after {it} Newton steps", result)
     if f_max >= _F_CAP * (1.0 - 1e-12):
         raise ModelValidityError(
             f"a contact force reached F_MAX_MONOTONE = {_F_CAP:.4g} gamma*R: the overlap "
             "is too large for the Morse-Witten model", result)
-    if f_max > 0 and not _convex_up_to(phi, f_max, sparse):
+    if f_max > 0 and not _convex_up_to(phi, f_max):
         raise IllPosedContactsError(
             f"Phi is not convex for forces up to max f = {f_max:.3g} gamma*R: the contact "
             "problem has no unique solution (facets too close, or forces too large)", result)
