@@ -120,7 +120,8 @@ class ContactTopology:
     the side's direction is the contact's ``direction``, −1 for i sides),
     ``side_other`` (partner bubble; the bubble itself for a wall);
     ``cpl_sides`` / ``cpl_contacts`` (P, 2): pairs of sides on one bubble and
-    their contacts.  Reused between calls while the candidate set is unchanged.
+    their contacts; ``band``: banded-Cholesky ordering, built on first use.
+    Reused between calls while the candidate set is unchanged.
     """
 
     def __init__(self, n_bubbles, n_walls, bi, bj, wm, ww, signature):
@@ -149,6 +150,7 @@ class ContactTopology:
         self.cpl_sign = self.side_sign[self.cpl_sides].prod(axis=1)
         c, n = self.cpl_contacts, nb + nw
         self.k_flat = np.concatenate([c[:, 0] * n + c[:, 1], c[:, 1] * n + c[:, 0]])
+        self.band = None
 
     @property
     def keys(self):
@@ -412,7 +414,8 @@ def _initial_forces(geom, warm_start):
             wp, wf = warm_start
         wp = np.asarray(wp, dtype=np.intp).reshape(-1, 2)
         wf = np.asarray(wf, dtype=float).reshape(-1)
-        ok = (wp[:, 0] < t.n_bubbles) & (wp[:, 1] < t.n_bubbles) & (wp[:, 1] >= -t.n_walls)
+        ok = ((wp[:, 0] >= 0) & (wp[:, 0] < t.n_bubbles) & (wp[:, 1] < t.n_bubbles)
+              & (wp[:, 1] >= -t.n_walls))
         wp, wf = wp[ok], wf[ok]
         if len(wp):
             wk = _pair_keys(wp, t.n_bubbles, t.n_walls)
@@ -458,7 +461,7 @@ class _BandHessian:
 
     def __init__(self, geom):
         t = geom.topology
-        if getattr(t, "band", None) is None:
+        if t.band is None:
             t.band = _band_structure(t)
         self.perm, self.u, self.diag_at, self.cpl_at = t.band
         c, n = t.cpl_contacts, len(t.pairs)
