@@ -439,7 +439,7 @@ class _DenseHessian:
         self.row_abs = np.abs(self.k).sum(axis=1)
 
     def matvec(self, f):
-        return self.k @ f
+        return np.dot(self.k, f)
 
     def factor(self, h, free):
         """Solver x = H_FF⁻¹ b (free: index array, None for all), or None if
