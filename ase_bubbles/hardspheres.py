@@ -19,13 +19,21 @@ exact for odd N too (4-2-2 then ends in a single sphere, with the same L), so
 they are accepted.  :func:`table_a1` reports a not-applicable entry as ``None``
 (the paper's "N/A").
 
-Naming of 3-2-1
----------------
-Table A1's "3-2-1 (Boerdijk–Coxeter)" is the *uniform* helix, whose end spheres
-are part of the helix.  The classifier (:mod:`ase_bubbles.structures`) calls an
-arrangement whose end bubbles join the pattern "-B" (as for 2-2-0-B), so this
-uniform helix is what it labels '3-2-1-B'; the paper notes that its simulated
-3-2-1 does *not* match this length, "presumably due to some end effect".
+Ends of 3-2-1 (beyond Table A1)
+-------------------------------
+Table A1's "3-2-1 (Boerdijk–Coxeter)" is the *uniform* helix; the paper notes
+that its simulated 3-2-1 does not match this length, "presumably due to some
+end effect".  Two other ends are offered (:func:`ase_bubbles.ideal.boerdijk_coxeter`),
+both seen in this package's soft-sphere sweeps: '3-2-1-edge', one sphere on
+each end edge of an (N − 2)-sphere helix (after 2-2-0-A), and '3-2-1-B', a
+touching pair on each cap (after 2-2-0-B):
+
+    L/D = 1 + (N − 4 + 3√3)/√10   ('3-2-1-edge'; 4.54 at N = 10, 5.17 at N = 12)
+    L/D = 1 + (N − 6 + 3√2)/√10   ('3-2-1-B';    3.61 at N = 10, 4.24 at N = 12)
+
+They fall between 2-2-0-A and 2-2-0-B, and below 2-2-0-B, as in the paper's
+sequence 2-2-0-A → 3-2-1 → 2-2-0-B → 3-2-1-B for N = 12.  They are not part
+of :data:`STRUCTURES` or :func:`table_a1`.
 """
 
 import math
@@ -58,10 +66,16 @@ _TABLE = {
     "2-2-0-B": ("1 - 1/sqrt(2) + N/(2 sqrt(2))", lambda n: 1.0 - 1.0 / SQRT2 + n / (2.0 * SQRT2), 2, 2, "2-2-0"),
     "3-3-0": ("1 + sqrt(2/3) (N/3 - 1)", lambda n: 1.0 + math.sqrt(2.0 / 3.0) * (n / 3.0 - 1.0), 3, 3, "3-3-0"),
     "4-2-2": ("1 + floor((N - 1)/2)/2", lambda n: 1.0 + 0.5 * ((n - 1) // 2), 1, 1, "4-2-2"),
+    "3-2-1-edge": ("1 + (N - 4 + 3 sqrt(3))/sqrt(10)",
+                   lambda n: 1.0 + (n - 4 + 3.0 * SQRT3) / math.sqrt(10.0), 4, 1, "3-2-1"),
+    "3-2-1-B": ("1 + (N - 6 + 3 sqrt(2))/sqrt(10)",
+                lambda n: 1.0 + (n - 6 + 3.0 * SQRT2) / math.sqrt(10.0), 6, 1, "3-2-1"),
 }
 
 #: Structures of Table A1, in the paper's row order.
-STRUCTURES = tuple(_TABLE)
+STRUCTURES = tuple(_TABLE)[:8]
+#: Further structures accepted by :func:`hard_sphere_length` (see the module notes).
+OTHER_STRUCTURES = tuple(_TABLE)[8:]
 
 #: One row of :func:`table_a1`: ``lengths[k]`` is L/D for ``N_values[k]`` or None (N/A);
 #: ``limit`` is L/(N D) for N → ∞.
@@ -72,7 +86,7 @@ def _entry(structure):
     try:
         return _TABLE[structure]
     except KeyError:
-        raise ValueError(f"structure must be one of {', '.join(map(repr, STRUCTURES))}, got {structure!r}") from None
+        raise ValueError(f"structure must be one of {', '.join(map(repr, _TABLE))}, got {structure!r}") from None
 
 
 def notation(structure):
@@ -101,15 +115,18 @@ def hard_sphere_length(structure, N):
     '2-2-0-B'                1 − 1/√2 + N/(2√2)                  even N ≥ 2
     '3-3-0'                  1 + √(2/3) (N/3 − 1)                N mod 3 = 0
     '4-2-2'                  1 + floor((N − 1)/2)/2              N ≥ 1
+    '3-2-1-edge'             1 + (N − 4 + 3√3)/√10               N ≥ 4
+    '3-2-1-B'                1 + (N − 6 + 3√2)/√10               N ≥ 6
     =======================  ==================================  =============
 
     The end-corrected zipper has its two end spheres on the axis (as in the
-    paper's simulations); '3-2-1' is the uniform Boerdijk–Coxeter helix.
+    paper's simulations); '3-2-1' is the uniform Boerdijk–Coxeter helix; the
+    last two are not in Table A1 (module notes).
 
     Parameters
     ----------
     structure : str
-        One of :data:`STRUCTURES`.
+        One of :data:`STRUCTURES` or :data:`OTHER_STRUCTURES`.
     N : int
         Number of spheres.
 

@@ -31,8 +31,8 @@ zipper (2-1-1)     x = ±√3/4, spacing 1/2: i touches i±1 and i±2; optionall
 2-2-0 (A, B)       dimers at radius 1/2 rotated 90°, layer gap 1/√2; A: one
                    extra sphere on the axis at each end, B: all in dimers.
 3-2-1              Boerdijk–Coxeter helix, radius 3√3/10, rise 1/√10, twist
-                   arccos(−2/3): i touches i±1, i±2, i±3; optionally with the
-                   end spheres on the axis.
+                   arccos(−2/3): i touches i±1, i±2, i±3; three choices of
+                   end spheres (uniform, one or two on each end edge).
 4-2-2              dimers at radius √(3/8) rotated 90°, layer gap 1/2: layers
                    ±1 (both spheres) and ±2 (the one above) touch.
 3-3-0              triangles of side 1 (radius 1/√3) rotated 60°, layer gap
@@ -237,35 +237,61 @@ def tetrahedral_220(N, variant="B", compression=1.0, as_atoms=False):
     return _finish(pos, f"2-2-0-{variant}", compression, as_atoms)
 
 
+def _edge_ends(c0, c1, down, count):
+    """``count`` (1 or 2) spheres touching both c0 and c1 (and each other), as low (or high) as possible.
+
+    The spheres touching c0 and c1 lie on a circle of radius √3/2 about their
+    midpoint, perpendicular to c1 − c0.  One sphere goes to the circle's lowest
+    point; two touching spheres go symmetrically about it (half angle
+    arcsin(1/√3)), which puts them at the same height.
+    """
+    mid, u = 0.5 * (c0 + c1), c1 - c0
+    vertical = np.array([0.0, 0.0, -1.0 if down else 1.0])
+    e1 = vertical - np.dot(vertical, u) * u
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    half = 0.0 if count == 1 else math.asin(1.0 / SQRT3)
+    return [mid + 0.5 * SQRT3 * (math.cos(half) * e1 + sign * math.sin(half) * e2)
+            for sign in ((1.0,) if count == 1 else (1.0, -1.0))]
+
+
 def boerdijk_coxeter(N, ends="helix", compression=1.0, as_atoms=False):
     """Three-spiral 3-2-1: the Boerdijk–Coxeter helix, i touching i±1, i±2, i±3.
 
-    Sphere j at radius 3√3/10, height j/√10, angle j·arccos(−2/3) (D, rad;
-    right-handed).  ``ends='helix'``: all N spheres on the helix (Table A1,
-    L = 1 + (N − 1)/√10; the classifier's '3-2-1-B').  ``ends='axis'``: the
-    two end spheres moved onto the axis, each touching only the nearest helix
-    sphere (height √(1 − r²) from it; the classifier's '3-2-1').  The paper
-    does not give the end geometry of its 3-2-1 and 3-2-1-B: this is a choice.
+    Helix sphere j at radius 3√3/10, height j/√10, angle j·arccos(−2/3) (D,
+    rad; right-handed).  The end spheres (the paper leaves them open):
+
+    ``'helix'``
+        all N on the helix, one sphere on each cap (Table A1,
+        L = 1 + (N − 1)/√10).
+    ``'edge'``
+        one sphere at each end, touching the two end spheres of an (N − 2)-
+        sphere helix, as low (high) as it goes: L = 1 + (N − 4 + 3√3)/√10.
+        This is the end seen in soft-sphere sweeps after 2-2-0-A.
+    ``'pair'``
+        two touching spheres at each end, both on the cap, each touching the
+        two end spheres of an (N − 4)-sphere helix (a regular tetrahedron with
+        an edge on the cap): L = 1 + (N − 6 + 3√2)/√10.  The end seen after
+        2-2-0-B, labelled '3-2-1-B' (two bubbles on each cap, as 2-2-0-B).
+        One of a family (the pair may turn about the helix edge): the one with
+        both spheres on the cap, as low as possible.
 
     Parameters
     ----------
     N : int
-        Number of spheres (≥ 1; ≥ 3 for ``ends='axis'``).
-    ends : {'helix', 'axis'}
+        Number of spheres (≥ 1 for 'helix', ≥ 4 for 'edge', ≥ 6 for 'pair').
+    ends : {'helix', 'edge', 'pair'}
     """
-    check_choice("ends", ends, ("helix", "axis"))
-    N = check_int("N (number of bubbles)", N, low=1 if ends == "helix" else 3)
-    if ends == "helix":
-        j = np.arange(N)
-        pos = _ring(BC_RADIUS, j * BC_TWIST, 0.5 + j * BC_RISE)
-        name = "3-2-1-B"
-    else:
-        dz = math.sqrt(1.0 - BC_RADIUS**2)
-        j = np.arange(N - 2)
-        core = _ring(BC_RADIUS, j * BC_TWIST, 0.5 + dz + j * BC_RISE)
-        pos = np.vstack([[0.0, 0.0, 0.5], core, [0.0, 0.0, core[-1, 2] + dz]])
-        name = "3-2-1"
-    return _finish(pos, name, compression, as_atoms)
+    check_choice("ends", ends, ("helix", "edge", "pair"))
+    extra = {"helix": 0, "edge": 1, "pair": 2}[ends]
+    N = check_int("N (number of bubbles)", N, low=2 * extra + 2 if extra else 1)
+    j = np.arange(N - 2 * extra)
+    core = _ring(BC_RADIUS, j * BC_TWIST, j * BC_RISE)
+    if extra:
+        core = np.vstack(_edge_ends(core[0], core[1], True, extra) + [core]
+                         + _edge_ends(core[-1], core[-2], False, extra))
+    core[:, 2] += 0.5 - core[:, 2].min()
+    return _finish(core, "3-2-1-B" if ends == "pair" else "3-2-1", compression, as_atoms)
 
 
 def four_pillar_422(N, compression=1.0, as_atoms=False):
@@ -311,8 +337,8 @@ BUILDERS = {
     "twisted zipper": twisted_zipper,
     "2-2-0-A": partial(tetrahedral_220, variant="A"),
     "2-2-0-B": partial(tetrahedral_220, variant="B"),
-    "3-2-1": partial(boerdijk_coxeter, ends="axis"),
-    "3-2-1-B": partial(boerdijk_coxeter, ends="helix"),
+    "3-2-1": partial(boerdijk_coxeter, ends="helix"),
+    "3-2-1-B": partial(boerdijk_coxeter, ends="pair"),
     "4-2-2": four_pillar_422,
     "3-3-0": triangular_330,
 }

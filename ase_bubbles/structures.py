@@ -49,11 +49,16 @@ physics.md §5)
    also accepts a whole chain shorter than that.  With N = 10 or 12 this means
    that 4-2-2 and 3-3-0 are found through (a) or (b) only.
 
-   "-B" variants are those whose end bubbles join the pattern (a): '2-2-0-B'
-   (end dimers on the caps) versus '2-2-0-A', '3-2-1-B' (end bubbles on the
-   helix: the uniform helix of Table A1) versus '3-2-1' (end bubbles off it).
-   The paper states this for 2-2-0 and does not define the ends of its 3-2-1
-   and 3-2-1-B; the rule is applied uniformly here.
+   "-B" variants rest on each cap with two or more bubbles (``cap_bubbles``),
+   "-A" (and plain 3-2-1) with one.  For 2-2-0 this is the paper's "the two
+   bubbles at the end also adhere to it": the end dimers sit on the caps
+   (2-2-0-B) instead of a single bubble on the axis (2-2-0-A).  The paper does
+   not define the ends of its 3-2-1 and 3-2-1-B; this package's soft-sphere
+   sweeps (N = 12) show 3-2-1 after 2-2-0-A with one bubble on each cap and
+   3-2-1-B after 2-2-0-B with a touching pair on each cap, so the same rule is
+   used (the uniform helix of Table A1, one bubble per cap, is '3-2-1').
+   Whether the end bubbles also follow the pattern is reported separately
+   (``ends_in_pattern``).
 5. **Geometry.**  1-1-0 is 'straight' if every bubble is within
    ``straight_tol`` of the axis, else 'buckled'.  2-1-1 is 'twisted zipper' if
    the planarity exceeds ``planarity_tol`` or |twist| exceeds ``twist_tol``,
@@ -187,6 +192,8 @@ class Classification:
         Notation whose untruncated pattern each bubble has, or ''.
     ends_in_pattern : bool or None
         The pattern holds for all bubbles including the end layers (None: no pattern).
+    cap_bubbles : (int, int)
+        Bubbles touching the lower and the upper cap.
     n_zipped : int
         Bubbles touching the bubble two places away in z order (i±2 contacts).
     planarity : float
@@ -218,6 +225,7 @@ class Classification:
     core: np.ndarray
     environment: tuple
     ends_in_pattern: Optional[bool]
+    cap_bubbles: tuple
     n_zipped: int
     planarity: float
     max_transverse: float
@@ -445,6 +453,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     core = (lay > bottom) & (lay < top)
 
     homogeneous = bool(notation)
+    cap_bubbles = (int(caps[:, 0].sum()), int(caps[:, 1].sum()))
     tail = "end bubbles in the pattern" if ends else "end bubbles not part of it"
     if notation == "1-1-0":
         if max_transverse < params.straight_tol:
@@ -465,8 +474,8 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
                 description = (f"non-planar zipper without net twist (local twist up to "
                                f"{max_local_twist:.3g} rad per bubble)")
     elif notation in ("2-2-0", "3-2-1"):
-        label = notation + ("-B" if ends else ("-A" if notation == "2-2-0" else ""))
-        description = f"{_NAMES[notation]}, {tail}"
+        label = notation + ("-B" if min(cap_bubbles) >= 2 else ("-A" if notation == "2-2-0" else ""))
+        description = f"{_NAMES[notation]}, {cap_bubbles[0]} + {cap_bubbles[1]} bubbles on the caps, {tail}"
     elif notation:
         label, description = notation, _NAMES[notation]
     else:
@@ -502,7 +511,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         label=label, notation=notation, homogeneous=homogeneous, description=description,
         bubble_contacts=bubble_contacts, cap_contacts=caps.sum(axis=1), middle_contacts=middle_contacts,
         pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
-        ends_in_pattern=ends, n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
+        ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
         transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist, max_local_twist=max_local_twist,
         length=float(z_hi - z_lo), params=params,
     )

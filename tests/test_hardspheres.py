@@ -49,7 +49,10 @@ PACKINGS = {
     "2-2-0-B": partial(ideal.tetrahedral_220, variant="B"),
     "3-3-0": ideal.triangular_330,
     "4-2-2": ideal.four_pillar_422,
+    "3-2-1-edge": partial(ideal.boerdijk_coxeter, ends="edge"),
+    "3-2-1-B": partial(ideal.boerdijk_coxeter, ends="pair"),
 }
+ALL = hs.STRUCTURES + hs.OTHER_STRUCTURES
 
 
 def distances(pos):
@@ -82,13 +85,22 @@ def test_n12_column_is_not_monotonic():
     assert L["3-2-1"] < L["2-2-0-B"]
 
 
+def test_other_ends_of_the_helix():
+    """3-2-1 with one sphere on each end edge lies between 2-2-0-A and 2-2-0-B, with pairs below
+    2-2-0-B: the paper's N = 12 sequence 2-2-0-A, 3-2-1, 2-2-0-B, 3-2-1-B."""
+    L = {s: hs.hard_sphere_length(s, 12) for s in ALL}
+    assert L["2-2-0-A"] > L["3-2-1-edge"] > L["2-2-0-B"] > L["3-2-1-B"] > L["3-3-0"]
+    assert (round(L["3-2-1-edge"], 2), round(L["3-2-1-B"], 2)) == (5.17, 4.24)
+    assert [r.structure for r in hs.table_a1()] == list(hs.STRUCTURES)
+
+
 def test_limits_match_physics_md():
     assert hs.INFINITE_N.keys() == PHYSICS_MD.keys()
     for key, (spacing, radius) in PHYSICS_MD.items():
         assert hs.INFINITE_N[key] == pytest.approx((spacing, radius), abs=1e-15)
 
 
-@pytest.mark.parametrize("structure", hs.STRUCTURES)
+@pytest.mark.parametrize("structure", ALL)
 def test_large_n_limit(structure):
     spacing = PHYSICS_MD[hs.notation(structure)][0]
     assert hs.limit_length_per_sphere(structure) == pytest.approx(spacing, abs=1e-15)
@@ -116,7 +128,7 @@ def test_unknown_structure():
         hs.hard_sphere_length("2-1-1", 10)
 
 
-@pytest.mark.parametrize("structure", hs.STRUCTURES)
+@pytest.mark.parametrize("structure", ALL)
 def test_formula_is_the_length_of_a_hard_packing(structure):
     """Each formula is the cap separation of an explicit packing, for odd N too where accepted."""
     for n in range(1, 26):

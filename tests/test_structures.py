@@ -27,7 +27,9 @@ EPS = 0.001
 def eps_for(compression):
     return EPS + 0.1 * (1.0 - compression)
 
-CASES = [(label, n) for label in ideal.BUILDERS for n in (10, 12) if not (label == "3-3-0" and n == 10)]
+# 3-3-0 needs N mod 3 = 0; 3-2-1-B with N = 10 has a core of 6 helix bubbles, none
+# with all 6 contacts (see test_short_pair_ended_helix_is_not_homogeneous).
+CASES = [(label, n) for label in ideal.BUILDERS for n in (10, 12) if not (label in ("3-3-0", "3-2-1-B") and n == 10)]
 NOTATION = {"straight": "1-1-0", "buckled": "", "doublet": "", "zipper": "2-1-1", "twisted zipper": "2-1-1",
             "2-2-0-A": "2-2-0", "2-2-0-B": "2-2-0", "3-2-1": "3-2-1", "3-2-1-B": "3-2-1",
             "4-2-2": "4-2-2", "3-3-0": "3-3-0"}
@@ -147,10 +149,14 @@ def expected_contacts(label, n):
         return path | {(k, k + 2), (k + 1, k + 3)}
     if label in ("zipper", "twisted zipper"):  # end spheres on the axis, inner i touches i±2
         return path | {(i, i + 2) for i in range(1, n - 3)}
-    if label == "3-2-1-B":
-        return {(i, j) for i in range(n) for j in range(i + 1, min(i + 4, n))}
-    if label == "3-2-1":
-        return {(i, j) for i in range(1, n - 1) for j in range(i + 1, min(i + 4, n - 1))} | {(0, 1), (n - 2, n - 1)}
+    helix = lambda a, b: {(i, j) for i in range(a, b) for j in range(i + 1, min(i + 4, b))}  # noqa: E731
+    if label == "3-2-1":  # uniform helix
+        return helix(0, n)
+    if label == "3-2-1-edge":  # one sphere on each end edge (i, i+1) of the helix
+        return helix(1, n - 1) | {(0, 1), (0, 2), (n - 3, n - 1), (n - 2, n - 1)}
+    if label == "3-2-1-B":  # a touching pair on each end edge: a regular tetrahedron
+        bottom = {(0, 1), (0, 2), (0, 3), (1, 2), (1, 3)}
+        return helix(2, n - 2) | bottom | {(n - 1 - j, n - 1 - i) for i, j in bottom}
 
     def layered(m, first, count, rule):
         idx = range(first, first + count)
@@ -172,10 +178,19 @@ def expected_contacts(label, n):
 
 # ---------------------------------------------------------------- ideal builders
 
-@pytest.mark.parametrize("label, n", CASES + [(lab, 9) for lab in ("straight", "doublet", "zipper", "3-2-1",
-                                                                  "3-2-1-B", "4-2-2")])
+EDGE_ENDED = "3-2-1-edge"
+
+
+def build(label, n, **kwargs):
+    if label == EDGE_ENDED:
+        return ideal.boerdijk_coxeter(n, ends="edge", **kwargs)
+    return ideal.build(label, n, **kwargs)
+
+
+@pytest.mark.parametrize("label, n", CASES + [(EDGE_ENDED, 10), (EDGE_ENDED, 12), ("3-2-1-B", 10)]
+                         + [(lab, 9) for lab in ("straight", "doublet", "zipper", "3-2-1", "3-2-1-B", "4-2-2")])
 def test_builder_neighbour_lists(label, n):
-    pos = ideal.build(label, n)
+    pos = build(label, n)
     assert pos.shape == (n, 3)
     assert np.all(np.diff(pos[:, 2]) >= 0)
     assert pos[:, 2].min() == pytest.approx(0.5)
@@ -275,14 +290,14 @@ def test_classify_tetrahedra_stack():
     rot = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
     fitted = a @ rot + built.mean(0)
     assert fitted == pytest.approx(built, abs=1e-9)
-    assert classify(fitted, length_of(fitted)).label == "3-2-1-B"
+    assert classify(fitted, length_of(fitted)).label == "3-2-1"
 
 
 @settings(max_examples=60, deadline=None)
 @given(label=st.sampled_from([c[0] for c in CASES]), big=st.booleans(), seed=st.integers(0, 2**32 - 1),
        compression=st.floats(0.97, 1.0))
 def test_classify_random_views(label, big, seed, compression):
-    n = 12 if big or label == "3-3-0" else 10
+    n = 12 if big or label in ("3-3-0", "3-2-1-B") else 10
     rng = np.random.default_rng(seed)
     pos = ideal.build(label, n, compression=compression)
     L = ideal.ideal_length(pos, compression)
@@ -514,3 +529,29 @@ def test_short_core_does_not_hide_missing_contacts():
     caps = [(0, -1), (1, -1), (8, -2), (9, -2)]
     assert classify(pos, contacts=sorted(contact_set(pos)) + caps).notation == "3-2-1"
     assert classify(pos, contacts=pairs + caps).label == "inhomogeneous"
+
+
+@pytest.mark.parametrize("n", [10, 12])
+def test_edge_ended_helix_is_3_2_1(n):
+    """The 3-2-1 of soft-sphere sweeps after 2-2-0-A: one bubble on each end edge."""
+    rng = np.random.default_rng(n)
+    for compression in (1.0, 0.98):
+        pos = build(EDGE_ENDED, n, compression=compression)
+        for name, p, L in variants(pos, ideal.ideal_length(pos, compression), rng, eps_for(compression)):
+            r = classify(p, L)
+            assert r.label == "3-2-1" and r.cap_bubbles == (1, 1) and r.ends_in_pattern is False, name
+
+
+def test_b_variants_rest_on_the_caps_with_two_bubbles():
+    for label, caps in (("2-2-0-A", (1, 1)), ("2-2-0-B", (2, 2)), ("3-2-1", (1, 1)), ("3-2-1-B", (2, 2))):
+        r = classify(ideal.build(label, 12))
+        assert r.label == label and r.cap_bubbles == caps
+    assert classify(ideal.build("3-2-1", 12)).ends_in_pattern is True
+
+
+def test_short_pair_ended_helix_is_not_homogeneous():
+    """N = 10 with a pair on each cap: the 6 helix bubbles have 5 or 6 contacts, none all of its own."""
+    pos = ideal.boerdijk_coxeter(10, ends="pair")
+    r = classify(pos)
+    assert r.label == "inhomogeneous" and "3-2-1" in r.description
+    assert sorted(r.bubble_contacts[r.order][2:8].tolist()) == [5, 5, 5, 5, 6, 6]
