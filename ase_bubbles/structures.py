@@ -511,7 +511,8 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         label=label, notation=notation, homogeneous=homogeneous, description=description,
         bubble_contacts=bubble_contacts, cap_contacts=caps.sum(axis=1), middle_contacts=middle_contacts,
         pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
-        ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
-        transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist, max_local_twist=max_local_twist,
+        ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity,
+        max_transverse=max_transverse, transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
+        max_local_twist=max_local_twist,
         length=float(z_hi - z_lo), params=params,
     )
