@@ -82,7 +82,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, root
 
-from .kernels.morse_witten import chain_indentation
+from .kernels.morse_witten import DELTA_MAX_CHAIN, chain_force, chain_indentation
 
 __all__ = [
     "PlatesSolution",
@@ -131,13 +131,15 @@ class PlatesSolution:
     area : float
         Total surface area A, facets included, R².
     energy : float
-        Surface energy E = γ(A − 4πR²), γR²; dE/dδ = 2f.
+        Surface energy E = γ(A − 4πR²) ≥ 0, γR²; dE/dδ = 2f.  E = O(f²) is
+        what remains of O(f) terms, so its relative round-off is ~1e-15/f.
     volume : float
         Volume enclosed by the meridian integrated as an ODE (solve_ivp, no
-        first integral) from the rim with (a, Δp): a check, 4π/3 to ~1e-11.
+        first integral) from the rim with (a, Δp): a check, 4π/3 to ~1e-12.
     force_midplane : float
         f from the mid-plane cut, Δp π r_eq² − 2π r_eq γ, with r_eq from the
-        same ODE integration: a check, equal to ``force`` to ~1e-11.
+        same ODE integration: a check, equal to ``force`` to ~1e-11
+        relative (~1e-12 γR absolute as f → 0).
     alpha : float
         Shape parameter a / r_eq ∈ [0, 1); 0 is the sphere.
     """
@@ -272,7 +274,7 @@ def _brentq(fun, lo, hi, what):
     try:
         x, info = brentq(fun, lo, hi, xtol=1e-300, rtol=4.0 * np.finfo(float).eps,
                          maxiter=400, full_output=True)
-    except (ValueError, RuntimeError) as exc:  # pragma: no cover - bracket is certified
+    except (ValueError, RuntimeError) as exc:
         raise YoungLaplaceError(f"root solve for {what} failed: {exc}") from exc
     if not info.converged:  # pragma: no cover
         raise YoungLaplaceError(f"root solve for {what} did not converge ({info.flag})")
@@ -315,20 +317,21 @@ _equator_event.terminal = True
 _equator_event.direction = 1.0
 
 
-def _integrate(a, pressure, h, dense=False):
+def _integrate(a, pressure, h):
     """Integrate the meridian ODE from the rim (a, h, ψ = 0) to ψ = π/2.
 
-    Returns (z_eq, r_eq, V, A, sol) with V and A those of the whole bubble
-    (both halves, facets included).  Raises :class:`YoungLaplaceError` if
-    the tangent never turns vertical.
+    State (r, z, ψ, V_half, A_side); DOP853, rtol 1e-12, terminal event at
+    ψ = π/2.  Returns (z_eq, r_eq, V, A, sol) with V and A those of the whole
+    bubble (both halves, facets included).  Raises :class:`YoungLaplaceError`
+    for invalid (a, Δp) or if the tangent never turns vertical.
     """
     if not (a > 0.0 and pressure > 0.0 and np.isfinite(a) and np.isfinite(pressure)):
         raise YoungLaplaceError(f"bad shooting parameters a = {a}, Δp = {pressure}")
-    # The meridian curvature exceeds Δp/2 wherever r·Δp > 2 sin ψ, so the
-    # arc to the equator is shorter than ~π/Δp; allow ample margin.
-    s_max = 4.0 * np.pi / pressure + 4.0 * a
+    # By (1), sin ψ / r ≤ Δp/2, so dψ/ds ≥ Δp/2 and ψ reaches π/2 within
+    # s = π/Δp; 4π/Δp is ample.
+    s_max = 4.0 * np.pi / pressure
     sol = solve_ivp(_rhs(pressure), (0.0, s_max), [a, h, 0.0, 0.0, 0.0], method="DOP853",
-                    rtol=1e-12, atol=1e-14, events=_equator_event, dense_output=dense)
+                    rtol=1e-12, atol=1e-14, events=_equator_event)
     if sol.status != 1 or len(sol.t_events[0]) == 0:
         raise YoungLaplaceError(
             f"meridian from a = {a:.6g}, Δp = {pressure:.6g} never turns vertical "
@@ -351,7 +354,6 @@ def _shoot_h(h):
         return 0.0, 2.0
     # Independent start: the MW facet a² ≈ f/2π with f from δ_MW(f) = 1 − h
     # where MW applies; a chopped-sphere facet otherwise.
-    from .kernels.morse_witten import DELTA_MAX_CHAIN, chain_force
     delta = 1.0 - h
     if delta < 0.5 * DELTA_MAX_CHAIN:
         f0 = float(chain_force(delta))
@@ -416,6 +418,14 @@ def _check_scalar(x, name):
     return x
 
 
+def _check_force(force):
+    force = _check_scalar(force, "force")
+    if not (0.0 <= force <= F_MAX):
+        raise ValueError(f"force must lie in [0, F_MAX] = [0, {F_MAX:.4g}] (units of γR), "
+                         f"got {force}")
+    return force
+
+
 def plates_solution(h=None, force=None, *, method="quadrature"):
     """Exact Young–Laplace shape of a bubble squeezed between two plates.
 
@@ -435,9 +445,10 @@ def plates_solution(h=None, force=None, *, method="quadrature"):
         f = π r² Δp − 2π r γ sin ψ, quadratures to ~1e-15, one brentq root in
         α = a/r_eq.  "shooting": integrate the Young–Laplace ODE
         dψ/ds = Δp/γ − sin ψ/r from the facet rim with solve_ivp and solve
-        for (a, Δp) with scipy.optimize.root (an independent route, ~1e-10;
-        slower, and its start guess comes from the MW law, so keep to
-        moderate indentations δ ≲ 0.6).
+        for (a, Δp) with scipy.optimize.root: an independent route, ~10×
+        slower, accurate to ~1e-10 (its energy A − 4π to ~1e-13 γR²
+        absolute); it starts from the MW law and converges over the tested
+        range 1e-6 ≤ δ ≤ 0.99.
 
     Returns
     -------
@@ -469,10 +480,7 @@ def plates_solution(h=None, force=None, *, method="quadrature"):
         if not (H_MIN < h <= 1.0):
             raise ValueError(f"h must lie in (H_MIN, 1] = ({H_MIN:.3g}, 1] (units of R), got {h}")
     else:
-        force = _check_scalar(force, "force")
-        if not (0.0 <= force <= F_MAX):
-            raise ValueError(f"force must lie in [0, F_MAX] = [0, {F_MAX:.4g}] (units of γR), "
-                             f"got {force}")
+        force = _check_force(force)
 
     if method == "quadrature":
         alpha = _alpha_for_delta(1.0 - h) if h is not None else _alpha_for_force(force)
@@ -521,7 +529,8 @@ def profile(solution, n=200, facets=True):
     Returns
     -------
     r, z : ndarray
-        In R.  Closed form r(ψ); z(ψ) = h − ∫₀^ψ sin ψ'/κ dψ' by quadrature.
+        In R, n + 2 points with the facets (n without, or for the sphere).
+        Closed form r(ψ); z(ψ) = h − ∫₀^ψ sin ψ'/κ dψ' by quadrature.
     """
     n = int(n)
     if n < 2:
@@ -575,7 +584,6 @@ def mw_indentation_error(forces):
         if fk == 0.0:
             out[idx] = 0.0
             continue
-        plates_solution(force=fk)  # validates the input
-        exact = _delta_of_alpha(_alpha_for_force(float(fk)))
+        exact = _delta_of_alpha(_alpha_for_force(_check_force(fk)))
         out[idx] = float(chain_indentation(fk)) / exact - 1.0
     return float(out) if out.ndim == 0 else out
