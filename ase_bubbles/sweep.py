@@ -26,6 +26,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.optimize import BFGS, FIRE, LBFGS
 
@@ -240,8 +241,14 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         """Relax at ``target`` from the current state, halving the approach on failure."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
         _move_cap(atoms, target)
-        result, value = (stabilise(atoms, fmax, optimizer, max_steps, **options) if stability
-                         else (relax(atoms, fmax, optimizer, max_steps, **options), float("nan")))
+        try:
+            result, value = (stabilise(atoms, fmax, optimizer, max_steps, **options) if stability
+                             else (relax(atoms, fmax, optimizer, max_steps, **options), float("nan")))
+        except CalculationFailed as exc:
+            # e.g. an optimiser step into a geometry the contact model refuses: retry more gently
+            if level >= refine:
+                raise SweepError(f"step at L = {target:.6g} D failed: {exc}") from exc
+            result, value = RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions

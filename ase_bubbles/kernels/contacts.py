@@ -617,9 +617,26 @@ def _convex_up_to(phi, f_max):
     return phi.hess.factor(h, None) is not None
 
 
+def _locally_unique(phi, pt, f_max, near_gap):
+    """Second-order test at the solution: H ≻ 0 on the loaded and nearly touching contacts.
+
+    Loaded contacts enter with their own curvature −n s′(f_c); unloaded ones
+    whose gap is below ``near_gap`` (R) could take load at once and enter at the
+    most compliant value, that of f_max.  Contacts with a clear gap cannot
+    change a nearby solution, so they are left out: this accepts the strict,
+    isolated minimum that a quasi-static path follows even where the global
+    box certificate :func:`_convex_up_to` is too conservative (large forces
+    with many candidate contacts), and still refuses coincident facets.
+    """
+    f, gaps = pt[0], pt[3]
+    relevant = np.flatnonzero((f > 0) | (gaps < near_gap))
+    h = np.where(f > 0, phi.hess_diag(pt), -phi.w11 - phi.w6 * math.log(f_max))
+    return phi.hess.factor(h, relevant) is not None
+
+
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
-                   max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64):
+                   max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1):
     """Solve the Morse–Witten contact problem exactly (physics.md §3.2).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
@@ -652,6 +669,8 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         The solver always refuses f ≥ F_MAX_MONOTONE, where Φ stops being convex.
     band_threshold : number of candidate contacts above which the banded
         Cholesky is used (a line of bubbles then costs O(M)).
+    near_gap : gap (R) below which an unloaded candidate counts as nearly
+        touching in the local uniqueness test (see below).
 
     Returns
     -------
@@ -661,8 +680,11 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     ------
     ValueError : NaN/inf input, coincident centres, bad walls.
     IllPosedContactsError : two loaded contacts of a bubble closer than
-        min_angle, or Φ not convex on [0, max f]^C (its Hessian there not
-        positive definite), so that the solution need not be unique.
+        min_angle, or neither of two uniqueness certificates holds: Φ convex
+        on the whole box [0, max f]^C (global), or the Hessian positive
+        definite at the solution on the loaded and nearly touching contacts
+        (local: a strict, isolated minimum, the one a quasi-static path
+        follows).
     ModelValidityError : a force reaches F_MAX_MONOTONE or exceeds max_valid_force.
     NotConvergedError : tolerance not met in max_iter steps.
     Each ContactSolveError carries ``.result`` (the unconverged/invalid solution).
@@ -707,10 +729,10 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         raise ModelValidityError(
             f"a contact force reached F_MAX_MONOTONE = {_F_CAP:.4g} gamma*R: the overlap "
             "is too large for the Morse-Witten model", result)
-    if f_max > 0 and not _convex_up_to(phi, f_max):
+    if f_max > 0 and not _convex_up_to(phi, f_max) and not _locally_unique(phi, pt, f_max, near_gap):
         raise IllPosedContactsError(
-            f"Phi is not convex for forces up to max f = {f_max:.3g} gamma*R: the contact "
-            "problem has no unique solution (facets too close, or forces too large)", result)
+            f"the contact Hessian is not positive definite at max f = {f_max:.3g} gamma*R: the "
+            "contact problem has no unique solution (facets too close, or forces too large)", result)
     if max_valid_force is not None and f_max > max_valid_force:
         raise ModelValidityError(f"max contact force {f_max:.4g} gamma*R exceeds "
                                  f"max_valid_force = {max_valid_force:.4g}", result)

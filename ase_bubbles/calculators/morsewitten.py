@@ -1,0 +1,148 @@
+"""Morse–Witten bubbles between two flat caps, as an ASE calculator."""
+
+import warnings
+
+import numpy as np
+from ase.calculators.calculator import CalculationFailed
+
+from ..chain import bubble_diameters
+from ..kernels import contacts as ct
+from ..kernels.morse_witten import F_MAX_MONOTONE
+from ..units import ENERGY_R_TO_D, FORCE_R_TO_D, RADIUS
+from ..validation import check_choice, check_int, check_number
+from .base import BubbleCalculator
+
+
+class MorseWittenFailed(CalculationFailed):
+    """The contact problem has no trustworthy solution at this geometry.
+
+    Raised for two loaded contacts of one bubble too close together (the
+    point-force picture fails, the solution is not unique), forces beyond the
+    model (f ≥ 8π e^{−11/6} γR, or above ``max_force`` with
+    ``validity='raise'``) and a Newton solve that did not converge.  The kernel
+    exception is chained (``__cause__``) and carries the partial solution.
+    """
+
+
+class ModelValidityWarning(UserWarning):
+    """Contact forces above ``max_force``: the Morse–Witten law is inaccurate there."""
+
+
+class MorseWitten(BubbleCalculator):
+    """Equal-volume Morse–Witten bubbles with flat hard caps at z = 0 and z = L.
+
+    Every contact c carries one force f_c ≥ 0 (Newton's third law built in),
+    found by the exact simultaneous solve of :mod:`ase_bubbles.kernels.contacts`:
+    the surface displacements of the corrected Morse–Witten law
+
+        x_m(c) = s(f_c) − Σ_{c' ≠ c on m} G(θ_cc') f_c',   s(f) = (f/24π)[5 + 6 ln(f/8π)]
+
+    (units R, γR; physics.md §3.1) of the two sides of a contact add up to the
+    centre distance, with the complementarity f ≥ 0, gap ≥ 0, f·gap = 0.  The
+    energy is the stored surface energy of physics.md §3.3.  L is read from
+    ``atoms.cell[2, 2]``.
+
+    Parameters
+    ----------
+    gamma : float
+        Surface tension (> 0) in units of the reference γ (default 1, so that
+        forces read in γD and energies in γD²).
+    forces : {'contact', 'gradient'}
+        'contact' (default, the source paper's definition): the sum of the
+        contact forces on each centre, along the centre lines.  'gradient': the
+        exact −∇E, which adds a small many-body bending term (tilting two
+        antipodal contacts by ε costs (11/48π) f² ε², physics.md §3.3).  The two
+        agree at straight and symmetric configurations and to leading order in
+        f elsewhere; 'gradient' makes ASE's line searches exact.
+    validity : {'warn', 'raise', 'ignore'}
+        What to do when a contact force exceeds ``max_force``.
+    max_force : float
+        Largest contact force (γD) where the model is trusted.  Default 0.3 γD
+        (0.6 γR): against an exact Young–Laplace solution MW over-predicts the
+        indentation by 8.8 % at 0.59 γR and 14 % at 1.1 γR (physics.md §3.4).
+        Beyond 8π e^{−11/6} γR ≈ 2.0 γD the law itself is not monotone and the
+        calculator always refuses.
+    tol : float
+        Relative KKT tolerance of the contact solve.
+    max_iter : int
+        Newton steps of the contact solve.
+    min_angle : float
+        Smallest angle (rad) between two loaded contacts of one bubble; closer
+        facets make the solution non-unique (:class:`MorseWittenFailed`).
+
+    State: the last contact solution is kept as the warm start of the next
+    call (its contact topology and forces) and cleared by :meth:`reset`.  The
+    contact problem is convex, so results do not depend on call history:
+    the warm start changes the cost only.
+
+    Extra results (γD, D): ``contact_pairs`` (C, 2) of loaded contacts (m, i),
+    i < 0 a cap (−1: z = 0, −2: z = L); ``contact_forces`` (C,);
+    ``contact_points`` (C, 3); ``contact_p`` (C,) the paper's p (point =
+    p Y_m + (1 − p) Y_i; for a cap Y_i is the foot on the cap);
+    ``contact_offsets`` (C, 2) the surface displacements x_m(c), x_i(c) in R;
+    ``max_contact_force``; ``solver_iterations``.
+
+    Units: lengths in D, forces in γD, energies in γD².
+    """
+
+    default_parameters = {"gamma": 1.0, "forces": "contact", "validity": "warn", "max_force": 0.3,
+                          "tol": 1e-12, "max_iter": 50, "min_angle": float(np.pi / 6)}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._check_parameters()
+        self._solution = None
+
+    def set(self, **kwargs):
+        changed = super().set(**kwargs)
+        self._check_parameters()
+        return changed
+
+    def reset(self):
+        super().reset()
+        self._solution = None
+
+    def _check_parameters(self):
+        p = self.parameters
+        check_number("gamma (surface tension, γ units)", p.gamma, low=0.0, low_open=True)
+        check_choice("forces", p.forces, ("contact", "gradient"))
+        check_choice("validity", p.validity, ("warn", "raise", "ignore"))
+        check_number("max_force (γD)", p.max_force, low=0.0, high=F_MAX_MONOTONE * FORCE_R_TO_D, low_open=True)
+        check_number("tol", p.tol, low=0.0, high=1e-3, low_open=True)
+        check_int("max_iter", p.max_iter, low=1)
+        check_number("min_angle (rad)", p.min_angle, low=0.0, high=np.pi / 2)
+
+    def compute(self, positions, length):
+        p = self.parameters
+        if not np.all(bubble_diameters(self.atoms) == 1.0):
+            raise ValueError("MorseWitten models equal bubbles: atoms.arrays['diameters'] must all be 1 (D)")
+        limit = p.max_force / FORCE_R_TO_D if p.validity == "raise" else None
+        try:
+            sol = ct.solve_contacts(positions / RADIUS, ct.cap_walls(length / RADIUS), warm_start=self._solution,
+                                    tol=p.tol, max_iter=p.max_iter, min_angle=p.min_angle, max_valid_force=limit)
+        except ct.ContactSolveError as exc:
+            raise MorseWittenFailed(f"Morse-Witten contact solve failed at L = {length:.6g} D: {exc}") from exc
+        self._solution = sol
+        loaded = sol.forces > 0
+        force_d = sol.forces * (FORCE_R_TO_D * p.gamma)
+        f_max = float(force_d.max(initial=0.0))
+        if p.validity == "warn" and f_max > p.max_force * p.gamma:
+            warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD exceeds max_force = {p.max_force:g} γD: "
+                          "the model over-predicts indentations there (physics.md §3.4)",
+                          ModelValidityWarning, stacklevel=2)
+        pairs = sol.pairs[loaded]
+        n = len(positions)
+        contacts = np.bincount(pairs[:, 0], minlength=n) + np.bincount(pairs[pairs[:, 1] >= 0, 1], minlength=n)
+        cap_forces = np.zeros(2)
+        cap_forces[: len(sol.wall_loads)] = sol.wall_loads[:2] * (FORCE_R_TO_D * p.gamma)
+        extra = {
+            "contact_pairs": pairs,
+            "contact_forces": force_d[loaded],
+            "contact_points": sol.points[loaded] * RADIUS,
+            "contact_p": sol.p[loaded],
+            "contact_offsets": sol.x[loaded],
+            "max_contact_force": f_max,
+            "solver_iterations": sol.iterations,
+        }
+        forces = sol.centre_forces(p.forces) * (FORCE_R_TO_D * p.gamma)
+        return float(sol.energy * ENERGY_R_TO_D * p.gamma), forces, cap_forces, contacts, extra
