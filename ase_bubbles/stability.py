@@ -47,20 +47,22 @@ def hessian(atoms, step=1e-5):
     atoms : ase.Atoms
         With a calculator; its trap, if any, is included.
     step : float
-        Finite-difference step in D, used only when the calculator has no
+        Forward-difference step in D, used only when the calculator has no
         analytic ``hessian``.
     """
     calc = atoms.calc
     if hasattr(calc, "hessian"):
         return calc.hessian(atoms) + np.diag(_trap_hessian_diagonal(atoms))
     x0 = atoms.positions.copy()
+    f0 = _total_forces(atoms, x0)
     n3 = x0.size
     hess = np.empty((n3, n3))
     for a in range(n3):
         dx = np.zeros(n3)
         dx[a] = step
-        dx = dx.reshape(x0.shape)
-        hess[a] = (_total_forces(atoms, x0 - dx) - _total_forces(atoms, x0 + dx)) / (2 * step)
+        # forward differences: half the force calls of central ones, and O(step) is ample
+        # to tell a saddle (eigenvalues ~1e-3 and more) from a minimum
+        hess[a] = (f0 - _total_forces(atoms, x0 + dx.reshape(x0.shape))) / step
     return 0.5 * (hess + hess.T)
 
 

@@ -11,8 +11,10 @@ Hessian eigenvalue is negative (a saddle such as the straight chain past its
 buckling threshold), the configuration is pushed along that mode and relaxed
 again.
 
-A step that does not reach ``fmax`` in ``max_steps`` optimiser steps is
-retried from the last good state in 2, 4, ... sub-steps (``refine`` levels).
+A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
+calculation fails, e.g. an optimiser step into a geometry the contact model
+refuses) is retried from the last good state with FIRE, then in 2, 4, ...
+sub-steps (``refine`` levels).
 If it still fails it is recorded with ``converged = False`` and a warning
 (``on_failure='flag'``, the default) or the sweep stops with
 :class:`SweepError` after writing what it has (``on_failure='raise'``).  It is
@@ -47,6 +49,11 @@ OPTIMIZERS = {
     "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
     "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
 }
+
+#: Optimiser tried when the chosen one fails on a step: FIRE needs no curvature
+#: estimate, so it copes with the non-convex stretches near transitions where
+#: ASE's LBFGS (no line search) can wander off.
+FALLBACK_OPTIMIZER = "fire"
 
 #: Default force tolerance (force unit): well below the smallest forces of interest.
 DEFAULT_FMAX = 1e-6
@@ -237,18 +244,27 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
-    def attempt(target, level):
-        """Relax at ``target`` from the current state, halving the approach on failure."""
-        saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
+    def relax_at(target, name):
+        """Move the cap to ``target`` and relax there with optimiser ``name``."""
         _move_cap(atoms, target)
         try:
-            result, value = (stabilise(atoms, fmax, optimizer, max_steps, **options) if stability
-                             else (relax(atoms, fmax, optimizer, max_steps, **options), float("nan")))
+            if stability:
+                return stabilise(atoms, fmax, name, max_steps, **options)
+            return relax(atoms, fmax, name, max_steps, **options), float("nan")
         except CalculationFailed as exc:
-            # e.g. an optimiser step into a geometry the contact model refuses: retry more gently
-            if level >= refine:
-                raise SweepError(f"step at L = {target:.6g} D failed: {exc}") from exc
-            result, value = RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+            # e.g. an optimiser step into a geometry the contact model refuses
+            return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+
+    def attempt(target, level):
+        """Relax at ``target`` from the current state; on failure try FIRE, then halve the approach."""
+        saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
+        result, value = relax_at(target, optimizer)
+        if not result.converged and optimizer != FALLBACK_OPTIMIZER:
+            atoms.positions = saved_positions
+            set_cap_separation(atoms, saved_length)
+            spent = result.steps
+            result, value = relax_at(target, FALLBACK_OPTIMIZER)
+            result.steps += spent
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
@@ -256,9 +272,9 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         middle = 0.5 * (saved_length + target)
         first, _ = attempt(middle, level + 1)
         second, value = attempt(target, level + 1)
-        worst = second if not second.converged else first
-        return RelaxResult(first.converged and second.converged, first.steps + second.steps + result.steps,
-                           second.fmax, worst.reason), value
+        # what is recorded is the state at ``target``: its convergence is the second half's
+        return RelaxResult(second.converged, first.steps + second.steps + result.steps,
+                           second.fmax, second.reason), value
 
     bar = None
     if progress:

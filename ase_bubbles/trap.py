@@ -81,6 +81,13 @@ class RadialConfinement(FixConstraint):
     def copy(self):
         return RadialConfinement(**self.todict()["kwargs"])
 
+    def __deepcopy__(self, memo):
+        # Atoms.copy() deep-copies constraints on every calculator call: keep it cheap.
+        new = object.__new__(RadialConfinement)
+        new.k, new.axis = self.k, self.axis.copy()
+        new.indices = None if self.indices is None else self.indices.copy()
+        return new
+
     def __repr__(self):
         return f"RadialConfinement(k={self.k:g}, axis={self.axis.tolist()})"
 

@@ -40,7 +40,7 @@ def test_straight_chain_against_analytic_law(n, length, mode):
     np.testing.assert_allclose(res["contact_forces"], force, rtol=1e-9)
     assert (res["contacts"] == 2).all()
     np.testing.assert_allclose(atoms.get_forces(), 0.0, atol=1e-9 * force)
-    np.testing.assert_allclose(res["contact_p"][res["contact_pairs"][:, 1] >= 0], 0.5, atol=1e-12)
+    np.testing.assert_allclose(atoms.calc.contact_geometry()["p"][res["contact_pairs"][:, 1] >= 0], 0.5, atol=1e-12)
 
 
 def test_cap_force_is_minus_dE_dL():
@@ -105,15 +105,16 @@ def test_third_law_and_force_balance():
     res = atoms.calc.results if atoms.get_forces() is not None else None
     total = atoms.get_forces().sum(axis=0)
     np.testing.assert_allclose(total, [0, 0, res["cap_forces"][0] - res["cap_forces"][1]], atol=1e-12)
-    pairs, forces, pts = res["contact_pairs"], res["contact_forces"], res["contact_points"]
+    geo = atoms.calc.contact_geometry()
+    pairs, forces, pts = res["contact_pairs"], res["contact_forces"], geo["points"]
     bb = pairs[:, 1] >= 0
     y = atoms.positions
     # the contact point lies on the centre line at p
-    p = res["contact_p"][bb]
+    p = geo["p"][bb]
     np.testing.assert_allclose(pts[bb], p[:, None] * y[pairs[bb, 0]] + (1 - p[:, None]) * y[pairs[bb, 1]],
                                atol=1e-12)
     # the paper's displacements of the two sides add up to the centre distance (R units)
-    x = res["contact_offsets"][bb]
+    x = geo["offsets"][bb]
     d = np.linalg.norm(y[pairs[bb, 0]] - y[pairs[bb, 1]], axis=1) / 0.5
     np.testing.assert_allclose(x.sum(axis=1), d - 2, atol=1e-10)
     assert (forces > 0).all()

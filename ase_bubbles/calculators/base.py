@@ -40,10 +40,7 @@ class BubbleCalculator(Calculator):
         return changes
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
-        # ASE's get_property has already stored a snapshot of atoms for its cache;
-        # copy again (as Calculator.calculate does) only when called directly.
-        if atoms is not None and (self.atoms is None or self.check_state(atoms)):
-            super().calculate(atoms, properties, system_changes)
+        super().calculate(atoms, properties, system_changes)
         if len(self.atoms) < 1:
             raise ValueError("atoms must contain at least one bubble")
         positions = check_positions(self.atoms.positions)

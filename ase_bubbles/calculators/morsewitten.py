@@ -77,10 +77,9 @@ class MorseWitten(BubbleCalculator):
 
     Extra results (γD, D): ``contact_pairs`` (C, 2) of loaded contacts (m, i),
     i < 0 a cap (−1: z = 0, −2: z = L); ``contact_forces`` (C,);
-    ``contact_points`` (C, 3); ``contact_p`` (C,) the paper's p (point =
-    p Y_m + (1 − p) Y_i; for a cap Y_i is the foot on the cap);
-    ``contact_offsets`` (C, 2) the surface displacements x_m(c), x_i(c) in R;
-    ``max_contact_force``; ``solver_iterations``.
+    ``max_contact_force``; ``solver_iterations``.  The contact points and the
+    surface displacements of the same contacts are computed on demand by
+    :meth:`contact_geometry`.
 
     Units: lengths in D, forces in γD, energies in γD².
     """
@@ -138,11 +137,27 @@ class MorseWitten(BubbleCalculator):
         extra = {
             "contact_pairs": pairs,
             "contact_forces": force_d[loaded],
-            "contact_points": sol.points[loaded] * RADIUS,
-            "contact_p": sol.p[loaded],
-            "contact_offsets": sol.x[loaded],
             "max_contact_force": f_max,
             "solver_iterations": sol.iterations,
         }
         forces = sol.centre_forces(p.forces) * (FORCE_R_TO_D * p.gamma)
         return float(sol.energy * ENERGY_R_TO_D * p.gamma), forces, cap_forces, contacts, extra
+
+    def contact_geometry(self, atoms=None):
+        """Contact points and displacements of the loaded contacts of the last calculation.
+
+        Returns a dict: ``points`` (C, 3) in D; ``p`` (C,) the paper's parameter
+        (point = p Y_m + (1 − p) Y_i; for a cap Y_i is the foot on the cap);
+        ``offsets`` (C, 2) the surface displacements x_m(c), x_i(c) in R
+        (negative: indented; column 1 is 0 for a cap); ``directions`` (C, 3)
+        unit vectors from Y_m towards the contact.  In the order of
+        ``results['contact_pairs']``.
+        """
+        if atoms is not None:
+            self.get_property("forces", atoms)
+        sol = self._solution
+        if sol is None:
+            raise RuntimeError("no Morse-Witten calculation yet: call get_forces first")
+        loaded = sol.forces > 0
+        return {"points": sol.points[loaded] * RADIUS, "p": sol.p[loaded], "offsets": sol.x[loaded],
+                "directions": sol.geometry.direction[loaded]}
