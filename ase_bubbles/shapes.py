@@ -151,3 +151,26 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
             fig.savefig(tmp, dpi=150, format="png", bbox_inches="tight")
         plt.close(fig)
     return ax
+
+
+def bubble_contacts(atoms, m):
+    """Contact directions (C, 3), forces (C,) in γR and displacements (C,) in R of bubble ``m``.
+
+    From the last calculation of the :class:`~ase_bubbles.calculators.MorseWitten`
+    calculator on ``atoms``, in the form :func:`surface_radius` takes.
+    """
+    calc = atoms.calc
+    if not hasattr(calc, "contact_geometry"):
+        raise ValueError("bubble shapes need a MorseWitten calculator on atoms")
+    geo = calc.contact_geometry(atoms)
+    pairs = calc.results["contact_pairs"]
+    forces = calc.results["contact_forces"] / (0.5 * calc.parameters.gamma)
+    first, second = pairs[:, 0] == m, pairs[:, 1] == m
+    return (np.concatenate([geo["directions"][first], -geo["directions"][second]]),
+            np.concatenate([forces[first], forces[second]]),
+            np.concatenate([geo["offsets"][first, 0], geo["offsets"][second, 1]]))
+
+
+def chain_meshes(atoms, resolution=2000):
+    """Meshes [(vertices (V, 3) in D, faces)] of every bubble of a Morse–Witten calculation."""
+    return [bubble_mesh(atoms.positions[m], *bubble_contacts(atoms, m), resolution) for m in range(len(atoms))]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ase_bubbles.kernels.morse_witten import chain_indentation
-from ase_bubbles.shapes import bubble_mesh, facet_angles, surface_radius, unit_sphere, write_obj
+from ase_bubbles.shapes import bubble_contacts, bubble_mesh, chain_meshes, facet_angles, surface_radius, unit_sphere, write_obj
 
 
 def mesh_volume(vertices, faces):
@@ -62,3 +62,27 @@ def test_write_obj(tmp_path):
     assert sum(line.startswith("v ") for line in text) == 400
     faces = [list(map(int, line.split()[1:])) for line in text if line.startswith("f ")]
     assert min(map(min, faces)) == 1 and max(map(max, faces)) == 400
+
+
+def test_chain_meshes_touch_at_the_solved_contact_points():
+    from ase_bubbles.calculators import MorseWitten
+    from ase_bubbles.chain import make_chain
+
+    atoms = make_chain(3, length=2.8)
+    atoms.positions[:, 2] = [0.47, 1.4, 2.33]
+    atoms.positions[1, 0] += 0.05
+    atoms.calc = MorseWitten()
+    atoms.get_forces()
+    meshes = chain_meshes(atoms, resolution=3000)
+    geo = atoms.calc.contact_geometry()
+    pairs = atoms.calc.results["contact_pairs"]
+    for (m, i), point, u in zip(pairs, geo["points"], geo["directions"]):
+        # along the contact direction, bubble m's surface reaches the contact point
+        rho = surface_radius(u[None, :], *bubble_contacts(atoms, m))
+        np.testing.assert_allclose(atoms.positions[m] + 0.5 * rho[0] * u, point, atol=1e-12)
+        if i >= 0:
+            rho_i = surface_radius(-u[None, :], *bubble_contacts(atoms, i))
+            np.testing.assert_allclose(atoms.positions[i] - 0.5 * rho_i[0] * u, point, atol=1e-12)
+    # caps: no vertex beyond them
+    z = np.concatenate([v[:, 2] for v, _ in meshes])
+    assert z.min() >= -1e-12 and z.max() <= atoms.cell[2, 2] + 1e-12
