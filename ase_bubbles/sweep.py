@@ -13,8 +13,8 @@ again.
 
 A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
 calculation fails, e.g. an optimiser step into a geometry the contact model
-refuses) is retried from the last good state with FIRE, then in 2, 4, ...
-sub-steps (``refine`` levels).
+refuses) is retried from the last good state with the fallback optimiser
+(:data:`FALLBACK_OPTIMIZER`), then in 2, 4, ... sub-steps (``refine`` levels).
 If it still fails it is recorded with ``converged = False`` and a warning
 (``on_failure='flag'``, the default) or the sweep stops with
 :class:`SweepError` after writing what it has (``on_failure='raise'``).  It is
@@ -50,10 +50,11 @@ OPTIMIZERS = {
     "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
 }
 
-#: Optimiser tried when the chosen one fails on a step: FIRE needs no curvature
+#: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
 #: estimate, so it copes with the non-convex stretches near transitions where
-#: ASE's LBFGS (no line search) can wander off.
-FALLBACK_OPTIMIZER = "fire"
+#: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
+#: finishes the slow, nearly flat relaxations where FIRE runs out of steps.
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire"}
 
 #: Default force tolerance (force unit): well below the smallest forces of interest.
 DEFAULT_FMAX = 1e-6
@@ -256,14 +257,14 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
             return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
     def attempt(target, level):
-        """Relax at ``target`` from the current state; on failure try FIRE, then halve the approach."""
+        """Relax at ``target`` from the current state; on failure try the fallback optimiser, then halve."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
         result, value = relax_at(target, optimizer)
-        if not result.converged and optimizer != FALLBACK_OPTIMIZER:
+        if not result.converged:
             atoms.positions = saved_positions
             set_cap_separation(atoms, saved_length)
             spent = result.steps
-            result, value = relax_at(target, FALLBACK_OPTIMIZER)
+            result, value = relax_at(target, FALLBACK_OPTIMIZER[optimizer])
             result.steps += spent
         if result.converged or level >= refine or saved_length == target:
             return result, value
