@@ -24,7 +24,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-DEMO = {"model": "soft", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.01}
+#: The main job: the source paper's Table 1 run (Morse-Witten, N = 10, k/γ = 0.4, L 10 -> 3,
+#: ΔL = 0.05 D, the paper's "not more than five percent of a bubble diameter").
+DEMO = {"model": "mw", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.05}
 
 
 def _positive(text):
@@ -84,7 +86,7 @@ def build_parser():
     p.add_argument("--traj", help="ASE trajectory output (open with ase gui)")
     p.add_argument("--plot", help="PNG of cap force and contacts vs L")
 
-    p = sub.add_parser("demo", help="the main job on defaults: N=10 soft spheres, k/k_b=0.4, L 10 -> 3",
+    p = sub.add_parser("demo", help="the main job on defaults: N=10 Morse-Witten bubbles, k/gamma=0.4, L 10 -> 3",
                        description="Run the default sweep and write OUTDIR/demo.h5, demo.traj and demo.png.")
     _add_sweep_options(p, required=False)
     p.add_argument("--outdir", default="out", help="output folder (default ./out)")

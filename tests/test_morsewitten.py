@@ -236,7 +236,7 @@ def test_full_sweep_n10_buckles_then_doublet_then_leaves_the_plane():
     atoms = make_system("mw", 10, 0.4)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=3.0, step=0.05, optimizer="lbfgs")
+        result = sweep(atoms, to=3.0, step=0.05)  # defaults: FIRE, BFGS as fallback
     assert result.converged.all()
     assert np.isfinite(result.energy).all() and np.isfinite(result.positions).all()
     first = {}

@@ -55,7 +55,9 @@ class MorseWitten(BubbleCalculator):
         agree at straight and symmetric configurations and to leading order in
         f elsewhere; 'gradient' makes ASE's line searches exact.
     validity : {'warn', 'raise', 'ignore'}
-        What to do when a contact force exceeds ``max_force``.
+        What to do when a contact force exceeds ``max_force`` ('warn': a
+        :class:`ModelValidityWarning` once per calculator until :meth:`reset`;
+        ``results['max_contact_force']`` always has the value).
     max_force : float
         Largest contact force (γD) where the model is trusted.  Default 0.3 γD
         (0.6 γR): against an exact Young–Laplace solution MW over-predicts the
@@ -91,6 +93,7 @@ class MorseWitten(BubbleCalculator):
         super().__init__(**kwargs)
         self._check_parameters()
         self._solution = None
+        self._warned = False
 
     def set(self, **kwargs):
         changed = super().set(**kwargs)
@@ -100,6 +103,7 @@ class MorseWitten(BubbleCalculator):
     def reset(self):
         super().reset()
         self._solution = None
+        self._warned = False
 
     def _check_parameters(self):
         p = self.parameters
@@ -125,7 +129,8 @@ class MorseWitten(BubbleCalculator):
         loaded = sol.forces > 0
         force_d = sol.forces * (FORCE_R_TO_D * p.gamma)
         f_max = float(force_d.max(initial=0.0))
-        if p.validity == "warn" and f_max > p.max_force * p.gamma:
+        if p.validity == "warn" and f_max > p.max_force * p.gamma and not self._warned:
+            self._warned = True  # once per calculator (until reset), not on every force call
             warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD exceeds max_force = {p.max_force:g} γD: "
                           "the model over-predicts indentations there (physics.md §3.4)",
                           ModelValidityWarning, stacklevel=2)
