@@ -26,7 +26,9 @@ kept as a baseline for the exact contact solve of :mod:`.contacts`:
 * Each centre moves in proportion to its net force (the contact forces along the
   centre-to-contact directions, pushing it away from its contacts, plus the
   trap −k r_perp), with damping: v ← (1 − damping) v + step·F, Y ← Y + v
-  (damping = 1 is plain proportional motion).
+  (damping = 1 is plain proportional motion), the momentum being dropped
+  whenever the total power Σ F·v turns negative.  The paper gives no numbers;
+  the defaults below are measured.
 * Contacts are checked only along the centre lines of nearby bubbles (and the cap
   normals): one is created when the surface gap along that line, bulge of the
   bubbles' other contacts included, closes (gap < 0); a bubble–bubble contact
@@ -64,11 +66,14 @@ from scipy.optimize import root
 from . import morse_witten as mw
 from .neighbours import candidate_pairs
 
-#: Measured defaults (straight chains and buckled clusters, k/γ = 0.1–1, forces
-#: ≲ 0.5 γR; see tests/test_paper_scheme.py and the module docstring).
-DEFAULT_STEP = 0.2            # R per γR: centre displacement per unit net force
+#: Measured defaults (tests/test_paper_scheme.py; M = 10 compressions L/D = 10 → 9 in
+#: steps of 0.05 with k/γ = 0.1, 0.4, 1, forces ≲ 0.3 γR, and 4–5 bubble clusters).
+#: step = 0.15–0.2 converges a straight chain faster but ends in limit cycles
+#: (contacts switching on and off) once the chain buckles; damping 0.02 with
+#: restarts beats 0.05–0.2 by 1.3–2× on the soft buckled modes.
+DEFAULT_STEP = 0.1            # R per γR: centre displacement per unit net force
 DEFAULT_CONTACT_STEP = 0.1    # R per γR: contact-point displacement per unit f_mi − f_im
-DEFAULT_DAMPING = 0.2         # 1 − momentum of the centre motion
+DEFAULT_DAMPING = 0.02        # 1 − momentum of the centre motion
 DEFAULT_MAX_ITER = 20000
 
 _COS_MAX = 1.0 - 1e-12       # keeps G finite for (ill-posed) coincident directions
@@ -423,6 +428,8 @@ def relax_paper_scheme(centres, length, k, p0=None, threshold=1e-8, max_iter=DEF
     contact_step : contact-point displacement along the centre line per unit
         f_mi − f_im, R/(γR).
     damping : the centre motion is v ← (1 − damping) v + step·F; 1 = no momentum.
+    restart : drop the momentum (v = 0) whenever Σ F·v < 0, i.e. when the
+        centres start to overshoot (prevents oscillations near equilibrium).
     cutoff : centre distance (R) within which bubbles are "nearby" for the contact
         check (widened automatically to 2 + 2·max bulge).
     min_angle : smallest angle between two contacts of one bubble (G → ∞ at 0);
