@@ -16,7 +16,14 @@ dataset                shape      meaning
 ``optimizer_steps``    (S,)       optimiser steps spent on the step (retries included)
 ``lowest_eigenvalue``  (S,)       lowest Hessian eigenvalue (force/D; NaN if not checked)
 ``max_radial``         (S,)       largest distance of a centre from the axis (D)
+``structure``          (S,)       structure label (:mod:`ase_bubbles.structures`)
+``notation``           (S,)       phyllotactic notation ('' if none)
 =====================  =========  ==============================================
+
+With transitions located (``transition_tol``): ``transition_length`` (T,), the
+bisected L of each change of structure; ``transition_bracket`` (T, 2), the
+final bracket (uncompressed side first); ``transition_from``, ``transition_to``
+(T,) the labels on either side.
 
 Root attributes: ``model``, ``n``, ``k`` (trap ratio), every calculator and sweep
 parameter, ``axis``, ``units_length``, ``units_force``, ``units_energy``,
@@ -43,7 +50,7 @@ from ase.io.trajectory import Trajectory
 SCHEMA_VERSION = 1
 
 DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged", "fmax",
-            "optimizer_steps", "lowest_eigenvalue", "max_radial")
+            "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation")
 
 
 @contextmanager
@@ -70,31 +77,47 @@ def _attr(value):
     return value
 
 
+def write_group(group, data, attrs):
+    """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group."""
+    for key, value in attrs.items():
+        group.attrs[key] = _attr(value)
+    for key, value in data.items():
+        value = np.asarray(value)
+        if value.dtype.kind in "OUS":
+            value = np.array([str(v) for v in value.ravel()], dtype=h5py.string_dtype()).reshape(value.shape)
+        group.create_dataset(key, data=value)
+
+
+def read_group(group):
+    """Datasets and attributes of an h5py group as ``(dict of arrays, dict)``; text as ``str``."""
+    data = {}
+    for key, item in group.items():
+        if isinstance(item, h5py.Dataset):
+            data[key] = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+    attrs = {}
+    for key, value in group.attrs.items():
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, str) and (value[:1] in "[{" or value == "null"):
+            try:
+                value = json.loads(value)
+            except ValueError:
+                pass
+        attrs[key] = value
+    return data, attrs
+
+
 def write_hdf5(path, data, attrs):
-    """Write arrays ``data`` (keys of :data:`DATASETS`) and ``attrs`` to ``path`` atomically."""
+    """Write the arrays ``data`` and ``attrs`` to ``path`` atomically."""
     with atomic_write(path) as tmp:
         with h5py.File(tmp, "w") as h5:
-            for key, value in attrs.items():
-                h5.attrs[key] = _attr(value)
-            for key in DATASETS:
-                h5.create_dataset(key, data=data[key])
+            write_group(h5, data, attrs)
 
 
 def read_sweep(path):
     """Read a sweep HDF5 file: ``(datasets, attrs)`` as dicts of arrays and values."""
     with h5py.File(path, "r") as h5:
-        data = {key: h5[key][()] for key in h5.keys()}
-        attrs = {}
-        for key, value in h5.attrs.items():
-            if isinstance(value, bytes):
-                value = value.decode()
-            if isinstance(value, str) and (value[:1] in "[{" or value == "null"):
-                try:
-                    value = json.loads(value)
-                except ValueError:
-                    pass
-            attrs[key] = value
-    return data, attrs
+        return read_group(h5)
 
 
 class SweepRecorder:
@@ -115,6 +138,7 @@ class SweepRecorder:
         self.attrs = dict(attrs or {})
         self.checkpoint_seconds = checkpoint_seconds
         self.rows = {key: [] for key in DATASETS}
+        self.extra = {}  # further datasets (e.g. transitions), written as they are
         self.frames = []
         self._last = time.monotonic()
 
@@ -139,7 +163,9 @@ class SweepRecorder:
             out["contacts"] = np.zeros((0, n), dtype=int)
         out["contacts"] = out["contacts"].astype(np.int32)
         out["converged"] = out["converged"].astype(bool)
-        return out
+        out["structure"] = out["structure"].astype(object)
+        out["notation"] = out["notation"].astype(object)
+        return {**out, **self.extra}
 
     def write(self, complete):
         """Write both files now (atomically); ``complete`` marks a finished sweep."""

@@ -38,6 +38,7 @@ from .chain import bubble_diameters
 from .stability import lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
+from .transitions import bisect_transition, classify_atoms, transition_arrays
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
@@ -138,6 +139,17 @@ def _move_cap(atoms, length):
     set_cap_separation(atoms, length)
 
 
+def locate_transitions(atoms, recorder, tol, relax_at, params=None):
+    """Bisect every change of structure between consecutive recorded steps; restores the last state."""
+    rows = recorder.rows
+    labels, lengths, positions = rows["structure"], rows["length"], rows["positions"]
+    found = [bisect_transition(atoms, positions[s - 1], lengths[s - 1], lengths[s], relax_at, tol, params)
+             for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
+    atoms.positions = positions[-1]
+    set_cap_separation(atoms, lengths[-1])
+    return found
+
+
 def sweep_lengths(start, to, step):
     """Cap separations from ``start`` to ``to`` (both included) in steps of ``step`` (D)."""
     count = int(np.floor(abs(to - start) / step + 1e-9))
@@ -164,7 +176,8 @@ class SweepResult:
 
 def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000,
           stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
-          checkpoint_seconds=10.0, extra_attrs=None, **options):
+          checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
+          **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
     Parameters
@@ -198,6 +211,12 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         Interval of the atomic checkpoints of the output files.
     extra_attrs : dict, optional
         More root attributes for the HDF5 file.
+    transition_tol : float, optional
+        If given (D, > 0), every change of structure label between two steps
+        is located by bisection to this bracket length
+        (:func:`ase_bubbles.transitions.bisect_transition`) and stored.
+    classifier_params : ase_bubbles.structures.ClassifierParams, optional
+        Thresholds of the structure classifier that labels every step.
     **options :
         Optimiser settings (see :func:`relax`).
 
@@ -220,6 +239,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     check_choice("on_failure", on_failure, ("flag", "raise"))
     max_steps = check_int("max_steps", max_steps, low=1)
     refine = check_int("refine", refine, low=0)
+    if transition_tol is not None:
+        transition_tol = check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
 
@@ -228,7 +249,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     model = model_name(atoms.calc)
     params = {key: value for key, value in atoms.calc.parameters.items()}
     run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
-                  "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure}
+                  "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure,
+                  "transition_tol": transition_tol}
     attrs = {
         "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
         **{f"param_{key}": value for key, value in params.items()},
@@ -295,12 +317,14 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
             forces = atoms.get_forces()
             res = atoms.calc.results
             radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+            structure = classify_atoms(atoms, classifier_params)
             row = {
                 "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
                 "cap_force": np.asarray(res["cap_forces"], dtype=float),
                 "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
                 "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
-                "max_radial": float(radial.max()),
+                "max_radial": float(radial.max()), "structure": structure.label,
+                "notation": structure.notation,
             }
             frame = atoms.copy()
             frame.set_constraint()
@@ -310,11 +334,16 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
                 "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
                 "fmax": result.fmax, "cap_force": row["cap_force"].tolist(),
                 "contacts": row["contacts"].tolist(), "lowest_eigenvalue": value,
+                "structure": structure.label, "notation": structure.notation,
             })
             recorder.append(row, frame)
             if bar is not None:
                 bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
                 bar.update()
+        if transition_tol is not None:
+            recorder.extra = transition_arrays(
+                locate_transitions(atoms, recorder, transition_tol,
+                                   lambda target: attempt(target, 0)[0].converged, classifier_params))
     except BaseException:
         recorder.write(complete=False)
         raise

@@ -1,0 +1,98 @@
+"""Structures along a sweep, and the cap separations where they change.
+
+Each relaxed state is named by :func:`ase_bubbles.structures.classify` using the
+calculator's own contact list (Morse–Witten contacts can form beyond D and end
+before it; soft-sphere contacts are the overlapping pairs).  A transition
+between two recorded steps is located by bisection on L: every trial
+relaxes at the midpoint *from the state on the uncompressed side* (so the
+quasi-static path, hysteresis included, is respected) and moves the bracket
+end whose label it shares, until the bracket is shorter than ``tol``.
+
+Units: lengths in D.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .caps import cap_separation, cell_axis, set_cap_separation
+from .structures import classify
+
+
+def calculator_contacts(atoms):
+    """Contact pairs of the last calculation: MW ``contact_pairs`` or soft ``pairs`` (None if absent)."""
+    results = atoms.calc.results if atoms.calc is not None else {}
+    for key in ("contact_pairs", "pairs"):
+        if key in results:
+            return results[key]
+    return None
+
+
+def classify_atoms(atoms, params=None):
+    """:func:`~ase_bubbles.structures.classify` of ``atoms`` with its calculator's contacts."""
+    atoms.get_forces()
+    return classify(atoms.positions, L=cap_separation(atoms), contacts=calculator_contacts(atoms),
+                    axis=cell_axis(atoms), params=params)
+
+
+@dataclass
+class Transition:
+    """A change of structure: ``before`` at ``bracket[0]``, ``after`` at ``bracket[1]`` (D)."""
+
+    length: float
+    bracket: tuple
+    before: str
+    after: str
+
+
+def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_at, tol, params=None):
+    """Locate the label change between ``upper_length`` (state given) and ``lower_length``.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        Calculator and trap attached; its positions are overwritten.
+    upper_positions, upper_length :
+        The relaxed state on the uncompressed side of the bracket (D).
+    lower_length : float
+        The other end of the bracket (D), whose label differs.
+    relax_at : callable(target_length) -> bool
+        Moves the cap of ``atoms`` to the target and relaxes; returns convergence.
+    tol : float
+        Bracket length (D) at which to stop.
+
+    Returns
+    -------
+    Transition
+    """
+    atoms.positions = upper_positions
+    set_cap_separation(atoms, upper_length)
+    before = classify_atoms(atoms, params).label
+    hi, hi_pos, lo = upper_length, upper_positions.copy(), lower_length
+    after = None
+    while abs(hi - lo) > tol:
+        mid = 0.5 * (hi + lo)
+        atoms.positions = hi_pos
+        set_cap_separation(atoms, hi)
+        relax_at(mid)
+        label = classify_atoms(atoms, params).label
+        if label == before:
+            hi, hi_pos = mid, atoms.positions.copy()
+        else:
+            lo, after = mid, label
+    if after is None:  # never sampled inside: the label at the lower end stands
+        atoms.positions = hi_pos
+        set_cap_separation(atoms, hi)
+        relax_at(lo)
+        after = classify_atoms(atoms, params).label
+    return Transition(0.5 * (hi + lo), (hi, lo), before, after)
+
+
+def transition_arrays(transitions):
+    """HDF5-ready arrays of a list of :class:`Transition` (lengths in D)."""
+    return {
+        "transition_length": np.array([t.length for t in transitions], dtype=float),
+        "transition_bracket": np.array([t.bracket for t in transitions], dtype=float).reshape(-1, 2),
+        "transition_from": np.array([t.before for t in transitions], dtype=object),
+        "transition_to": np.array([t.after for t in transitions], dtype=object),
+    }

@@ -1,0 +1,67 @@
+"""Structure labels along sweeps, and bisected transitions whose brackets really contain them."""
+
+import numpy as np
+import pytest
+
+from ase_bubbles.caps import set_cap_separation
+from ase_bubbles.storage import read_sweep
+from ase_bubbles.sweep import stabilise, sweep
+from ase_bubbles.system import make_system
+from ase_bubbles.transitions import classify_atoms
+
+from test_sweep import soft_buckling_length
+
+
+@pytest.fixture(scope="module")
+def soft_run(tmp_path_factory):
+    h5 = str(tmp_path_factory.mktemp("tr") / "run.h5")
+    atoms = make_system("soft", 8, 0.4)
+    result = sweep(atoms, to=6.0, step=0.1, optimizer="lbfgs", transition_tol=0.004, h5=h5)
+    return atoms, result, h5
+
+
+def test_every_step_is_labelled_and_stored(soft_run):
+    _, result, h5 = soft_run
+    data, _ = read_sweep(h5)
+    assert list(data["structure"]) == list(result.structure)
+    # (at L = N the spheres only just touch: zero overlap, no contact yet)
+    assert data["structure"][1] == "straight" and "buckled" in set(data["structure"])
+    assert len(data["transition_length"]) >= 2
+    first = list(data["transition_from"]).index("straight")
+    assert data["transition_to"][first] == "buckled"
+
+
+def test_brackets_are_short_and_sit_between_the_recorded_steps(soft_run):
+    _, result, _ = soft_run
+    labels, lengths = list(result.structure), result.length
+    changes = [s for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
+    assert len(changes) == len(result.transition_length)
+    for s, (hi, lo), where in zip(changes, result.transition_bracket, result.transition_length):
+        assert lengths[s] <= lo < hi <= lengths[s - 1]
+        assert hi - lo <= 0.004 + 1e-12 and lo <= where <= hi
+
+
+def test_brackets_really_contain_the_transition(soft_run):
+    """Relax at each bracket end from the upstream state: the labels are the recorded ones."""
+    atoms, result, _ = soft_run
+    lengths = result.length
+    for (hi, lo), before, after in zip(result.transition_bracket, result.transition_from, result.transition_to):
+        s = np.flatnonzero(lengths >= hi - 1e-12)[-1]  # last recorded state above the bracket
+        atoms.positions = result.positions[s]
+        set_cap_separation(atoms, lengths[s])
+        for target, expected in ((hi, before), (lo, after)):
+            atoms.positions[:, 2] *= target / atoms.cell[2, 2]
+            set_cap_separation(atoms, target)
+            result_ = stabilise(atoms, 1e-7, "bfgs", 5000)[0]  # the sweep's own relaxation: saddles left
+            assert result_.converged
+            label = classify_atoms(atoms).label
+            assert label == expected, (target, label, expected)
+    # the buckling onset lies just below the analytic threshold of physics.md §2
+    onset = result.transition_length[list(result.transition_from).index("straight")]
+    assert soft_buckling_length(8, 0.4) - 0.06 < onset <= soft_buckling_length(8, 0.4) + 0.004
+
+
+def test_transition_tol_is_checked():
+    atoms = make_system("soft", 5, 0.4)
+    with pytest.raises(ValueError, match="transition_tol"):
+        sweep(atoms, to=4.0, step=0.1, transition_tol=0.5)
