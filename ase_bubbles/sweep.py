@@ -28,6 +28,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.optimize import BFGS, FIRE, LBFGS
@@ -105,15 +106,43 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, **options)
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
 
 
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, kick=1e-3, max_kicks=6, **options):
-    """Relax, then push along unstable modes until the lowest eigenvalue is ≥ −``eig_tol``.
+def _leave_saddle(atoms, mode, largest=0.5):
+    """Move along an unstable ``mode`` to where the force along it vanishes again.
+
+    Along the mode the force projection g(a) = F(x + a v)·v grows from zero
+    (negative curvature) and turns back once the structure has formed; its
+    root (scipy's brentq) is the new state's amplitude, found whatever the
+    curvature — a fixed kick would be too small for a barely unstable mode
+    and too large for a strongly unstable one.  ``largest`` is the largest
+    amplitude tried (D, on the bubble that moves most).
+    """
+    x0 = atoms.positions.copy()
+    v = mode / np.abs(mode).max()
+
+    def g(a):
+        atoms.positions = x0 + a * v
+        return float(np.vdot(atoms.get_forces(), v))
+
+    lo, hi = 1e-4, 2e-3
+    while g(hi) > 0 and hi < largest:
+        lo, hi = hi, 2 * hi
+    if g(hi) > 0:
+        atoms.positions = x0 + hi * v
+        return
+    if g(lo) < 0:  # the restoring force starts at once: the smallest amplitude tried
+        atoms.positions = x0 + lo * v
+        return
+    atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
+
+
+def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, **options):
+    """Relax, then leave saddles along their unstable mode until the lowest eigenvalue is ≥ −``eig_tol``.
 
     ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
-    (e.g. the rotation about the axis, exactly zero).  ``kick`` is the largest
-    displacement (D) of a bubble along the mode; it triples on each further
-    kick, since a barely unstable mode gives forces below ``fmax`` at small
-    amplitude.  Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not
-    converged if a saddle remains.
+    (e.g. the rotation about the axis, exactly zero).  Each saddle is left by
+    :func:`_leave_saddle` and relaxed again, at most ``max_kicks`` times.
+    Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not converged
+    if a saddle remains.
     """
     result = relax(atoms, fmax, optimizer, max_steps, **options)
     steps, value = result.steps, float("nan")
@@ -125,8 +154,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, kick=1e-3, max_ki
             return RelaxResult(True, steps, result.fmax), value
         if attempt == max_kicks:
             break
-        mode = mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))])  # deterministic sign
-        atoms.positions = atoms.positions + kick * 3**attempt * mode / np.abs(mode).max()
+        _leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
         result = relax(atoms, fmax, optimizer, max_steps, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
