@@ -91,6 +91,28 @@ def build_parser():
     _add_sweep_options(p, required=False)
     p.add_argument("--outdir", default="out", help="output folder (default ./out)")
 
+    p = sub.add_parser("diagram", help="stability diagram: one sweep per trap strength, in parallel, resumable",
+                       description="Compress a chain from straight for each trap ratio, label every step, "
+                                   "locate the transitions and write them to an HDF5 file column by column "
+                                   "(a killed run started again skips the finished columns).")
+    p.add_argument("--model", choices=sorted(MODELS), default="mw",
+                   help="soft: soft spheres; mw: Morse-Witten bubbles (default)")
+    p.add_argument("--n", type=_count, required=True, help="number of bubbles N")
+    p.add_argument("--k", required=True, help="trap ratios k/gamma (mw) or k/k_b (soft): 'start:stop:step' "
+                                              "(stop included) or 'a,b,c'")
+    p.add_argument("--from", dest="start", type=_positive, default=None, help="first L/D (default N)")
+    p.add_argument("--to", type=_positive, required=True, help="last L/D")
+    p.add_argument("--step", type=_positive, required=True, help="|Delta L| per recorded step, in D")
+    p.add_argument("--transition-tol", type=_positive, default=0.002,
+                   help="locate each change of structure to this bracket, in D (default %(default)g)")
+    p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
+    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
+    p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--out", required=True, help="HDF5 output file (resumed if it exists)")
+    p.add_argument("--plot", help="PNG of the diagram (the paper's Figure 3 style)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     p = sub.add_parser("plot", help="plot a sweep HDF5 file")
     p.add_argument("file", help="sweep HDF5 file")
     p.add_argument("--out", required=True, help="PNG output")
@@ -134,6 +156,30 @@ def _run_sweep(args, out, traj, plot):
     return 0 if ok == len(result.length) else 1
 
 
+def _run_diagram(args):
+    from .diagram import diagram, parse_range
+    from .plotting import plot_diagram
+
+    ks = parse_range(args.k)
+    t0 = time.perf_counter()
+    result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
+                     workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
+                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed)
+    elapsed = time.perf_counter() - t0
+    if args.plot:
+        plot_diagram(result, args.plot)
+    print(f"{'k':>8}  transitions (L/D: before -> after)")
+    for column in result.columns:
+        d = column.data
+        items = [f"{x:.3f}: {a} -> {b}" for x, a, b in zip(d["transition_length"], d["transition_from"],
+                                                          d["transition_to"])]
+        print(f"{column.k:8.4g}  " + ("; ".join(items) if items else "(none)"))
+    bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in result.columns)
+    print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps); wrote "
+          + ", ".join(p for p in (args.out, args.plot) if p))
+    return 0 if bad == 0 else 1
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -148,6 +194,8 @@ def main(argv=None):
             plot_sweep(*read_sweep(args.file), args.out)
             print(f"wrote {args.out}")
             return 0
+        if args.command == "diagram":
+            return _run_diagram(args)
         if args.command == "demo":
             os.makedirs(args.outdir, exist_ok=True)
             base = os.path.join(args.outdir, "demo")

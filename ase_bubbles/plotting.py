@@ -49,3 +49,96 @@ def plot_sweep(data, attrs, path):
         fig.savefig(tmp, dpi=120, format=(ext[1:] or "png"))
     plt.close(fig)
     return path
+
+
+#: Colours of the named structures in a diagram (the paper colours the homogeneous ones;
+#: 'inhomogeneous' stays white).  Keys are :data:`ase_bubbles.structures.LABELS`.
+STRUCTURE_COLOURS = {
+    "straight": "#d9d9d9", "buckled": "#bdbdbd", "doublet": "#fdd0a2", "zipper": "#fd8d3c",
+    "twisted zipper": "#a63603", "2-2-0-A": "#9ecae1", "2-2-0-B": "#3182bd", "3-2-1": "#a1d99b",
+    "3-2-1-B": "#31a354", "4-2-2": "#bcbddc", "3-3-0": "#756bb1", "inhomogeneous": "#ffffff",
+}
+#: Table A1 structure -> the classifier label whose colour its hard-sphere marker takes.
+_HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "zipper": "zipper",
+                      "2-2-0-A": "2-2-0-A", "3-2-1": "3-2-1", "2-2-0-B": "2-2-0-B", "3-3-0": "3-3-0",
+                      "4-2-2": "4-2-2"}
+
+
+def _column_intervals(data):
+    """(L_high, L_low, label) pieces of one column, cut at the bisected transitions where known."""
+    length, labels = np.asarray(data["length"]), list(data["structure"])
+    cuts = 0.5 * (length[1:] + length[:-1])
+    tl = np.asarray(data.get("transition_length", []))
+    tb = np.asarray(data.get("transition_bracket", np.zeros((0, 2)))).reshape(-1, 2)
+    for i in range(len(cuts)):
+        inside = (tb[:, 0] <= length[i] + 1e-12) & (tb[:, 1] >= length[i + 1] - 1e-12) if len(tl) else []
+        if labels[i] != labels[i + 1] and np.any(inside):
+            cuts[i] = tl[np.flatnonzero(inside)[0]]
+    half = 0.5 * abs(length[1] - length[0]) if len(length) > 1 else 0.5
+    edges = np.concatenate([[length[0] + half], cuts, [length[-1] - half]])
+    return [(edges[i], edges[i + 1], labels[i]) for i in range(len(labels))]
+
+
+def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
+    """The paper's Figure 3: structure against L/D (x) and the trap ratio (y).
+
+    Parameters
+    ----------
+    diag : ase_bubbles.diagram.Diagram
+        Columns with a ``structure`` label per step.
+    path : str
+        Output PNG (written atomically).
+    hard_spheres : bool
+        Mark the hard-sphere lengths of Table A1 (k → 0) as diamonds at k = 0.
+    overlay : Diagram, optional
+        A second diagram (e.g. soft spheres) whose transitions are drawn as black
+        lines, its k multiplied by ``overlay_k_scale`` (0.5 maps k/k_b to k/γ with the
+        paper's k_b = γ/2).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch, Rectangle
+
+    from .hardspheres import STRUCTURES, applicable, hard_sphere_length
+
+    ks = diag.ks
+    dk = np.diff(ks).min() if len(ks) > 1 else max(ks[0], 0.1)
+    fig, ax = plt.subplots(figsize=(9, 5.5), constrained_layout=True)
+    seen = {}
+    for column in diag.columns:
+        notations = dict(zip(column.data["structure"], column.data["notation"]))
+        for high, low, label in _column_intervals(column.data):
+            ax.add_patch(Rectangle((low, column.k - dk / 2), high - low, dk, facecolor=STRUCTURE_COLOURS[label],
+                                   edgecolor="none"))
+            seen.setdefault(label, notations.get(label, ""))
+    if overlay is not None:
+        for column in overlay.columns:
+            y = column.k * overlay_k_scale
+            for x in column.data.get("transition_length", []):
+                ax.plot([x, x], [y - dk / 2, y + dk / 2], color="k", lw=1.5)
+    n = int(diag.attrs["n"])
+    lengths = np.concatenate([c.data["length"] for c in diag.columns])
+    low, high = lengths.min(), lengths.max()
+    if hard_spheres:
+        for structure in STRUCTURES:
+            if applicable(structure, n) and low <= hard_sphere_length(structure, n) <= high:
+                colour = STRUCTURE_COLOURS[_HARD_SPHERE_LABEL[structure]]
+                ax.plot(hard_sphere_length(structure, n), 0.0, "D", color=colour, mec="k", ms=7, clip_on=False)
+    ax.set_xlim(high, low)
+    ax.set_ylim(min(0.0, ks.min() - dk / 2), ks.max() + dk / 2)
+    unit = "k/γ" if diag.attrs.get("model") == "mw" else "k/k_b"
+    ax.set_xlabel("L / D")
+    ax.set_ylabel(unit)
+    ax.set_title(f"{'Morse–Witten' if diag.attrs.get('model') == 'mw' else 'soft spheres'}, N = {n}")
+    order = [label for label in STRUCTURE_COLOURS if label in seen]
+    handles = [Patch(facecolor=STRUCTURE_COLOURS[lab], edgecolor="k", lw=0.5,
+                     label=f"{lab} ({seen[lab]})" if seen[lab] else lab) for lab in order]
+    if hard_spheres:
+        handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
+    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
+    plt.close(fig)
+    return path

@@ -113,3 +113,14 @@ def test_bad_input_before_any_work(kwargs, word, tmp_path):
     with pytest.raises(ValueError, match=word):
         diagram(out=str(out), **{**SMALL, **kwargs})
     assert not out.exists()
+
+
+def test_cli_diagram_writes_file_and_figure(tmp_path):
+    from ase_bubbles.cli import main
+
+    out, png = tmp_path / "d.h5", tmp_path / "d.png"
+    code = main(["diagram", "--model", "soft", "--n", "5", "--k", "0.2,0.5", "--to", "3.6", "--step", "0.1",
+                 "--transition-tol", "0.01", "--optimizer", "lbfgs", "--workers", "2", "--out", str(out),
+                 "--plot", str(png), "--no-progress"])
+    assert code == 0 and png.read_bytes()[:4] == b"\x89PNG"
+    assert read_diagram(str(out)).ks.tolist() == [0.2, 0.5]
