@@ -1,4 +1,4 @@
-"""Is a relaxed configuration a minimum?  The lowest eigenmode of the Hessian.
+"""Is a relaxed configuration stable?  The lowest eigenmode of the force Jacobian.
 
 A straight chain past the buckling threshold (physics.md §2) and a planar
 zig-zag past its out-of-plane threshold are saddles that an optimiser, which
@@ -6,14 +6,19 @@ preserves their symmetry exactly, never leaves.  After each relaxation the
 sweep asks for the lowest eigenvalue of the full Hessian (calculator + trap)
 and, if it is negative, pushes the configuration along that mode.
 
-The Hessian is the calculator's analytic one where it offers ``hessian(atoms)``
-(soft spheres), else central finite differences of the total forces.  Units:
-lengths in D, eigenvalues in force per D (k_b or γ).
+The matrix is J = −∂F/∂x of the total forces: the calculator's analytic
+Hessian where it offers ``hessian(atoms)`` (soft spheres), else forward
+differences of the forces.  For forces that are not a gradient (Morse–Witten
+with the paper's contact forces) J is not symmetric, and the stability of the
+equilibrium of the relaxation dynamics ẋ ∝ F is decided by the real parts of
+its eigenvalues, not by its symmetric part — the two differ near transitions,
+where the symmetric part can show a spurious negative curvature along which
+the energy in fact rises.  Units: lengths in D, eigenvalues in force per D.
 """
 
 import numpy as np
 import scipy.linalg
-from scipy.sparse.linalg import LinearOperator, eigsh
+from scipy.sparse.linalg import LinearOperator, eigs, eigsh
 
 from .trap import trap_of
 
@@ -40,7 +45,9 @@ def _trap_hessian_diagonal(atoms):
 
 
 def hessian(atoms, step=1e-5):
-    """Dense Hessian (3N, 3N) of the total energy (calculator + trap), force per D.
+    """Dense force Jacobian J = −∂F/∂x (3N, 3N) of the total forces (calculator + trap), force per D.
+
+    The Hessian of the energy when the forces are its gradient (then symmetric).
 
     Parameters
     ----------
@@ -62,21 +69,29 @@ def hessian(atoms, step=1e-5):
         dx[a] = step
         # forward differences: half the force calls of central ones, and O(step) is ample
         # to tell a saddle (eigenvalues ~1e-3 and more) from a minimum
-        hess[a] = (f0 - _total_forces(atoms, x0 + dx.reshape(x0.shape))) / step
-    return 0.5 * (hess + hess.T)
+        hess[:, a] = (f0 - _total_forces(atoms, x0 + dx.reshape(x0.shape))) / step
+    return hess
 
 
 def lowest_mode(atoms, step=1e-5, guess=None):
-    """Lowest eigenvalue (force per D) and unit eigenvector (N, 3) of the total Hessian.
+    """Eigenvalue of smallest real part (force per D) and its unit real mode (N, 3) of J.
 
-    Dense diagonalisation up to :data:`DENSE_MAX` coordinates; beyond, ARPACK
-    (``scipy.sparse.linalg.eigsh``) on finite-difference Hessian-vector
-    products, started from ``guess`` (e.g. the previous step's mode).
+    Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise, up to
+    :data:`DENSE_MAX` coordinates; beyond, ARPACK on finite-difference
+    Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
+    started from ``guess`` (e.g. the previous step's mode).
     """
     n3 = 3 * len(atoms)
+    symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
     if n3 <= DENSE_MAX or hasattr(atoms.calc, "hessian") and n3 <= 3 * DENSE_MAX:
-        values, vectors = scipy.linalg.eigh(hessian(atoms, step), subset_by_index=[0, 0])
-        return float(values[0]), vectors[:, 0].reshape(-1, 3)
+        matrix = hessian(atoms, step)
+        if symmetric:
+            values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
+            return float(values[0]), vectors[:, 0].reshape(-1, 3)
+        values, vectors = scipy.linalg.eig(matrix)
+        k = int(np.argmin(values.real))
+        mode = vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag
+        return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
     x0 = atoms.positions.copy()
 
     def matvec(v):
@@ -86,5 +101,9 @@ def lowest_mode(atoms, step=1e-5, guess=None):
 
     op = LinearOperator((n3, n3), matvec=matvec, dtype=float)
     v0 = None if guess is None else np.asarray(guess, dtype=float).ravel()
-    values, vectors = eigsh(op, k=1, which="SA", v0=v0, tol=1e-6)
-    return float(values[0]), vectors[:, 0].reshape(-1, 3)
+    if symmetric:
+        values, vectors = eigsh(op, k=1, which="SA", v0=v0, tol=1e-6)
+        return float(values[0]), vectors[:, 0].reshape(-1, 3)
+    values, vectors = eigs(op, k=1, which="SR", v0=v0, tol=1e-6)
+    mode = vectors[:, 0].real
+    return float(values[0].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
