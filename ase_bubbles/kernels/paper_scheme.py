@@ -67,10 +67,12 @@ from . import morse_witten as mw
 from .neighbours import candidate_pairs
 
 #: Measured defaults (tests/test_paper_scheme.py; M = 10 compressions L/D = 10 → 9 in
-#: steps of 0.05 with k/γ = 0.1, 0.4, 1, forces ≲ 0.3 γR, and 4–5 bubble clusters).
-#: step = 0.15–0.2 converges a straight chain faster but ends in limit cycles
-#: (contacts switching on and off) once the chain buckles; damping 0.02 with
-#: restarts beats 0.05–0.2 by 1.3–2× on the soft buckled modes.
+#: steps of 0.05 with k/γ = 0.1, 0.4, 1, and k/γ = 0.4 on to L/D = 6, all converged;
+#: 4–5 bubble clusters).  step = 0.15–0.2 converges a straight chain faster but
+#: ends in limit cycles (contacts switching on and off) in those compressions;
+#: damping 0.02 with restarts beats 0.05–0.2 by 1.3–2× on the soft buckled modes.
+#: Linear stability needs roughly step, contact_step ≲ −s′(f) ≈ 0.2 at f ≈ 0.3 γR,
+#: so larger forces may need smaller steps (an unstable run ends flagged, not wrong).
 DEFAULT_STEP = 0.1            # R per γR: centre displacement per unit net force
 DEFAULT_CONTACT_STEP = 0.1    # R per γR: contact-point displacement per unit f_mi − f_im
 DEFAULT_DAMPING = 0.02        # 1 − momentum of the centre motion
@@ -204,7 +206,7 @@ def _invert(x, g, f0, tol):
     best = (f0, r0)
     # warm start first; then a tighter MINPACK tolerance; then the chain guess
     for attempt, xtol in ((0, 1e-10), (1, 1e-15), (2, 1e-15)):
-        start = (f0, best[0], _chain_guess(x))[attempt]
+        start = f0 if attempt == 0 else best[0] if attempt == 1 else _chain_guess(x)
         sol = root(fun, start, jac=jac, method="hybr", options=dict(xtol=xtol))
         f = sol.x
         if not np.all(np.isfinite(f)):
