@@ -66,6 +66,9 @@ def _add_sweep_options(p, required):
     p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
+    p.add_argument("--min-step", type=_positive, default=None,
+                   help="adaptive stepping: --step is the largest step, halved down to this (D) where the "
+                        "structure or the contacts change")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -107,6 +110,8 @@ def build_parser():
                    help="locate each change of structure to this bracket, in D (default %(default)g)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
     p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
+    p.add_argument("--min-step", type=_positive, default=None,
+                   help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--out", required=True, help="HDF5 output file (resumed if it exists)")
@@ -145,7 +150,7 @@ def _run_sweep(args, out, traj, plot):
     atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
     result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
-                   h5=out, traj=traj, progress=not args.no_progress)
+                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step)
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
@@ -164,7 +169,7 @@ def _run_diagram(args):
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
-                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed)
+                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step)
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)

@@ -111,7 +111,8 @@ def run_column(settings, k):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
         result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
-                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"])
+                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
+                       min_step=settings.get("min_step"))
     return Column(float(k), {key: result.data[key] for key in COLUMN_DATASETS if key in result.data})
 
 
@@ -132,7 +133,7 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer="fire", seed=0, **params):
+            transition_tol=None, fmax=DEFAULT_FMAX, optimizer="fire", seed=0, min_step=None, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -154,8 +155,9 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
-    fmax, optimizer, seed, **params :
-        Sweep and calculator settings.
+    fmax, optimizer, seed, min_step, **params :
+        Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
+        and calculator parameters.
 
     Returns
     -------
@@ -173,11 +175,14 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
     check_choice("optimizer", optimizer, tuple(OPTIMIZERS))
     fmax = check_number("fmax", fmax, low=0.0, low_open=True)
+    if min_step is not None:
+        check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
     if workers is not None:
         workers = check_int("workers", workers, low=1)
     MODELS[model](**params)  # parameter errors now, not in a worker
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
-                "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "params": dict(params)}
+                "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
+                "params": dict(params)}
     attrs = {**{key: value for key, value in settings.items() if key != "params"},
              **{f"param_{key}": value for key, value in params.items()},
              "schema": SCHEMA, "package_version": __version__, "units_length": "D"}

@@ -29,9 +29,25 @@ physics.md §5)
    2-1-1    m=1  ±1, ±2 (zipper, twisted zipper)
    3-2-1    m=1  ±1, ±2, ±3 (Boerdijk–Coxeter helix)
    2-2-0    m=2  0 (partner), ±1 twice (5 contacts)
-   4-2-2    m=2  ±1 twice, ±2 once (6 contacts)
+   4-2-2    m=2  ±1 twice, ±2 once (6 contacts); optionally 0 once
    3-3-0    m=3  0 twice, ±1 twice (6 contacts)
    =======  ===  ============================================
+
+   The optional partner contact of 4-2-2 (``ClassifierParams.closed_dimers_422``,
+   on by default; checked for core bubbles, in (b) and (c) below) is a *closed
+   dimer*: the two bubbles of a layer touch.  It is
+   what the trap does to a compressed four-pillar of N = 10 (five layers):
+   relaxed Morse–Witten (k/γ = 0.4) and soft-sphere (k/k_b = 0.1) sweeps give,
+   for L ≲ 2.95, layers rotated by 90° at gaps 0.49–0.50 with every pillar
+   (±2) and ±1 contact of 4-2-2, the end and middle layers pulled in to radius
+   ≈ 0.50 so that their partners touch, layers 1 and 3 pushed out to ≈ 0.65
+   (ideal: all at √(3/8) ≈ 0.61, partners √(3/2) apart).  Both ends and the
+   middle cannot be closed with uniform open layers in between, so for N = 10
+   this alternation is the four-pillar structure the sweeps reach (the paper's
+   "2-2-0-B morphs into 4-2-2"); the pillar contacts, absent from 2-2-0, keep
+   it distinct from 2-2-0-B.  A dimer that is closed *and* touches layers ±1
+   and ±2 cannot repeat in every layer (the ±1 contacts would overlap by
+   ~13 %), so the option admits no uniform structure other than 4-2-2.
 
    A structure is homogeneous in a pattern if one of these holds (tried in
    this order; the checked layers must have size m):
@@ -60,12 +76,36 @@ physics.md §5)
    Whether the end bubbles also follow the pattern is reported separately
    (``ends_in_pattern``).
 5. **Geometry.**  1-1-0 is 'straight' if every bubble is within
-   ``straight_tol`` of the axis, else 'buckled'.  2-1-1 is 'twisted zipper' if
-   the planarity exceeds ``planarity_tol`` or |twist| exceeds ``twist_tol``,
-   else 'zipper' (soft-sphere sweeps also give non-planar zippers whose two
-   halves twist in opposite senses: 'twisted zipper' with twist ≈ 0 and a
-   large ``max_local_twist``).  4-2-2 and 3-3-0 are told apart by their layer
-   size (pairs, triples) and offsets.
+   ``straight_tol`` of the axis, else 'buckled'.  A 2-1-1 contact pattern is
+
+   * 'twisted zipper' if it is *chiral*: the core (the bubbles outside the end
+     layers, in z order) is cut into a lower and an upper half (the middle bond
+     of an odd number in both), and the mean rotation per bubble of the
+     zig-zag direction (``half_twists``) has the same sign in both halves and
+     exceeds ``twist_tol`` in each -- the zig-zag turns one way all along the
+     chain;
+   * else 'zipper' if the line is planar (planarity ≤ ``planarity_tol``);
+   * else 'inhomogeneous', described as a non-planar zipper without a
+     uniform twist: the compressed zipper transforming towards 2-2-0 from its
+     ends (source paper §3.3).
+
+   Why chirality: the paper contrasts the soft-sphere *twisting* of the zipper
+   with the Morse–Witten "gradual transformation of the compressed zipper
+   into the tetrahedral structure 2-2-0-A", which starts "at each end".  In
+   this package's sweeps both go through the same local motion -- pairs of
+   the zig-zag turn against each other until they are the 90°-rotated dimers
+   of 2-2-0 -- and they differ in its sense.  N = 10 Morse–Witten
+   (k/γ = 0.4, ΔL = 0.05) first turns one end only (5.60–5.50 D, half twists
+   0.00 and 0.10–0.14 rad), then the other end the opposite way (5.45–5.20 D,
+   e.g. −0.19 and +0.19 rad at 5.40): an achiral distortion with a flat
+   middle, the same for every seed of the initial perturbation.  Soft
+   spheres (k/k_b = 0.1) turn both ends the same way, the middle following
+   (5.60–5.00 D, half twists of one sign, 0.04–0.76 rad): a twisted zig-zag.
+   A mean twist alone cannot tell these apart: one turned end, or two ends
+   turned unequally in opposite senses, give net twists of 0.05–0.25 rad
+   per bubble.
+   4-2-2 and 3-3-0 are told apart by their layer size (pairs, triples) and
+   offsets.
 6. **Doublet.**  Not homogeneous, but recognised: consecutive bubbles (z order)
    all touch, the only other contacts are (r, r+2) and (r+1, r+3) -- one rhombus
    of 4 bubbles -- and the line is planar.
@@ -83,7 +123,9 @@ over consecutive layers of the commonest size m whose bubbles are off the axis
 (the transverse direction is an undirected line, so a planar zig-zag has twist
 0; the range is (−π/(p m), π/(p m)]).  For the achiral layered structures
 (2-2-0, 4-2-2, 3-3-0) consecutive layers turn by exactly half the orientation
-period, so their twist sits at ±π/(p m) with a meaningless sign.
+period, so their twist sits at ±π/(p m) with a meaningless sign.  The half
+twists are the same mean over the consecutive core bubbles (z order, p = 2,
+both off the axis) of each half of the core.
 """
 
 from collections import Counter
@@ -108,6 +150,10 @@ PATTERNS = {
     "2-1-1": (1, {-2: 1, -1: 1, 1: 1, 2: 1}),
     "1-1-0": (1, {-1: 1, 1: 1}),
 }
+
+#: Contacts a pattern may have on top of its own: notation -> {layer offset: at most this many}
+#: (used only with ``ClassifierParams.closed_dimers_422``): the partner of a closed 4-2-2 dimer.
+OPTIONAL = {"4-2-2": {0: 1}}
 
 _NAMES = {
     "2-1-1": "zipper", "2-2-0": "tetrahedral 2-2-0", "3-2-1": "three-spiral 3-2-1 (Boerdijk–Coxeter helix)",
@@ -141,7 +187,14 @@ class ClassifierParams:
         RMS distance (D) from the best plane through the axis below which the
         line is planar (default 0.02).
     twist_tol : float
-        |twist| per bubble (rad) above which a zipper is twisted (default 0.02).
+        Mean rotation per bubble (rad) that each half of a 2-1-1 core must
+        exceed, in one common sense, for a twisted zipper (default 0.02; see
+        the module notes, step 5).
+    closed_dimers_422 : bool
+        Let a core dimer of 4-2-2 also touch its partner (a closed dimer, the
+        squeezed N = 10 four-pillar of the module notes) (default True).
+        False: 4-2-2 needs exactly its six contacts, as in the hard-sphere
+        packing.
     """
 
     contact_tol: float = 0.005
@@ -150,11 +203,15 @@ class ClassifierParams:
     straight_tol: float = 0.01
     planarity_tol: float = 0.02
     twist_tol: float = 0.02
+    closed_dimers_422: bool = True
 
     def __post_init__(self):
         for name in ("contact_tol", "cap_tol", "straight_tol", "planarity_tol", "twist_tol"):
             check_number(f"ClassifierParams.{name}", getattr(self, name), low=0.0)
         check_number("ClassifierParams.layer_tol (D)", self.layer_tol, low=0.0)
+        if not isinstance(self.closed_dimers_422, (bool, np.bool_)):
+            raise ValueError(f"ClassifierParams.closed_dimers_422 must be True or False, "
+                             f"got {self.closed_dimers_422!r}")
 
 
 @dataclass
@@ -169,7 +226,9 @@ class Classification:
         Phyllotactic notation ('1-1-0', '2-1-1', '2-2-0', '3-2-1', '4-2-2',
         '3-3-0') or '' (buckled, doublet, inhomogeneous).
     homogeneous : bool
-        Every core bubble has the pattern's environment (the doublet is not).
+        One of the paper's homogeneous structures: every core bubble has the
+        pattern's environment (the doublet and a non-planar zipper without a
+        uniform twist are not).
     description : str
         Short text, e.g. 'partially closed zipper (4 of 8 zipped)'.
     bubble_contacts, cap_contacts : (N,) int arrays
@@ -206,6 +265,13 @@ class Classification:
     max_local_twist : float
         Largest |rotation| per bubble between two consecutive layers (rad):
         large with ``twist`` ≈ 0 when two parts twist in opposite senses.
+    half_twists : (float, float)
+        Mean rotation per bubble (rad) of the zig-zag direction over the lower
+        and the upper half of the core, bubble by bubble in z order (module
+        notes); (0, 0) with fewer than two such rotations.  Same sign and
+        both above ``twist_tol``: chiral (twisted zipper).
+    closed_dimers : int
+        Core layers of two bubbles that touch each other (4-2-2 only, else 0).
     length : float
         Cap separation used (D): ``L``, or inferred as the z span plus 1.
     params : ClassifierParams
@@ -232,6 +298,8 @@ class Classification:
     transverse_rms: float
     twist: float
     max_local_twist: float
+    half_twists: tuple
+    closed_dimers: int
     length: float
     params: ClassifierParams = field(repr=False)
 
@@ -268,15 +336,22 @@ def _layers(zs, tol):
     return np.concatenate([[0], np.cumsum(np.diff(zs) > tol)]).astype(int)
 
 
-def _match(pattern, layer, sizes, nbrs, lo, hi, window, complete=True):
+def _fits(got, want, extra):
+    """Contact offsets ``got`` are ``want`` plus at most ``extra[d]`` more at each offset d."""
+    return all(want.get(d, 0) <= got.get(d, 0) <= want.get(d, 0) + extra.get(d, 0) for d in set(got) | set(want))
+
+
+def _match(pattern, layer, sizes, nbrs, lo, hi, window, complete=True, extra=None):
     """Do all bubbles in layers lo..hi have ``pattern``, counting contacts inside ``window``?
 
     ``window = (a, b)``: only contacts with layers a..b count and the pattern is
     truncated to them.  Layers lo..hi must all have the pattern's size, and
     (if ``complete``) one of them must see its complete pattern inside the
-    window; else the window need only span reach + 1 layers.
+    window; else the window need only span reach + 1 layers.  ``extra``:
+    optional contacts ({offset: at most}) a bubble may have on top.
     """
     m, offsets = PATTERNS[pattern]
+    extra = extra or {}
     reach = max(offsets)
     a, b = window
     if lo > hi or any(s != m for s in sizes[lo:hi + 1]):
@@ -285,13 +360,19 @@ def _match(pattern, layer, sizes, nbrs, lo, hi, window, complete=True):
         return False
     for k in np.flatnonzero((layer >= lo) & (layer <= hi)):
         want = {d: c for d, c in offsets.items() if a <= layer[k] + d <= b}
+        allowed = {d: c for d, c in extra.items() if a <= layer[k] + d <= b}
         got = Counter(int(layer[c] - layer[k]) for c in nbrs[k] if a <= layer[c] <= b)
-        if got != want:
+        if not _fits(got, want, allowed):
             return False
     return True
 
 
-def _find_pattern(nbrs, by_rank, by_height):
+def _optional(name, params):
+    """Optional contacts of pattern ``name`` under ``params``."""
+    return OPTIONAL.get(name, {}) if params.closed_dimers_422 else {}
+
+
+def _find_pattern(nbrs, by_rank, by_height, params):
     """First pattern of :data:`PATTERNS` that holds, and whether the end bubbles join it.
 
     Tried in turn: (1) every bubble, truncated at the chain ends (ends join;
@@ -299,15 +380,17 @@ def _find_pattern(nbrs, by_rank, by_height):
     (2) the core bubbles with all their contacts, truncated at the chain ends
     (end bubbles exempt, the paper's rule); (3) the core bubbles among
     themselves, truncated at the core ends (end bubbles off the pattern that
-    take contacts from their neighbours, e.g. on the axis).
+    take contacts from their neighbours, e.g. on the axis).  The optional
+    contacts (:data:`OPTIONAL`) are allowed in (2) and (3), for core bubbles.
     """
     for name, (m, _) in PATTERNS.items():
         layer, sizes, bottom, top = by_rank if m == 1 else by_height
         last = len(sizes) - 1
+        extra = _optional(name, params)  # core bubbles only: a closed end dimer is 'ends not in the pattern'
         if _match(name, layer, sizes, nbrs, 0, last, (0, last), complete=False):
             return name, True, (layer, bottom, top)
         for window in ((0, last), (bottom + 1, top - 1)):
-            if _match(name, layer, sizes, nbrs, bottom + 1, top - 1, window):
+            if _match(name, layer, sizes, nbrs, bottom + 1, top - 1, window, extra=extra):
                 return name, False, (layer, bottom, top)
     return "", None, (by_height[0], by_height[2], by_height[3])
 
@@ -324,6 +407,24 @@ def _twist(u, layer, sizes, tol):
         return 0.0, 0.0
     c = np.conj(w[:-1][good]) * w[1:][good]
     return float(np.angle(c.sum()) / (p * m)), float(np.abs(np.angle(c)).max() / (p * m))
+
+
+def _half_twists(u, core_order, tol):
+    """Mean rotation per bubble (rad) of the zig-zag direction over the lower and upper half of the core.
+
+    ``core_order``: the core bubbles in z order.  Rotations between consecutive
+    core bubbles both farther than ``tol`` from the axis, angle of
+    conj(u_k²) u_{k+1}² over 2; the middle rotation of an odd number counts
+    in both halves.
+    """
+    v = u[core_order]
+    ok = np.abs(v) > tol
+    good = ok[:-1] & ok[1:]
+    if good.sum() < 2:
+        return 0.0, 0.0
+    local = np.angle(np.conj(v[:-1] ** 2) * v[1:] ** 2)[good] / 2.0
+    half = (len(local) + 1) // 2
+    return float(local[:half].mean()), float(local[-half:].mean())
 
 
 def _ends(layer, caps):
@@ -441,7 +542,8 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         env = ""
         for name, (m, want) in PATTERNS.items():
             lay, lay_sizes = (by_rank if m == 1 else by_height)[:2]
-            if lay_sizes[lay[b]] == m and Counter(int(lay[c] - lay[b]) for c in nbrs[b]) == Counter(want):
+            got = Counter(int(lay[c] - lay[b]) for c in nbrs[b])
+            if lay_sizes[lay[b]] == m and _fits(got, want, _optional(name, params)):
                 env = name
                 break
         environment.append(env)
@@ -449,8 +551,14 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())
 
-    notation, ends, (lay, bottom, top) = _find_pattern(nbrs, by_rank, by_height)
+    notation, ends, (lay, bottom, top) = _find_pattern(nbrs, by_rank, by_height, params)
     core = (lay > bottom) & (lay < top)
+    u = xy[:, 0] + 1j * xy[:, 1]
+    half_twists = _half_twists(u, order[core[order]], params.straight_tol)
+    closed_dimers = 0
+    if notation == "4-2-2":
+        touching = {tuple(p) for p in pairs.tolist()}
+        closed_dimers = sum(tuple(int(b) for b in np.flatnonzero(lay == k)) in touching for k in range(bottom + 1, top))
 
     homogeneous = bool(notation)
     cap_bubbles = (int(caps[:, 0].sum()), int(caps[:, 1].sum()))
@@ -463,21 +571,27 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
             description = (f"{'planar' if planar else 'non-planar'} buckled chain "
                            f"(max. transverse displacement {max_transverse:.3g} D)")
     elif notation == "2-1-1":
-        if planar and abs(twist) <= params.twist_tol:
+        lower, upper = half_twists
+        if lower * upper > 0 and min(abs(lower), abs(upper)) > params.twist_tol:
+            label = "twisted zipper"
+            description = (f"twisted zipper, twist {twist:.3g} rad per bubble "
+                           f"({lower:.3g} and {upper:.3g} in the lower and upper half)")
+        elif planar:
             label = "zipper"
             description = "closed zipper, " + ("end bubbles zipped too" if ends else "all but the end bubbles zipped")
         else:
-            label = "twisted zipper"
-            if abs(twist) > params.twist_tol:
-                description = f"twisted zipper, twist {twist:.3g} rad per bubble"
-            else:
-                description = (f"non-planar zipper without net twist (local twist up to "
-                               f"{max_local_twist:.3g} rad per bubble)")
+            label, notation, homogeneous = "inhomogeneous", "", False
+            sense = ("opposite senses" if lower * upper < 0 and min(abs(lower), abs(upper)) > params.twist_tol
+                     else "one half only" if max(abs(lower), abs(upper)) > params.twist_tol else "no twist")
+            description = (f"non-planar zipper without a uniform twist ({sense}: {lower:.3g} and {upper:.3g} rad "
+                           f"per bubble in the lower and upper half): compressed zipper transforming towards 2-2-0")
     elif notation in ("2-2-0", "3-2-1"):
         label = notation + ("-B" if min(cap_bubbles) >= 2 else ("-A" if notation == "2-2-0" else ""))
         description = f"{_NAMES[notation]}, {cap_bubbles[0]} + {cap_bubbles[1]} bubbles on the caps, {tail}"
     elif notation:
         label, description = notation, _NAMES[notation]
+        if closed_dimers:
+            description += f", {closed_dimers} of {top - bottom - 1} core dimers closed"
     else:
         label = "inhomogeneous"
         inner = [k for k in zipped if 0 < k < n - 1]
@@ -513,6 +627,6 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
         ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity,
         max_transverse=max_transverse, transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
-        max_local_twist=max_local_twist,
+        max_local_twist=max_local_twist, half_twists=half_twists, closed_dimers=closed_dimers,
         length=float(z_hi - z_lo), params=params,
     )

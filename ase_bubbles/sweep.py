@@ -205,7 +205,7 @@ class SweepResult:
 def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000,
           stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
           checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
-          **options):
+          min_step=None, **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
     Parameters
@@ -245,6 +245,11 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         (:func:`ase_bubbles.transitions.bisect_transition`) and stored.
     classifier_params : ase_bubbles.structures.ClassifierParams, optional
         Thresholds of the structure classifier that labels every step.
+    min_step : float, optional
+        Adaptive stepping (D, 0 < min_step ≤ step): ``step`` becomes the largest
+        step; a step doubles (up to ``step``) while the structure label and the
+        contact numbers stay the same, and a step that changes them is undone
+        and halved, down to ``min_step``.  Recorded lengths are then uneven.
     **options :
         Optimiser settings (see :func:`relax`).
 
@@ -269,6 +274,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     refine = check_int("refine", refine, low=0)
     if transition_tol is not None:
         transition_tol = check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
+    if min_step is not None:
+        min_step = check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
 
@@ -278,7 +285,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     params = {key: value for key, value in atoms.calc.parameters.items()}
     run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
                   "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure,
-                  "transition_tol": transition_tol}
+                  "transition_tol": transition_tol, "min_step": min_step}
     attrs = {
         "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
         **{f"param_{key}": value for key, value in params.items()},
@@ -327,47 +334,73 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         return RelaxResult(second.converged, first.steps + second.steps + result.steps,
                            second.fmax, second.reason), value
 
+    def record(length, result, value):
+        """Check, label and store the relaxed state at ``length``."""
+        if not result.converged:
+            message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+                       f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
+            if on_failure == "raise":
+                raise SweepError(message)
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        energy = float(atoms.get_potential_energy())
+        forces = atoms.get_forces()
+        res = atoms.calc.results
+        radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+        structure = classify_atoms(atoms, classifier_params)
+        row = {
+            "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
+            "cap_force": np.asarray(res["cap_forces"], dtype=float),
+            "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
+            "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
+            "max_radial": float(radial.max()), "structure": structure.label,
+            "notation": structure.notation,
+        }
+        frame = atoms.copy()
+        frame.set_constraint()
+        frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+        frame.info.update(info_common)
+        frame.info.update({
+            "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
+            "fmax": result.fmax, "cap_force": row["cap_force"].tolist(),
+            "contacts": row["contacts"].tolist(), "lowest_eigenvalue": value,
+            "structure": structure.label, "notation": structure.notation,
+        })
+        recorder.append(row, frame)
+        if bar is not None:
+            bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
+            bar.update()
+
+    def adaptive_steps():
+        """Steps that double while nothing changes and halve (down to ``min_step``) where it does."""
+        length, h = float(lengths[0]), step
+        record(length, *attempt(length, 0))
+        previous = (recorder.rows["structure"][-1], tuple(recorder.rows["contacts"][-1]))
+        direction = np.sign(to - start)
+        while (to - length) * direction > 1e-12:
+            target = float(to if abs(to - length) <= h * (1 + 1e-9) else length + direction * h)
+            saved = atoms.positions.copy()
+            result, value = attempt(target, 0)
+            signature = (classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"]))
+            if signature != previous and h > min_step * (1 + 1e-9):
+                atoms.positions = saved
+                set_cap_separation(atoms, length)
+                h = max(0.5 * h, min_step)
+                continue
+            record(target, result, value)
+            h = min(2.0 * h, step) if signature == previous else h
+            length, previous = target, signature
+
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(lengths), unit="step", desc=f"{model} N={len(atoms)}", disable=None)
+        bar = tqdm(total=len(lengths) if min_step is None else None, unit="step", desc=f"{model} N={len(atoms)}",
+                   disable=None)
     try:
-        for length in lengths:
-            result, value = attempt(float(length), 0)
-            if not result.converged:
-                message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
-                           f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
-                if on_failure == "raise":
-                    raise SweepError(message)
-                warnings.warn(message, RuntimeWarning, stacklevel=2)
-            energy = float(atoms.get_potential_energy())
-            forces = atoms.get_forces()
-            res = atoms.calc.results
-            radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
-            structure = classify_atoms(atoms, classifier_params)
-            row = {
-                "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
-                "cap_force": np.asarray(res["cap_forces"], dtype=float),
-                "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
-                "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
-                "max_radial": float(radial.max()), "structure": structure.label,
-                "notation": structure.notation,
-            }
-            frame = atoms.copy()
-            frame.set_constraint()
-            frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
-            frame.info.update(info_common)
-            frame.info.update({
-                "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
-                "fmax": result.fmax, "cap_force": row["cap_force"].tolist(),
-                "contacts": row["contacts"].tolist(), "lowest_eigenvalue": value,
-                "structure": structure.label, "notation": structure.notation,
-            })
-            recorder.append(row, frame)
-            if bar is not None:
-                bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
-                bar.update()
+        for length in lengths if min_step is None else []:
+            record(float(length), *attempt(float(length), 0))
+        if min_step is not None:
+            adaptive_steps()
         if transition_tol is not None:
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, transition_tol,

@@ -381,10 +381,12 @@ def test_bad_input(bad):
 
 def test_params_are_explicit_and_checked():
     p = ClassifierParams()
-    assert (p.contact_tol, p.cap_tol, p.layer_tol, p.straight_tol, p.planarity_tol, p.twist_tol) == (
-        0.005, 0.005, 0.15, 0.01, 0.02, 0.02)
+    assert (p.contact_tol, p.cap_tol, p.layer_tol, p.straight_tol, p.planarity_tol, p.twist_tol,
+            p.closed_dimers_422) == (0.005, 0.005, 0.15, 0.01, 0.02, 0.02, True)
     with pytest.raises(ValueError):
         ClassifierParams(contact_tol=-0.1)
+    with pytest.raises(ValueError):
+        ClassifierParams(closed_dimers_422="yes")
     buckled = ideal.buckled_chain(10, amplitude=0.02)
     assert classify(buckled).label == "buckled"
     assert classify(buckled, params=ClassifierParams(straight_tol=0.05)).label == "straight"
@@ -482,16 +484,71 @@ def test_strongly_buckled_pair_at_equal_height_is_still_buckled():
     assert r.label == "buckled"  # ... but the chain pattern is matched in z order
 
 
-def test_non_planar_zipper_without_net_twist():
-    """Opposite twists in the two halves (seen in soft-sphere sweeps): twisted, net twist 0."""
+def twisted_along(pos, angles):
+    """Rotate sphere j of ``pos`` about the axis by ``angles[j]`` (keeps each sphere's radius and height)."""
+    return np.array([rotate(p[None], a)[0] for p, a in zip(pos, angles)])
+
+
+def test_opposite_twists_are_not_a_twisted_zipper():
+    """Halves turned in opposite senses (the Morse–Witten path to 2-2-0-A): achiral, not a twisted zipper."""
     ideal_pos = ideal.zipper(12)
     contacts = sorted(contact_set(ideal_pos))
-    angle = 0.4 * np.abs(np.arange(12) - 5.5) / 5.5
-    pos = np.array([rotate(p[None], a)[0] for p, a in zip(ideal_pos, angle)])
+    pos = twisted_along(ideal_pos, 0.4 * np.abs(np.arange(12) - 5.5) / 5.5)
     r = classify(pos, contacts=contacts)
-    assert r.label == "twisted zipper" and abs(r.twist) < 1e-12
-    assert r.max_local_twist == pytest.approx(0.4 / 5.5)
-    assert "without net twist" in r.description
+    assert r.label == "inhomogeneous" and not r.homogeneous and r.notation == ""
+    assert abs(r.twist) < 1e-12 and r.max_local_twist == pytest.approx(0.4 / 5.5)
+    lower, upper = r.half_twists  # 5 of the 9 core rotations in each half, the middle one (0) in both
+    assert lower == pytest.approx(-upper) and upper == pytest.approx(0.4 / 5.5 * 4 / 5)
+    assert "without a uniform twist (opposite senses" in r.description
+    # unequal halves give a net twist, still achiral
+    steps = np.where(np.arange(11) < 6, -0.05, 0.2)  # rotation between sphere j and j + 1
+    r = classify(twisted_along(ideal_pos, np.concatenate([[0.0], np.cumsum(steps)])), contacts=contacts)
+    assert r.half_twists == pytest.approx((-0.05, 0.15))
+    assert r.twist > 0.05 and r.label == "inhomogeneous" and "opposite senses" in r.description
+
+
+def test_one_turned_end_is_not_a_twisted_zipper():
+    """Only the top end turned (the first Morse–Witten step out of the plane): net twist, not chiral."""
+    ideal_pos = ideal.zipper(12)
+    angle = np.concatenate([np.zeros(7), 0.3 * np.arange(1, 6)])
+    r = classify(twisted_along(ideal_pos, angle), contacts=sorted(contact_set(ideal_pos)))
+    assert abs(r.twist) > 0.02 and r.half_twists[0] == pytest.approx(0, abs=1e-12)
+    assert r.label == "inhomogeneous" and "one half only" in r.description
+
+
+def test_dimerised_twist_in_one_sense_is_a_twisted_zipper():
+    """Pairs of the zig-zag turning against each other, all in one sense (soft spheres): chiral."""
+    ideal_pos = ideal.zipper(12)
+    steps = np.where(np.arange(11) % 2, 0.35, 0.05)  # rotation between sphere j and j + 1
+    angle = np.concatenate([[0.0], np.cumsum(steps)])
+    contacts = sorted(contact_set(ideal_pos))
+    r = classify(twisted_along(ideal_pos, angle), contacts=contacts)
+    assert r.label == "twisted zipper" and r.notation == "2-1-1" and r.homogeneous
+    assert r.half_twists[0] > 0.1 and r.half_twists[1] > 0.1
+    mirror = classify(twisted_along(ideal_pos, angle) * [-1, 1, 1], contacts=contacts)
+    assert mirror.label == "twisted zipper" and mirror.half_twists[0] < -0.1 and mirror.half_twists[1] < -0.1
+
+
+def test_closed_dimer_in_a_four_pillar():
+    """N = 10 4-2-2 with its middle dimer squeezed shut (the trap's compressed four-pillar)."""
+    pos = ideal.four_pillar_422(10, compression=0.98)
+    L = ideal.ideal_length(pos, 0.98)
+    pairs = sorted(contact_set(pos / 0.98))
+    assert (4, 5) not in pairs  # the middle layer's partners are √(3/2) apart
+    r = classify(pos, L, contacts=pairs + [(4, 5)])
+    assert r.label == "4-2-2" and r.closed_dimers == 1 and r.middle_contacts == 7
+    assert r.description == "four-pillar 4-2-2, 1 of 3 core dimers closed"
+    assert r.environment[4] == "4-2-2"
+    assert classify(pos, L, contacts=pairs).closed_dimers == 0
+    strict = ClassifierParams(closed_dimers_422=False)
+    assert classify(pos, L, contacts=pairs + [(4, 5)], params=strict).label == "inhomogeneous"
+    assert classify(pos, L, contacts=pairs, params=strict).label == "4-2-2"
+    # a closed dimer without its pillar contacts is not a four-pillar
+    no_pillar = [p for p in pairs if not (p[0] < 2 and p[1] in (4, 5))] + [(4, 5)]  # layer 0 -- layer 2
+    assert classify(pos, L, contacts=no_pillar).label == "inhomogeneous"
+    # 2-2-0 (closed dimers, no pillars) is unaffected by the option
+    tet = ideal.tetrahedral_220(10)
+    assert classify(tet).label == classify(tet, params=strict).label == "2-2-0-B"
 
 
 def test_soft_sphere_calculator_pairs():
@@ -590,7 +647,10 @@ RELAXED = [  # (label, L/D, k/k_b, centres in D)
         0.3926, 0.0068, 3.2088, 0.3992, 0.0069, 4.1963,
         -0.3824, -0.0066, 4.6995, 0.4173, 0.0072, 5.1844,
         -0.3522, -0.0061, 5.6827, 0.1214, 0.0021, 6.4814]),
-    ("twisted zipper", 6.24, 0.3, [
+    # Non-planar zippers whose two halves turn in opposite senses (half twists about -0.23 and +0.23
+    # rad per bubble here, +0.56 and -0.14 in the N = 10 frame at the end): achiral, the compressed
+    # zipper on its way to 2-2-0, not a twisted zipper (structures module notes, step 5).
+    ("inhomogeneous", 6.24, 0.3, [
         -0.1767, -0.1306, 0.4318, 0.3862, 0.2658, 1.0282,
         -0.3826, -0.0935, 1.3994, 0.3987, -0.1156, 1.9185,
         -0.3619, 0.1453, 2.3647, -0.3453, 0.1941, 3.3502,
@@ -646,7 +706,7 @@ RELAXED = [  # (label, L/D, k/k_b, centres in D)
         0.3892, 0.0067, 3.9976, 0.4082, 0.0071, 4.9889,
         -0.3655, -0.0063, 5.4887, 0.2055, 0.0036, 6.2210,
         -0.0792, -0.0014, 7.1179, 0.0198, 0.0003, 8.0562]),
-    ("twisted zipper", 5.24, 0.05, [
+    ("inhomogeneous", 5.24, 0.05, [
         -0.0890, -0.1143, 0.4913, 0.3154, 0.4198, 1.2189,
         -0.1327, -0.4265, 1.4396, -0.3135, 0.3803, 1.9885,
         -0.4347, -0.0032, 2.9010, 0.3182, -0.2944, 2.3220,
@@ -664,4 +724,111 @@ def test_relaxed_soft_spheres(label, L, k, flat):
         assert classify(p, length).label == label, name
         assert classify(p, length, params=exact).label == label, name
     if label == "inhomogeneous":
-        assert classify(pos, L).description == "partially closed zipper (6 of 10 zipped)"
+        expected = ("partially closed zipper (6 of 10 zipped)" if L == 8.50 else
+                    "non-planar zipper without a uniform twist (opposite senses")
+        assert classify(pos, L).description.startswith(expected)
+
+
+# Relaxed N = 10 states from this package's compression sweeps (ase_bubbles.sweep, defaults, ΔL = 0.05 D,
+# seed 0): Morse–Witten k/γ = 0.4 and soft spheres k/k_b = 0.1, centres in D to 1e-4 (axis at x = y = 0)
+# and the calculator's contacts (MW: loaded contacts, i < 0 a cap; soft: overlapping pairs, caps from z).
+# Morse–Witten contacts form at centre distances up to ~1.003 D, so distances cannot stand in for them.
+SWEEP_FRAMES = [  # (label, model, k, L/D, centres in D, contacts)
+    # one end turned (the first step out of the plane)
+    ("inhomogeneous", "mw", 0.4, 5.55, [
+        0.2004, 0.0340, 0.4687, -0.4353, -0.0737, 1.1390,
+        0.3859, 0.0656, 1.5811, -0.4012, -0.0687, 2.1125,
+        0.3988, 0.0689, 2.5772, -0.3955, -0.0718, 3.0996,
+        0.4082, 0.0771, 3.5574, -0.3380, -0.1819, 4.0957,
+        0.3615, 0.3126, 4.5014, -0.1848, -0.1621, 5.0804,
+    ], [(0, 1), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4), (3, 5), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7), (6, 8),
+        (7, 8), (7, 9), (8, 9), (0, -1), (9, -2)]),
+    # both ends turned, in opposite senses (achiral)
+    ("inhomogeneous", "mw", 0.4, 5.40, [
+        0.1784, 0.1464, 0.4692, -0.3766, -0.3012, 1.0653,
+        0.3592, 0.1521, 1.4477, -0.4223, 0.0191, 1.9860,
+        0.3990, -0.0268, 2.4312, -0.3990, 0.0270, 2.9688,
+        0.4223, -0.0195, 3.4139, -0.3594, -0.1516, 3.9523,
+        0.3771, 0.3006, 4.3347, -0.1787, -0.1461, 4.9308,
+    ], [(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4), (3, 5), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7),
+        (6, 8), (7, 8), (7, 9), (8, 9), (0, -1), (9, -2)]),
+    # 2-2-0-B -> 4-2-2: one layer-0--layer-2 pillar pair still open
+    ("inhomogeneous", "mw", 0.4, 3.00, [
+        0.4063, -0.2569, 0.4680, -0.4063, 0.2569, 0.4680,
+        0.3324, 0.5257, 1.0121, -0.4347, 0.2749, 1.5296,
+        -0.3324, -0.5257, 1.0121, -0.3456, -0.5466, 2.0161,
+        0.4347, -0.2749, 1.5296, 0.4063, -0.2569, 2.5317,
+        0.3456, 0.5466, 2.0161, -0.4064, 0.2569, 2.5317,
+    ], [(0, 1), (0, 2), (0, 4), (1, 2), (1, 4), (2, 3), (2, 6), (2, 8), (3, 4), (3, 5), (3, 8), (3, 9), (4, 5),
+        (4, 6), (5, 6), (5, 7), (5, 9), (6, 7), (6, 8), (7, 8), (7, 9), (8, 9), (0, -1), (1, -1), (7, -2), (9,
+        -2)]),
+    # 4-2-2, end and middle dimers closed
+    ("4-2-2", "mw", 0.4, 2.85, [
+        0.4129, -0.2611, 0.4555, -0.4129, 0.2611, 0.4555,
+        0.3544, 0.5605, 0.9309, -0.4250, 0.2687, 1.4250,
+        -0.3544, -0.5605, 0.9309, -0.3544, -0.5605, 1.9191,
+        0.4250, -0.2687, 1.4250, 0.4129, -0.2611, 2.3945,
+        0.3544, 0.5605, 1.9191, -0.4129, 0.2611, 2.3945,
+    ], [(0, 1), (0, 2), (0, 4), (0, 6), (1, 2), (1, 3), (1, 4), (2, 3), (2, 6), (2, 8), (3, 4), (3, 5), (3, 6),
+        (3, 8), (3, 9), (4, 5), (4, 6), (5, 6), (5, 7), (5, 9), (6, 7), (6, 8), (7, 8), (7, 9), (8, 9), (0, -1),
+        (1, -1), (7, -2), (9, -2)]),
+    # twisted zipper of the soft-sphere sweep
+    ("twisted zipper", "soft", 0.1, 5.30, [
+        -0.0707, -0.1705, 0.4809, 0.2028, 0.4735, 1.1585,
+        -0.2922, -0.3086, 1.4451, 0.4693, -0.0006, 1.9850,
+        0.3245, -0.2676, 2.9319, -0.4173, 0.0529, 2.3681,
+        -0.3220, 0.3413, 3.3150, -0.0245, -0.4243, 3.8549,
+        0.2059, 0.4722, 4.1415, -0.0757, -0.1683, 4.8191,
+    ], [(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 5), (3, 4), (3, 5), (4, 5), (4, 6), (4, 7), (5, 6), (6, 7),
+        (6, 8), (7, 8), (7, 9), (8, 9)]),
+    # 4-2-2, end and middle dimers closed
+    ("4-2-2", "soft", 0.1, 2.85, [
+        -0.1612, -0.4629, 0.4481, 0.1613, 0.4629, 0.4481,
+        0.6478, -0.2257, 0.9296, 0.1629, 0.4676, 1.4250,
+        -0.1629, -0.4676, 1.4250, -0.6478, 0.2257, 0.9295,
+        -0.6478, 0.2257, 1.9204, -0.1613, -0.4629, 2.4019,
+        0.6478, -0.2257, 1.9205, 0.1612, 0.4629, 2.4019,
+    ], [(0, 1), (0, 2), (0, 4), (0, 5), (1, 2), (1, 3), (1, 5), (2, 3), (2, 4), (2, 8), (3, 4), (3, 5), (3, 6),
+        (3, 8), (3, 9), (4, 5), (4, 6), (4, 7), (4, 8), (5, 6), (6, 7), (6, 9), (7, 8), (7, 9), (8, 9)]),
+    # chiral: the soft twisted zipper at 5.40 relaxed as MW, compressed to 5.30
+    ("twisted zipper", "mw", 0.4, 5.30, [
+        -0.0904, -0.1649, 0.4695, 0.2430, 0.4223, 1.1186,
+        -0.3051, -0.2709, 1.4349, 0.4395, 0.0035, 1.9810,
+        0.3228, -0.2535, 2.9260, -0.4059, 0.0613, 2.3740,
+        -0.2986, 0.3225, 3.3190, 0.0118, -0.4078, 3.8651,
+        0.1410, 0.4664, 4.1814, -0.0581, -0.1788, 4.8305,
+    ], [(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 5), (3, 4), (3, 5), (4, 5), (4, 6), (4, 7), (5, 6), (6, 7),
+        (6, 8), (7, 8), (7, 9), (8, 9), (0, -1), (9, -2)]),
+]
+SWEEP_FRAME_DESCRIPTIONS = {
+    ("mw", 5.55): "non-planar zipper without a uniform twist (one half only",
+    ("mw", 5.40): "non-planar zipper without a uniform twist (opposite senses",
+    ("mw", 3.00): "no homogeneous environment",
+    ("mw", 2.85): "four-pillar 4-2-2, 1 of 3 core dimers closed",
+    ("soft", 5.30): "twisted zipper, twist",
+    ("soft", 2.85): "four-pillar 4-2-2, 1 of 3 core dimers closed",
+    ("mw", 5.30): "twisted zipper, twist",
+}
+
+
+@pytest.mark.parametrize("label, model, k, L, flat, contacts", SWEEP_FRAMES,
+                         ids=[f"{r[1]}-{r[0]}-{r[3]}" for r in SWEEP_FRAMES])
+def test_relaxed_sweep_frames(label, model, k, L, flat, contacts):
+    pos = np.reshape(flat, (-1, 3))
+    rng = np.random.default_rng(int(100 * L))
+    r = classify(pos, L, contacts=contacts)
+    assert r.label == label and r.description.startswith(SWEEP_FRAME_DESCRIPTIONS[(model, L)]), r.description
+    if label == "twisted zipper":
+        assert np.sign(r.half_twists[0]) == np.sign(r.half_twists[1]) and min(np.abs(r.half_twists)) > 0.3
+    if label == "4-2-2":
+        assert r.closed_dimers == 1 and r.middle_contacts == 7
+        assert classify(pos, L, contacts=contacts, params=ClassifierParams(closed_dimers_422=False)).label \
+            == "inhomogeneous"
+    perm = rng.permutation(len(pos))
+    new = np.argsort(perm)  # new index of old bubble i
+    relabelled = [(int(new[a]) if a >= 0 else a, int(new[b]) if b >= 0 else b) for a, b in contacts]
+    for name, p, length, cp in (("rotated", rotate(pos, rng.uniform(0, 2 * np.pi)), L, contacts),
+                                ("reflected", reflect(pos, L), L, contacts),
+                                ("permuted", pos[perm], L, relabelled),
+                                ("perturbed", pos + rng.uniform(-EPS, EPS, pos.shape), L, contacts)):
+        assert classify(p, length, contacts=cp).label == label, name

@@ -65,3 +65,16 @@ def test_transition_tol_is_checked():
     atoms = make_system("soft", 5, 0.4)
     with pytest.raises(ValueError, match="transition_tol"):
         sweep(atoms, to=4.0, step=0.1, transition_tol=0.5)
+
+
+def test_adaptive_steps_find_the_fixed_step_sequence_and_transitions():
+    """Adaptive stepping (0.2 → 0.0125 D) against a fine fixed-step sweep (0.0125 D), soft N = 8."""
+    fine = sweep(make_system("soft", 8, 0.4), to=5.5, step=0.0125, optimizer="lbfgs", transition_tol=0.002)
+    adaptive = sweep(make_system("soft", 8, 0.4), to=5.5, step=0.2, min_step=0.0125, optimizer="lbfgs",
+                     transition_tol=0.002)
+    assert len(adaptive.length) < 0.5 * len(fine.length)
+    dedupe = lambda labels: [lab for i, lab in enumerate(labels) if i == 0 or lab != labels[i - 1]]
+    assert dedupe(list(adaptive.structure)) == dedupe(list(fine.structure))
+    np.testing.assert_allclose(adaptive.transition_length, fine.transition_length, atol=0.002 + 1e-9)
+    steps = -np.diff(adaptive.length)
+    assert steps.max() <= 0.2 + 1e-9 and steps.min() >= 0.0125 - 1e-9

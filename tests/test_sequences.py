@@ -1,0 +1,161 @@
+"""Sequences of structures in compression sweeps of N = 10 bubbles (source paper §3.3, Table 1, Figure 3).
+
+The paper's protocol: start from a straight chain at L = N, shorten by at most
+0.05 D per step, relax, name the structure (homogeneous: every bubble off the
+caps in the same environment).  Its statements checked here:
+
+* Morse–Witten (MW), k/γ = 0.4: straight → buckled → doublet → zipper →
+  2-2-0-A → 3-2-1 → 2-2-0-B → 4-2-2, with inhomogeneous (white) steps between;
+* MW shows no twisted zipper: the compressed zipper turns gradually, from its
+  ends, into 2-2-0-A; a twist put into the zipper disappears;
+* soft spheres, k/k_b = 0.1 (Table 1's image): the zipper twists before 2-2-0-A.
+
+The classifier's definitions (chirality of a twisted zipper, closed dimers of
+the compressed N = 10 four-pillar) are in :mod:`ase_bubbles.structures`.
+What these sweeps give, ΔL = 0.05 D, default sweep settings, seed 0 (the
+ranges are recorded lengths, D):
+
+MW k/γ = 0.4   straight 9.95–9.30, buckled 9.25–8.60, doublet 8.55–7.45,
+               zipper 6.20–5.75, 2-2-0-A 5.15–4.55, 3-2-1 4.30–4.15,
+               2-2-0-B 4.10–3.60, 4-2-2 2.95–2.75 (one closed dimer in the
+               middle); 5.70–5.20 a non-planar zipper whose ends turn in
+               opposite senses; 3.55–3.00 2-2-0-B morphing (tilted dimers).
+soft k/k_b = 0.1  ... zipper 6.30–5.85, twisted zipper 5.60–5.00 (5.45 has
+               one contact open), 2-2-0-A 4.95–...
+
+Not reproduced, and so not tested: the paper's "any twist that we
+artificially introduce into the zipper eventually disappears" holds here at
+L ≥ 5.5 (tested below) but not at 5.40–5.20, where a chiral twisted zipper
+(the soft-sphere one relaxed with MW) is a stable MW equilibrium, of slightly
+lower energy than the sweep's achiral state.  Runtime: about 1.5 min on one core.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from ase_bubbles import ideal
+from ase_bubbles.calculators.morsewitten import ModelValidityWarning
+from ase_bubbles.caps import cell_axis, set_cap_separation
+from ase_bubbles.structures import ClassifierParams, classify
+from ase_bubbles.sweep import stabilise, sweep
+from ase_bubbles.system import make_system
+
+pytestmark = pytest.mark.slow
+
+#: Source paper §3.3, MW N = 10: the homogeneous structures met on compression, in order.
+PAPER_MW_N10 = ["straight", "buckled", "doublet", "zipper", "2-2-0-A", "3-2-1", "2-2-0-B", "4-2-2"]
+STEP = 0.05  # D, the paper's largest step
+TWIST_TOL = ClassifierParams().twist_tol
+
+
+def run(model, k, to):
+    """Sweep N = 10 from L = 10 to ``to``; the sweep and the classification of every state (calculator contacts)."""
+    atoms = make_system(model, 10, k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result = sweep(atoms, to=to, step=STEP)
+    assert result.converged.all()
+    key = "contact_pairs" if model == "mw" else "pairs"
+    states = []
+    for length, pos in zip(result.length, result.positions):
+        atoms.positions = pos
+        set_cap_separation(atoms, length)
+        atoms.get_forces()
+        states.append(classify(pos, L=length, axis=cell_axis(atoms), contacts=atoms.calc.results[key]))
+    assert [c.label for c in states] == list(result.structure)  # the sweep's own labels agree
+    return result, states
+
+
+@pytest.fixture(scope="module")
+def mw():
+    return run("mw", 0.4, 2.75)
+
+
+@pytest.fixture(scope="module")
+def soft():
+    return run("soft", 0.1, 4.90)
+
+
+def lengths_of(result, states, label):
+    return [float(L) for L, c in zip(result.length, states) if c.label == label]
+
+
+def first_appearances(states):
+    """Labels other than 'inhomogeneous' in the order they first appear."""
+    seen = []
+    for c in states:
+        if c.label != "inhomogeneous" and c.label not in seen:
+            seen.append(c.label)
+    return seen
+
+
+def collapsed(states):
+    """Labels with 'inhomogeneous' dropped and repeats merged: the sequence of structures."""
+    out = []
+    for c in states:
+        if c.label != "inhomogeneous" and (not out or out[-1] != c.label):
+            out.append(c.label)
+    return out
+
+
+def test_mw_sequence_follows_the_paper(mw):
+    result, states = mw
+    assert first_appearances(states) == PAPER_MW_N10
+    # stronger: no structure comes back once the next one has appeared
+    assert collapsed(states) == PAPER_MW_N10
+    # the four-pillar: hard spheres need L = 3 (Table A1); the soft MW bubbles reach it only below
+    four = lengths_of(result, states, "4-2-2")
+    assert len(four) >= 3 and max(four) < 3.0
+    for c in states:
+        if c.label == "4-2-2":
+            assert c.layer_sizes == (2, 2, 2, 2, 2) and c.closed_dimers == 1 and c.cap_bubbles == (2, 2)
+
+
+def test_mw_has_no_twisted_zipper(mw):
+    """Between zipper and 2-2-0-A the MW zipper leaves the plane from its ends without a uniform twist."""
+    result, states = mw
+    labels = [c.label for c in states]
+    assert "twisted zipper" not in labels
+    last_zipper = max(s for s, lab in enumerate(labels) if lab == "zipper")
+    first_220 = labels.index("2-2-0-A")
+    between = states[last_zipper + 1:first_220]
+    out_of_plane = [c for c in between if c.planarity > ClassifierParams().planarity_tol]
+    assert len(out_of_plane) >= 5  # a gradual transformation, over several steps
+    for c in out_of_plane:
+        lower, upper = c.half_twists
+        assert not (lower * upper > 0 and min(abs(lower), abs(upper)) > TWIST_TOL), (c.length, c.half_twists)
+    # both ends turned, in opposite senses, just before 2-2-0-A
+    lower, upper = between[-1].half_twists
+    assert lower * upper < 0 and min(abs(lower), abs(upper)) > TWIST_TOL
+
+
+def test_soft_spheres_show_a_twisted_zipper(soft):
+    result, states = soft
+    order = first_appearances(states)
+    assert order[:order.index("2-2-0-A") + 1] == ["straight", "buckled", "doublet", "zipper", "twisted zipper",
+                                                  "2-2-0-A"]
+    twisted = [c for c in states if c.label == "twisted zipper"]
+    assert max(c.length for c in twisted) - min(c.length for c in twisted) >= 0.3 - 1e-9
+    # one handedness all along the chain and all along the sweep
+    signs = {float(np.sign(h)) for c in twisted for h in c.half_twists}
+    assert len(signs) == 1
+
+
+def test_mw_forgets_an_introduced_twist():
+    """MW at L = 5.5: a uniformly twisted zipper relaxes back to a planar one (the paper's §3.3)."""
+    L = 5.5
+    atoms = make_system("mw", 10, 0.4)
+    pos = ideal.twisted_zipper(10, twist=0.2)
+    pos[:, 2] = 0.5 + (pos[:, 2] - pos[:, 2].min()) * (L - 1.0) / np.ptp(pos[:, 2])  # fit between the caps
+    assert classify(pos, L).label == "twisted zipper"
+    set_cap_separation(atoms, L)
+    atoms.positions = pos + [*cell_axis(atoms), 0.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result, _ = stabilise(atoms, 1e-6, "fire", 20000)
+    assert result.converged
+    c = classify(atoms.positions, L=L, axis=cell_axis(atoms), contacts=atoms.calc.results["contact_pairs"])
+    assert c.label != "twisted zipper"
+    assert abs(c.twist) < TWIST_TOL and c.planarity < ClassifierParams().planarity_tol
