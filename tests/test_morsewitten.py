@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import pytest
 from ase.calculators.calculator import CalculationFailed, get_calculator_class
+from ase.calculators.fd import calculate_numerical_forces
 
 from ase_bubbles.calculators import ModelValidityWarning, MorseWitten
 from ase_bubbles.caps import cell_axis
@@ -64,18 +65,9 @@ def squeezed_cluster(seed, mode="gradient", k=0.4, n=6):
     return atoms
 
 
-def numeric_forces(atoms, h=1e-6):
-    x0 = atoms.positions.copy()
-    out = np.zeros_like(x0)
-    for a in range(len(atoms)):
-        for c in range(3):
-            for sign in (1, -1):
-                x = x0.copy()
-                x[a, c] += sign * h
-                atoms.positions = x
-                out[a, c] -= sign * atoms.get_potential_energy() / (2 * h)
-    atoms.positions = x0
-    return out
+def numeric_forces(atoms):
+    """−∇E by ASE's central differences (trap included, as in atoms.get_potential_energy())."""
+    return calculate_numerical_forces(atoms, eps=1e-6)
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from ase import Atoms
+from ase.calculators.fd import calculate_numerical_forces
 
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.calculators import SoftSpheres
@@ -32,18 +33,7 @@ def test_energy_force_consistency_with_trap(law, polydisperse):
     atoms = jammed_cluster(1, law=law, polydisperse=polydisperse)
     forces = atoms.get_forces()
     assert np.abs(forces).max() > 1e-2  # a real test: the cluster is under load
-    h = 1e-6
-    x0 = atoms.positions.copy()
-    numeric = np.zeros_like(x0)
-    for a in range(len(atoms)):
-        for c in range(3):
-            for sign in (1, -1):
-                x = x0.copy()
-                x[a, c] += sign * h
-                atoms.positions = x
-                numeric[a, c] -= sign * atoms.get_potential_energy() / (2 * h)
-    atoms.positions = x0
-    np.testing.assert_allclose(forces, numeric, atol=1e-7)
+    np.testing.assert_allclose(forces, calculate_numerical_forces(atoms, eps=1e-6), atol=1e-7)
 
 
 def test_force_balance_caps_and_trap():
