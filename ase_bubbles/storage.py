@@ -14,7 +14,7 @@ dataset                shape      meaning
 ``converged``          (S,)       relaxation reached ``fmax`` (bool)
 ``fmax``               (S,)       largest residual force on a bubble
 ``optimizer_steps``    (S,)       optimiser steps spent on the step (retries included)
-``lowest_eigenvalue``  (S,)       lowest Hessian eigenvalue (force/D; NaN if not checked)
+``lowest_eigenvalue``  (S,)       smallest real part of the force-Jacobian eigenvalues (force/D; NaN if unchecked)
 ``max_radial``         (S,)       largest distance of a centre from the axis (D)
 ``structure``          (S,)       structure label (:mod:`ase_bubbles.structures`)
 ``notation``           (S,)       phyllotactic notation ('' if none)

@@ -6,10 +6,10 @@ previous relaxed configuration.  Here each relaxation is an ASE optimiser run
 (FIRE by default) with step sizes set for the project's reduced units, the new
 step starts from the old configuration stretched affinely in z (so that the
 caps' displacement is shared by the whole chain, not felt only by the end
-bubbles), and every relaxed state is tested for stability: if the lowest
-Hessian eigenvalue is negative (a saddle such as the straight chain past its
-buckling threshold), the configuration is pushed along that mode and relaxed
-again.
+bubbles), and every relaxed state is tested for stability: if the force
+Jacobian has an eigenvalue with negative real part (a saddle such as the
+straight chain past its buckling threshold), the configuration is moved along
+that mode to where the force along it vanishes and relaxed again.
 
 A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
 calculation fails, e.g. an optimiser step into a geometry the contact model
@@ -28,10 +28,10 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.optimize import BFGS, FIRE, LBFGS
+from scipy.optimize import brentq
 
 from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
@@ -226,7 +226,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     max_steps : int
         Optimiser steps per relaxation attempt.
     stability : bool
-        Test each relaxed state with the lowest Hessian eigenvalue and leave saddles.
+        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles.
     refine : int
         Levels of sub-step halving tried when a step does not converge.
     on_failure : {'flag', 'raise'}

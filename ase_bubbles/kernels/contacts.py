@@ -23,6 +23,14 @@ term from ∂G/∂Y.  Morse & Witten 1993; Lacasse, Grest & Levine 1996.
 Contact convention: ``pairs[c] = (m, i)``; i ≥ 0 is a bubble (m < i), i < 0
 is wall w = −1 − i (so −1 is the first wall).  Bubble–bubble contacts come
 first, in lexicographic order, then wall contacts by bubble.
+
+Besides planes fixed in space (``walls``), a wall can give every bubble its own
+plane (``bubble_walls``, :class:`BubbleWalls`): a curved wall enters as its
+tangent plane at the point nearest to each bubble, e.g. a cylinder
+(:func:`cylinder_walls`), whose contact direction is the bubble's radial
+direction.  Such families are numbered after the fixed walls.  Body forces
+(trap, gravity) do not enter here: ∫G cos θ dΩ = 0, so a net force does not
+deform a bubble at this order.
 """
 
 import math
@@ -100,6 +108,63 @@ class Walls:
         self.directions = -n    # from a bubble's centre towards the wall
 
 
+class BubbleWalls:
+    """Per-bubble wall planes (R units): family k gives bubble m its own plane.
+
+    planes : (K, M, 2, 3) or (M, 2, 3) array-like of [point P_km, unit inward
+        normal n_km]; h_km = (Y_m − P_km)·n_km.
+    turn : optional (K, M, 3, 3) Jacobians J = ∂u/∂Y_m of the contact direction
+        u = −n as the bubble moves (a tangent plane turns with it); only the
+        exact-gradient forces use it.  None: planes fixed while Y moves.
+
+    The plane is taken as tangent at the nearest point, so h(Y) has gradient n
+    (the turning does not change h to first order) and the contact force is
+    along n, as for a fixed plane.
+    """
+
+    def __init__(self, planes, turn=None):
+        p = np.asarray(planes, dtype=float)
+        if p.ndim == 3:
+            p = p[None]
+        if p.ndim != 4 or p.shape[2:] != (2, 3):
+            raise ValueError("bubble wall planes must be a (K, M, 2, 3) array")
+        if not _finite(p):
+            raise ValueError("bubble wall planes must be finite")
+        n = p[:, :, 1]
+        if np.abs(np.einsum("kmj,kmj->km", n, n) - 1.0).max(initial=0.0) > 1e-9:
+            raise ValueError("bubble wall normals must be unit vectors")
+        self.count, self.n_bubbles = p.shape[0], p.shape[1]
+        self.normals = n
+        self.offsets = np.einsum("kmj,kmj->km", p[:, :, 0], n)
+        if turn is not None:
+            turn = np.asarray(turn, dtype=float).reshape(self.count, self.n_bubbles, 3, 3)
+        self.turn = turn
+
+
+def cylinder_walls(centres, radius, axis=(0.0, 0.0)):
+    """A cylinder of ``radius`` (R) about the line (x, y) = ``axis`` parallel to z,
+    as per-bubble tangent planes (:class:`BubbleWalls`, one family).
+
+    For a bubble at distance r from the axis in radial direction r̂, the plane
+    touches the cylinder at azimuth of r̂ with inward normal −r̂, so h = radius − r.
+    The contact direction u = r̂ turns with the bubble: ∂u/∂Y = φ̂φ̂ᵀ / r.
+    A bubble exactly on the axis gets r̂ = x̂ and J = 0 (no preferred direction).
+    """
+    y = np.asarray(centres, dtype=float)
+    rv = np.zeros_like(y)
+    rv[:, :2] = y[:, :2] - np.asarray(axis, dtype=float)
+    r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
+    on_axis = r < 1e-12
+    rhat = np.where(on_axis[:, None], [1.0, 0.0, 0.0], rv / np.where(on_axis, 1.0, r)[:, None])
+    planes = np.empty((1, len(y), 2, 3))
+    planes[0, :, 0] = y - rv + radius * rhat
+    planes[0, :, 1] = -rhat
+    phi = np.stack([-rhat[:, 1], rhat[:, 0], np.zeros(len(y))], axis=1)
+    inv_r = np.where(on_axis, 0.0, 1.0 / np.where(on_axis, 1.0, r))
+    turn = (inv_r[:, None, None] * phi[:, :, None] * phi[:, None, :])[None]
+    return BubbleWalls(planes, turn)
+
+
 @lru_cache(maxsize=64)
 def _triu(m):
     return np.triu_indices(m, 1)
@@ -167,7 +232,9 @@ class ContactGeometry:
     towards the contact), ``overlap`` o_c = 2 − distance or 1 − h; per
     coupling ``cpl_cos`` = cos θ and ``cpl_green`` = G(θ).  Per side:
     ``side_dir`` (from the side's bubble to the contact) and ``side_invd``
-    (1/distance; 0 for a wall, whose direction is fixed).
+    (1/distance; 0 for a wall, whose direction is fixed).  ``wall_turn``
+    (C_wall, 3, 3), only with turning per-bubble walls: ∂u/∂Y_m of each wall
+    contact's direction (zero for fixed planes), see :class:`BubbleWalls`.
     """
 
     topology: ContactTopology
@@ -176,6 +243,7 @@ class ContactGeometry:
     overlap: np.ndarray
     cpl_cos: np.ndarray
     cpl_green: np.ndarray
+    wall_turn: np.ndarray = None
 
     @property
     def pairs(self):
@@ -201,7 +269,7 @@ class ContactGeometry:
 
 
 def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
-                  topology=None):
+                  topology=None, bubble_walls=None):
     """Candidate contacts from bubble centres and wall planes (R units).
 
     Parameters
@@ -219,6 +287,8 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
         candidate; default cutoff / 2.
     topology : a previous :class:`ContactTopology`, reused if the candidate
         set is unchanged.
+    bubble_walls : :class:`BubbleWalls`, optional; per-bubble planes (e.g.
+        :func:`cylinder_walls`), numbered as walls W, W + 1, ... after ``walls``.
 
     Raises
     ------
@@ -227,10 +297,10 @@ def find_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=Non
     """
     w = walls if isinstance(walls, Walls) else Walls(walls)
     return _candidates(centres, w, active, cutoff,
-                       0.5 * cutoff if wall_cutoff is None else wall_cutoff, topology)
+                       0.5 * cutoff if wall_cutoff is None else wall_cutoff, topology, bubble_walls)
 
 
-def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
+def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
     y = np.asarray(centres, dtype=float)
     if y.ndim != 2 or y.shape[1] != 3:
         raise ValueError("centres must be an (M, 3) array")
@@ -258,26 +328,45 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology):
     if len(d) and d.min() < 1e-9:
         raise ValueError("coincident bubble centres")
     h = np.dot(ya, w.normals_t) - w.offsets
+    n_walls = w.count
+    if bw is not None:
+        if bw.n_bubbles != m_tot:
+            raise ValueError(f"bubble_walls has planes for {bw.n_bubbles} bubbles, not {m_tot}")
+        bn = bw.normals if idx is None else bw.normals[:, idx]
+        bo = bw.offsets if idx is None else bw.offsets[:, idx]
+        h = np.concatenate([h, (np.einsum("kmj,mj->km", bn, ya) - bo).T], axis=1)
+        n_walls += bw.count
     wmask = h < wall_cutoff
     wm, ww = np.nonzero(wmask)
     hw = h[wm, ww]
 
     t = topology
-    if not (t is not None and t.n_bubbles == m_tot and t.n_walls == w.count
+    if not (t is not None and t.n_bubbles == m_tot and t.n_walls == n_walls
             and _same(t.signature, (keep, wmask, idx))):
         if sel is not None:
             a, b = a[sel], b[sel]
         bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
-        t = ContactTopology(m_tot, w.count, bi, bj, wmi, ww, (keep, wmask, idx))
+        t = ContactTopology(m_tot, n_walls, bi, bj, wmi, ww, (keep, wmask, idx))
+    turn = None
+    if bw is None:
+        wall_dir = w.directions.take(ww, axis=0)
+    else:
+        per = ww >= w.count
+        wall_dir = w.directions.take(np.where(per, 0, ww), axis=0) if w.count else np.zeros((len(ww), 3))
+        wall_dir[per] = -bn[ww[per] - w.count, wm[per]]
+        if bw.turn is not None:
+            turn = np.zeros((len(ww), 3, 3))
+            bt = bw.turn if idx is None else bw.turn[:, idx]
+            turn[per] = bt[ww[per] - w.count, wm[per]]
     distance = np.concatenate([d, hw])
-    direction = np.concatenate([diff / d[:, None], w.directions.take(ww, axis=0)])
+    direction = np.concatenate([diff / d[:, None], wall_dir])
     c = t.cpl_contacts
     cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction[c[:, 0]], direction[c[:, 1]]),
                      _COS_MAX)
     # overlap: radii meeting at the contact (2, or 1 at a wall) minus the distance
     return ContactGeometry(topology=t, distance=distance, direction=direction,
                            overlap=t.n_sides - distance, cpl_cos=cos,
-                           cpl_green=mw.green_cos_open(cos))
+                           cpl_green=mw.green_cos_open(cos), wall_turn=turn)
 
 
 def _same(sig_a, sig_b):
@@ -389,6 +478,14 @@ class ContactSolution:
             b = (w * invd[s2])[:, None] * (u1 - c * u2)
             idx = np.concatenate([idx, t.side_other[s1], t.side_other[s2], t.side_bubble[s1]])
             vec = np.concatenate([vec, a, b, -(a + b)])
+            if g.wall_turn is not None:
+                # a wall direction that turns with its bubble: ∂cos θ/∂Y_m = Jᵀ u_other
+                turn = np.zeros((len(side_dir), 3, 3))
+                turn[2 * t.n_bb:] = g.wall_turn
+                tw = (w[:, None] * (np.einsum("sij,si->sj", turn[s1], u2)
+                                    + np.einsum("sij,si->sj", turn[s2], u1)))
+                idx = np.concatenate([idx, t.side_bubble[s1]])
+                vec = np.concatenate([vec, tw])
         elif mode != "contact":
             raise ValueError("mode must be 'contact' or 'gradient'")
         out = np.empty((t.n_bubbles, 3))
@@ -636,7 +733,8 @@ def _locally_unique(phi, pt, f_max, near_gap):
 
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
-                   max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1):
+                   max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1,
+                   bubble_walls=None):
     """Solve the Morse–Witten contact problem exactly (physics.md §3.2).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
@@ -671,6 +769,9 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         Cholesky is used (a line of bubbles then costs O(M)).
     near_gap : gap (R) below which an unloaded candidate counts as nearly
         touching in the local uniqueness test (see below).
+    bubble_walls : :class:`BubbleWalls`, optional; per-bubble planes (a
+        cylinder: :func:`cylinder_walls`), walls W, W + 1, ... after ``walls``.
+        They enter Φ, the certificates and ``wall_loads`` as any wall.
 
     Returns
     -------
@@ -693,7 +794,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
     topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
-        geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo)
+        geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
         t = geom.topology
         hess = (_BandHessian if len(t.pairs) > band_threshold else _DenseHessian)(geom)
         phi = _Phi(geom.overlap, t.n_sides, hess)
