@@ -27,7 +27,7 @@ Not reproduced, and so not tested: the paper's "any twist that we
 artificially introduce into the zipper eventually disappears" holds here at
 L ≥ 5.5 (tested below) but not at 5.40–5.20, where a chiral twisted zipper
 (the soft-sphere one relaxed with MW) is a stable MW equilibrium, of slightly
-lower energy than the sweep's achiral state.  Runtime: about 1.5 min on one core.
+lower energy than the sweep's achiral state.  Runtime: about 1 min on one core.
 """
 
 import warnings
@@ -159,3 +159,24 @@ def test_mw_forgets_an_introduced_twist():
     c = classify(atoms.positions, L=L, axis=cell_axis(atoms), contacts=atoms.calc.results["contact_pairs"])
     assert c.label != "twisted zipper"
     assert abs(c.twist) < TWIST_TOL and c.planarity < ClassifierParams().planarity_tol
+
+
+def test_mw_untwists_the_soft_sphere_twisted_zipper_at_5_5(soft):
+    """The soft twisted zipper at L = 5.50, relaxed with MW: only one end stays turned, no twist through the middle.
+
+    (At L = 5.40 the same experiment keeps a chiral twisted zipper: see the module notes.)
+    """
+    result, states = soft
+    s = int(np.argmin(np.abs(result.length - 5.5)))
+    assert states[s].label == "twisted zipper"
+    atoms = make_system("mw", 10, 0.4)
+    set_cap_separation(atoms, 5.5)
+    axis = np.array([*cell_axis(atoms), 0.0])
+    atoms.positions = result.positions[s] - [*result.attrs["axis"], 0.0] + axis
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        relaxed, _ = stabilise(atoms, 1e-6, "fire", 20000)
+    assert relaxed.converged
+    c = classify(atoms.positions, L=5.5, axis=cell_axis(atoms), contacts=atoms.calc.results["contact_pairs"])
+    assert c.label == "inhomogeneous" and "one half only" in c.description
+    assert min(abs(h) for h in c.half_twists) < TWIST_TOL

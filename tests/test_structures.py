@@ -3,7 +3,11 @@
 Lengths in D.  The builders are checked against neighbour rules and geometric
 facts stated independently here (physics.md §5); the classifier is checked on
 the builders' output and on structures constructed in this file, after
-rotation about the axis, reflection, relabelling, perturbation and compression.
+rotation about the axis, reflection, relabelling, perturbation and compression,
+and on relaxed frames of this package's sweeps (soft spheres; N = 10
+Morse–Witten and soft-sphere frames with their calculators' contacts).
+Twisted zipper means chiral (both halves of the zipper turn the same way);
+the 4-2-2 of N = 10 may have closed dimers (see ase_bubbles.structures).
 """
 
 import math
