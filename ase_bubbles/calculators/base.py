@@ -1,25 +1,67 @@
-"""What every bubble calculator shares: caps from the cell, checks, extra results.
+"""What every bubble calculator shares: caps from the cell, walls, checks, extra results.
 
 Besides ``energy``, ``free_energy`` (the same value) and ``forces``, a bubble
 calculator leaves in ``results``:
 
-``cap_forces``  (2,) force carried by the caps at z = 0 and z = L, compressive positive;
-``contacts``    (N,) int, contacts per bubble, caps included.
+``cap_forces``  (2,) normal force carried by the bottom and top cap (0 if absent),
+                compressive positive;
+``contacts``    (N,) int, contacts per bubble, caps and cylinder wall included;
+``wall_force``  only with a cylinder wall: the summed normal force it carries.
+
+Walls (:mod:`ase_bubbles.walls`): the parameters ``caps`` (None: flat caps at
+z = 0 and z = L = ``atoms.cell[2, 2]``; or slanted/absent ends) and
+``cylinder_diameter`` (None: no cylinder; D_c in D, coaxial with the trap axis
+at the centre of the cell's xy face).  Absent walls cost nothing.
 
 These extra keys are not stored by ASE's file formats (the sweep records them
 itself).  Units: lengths in D, forces and energies in the model's unit.
 """
 
+import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
-from ..caps import cap_separation
+from ..caps import cap_separation, cell_axis
 from ..validation import check_positions
+from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
+
+#: Wall parameters every bubble calculator takes (defaults: flat caps, no cylinder).
+WALL_PARAMETERS = {"caps": None, "cylinder_diameter": None}
 
 
 class BubbleCalculator(Calculator):
     """Base class: validates the geometry and dispatches to :meth:`compute`."""
 
     implemented_properties = ["energy", "free_energy", "forces"]
+
+    def set(self, **kwargs):
+        changed = super().set(**kwargs)
+        if changed:
+            self.reset()  # ASE only discards results on a geometry change
+        return changed
+
+    def _check_walls(self):
+        check_caps(self.parameters.get("caps"))
+        check_cylinder_diameter(self.parameters.get("cylinder_diameter"))
+
+    def wall_planes(self, atoms):
+        """Caps of ``atoms`` present as ``(planes (W, 2, 3), ends (W,))`` in D, or None
+        for flat caps at z = 0 and z = L (the kernels' fast path)."""
+        caps = self.parameters.get("caps")
+        if is_flat(caps):
+            return None
+        return cap_planes(caps, cap_separation(atoms), cell_axis(atoms))
+
+    def cylinder(self, atoms):
+        """``(axis (2,), D_c)`` in D of the cylinder wall around ``atoms``' axis, or None."""
+        diameter = self.parameters.get("cylinder_diameter")
+        return None if diameter is None else (cell_axis(atoms), float(diameter))
+
+    @staticmethod
+    def cap_loads(loads, ends):
+        """(2,) bottom/top cap forces from the loads of the caps present."""
+        out = np.zeros(2)
+        out[ends] = loads
+        return out
 
     def check_state(self, atoms, tol=1e-15):
         # ASE's generic comparison (allclose on every array) costs more than a

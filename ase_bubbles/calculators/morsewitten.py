@@ -1,4 +1,4 @@
-"""Morse–Witten bubbles between two flat caps, as an ASE calculator."""
+"""Morse–Witten bubbles between two caps (flat or slanted) and in a cylinder, as an ASE calculator."""
 
 import warnings
 
@@ -10,7 +10,7 @@ from ..kernels import contacts as ct
 from ..kernels.morse_witten import F_MAX_MONOTONE
 from ..units import ENERGY_R_TO_D, FORCE_R_TO_D, RADIUS
 from ..validation import check_choice, check_int, check_number
-from .base import BubbleCalculator
+from .base import WALL_PARAMETERS, BubbleCalculator
 
 
 class MorseWittenFailed(CalculationFailed):
@@ -29,7 +29,7 @@ class ModelValidityWarning(UserWarning):
 
 
 class MorseWitten(BubbleCalculator):
-    """Equal-volume Morse–Witten bubbles with flat hard caps at z = 0 and z = L.
+    """Equal-volume Morse–Witten bubbles with hard caps at z = 0 and z = L (default flat).
 
     Every contact c carries one force f_c ≥ 0 (Newton's third law built in),
     found by the exact simultaneous solve of :mod:`ase_bubbles.kernels.contacts`:
@@ -71,6 +71,20 @@ class MorseWitten(BubbleCalculator):
     min_angle : float
         Smallest angle (rad) between two loaded contacts of one bubble; closer
         facets make the solution non-unique (:class:`MorseWittenFailed`).
+    caps : dict or None
+        None: flat caps.  ``{'bottom': spec, 'top': spec}`` with spec 'flat',
+        'none' (absent) or ``{'angle': α, 'azimuth': φ}`` in degrees
+        (:mod:`ase_bubbles.walls`).  A slanted cap is a plane like any other in
+        the contact solve: its contact direction is its normal, its geometry
+        x = h/R − 1 with h the centre-to-plane distance.
+    cylinder_diameter : float or None
+        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis;
+        None: no wall.  For each bubble the wall is its tangent plane at the
+        bubble's azimuth (contact direction radial, h = D_c/2 − r_perp), in the
+        same exact solve (:func:`ase_bubbles.kernels.contacts.cylinder_walls`).
+
+    Body forces (trap, gravity) do not deform a bubble at the order of the
+    model (∫G cos θ dΩ = 0): they enter through the centres' force balance only.
 
     State: the last contact solution is kept as the warm start of the next
     call (its contact topology and forces) and cleared by :meth:`reset`.  The
@@ -78,7 +92,7 @@ class MorseWitten(BubbleCalculator):
     the warm start changes the cost only.
 
     Extra results (γD, D): ``contact_pairs`` (C, 2) of loaded contacts (m, i),
-    i < 0 a cap (−1: z = 0, −2: z = L); ``contact_forces`` (C,);
+    i < 0 a wall (−1: bottom cap, −2: top cap, −3: cylinder); ``contact_forces`` (C,);
     ``max_contact_force``; ``solver_iterations``.  The contact points and the
     surface displacements of the same contacts are computed on demand by
     :meth:`contact_geometry`.
@@ -87,7 +101,7 @@ class MorseWitten(BubbleCalculator):
     """
 
     default_parameters = {"gamma": 1.0, "forces": "contact", "validity": "warn", "max_force": 0.3,
-                          "tol": 1e-12, "max_iter": 50, "min_angle": float(np.pi / 6)}
+                          "tol": 1e-12, "max_iter": 50, "min_angle": float(np.pi / 6), **WALL_PARAMETERS}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -114,14 +128,24 @@ class MorseWitten(BubbleCalculator):
         check_number("tol", p.tol, low=0.0, high=1e-3, low_open=True)
         check_int("max_iter", p.max_iter, low=1)
         check_number("min_angle (rad)", p.min_angle, low=0.0, high=np.pi / 2)
+        self._check_walls()
 
     def compute(self, positions, length):
         p = self.parameters
         if not np.all(bubble_diameters(self.atoms) == 1.0):
             raise ValueError("MorseWitten models equal bubbles: atoms.arrays['diameters'] must all be 1 (D)")
         limit = p.max_force / FORCE_R_TO_D if p.validity == "raise" else None
+        centres = positions / RADIUS
+        planes = self.wall_planes(self.atoms)
+        if planes is None:
+            walls, ends = ct.cap_walls(length / RADIUS), np.arange(2)
+        else:
+            walls, ends = np.stack([planes[0][:, 0] / RADIUS, planes[0][:, 1]], axis=1), planes[1]
+        cylinder = self.cylinder(self.atoms)
+        bubble_walls = None if cylinder is None else ct.cylinder_walls(
+            centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS)
         try:
-            sol = ct.solve_contacts(positions / RADIUS, ct.cap_walls(length / RADIUS), warm_start=self._solution,
+            sol = ct.solve_contacts(centres, walls, warm_start=self._solution, bubble_walls=bubble_walls,
                                     tol=p.tol, max_iter=p.max_iter, min_angle=p.min_angle, max_valid_force=limit)
         except ct.ContactSolveError as exc:
             raise MorseWittenFailed(f"Morse-Witten contact solve failed at L = {length:.6g} D: {exc}") from exc
@@ -137,14 +161,23 @@ class MorseWitten(BubbleCalculator):
         pairs = sol.pairs[loaded]
         n = len(positions)
         contacts = np.bincount(pairs[:, 0], minlength=n) + np.bincount(pairs[pairs[:, 1] >= 0, 1], minlength=n)
-        cap_forces = np.zeros(2)
-        cap_forces[: len(sol.wall_loads)] = sol.wall_loads[:2] * (FORCE_R_TO_D * p.gamma)
+        loads = sol.wall_loads * (FORCE_R_TO_D * p.gamma)
+        cap_forces = self.cap_loads(loads[: len(ends)], ends)
         extra = {
             "contact_pairs": pairs,
             "contact_forces": force_d[loaded],
             "max_contact_force": f_max,
             "solver_iterations": sol.iterations,
         }
+        if planes is not None or cylinder is not None:
+            # kernel wall numbers (caps present, then the cylinder) -> −1 bottom, −2 top, −3 cylinder
+            label = np.append(ends, 2)
+            wall = pairs[:, 1] < 0
+            pairs = pairs.copy()
+            pairs[wall, 1] = -1 - label[-1 - pairs[wall, 1]]
+            extra["contact_pairs"] = pairs
+        if cylinder is not None:
+            extra["wall_force"] = float(loads[len(ends)])
         forces = sol.centre_forces(p.forces) * (FORCE_R_TO_D * p.gamma)
         return float(sol.energy * ENERGY_R_TO_D * p.gamma), forces, cap_forces, contacts, extra
 

@@ -1,10 +1,14 @@
-"""Soft spheres (Durian's bubble model) between two flat caps, as an ASE calculator."""
+"""Soft spheres (Durian's bubble model) between two caps, as an ASE calculator."""
+
+import numpy as np
+from ase.constraints import FixAtoms
 
 from ..chain import bubble_diameters
 from ..caps import cap_separation
-from ..kernels.softspheres import LAWS, soft_sphere_forces, soft_sphere_hessian
+from ..kernels.softspheres import (LAWS, cylinder_hessian, cylinder_overlaps, soft_sphere_forces,
+                                   soft_sphere_hessian)
 from ..validation import check_choice, check_number, check_positions
-from .base import BubbleCalculator
+from .base import WALL_PARAMETERS, BubbleCalculator
 
 
 class SoftSpheres(BubbleCalculator):
@@ -16,8 +20,10 @@ class SoftSpheres(BubbleCalculator):
 
     with V = k δ²/2 (``law='hooke'``) or (2/5) k δ^{5/2} (``law='hertz'``).  The
     radial trap is a constraint (:class:`ase_bubbles.trap.RadialConfinement`).
-    L is read from ``atoms.cell[2, 2]``; diameters from ``atoms.info['diameters']``
-    (default 1).
+    L is read from ``atoms.cell[2, 2]``; diameters from ``atoms.arrays['diameters']``
+    (default 1).  Wall overlaps: flat cap d/2 − z or z + d/2 − L; slanted cap
+    d/2 − (Y − P)·n (P the pivot on the axis, n the inward normal); cylinder
+    r_perp + d/2 − D_c/2; all with stiffness k_w.
 
     Parameters
     ----------
@@ -30,11 +36,19 @@ class SoftSpheres(BubbleCalculator):
         half the overlap.
     law : {'hooke', 'hertz'}
         Overlap law.
+    caps : dict or None
+        None: flat caps.  ``{'bottom': spec, 'top': spec}`` with spec 'flat',
+        'none' (absent) or ``{'angle': α, 'azimuth': φ}`` in degrees: tilted by
+        α about the point where the axis meets the cell's cap, the inward normal
+        leaning towards φ (:mod:`ase_bubbles.walls`).
+    cylinder_diameter : float or None
+        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis;
+        None: no wall (and no wall search).
 
     Units: lengths in D, forces in k_b·D, energies in k_b·D² (Hooke).
     """
 
-    default_parameters = {"k_b": 1.0, "k_w": None, "law": "hooke"}
+    default_parameters = {"k_b": 1.0, "k_w": None, "law": "hooke", **WALL_PARAMETERS}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -51,19 +65,47 @@ class SoftSpheres(BubbleCalculator):
         if p.k_w is not None:
             check_number("k_w (cap stiffness, k_b units)", p.k_w, low=0.0, low_open=True)
         check_choice("law", p.law, LAWS)
+        self._check_walls()
 
     def compute(self, positions, length):
         p = self.parameters
         k_w = p.k_b if p.k_w is None else p.k_w
+        diameters = bubble_diameters(self.atoms)
+        walls = self.wall_planes(self.atoms)
         energy, forces, cap_forces, contacts, pairs = soft_sphere_forces(
-            positions, bubble_diameters(self.atoms), length, p.k_b, k_w, p.law
+            positions, diameters, length, p.k_b, k_w, p.law, planes=None if walls is None else walls[0]
         )
-        return float(energy), forces, cap_forces, contacts, {"pairs": pairs}
+        extra = {"pairs": pairs}
+        if walls is not None:
+            cap_forces = self.cap_loads(cap_forces, walls[1])
+        cylinder = self.cylinder(self.atoms)
+        if cylinder is not None:
+            e_c, f_c, load, c_c = cylinder_overlaps(positions, 0.5 * diameters, *cylinder, k_w, p.law)
+            energy, forces, contacts = energy + e_c, forces + f_c, contacts + c_c
+            extra["wall_force"] = load
+        return float(energy), forces, cap_forces, contacts, extra
 
     def hessian(self, atoms):
-        """Analytic Hessian (3N, 3N) of the calculator's energy (trap excluded), force per D."""
+        """Analytic Hessian (3N, 3N) of the calculator's energy (trap excluded), force per D.
+
+        Coordinates held by :class:`ase.constraints.FixAtoms` (pinned bubbles)
+        are not degrees of freedom: their rows and columns are zero.
+        """
         p = self.parameters
-        return soft_sphere_hessian(
-            check_positions(atoms.positions), bubble_diameters(atoms), cap_separation(atoms),
-            p.k_b, p.k_b if p.k_w is None else p.k_w, p.law,
-        )
+        k_w = p.k_b if p.k_w is None else p.k_w
+        positions, diameters, length = check_positions(atoms.positions), bubble_diameters(atoms), cap_separation(atoms)
+        walls = self.wall_planes(atoms)
+        hess = soft_sphere_hessian(positions, diameters, length, p.k_b, k_w, p.law,
+                                   planes=None if walls is None else walls[0])
+        cylinder = self.cylinder(atoms)
+        if cylinder is not None:
+            blocks = cylinder_hessian(positions, 0.5 * diameters, *cylinder, k_w, p.law)
+            n = len(positions)
+            h4 = hess.reshape(n, 3, n, 3)
+            h4[np.arange(n), :, np.arange(n), :] += blocks
+        fixed = [c.index for c in atoms.constraints if isinstance(c, FixAtoms)]
+        if fixed:
+            dof = (3 * np.concatenate(fixed)[:, None] + np.arange(3)).ravel()
+            hess[dof, :] = 0.0
+            hess[:, dof] = 0.0
+        return hess

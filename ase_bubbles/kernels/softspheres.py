@@ -10,6 +10,11 @@ with V(δ; k) = k δ²/2 (``law='hooke'``) or V(δ; k) = (2/5) k δ^{5/2}
 (``law='hertz'``, force k δ^{3/2}).  The radial trap is not part of this kernel
 (see :mod:`ase_bubbles.trap`).
 
+Other walls, each its own term with the wall stiffness k_w: any planes
+[point P, inward unit normal n] (slanted caps, :func:`plane_overlaps`),
+overlap δ = d/2 − (Y − P)·n, and a cylinder of diameter D_c coaxial with z
+(:func:`cylinder_overlaps`), overlap δ = r_perp + d/2 − D_c/2.
+
 Units: lengths in D, stiffnesses in units of the reference k_b (so forces in
 k_b·D, energies in k_b·D² for the Hookean law).
 """
@@ -33,7 +38,84 @@ def overlap_energy_force(delta, k, law):
     return 0.4 * k * delta**2 * root, k * delta * root
 
 
-def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke"):
+def overlap_curvature(delta, k, law):
+    """Stiffness d²V/dδ² of overlaps δ > 0: k (Hooke) or (3/2) k δ^{1/2} (Hertz), force per D."""
+    return k * (np.ones_like(delta) if law == "hooke" else 1.5 * np.sqrt(delta))
+
+
+def plane_overlaps(positions, radii, planes, k_w=1.0, law="hooke"):
+    """Overlap term of spheres with planes: δ_iw = r_i − (Y_i − P_w)·n_w (only if > 0).
+
+    Parameters
+    ----------
+    positions : (N, 3) array
+        Centres in D.
+    radii : (N,) array
+        Sphere radii in D.
+    planes : (W, 2, 3) array
+        [point, inward unit normal] per plane, lengths in D.
+    k_w : float
+        Wall stiffness (k_b units).
+    law : {'hooke', 'hertz'}
+
+    Returns
+    -------
+    energy : float
+    forces : (N, 3) array
+        V′(δ) n on each sphere (k_b·D).
+    loads : (W,) array
+        Normal force each plane carries (k_b·D).
+    contacts : (N,) int array
+        Planes touched by each sphere.
+    """
+    normals = planes[:, 1]
+    h = normals @ positions.T - np.einsum("wk,wk->w", planes[:, 0], normals)[:, None]   # (W, N)
+    delta = np.maximum(radii - h, 0.0)
+    energy, force = overlap_energy_force(delta, k_w, law)
+    return float(energy.sum()), force.T @ normals, force.sum(axis=1), (delta > 0).sum(axis=0)
+
+
+def _radial(positions, axis):
+    """Distances r_perp from an axis parallel to z through ``axis`` (x, y), and unit radial
+    vectors (N, 2) (zero on the axis, where the direction is undefined)."""
+    rv = positions[:, :2] - axis
+    r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
+    return r, rv / np.where(r > 0, r, 1.0)[:, None]
+
+
+def cylinder_overlaps(positions, radii, axis, diameter, k_w=1.0, law="hooke"):
+    """Overlap term of spheres with a cylinder wall coaxial with z: δ_i = r_perp,i + r_i − D_c/2.
+
+    ``axis`` (x, y) and ``diameter`` D_c in D; forces −V′(δ) r̂ point to the axis.
+    Returns ``(energy, forces (N, 3), load, contacts (N,))``, the load being the
+    summed normal force on the wall (k_b·D).
+    """
+    r, rhat = _radial(positions, axis)
+    delta = np.maximum(r + radii - 0.5 * diameter, 0.0)
+    energy, force = overlap_energy_force(delta, k_w, law)
+    forces = np.zeros_like(positions)
+    forces[:, :2] = -force[:, None] * rhat
+    return float(energy.sum()), forces, float(force.sum()), (delta > 0).astype(int)
+
+
+def cylinder_hessian(positions, radii, axis, diameter, k_w=1.0, law="hooke"):
+    """Per-sphere (N, 3, 3) Hessian blocks of the cylinder term, force per D.
+
+    With ∇δ = r̂ and ∇²δ = (1_xy − r̂r̂ᵀ)/r_perp: V″ r̂r̂ᵀ + V′ (1_xy − r̂r̂ᵀ)/r_perp.
+    """
+    r, rhat = _radial(positions, axis)
+    delta = r + radii - 0.5 * diameter
+    on = delta > 0
+    blocks = np.zeros((len(positions), 3, 3))
+    _, force = overlap_energy_force(delta[on], k_w, law)
+    u = rhat[on]
+    uu = u[:, :, None] * u[:, None, :]
+    blocks[on, :2, :2] = (overlap_curvature(delta[on], k_w, law)[:, None, None] * uu
+                          + (force / np.maximum(r[on], 1e-300))[:, None, None] * (np.eye(2) - uu))
+    return blocks
+
+
+def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None):
     """Energy, forces, cap forces and contact numbers of soft spheres between caps.
 
     Parameters
@@ -48,6 +130,10 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
         Pair and wall stiffness, in units of the reference k_b.
     law : {'hooke', 'hertz'}
         Overlap law.
+    planes : (W, 2, 3) array, optional
+        Walls [point, inward unit normal] in D replacing the flat caps (e.g.
+        slanted or absent caps, :func:`ase_bubbles.walls.cap_planes`);
+        ``length`` is then unused.  Default: the caps z = 0 and z = L.
 
     Returns
     -------
@@ -55,7 +141,7 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
         Overlap energy in k_b·D² (Hooke).
     forces : (N, 3) array
         Force on each centre in k_b·D.
-    cap_forces : (2,) array
+    cap_forces : (2,) array (or (W,) with ``planes``)
         Force carried by the caps at z = 0 and z = L, compressive positive.
     contacts : (N,) int array
         Contacts per sphere, caps included.
@@ -69,6 +155,9 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
     else:
         forces, e_pair, contacts, pairs = _sparse_pairs(positions, radii, k_b, law)
 
+    if planes is not None:
+        e_w, f_w, loads, c_w = plane_overlaps(positions, radii, planes, k_w, law)
+        return e_pair + e_w, forces + f_w, loads, contacts + c_w, pairs
     z = positions[:, 2]
     d_caps = np.maximum(np.stack([radii - z, z + radii - length]), 0.0)  # (2, N): bottom, top
     e_caps, f_caps = overlap_energy_force(d_caps, k_w, law)
@@ -107,12 +196,13 @@ def _dense_pairs(positions, radii, k_b, law):
 
 
 
-def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke"):
+def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None):
     """Dense Hessian (3N, 3N) of the soft-sphere energy, in k_b (force per D).
 
     For a pair at distance d with overlap δ and V(δ): the block in the relative
     coordinate is V″ n nᵀ + (V′/d)(1 − n nᵀ) with V′ = dV/dd = −f(δ); caps add
-    V″ to zz.  Lengths in D, stiffness in units of the reference k_b.
+    V″ to zz (a plane with normal n: V″ n nᵀ; ``planes`` as in
+    :func:`soft_sphere_forces`).  Lengths in D, stiffness in units of the reference k_b.
     """
     n = len(positions)
     radii = 0.5 * diameters
@@ -121,7 +211,7 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
     keep = np.flatnonzero(delta > 0.0)
     i, j, vec, dist, delta = i[keep], j[keep], vec[keep], dist[keep], delta[keep]
     _, force = overlap_energy_force(delta, k_b, law)
-    curvature = k_b * (np.ones_like(delta) if law == "hooke" else 1.5 * np.sqrt(delta))
+    curvature = overlap_curvature(delta, k_b, law)
     unit = vec / dist[:, None]
     nn = unit[:, :, None] * unit[:, None, :]
     blocks = curvature[:, None, None] * nn - (force / dist)[:, None, None] * (np.eye(3) - nn)
@@ -131,6 +221,12 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
         hess[b, :, b, :] += blk
         hess[a, :, b, :] -= blk
         hess[b, :, a, :] -= blk
+    if planes is not None:
+        for point, normal in planes:
+            d_w = radii - (positions - point) @ normal
+            on = np.flatnonzero(d_w > 0)
+            hess[on, :, on, :] += overlap_curvature(d_w[on], k_w, law)[:, None, None] * np.outer(normal, normal)
+        return hess.reshape(3 * n, 3 * n)
     z = positions[:, 2]
     for d_w in (radii - z, z + radii - length):
         on = d_w > 0
