@@ -219,25 +219,3 @@ def test_bad_parameters(kwargs, word):
 
 def test_registered_with_ase():
     assert get_calculator_class("morse_witten") is MorseWitten
-
-
-@pytest.mark.slow
-def test_full_sweep_n10_buckles_then_doublet_then_leaves_the_plane():
-    from ase_bubbles.structures import classify
-
-    atoms = make_system("mw", 10, 0.4)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=3.0, step=0.05)  # defaults: FIRE, BFGS as fallback
-    assert result.converged.all()
-    assert np.isfinite(result.energy).all() and np.isfinite(result.positions).all()
-    first = {}
-    for s, (length, pos) in enumerate(zip(result.length, result.positions)):
-        c = classify(pos, L=length, axis=cell_axis(atoms))
-        for key, hit in (("buckled", c.max_transverse > 0.01), ("doublet", (c.bubble_contacts >= 3).any()),
-                         ("3d", c.planarity > 0.02)):
-            if hit and key not in first:
-                first[key] = length
-    assert first["buckled"] > first["doublet"] > first["3d"], first
-    # the MW chain stays straight well past the hard-sphere buckling at L = N (finite k/γ)
-    assert first["buckled"] < 10.0 - 0.3

@@ -180,3 +180,19 @@ def test_mw_untwists_the_soft_sphere_twisted_zipper_at_5_5(soft):
     c = classify(atoms.positions, L=5.5, axis=cell_axis(atoms), contacts=atoms.calc.results["contact_pairs"])
     assert c.label == "inhomogeneous" and "one half only" in c.description
     assert min(abs(h) for h in c.half_twists) < TWIST_TOL
+
+
+def test_mw_full_sweep_converges_and_buckles_then_doublet_then_leaves_the_plane(mw):
+    """Issue 3's end-to-end run: every step converged, no NaN, the three events in order."""
+    result, states = mw
+    assert result.converged.all()
+    assert np.isfinite(result.energy).all() and np.isfinite(result.positions).all()
+    first = {}
+    for length, c in zip(result.length, states):
+        for key, hit in (("buckled", c.max_transverse > 0.01), ("doublet", (c.bubble_contacts >= 3).any()),
+                         ("3d", c.planarity > 0.02)):
+            if hit and key not in first:
+                first[key] = length
+    assert first["buckled"] > first["doublet"] > first["3d"], first
+    # the MW chain stays straight well past the hard-sphere buckling at L = N (finite k/γ)
+    assert first["buckled"] < 10.0 - 0.3
