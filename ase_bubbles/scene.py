@@ -1,0 +1,738 @@
+"""Scenes: one declarative description of a run, as dataclasses or as a TOML file.
+
+A scene names the bubbles, the confinement (harmonic trap, cylinder wall),
+the caps (flat, slanted, absent), gravity, glued bubbles, the protocol and the
+outputs.  :meth:`Scene.build` assembles only the effects asked for — each is
+its own small term: the trap (:class:`~ase_bubbles.trap.RadialConfinement`)
+and gravity (:class:`~ase_bubbles.gravity.Gravity`) are ASE constraints that
+add energy and forces, glued bubbles are :class:`~ase_bubbles.pins.GluedBubbles`
+(a FixAtoms), the walls are calculator parameters (``caps``,
+``cylinder_diameter``) whose terms are skipped when absent.
+:func:`run_scene` runs the protocol with :func:`ase_bubbles.sweep.sweep`
+(compress, expand, cycle) or :func:`ase_bubbles.sweep.stabilise` (relax).
+
+TOML schema (every field optional unless marked; lengths in D, forces in the
+model's unit k_b·D or γD, angles in degrees)::
+
+    name = "figure3-n10"          # used in output paths as {name}
+    description = "..."
+
+    [bubbles]
+    n = 10                        # required; or a list [13, 14, ...]: one run per N ({n} in paths)
+    model = "mw"                  # 'soft' | 'mw' (default 'soft')
+    diameters = [1.0, ...]        # soft only, n values (default all 1)
+    perturbation = 1e-6           # seeded transverse kick of the straight start (D)
+    seed = 0
+    [bubbles.parameters]          # calculator parameters (SoftSpheres / MorseWitten), e.g.
+    law = "hooke"                 # k_b, k_w, law | gamma, forces, validity, max_force, ...
+
+    [confinement]
+    trap = 0.4                    # k/k_b or k/γ; absent: no trap
+    cylinder_diameter = 2.039     # D_c/D of a coaxial hard cylinder; absent: no wall
+
+    [caps]
+    length = 10.0                 # initial L/D (default: the sum of the diameters)
+    [caps.bottom]                 # and [caps.top]
+    kind = "slanted"              # 'flat' (default) | 'slanted' | 'none'
+    angle = 10.0                  # tilt of the inward normal from the axis (degrees, slanted only)
+    azimuth = 0.0                 # direction it leans towards (degrees from x)
+
+    [gravity]                     # absent: no gravity
+    g = 0.01                      # force per bubble (k_b·D or γD)
+    direction = [0.0, 0.0, -1.0]  # unit vector (default −z)
+
+    [[pins]]                      # one table per glued bubble
+    index = 0                     # bubble (negative counts from the end)
+    position = [0.1, 0.0, 0.5]    # x, y from the axis, z from the bottom cap (default: its start)
+    anchor = "bottom"             # cap it is glued to: 'bottom' (fixed) | 'top' (moves with L)
+
+    [protocol]
+    kind = "compress"             # 'relax' (default) | 'compress' | 'expand' | 'cycle'
+    to = 3.0                      # final L/D (compress, expand; cycle: the turning point)
+    step = 0.05                   # |ΔL| per recorded step (D)
+    fmax = 1e-6                   # force tolerance (force unit)
+    optimizer = "fire"            # 'fire' | 'bfgs' | 'lbfgs'
+    max_steps = 5000
+    stability = true              # leave saddles along unstable modes
+
+    [outputs]                     # paths relative to the working directory (or --outdir)
+    h5 = "{name}.h5"
+    traj = "{name}.traj"
+    plot = "{name}.png"
+
+A cycle compresses to ``to`` and expands back, writing each leg with
+``-compress`` / ``-expand`` before the file extension.  Errors name the dotted
+field (``caps.top.angle``) and, for files, the line.
+"""
+
+import json
+import math
+import os
+import re
+import sys
+import warnings
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+from ase.calculators.calculator import CalculationFailed
+from ase.calculators.singlepoint import SinglePointCalculator
+
+from . import __version__
+from .calculators import MODELS
+from .calculators.base import WALL_PARAMETERS
+from .caps import cap_separation, cell_axis
+from .chain import bubble_diameters
+from .gravity import Gravity, check_direction
+from .pins import GluedBubbles
+from .storage import SCHEMA_VERSION, SweepRecorder
+from .sweep import (DEFAULT_FMAX, FALLBACK_OPTIMIZER, OPTIMIZERS, RelaxResult, SweepResult, relax, stabilise,
+                    sweep)
+from .system import DEFAULT_PERTURBATION, make_system, model_name
+from .trap import trap_of
+from .transitions import classify_atoms
+from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
+from .validation import check_choice, check_int, check_number
+from .walls import MAX_CAP_ANGLE
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PROTOCOLS = ("relax", "compress", "expand", "cycle")
+
+
+class SceneError(ValueError):
+    """An invalid scene: the message names the dotted field and, for files, the line."""
+
+    def __init__(self, message, path=None):
+        super().__init__(message)
+        self.path = path
+
+
+def _check(path, fn, *args, **kwargs):
+    """Run a :mod:`ase_bubbles.validation` check; re-raise its error as a SceneError at ``path``."""
+    try:
+        return fn(*args, **kwargs)
+    except ValueError as exc:
+        raise SceneError(str(exc), path) from None
+
+
+def _prefixed(where, fn, *args, **kwargs):
+    """Call ``fn``; prefix the message of a ValueError with ``where``."""
+    try:
+        return fn(*args, **kwargs)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def _optional(path, value, low=0.0, low_open=True, units="D"):
+    return None if value is None else _check(path, check_number, f"{path} ({units})", value,
+                                             low=low, low_open=low_open)
+
+
+@dataclass
+class BubblesSpec:
+    """The bubbles: number(s), model, calculator parameters, diameters (D, soft only)."""
+
+    n: object = None
+    model: str = "soft"
+    parameters: dict = field(default_factory=dict)
+    diameters: list = None
+    perturbation: float = DEFAULT_PERTURBATION
+    seed: int = 0
+
+    def sizes(self):
+        """The N of every run, as a list."""
+        return list(self.n) if isinstance(self.n, (list, tuple)) else [self.n]
+
+    def validate(self, path="bubbles"):
+        if self.n is None:
+            raise SceneError(f"{path}.n is required (number of bubbles, or a list of them)", f"{path}.n")
+        sizes = self.sizes()
+        if not sizes:
+            raise SceneError(f"{path}.n must not be an empty list", f"{path}.n")
+        for value in sizes:
+            _check(f"{path}.n", check_int, f"{path}.n (number of bubbles)", value, low=1)
+        _check(f"{path}.model", check_choice, f"{path}.model", self.model, tuple(MODELS))
+        if not isinstance(self.parameters, dict):
+            raise SceneError(f"{path}.parameters must be a table of calculator parameters", f"{path}.parameters")
+        cls = MODELS[self.model]
+        for key in self.parameters:
+            where = f"{path}.parameters.{key}"
+            if key in WALL_PARAMETERS:
+                raise SceneError(f"{where}: set walls in [caps] and [confinement], not as calculator parameters",
+                                 where)
+            if key not in cls.default_parameters:
+                allowed = ", ".join(k for k in cls.default_parameters if k not in WALL_PARAMETERS)
+                raise SceneError(f"{where}: unknown {cls.__name__} parameter (allowed: {allowed})", where)
+        for key, value in self.parameters.items():  # one at a time, to name the bad one
+            _check(f"{path}.parameters.{key}", _prefixed, f"{path}.parameters", cls, **{key: value})
+        _check(f"{path}.parameters", _prefixed, f"{path}.parameters", cls, **self.parameters)
+        if self.diameters is not None:
+            if self.model != "soft":
+                raise SceneError(f"{path}.diameters: only soft spheres may have diameters other than 1",
+                                 f"{path}.diameters")
+            d = np.asarray(self.diameters, dtype=float) if isinstance(self.diameters, (list, tuple)) else None
+            if d is None or len(sizes) != 1 or d.shape != (sizes[0],) or not (np.isfinite(d).all() and (d > 0).all()):
+                raise SceneError(f"{path}.diameters must be {sizes[0] if len(sizes) == 1 else 'n'} numbers > 0 (D) "
+                                 "for a single n", f"{path}.diameters")
+            self.diameters = d.tolist()
+        self.perturbation = _check(f"{path}.perturbation", check_number, f"{path}.perturbation (D)",
+                                   self.perturbation, low=0.0)
+        self.seed = _check(f"{path}.seed", check_int, f"{path}.seed", self.seed)
+
+
+@dataclass
+class ConfinementSpec:
+    """Harmonic radial trap (k/k_b or k/γ) and a coaxial hard cylinder of diameter D_c (D)."""
+
+    trap: float = None
+    cylinder_diameter: float = None
+
+    def validate(self, path="confinement"):
+        self.trap = _optional(f"{path}.trap", self.trap, low=0.0, low_open=False, units="k/k_b or k/gamma")
+        self.cylinder_diameter = _optional(f"{path}.cylinder_diameter", self.cylinder_diameter, units="D_c/D")
+
+
+@dataclass
+class CapSpec:
+    """One cap: 'flat', 'slanted' (angle and azimuth in degrees) or 'none'."""
+
+    kind: str = "flat"
+    angle: float = None
+    azimuth: float = None
+
+    def validate(self, path):
+        _check(f"{path}.kind", check_choice, f"{path}.kind", self.kind, ("flat", "slanted", "none"))
+        if self.kind != "slanted":
+            for name in ("angle", "azimuth"):
+                if getattr(self, name) is not None:
+                    raise SceneError(f"{path}.{name} is only for kind = 'slanted' (this cap is {self.kind!r})",
+                                     f"{path}.{name}")
+            return
+        if self.angle is None:
+            raise SceneError(f"{path}.angle is required for a slanted cap (degrees)", f"{path}.angle")
+        self.angle = _check(f"{path}.angle", check_number, f"{path}.angle (degrees)", self.angle,
+                            low=0.0, high=MAX_CAP_ANGLE)
+        self.azimuth = _check(f"{path}.azimuth", check_number, f"{path}.azimuth (degrees)",
+                              0.0 if self.azimuth is None else self.azimuth)
+
+    def parameter(self):
+        """This end of the calculators' ``caps`` parameter."""
+        return self.kind if self.kind != "slanted" else {"angle": self.angle, "azimuth": self.azimuth}
+
+
+@dataclass
+class CapsSpec:
+    """The two caps and the initial cap separation L (D; default the sum of the diameters)."""
+
+    length: float = None
+    bottom: CapSpec = field(default_factory=CapSpec)
+    top: CapSpec = field(default_factory=CapSpec)
+
+    def validate(self, path="caps"):
+        self.length = _optional(f"{path}.length", self.length, units="L/D")
+        for end in ("bottom", "top"):
+            cap = getattr(self, end)
+            if not isinstance(cap, CapSpec):
+                raise SceneError(f"{path}.{end} must be a CapSpec / table", f"{path}.{end}")
+            cap.validate(f"{path}.{end}")
+
+    def parameter(self):
+        """The calculators' ``caps`` parameter: None for flat caps at both ends."""
+        if self.bottom.kind == self.top.kind == "flat":
+            return None
+        return {"bottom": self.bottom.parameter(), "top": self.top.parameter()}
+
+
+@dataclass
+class GravitySpec:
+    """Uniform body force g (force per bubble, k_b·D or γD) along a unit ``direction``."""
+
+    g: float = 0.0
+    direction: list = field(default_factory=lambda: [0.0, 0.0, -1.0])
+
+    def validate(self, path="gravity"):
+        self.g = _check(f"{path}.g", check_number, f"{path}.g (force per bubble)", self.g, low=0.0)
+        self.direction = _check(f"{path}.direction", check_direction, f"{path}.direction",
+                                self.direction).tolist()
+
+
+@dataclass
+class PinSpec:
+    """A glued bubble: ``index``, ``position`` (x, y from the axis, z from the bottom cap; D), ``anchor`` cap."""
+
+    index: int = None
+    position: list = None
+    anchor: str = "bottom"
+
+    def validate(self, path, sizes):
+        if self.index is None:
+            raise SceneError(f"{path}.index is required", f"{path}.index")
+        self.index = _check(f"{path}.index", check_int, f"{path}.index", self.index)
+        for n in sizes:
+            if not -n <= self.index < n:
+                raise SceneError(f"{path}.index must lie in [-{n}, {n - 1}] for n = {n}, got {self.index}",
+                                 f"{path}.index")
+        if self.position is not None:
+            p = np.asarray(self.position, dtype=float) if isinstance(self.position, (list, tuple)) else None
+            if p is None or p.shape != (3,) or not np.isfinite(p).all():
+                raise SceneError(f"{path}.position must be three finite numbers [x, y, z] (D)", f"{path}.position")
+            self.position = p.tolist()
+        _check(f"{path}.anchor", check_choice, f"{path}.anchor", self.anchor, ("bottom", "top"))
+
+
+@dataclass
+class ProtocolSpec:
+    """What to do: relax at L, or sweep L (compress, expand, cycle) with :func:`ase_bubbles.sweep.sweep`."""
+
+    kind: str = "relax"
+    to: float = None
+    step: float = 0.05
+    fmax: float = DEFAULT_FMAX
+    optimizer: str = "fire"
+    max_steps: int = 5000
+    stability: bool = True
+
+    def validate(self, path="protocol"):
+        _check(f"{path}.kind", check_choice, f"{path}.kind", self.kind, PROTOCOLS)
+        if self.kind == "relax":
+            if self.to is not None:
+                raise SceneError(f"{path}.to is only for compress, expand and cycle", f"{path}.to")
+        elif self.to is None:
+            raise SceneError(f"{path}.to is required for kind = {self.kind!r} (final L/D)", f"{path}.to")
+        self.to = _optional(f"{path}.to", self.to, units="L/D")
+        self.step = _check(f"{path}.step", check_number, f"{path}.step (D)", self.step, low=0.0, low_open=True)
+        self.fmax = _check(f"{path}.fmax", check_number, f"{path}.fmax (force unit)", self.fmax,
+                           low=0.0, low_open=True)
+        _check(f"{path}.optimizer", check_choice, f"{path}.optimizer", self.optimizer, tuple(OPTIMIZERS))
+        self.max_steps = _check(f"{path}.max_steps", check_int, f"{path}.max_steps", self.max_steps, low=1)
+        if not isinstance(self.stability, bool):
+            raise SceneError(f"{path}.stability must be true or false, got {self.stability!r}", f"{path}.stability")
+
+
+@dataclass
+class OutputsSpec:
+    """Output paths (HDF5, ASE trajectory, PNG); ``{name}`` and ``{n}`` are filled in."""
+
+    h5: str = None
+    traj: str = None
+    plot: str = None
+
+    def validate(self, path="outputs", several=False):
+        for key in ("h5", "traj", "plot"):
+            value = getattr(self, key)
+            if value is None:
+                continue
+            if not isinstance(value, str) or not value:
+                raise SceneError(f"{path}.{key} must be a file name", f"{path}.{key}")
+            try:
+                value.format(name="x", n=1)
+            except (KeyError, IndexError, ValueError) as exc:
+                raise SceneError(f"{path}.{key}: only {{name}} and {{n}} may be filled in ({exc})",
+                                 f"{path}.{key}") from None
+            if several and "{n}" not in value:
+                raise SceneError(f"{path}.{key} must contain {{n}}: bubbles.n lists several sizes", f"{path}.{key}")
+
+
+#: Sections of a scene and their dataclasses (``pins`` is a list of PinSpec).
+SECTIONS = {"bubbles": BubblesSpec, "confinement": ConfinementSpec, "caps": CapsSpec,
+            "gravity": GravitySpec, "pins": PinSpec, "protocol": ProtocolSpec, "outputs": OutputsSpec}
+_NESTED = {(CapsSpec, "bottom"): CapSpec, (CapsSpec, "top"): CapSpec}
+
+
+@dataclass
+class Scene:
+    """A run described declaratively; validated on construction (errors name the dotted field)."""
+
+    bubbles: BubblesSpec = field(default_factory=BubblesSpec)
+    name: str = "scene"
+    description: str = ""
+    confinement: ConfinementSpec = field(default_factory=ConfinementSpec)
+    caps: CapsSpec = field(default_factory=CapsSpec)
+    gravity: GravitySpec = None
+    pins: list = field(default_factory=list)
+    protocol: ProtocolSpec = field(default_factory=ProtocolSpec)
+    outputs: OutputsSpec = field(default_factory=OutputsSpec)
+
+    def __post_init__(self):
+        for key, cls in SECTIONS.items():
+            value = getattr(self, key)
+            if key == "pins":
+                if not isinstance(value, list) or not all(isinstance(v, cls) for v in value):
+                    raise SceneError(f"pins must be a list of {cls.__name__}", key)
+            elif not isinstance(value, cls) and not (key == "gravity" and value is None):
+                raise SceneError(f"{key} must be a {cls.__name__}", key)
+        for key in ("name", "description"):
+            if not isinstance(getattr(self, key), str):
+                raise SceneError(f"{key} must be a string", key)
+        self.bubbles.validate()
+        sizes = self.bubbles.sizes()
+        self.confinement.validate()
+        self.caps.validate()
+        if self.gravity is not None:
+            self.gravity.validate()
+        for i, pin in enumerate(self.pins):
+            pin.validate(f"pins[{i}]", sizes)
+        for n in sizes:
+            if len({pin.index % n for pin in self.pins}) < len(self.pins):
+                raise SceneError(f"pins: a bubble is glued twice for n = {n}", "pins")
+        self.protocol.validate()
+        self.outputs.validate(several=len(sizes) > 1)
+        self._check_protocol(sizes)
+
+    def _check_protocol(self, sizes):
+        kind, to = self.protocol.kind, self.protocol.to
+        if kind == "relax":
+            return
+        if self.caps.top.kind == "none":
+            raise SceneError(f"protocol.kind = {kind!r} moves the top cap: caps.top.kind must not be 'none'",
+                             "protocol.kind")
+        for n in sizes:
+            total = float(np.sum(self.bubbles.diameters)) if self.bubbles.diameters else float(n)
+            start = total if self.caps.length is None else self.caps.length
+            if start > total + 1e-12:
+                raise SceneError(f"caps.length = {start:g} exceeds the sum of the diameters ({total:g} D) for "
+                                 f"n = {n}: a sweep needs every bubble held between the caps", "caps.length")
+            if to > total + 1e-12:
+                raise SceneError(f"protocol.to must not exceed the sum of the diameters ({total:g} D), got {to:g}",
+                                 "protocol.to")
+            if (to >= start) if kind in ("compress", "cycle") else (to <= start):
+                word = "below" if kind in ("compress", "cycle") else "above"
+                raise SceneError(f"protocol.to = {to:g} must lie {word} the initial L = {start:g} D for "
+                                 f"kind = {kind!r}", "protocol.to")
+
+    # ------------------------------------------------------------------ conversion
+    @classmethod
+    def from_dict(cls, data):
+        """A scene from nested dicts with the TOML's fields (unknown fields raise, naming them)."""
+        return _build(cls, data, "")
+
+    def to_dict(self):
+        """Nested dicts with the TOML's fields (None values left out)."""
+        return _prune(asdict(self))
+
+    @classmethod
+    def from_toml(cls, text, source="<scene>"):
+        """Parse TOML text; errors carry ``source:line:`` where the line is known."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            at = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+            where = f"{source}:{at.group(1)}:{at.group(2)}" if at else source
+            raise SceneError(f"{where}: invalid TOML: {exc}") from None
+        try:
+            return cls.from_dict(data)
+        except SceneError as exc:
+            line = _find_line(text, exc.path) if exc.path else None
+            where = f"{source}:{line}" if line else source
+            raise SceneError(f"{where}: {exc}", exc.path) from None
+
+    def to_toml(self):
+        """This scene as TOML text (read back by :meth:`from_toml` to an equal scene)."""
+        return _to_toml(self.to_dict())
+
+    # ------------------------------------------------------------------ assembly
+    def build(self, n=None):
+        """The ASE system of this scene for ``n`` bubbles (default: the only / first N).
+
+        Calculator with the walls asked for; constraints only for the effects
+        present: trap, gravity, glued bubbles.  Positions in the cell frame
+        (axis at the centre of the xy face, bottom cap at z = 0).
+        """
+        n = self.bubbles.sizes()[0] if n is None else n
+        b, c = self.bubbles, self.confinement
+        params = dict(b.parameters)
+        caps = self.caps.parameter()
+        if caps is not None:
+            params["caps"] = caps
+        if c.cylinder_diameter is not None:
+            params["cylinder_diameter"] = c.cylinder_diameter
+        atoms = make_system(b.model, n, 0.0 if c.trap is None else c.trap, length=self.caps.length,
+                            perturbation=b.perturbation, seed=b.seed, diameters=b.diameters, **params)
+        constraints = [] if c.trap is None else [trap_of(atoms)]
+        if self.gravity is not None:
+            constraints.append(Gravity(self.gravity.g, self.gravity.direction))
+        if self.pins:
+            index = np.array([pin.index % n for pin in self.pins])
+            anchors = atoms.positions[index].copy()
+            for k, pin in enumerate(self.pins):
+                if pin.position is not None:
+                    anchors[k] = [*(cell_axis(atoms) + pin.position[:2]), pin.position[2]]
+            atoms.positions[index] = anchors
+            constraints.append(GluedBubbles(index, anchors, [pin.anchor == "top" for pin in self.pins],
+                                            cap_separation(atoms)))
+        atoms.set_constraint(constraints)
+        return atoms
+
+
+def _build(cls, data, path):
+    """Dataclass ``cls`` from a dict, refusing unknown fields (named by their dotted path)."""
+    if not isinstance(data, dict):
+        raise SceneError(f"{path or 'scene'} must be a table", path or None)
+    names = {f.name for f in fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else key
+        if key not in names:
+            raise SceneError(f"unknown field {where} (allowed: {', '.join(sorted(names))})", where)
+        if cls is Scene and key == "pins":
+            if not isinstance(value, list):
+                raise SceneError("pins must be an array of tables ([[pins]])", "pins")
+            value = [_build(PinSpec, item, f"pins[{i}]") for i, item in enumerate(value)]
+        elif cls is Scene and key in SECTIONS:
+            value = _build(SECTIONS[key], value, where)
+        elif (cls, key) in _NESTED:
+            value = _build(_NESTED[cls, key], value, where)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def _prune(value):
+    if isinstance(value, dict):
+        return {k: _prune(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_prune(v) for v in value]
+    return value
+
+
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def _to_toml(data):
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, (dict, list)) or
+             (isinstance(v, list) and k != "pins")]
+
+    def table(name, body):
+        lines.extend(["", f"[{name}]"])
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in body.items() if not isinstance(v, dict))
+        for k, v in body.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for key, value in data.items():
+        if isinstance(value, dict):
+            table(key, value)
+        elif key == "pins":
+            for pin in value:
+                lines.extend(["", "[[pins]]"] + [f"{k} = {_toml_value(v)}" for k, v in pin.items()])
+    return "\n".join(lines) + "\n"
+
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?")
+_KEY = re.compile(r"^\s*([A-Za-z0-9_\-.\"' ]+?)\s*=")
+
+
+def _split_path(path):
+    parts = []
+    for piece in path.split("."):
+        m = re.fullmatch(r"(.+)\[(\d+)\]", piece)
+        parts.extend([m.group(1), int(m.group(2))] if m else [piece])
+    return parts
+
+
+def _find_line(text, path):
+    """1-based line of the TOML key (or the deepest enclosing table) of a dotted ``path``."""
+    target = _split_path(path)
+    table, counts, best, best_len = [], {}, None, 0
+    for number, line in enumerate(text.splitlines(), 1):
+        header = _HEADER.match(line)
+        if header:
+            keys = [k.strip().strip("\"'") for k in header.group(2).split(".")]
+            if header.group(1) == "[[":
+                counts[tuple(keys)] = counts.get(tuple(keys), -1) + 1
+                keys = keys + [counts[tuple(keys)]]
+            table, here = keys, keys
+        else:
+            key = _KEY.match(line)
+            if not key:
+                continue
+            here = table + [k.strip().strip("\"'") for k in key.group(1).split(".")]
+        common = 0
+        while common < min(len(here), len(target)) and here[common] == target[common]:
+            common += 1
+        if common == len(here) and common > best_len:
+            best, best_len = number, common
+    return best
+
+
+def load_scene(path):
+    """Read a scene TOML file (errors name the file, the line and the dotted field)."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: not UTF-8 text ({exc})") from None
+    return Scene.from_toml(text, source=str(path))
+
+
+# ---------------------------------------------------------------------- running
+@dataclass
+class SceneRun:
+    """One run of a scene: its N, protocol leg, the recorded steps and the final state."""
+
+    n: int
+    leg: str
+    result: SweepResult
+    atoms: object
+    files: list
+
+
+def _paths(scene, n, leg, outdir):
+    out = {}
+    for key in ("h5", "traj", "plot"):
+        value = getattr(scene.outputs, key)
+        if value is None:
+            out[key] = None
+            continue
+        value = value.format(name=scene.name, n=n)
+        if scene.protocol.kind == "cycle":
+            root, ext = os.path.splitext(value)
+            value = f"{root}-{leg}{ext}"
+        out[key] = value if outdir is None or os.path.isabs(value) else os.path.join(outdir, value)
+    return out
+
+
+def _relax_at_rest(atoms, p):
+    """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step."""
+    saved = atoms.positions.copy()
+    result, value = None, float("nan")
+    for name in (p.optimizer, FALLBACK_OPTIMIZER[p.optimizer]):
+        atoms.positions = saved
+        try:
+            if p.stability:
+                result, value = stabilise(atoms, p.fmax, name, p.max_steps)
+            else:
+                result = relax(atoms, p.fmax, name, p.max_steps)
+        except CalculationFailed as exc:
+            result, value = None, float("nan")
+            reason = f"calculation failed: {exc}"
+            continue
+        if result.converged:
+            return result, value
+        reason = result.reason
+    if result is None:
+        result = RelaxResult(False, 0, float("inf"), reason)
+    warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({reason})",
+                  RuntimeWarning, stacklevel=3)
+    return result, value
+
+
+def _record_state(atoms, result, value, attrs, paths):
+    """Write one relaxed state in the sweep's formats (HDF5 schema of :mod:`ase_bubbles.storage`)."""
+    energy = float(atoms.get_potential_energy())
+    forces = atoms.get_forces()
+    res = atoms.calc.results
+    structure = classify_atoms(atoms)
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    row = {"length": cap_separation(atoms), "positions": atoms.positions.copy(), "energy": energy,
+           "cap_force": np.asarray(res["cap_forces"], dtype=float),
+           "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
+           "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
+           "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation}
+    frame = atoms.copy()
+    frame.set_constraint()
+    frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+    frame.info.update({"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(attrs["parameters"]),
+                       "diameters": attrs["diameters"], "axis": attrs["axis"], "L": row["length"],
+                       "converged": result.converged, "cap_force": row["cap_force"].tolist(),
+                       "contacts": row["contacts"].tolist(), "structure": structure.label,
+                       "scene": json.dumps(attrs["scene"])})
+    recorder = SweepRecorder(paths["h5"], paths["traj"],
+                             {k: v for k, v in attrs.items() if k != "parameters"}, checkpoint_seconds=math.inf)
+    recorder.append(row, frame)
+    recorder.write(complete=True)
+    return SweepResult(recorder.arrays(), {**recorder.attrs, "complete": True}, recorder.frames)
+
+
+def _state_attrs(atoms, scene):
+    """Root attributes of a relaxed state's HDF5 file, as a sweep writes them, plus the scene."""
+    model, trap = model_name(atoms.calc), trap_of(atoms)
+    params = dict(atoms.calc.parameters)
+    return {"model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k, "parameters": params,
+            **{f"param_{k}": v for k, v in params.items()},
+            **{f"protocol_{k}": v for k, v in asdict(scene.protocol).items() if v is not None},
+            "diameters": bubble_diameters(atoms).tolist(), "axis": cell_axis(atoms).tolist(),
+            "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
+            "schema_version": SCHEMA_VERSION, "package_version": __version__, "scene": scene.to_dict()}
+
+
+def run_scene(scene, outdir=None, progress=False):
+    """Run every N of ``scene`` with its protocol; write the outputs it names.
+
+    Returns a list of :class:`SceneRun` (one per N, two per N for a cycle).
+    """
+    p = scene.protocol
+    runs = []
+    if outdir is not None:
+        os.makedirs(outdir, exist_ok=True)
+    for n in scene.bubbles.sizes():
+        atoms = scene.build(n)
+        start = cap_separation(atoms)
+        legs = {"relax": [("relax", None)], "compress": [("compress", p.to)], "expand": [("expand", p.to)],
+                "cycle": [("compress", p.to), ("expand", start)]}[p.kind]
+        for leg, to in legs:
+            paths = _paths(scene, n, leg, outdir)
+            if leg == "relax":
+                result = _record_state(atoms, *_relax_at_rest(atoms, p), _state_attrs(atoms, scene), paths)
+            else:
+                result = sweep(atoms, to=to, step=p.step, fmax=p.fmax, optimizer=p.optimizer,
+                               max_steps=p.max_steps, stability=p.stability, h5=paths["h5"], traj=paths["traj"],
+                               progress=progress, extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
+            if paths["plot"]:
+                plot_result(result, atoms, paths["plot"])
+            runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
+    return runs
+
+
+def plot_result(result, atoms, path):
+    """A sweep's cap force and contacts (:func:`ase_bubbles.plotting.plot_sweep`), or, for one
+    relaxed state, side views (x–z, y–z) of the bubbles with the caps and the cylinder wall."""
+    from .plotting import plot_sweep
+    from .storage import atomic_write
+
+    if len(result.data["length"]) > 1:
+        return plot_sweep(result.data, result.attrs, path)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    calc, axis, length = atoms.calc, cell_axis(atoms), cap_separation(atoms)
+    pos, radii = atoms.positions - [*axis, 0.0], 0.5 * bubble_diameters(atoms)
+    fig, axes = plt.subplots(1, 2, figsize=(6, 2 + 0.45 * length), constrained_layout=True)
+    span = max(1.5, float(np.abs(pos[:, :2]).max() + radii.max()) + 0.3)
+    planes = calc.wall_planes(atoms)
+    if planes is None:
+        planes = (np.array([[[0, 0, 0], [0, 0, 1]], [[0, 0, length], [0, 0, -1]]], float), None)
+    for k, ax in enumerate(axes):
+        for (x, r) in zip(pos[:, [k, 2]], radii):
+            ax.add_patch(Circle(x, r, fill=False, lw=1.0))
+        u = np.linspace(-span, span, 2)
+        for point, normal in planes[0]:  # the cap's trace in this view: n_k u + n_z (z − z0) = 0
+            ax.plot(u, point[2] - normal[k] * u / normal[2], "k-", lw=2)
+        cyl = calc.parameters.get("cylinder_diameter")
+        if cyl:
+            for side in (-0.5 * cyl, 0.5 * cyl):
+                ax.axvline(side, color="0.4", lw=2)
+        ax.set(xlim=(-span, span), ylim=(-0.5, length + 0.5), aspect="equal",
+               xlabel=("x", "y")[k] + " / D (from the axis)", ylabel="z / D")
+    fig.suptitle(f"N = {len(atoms)}, L = {length:.4g} D, {result.data['structure'][0]}")
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=os.path.splitext(path)[1][1:] or "png")
+    plt.close(fig)
+    return path
