@@ -1,4 +1,4 @@
-"""Command line: ``ase-bubbles sweep | demo | plot | gui-config``.
+"""Command line: ``ase-bubbles sweep | demo | run | plot | gui-config``.
 
 Units: lengths (``--from``, ``--to``, ``--step``) in bubble diameters D; ``--k``
 is the dimensionless trap ratio k/k_b (soft spheres) or k/γ (Morse–Witten);
@@ -118,6 +118,13 @@ def build_parser():
     p.add_argument("--plot", help="PNG of the diagram (the paper's Figure 3 style)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("run", help="run a scene file (TOML): bubbles, walls, trap, gravity, pins, protocol",
+                       description="Build the scene described by a TOML file (see docs/scenes.md), run its "
+                                   "protocol (relax, compress, expand or cycle) and write the outputs it names.")
+    p.add_argument("scene", help="scene TOML file")
+    p.add_argument("--outdir", default=None, help="folder for the scene's relative output paths (default: .)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     p = sub.add_parser("plot", help="plot a sweep HDF5 file")
     p.add_argument("file", help="sweep HDF5 file")
     p.add_argument("--out", required=True, help="PNG output")
@@ -185,6 +192,26 @@ def _run_diagram(args):
     return 0 if bad == 0 else 1
 
 
+def _run_scene(args):
+    from .scene import load_scene, run_scene
+
+    scene = load_scene(args.scene)
+    t0 = time.perf_counter()
+    runs = run_scene(scene, outdir=args.outdir, progress=not args.no_progress)
+    elapsed = time.perf_counter() - t0
+    bad = 0
+    for run in runs:
+        data = run.result.data
+        ok = int(data["converged"].sum())
+        bad += len(data["converged"]) - ok
+        print(f"{scene.name} N={run.n} {run.leg}: {len(data['length'])} steps ({ok} converged), "
+              f"L {data['length'][0]:.4g} -> {data['length'][-1]:.4g} D, last structure {data['structure'][-1]}, "
+              f"cap forces {np.round(data['cap_force'][-1], 6).tolist()}")
+    files = [f for run in runs for f in run.files]
+    print(f"{len(runs)} runs in {elapsed:.1f} s" + ("; wrote " + ", ".join(files) if files else ""))
+    return 0 if bad == 0 else 1
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -201,6 +228,8 @@ def main(argv=None):
             return 0
         if args.command == "diagram":
             return _run_diagram(args)
+        if args.command == "run":
+            return _run_scene(args)
         if args.command == "demo":
             os.makedirs(args.outdir, exist_ok=True)
             base = os.path.join(args.outdir, "demo")
