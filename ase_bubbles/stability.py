@@ -20,6 +20,7 @@ import numpy as np
 import scipy.linalg
 from scipy.sparse.linalg import LinearOperator, eigs, eigsh
 
+from .caps import cell_axis
 from .trap import trap_of
 
 #: Above this many coordinates the dense Hessian is replaced by Lanczos on Hessian-vector products.
@@ -73,9 +74,25 @@ def hessian(atoms, step=1e-5):
     return hess
 
 
+def _without_rotation(atoms):
+    """Orthonormal basis (3N, 3N or 3N − 1) of displacements orthogonal to a rigid rotation about the axis.
+
+    The trap and the caps are symmetric under rotation about the tube axis, so an
+    off-axis configuration has an exact zero mode that says nothing about its
+    stability; leaving it out makes the recorded lowest eigenvalue informative.
+    """
+    offset = atoms.positions.copy()
+    offset[:, :2] -= cell_axis(atoms)
+    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
+    if np.linalg.norm(rotation) < 1e-8:  # on the axis: rotation moves nothing
+        return np.eye(rotation.size)
+    return scipy.linalg.null_space(rotation[None, :])
+
+
 def lowest_mode(atoms, step=1e-5, guess=None):
     """Eigenvalue of smallest real part (force per D) and its unit real mode (N, 3) of J.
 
+    The rigid rotation about the tube axis (an exact zero mode) is left out.
     Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise, up to
     :data:`DENSE_MAX` coordinates; beyond, ARPACK on finite-difference
     Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
@@ -84,13 +101,14 @@ def lowest_mode(atoms, step=1e-5, guess=None):
     n3 = 3 * len(atoms)
     symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
     if n3 <= DENSE_MAX or hasattr(atoms.calc, "hessian") and n3 <= 3 * DENSE_MAX:
-        matrix = hessian(atoms, step)
+        basis = _without_rotation(atoms)
+        matrix = basis.T @ hessian(atoms, step) @ basis
         if symmetric:
             values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
-            return float(values[0]), vectors[:, 0].reshape(-1, 3)
+            return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)
         values, vectors = scipy.linalg.eig(matrix)
         k = int(np.argmin(values.real))
-        mode = vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag
+        mode = basis @ (vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag)
         return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
     x0 = atoms.positions.copy()
 

@@ -186,3 +186,25 @@ def test_make_system_bad_input():
     atoms.positions[2, 2] = np.nan
     with pytest.raises(ValueError, match="finite"):
         sweep(atoms, to=3.5, step=0.1)
+
+
+def test_lowest_mode_leaves_out_the_rotation_about_the_axis():
+    """A relaxed buckled chain is a true minimum: its lowest eigenvalue, rotation excluded, is > 0.
+
+    The same state has an exact zero mode (rigid rotation about the axis) that would otherwise be
+    the lowest eigenvalue; the straight chain past threshold is a saddle (negative eigenvalue).
+    """
+    from ase_bubbles.stability import hessian, lowest_mode
+
+    n, k = 10, 0.4
+    atoms = make_system("soft", n, k, perturbation=0.0)
+    sweep(atoms, to=soft_buckling_length(n, k) - 0.1, step=0.05, optimizer="lbfgs")
+    value, mode = lowest_mode(atoms)
+    full = np.linalg.eigvalsh(hessian(atoms))
+    assert abs(full[0]) < 1e-8 and value > 1e-4  # the zero mode is gone, the rest is positive
+    offset = atoms.positions[:, :2] - atoms.cell.array.diagonal()[:2] / 2
+    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(n)])
+    assert abs(np.vdot(mode, rotation)) < 1e-10
+    straight = make_system("soft", n, k, length=soft_buckling_length(n, k) - 0.1, perturbation=0.0)
+    straight.positions[:, 2] = (np.arange(n) + 0.5) * straight.cell[2, 2] / n
+    assert lowest_mode(straight)[0] < -1e-3
