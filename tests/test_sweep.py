@@ -201,7 +201,8 @@ def test_lowest_mode_leaves_out_the_rotation_about_the_axis():
     sweep(atoms, to=soft_buckling_length(n, k) - 0.1, step=0.05, optimizer="lbfgs")
     value, mode = lowest_mode(atoms)
     full = np.linalg.eigvalsh(hessian(atoms))
-    assert abs(full[0]) < 1e-8 and value > 1e-4  # the zero mode is gone, the rest is positive
+    # the zero mode (exact at equilibrium; relaxed to fmax here) is gone, the rest is positive
+    assert abs(full[0]) < 1e-5 and value > 1e-4
     offset = atoms.positions[:, :2] - atoms.cell.array.diagonal()[:2] / 2
     rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(n)])
     assert abs(np.vdot(mode, rotation)) < 1e-10
