@@ -265,3 +265,12 @@ def test_absent_effects_cost_nothing(monkeypatch):
     atoms = loaded_cluster(MorseWitten())
     atoms.get_forces()
     assert seen == [None]
+
+
+def test_contact_solve_from_a_warm_start_whose_contacts_all_open():
+    # a chain that has just come apart (e.g. a column folding freely in a cylinder): every
+    # contact is sent to its bound f = 0 in the first Newton step, leaving nothing to solve
+    y = np.zeros((3, 3))
+    y[:, 2] = [1.001, 3.0012, 5.0014]
+    sol = ct.solve_contacts(y, ct.cap_walls(6.003), warm_start={(0, 1): 1e-4, (1, 2): 1e-4})
+    assert sol.converged and np.all(sol.forces == 0.0) and sol.energy == 0.0

@@ -544,6 +544,8 @@ class _DenseHessian:
         if free is None:
             hff = self.k.copy()
             hff.flat[::len(hff) + 1] += h
+        elif len(free) == 0:  # every contact at its bound (e.g. all unloaded): nothing to solve
+            return lambda rhs: np.zeros(0)
         else:
             hff = self.k[free[:, None], free]
             hff.flat[::len(hff) + 1] += h[free]
@@ -573,6 +575,8 @@ class _BandHessian:
         return np.bincount(self.c1, gf2, self.n) + np.bincount(self.c2, gf1, self.n)
 
     def factor(self, h, free):
+        if free is not None and len(free) == 0:
+            return lambda rhs: np.zeros(0)
         buf = self.off.copy()
         if free is None:
             buf[self.diag_at] = h

@@ -1,0 +1,212 @@
+"""Scenes: TOML files and dataclasses, validation messages, assembly, protocols and the CLI.
+
+Units: lengths in D, forces in k_b·D (soft) or γD (MW).
+"""
+
+import glob
+import os
+
+import numpy as np
+import pytest
+from ase.io import read
+
+from ase_bubbles.caps import cell_axis
+from ase_bubbles.cli import main
+from ase_bubbles.gravity import Gravity
+from ase_bubbles.pins import GluedBubbles
+from ase_bubbles.scene import (BubblesSpec, CapSpec, CapsSpec, ConfinementSpec, GravitySpec, OutputsSpec, PinSpec,
+                               ProtocolSpec, Scene, SceneError, load_scene, run_scene)
+from ase_bubbles.storage import read_sweep
+from ase_bubbles.trap import RadialConfinement
+
+EXAMPLES = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "examples", "scenes", "*.toml")))
+
+SMALL = """
+name = "small"
+[bubbles]
+n = 5
+model = "soft"
+[bubbles.parameters]
+k_w = 2.0
+[confinement]
+trap = 0.4
+[caps]
+length = 4.8
+[caps.bottom]
+kind = "slanted"
+angle = 10.0
+azimuth = 45.0
+[gravity]
+g = 0.01
+[[pins]]
+index = -1
+position = [0.1, 0.0, 4.3]
+anchor = "top"
+[protocol]
+kind = "compress"
+to = 4.6
+step = 0.1
+"""
+
+
+def small_object():
+    return Scene(name="small",
+                 bubbles=BubblesSpec(n=5, model="soft", parameters={"k_w": 2.0}),
+                 confinement=ConfinementSpec(trap=0.4),
+                 caps=CapsSpec(length=4.8, bottom=CapSpec("slanted", angle=10.0, azimuth=45.0)),
+                 gravity=GravitySpec(g=0.01),
+                 pins=[PinSpec(index=-1, position=[0.1, 0.0, 4.3], anchor="top")],
+                 protocol=ProtocolSpec(kind="compress", to=4.6, step=0.1))
+
+
+def test_file_and_object_are_the_same_scene_and_give_the_same_result(tmp_path):
+    from_file, from_object = Scene.from_toml(SMALL), small_object()
+    assert from_file == from_object
+    a, b = run_scene(from_file)[0], run_scene(from_object)[0]
+    np.testing.assert_array_equal(a.result.positions, b.result.positions)
+    np.testing.assert_array_equal(a.result.energy, b.result.energy)
+    assert a.result.converged.all() and len(a.result.length) == 3
+
+
+def test_build_assembles_only_the_effects_asked_for():
+    atoms = small_object().build()
+    kinds = [type(c) for c in atoms.constraints]
+    assert kinds == [RadialConfinement, Gravity, GluedBubbles]
+    assert atoms.calc.parameters["caps"] == {"bottom": {"angle": 10.0, "azimuth": 45.0}, "top": "flat"}
+    assert atoms.calc.parameters["cylinder_diameter"] is None
+    np.testing.assert_allclose(atoms.positions[4], [*(cell_axis(atoms) + [0.1, 0.0]), 4.3])
+    bare = Scene(bubbles=BubblesSpec(n=3)).build()
+    assert bare.constraints == [] and bare.calc.parameters["caps"] is None
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=os.path.basename)
+def test_example_scenes_load_and_round_trip_through_toml(path):
+    scene = load_scene(path)
+    assert Scene.from_toml(scene.to_toml()) == scene
+    assert Scene.from_dict(scene.to_dict()) == scene
+    scene.build(scene.bubbles.sizes()[0])
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_zero_strength_effects_change_nothing(model):
+    # g = 0, caps 'slanted' at angle 0 (the general plane path), a cylinder too wide to touch
+    base = Scene(bubbles=BubblesSpec(n=6, model=model, perturbation=1e-2, seed=3),
+                 confinement=ConfinementSpec(trap=0.4), caps=CapsSpec(length=5.6),
+                 protocol=ProtocolSpec(kind="compress", to=5.4, step=0.1))
+    zero = Scene(bubbles=base.bubbles, confinement=ConfinementSpec(trap=0.4, cylinder_diameter=50.0),
+                 caps=CapsSpec(length=5.6, bottom=CapSpec("slanted", angle=0.0, azimuth=30.0),
+                               top=CapSpec("slanted", angle=0.0, azimuth=-70.0)),
+                 gravity=GravitySpec(g=0.0), protocol=base.protocol)
+    a, b = base.build(), zero.build()
+    assert len(b.constraints) == 2 and "wall_force" not in a.calc.results
+    assert b.get_potential_energy() == pytest.approx(a.get_potential_energy(), rel=1e-13)
+    np.testing.assert_allclose(b.get_forces(), a.get_forces(), atol=1e-13)
+    np.testing.assert_allclose(b.calc.results["cap_forces"], a.calc.results["cap_forces"], rtol=1e-13)
+    ra, rb = run_scene(base)[0].result, run_scene(zero)[0].result
+    np.testing.assert_allclose(rb.positions, ra.positions, atol=1e-9)
+    np.testing.assert_allclose(rb.cap_force, ra.cap_force, rtol=1e-8)
+
+
+def test_glued_bubbles_stay_on_their_caps_through_a_compression():
+    scene = Scene(bubbles=BubblesSpec(n=6), confinement=ConfinementSpec(trap=0.3),
+                  pins=[PinSpec(0, [0.12, 0.0, 0.5]), PinSpec(5, [0.0, 0.12, 5.5], anchor="top")],
+                  protocol=ProtocolSpec(kind="compress", to=5.5, step=0.1))
+    result = run_scene(scene)[0].result
+    axis = np.asarray(result.attrs["axis"])
+    pos, lengths = result.positions, result.length
+    np.testing.assert_allclose(pos[:, 0], np.tile([*(axis + [0.12, 0.0]), 0.5], (len(lengths), 1)), atol=1e-12)
+    np.testing.assert_allclose(pos[:, 5, :2], np.tile(axis + [0.0, 0.12], (len(lengths), 1)), atol=1e-12)
+    np.testing.assert_allclose(lengths - pos[:, 5, 2], 0.5, atol=1e-12)
+    # touching the caps exactly, the glued bubbles take the load instead of the caps
+    assert result.converged.all() and np.all(result.cap_force == 0.0)
+    assert np.linalg.norm(pos[-1, 1] - pos[-1, 0]) < 0.999 and np.linalg.norm(pos[-1, 4] - pos[-1, 5]) < 0.999
+
+
+def test_cycle_writes_both_legs_and_returns_to_the_start(tmp_path):
+    scene = Scene(name="cyc", bubbles=BubblesSpec(n=4), confinement=ConfinementSpec(trap=0.4),
+                  protocol=ProtocolSpec(kind="cycle", to=3.8, step=0.1),
+                  outputs=OutputsSpec(h5="{name}_n{n}.h5"))
+    runs = run_scene(scene, outdir=str(tmp_path))
+    assert [r.leg for r in runs] == ["compress", "expand"]
+    assert runs[1].result.length[0] == pytest.approx(3.8) and runs[1].result.length[-1] == pytest.approx(4.0)
+    data, attrs = read_sweep(tmp_path / "cyc_n4-expand.h5")
+    assert attrs["scene"]["protocol"]["kind"] == "cycle" and attrs["scene_leg"] == "expand"
+    assert (tmp_path / "cyc_n4-compress.h5").exists()
+
+
+def test_several_sizes_run_once_each_and_relax_beyond_the_chain_length(tmp_path):
+    # L = 4.5 exceeds the length of 3 and 4 bubbles: relax still works (no sweep there)
+    scene = Scene(name="sizes", bubbles=BubblesSpec(n=[3, 4, 5]), confinement=ConfinementSpec(trap=0.2),
+                  caps=CapsSpec(length=4.5), outputs=OutputsSpec(h5="{name}_{n}.h5", traj="{name}_{n}.traj"))
+    runs = run_scene(scene, outdir=str(tmp_path))
+    assert [r.n for r in runs] == [3, 4, 5] and all(r.result.converged.all() for r in runs)
+    for r in runs:
+        frame = read(tmp_path / f"sizes_{r.n}.traj")
+        assert len(frame) == r.n and frame.info["L"] == pytest.approx(4.5)
+        data, attrs = read_sweep(tmp_path / f"sizes_{r.n}.h5")
+        assert data["positions"].shape == (1, r.n, 3) and attrs["scene"]["name"] == "sizes"
+    assert runs[2].result.cap_force[0].min() > 0 and runs[0].result.cap_force[0].max() == 0.0
+
+
+BAD = [
+    ('[bubbles]\nn = 5\nmodle = "mw"\n', "unknown field bubbles.modle", 3),
+    ('[bubbles]\nn = 5\n[caps.top]\nkind = "slanted"\nangle = 95\n', "caps.top.angle", 5),
+    ('[bubbles]\nn = 5\n[caps]\ntop = {kind = "slanted", angle = -3}\n', "caps.top.angle", 4),
+    ('[bubbles]\nn = 5\n[caps.bottom]\nkind = "flat"\nangle = 5\n', "caps.bottom.angle is only for", 5),
+    ('[bubbles]\nn = 5\n[protocol]\nkind = "compress"\n', "protocol.to is required", 3),
+    ('[bubbles]\nn = 5\n[caps]\nlength = 4.0\n[protocol]\nkind = "compress"\nto = 4.5\n',
+     "protocol.to = 4.5 must lie below the initial L = 4", 7),
+    ('[bubbles]\nn = 5\n[protocol]\nkind = "compress"\nto = 6\n', "must not exceed the sum of the diameters", 5),
+    ('[bubbles]\nn = 5\n[caps.top]\nkind = "none"\n[protocol]\nkind = "compress"\nto = 4\n',
+     "caps.top.kind must not be 'none'", 6),
+    ('[bubbles]\nn = [5, 6]\n[outputs]\nh5 = "x.h5"\n', "outputs.h5 must contain {n}", 4),
+    ('[bubbles]\nn = 5\n[[pins]]\nindex = 0\n[[pins]]\nindex = 9\n', "pins[1].index must lie in [-5, 4]", 6),
+    ('[bubbles]\nn = 5\n[bubbles.parameters]\nlaw = "hooke"\nk_b = -1\n', "bubbles.parameters: k_b", 5),
+    ('[bubbles]\nn = 5\nmodel = "mw"\n[bubbles.parameters]\nkb = 1\n', "unknown MorseWitten parameter", 5),
+    ('[bubbles]\nn = 5\n[bubbles.parameters]\ncaps = "none"\n', "set walls in [caps]", 4),
+    ('[bubbles]\nn = 5\n[gravity]\ng = 0.1\ndirection = [0, 0, 2]\n', "gravity.direction must be a unit", 5),
+    ('[bubbles]\nn = 5\nmodel = "mw"\ndiameters = [1, 1, 1, 1, 1]\n', "bubbles.diameters", 4),
+    ('[bubbles\nn = 5\n', "1:9: invalid TOML", None),
+    ('[confinement]\ntrap = 0.4\n', "bubbles.n is required", None),
+]
+
+
+@pytest.mark.parametrize("text, message, line", BAD)
+def test_bad_scene_files_name_the_field_and_line(tmp_path, text, message, line):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    assert message in str(info.value)
+    if line is not None:
+        assert str(info.value).startswith(f"{path}:{line}: ")
+
+
+def test_python_objects_are_validated_with_dotted_paths():
+    with pytest.raises(SceneError, match=r"bubbles\.n \(number of bubbles\) must be an integer >= 1"):
+        Scene(bubbles=BubblesSpec(n=0))
+    with pytest.raises(SceneError, match=r"caps\.bottom\.kind"):
+        Scene(bubbles=BubblesSpec(n=3), caps=CapsSpec(bottom=CapSpec("tilted")))
+    with pytest.raises(SceneError, match=r"pins: a bubble is glued twice"):
+        Scene(bubbles=BubblesSpec(n=3), pins=[PinSpec(0), PinSpec(-3)])
+    with pytest.raises(SceneError, match=r"caps must be a CapsSpec"):
+        Scene(bubbles=BubblesSpec(n=3), caps={"length": 3})
+
+
+def test_cli_run_writes_the_outputs_and_bad_files_exit_2(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL + '[outputs]\nh5 = "{name}.h5"\ntraj = "{name}.traj"\nplot = "{name}.png"\n')
+    assert main(["run", str(scene), "--outdir", str(tmp_path / "out"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "small N=5 compress: 3 steps (3 converged)" in out
+    for name in ("small.h5", "small.traj", "small.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    assert len(read(tmp_path / "out" / "small.traj", ":")) == 3
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[bubbles]\nn = 5\n[caps.top]\nkind = "slanted"\nangle = 95\n')
+    assert main(["run", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {bad}:5: caps.top.angle")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run"])
+    assert exit_info.value.code == 2
