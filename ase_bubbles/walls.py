@@ -20,7 +20,9 @@ the trap axis.  Calculators take both as JSON-serialisable parameters:
 Units: lengths in D, angles in degrees.
 """
 
+import json
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -68,9 +70,25 @@ def check_cylinder_diameter(diameter):
     return check_number("cylinder_diameter (D_c in D)", diameter, low=0.0, low_open=True)
 
 
+@lru_cache(maxsize=64)
+def _cap_geometry(key):
+    """Inward normals (W, 3), ends (W,) of the caps present, and whether both are flat (cached)."""
+    specs = check_caps(json.loads(key))
+    present = [(index, end, spec) for index, (end, spec) in enumerate(specs.items()) if spec != "none"]
+    normals = np.array([cap_normal(end, *((0.0, 0.0) if spec == "flat" else spec)) for _, end, spec in present],
+                       dtype=float).reshape(-1, 3)
+    ends = np.array([index for index, _, _ in present], dtype=int)
+    normals.flags.writeable = ends.flags.writeable = False
+    return normals, ends, all(spec == "flat" for spec in specs.values())
+
+
+def _geometry(caps):
+    return _cap_geometry(json.dumps(caps, sort_keys=True))
+
+
 def is_flat(caps):
     """True for the default geometry: flat caps at both ends (the calculators' fast path)."""
-    return caps is None or all(spec == "flat" for spec in check_caps(caps).values())
+    return caps is None or _geometry(caps)[2]
 
 
 def cap_normal(end, angle, azimuth):
@@ -99,12 +117,9 @@ def cap_planes(caps, length, axis):
     ends : (W,) int array
         0 for the bottom cap, 1 for the top cap.
     """
-    planes, ends = [], []
-    for index, (end, spec) in enumerate(check_caps(caps).items()):
-        if spec == "none":
-            continue
-        angle, azimuth = (0.0, 0.0) if spec == "flat" else spec
-        point = np.array([axis[0], axis[1], 0.0 if end == "bottom" else length])
-        planes.append([point, cap_normal(end, angle, azimuth)])
-        ends.append(index)
-    return np.array(planes, dtype=float).reshape(-1, 2, 3), np.array(ends, dtype=int)
+    normals, ends, _ = _geometry(caps)
+    planes = np.empty((len(ends), 2, 3))
+    planes[:, 0, :2] = axis
+    planes[:, 0, 2] = np.where(ends == 1, length, 0.0)
+    planes[:, 1] = normals
+    return planes, ends

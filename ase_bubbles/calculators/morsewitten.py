@@ -143,7 +143,7 @@ class MorseWitten(BubbleCalculator):
             walls, ends = np.stack([planes[0][:, 0] / RADIUS, planes[0][:, 1]], axis=1), planes[1]
         cylinder = self.cylinder(self.atoms)
         bubble_walls = None if cylinder is None else ct.cylinder_walls(
-            centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS)
+            centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS, turn=p.forces == "gradient")
         try:
             sol = ct.solve_contacts(centres, walls, warm_start=self._solution, bubble_walls=bubble_walls,
                                     tol=p.tol, max_iter=p.max_iter, min_angle=p.min_angle, max_valid_force=limit)

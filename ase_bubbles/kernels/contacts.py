@@ -116,22 +116,23 @@ class BubbleWalls:
     turn : optional (K, M, 3, 3) Jacobians J = ∂u/∂Y_m of the contact direction
         u = −n as the bubble moves (a tangent plane turns with it); only the
         exact-gradient forces use it.  None: planes fixed while Y moves.
+    check : validate (finite, unit normals); False for planes built here.
 
     The plane is taken as tangent at the nearest point, so h(Y) has gradient n
     (the turning does not change h to first order) and the contact force is
     along n, as for a fixed plane.
     """
 
-    def __init__(self, planes, turn=None):
+    def __init__(self, planes, turn=None, check=True):
         p = np.asarray(planes, dtype=float)
         if p.ndim == 3:
             p = p[None]
         if p.ndim != 4 or p.shape[2:] != (2, 3):
             raise ValueError("bubble wall planes must be a (K, M, 2, 3) array")
-        if not _finite(p):
-            raise ValueError("bubble wall planes must be finite")
         n = p[:, :, 1]
-        if np.abs(np.einsum("kmj,kmj->km", n, n) - 1.0).max(initial=0.0) > 1e-9:
+        if check and not _finite(p):
+            raise ValueError("bubble wall planes must be finite")
+        if check and np.abs(np.einsum("kmj,kmj->km", n, n) - 1.0).max(initial=0.0) > 1e-9:
             raise ValueError("bubble wall normals must be unit vectors")
         self.count, self.n_bubbles = p.shape[0], p.shape[1]
         self.normals = n
@@ -141,28 +142,33 @@ class BubbleWalls:
         self.turn = turn
 
 
-def cylinder_walls(centres, radius, axis=(0.0, 0.0)):
+def cylinder_walls(centres, radius, axis=(0.0, 0.0), turn=True):
     """A cylinder of ``radius`` (R) about the line (x, y) = ``axis`` parallel to z,
     as per-bubble tangent planes (:class:`BubbleWalls`, one family).
 
     For a bubble at distance r from the axis in radial direction r̂, the plane
     touches the cylinder at azimuth of r̂ with inward normal −r̂, so h = radius − r.
-    The contact direction u = r̂ turns with the bubble: ∂u/∂Y = φ̂φ̂ᵀ / r.
-    A bubble exactly on the axis gets r̂ = x̂ and J = 0 (no preferred direction).
+    The contact direction u = r̂ turns with the bubble: ∂u/∂Y = φ̂φ̂ᵀ / r
+    (built only with ``turn``, for the exact-gradient forces).  A bubble exactly
+    on the axis gets r̂ = x̂ and J = 0 (no preferred direction).
     """
     y = np.asarray(centres, dtype=float)
-    rv = np.zeros_like(y)
-    rv[:, :2] = y[:, :2] - np.asarray(axis, dtype=float)
-    r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
+    dx, dy = y[:, 0] - axis[0], y[:, 1] - axis[1]
+    r = np.sqrt(dx * dx + dy * dy)
     on_axis = r < 1e-12
-    rhat = np.where(on_axis[:, None], [1.0, 0.0, 0.0], rv / np.where(on_axis, 1.0, r)[:, None])
-    planes = np.empty((1, len(y), 2, 3))
-    planes[0, :, 0] = y - rv + radius * rhat
-    planes[0, :, 1] = -rhat
-    phi = np.stack([-rhat[:, 1], rhat[:, 0], np.zeros(len(y))], axis=1)
     inv_r = np.where(on_axis, 0.0, 1.0 / np.where(on_axis, 1.0, r))
-    turn = (inv_r[:, None, None] * phi[:, :, None] * phi[:, None, :])[None]
-    return BubbleWalls(planes, turn)
+    cx, cy = np.where(on_axis, 1.0, dx * inv_r), dy * inv_r
+    planes = np.zeros((1, len(y), 2, 3))
+    planes[0, :, 0, 0] = axis[0] + radius * cx
+    planes[0, :, 0, 1] = axis[1] + radius * cy
+    planes[0, :, 0, 2] = y[:, 2]
+    planes[0, :, 1, 0], planes[0, :, 1, 1] = -cx, -cy
+    jac = None
+    if turn:
+        jac = np.zeros((1, len(y), 3, 3))
+        jac[0, :, 0, 0], jac[0, :, 1, 1] = inv_r * cy * cy, inv_r * cx * cx
+        jac[0, :, 0, 1] = jac[0, :, 1, 0] = -inv_r * cx * cy
+    return BubbleWalls(planes, jac, check=False)
 
 
 @lru_cache(maxsize=64)
