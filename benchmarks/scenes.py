@@ -1,0 +1,99 @@
+"""Scenes: what each effect costs, and that an absent effect costs nothing.
+
+    python benchmarks/scenes.py [--quick]
+
+For soft spheres and Morse–Witten bubbles, a chain compressed to L = 0.9 N D with a
+transverse perturbation (trap k = 0.4, flat caps: the baseline) is timed with each effect
+added alone, built through :class:`ase_bubbles.scene.Scene`:
+
+* force call: ``atoms.get_forces()`` on a new geometry (calculator + constraints);
+* relaxation: 100 FIRE steps (``ase_bubbles.sweep.relax``, fixed count, fmax unreachable).
+
+"absent" rows are the baseline (the effect's code is never entered); "present, inactive"
+rows add the effect at a strength or size where it does nothing, i.e. the price of its
+evaluation alone.  Prints Markdown tables (copied into docs/scenes.md with the machine line).
+"""
+
+import sys
+import time
+
+import numpy as np
+
+from _common import machine, per_call
+
+from ase_bubbles.scene import (BubblesSpec, CapSpec, CapsSpec, ConfinementSpec, GravitySpec, PinSpec, ProtocolSpec,
+                               Scene)
+from ase_bubbles.sweep import relax
+
+SLANTED = CapsSpec(bottom=CapSpec("slanted", angle=10.0, azimuth=0.0), top=CapSpec("slanted", angle=10.0,
+                                                                                  azimuth=180.0))
+
+
+def variants(n):
+    """(label, Scene keyword arguments) of the baseline and each effect alone."""
+    length = 0.9 * n
+    pins = [PinSpec(0, [0.05, 0.0, 0.5]), PinSpec(-1, [0.0, 0.05, length - 0.5], anchor="top")]
+    return [
+        ("baseline: trap, flat caps", {}),
+        ("+ gravity g = 0.01", {"gravity": GravitySpec(g=0.01)}),
+        ("+ glued end bubbles", {"pins": pins}),
+        ("+ slanted caps 10°", {"caps": SLANTED}),
+        ("+ cylinder D_c = 1.6 (touching)", {"confinement": ConfinementSpec(trap=0.4, cylinder_diameter=1.6)}),
+        ("+ cylinder D_c = 50 (present, inactive)", {"confinement": ConfinementSpec(trap=0.4,
+                                                                                      cylinder_diameter=50.0)}),
+        ("+ gravity g = 0 (present, inactive)", {"gravity": GravitySpec(g=0.0)}),
+        ("all effects", {"gravity": GravitySpec(g=0.01), "pins": pins, "caps": SLANTED,
+                         "confinement": ConfinementSpec(trap=0.4, cylinder_diameter=1.6)}),
+    ]
+
+
+def build(model, n, extra):
+    kwargs = {"confinement": ConfinementSpec(trap=0.4), "caps": CapsSpec(), "protocol": ProtocolSpec(),
+              **extra}
+    caps = kwargs["caps"]
+    kwargs["caps"] = CapsSpec(length=0.9 * n, bottom=caps.bottom, top=caps.top)
+    params = {"validity": "ignore"} if model == "mw" else {}
+    scene = Scene(bubbles=BubblesSpec(n=n, model=model, parameters=params, perturbation=0.05, seed=1), **kwargs)
+    return scene.build()
+
+
+def force_call(atoms):
+    def call():
+        atoms.positions[1, 0] += 1e-12  # a new geometry each time: no cache hit
+        atoms.get_forces()
+
+    return per_call(call)
+
+
+def short_relaxation(atoms, steps=100):
+    start = atoms.positions.copy()
+    t0 = time.perf_counter()
+    result = relax(atoms, fmax=1e-14, optimizer="fire", max_steps=steps)
+    elapsed = time.perf_counter() - t0
+    atoms.positions = start
+    return elapsed, result.steps
+
+
+def table(model, sizes):
+    print(f"### {'soft spheres' if model == 'soft' else 'Morse-Witten'}")
+    print()
+    print("| N | scene | force call | vs baseline | 100 FIRE steps | per step |")
+    print("|---:|---|---:|---:|---:|---:|")
+    for n in sizes:
+        base = None
+        for label, extra in variants(n):
+            atoms = build(model, n, extra)
+            t_call = force_call(atoms)
+            t_relax, steps = short_relaxation(atoms)
+            base = t_call if base is None else base
+            print(f"| {n} | {label} | {t_call * 1e3:.3f} ms | {100 * (t_call / base - 1):+.0f} % "
+                  f"| {t_relax * 1e3:.0f} ms | {t_relax / max(steps, 1) * 1e3:.3f} ms |")
+    print()
+
+
+if __name__ == "__main__":
+    quick = "--quick" in sys.argv
+    print(machine())
+    print()
+    table("soft", [10] if quick else [10, 100])
+    table("mw", [10] if quick else [10, 50])
