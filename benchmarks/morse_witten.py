@@ -1,0 +1,76 @@
+"""Morse–Witten: time per force+energy call against N, and a full N = 10 compression sweep.
+
+    python benchmarks/morse_witten.py [--quick]
+
+Prints Markdown tables (copied into docs/performance.md with the machine line).
+"""
+
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from _common import machine, per_call
+
+from ase_bubbles.calculators import ModelValidityWarning
+from ase_bubbles.ideal import boerdijk_coxeter
+from ase_bubbles.kernels import contacts as ct
+from ase_bubbles.sweep import sweep
+from ase_bubbles.system import make_system
+
+
+def force_calls(sizes):
+    print("| N | candidate contacts | kernel solve (warm) | calculator call (energy + forces, trap) |")
+    print("|---:|---:|---:|---:|")
+    rng = np.random.default_rng(0)
+    for n in sizes:
+        if n == 10:  # a 3-D packing with many contacts: the Boerdijk–Coxeter helix, 1 % squeezed
+            pos = boerdijk_coxeter(10, compression=0.99)
+        else:  # a long buckled chain
+            pos = np.zeros((n, 3))
+            pos[:, 2] = 0.5 + 0.97 * np.arange(n)
+            pos[:, 0] = 0.05 * rng.standard_normal(n)
+        length = pos[:, 2].max() + 0.49
+        atoms = make_system("mw", n, 0.4, length=length)
+        atoms.positions[:] = pos + np.r_[atoms.cell[0, 0] / 2, atoms.cell[1, 1] / 2, 0]
+        atoms.get_forces()
+        sol = atoms.calc._solution
+        y, walls = atoms.positions / 0.5, ct.Walls(ct.cap_walls(length / 0.5))
+        jitter = 1e-4 * rng.standard_normal(y.shape)
+        kernel = per_call(lambda: ct.solve_contacts(y + jitter, walls, warm_start=sol))
+
+        def call():
+            atoms.positions[0, 0] += 1e-12
+            atoms.get_potential_energy()
+            atoms.get_forces()
+
+        calc = per_call(call)
+        print(f"| {n} | {len(sol.forces)} | {kernel * 1e3:.3f} ms | {calc * 1e3:.3f} ms |")
+
+
+def full_sweep(step, optimizers, mode="contact"):
+    print()
+    print(f"Full sweep N = 10, k/γ = 0.4, L = 10 -> 3, ΔL = {step}, fmax = 1e-6, forces = {mode}, stability on:")
+    print()
+    print("| optimiser (fallback) | wall time | relaxed steps | optimiser steps | all converged |")
+    print("|---|---:|---:|---:|---|")
+    from ase_bubbles.sweep import FALLBACK_OPTIMIZER
+
+    for name in optimizers:
+        atoms = make_system("mw", 10, 0.4, forces=mode)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            result = sweep(atoms, to=3.0, step=step, optimizer=name)
+        elapsed = time.perf_counter() - t0
+        print(f"| {name} ({FALLBACK_OPTIMIZER[name]}) | {elapsed:.1f} s | {len(result.length)} "
+              f"| {int(result.optimizer_steps.sum())} | {bool(result.converged.all())} |")
+
+
+if __name__ == "__main__":
+    quick = "--quick" in sys.argv
+    print(machine())
+    print()
+    force_calls([10, 100] if quick else [10, 100, 1000])
+    full_sweep(0.05, ["fire"] if quick else ["fire", "lbfgs", "bfgs"])
