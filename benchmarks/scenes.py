@@ -9,6 +9,9 @@ added alone, built through :class:`ase_bubbles.scene.Scene`:
 * force call: ``atoms.get_forces()`` on a new geometry (calculator + constraints);
 * relaxation: 100 FIRE steps (``ase_bubbles.sweep.relax``, fixed count, fmax unreachable).
 
+The machine is shared, so every number is the minimum over ``ROUNDS`` rounds in which all
+variants are timed in turn (a slow spell then hits every row alike).
+
 "absent" rows are the baseline (the effect's code is never entered); "present, inactive"
 rows add the effect at a strength or size where it does nothing, i.e. the price of its
 evaluation alone.  Prints Markdown tables (copied into docs/scenes.md with the machine line).
@@ -24,6 +27,9 @@ from _common import machine, per_call
 from ase_bubbles.scene import (BubblesSpec, CapSpec, CapsSpec, ConfinementSpec, GravitySpec, PinSpec, ProtocolSpec,
                                Scene)
 from ase_bubbles.sweep import relax
+
+#: Rounds of interleaved timings; each reported time is the minimum over them.
+ROUNDS = 7
 
 SLANTED = CapsSpec(bottom=CapSpec("slanted", angle=10.0, azimuth=0.0), top=CapSpec("slanted", angle=10.0,
                                                                                   azimuth=180.0))
@@ -62,32 +68,35 @@ def force_call(atoms):
         atoms.positions[1, 0] += 1e-12  # a new geometry each time: no cache hit
         atoms.get_forces()
 
-    return per_call(call)
+    return per_call(call, min_time=0.1)
 
 
 def short_relaxation(atoms, steps=100):
     start = atoms.positions.copy()
     t0 = time.perf_counter()
-    result = relax(atoms, fmax=1e-14, optimizer="fire", max_steps=steps)
+    relax(atoms, fmax=1e-14, optimizer="fire", max_steps=steps)
     elapsed = time.perf_counter() - t0
     atoms.positions = start
-    return elapsed, result.steps
+    atoms.calc.reset()
+    return elapsed / steps
 
 
 def table(model, sizes):
     print(f"### {'soft spheres' if model == 'soft' else 'Morse-Witten'}")
     print()
-    print("| N | scene | force call | vs baseline | 100 FIRE steps | per step |")
+    print("| N | scene | force call | vs baseline | FIRE step (of 100) | vs baseline |")
     print("|---:|---|---:|---:|---:|---:|")
     for n in sizes:
-        base = None
-        for label, extra in variants(n):
-            atoms = build(model, n, extra)
-            t_call = force_call(atoms)
-            t_relax, steps = short_relaxation(atoms)
-            base = t_call if base is None else base
-            print(f"| {n} | {label} | {t_call * 1e3:.3f} ms | {100 * (t_call / base - 1):+.0f} % "
-                  f"| {t_relax * 1e3:.0f} ms | {t_relax / max(steps, 1) * 1e3:.3f} ms |")
+        rows = [(label, build(model, n, extra)) for label, extra in variants(n)]
+        calls = np.full(len(rows), np.inf)
+        steps = np.full(len(rows), np.inf)
+        for _ in range(ROUNDS):
+            for i, (_, atoms) in enumerate(rows):
+                calls[i] = min(calls[i], force_call(atoms))
+                steps[i] = min(steps[i], short_relaxation(atoms))
+        for (label, _), t_call, t_step in zip(rows, calls, steps):
+            print(f"| {n} | {label} | {t_call * 1e3:.3f} ms | {100 * (t_call / calls[0] - 1):+.0f} % "
+                  f"| {t_step * 1e3:.3f} ms | {100 * (t_step / steps[0] - 1):+.0f} % |")
     print()
 
 

@@ -41,7 +41,7 @@ def test_bubble_on_a_slanted_cap_relaxes_to_the_analytic_equilibrium(model):
     # f n + g(0, 0, −1) − k r = 0  =>  f = g / cos α,  r = (f sin α / k)(cos φ, sin φ)
     alpha, phi, g, k = 20.0, 35.0, 0.02, 0.3
     caps = {"bottom": {"angle": alpha, "azimuth": phi}, "top": "none"}
-    calc = SoftSpheres(caps=caps) if model == "soft" else MorseWitten(caps=caps, forces="gradient")
+    calc = SoftSpheres(caps=caps) if model == "soft" else MorseWitten(caps=caps, forces="gradient", validity="ignore")
     atoms = single(calc, [0.0, 0.0, 0.45])      # touching: BFGS needs curvature in every direction
     atoms.set_constraint([RadialConfinement(k, cell_axis(atoms)), Gravity(g)])
     assert relax(atoms, fmax=1e-10, optimizer="bfgs", max_steps=2000).converged
@@ -206,7 +206,7 @@ def test_mw_gradient_forces_are_the_exact_gradient_with_slanted_caps_and_cylinde
 @pytest.mark.parametrize("model", ["soft", "mw"])
 def test_force_balance_with_slanted_caps(model):
     # Σ calculator forces = F_bottom n_bottom + F_top n_top (caps carry normal forces only)
-    calc = SoftSpheres(caps=SLANT) if model == "soft" else MorseWitten(caps=SLANT)
+    calc = SoftSpheres(caps=SLANT) if model == "soft" else MorseWitten(caps=SLANT, validity="ignore")
     atoms = loaded_cluster(calc, seed=5)
     atoms.set_constraint()
     total = atoms.get_forces().sum(axis=0)
@@ -262,7 +262,7 @@ def test_absent_effects_cost_nothing(monkeypatch):
     seen = []
     solve = ct.solve_contacts
     monkeypatch.setattr(ct, "solve_contacts", lambda *a, **kw: seen.append(kw["bubble_walls"]) or solve(*a, **kw))
-    atoms = loaded_cluster(MorseWitten())
+    atoms = loaded_cluster(MorseWitten(validity="ignore"))
     atoms.get_forces()
     assert seen == [None]
 
