@@ -61,7 +61,11 @@ class GluedBubbles(FixAtoms):
         return GluedBubbles(self.index.copy(), self.anchors, self.top, self.length)
 
     def __deepcopy__(self, memo):
-        return self.copy()
+        # Atoms.copy() deep-copies constraints on every calculator call: keep it cheap.
+        new = object.__new__(GluedBubbles)
+        new.index, new.anchors, new.top = self.index.copy(), self.anchors.copy(), self.top.copy()
+        new.length = self.length
+        return new
 
     def __repr__(self):
         return f"GluedBubbles(indices={self.index.tolist()}, top={self.top.tolist()})"

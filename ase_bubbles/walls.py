@@ -20,6 +20,7 @@ the trap axis.  Calculators take both as JSON-serialisable parameters:
 Units: lengths in D, angles in degrees.
 """
 
+import copy
 import json
 import math
 from functools import lru_cache
@@ -82,8 +83,13 @@ def _cap_geometry(key):
     return normals, ends, all(spec == "flat" for spec in specs.values())
 
 
+_LAST = [None, None]  # the last (caps, geometry): a dict comparison is cheaper than the JSON key
+
+
 def _geometry(caps):
-    return _cap_geometry(json.dumps(caps, sort_keys=True))
+    if caps != _LAST[0]:
+        _LAST[:] = [copy.deepcopy(caps), _cap_geometry(json.dumps(caps, sort_keys=True))]
+    return _LAST[1]
 
 
 def is_flat(caps):
