@@ -1,6 +1,9 @@
 """Re-mark the knob tables printed by accuracy_cost.py with its current ★ / Pareto rules.
 
     python benchmarks/_retable.py OUTPUT.md > OUTPUT_remarked.md
+    python benchmarks/_retable.py OUTPUT.md --plots    # also redraw docs/figures/accuracy_cost_*.png
+
+(the plots from the printed, 2-digit numbers: e.g. after a --quick run overwrote them).
 
 Parses each knob table row (wall time, convergence, errors (a)(b)(c)) and recomputes the last
 column with accuracy_cost.recommend / pareto, so that a rule change does not need a re-run.
@@ -37,6 +40,28 @@ def flush(block, out):
     out.extend(line for line, _ in parsed)
 
 
+KNOB_NAMES = {"ΔL (fixed steps)": "step", "fmax": "fmax", "optimiser": "optimizer",
+              "fixed vs adaptive stepping": "adaptive", "MW forces: contact vs gradient (reference: contact)": "forces"}
+
+
+def redraw(path):
+    from accuracy_cost import plot
+
+    title, rows = None, []
+    for line in open(path, encoding="utf-8").read().splitlines() + ["### end"]:
+        if line.startswith("### "):
+            if title in KNOB_NAMES and rows:
+                plot(KNOB_NAMES[title], title, rows)
+            title, rows = line[4:].strip(), []
+            continue
+        m = ROW.match(line)
+        if m:
+            rows.append({"system": m["sys"], "setting": m["set"],
+                         "run": {"time": float(m["t"]), "converged": m["conv"] == "yes"},
+                         "cmp": {"a": float(m["a"]), "missed": int(m["miss"]), "extra": int(m["extra"]),
+                                 "b_rms": float(m["brms"]), "c_frac": float(m["c"])}})
+
+
 def main(path):
     out, block = [], []
     for line in open(path, encoding="utf-8").read().splitlines():
@@ -53,4 +78,6 @@ def main(path):
 
 
 if __name__ == "__main__":
+    if "--plots" in sys.argv:
+        redraw(sys.argv[1])
     main(sys.argv[1])
