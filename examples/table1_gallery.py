@@ -3,7 +3,7 @@
     python examples/table1_gallery.py [outdir]
 
 Morse–Witten bubbles, N = 10, k/γ = 0.4 (the paper's Table 1 images), compressed from L = 10
-to 3 D in steps of 0.05 D; for each structure label the first step that shows it is drawn with
+to 2.8 D in steps of 0.05 D; for each structure label the first step that shows it is drawn with
 the theory's bubble shapes.  The twisted zipper comes, as in the paper, from soft spheres at
 k/k_b = 0.1 (drawn as spheres).  Writes table1_gallery.png.  Lengths in D.
 """
@@ -32,7 +32,7 @@ def first_of_each(model, k):
     atoms = make_system(model, 10, k)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=3.0, step=0.05, progress=True)
+        result = sweep(atoms, to=2.8, step=0.05, progress=True)
     picks = {}
     for s, label in enumerate(result.structure):
         if label != "inhomogeneous" and label not in picks:
@@ -52,9 +52,10 @@ if "twisted zipper" in soft_picks and "twisted zipper" not in picks:
     meshes = [bubble_mesh(p, np.zeros((0, 3)), [], [], resolution=800) for p in soft_result.positions[s]]
     panels.append((f"twisted zipper\nL/D = {soft_result.length[s]:.2f} (soft, k/k_b = 0.1)", meshes))
 
-fig = plt.figure(figsize=(3 * len(panels), 6))
+columns = (len(panels) + 1) // 2
+fig = plt.figure(figsize=(3.2 * columns, 11))
 for i, (title, meshes) in enumerate(panels):
-    ax = fig.add_subplot(1, len(panels), i + 1, projection="3d")
+    ax = fig.add_subplot(2, columns, i + 1, projection="3d")
     plot_meshes(meshes, ax=ax, elev=10)
     ax.set_title(title, fontsize=9)
 path = os.path.join(outdir, "table1_gallery.png")
