@@ -372,7 +372,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
 
     def adaptive_steps():
         """Steps that double while nothing changes and halve (down to ``min_step``) where it does."""
-        length, h = float(lengths[0]), step
+        length, h, rejected = float(lengths[0]), step, 0
         record(length, *attempt(length, 0))
         previous = (recorder.rows["structure"][-1], tuple(recorder.rows["contacts"][-1]))
         direction = np.sign(to - start)
@@ -385,7 +385,10 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
                 atoms.positions = saved
                 set_cap_separation(atoms, length)
                 h = max(0.5 * h, min_step)
+                rejected += result.steps  # charged to the next recorded step
                 continue
+            result.steps += rejected
+            rejected = 0
             record(target, result, value)
             h = min(2.0 * h, step) if signature == previous else h
             length, previous = target, signature
