@@ -7,22 +7,26 @@ transverse perturbation (trap k = 0.4, flat caps: the baseline) is timed with ea
 added alone, built through :class:`ase_bubbles.scene.Scene`:
 
 * force call: ``atoms.get_forces()`` on a new geometry (calculator + constraints);
-* relaxation: 100 FIRE steps (``ase_bubbles.sweep.relax``, fixed count, fmax unreachable).
+* relaxation: 100 FIRE steps (``ase_bubbles.sweep.relax``, fixed count, fmax unreachable);
+* each term alone: the kernel function or constraint method that the effect adds.
 
-The machine is shared, so every number is the minimum over ``ROUNDS`` rounds in which all
-variants are timed in turn (a slow spell then hits every row alike).
+The machine is shared, so a force call is the 10th percentile of single-call times and a
+relaxation the fastest of ``ROUNDS`` rounds in which all variants are timed in turn (a slow
+spell then hits every row alike); the terms alone are ``timeit`` minima.
 
 "absent" rows are the baseline (the effect's code is never entered); "present, inactive"
 rows add the effect at a strength or size where it does nothing, i.e. the price of its
 evaluation alone.  Prints Markdown tables (copied into docs/scenes.md with the machine line).
 """
 
+import copy
 import sys
 import time
+import timeit
 
 import numpy as np
 
-from _common import machine, per_call
+from _common import machine
 
 from ase_bubbles.scene import (BubblesSpec, CapSpec, CapsSpec, ConfinementSpec, GravitySpec, PinSpec, ProtocolSpec,
                                Scene)
@@ -63,12 +67,14 @@ def build(model, n, extra):
     return scene.build()
 
 
-def force_call(atoms):
-    def call():
+def force_call(atoms, calls=300):
+    times = np.empty(calls)
+    for k in range(calls):
         atoms.positions[1, 0] += 1e-12  # a new geometry each time: no cache hit
+        t0 = time.perf_counter()
         atoms.get_forces()
-
-    return per_call(call, min_time=0.1)
+        times[k] = time.perf_counter() - t0
+    return float(np.percentile(times, 10))
 
 
 def short_relaxation(atoms, steps=100):
@@ -100,9 +106,54 @@ def table(model, sizes):
     print()
 
 
+def best(fn, number=200, repeat=7):
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+
+
+def terms(sizes):
+    """Cost of each term alone (µs), on the compressed, perturbed chain of :func:`build`."""
+    from ase_bubbles.caps import cell_axis
+    from ase_bubbles.gravity import Gravity
+    from ase_bubbles.kernels import contacts as ct
+    from ase_bubbles.kernels.softspheres import cylinder_overlaps, plane_overlaps, soft_sphere_forces
+    from ase_bubbles.pins import GluedBubbles
+    from ase_bubbles.trap import RadialConfinement
+    from ase_bubbles.walls import cap_planes
+
+    print("### Each term alone")
+    print()
+    print("| N | soft: pairs + flat caps | + slanted-cap planes | + cylinder | MW: exact solve, flat caps "
+          "| + cylinder planes (built + solved) | trap | gravity | glued bubbles (forces + deepcopy) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for n in sizes:
+        atoms = build("soft", n, {})
+        pos, d, length, axis = atoms.positions.copy(), np.ones(n), atoms.cell[2, 2], cell_axis(atoms)
+        planes = cap_planes(SLANTED.parameter(), length, axis)[0]
+        forces = np.zeros((n, 3))
+        soft = best(lambda: soft_sphere_forces(pos, d, length))
+        plane = best(lambda: plane_overlaps(pos, 0.5 * d, planes))
+        cyl = best(lambda: cylinder_overlaps(pos, 0.5 * d, axis, 1.6))
+        y, walls = (pos - [*axis, 0.0]) / 0.5, ct.cap_walls(length / 0.5)
+        warm = ct.solve_contacts(y, walls)
+        mw = best(lambda: ct.solve_contacts(y, walls, warm_start=warm), number=50)
+        warm_c = ct.solve_contacts(y, walls, bubble_walls=ct.cylinder_walls(y, 1.6, turn=False))
+        mw_c = best(lambda: ct.solve_contacts(y, walls, warm_start=warm_c,
+                                              bubble_walls=ct.cylinder_walls(y, 1.6, turn=False)), number=50)
+        trap, gravity = RadialConfinement(0.4, axis), Gravity(0.01)
+        glue = GluedBubbles([0, n - 1], pos[[0, n - 1]], [False, True], length)
+        t_trap = best(lambda: (trap.adjust_forces(atoms, forces), trap.adjust_potential_energy(atoms)))
+        t_grav = best(lambda: (gravity.adjust_forces(atoms, forces), gravity.adjust_potential_energy(atoms)))
+        t_glue = best(lambda: (glue.adjust_forces(atoms, forces), copy.deepcopy(glue)))
+        print(f"| {n} | {soft * 1e6:.0f} µs | {plane * 1e6:.0f} µs | {cyl * 1e6:.0f} µs | {mw * 1e6:.0f} µs "
+              f"| {(mw_c - mw) * 1e6:+.0f} µs | {t_trap * 1e6:.0f} µs | {t_grav * 1e6:.0f} µs "
+              f"| {t_glue * 1e6:.0f} µs |")
+    print()
+
+
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
     print(machine())
     print()
+    terms([10] if quick else [10, 100])
     table("soft", [10] if quick else [10, 100])
     table("mw", [10] if quick else [10, 50])
