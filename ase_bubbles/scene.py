@@ -133,7 +133,24 @@ def _optional(path, value, low=0.0, low_open=True, units="D"):
 
 @dataclass
 class BubblesSpec:
-    """The bubbles: number(s), model, calculator parameters, diameters (D, soft only)."""
+    """The bubbles.
+
+    Attributes
+    ----------
+    n : int or list of int
+        Number of bubbles N (≥ 1); a list runs the scene once per N.
+    model : {'soft', 'mw'}
+        Soft spheres (forces in k_b·D) or Morse–Witten bubbles (forces in γD).
+    parameters : dict
+        Calculator parameters (``SoftSpheres``: k_b, k_w, law; ``MorseWitten``: gamma,
+        forces, ...), walls excluded (they come from ``caps`` and ``confinement``).
+    diameters : list of float, optional
+        Soft spheres only: N diameters in D (default all 1).
+    perturbation : float
+        Amplitude (D) of the seeded transverse kick of the straight start.
+    seed : int
+        Seed of that kick.
+    """
 
     n: object = None
     model: str = "soft"
@@ -185,7 +202,15 @@ class BubblesSpec:
 
 @dataclass
 class ConfinementSpec:
-    """Harmonic radial trap (k/k_b or k/γ) and a coaxial hard cylinder of diameter D_c (D)."""
+    """Transverse confinement.
+
+    Attributes
+    ----------
+    trap : float, optional
+        Trap ratio k/k_b (soft) or k/γ (MW), ≥ 0: energy ½ k r_⊥² per bubble.  None: no trap.
+    cylinder_diameter : float, optional
+        Diameter D_c (in D) of a hard cylinder coaxial with the trap axis.  None: no wall.
+    """
 
     trap: float = None
     cylinder_diameter: float = None
@@ -197,7 +222,17 @@ class ConfinementSpec:
 
 @dataclass
 class CapSpec:
-    """One cap: 'flat', 'slanted' (angle and azimuth in degrees) or 'none'."""
+    """One cap.
+
+    Attributes
+    ----------
+    kind : {'flat', 'slanted', 'none'}
+    angle : float
+        Slanted only (required): tilt α of the inward normal from the axis, degrees in [0, 80].
+    azimuth : float
+        Slanted only: direction φ (degrees from x) the normal leans towards (default 0),
+        n = (sin α cos φ, sin α sin φ, ±cos α).
+    """
 
     kind: str = "flat"
     angle: float = None
@@ -225,7 +260,14 @@ class CapSpec:
 
 @dataclass
 class CapsSpec:
-    """The two caps and the initial cap separation L (D; default the sum of the diameters)."""
+    """The caps at z = 0 and z = L (tilted about the axis point for a slanted cap).
+
+    Attributes
+    ----------
+    length : float, optional
+        Initial cap separation L in D (default: the sum of the diameters).
+    bottom, top : CapSpec
+    """
 
     length: float = None
     bottom: CapSpec = field(default_factory=CapSpec)
@@ -248,7 +290,15 @@ class CapsSpec:
 
 @dataclass
 class GravitySpec:
-    """Uniform body force g (force per bubble, k_b·D or γD) along a unit ``direction``."""
+    """Gravity: a uniform body force g ĝ per bubble, energy −g ĝ·Y.
+
+    Attributes
+    ----------
+    g : float
+        Force per bubble (≥ 0) in the model's force unit (k_b·D or γD).
+    direction : list of 3 float
+        Unit vector ĝ (default [0, 0, −1]: a column resting on the bottom cap).
+    """
 
     g: float = 0.0
     direction: list = field(default_factory=lambda: [0.0, 0.0, -1.0])
@@ -261,7 +311,18 @@ class GravitySpec:
 
 @dataclass
 class PinSpec:
-    """A glued bubble: ``index``, ``position`` (x, y from the axis, z from the bottom cap; D), ``anchor`` cap."""
+    """A bubble glued to a cap (:class:`~ase_bubbles.pins.GluedBubbles`).
+
+    Attributes
+    ----------
+    index : int
+        The bubble (negative: counted from the end).
+    position : list of 3 float, optional
+        [x, y, z] in D: x, y from the axis, z from the bottom cap at the initial L
+        (default: where the bubble starts).
+    anchor : {'bottom', 'top'}
+        'bottom': fixed in space; 'top': keeps z − L as the upper cap moves.
+    """
 
     index: int = None
     position: list = None
@@ -285,7 +346,24 @@ class PinSpec:
 
 @dataclass
 class ProtocolSpec:
-    """What to do: relax at L, or sweep L (compress, expand, cycle) with :func:`ase_bubbles.sweep.sweep`."""
+    """What to do: relax at L, or sweep L with :func:`ase_bubbles.sweep.sweep`.
+
+    Attributes
+    ----------
+    kind : {'relax', 'compress', 'expand', 'cycle'}
+        A cycle compresses to ``to`` and expands back to the initial L.
+    to : float
+        Final cap separation L/D (not for relax).
+    step : float
+        |ΔL| per recorded step in D.
+    fmax : float
+        Force tolerance in the model's force unit (k_b·D or γD).
+    optimizer : {'fire', 'bfgs', 'lbfgs'}
+    max_steps : int
+        Optimiser steps per relaxation.
+    stability : bool
+        Test each relaxed state and leave saddles along their unstable mode.
+    """
 
     kind: str = "relax"
     to: float = None
@@ -673,7 +751,18 @@ def _state_attrs(atoms, scene):
 def run_scene(scene, outdir=None, progress=False):
     """Run every N of ``scene`` with its protocol; write the outputs it names.
 
-    Returns a list of :class:`SceneRun` (one per N, two per N for a cycle).
+    Parameters
+    ----------
+    scene : Scene
+    outdir : str, optional
+        Folder for the scene's relative output paths (created; default: the working directory).
+    progress : bool
+        tqdm progress bar of the sweeps.
+
+    Returns
+    -------
+    list of SceneRun
+        One per N (two per N for a cycle), in order.
     """
     p = scene.protocol
     runs = []
