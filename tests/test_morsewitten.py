@@ -8,7 +8,7 @@ from ase.calculators.calculator import CalculationFailed, get_calculator_class
 from ase.calculators.fd import calculate_numerical_forces
 
 from ase_bubbles.calculators import ModelValidityWarning, MorseWitten
-from ase_bubbles.caps import cell_axis
+from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.chain import make_chain
 from ase_bubbles.kernels.morse_witten import EIGHT_PI, chain_force
 from ase_bubbles.sweep import relax, sweep
@@ -219,3 +219,40 @@ def test_bad_parameters(kwargs, word):
 
 def test_registered_with_ase():
     assert get_calculator_class("morse_witten") is MorseWitten
+
+
+def test_exactly_straight_mw_chain_buckles_past_threshold():
+    """No perturbation at all: the stability test must still take the chain off the saddle."""
+    atoms = make_system("mw", 10, 0.4, perturbation=0.0)
+    result = sweep(atoms, to=9.0, step=0.05)
+    assert result.converged.all()
+    assert result.max_radial[0] == 0.0 and result.max_radial[-1] > 0.05
+    assert list(result.structure).count("buckled") >= 2
+
+
+@pytest.mark.parametrize("k", [1e-3, 5.0])
+def test_tiny_and_strong_traps_stay_finite_and_converged(k):
+    """k/γ → 0 (near the hard-sphere limit, buckling at once) and a strong trap (long straight chain)."""
+    atoms = make_system("mw", 6, k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result = sweep(atoms, to=5.0, step=0.1)
+    assert result.converged.all() and np.isfinite(result.energy).all()
+    buckled = result.length[result.max_radial > 0.01]
+    if k < 0.01:
+        assert buckled.max() > 5.8  # buckles almost at once, as hard spheres do
+    else:
+        assert len(buckled) == 0 or buckled.max() < 5.6
+
+
+def test_contact_set_does_not_chatter_near_a_forming_contact():
+    """Tiny steps across the formation of the doublet's extra contacts: the contact number changes once."""
+    atoms = make_system("mw", 8, 0.4)
+    coarse = sweep(atoms, to=6.0, step=0.1)
+    changes = np.flatnonzero(np.diff(coarse.contacts.max(axis=1)) > 0)
+    s = changes[np.flatnonzero(coarse.contacts.max(axis=1)[changes] == 2)[0]]  # 2 -> 3 contacts
+    atoms.positions = coarse.positions[s]
+    set_cap_separation(atoms, coarse.length[s])
+    fine = sweep(atoms, to=coarse.length[s + 1], step=0.005)
+    most = fine.contacts.max(axis=1)
+    assert (np.diff(most) >= 0).all() and most[0] == 2 and most[-1] >= 3
