@@ -2,7 +2,7 @@
 
     python examples/figure3.py [outdir] [--quick]
 
-Each diagram: 16 values of k/γ from 0.05 to 0.8, compression from L = N to 3 D in steps of
+Each diagram: 16 values of k/γ from 0.05 to 0.8, compression from L = N to 2.8 D in steps of
 0.05 D, transitions located to ±0.002 D, columns in parallel on all cores; resumable (run it
 again after an interruption).  For N = 10 the soft-sphere transitions (k/k_b = 2 k/γ, the
 paper's k_b = γ/2) are overlaid for k/γ < 0.1 as black lines, as in the paper.
@@ -24,11 +24,11 @@ os.makedirs(outdir, exist_ok=True)
 ks = np.round(np.arange(1, 17) * 0.05, 10) if not quick else np.array([0.1, 0.4])
 for n in (10, 12):
     t0 = time.perf_counter()
-    mw = diagram("mw", n, ks, to=3.0, step=0.05, transition_tol=0.002, progress=True,
+    mw = diagram("mw", n, ks, to=2.8, step=0.05, transition_tol=0.002, progress=True,
                  out=os.path.join(outdir, f"figure3_n{n}.h5"))
     overlay = None
     if n == 10:
-        overlay = diagram("soft", n, [0.04, 0.08, 0.12, 0.16], to=3.0, step=0.05, transition_tol=0.002,
+        overlay = diagram("soft", n, [0.04, 0.08, 0.12, 0.16], to=2.8, step=0.05, transition_tol=0.002,
                           progress=True, out=os.path.join(outdir, "figure3_n10_soft.h5"))
     path = plot_diagram(mw, os.path.join(outdir, f"figure3_n{n}.png"), overlay=overlay)
     print(f"N = {n}: {len(mw.columns)} columns in {time.perf_counter() - t0:.0f} s on {os.cpu_count()} cores -> {path}")
