@@ -18,7 +18,9 @@ refuses) is retried from the last good state with the fallback optimiser
 If it still fails it is recorded with ``converged = False`` and a warning
 (``on_failure='flag'``, the default) or the sweep stops with
 :class:`SweepError` after writing what it has (``on_failure='raise'``).  It is
-never recorded as converged.
+never recorded as converged.  A step whose final geometry the calculator
+cannot evaluate at all (``CalculationFailed``) cannot be recorded: the sweep
+stops with :class:`SweepError`, the files holding every step before it.
 
 Units: lengths in D, forces in k_b·D or γD.
 """
@@ -342,8 +344,11 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
             if on_failure == "raise":
                 raise SweepError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
-        energy = float(atoms.get_potential_energy())
-        forces = atoms.get_forces()
+        try:
+            energy = float(atoms.get_potential_energy())
+            forces = atoms.get_forces()
+        except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
+            raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
         res = atoms.calc.results
         radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
         structure = classify_atoms(atoms, classifier_params)

@@ -209,3 +209,24 @@ def test_lowest_mode_leaves_out_the_rotation_about_the_axis():
     straight = make_system("soft", n, k, length=soft_buckling_length(n, k) - 0.1, perturbation=0.0)
     straight.positions[:, 2] = (np.arange(n) + 0.5) * straight.cell[2, 2] / n
     assert lowest_mode(straight)[0] < -1e-3
+
+
+class FailingBelow(SoftSpheres):
+    """Soft spheres whose calculation fails below a cap separation (a model that gives up)."""
+
+    def compute(self, positions, length):
+        from ase.calculators.calculator import CalculationFailed
+
+        if length < 5.45:
+            raise CalculationFailed("model refuses this geometry")
+        return super().compute(positions, length)
+
+
+def test_unevaluable_step_stops_with_sweep_error_and_keeps_the_file(tmp_path):
+    h5 = str(tmp_path / "f.h5")
+    atoms = make_system("soft", 6, 0.3)
+    atoms.calc = FailingBelow()
+    with pytest.raises(SweepError, match="no valid state"):
+        sweep(atoms, to=5.0, step=0.1, h5=h5, refine=1)
+    data, attrs = read_sweep(h5)
+    assert not attrs["complete"] and data["length"].min() >= 5.45 and len(data["length"]) == 6
