@@ -75,7 +75,6 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 from ase.calculators.calculator import CalculationFailed
-from ase.calculators.singlepoint import SinglePointCalculator
 
 from . import __version__
 from .calculators import MODELS
@@ -85,11 +84,10 @@ from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
 from .storage import SCHEMA_VERSION, SweepRecorder
-from .sweep import (DEFAULT_FMAX, FALLBACK_OPTIMIZER, OPTIMIZERS, RelaxResult, SweepResult, relax, stabilise,
-                    sweep)
+from .sweep import (DEFAULT_FMAX, FALLBACK_OPTIMIZER, OPTIMIZERS, RelaxResult, SweepResult, recorded_state,
+                    relax, stabilise, sweep)
 from .system import DEFAULT_PERTURBATION, make_system, model_name
 from .trap import trap_of
-from .transitions import classify_atoms
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
 from .walls import MAX_CAP_ANGLE
@@ -711,24 +709,9 @@ def _relax_at_rest(atoms, p):
 
 def _record_state(atoms, result, value, attrs, paths):
     """Write one relaxed state in the sweep's formats (HDF5 schema of :mod:`ase_bubbles.storage`)."""
-    energy = float(atoms.get_potential_energy())
-    forces = atoms.get_forces()
-    res = atoms.calc.results
-    structure = classify_atoms(atoms)
-    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
-    row = {"length": cap_separation(atoms), "positions": atoms.positions.copy(), "energy": energy,
-           "cap_force": np.asarray(res["cap_forces"], dtype=float),
-           "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
-           "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
-           "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation}
-    frame = atoms.copy()
-    frame.set_constraint()
-    frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
-    frame.info.update({"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(attrs["parameters"]),
-                       "diameters": attrs["diameters"], "axis": attrs["axis"], "L": row["length"],
-                       "converged": result.converged, "cap_force": row["cap_force"].tolist(),
-                       "contacts": row["contacts"].tolist(), "structure": structure.label,
-                       "scene": json.dumps(attrs["scene"])})
+    info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(attrs["parameters"]),
+            "diameters": attrs["diameters"], "axis": attrs["axis"], "scene": json.dumps(attrs["scene"])}
+    row, frame = recorded_state(atoms, cap_separation(atoms), result, value, info)
     recorder = SweepRecorder(paths["h5"], paths["traj"],
                              {k: v for k, v in attrs.items() if k != "parameters"}, checkpoint_seconds=math.inf)
     recorder.append(row, frame)

@@ -169,6 +169,41 @@ def _move_cap(atoms, length):
     set_cap_separation(atoms, length)
 
 
+def recorded_state(atoms, length, result, value, info, classifier_params=None):
+    """The HDF5 row (:data:`ase_bubbles.storage.DATASETS`) and trajectory frame of a relaxed state.
+
+    The frame is a copy of ``atoms`` without constraints (ASE could not read a
+    custom one back), with a single-point calculator holding the energy and the
+    total forces, and ``info`` plus the step's data in ``frame.info``.  Raises
+    :class:`SweepError` if the calculator cannot evaluate the state.
+    """
+    try:
+        energy = float(atoms.get_potential_energy())
+        forces = atoms.get_forces()
+    except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
+        raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
+    res = atoms.calc.results
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    structure = classify_atoms(atoms, classifier_params)
+    row = {
+        "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
+        "cap_force": np.asarray(res["cap_forces"], dtype=float),
+        "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
+        "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
+        "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
+    }
+    frame = atoms.copy()
+    frame.set_constraint()
+    frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+    frame.info.update(info)
+    frame.info.update({
+        "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
+        "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),
+        "lowest_eigenvalue": value, "structure": structure.label, "notation": structure.notation,
+    })
+    return row, frame
+
+
 def locate_transitions(atoms, recorder, tol, relax_at, params=None):
     """Bisect every change of structure between consecutive recorded steps; restores the last state."""
     rows = recorder.rows
@@ -344,32 +379,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
             if on_failure == "raise":
                 raise SweepError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
-        try:
-            energy = float(atoms.get_potential_energy())
-            forces = atoms.get_forces()
-        except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
-            raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
-        res = atoms.calc.results
-        radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
-        structure = classify_atoms(atoms, classifier_params)
-        row = {
-            "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
-            "cap_force": np.asarray(res["cap_forces"], dtype=float),
-            "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
-            "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
-            "max_radial": float(radial.max()), "structure": structure.label,
-            "notation": structure.notation,
-        }
-        frame = atoms.copy()
-        frame.set_constraint()
-        frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
-        frame.info.update(info_common)
-        frame.info.update({
-            "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
-            "fmax": result.fmax, "cap_force": row["cap_force"].tolist(),
-            "contacts": row["contacts"].tolist(), "lowest_eigenvalue": value,
-            "structure": structure.label, "notation": structure.notation,
-        })
+        row, frame = recorded_state(atoms, length, result, value, info_common, classifier_params)
         recorder.append(row, frame)
         if bar is not None:
             bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
