@@ -13,7 +13,6 @@ import re
 import sys
 
 from accuracy_cost import meets_target, objectives, pareto  # noqa: F401  (same rules as the script)
-from accuracy_cost import TARGET  # noqa: F401
 
 ROW = re.compile(r"^\| (?P<sys>[^|]+) \| (?P<set>[^|]+) \| (?P<t>[\d.]+) s \([\d.]+\) \| [^|]+ \| (?P<conv>yes|NO) "
                  r"\| (?P<a>[^ ]+) \((?P<miss>\d+)/(?P<extra>\d+)\) \| (?P<bmax>[^ ]+) / (?P<brms>[^ ]+) "

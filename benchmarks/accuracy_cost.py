@@ -32,7 +32,6 @@ from _common import machine, per_call  # pins BLAS threads before numpy
 
 import numpy as np
 
-from ase_bubbles.caps import cell_axis
 from ase_bubbles.hardspheres import hard_sphere_length
 from ase_bubbles.kernels.paper_scheme import compress_paper_scheme
 from ase_bubbles.structures import classify

@@ -445,7 +445,6 @@ def relax_paper_scheme(centres, length, k, p0=None, threshold=1e-8, max_iter=DEF
     y, length, k = _validate(centres, length, k)
     if not (threshold > 0 and step > 0 and contact_step >= 0 and 0 < damping <= 1):
         raise ValueError("need threshold > 0, step > 0, contact_step >= 0, 0 < damping <= 1")
-    m = len(y)
     st = _initial_state(y, length, p0)
     v = np.zeros_like(y)
     cos_min_angle = np.cos(min_angle)
