@@ -196,3 +196,28 @@ def test_mw_full_sweep_converges_and_buckles_then_doublet_then_leaves_the_plane(
     assert first["buckled"] > first["doublet"] > first["3d"], first
     # the MW chain stays straight well past the hard-sphere buckling at L = N (finite k/γ)
     assert first["buckled"] < 10.0 - 0.3
+
+
+def test_mw_n12_reaches_330_directly_or_through_321b(tmp_path):
+    """Paper §3.3, N = 12: after 2-2-0-B, 3-3-0 directly at small k/γ, through 3-2-1-B at larger k/γ.
+
+    The two columns run in parallel (the diagram's process pool).  Here the split lies between
+    k/γ = 0.1 and 0.2 (the paper puts it near 0.3); the test takes the two sides of it.
+    """
+    from ase_bubbles.diagram import diagram
+
+    result = diagram("mw", 12, [0.1, 0.6], to=3.45, step=STEP, workers=2, out=str(tmp_path / "n12.h5"))
+    for column in result.columns:
+        assert column.data["converged"].all()
+        labels = list(column.data["structure"])
+        seq = [lab for i, lab in enumerate(labels) if lab != "inhomogeneous" and
+               (i == 0 or lab != labels[i - 1])]
+        seq = [lab for i, lab in enumerate(seq) if i == 0 or lab != seq[i - 1]]
+        after = seq[seq.index("2-2-0-B") + 1:]
+        assert "3-3-0" in after and "4-2-2" not in seq, (column.k, seq)
+        if column.k < 0.3:
+            assert after[0] == "3-3-0", (column.k, seq)
+        else:
+            assert after[:2] == ["3-2-1-B", "3-3-0"], (column.k, seq)
+            lengths = column.data["length"][np.array(labels) == "3-2-1-B"]
+            assert lengths.max() - lengths.min() >= 0.1 - 1e-9
