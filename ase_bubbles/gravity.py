@@ -12,9 +12,8 @@ positions in D.
 """
 
 import numpy as np
-from ase.constraints import FixConstraint
-from ase.constraints.constraint import slice2enlist
 
+from .bodyforce import BodyForce
 from .validation import check_number
 
 
@@ -26,7 +25,7 @@ def check_direction(name, direction):
     return d
 
 
-class Gravity(FixConstraint):
+class Gravity(BodyForce):
     """Uniform body force g ĝ per bubble, energy −g Σ_i ĝ·Y_i.
 
     Parameters
@@ -40,55 +39,15 @@ class Gravity(FixConstraint):
     """
 
     def __init__(self, g, direction=(0.0, 0.0, -1.0), indices=None):
+        super().__init__(indices)
         self.g = check_number("g (force per bubble)", g, low=0.0)
         self.direction = check_direction("direction", direction)
-        self.indices = None if indices is None else np.asarray(indices, dtype=int)
 
-    def _positions(self, atoms):
-        return atoms.positions if self.indices is None else atoms.positions[self.indices]
-
-    def adjust_positions(self, atoms, new):
-        pass
-
-    def adjust_momenta(self, atoms, momenta):
-        pass
+    def parameters(self):
+        return {"g": self.g, "direction": self.direction.tolist()}
 
     def adjust_forces(self, atoms, forces):
-        if self.indices is None:
-            forces += self.g * self.direction
-        else:
-            np.add.at(forces, self.indices, self.g * self.direction)
+        self.add(forces, self.g * self.direction)
 
     def adjust_potential_energy(self, atoms):
-        return -self.g * float(np.sum(self._positions(atoms) @ self.direction))
-
-    def get_removed_dof(self, atoms):
-        return 0
-
-    def index_shuffle(self, atoms, ind):
-        old = np.arange(len(atoms)) if self.indices is None else self.indices
-        kept = set(old.tolist())
-        self.indices = np.array([new for new, o in slice2enlist(ind, len(atoms)) if o in kept], dtype=int)
-
-    def todict(self):
-        return {
-            "name": "Gravity",
-            "kwargs": {
-                "g": self.g,
-                "direction": self.direction.tolist(),
-                "indices": None if self.indices is None else self.indices.tolist(),
-            },
-        }
-
-    def copy(self):
-        return Gravity(**self.todict()["kwargs"])
-
-    def __deepcopy__(self, memo):
-        # Atoms.copy() deep-copies constraints on every calculator call: keep it cheap.
-        new = object.__new__(Gravity)
-        new.g, new.direction = self.g, self.direction.copy()
-        new.indices = None if self.indices is None else self.indices.copy()
-        return new
-
-    def __repr__(self):
-        return f"Gravity(g={self.g:g}, direction={self.direction.tolist()})"
+        return -self.g * float(np.sum(self.selected(atoms.positions) @ self.direction))

@@ -12,13 +12,12 @@ forces in γD); lengths in D.
 """
 
 import numpy as np
-from ase.constraints import FixConstraint
-from ase.constraints.constraint import slice2enlist
 
+from .bodyforce import BodyForce
 from .validation import check_number
 
 
-class RadialConfinement(FixConstraint):
+class RadialConfinement(BodyForce):
     """Harmonic radial trap towards an axis parallel to z.
 
     Parameters
@@ -34,62 +33,24 @@ class RadialConfinement(FixConstraint):
     """
 
     def __init__(self, k, axis=(0.0, 0.0), indices=None):
+        super().__init__(indices)
         self.k = check_number("k", k, low=0.0)
         axis = np.asarray(axis, dtype=float)
         if axis.shape != (2,) or not np.all(np.isfinite(axis)):
             raise ValueError(f"axis must be two finite numbers (x, y) in D, got {axis!r}")
         self.axis = axis
-        self.indices = None if indices is None else np.asarray(indices, dtype=int)
+
+    def parameters(self):
+        return {"k": self.k, "axis": self.axis.tolist()}
 
     def _offsets(self, atoms):
-        xy = atoms.positions[:, :2] if self.indices is None else atoms.positions[self.indices, :2]
-        return xy - self.axis
-
-    def adjust_positions(self, atoms, new):
-        pass
-
-    def adjust_momenta(self, atoms, momenta):
-        pass
+        return self.selected(atoms.positions)[:, :2] - self.axis
 
     def adjust_forces(self, atoms, forces):
-        if self.indices is None:
-            forces[:, :2] -= self.k * self._offsets(atoms)
-        else:
-            np.add.at(forces[:, :2], self.indices, -self.k * self._offsets(atoms))
+        self.add(forces, -self.k * self._offsets(atoms), slice(0, 2))
 
     def adjust_potential_energy(self, atoms):
         return 0.5 * self.k * float(np.sum(self._offsets(atoms) ** 2))
-
-    def get_removed_dof(self, atoms):
-        return 0
-
-    def index_shuffle(self, atoms, ind):
-        old = np.arange(len(atoms)) if self.indices is None else self.indices
-        kept = set(old.tolist())
-        self.indices = np.array([new for new, o in slice2enlist(ind, len(atoms)) if o in kept], dtype=int)
-
-    def todict(self):
-        return {
-            "name": "RadialConfinement",
-            "kwargs": {
-                "k": self.k,
-                "axis": self.axis.tolist(),
-                "indices": None if self.indices is None else self.indices.tolist(),
-            },
-        }
-
-    def copy(self):
-        return RadialConfinement(**self.todict()["kwargs"])
-
-    def __deepcopy__(self, memo):
-        # Atoms.copy() deep-copies constraints on every calculator call: keep it cheap.
-        new = object.__new__(RadialConfinement)
-        new.k, new.axis = self.k, self.axis.copy()
-        new.indices = None if self.indices is None else self.indices.copy()
-        return new
-
-    def __repr__(self):
-        return f"RadialConfinement(k={self.k:g}, axis={self.axis.tolist()})"
 
 
 def trap_of(atoms):
