@@ -7,10 +7,10 @@ or k/γ.  See :mod:`ase_bubbles.units`.
 
 __version__ = "0.1.0"
 
-from .calculators import SoftSpheres  # noqa: E402  (registers the calculators with ASE)
+from .calculators import MorseWitten, SoftSpheres  # noqa: E402  (registers the calculators with ASE)
 from .chain import make_chain  # noqa: E402
 from .sweep import relax, sweep  # noqa: E402
 from .system import make_system  # noqa: E402
 from .trap import RadialConfinement  # noqa: E402
 
-__all__ = ["SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]
+__all__ = ["MorseWitten", "SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]
