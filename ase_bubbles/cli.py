@@ -133,17 +133,17 @@ def build_parser():
     return parser
 
 
-def summary_table(data, max_rows=25):
-    """Text table of the steps where the contact pattern changes (lengths in D)."""
-    contacts = data["contacts"]
-    keys = [tuple(np.bincount(c, minlength=13)) for c in contacts]
-    rows = [0] + [s for s in range(1, len(keys)) if keys[s] != keys[s - 1]]
+def summary_table(data, max_rows=30):
+    """Text table of the steps where the structure label changes (lengths in D)."""
+    labels = list(data["structure"])
+    rows = [0] + [s for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
     if len(rows) > max_rows:
         rows = rows[:: int(np.ceil(len(rows) / max_rows))]
-    lines = [f"{'L/D':>8} {'cap force':>11} {'contacts (mean/max)':>20} {'max r':>8} {'converged':>9}"]
+    contacts = data["contacts"]
+    lines = [f"{'L/D':>8} {'structure':<15} {'cap force':>11} {'contacts mean/max':>18} {'max r':>8} {'converged':>9}"]
     for s in rows:
-        lines.append(f"{data['length'][s]:8.3f} {data['cap_force'][s].mean():11.4g} "
-                     f"{contacts[s].mean():11.2f} / {contacts[s].max():<6d} {data['max_radial'][s]:8.4f} "
+        lines.append(f"{data['length'][s]:8.3f} {labels[s]:<15} {data['cap_force'][s].mean():11.4g} "
+                     f"{contacts[s].mean():11.2f} / {contacts[s].max():<4d} {data['max_radial'][s]:8.4f} "
                      f"{str(bool(data['converged'][s])):>9}")
     return "\n".join(lines)
 
