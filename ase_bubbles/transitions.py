@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .caps import cap_separation, cell_axis, set_cap_separation
+from .chain import bubble_diameters
+from .kernels.neighbours import candidate_pairs
 from .structures import classify
 
 
@@ -29,10 +31,21 @@ def calculator_contacts(atoms):
 
 
 def classify_atoms(atoms, params=None):
-    """:func:`~ase_bubbles.structures.classify` of ``atoms`` with its calculator's contacts."""
+    """:func:`~ase_bubbles.structures.classify` of ``atoms`` with its calculator's contacts.
+
+    Pairs that touch exactly without load (centre distance equal to the sum of
+    the radii, to 1e-9 relative — e.g. the chain at L = N) are counted as
+    contacts too: the calculator lists only loaded ones.
+    """
     atoms.get_forces()
-    return classify(atoms.positions, L=cap_separation(atoms), contacts=calculator_contacts(atoms),
-                    axis=cell_axis(atoms), params=params)
+    contacts = calculator_contacts(atoms)
+    if contacts is not None:
+        radii = 0.5 * bubble_diameters(atoms)
+        i, j, _, dist = candidate_pairs(atoms.positions, 2.0 * radii.max() * (1 + 1e-9))
+        touching = np.column_stack([i, j])[dist <= (radii[i] + radii[j]) * (1 + 1e-9)]
+        contacts = np.unique(np.concatenate([np.asarray(contacts, dtype=int).reshape(-1, 2), touching]), axis=0)
+    return classify(atoms.positions, L=cap_separation(atoms), contacts=contacts, axis=cell_axis(atoms),
+                    params=params)
 
 
 @dataclass

@@ -40,6 +40,7 @@ from ase_bubbles.calculators.morsewitten import ModelValidityWarning
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.structures import ClassifierParams, classify
 from ase_bubbles.sweep import stabilise, sweep
+from ase_bubbles.transitions import classify_atoms
 from ase_bubbles.system import make_system
 
 pytestmark = pytest.mark.slow
@@ -59,11 +60,14 @@ def run(model, k, to):
     assert result.converged.all()
     key = "contact_pairs" if model == "mw" else "pairs"
     states = []
-    for length, pos in zip(result.length, result.positions):
+    for s, (length, pos) in enumerate(zip(result.length, result.positions)):
         atoms.positions = pos
         set_cap_separation(atoms, length)
-        atoms.get_forces()
-        states.append(classify(pos, L=length, axis=cell_axis(atoms), contacts=atoms.calc.results[key]))
+        state = classify_atoms(atoms)
+        if s > 0:  # at L = N the chain only just touches: no loaded contact, only classify_atoms counts it
+            plain = classify(pos, L=length, axis=cell_axis(atoms), contacts=atoms.calc.results[key])
+            assert plain.label == state.label
+        states.append(state)
     assert [c.label for c in states] == list(result.structure)  # the sweep's own labels agree
     return result, states
 
