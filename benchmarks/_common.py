@@ -33,3 +33,24 @@ def per_call(fn, min_time=0.5, min_reps=5):
         fn()
         reps += 1
     return (time.perf_counter() - start) / reps
+
+
+def sweep_table(model, k, step, optimizers, **params):
+    """Markdown table of full N = 10 sweeps, L = 10 -> 3, one row per optimiser (with its fallback)."""
+    import warnings
+
+    from ase_bubbles.calculators import ModelValidityWarning
+    from ase_bubbles.sweep import FALLBACK_OPTIMIZER, sweep
+    from ase_bubbles.system import make_system
+
+    print("| optimiser (fallback) | wall time | relaxed steps | optimiser steps | all converged |")
+    print("|---|---:|---:|---:|---|")
+    for name in optimizers:
+        atoms = make_system(model, 10, k, **params)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            result = sweep(atoms, to=3.0, step=step, optimizer=name)
+        elapsed = time.perf_counter() - t0
+        print(f"| {name} ({FALLBACK_OPTIMIZER[name]}) | {elapsed:.1f} s | {len(result.length)} "
+              f"| {int(result.optimizer_steps.sum())} | {bool(result.converged.all())} |")

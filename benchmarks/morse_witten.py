@@ -6,17 +6,13 @@ Prints Markdown tables (copied into docs/performance.md with the machine line).
 """
 
 import sys
-import time
-import warnings
 
 import numpy as np
 
-from _common import machine, per_call
+from _common import machine, per_call, sweep_table
 
-from ase_bubbles.calculators import ModelValidityWarning
 from ase_bubbles.ideal import boerdijk_coxeter
 from ase_bubbles.kernels import contacts as ct
-from ase_bubbles.sweep import sweep
 from ase_bubbles.system import make_system
 
 
@@ -53,20 +49,7 @@ def full_sweep(step, optimizers, mode="contact"):
     print()
     print(f"Full sweep N = 10, k/γ = 0.4, L = 10 -> 3, ΔL = {step}, fmax = 1e-6, forces = {mode}, stability on:")
     print()
-    print("| optimiser (fallback) | wall time | relaxed steps | optimiser steps | all converged |")
-    print("|---|---:|---:|---:|---|")
-    from ase_bubbles.sweep import FALLBACK_OPTIMIZER
-
-    for name in optimizers:
-        atoms = make_system("mw", 10, 0.4, forces=mode)
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ModelValidityWarning)
-            result = sweep(atoms, to=3.0, step=step, optimizer=name)
-        elapsed = time.perf_counter() - t0
-        print(f"| {name} ({FALLBACK_OPTIMIZER[name]}) | {elapsed:.1f} s | {len(result.length)} "
-              f"| {int(result.optimizer_steps.sum())} | {bool(result.converged.all())} |")
-
+    sweep_table("mw", 0.4, step, optimizers, forces=mode)
 
 if __name__ == "__main__":
     quick = "--quick" in sys.argv

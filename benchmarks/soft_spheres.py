@@ -6,14 +6,12 @@ Prints a Markdown table (copied into docs/performance.md with the machine line).
 """
 
 import sys
-import time
 
 import numpy as np
 
-from _common import machine, per_call
+from _common import machine, per_call, sweep_table
 
 from ase_bubbles.kernels.softspheres import soft_sphere_forces
-from ase_bubbles.sweep import sweep
 from ase_bubbles.system import make_system
 
 
@@ -37,16 +35,7 @@ def full_sweep(step, optimizers):
     print()
     print(f"Full sweep N = 10, k/k_b = 0.4, L = 10 -> 3, dL = {step}, fmax = 1e-6, stability check on:")
     print()
-    print("| optimiser | wall time | relaxed steps | optimiser steps | all converged |")
-    print("|---|---:|---:|---:|---|")
-    for name in optimizers:
-        atoms = make_system("soft", 10, 0.4)
-        t0 = time.perf_counter()
-        result = sweep(atoms, to=3.0, step=step, optimizer=name)
-        elapsed = time.perf_counter() - t0
-        print(f"| {name} | {elapsed:.1f} s | {len(result.length)} | {int(result.optimizer_steps.sum())} "
-              f"| {bool(result.converged.all())} |")
-
+    sweep_table("soft", 0.4, step, optimizers)
 
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
