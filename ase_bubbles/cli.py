@@ -14,7 +14,7 @@ from importlib import resources
 import numpy as np
 
 from .calculators import MODELS
-from .sweep import DEFAULT_FMAX, OPTIMIZERS
+from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
 
 
 class _Parser(argparse.ArgumentParser):
@@ -63,7 +63,8 @@ def _add_sweep_options(p, required):
                    help="|Delta L| per recorded step, in D")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
-    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
+    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
+                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
     p.add_argument("--min-step", type=_positive, default=None,
@@ -109,7 +110,8 @@ def build_parser():
     p.add_argument("--transition-tol", type=_positive, default=0.002,
                    help="locate each change of structure to this bracket, in D (default %(default)g)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
-    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="fire", help="ASE optimiser (default fire)")
+    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
+                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")

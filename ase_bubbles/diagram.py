@@ -33,7 +33,7 @@ import numpy as np
 from . import __version__
 from .calculators import MODELS
 from .storage import atomic_write, read_group, write_group
-from .sweep import DEFAULT_FMAX, OPTIMIZERS
+from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
 from .validation import check_choice, check_int, check_number
 
 SCHEMA = "diagram-1"
@@ -133,7 +133,7 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer="fire", seed=0, min_step=None, **params):
+            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -173,7 +173,7 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     step = check_number("step (D)", step, low=0.0, low_open=True)
     if transition_tol is not None:
         check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
-    check_choice("optimizer", optimizer, tuple(OPTIMIZERS))
+    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
     fmax = check_number("fmax", fmax, low=0.0, low_open=True)
     if min_step is not None:
         check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)

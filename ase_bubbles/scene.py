@@ -51,7 +51,7 @@ model's unit k_b·D or γD, angles in degrees)::
     to = 3.0                      # final L/D (compress, expand; cycle: the turning point)
     step = 0.05                   # |ΔL| per recorded step (D)
     fmax = 1e-6                   # force tolerance (force unit)
-    optimizer = "fire"            # 'fire' | 'bfgs' | 'lbfgs'
+    optimizer = "auto"            # 'auto' | 'newton' | 'fire' | 'bfgs' | 'lbfgs'
     max_steps = 5000
     stability = true              # leave saddles along unstable modes
 
@@ -84,8 +84,8 @@ from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
 from .storage import SCHEMA_VERSION, SweepRecorder
-from .sweep import (DEFAULT_FMAX, FALLBACK_OPTIMIZER, OPTIMIZERS, RelaxResult, SweepResult, recorded_state,
-                    relax, stabilise, sweep)
+from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult,
+                    SweepResult, recorded_state, relax, resolve_optimizer, stabilise, sweep)
 from .system import DEFAULT_PERTURBATION, make_system, model_name
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
@@ -356,7 +356,7 @@ class ProtocolSpec:
         |ΔL| per recorded step in D.
     fmax : float
         Force tolerance in the model's force unit (k_b·D or γD).
-    optimizer : {'fire', 'bfgs', 'lbfgs'}
+    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
     max_steps : int
         Optimiser steps per relaxation.
     stability : bool
@@ -367,7 +367,7 @@ class ProtocolSpec:
     to: float = None
     step: float = 0.05
     fmax: float = DEFAULT_FMAX
-    optimizer: str = "fire"
+    optimizer: str = DEFAULT_OPTIMIZER
     max_steps: int = 5000
     stability: bool = True
 
@@ -382,7 +382,7 @@ class ProtocolSpec:
         self.step = _check(f"{path}.step", check_number, f"{path}.step (D)", self.step, low=0.0, low_open=True)
         self.fmax = _check(f"{path}.fmax", check_number, f"{path}.fmax (force unit)", self.fmax,
                            low=0.0, low_open=True)
-        _check(f"{path}.optimizer", check_choice, f"{path}.optimizer", self.optimizer, tuple(OPTIMIZERS))
+        _check(f"{path}.optimizer", check_choice, f"{path}.optimizer", self.optimizer, OPTIMIZER_CHOICES)
         self.max_steps = _check(f"{path}.max_steps", check_int, f"{path}.max_steps", self.max_steps, low=1)
         if not isinstance(self.stability, bool):
             raise SceneError(f"{path}.stability must be true or false, got {self.stability!r}", f"{path}.stability")
@@ -686,7 +686,8 @@ def _relax_at_rest(atoms, p):
     """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step."""
     saved = atoms.positions.copy()
     result, value = None, float("nan")
-    for name in (p.optimizer, FALLBACK_OPTIMIZER[p.optimizer]):
+    first = resolve_optimizer(p.optimizer, atoms)
+    for name in (first, FALLBACK_OPTIMIZER[first]):
         atoms.positions = saved
         try:
             if p.stability:

@@ -74,25 +74,32 @@ def hessian(atoms, step=1e-5):
     return hess
 
 
-def _without_rotation(atoms):
+def rotation_free_basis(atoms, jacobian=None):
     """Orthonormal basis (3N, 3N or 3N − 1) of displacements orthogonal to a rigid rotation about the axis.
 
     The trap and the caps are symmetric under rotation about the tube axis, so an
     off-axis configuration has an exact zero mode that says nothing about its
-    stability; leaving it out makes the recorded lowest eigenvalue informative.
+    stability; leaving it out makes the lowest eigenvalue informative and the
+    Newton solve of :class:`ase_bubbles.optimize.PseudoTransient` regular.  With
+    ``jacobian`` given, the rotation is left in if it is not a zero mode of it
+    (a scene that breaks the symmetry, e.g. glued off-centre bubbles).
     """
     offset = atoms.positions.copy()
     offset[:, :2] -= cell_axis(atoms)
     rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
-    if np.linalg.norm(rotation) < 1e-8:  # on the axis: rotation moves nothing
+    norm = np.linalg.norm(rotation)
+    if norm < 1e-8:  # on the axis: rotation moves nothing
+        return np.eye(rotation.size)
+    if jacobian is not None and np.linalg.norm(jacobian @ rotation) > 1e-3 * np.abs(jacobian).max() * norm:
         return np.eye(rotation.size)
     return scipy.linalg.null_space(rotation[None, :])
 
 
-def lowest_mode(atoms, step=1e-5, guess=None):
+def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
     """Eigenvalue of smallest real part (force per D) and its unit real mode (N, 3) of J.
 
     The rigid rotation about the tube axis (an exact zero mode) is left out.
+    ``jacobian`` is J at the current positions if already known (dense sizes).
     Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise, up to
     :data:`DENSE_MAX` coordinates; beyond, ARPACK on finite-difference
     Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
@@ -101,8 +108,9 @@ def lowest_mode(atoms, step=1e-5, guess=None):
     n3 = 3 * len(atoms)
     symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
     if n3 <= DENSE_MAX or hasattr(atoms.calc, "hessian") and n3 <= 3 * DENSE_MAX:
-        basis = _without_rotation(atoms)
-        matrix = basis.T @ hessian(atoms, step) @ basis
+        jacobian = hessian(atoms, step) if jacobian is None else jacobian
+        basis = rotation_free_basis(atoms, jacobian)
+        matrix = basis.T @ jacobian @ basis
         if symmetric:
             values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
             return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)

@@ -38,7 +38,8 @@ from scipy.optimize import brentq
 from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
-from .stability import lowest_mode
+from .optimize import PseudoTransient
+from .stability import DENSE_MAX, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
@@ -52,13 +53,33 @@ OPTIMIZERS = {
     "fire": (FIRE, {"dt": 0.1, "dtmax": 0.5, "maxstep": 0.05}),
     "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
     "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
+    "newton": (PseudoTransient, {"maxstep": 0.05}),
 }
 
 #: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
 #: estimate, so it copes with the non-convex stretches near transitions where
 #: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
 #: finishes the slow, nearly flat relaxations where FIRE runs out of steps.
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire"}
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "fire"}
+
+#: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
+OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
+#: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
+DEFAULT_OPTIMIZER = "auto"
+
+
+def resolve_optimizer(name, atoms):
+    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
+
+    'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
+    Jacobian, which the stability test computes densely anyway up to
+    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
+    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
+    """
+    if name != "auto":
+        return name
+    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
+
 
 #: Default force tolerance (force unit): well below the smallest forces of interest.
 DEFAULT_FMAX = 1e-6
@@ -83,17 +104,20 @@ def max_force(atoms):
     return float(np.sqrt((atoms.get_forces() ** 2).sum(axis=1).max()))
 
 
-def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, **options):
+def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, memo=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
     ----------
     fmax : float
         Force tolerance (k_b·D or γD).
-    optimizer : {'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser.
+    optimizer : {'fire', 'bfgs', 'lbfgs', 'newton'}
+        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`).
     max_steps : int
         Optimiser steps allowed.
+    memo : dict, optional
+        Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
+        'newton' starts from it and leaves its own there.
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -103,8 +127,14 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, **options)
     RelaxResult
     """
     cls, defaults = OPTIMIZERS[optimizer]
-    opt = cls(atoms, logfile=None, **{**defaults, **options})
+    extra = {}
+    if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
+        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
+            extra["jacobian"] = memo["jacobian"]
+    opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
     converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    if cls is PseudoTransient and memo is not None:
+        memo["jacobian"] = opt.jacobian
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
 
 
@@ -137,27 +167,31 @@ def _leave_saddle(atoms, mode, largest=0.5):
     atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
 
 
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, **options):
+def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo=None, **options):
     """Relax, then leave saddles along their unstable mode until the lowest eigenvalue is ≥ −``eig_tol``.
 
     ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
     (e.g. the rotation about the axis, exactly zero).  Each saddle is left by
     :func:`_leave_saddle` and relaxed again, at most ``max_kicks`` times.
+    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
     Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not converged
     if a saddle remains.
     """
-    result = relax(atoms, fmax, optimizer, max_steps, **options)
+    memo = {} if memo is None else memo
+    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
             return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
-        value, mode = lowest_mode(atoms)
+        jacobian = hessian(atoms) if atoms.positions.size <= DENSE_MAX else None
+        value, mode = lowest_mode(atoms, jacobian=jacobian)
+        memo["jacobian"] = jacobian
         if value >= -eig_tol:
             return RelaxResult(True, steps, result.fmax), value
         if attempt == max_kicks:
             break
         _leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
-        result = relax(atoms, fmax, optimizer, max_steps, **options)
+        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
 
@@ -239,7 +273,7 @@ class SweepResult:
             raise AttributeError(name) from None
 
 
-def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000,
+def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
           stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
           checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
           min_step=None, **options):
@@ -259,7 +293,9 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
         touch both caps and the chain is not held in z.
     fmax : float
         Force tolerance of each relaxation (force unit).
-    optimizer : {'fire', 'bfgs', 'lbfgs'}
+    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser of each relaxation (:data:`OPTIMIZERS`); 'auto' (the
+        default) is 'newton' up to N = 200, 'fire' beyond (:func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps per relaxation attempt.
     stability : bool
@@ -305,7 +341,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
     step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
     fmax = check_number("fmax (force tolerance)", fmax, low=0.0, low_open=True)
-    check_choice("optimizer", optimizer, tuple(OPTIMIZERS))
+    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
+    optimizer = resolve_optimizer(optimizer, atoms)
     check_choice("on_failure", on_failure, ("flag", "raise"))
     max_steps = check_int("max_steps", max_steps, low=1)
     refine = check_int("refine", refine, low=0)
@@ -339,13 +376,16 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer="fire", max_
     info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
+    memo = {}  # the last force Jacobian, the start of the next 'newton' relaxation
+
     def relax_at(target, name):
-        """Move the cap to ``target`` and relax there with optimiser ``name``."""
+        """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
         _move_cap(atoms, target)
+        settings = options if name == optimizer else {}
         try:
             if stability:
-                return stabilise(atoms, fmax, name, max_steps, **options)
-            return relax(atoms, fmax, name, max_steps, **options), float("nan")
+                return stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
+            return relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
         except CalculationFailed as exc:
             # e.g. an optimiser step into a geometry the contact model refuses
             return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")

@@ -43,8 +43,8 @@ warnings.simplefilter("ignore")  # ModelValidityWarning / unconverged steps: rep
 
 FIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs", "figures")
 START = 10.0
-BASE = dict(step=0.05, fmax=1e-6, optimizer="lbfgs", min_step=None, forces="contact", tol=2e-3)
-REF = dict(step=0.0125, fmax=1e-8, optimizer="lbfgs", min_step=None, forces="contact", tol=1e-3)
+BASE = dict(step=0.05, fmax=1e-6, optimizer="newton", min_step=None, forces="contact", tol=2e-3)
+REF = dict(step=0.0125, fmax=1e-8, optimizer="newton", min_step=None, forces="contact", tol=1e-3)
 
 
 def load():
@@ -283,7 +283,7 @@ def paper_vs_exact(end, step, thresholds):
         iters = sum(r.iterations for r in results)
         summarise(f"paper scheme, threshold {thr:g} γR ({len(results)} steps, {iters} iterations)", wall,
                   0.5 * (l0 + load()), L, F, labels, trans, all(r.converged for r in results))
-    for opt, tol in (("lbfgs", None), ("fire", None), ("lbfgs", 2e-3)):
+    for opt, tol in (("newton", None), ("lbfgs", None), ("fire", None), ("newton", 2e-3)):
         atoms = make_system("mw", n, k)
         l0 = load()
         t0 = time.perf_counter()
@@ -369,7 +369,9 @@ def profile(end):
     parts = [
         ("whole sweep (profiled)", ("sweep.py", "sweep")),
         ("ASE optimiser runs (relax, force calls included)", ("sweep.py", "relax")),
-        ("stability check (lowest_mode: finite-difference Jacobian + eig)", ("stability.py", "lowest_mode")),
+        ("force Jacobians (finite differences: stability check and Newton)", ("stability.py", "hessian")),
+        ("Newton steps (PseudoTransient.step, its Jacobians included)", ("optimize.py", "step")),
+        ("stability check (lowest_mode: eig of the Jacobian)", ("stability.py", "lowest_mode")),
         ("leaving saddles (root search along the mode)", ("sweep.py", "_leave_saddle")),
         ("transition bisection", ("sweep.py", "locate_transitions")),
         ("structure classification", ("structures.py", "classify")),
@@ -430,23 +432,45 @@ def scaling(sizes, nsteps):
         sys.stdout.flush()
 
 
-def column(ks, end):
-    """One MW column of the diagram at baseline settings (transitions to ±BASE['tol'])."""
-    print(f"\n### One MW N = 10 column, L = {START} → {end}, baseline settings (transitions to ±{BASE['tol']})\n")
-    print("| k/γ | wall time (load) | recorded steps | optimiser steps | converged | transitions |")
+def column(ks, end, repeats=3):
+    """One MW column of the diagram at baseline settings (transitions to ±BASE['tol']), repeated."""
+    print(f"\n### One MW N = 10 column, L = {START} → {end}, baseline settings (transitions to ±{BASE['tol']}), "
+          f"{repeats} repeats\n")
+    print("| k/γ | wall time: min / median / max (load) | recorded steps | optimiser steps | converged | transitions |")
     print("|---:|---:|---:|---:|---|---|")
     for k in ks:
-        r = run("mw", k, end, **BASE)
+        runs = [run("mw", k, end, **BASE) for _ in range(repeats)]
+        t = sorted(r["time"] for r in runs)
+        r = runs[0]
         tr = "; ".join(f"{a}→{b} {x:.3f}" for a, b, x in r["trans"])
-        print(f"| {k} | {r['time']:.1f} s ({r['load']:.1f}) | {r['steps']} | {r['opt_steps']} | {r['converged']} | {tr} |")
+        print(f"| {k} | {t[0]:.1f} / {t[len(t) // 2]:.1f} / {t[-1]:.1f} s ({r['load']:.1f}) | {r['steps']} "
+              f"| {r['opt_steps']} | {all(x['converged'] for x in runs)} | {tr} |")
         sys.stdout.flush()
+
+
+def full_diagram(ks, end, workers=2):
+    """The N = 10 MW diagram (Figure 3): one column per k, ``workers`` processes, baseline settings."""
+    import tempfile
+
+    from ase_bubbles.diagram import diagram
+
+    print(f"\n### The N = 10 MW diagram: {len(ks)} k/γ values, L = {START} → {end}, {workers} workers\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        l0 = load()
+        t0 = time.perf_counter()
+        result = diagram("mw", 10, ks, to=end, step=BASE["step"], transition_tol=BASE["tol"], fmax=BASE["fmax"],
+                         optimizer=BASE["optimizer"], workers=workers, out=os.path.join(tmp, "diagram.h5"))
+        wall = time.perf_counter() - t0
+    conv = all(bool(np.all(c.data["converged"])) for c in result.columns)
+    print(f"wall time {wall:.1f} s (load {l0:.1f} → {load():.1f}), {len(result.columns)} columns, all converged: {conv}")
+    sys.stdout.flush()
 
 
 # ----------------------------------------------------------------------------- main
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default="knobs,models,paper,error,column,profile,scaling")
+    ap.add_argument("--only", default="knobs,models,paper,error,column,diagram,profile,scaling")
     args = ap.parse_args()
     only = set(args.only.split(","))
     os.makedirs(FIG, exist_ok=True)
@@ -459,15 +483,15 @@ def main():
         end = 8.5
         knobs = {
             "step": ("ΔL", [("ΔL=0.1", {"step": 0.1}), ("ΔL=0.05", {})]),
-            "optimizer": ("optimiser", [("lbfgs", {}), ("fire", {"optimizer": "fire"})]),
+            "optimizer": ("optimiser", [("newton", {}), ("fire", {"optimizer": "fire"})]),
         }
     else:
         systems = {"MW k/γ=0.1": ("mw", 0.1), "MW k/γ=0.4": ("mw", 0.4), "soft k/k_b=0.4": ("soft", 0.4)}
-        end = 6.0
+        end = 3.0
         knobs = {
-            "step": ("ΔL (fixed steps)", [(f"ΔL={s}", {"step": s}) for s in (0.1, 0.05, 0.025, 0.0125)]),
+            "step": ("ΔL (fixed steps)", [(f"ΔL={s}", {"step": s}) for s in (0.1, 0.05, 0.025)]),
             "fmax": ("fmax", [(f"fmax={f:g}", {"fmax": f}) for f in (1e-4, 1e-5, 1e-6, 1e-8)]),
-            "optimizer": ("optimiser", [(o, {"optimizer": o}) for o in ("fire", "bfgs", "lbfgs")]),
+            "optimizer": ("optimiser", [(o, {"optimizer": o}) for o in ("newton", "fire", "bfgs", "lbfgs")]),
             "adaptive": ("fixed vs adaptive stepping", [
                 ("fixed ΔL=0.05", {}), ("adaptive 0.2 → 0.0125", {"step": 0.2, "min_step": 0.0125}),
                 ("adaptive 0.1 → 0.025", {"step": 0.1, "min_step": 0.025})]),
@@ -485,7 +509,10 @@ def main():
     if "profile" in only:
         profile(8.5)
     if "column" in only:
-        column([0.4] if args.quick else [0.1, 0.4], 8.0 if args.quick else 3.0)
+        column([0.4] if args.quick else [0.1, 0.4], 8.0 if args.quick else 3.0, 1 if args.quick else 3)
+    if "diagram" in only:
+        full_diagram(np.array([0.4]) if args.quick else np.round(np.arange(1, 17) * 0.05, 2),
+                     8.0 if args.quick else 3.0)
     if "scaling" in only:
         scaling([10, 30] if args.quick else [10, 30, 100, 300], 2 if args.quick else 3)
     print(f"\ntotal {time.perf_counter() - t_all:.0f} s, load average at end: {os.getloadavg()}")

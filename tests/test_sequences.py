@@ -51,12 +51,12 @@ STEP = 0.05  # D, the paper's largest step
 TWIST_TOL = ClassifierParams().twist_tol
 
 
-def run(model, k, to):
+def run(model, k, to, optimizer="auto"):
     """Sweep N = 10 from L = 10 to ``to``; the sweep and the classification of every state (calculator contacts)."""
     atoms = make_system(model, 10, k)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=to, step=STEP)
+        result = sweep(atoms, to=to, step=STEP, optimizer=optimizer)
     assert result.converged.all()
     key = "contact_pairs" if model == "mw" else "pairs"
     states = []
@@ -74,7 +74,8 @@ def run(model, k, to):
 
 @pytest.fixture(scope="module")
 def mw():
-    return run("mw", 0.4, 2.75)
+    # FIRE takes the paper's branch at the pitchfork near L = 5.45 (see test_mw_end_turn_is_a_pitchfork)
+    return run("mw", 0.4, 2.75, optimizer="fire")
 
 
 @pytest.fixture(scope="module")
@@ -145,6 +146,33 @@ def test_soft_spheres_show_a_twisted_zipper(soft):
     # one handedness all along the chain and all along the sweep
     signs = {float(np.sign(h)) for c in twisted for h in c.half_twists}
     assert len(signs) == 1
+
+
+def test_mw_end_turn_is_a_pitchfork(mw):
+    """Where the second end of the MW zipper turns (L ≈ 5.45, k/γ = 0.4) the sense is a free choice.
+
+    Up to L = 5.50 the sweeps with FIRE and with the default (Newton) optimiser pass through
+    the same states: one end turned, the lowest eigenvalue close to zero at 5.50.  At 5.45 the
+    other end turns — in the opposite sense with FIRE (the paper's achiral route), in the same
+    sense with Newton (a twisted zipper) — and the two states have the same energy, as the two
+    branches of a symmetric pitchfork must.  Below, the chiral branch has the lower energy, and
+    both end in 2-2-0-A by L = 5.15.
+    """
+    fire, fire_states = mw
+    result, states = run("mw", 0.4, 5.15)
+    for s in range(len(result.length)):
+        assert result.length[s] == pytest.approx(fire.length[s])
+        if result.length[s] > 5.5 - 1e-9:
+            assert result.energy[s] == pytest.approx(fire.energy[s], abs=1e-6), result.length[s]
+    at = {round(float(L), 2): s for s, L in enumerate(result.length)}
+    assert abs(result.lowest_eigenvalue[at[5.5]]) < 1e-3
+    a, b = states[at[5.45]].half_twists, fire_states[at[5.45]].half_twists
+    assert min(abs(h) for h in a + b) > TWIST_TOL
+    assert a[0] * a[1] > 0 and b[0] * b[1] < 0  # same sense (chiral) and opposite senses (achiral)
+    assert result.energy[at[5.45]] == pytest.approx(fire.energy[at[5.45]], abs=1e-5)
+    assert result.energy[at[5.3]] < fire.energy[at[5.3]] - 1e-5
+    assert states[at[5.3]].label == "twisted zipper" and fire_states[at[5.3]].label != "twisted zipper"
+    assert states[at[5.15]].label == fire_states[at[5.15]].label == "2-2-0-A"
 
 
 def test_mw_forgets_an_introduced_twist():

@@ -1,0 +1,142 @@
+"""An ASE optimiser that uses the force Jacobian: Newton steps globalised by pseudo-transient continuation.
+
+For a handful of bubbles the force Jacobian J = −∂F/∂x costs 3N force calls
+(:func:`ase_bubbles.stability.hessian`), which the sweep computes anyway for
+its stability test.  With it, each step is one implicit-Euler step of the
+relaxation dynamics ẋ = F(x) with a pseudo-time step τ,
+
+    (J + I/τ) Δx = F(x),
+
+(pseudo-transient continuation: Kelley & Keyes, SIAM J. Numer. Anal. 35, 508
+(1998)).  τ grows as the forces fall (switched evolution relaxation,
+τ ← τ |F_old| / |F_new|), so the first steps follow the relaxation flow and the
+last ones are Newton steps, which converge quadratically: a relaxation that
+takes FIRE a hundred steps takes a few here.  Where J has unstable modes
+(eigenvalue with negative real part, −λ) 1/τ is kept above 2λ: along such a
+mode the step then grows the deviation as the flow does, instead of jumping
+to the saddle as plain Newton would.
+
+J is kept from step to step (the chord method: one force call per step) while
+it predicts the forces after a step, F − J Δx, to within ``model_tol`` |F|, and
+recomputed otherwise.  Newton's method can cycle where the forces are not
+smooth (contacts forming and breaking between iterates); a run whose largest
+force has not halved in ``patience`` steps stops unconverged (``stalled``), so
+that the caller can hand the state to FIRE (the sweep's fallback).  Units: lengths in D, forces in the model's unit, τ in
+D per force unit.
+"""
+
+import numpy as np
+import scipy.linalg
+from ase.optimize.optimize import Optimizer
+
+from .stability import hessian, rotation_free_basis
+
+
+class PseudoTransient(Optimizer):
+    """Newton–Raphson on the forces with a finite-difference Jacobian and pseudo-transient continuation.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With a calculator; constraints (the trap, fixed bubbles) act through
+        ``atoms.get_forces`` as for any ASE optimiser.
+    maxstep : float
+        Largest displacement of any bubble per step (D).
+    tau : float
+        First pseudo-time step (D per force unit); 1/τ should be small against
+        the stiff modes and comparable to the soft ones.
+    tau_max : float
+        Largest pseudo-time step (D per force unit); 1/τ_max regularises the
+        solve along exact zero modes other than the rotation about the axis.
+    model_tol : float
+        The Jacobian is recomputed after a step whose forces differ from its
+        linear prediction by more than ``model_tol`` times the forces before
+        the step (0 < model_tol < 1).
+    jacobian : ndarray (3N, 3N), optional
+        A Jacobian to start from (force per D), e.g. the previous step's of a
+        sweep; computed at the first step if not given.
+    fd_step : float
+        Forward-difference step of the Jacobian (D).
+    patience : int
+        Steps allowed without halving the largest force before the run stops
+        unconverged.
+    **kwargs :
+        ``logfile``, ``trajectory``, ... of :class:`ase.optimize.optimize.Optimizer`.
+    """
+
+    defaults = {**Optimizer.defaults, "maxstep": 0.05}
+
+    def __init__(self, atoms, maxstep=None, tau=1e4, tau_max=1e9, model_tol=0.5, jacobian=None,
+                 fd_step=1e-5, patience=30, **kwargs):
+        for name, value in (("tau (D per force unit)", tau), ("tau_max (D per force unit)", tau_max),
+                            ("fd_step (D)", fd_step)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if int(patience) != patience or patience < 1:
+            raise ValueError(f"patience must be an integer >= 1, got {patience!r}")
+        if not 0 < model_tol < 1:
+            raise ValueError(f"model_tol must lie in (0, 1), got {model_tol!r}")
+        super().__init__(atoms, **kwargs)
+        self.maxstep = self.defaults["maxstep"] if maxstep is None else float(maxstep)
+        if not self.maxstep > 0:
+            raise ValueError(f"maxstep (D) must be > 0, got {maxstep!r}")
+        self.tau, self.tau_max, self.model_tol, self.fd_step = float(tau), float(tau_max), model_tol, fd_step
+        n3 = 3 * len(atoms)
+        if jacobian is not None and np.shape(jacobian) != (n3, n3):
+            raise ValueError(f"jacobian must have shape ({n3}, {n3}), got {np.shape(jacobian)}")
+        self.jacobian = None if jacobian is None else np.asarray(jacobian, dtype=float)
+        self.jacobian_evaluations = 0
+        self.patience = int(patience)
+        self.stalled = False
+        self._best = (np.inf, 0)
+        self._reduced = self._factor = self._last = None
+
+    def initialize(self):
+        self._reduced = self._factor = self._last = None
+
+    def _reduce(self):
+        """J in the basis without the rotation about the axis, and its lowest real part."""
+        basis = rotation_free_basis(self.atoms, self.jacobian)
+        reduced = basis.T @ self.jacobian @ basis
+        self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
+        self._factor = None
+
+    def _factorise(self):
+        """LU of the reduced J + I/τ."""
+        basis, _, lowest = self._reduced
+        reduced = basis.T @ self.jacobian @ basis
+        # along an unstable mode (Re λ < 0) keep 1/τ > 2|λ| so that the step follows the flow
+        shift = max(1.0 / self.tau, -2.0 * lowest, 1.0 / self.tau_max)
+        self._factor = (basis, scipy.linalg.lu_factor(reduced + shift * np.eye(len(reduced))), self.tau)
+
+    def step(self, forces=None):
+        forces = self.atoms.get_forces() if forces is None else forces
+        largest = float(np.sqrt((forces ** 2).sum(axis=1).max()))
+        if largest <= 0.5 * self._best[0]:
+            self._best = (largest, self.nsteps)
+        elif self.nsteps - self._best[1] >= self.patience:
+            self.stalled = True
+            self.max_steps = self.nsteps  # ends ASE's run loop after this call, unconverged
+            return
+        if self._last is not None:
+            previous, old_forces, dx = self._last
+            self.tau = min(self.tau_max, self.tau * previous / max(largest, 1e-300))  # switched evolution relaxation
+            miss = (old_forces - forces).ravel() - self.jacobian @ dx  # −ΔF against the model's J Δx
+            if np.linalg.norm(miss) > self.model_tol * np.linalg.norm(old_forces):
+                self.jacobian = None  # the model no longer describes the forces: recompute it
+        if self.jacobian is None:
+            self.jacobian = hessian(self.atoms, self.fd_step)
+            self.jacobian_evaluations += 1
+            self._reduced = None
+            forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
+        if self._reduced is None:
+            self._reduce()
+        if self._factor is None or self._factor[2] != self.tau:
+            self._factorise()
+        basis, lu, _ = self._factor
+        dx = basis @ scipy.linalg.lu_solve(lu, basis.T @ forces.ravel())
+        longest = np.sqrt((dx.reshape(-1, 3) ** 2).sum(axis=1).max())
+        if longest > self.maxstep:
+            dx *= self.maxstep / longest
+        self._last = (largest, forces.copy(), dx)
+        self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))

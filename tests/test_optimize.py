@@ -1,0 +1,114 @@
+"""PseudoTransient: Newton steps on the forces, globalised so that they follow the relaxation flow."""
+
+import numpy as np
+import pytest
+from ase.optimize import FIRE
+
+from ase_bubbles.caps import cell_axis
+from ase_bubbles.optimize import PseudoTransient
+from ase_bubbles.stability import lowest_mode
+from ase_bubbles.sweep import max_force, resolve_optimizer, sweep
+from ase_bubbles.system import make_system
+from test_sweep import soft_buckling_length
+
+
+def _invariants(atoms):
+    """Rotation-invariant description of a state: energy, cap forces, sorted (radius, z)."""
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    order = np.argsort(atoms.positions[:, 2])
+    return atoms.get_potential_energy(), atoms.calc.results["cap_forces"], radial[order], atoms.positions[order, 2]
+
+
+def _fire(atoms, fmax):
+    FIRE(atoms, logfile=None, dt=0.1, dtmax=0.5, maxstep=0.05).run(fmax=fmax, steps=20000)
+
+
+@pytest.mark.parametrize("model,k,length", [("soft", 0.4, 8.0), ("mw", 0.4, 8.0), ("mw", 0.1, 6.0)])
+def test_reaches_the_minimum_fire_reaches(model, k, length):
+    atoms = make_system(model, 10, k)
+    sweep(atoms, to=length, step=0.1, fmax=1e-3, optimizer="bfgs")  # a state on the compression path
+    atoms.positions[:, :2] += 1e-3 * np.random.default_rng(1).standard_normal((10, 2))
+    start = atoms.positions.copy()
+    reference = atoms.copy()
+    reference.calc = type(atoms.calc)(**atoms.calc.parameters)
+    _fire(reference, 1e-9)
+    opt = PseudoTransient(atoms, logfile=None)
+    assert opt.run(fmax=1e-9, steps=200)
+    assert max_force(atoms) <= 1e-9
+    ours, theirs = _invariants(atoms), _invariants(reference)
+    assert ours[0] == pytest.approx(theirs[0], abs=1e-10)
+    for a, b in zip(ours[1:], theirs[1:]):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    assert not np.allclose(start, atoms.positions)
+
+
+def test_converges_quadratically_with_an_exact_jacobian():
+    """Soft spheres (analytic Hessian): from 1e-3 to 1e-12 in a handful of steps, one Jacobian each.
+
+    Quadratic convergence squares the residual per step (1e-3 → 1e-6 → 1e-12); FIRE, a
+    first-order method, needs hundreds of steps for the same nine orders of magnitude.
+    """
+    atoms = make_system("soft", 10, 0.4)
+    sweep(atoms, to=8.0, step=0.1, fmax=1e-3, optimizer="fire")
+    residuals = []
+    opt = PseudoTransient(atoms, logfile=None, tau=1e9)
+    opt.attach(lambda: residuals.append(max_force(atoms)))
+    assert opt.run(fmax=1e-12, steps=50)
+    assert opt.nsteps <= 6, residuals
+    # the last steps contract superlinearly: each ratio smaller than the one before
+    ratios = np.array(residuals[2:]) / np.array(residuals[1:-1])
+    assert ratios[-1] < 1e-2, residuals
+
+
+def test_follows_the_flow_off_a_saddle_instead_of_onto_it():
+    """Past the buckling threshold, a slightly bent straight chain is next to a saddle.
+
+    Plain Newton would remove the bend (it solves F = 0 and the straight chain is the
+    nearest root); with 1/τ kept above twice the unstable eigenvalue the steps amplify the
+    bend as the relaxation dynamics does, and end at the buckled minimum.
+    """
+    n, k = 10, 0.4
+    length = soft_buckling_length(n, k) - 0.2
+    atoms = make_system("soft", n, k, length=length, perturbation=0.0)
+    atoms.positions[:, 2] = (np.arange(n) + 0.5) * length / n
+    _fire(atoms, 1e-10)  # the straight saddle
+    assert lowest_mode(atoms)[0] < -1e-3
+    bend = (-1.0) ** np.arange(n) * np.sin(np.pi * (np.arange(n) + 0.5) / n)
+    atoms.positions[:, 0] += 1e-4 * bend
+    opt = PseudoTransient(atoms, logfile=None, tau=1e9)
+    assert opt.run(fmax=1e-9, steps=500)
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    assert radial.max() > 0.05
+    assert lowest_mode(atoms)[0] > 0
+
+
+def test_newton_sweep_finds_the_transitions_lbfgs_finds():
+    """Soft spheres N = 10, L = 10 → 3: same labels, transitions within twice the bracket."""
+    tol = 0.002
+    runs = {}
+    for name in ("newton", "lbfgs"):
+        atoms = make_system("soft", 10, 0.4)
+        runs[name] = sweep(atoms, to=3.0, step=0.05, optimizer=name, transition_tol=tol)
+        assert runs[name].converged.all()
+    a, b = runs["newton"], runs["lbfgs"]
+    assert list(a.structure) == list(b.structure)
+    assert list(a.transition_from) == list(b.transition_from)
+    np.testing.assert_allclose(a.transition_length, b.transition_length, atol=2 * tol)
+
+
+def test_auto_is_newton_for_dense_jacobians_and_fire_beyond():
+    assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "newton"
+    assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "fire"
+    assert resolve_optimizer("bfgs", make_system("soft", 10, 0.4)) == "bfgs"
+    atoms = make_system("soft", 4, 0.4)
+    assert sweep(atoms, to=3.9, step=0.05).attrs["sweep_optimizer"] == "newton"
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"tau": 0.0}, "tau"), ({"tau_max": -1.0}, "tau_max"), ({"fd_step": 0.0}, "fd_step"),
+    ({"model_tol": 1.0}, "model_tol"), ({"patience": 0}, "patience"), ({"maxstep": -0.1}, "maxstep"),
+    ({"jacobian": np.eye(3)}, "jacobian"),
+])
+def test_bad_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PseudoTransient(make_system("soft", 4, 0.4), logfile=None, **kwargs)
