@@ -1,8 +1,10 @@
 """An ASE optimiser that uses the force Jacobian: Newton steps globalised by pseudo-transient continuation.
 
-For a handful of bubbles the force Jacobian J = −∂F/∂x costs 3N force calls
-(:func:`ase_bubbles.stability.hessian`), which the sweep computes anyway for
-its stability test.  With it, each step is one implicit-Euler step of the
+The force Jacobian J = −∂F/∂x (:func:`ase_bubbles.stability.hessian`) is cheap
+here: analytic for soft spheres and for Morse–Witten contact forces (implicit
+differentiation of the contact solve, about one force call), forward
+differences (3N force calls) otherwise; the sweep computes it anyway for its
+stability test.  With it, each step is one implicit-Euler step of the
 relaxation dynamics ẋ = F(x) with a pseudo-time step τ,
 
     (J + I/τ) Δx = F(x),
@@ -21,8 +23,8 @@ it predicts the forces after a step, F − J Δx, to within ``model_tol`` |F|, a
 recomputed otherwise.  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
-that the caller can hand the state to FIRE (the sweep's fallback).  Units: lengths in D, forces in the model's unit, τ in
-D per force unit.
+that the caller can hand the state to FIRE (the sweep's fallback).
+Units: lengths in D, forces in the model's unit, τ in D per force unit.
 """
 
 import numpy as np
@@ -33,7 +35,7 @@ from .stability import hessian, rotation_free_basis
 
 
 class PseudoTransient(Optimizer):
-    """Newton–Raphson on the forces with a finite-difference Jacobian and pseudo-transient continuation.
+    """Newton–Raphson on the forces with the force Jacobian and pseudo-transient continuation.
 
     Parameters
     ----------

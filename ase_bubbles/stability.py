@@ -7,8 +7,10 @@ sweep asks for the lowest eigenvalue of the full Hessian (calculator + trap)
 and, if it is negative, pushes the configuration along that mode.
 
 The matrix is J = −∂F/∂x of the total forces: the calculator's analytic
-Hessian where it offers ``hessian(atoms)`` (soft spheres), else forward
-differences of the forces.  For forces that are not a gradient (Morse–Witten
+Hessian where it offers ``hessian(atoms)`` (soft spheres), its
+``force_jacobian(atoms)`` where the constraints are only the trap and gravity
+(Morse–Witten: analytic for contact forces), else forward differences of the
+total forces.  For forces that are not a gradient (Morse–Witten
 with the paper's contact forces) J is not symmetric, and the stability of the
 equilibrium of the relaxation dynamics ẋ ∝ F is decided by the real parts of
 its eigenvalues, not by its symmetric part — the two differ near transitions,
@@ -21,7 +23,8 @@ import scipy.linalg
 from scipy.sparse.linalg import LinearOperator, eigs, eigsh
 
 from .caps import cell_axis
-from .trap import trap_of
+from .gravity import Gravity
+from .trap import RadialConfinement, trap_of
 
 #: Above this many coordinates the dense Hessian is replaced by Lanczos on Hessian-vector products.
 DENSE_MAX = 600
@@ -34,6 +37,12 @@ def _total_forces(atoms, positions):
         return atoms.get_forces().ravel().copy()
     finally:
         atoms.positions = saved
+
+
+def _only_smooth_body_forces(atoms):
+    """True if the constraints are at most one trap and gravity, whose Jacobians are known (k on x, y; 0)."""
+    kinds = [type(c) for c in atoms.constraints]
+    return set(kinds) <= {RadialConfinement, Gravity} and kinds.count(RadialConfinement) <= 1
 
 
 def _trap_hessian_diagonal(atoms):
@@ -55,12 +64,13 @@ def hessian(atoms, step=1e-5):
     atoms : ase.Atoms
         With a calculator; its trap, if any, is included.
     step : float
-        Forward-difference step in D, used only when the calculator has no
-        analytic ``hessian``.
+        Forward-difference step in D, used only where the Jacobian is not analytic.
     """
     calc = atoms.calc
     if hasattr(calc, "hessian"):
         return calc.hessian(atoms) + np.diag(_trap_hessian_diagonal(atoms))
+    if hasattr(calc, "force_jacobian") and _only_smooth_body_forces(atoms):
+        return calc.force_jacobian(atoms, step) + np.diag(_trap_hessian_diagonal(atoms))
     x0 = atoms.positions.copy()
     f0 = _total_forces(atoms, x0)
     n3 = x0.size

@@ -376,19 +376,27 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
-    memo = {}  # the last force Jacobian, the start of the next 'newton' relaxation
+    memo = {}  # the force Jacobian a 'newton' relaxation starts from, and leaves
+    # Jacobians of relaxed states, so that a bisection trial starts from its own state's (small N only)
+    by_state = {} if atoms.positions.size <= 90 else None
 
     def relax_at(target, name):
         """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
+        if by_state is not None and atoms.positions.tobytes() in by_state:
+            memo["jacobian"] = by_state[atoms.positions.tobytes()]
         _move_cap(atoms, target)
         settings = options if name == optimizer else {}
         try:
             if stability:
-                return stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
-            return relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
+                outcome = stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
+            else:
+                outcome = relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
         except CalculationFailed as exc:
             # e.g. an optimiser step into a geometry the contact model refuses
             return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+        if by_state is not None and memo.get("jacobian") is not None:
+            by_state[atoms.positions.tobytes()] = memo["jacobian"]
+        return outcome
 
     def attempt(target, level):
         """Relax at ``target`` from the current state; on failure try the fallback optimiser, then halve."""

@@ -403,7 +403,8 @@ def profile(end):
 
 def scaling(sizes, nsteps):
     print("\n### Growth with N (MW k/γ = 0.4, buckled chain prepared at L = 0.9 N, then "
-          "a timed compression by `steps` × 0.05 D, fmax 1e-6, LBFGS)\n")
+          "a timed compression by `steps` × 0.05 D, fmax 1e-6, the default optimiser 'auto': newton up to "
+          "N = 200, FIRE beyond)\n")
     print("| N | force call (calculator, new geometry) | sweep steps | time per sweep step, stability on "
           "| per step, stability off | load |")
     print("|---:|---:|---:|---:|---:|---:|")
@@ -423,10 +424,10 @@ def scaling(sizes, nsteps):
         for stab in (True, False):
             a = atoms.copy()
             a.calc = type(atoms.calc)(**atoms.calc.parameters)
-            # with the check, N = 300 costs ~6 min per step on a loaded 2-core machine: time one step there
+            # with the check (ARPACK on finite-difference products beyond 3N = 600), time one step at N = 300
             stop = l0 - step if (stab and n >= 300) else to
             t0 = time.perf_counter()
-            res = sweep(a, to=stop, step=step, fmax=1e-6, optimizer="lbfgs", stability=stab)
+            res = sweep(a, to=stop, step=step, fmax=1e-6, stability=stab)
             times[stab] = (time.perf_counter() - t0) / (len(res.length) - 1)
         print(f"| {n} | {fc * 1e3:.2f} ms | {nsteps} | {times[True]:.2f} s | {times[False]:.2f} s | {load():.1f} |")
         sys.stdout.flush()

@@ -100,3 +100,31 @@ class BubbleCalculator(Calculator):
     def compute(self, positions, length):
         """Return ``(energy, forces, cap_forces, contacts, extra_results)`` for centres in D."""
         raise NotImplementedError
+
+    #: Attributes that :meth:`compute` updates (e.g. a warm start) and that a Jacobian probe restores.
+    _probe_restores = ()
+
+    def probe_forces(self, positions, length):
+        """Forces (N, 3) at centres ``positions`` (D) and cap separation ``length`` (D), nothing else."""
+        return self.compute(positions, length)[1]
+
+    def force_jacobian(self, atoms, step=1e-5):
+        """J = −∂F/∂x (3N, 3N) of this calculator's forces (constraints not included), force per D.
+
+        Forward differences with step ``step`` (D) through :meth:`probe_forces` directly: ASE's
+        per-call machinery (state check, Atoms copy, constraints) would cost about as much
+        as a Morse–Witten solve at N = 10.  The results of the calculation at ``atoms``
+        are left in place.
+        """
+        base = self.get_forces(atoms).ravel()
+        saved = {name: getattr(self, name) for name in self._probe_restores}
+        x0, length = self.atoms.positions, cap_separation(self.atoms)
+        jacobian = np.empty((base.size, base.size))
+        try:
+            for a in range(base.size):
+                x = x0.copy()
+                x.flat[a] += step
+                jacobian[:, a] = (base - self.probe_forces(x, length).ravel()) / step
+        finally:
+            self.__dict__.update(saved)
+        return jacobian

@@ -119,6 +119,8 @@ class MorseWitten(BubbleCalculator):
         self._solution = None
         self._warned = False
 
+    _probe_restores = ("_solution",)
+
     def _check_parameters(self):
         p = self.parameters
         check_number("gamma (surface tension, γ units)", p.gamma, low=0.0, low_open=True)
@@ -130,10 +132,9 @@ class MorseWitten(BubbleCalculator):
         check_number("min_angle (rad)", p.min_angle, low=0.0, high=np.pi / 2)
         self._check_walls()
 
-    def compute(self, positions, length):
+    def _solve(self, positions, length):
+        """The exact contact solve at centres ``positions`` (D); returns the solution and the walls used."""
         p = self.parameters
-        if not np.all(bubble_diameters(self.atoms) == 1.0):
-            raise ValueError("MorseWitten models equal bubbles: atoms.arrays['diameters'] must all be 1 (D)")
         limit = p.max_force / FORCE_R_TO_D if p.validity == "raise" else None
         centres = positions / RADIUS
         planes = self.wall_planes(self.atoms)
@@ -143,13 +144,40 @@ class MorseWitten(BubbleCalculator):
             walls, ends = np.stack([planes[0][:, 0] / RADIUS, planes[0][:, 1]], axis=1), planes[1]
         cylinder = self.cylinder(self.atoms)
         bubble_walls = None if cylinder is None else ct.cylinder_walls(
-            centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS, turn=p.forces == "gradient")
+            centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS, turn=True)  # the Jacobian needs the turn
         try:
             sol = ct.solve_contacts(centres, walls, warm_start=self._solution, bubble_walls=bubble_walls,
                                     tol=p.tol, max_iter=p.max_iter, min_angle=p.min_angle, max_valid_force=limit)
         except ct.ContactSolveError as exc:
             raise MorseWittenFailed(f"Morse-Witten contact solve failed at L = {length:.6g} D: {exc}") from exc
         self._solution = sol
+        return sol, ends, planes, cylinder
+
+    def _centre_forces(self, sol):
+        """Forces (N, 3) on the centres in γD of a contact solution."""
+        return sol.centre_forces(self.parameters.forces) * (FORCE_R_TO_D * self.parameters.gamma)
+
+    def probe_forces(self, positions, length):
+        """Forces (N, 3) in γD at centres ``positions`` (D): the solve alone, for the Jacobian's probes."""
+        return self._centre_forces(self._solve(positions, length)[0])
+
+    def force_jacobian(self, atoms, step=1e-5):
+        """J = −∂F/∂x (3N, 3N) of the Morse–Witten forces, γD per D (constraints not included).
+
+        Contact forces: analytic, by implicit differentiation of the contact problem
+        (:meth:`ase_bubbles.kernels.contacts.ContactSolution.centre_force_jacobian`);
+        gradient forces: forward differences with step ``step`` (D).
+        """
+        if self.parameters.forces != "contact":
+            return super().force_jacobian(atoms, step)
+        self.get_forces(atoms)
+        return -self._solution.centre_force_jacobian() * (FORCE_R_TO_D * self.parameters.gamma / RADIUS)
+
+    def compute(self, positions, length):
+        p = self.parameters
+        if not np.all(bubble_diameters(self.atoms) == 1.0):
+            raise ValueError("MorseWitten models equal bubbles: atoms.arrays['diameters'] must all be 1 (D)")
+        sol, ends, planes, cylinder = self._solve(positions, length)
         loaded = sol.forces > 0
         force_d = sol.forces * (FORCE_R_TO_D * p.gamma)
         f_max = float(force_d.max(initial=0.0))
@@ -178,7 +206,7 @@ class MorseWitten(BubbleCalculator):
             extra["contact_pairs"] = pairs
         if cylinder is not None:
             extra["wall_force"] = float(loads[len(ends)])
-        forces = sol.centre_forces(p.forces) * (FORCE_R_TO_D * p.gamma)
+        forces = self._centre_forces(sol)
         return float(sol.energy * ENERGY_R_TO_D * p.gamma), forces, cap_forces, contacts, extra
 
     def contact_geometry(self, atoms=None):

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
 from scipy.sparse.csgraph import reverse_cuthill_mckee
@@ -460,6 +461,65 @@ class ContactSolution:
         """(W,) total normal force each wall carries, γR (= −∂E/∂(wall offset))."""
         t = self.geometry.topology
         return np.bincount(t.wall_index, self.forces[t.n_bb:], minlength=t.n_walls)
+
+    def centre_force_jacobian(self):
+        """(3M, 3M) dF/dY of the contact-mode centre forces (γR per R), the contact set held fixed.
+
+        Implicit differentiation of the KKT conditions on the loaded contacts A:
+        g_A(f, Y) = ∂Φ/∂f_A = 0 gives H_AA df_A = −(∂g_A/∂Y) dY with H the
+        Hessian of Φ (diag(−n_c s′) + K), and F_b = −Σ_sides f u_side, so
+
+            dF/dY = ∂F/∂Y|_f − Dᵀ_A H_AA⁻¹ (D_A + f·∂K/∂Y),   D = −∂o/∂Y,
+
+        where ∂u/∂Y_partner = (I − u uᵀ)/d and ∂cos θ/∂Y as in the gradient
+        forces.  Unloaded contacts stay unloaded (a touching, unloaded contact
+        makes F non-differentiable; this is the derivative on the side where it
+        stays open).  Per-bubble walls (a cylinder) enter with the turning of
+        their direction, ∂u/∂Y_m = ``wall_turn``, which they must then carry
+        (:func:`cylinder_walls` with ``turn=True``); without it they count as
+        fixed planes.
+        """
+        g, t, f = self.geometry, self.geometry.topology, self.forces
+        m3, n_c = 3 * t.n_bubbles, len(f)
+        side_dir, invd = g.side_dir, g.side_invd
+        sb, so, sc = t.side_bubble, t.side_other, t.side_contact
+        # D = −∂o/∂Y: row c, the columns of each side's bubble get −u_side
+        d = np.zeros((n_c, t.n_bubbles, 3))
+        np.add.at(d, (sc, sb), -side_dir)
+        # B = D + Σ_c' f_c' ∂K_cc'/∂Y over the couplings (s1, s2) on one bubble
+        b = d.copy()
+        s1, s2 = t.cpl_sides[:, 0], t.cpl_sides[:, 1]
+        c1, c2 = t.cpl_contacts[:, 0], t.cpl_contacts[:, 1]
+        gp = mw.green_cos_derivative(g.cpl_cos)
+        u1, u2, cos = side_dir[s1], side_dir[s2], g.cpl_cos[:, None]
+        a_o1 = invd[s1][:, None] * (u2 - cos * u1)   # ∂cos θ/∂Y of the partner of side 1
+        a_o2 = invd[s2][:, None] * (u1 - cos * u2)   # ... of side 2
+        a_b = -(a_o1 + a_o2)                         # ... of the shared bubble
+        turn = None
+        if g.wall_turn is not None:  # wall directions that turn with their bubble: ∂u/∂Y_m = J
+            turn = np.zeros((len(sb), 3, 3))
+            turn[2 * t.n_bb:] = g.wall_turn
+            a_b = a_b + np.einsum("sij,si->sj", turn[s1], u2) + np.einsum("sij,si->sj", turn[s2], u1)
+        for row, other in ((c1, c2), (c2, c1)):
+            w = (gp * f[other])[:, None]
+            np.add.at(b, (row, so[s1]), w * a_o1)
+            np.add.at(b, (row, so[s2]), w * a_o2)
+            np.add.at(b, (row, sb[s1]), w * a_b)
+        # ∂F/∂Y at fixed f: −f (I − u uᵀ)/d (dY_partner − dY_self) per bubble side; −f J for a turning wall
+        proj = (np.eye(3)[None] - side_dir[:, :, None] * side_dir[:, None, :]) * (f[sc] * invd)[:, None, None]
+        dfy = np.zeros((t.n_bubbles, 3, t.n_bubbles, 3))
+        np.add.at(dfy, (sb, slice(None), so), -proj)
+        np.add.at(dfy, (sb, slice(None), sb), proj)
+        if turn is not None:
+            np.add.at(dfy, (sb, slice(None), sb), -f[sc][:, None, None] * turn)
+        jac = dfy.reshape(m3, m3)
+        loaded = np.flatnonzero(f > 0)
+        if len(loaded):
+            hess = g.coupling_matrix()[loaded[:, None], loaded]
+            hess.flat[::len(loaded) + 1] -= t.n_sides[loaded] * mw.self_term_derivative(f[loaded])
+            da, ba = d[loaded].reshape(len(loaded), m3), b[loaded].reshape(len(loaded), m3)
+            jac -= da.T @ scipy.linalg.solve(hess, ba, assume_a="pos")
+        return jac
 
     def centre_forces(self, mode="contact"):
         """(M, 3) forces on the bubble centres, γR.
