@@ -309,10 +309,10 @@ def paper_vs_exact(end, step, thresholds):
         tr = "; ".join(f"{a}→{b} {x:.3f}" for a, b, x in r["trans"])
         print(f"| {name} | {r['time']:.1f} s ({r['load']:.1f}) | {r['converged']} | {tr} | {c['a']:.2g} "
               f"({c['missed']}/{c['extra']}) | {c['b_max']:.2g} / {c['b_rms']:.2g} | {c['c_frac']:.3f} |")
-    exact = next(r for name, r, c in rows if name.startswith("exact solve + lbfgs"))
+    exact = next(r for name, r, c in rows if name.startswith("exact solve + newton"))
     for name, r, c in rows:
         if name.startswith("paper") and len(r["L"]) == len(exact["L"]):
-            print(f"\nSame grid, pointwise: {name.split(' (')[0]} vs exact solve + lbfgs: max |ΔF_cap| = "
+            print(f"\nSame grid, pointwise: {name.split(' (')[0]} vs exact solve + newton: max |ΔF_cap| = "
                   f"{np.abs(r['F'] - exact['F']).max():.2g} γD, labels equal at "
                   f"{np.mean([a == b for a, b in zip(r['labels'], exact['labels'])]):.3f} of the steps")
     sys.stdout.flush()
