@@ -20,7 +20,8 @@ the energy in fact rises.  Units: lengths in D, eigenvalues in force per D.
 
 import numpy as np
 import scipy.linalg
-from scipy.sparse.linalg import LinearOperator, eigs, eigsh
+from ase.calculators.calculator import CalculationFailed
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
 from .caps import cell_axis
 from .gravity import Gravity
@@ -84,6 +85,23 @@ def hessian(atoms, step=1e-5):
     return hess
 
 
+class StabilityTestFailed(CalculationFailed):
+    """The lowest eigenvalue could not be found (ARPACK did not converge); an ASE CalculationFailed."""
+
+
+def dense_affordable(atoms):
+    """Is the dense Jacobian and its eigen-decomposition the way to the lowest mode?
+
+    Up to :data:`DENSE_MAX` coordinates always; up to 3 × DENSE_MAX where the Jacobian is analytic
+    (soft spheres' ``hessian``, Morse–Witten contact forces' ``force_jacobian``), since then the
+    matrix costs about one force call and only the O(N³) eigen-decomposition grows.
+    """
+    n3 = 3 * len(atoms)
+    calc = atoms.calc
+    analytic = hasattr(calc, "hessian") or bool(getattr(calc, "analytic_jacobian", False))
+    return n3 <= DENSE_MAX or analytic and n3 <= 3 * DENSE_MAX
+
+
 def rotation_free_basis(atoms, jacobian=None):
     """Orthonormal basis (3N, 3N or 3N − 1) of displacements orthogonal to a rigid rotation about the axis.
 
@@ -110,14 +128,15 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
 
     The rigid rotation about the tube axis (an exact zero mode) is left out.
     ``jacobian`` is J at the current positions if already known (dense sizes).
-    Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise, up to
-    :data:`DENSE_MAX` coordinates; beyond, ARPACK on finite-difference
+    Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise,
+    where :func:`dense_affordable`; beyond, ARPACK on finite-difference
     Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
-    started from ``guess`` (e.g. the previous step's mode).
+    started from ``guess`` (e.g. the previous step's mode); if ARPACK does not
+    converge, :class:`StabilityTestFailed`.
     """
     n3 = 3 * len(atoms)
     symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
-    if n3 <= DENSE_MAX or hasattr(atoms.calc, "hessian") and n3 <= 3 * DENSE_MAX:
+    if dense_affordable(atoms):
         jacobian = hessian(atoms, step) if jacobian is None else jacobian
         basis = rotation_free_basis(atoms, jacobian)
         matrix = basis.T @ jacobian @ basis
@@ -137,9 +156,15 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
 
     op = LinearOperator((n3, n3), matvec=matvec, dtype=float)
     v0 = None if guess is None else np.asarray(guess, dtype=float).ravel()
-    if symmetric:
-        values, vectors = eigsh(op, k=1, which="SA", v0=v0, tol=1e-6)
-        return float(values[0]), vectors[:, 0].reshape(-1, 3)
-    values, vectors = eigs(op, k=1, which="SR", v0=v0, tol=1e-6)
+    try:
+        if symmetric:
+            values, vectors = eigsh(op, k=1, which="SA", v0=v0, tol=1e-6)
+            return float(values[0]), vectors[:, 0].reshape(-1, 3)
+        values, vectors = eigs(op, k=1, which="SR", v0=v0, tol=1e-6)
+    except ArpackNoConvergence as exc:
+        raise StabilityTestFailed(f"stability test at N = {len(atoms)}: ARPACK found no lowest eigenvalue of the "
+                                  f"{n3}-dimensional Jacobian ({exc}); sweep with stability=False, or use a "
+                                  "calculator with an analytic Jacobian (dense up to "
+                                  f"{3 * DENSE_MAX} coordinates)") from exc
     mode = vectors[:, 0].real
     return float(values[0].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)

@@ -39,7 +39,7 @@ from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient
-from .stability import DENSE_MAX, hessian, lowest_mode
+from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
@@ -183,7 +183,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo
     for attempt in range(max_kicks + 1):
         if not result.converged:
             return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
-        jacobian = hessian(atoms) if atoms.positions.size <= DENSE_MAX else None
+        jacobian = hessian(atoms) if dense_affordable(atoms) else None
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
         if value >= -eig_tol:

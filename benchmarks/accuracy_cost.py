@@ -6,8 +6,9 @@ For MW N = 10 at k/γ = 0.1 and 0.4 and soft spheres at k/k_b = 0.4, a compressi
 L = START → END is run at a baseline and with one knob changed at a time; each run is
 compared with a converged reference (ΔL = 0.0125, fmax = 1e-8, transitions to 1e-3) by
 
-  (a) transition lengths: transitions matched by (from, to, occurrence) labels; max |ΔL| (D)
-      over the matched ones, plus the number missed / extra;
+  (a) transition lengths: each reference transition matched with the nearest one of the run with
+      the same (from, to) labels within MATCH_WINDOW = 0.1 D; max |ΔL| (D) over the matched
+      ones, plus the number missed / extra;
   (b) cap force curve: upper cap force interpolated onto the reference's L grid; max and
       RMS absolute difference (force unit: γD or k_b·D);
   (c) structure sequence: fraction of reference grid points whose label (nearest recorded
@@ -69,7 +70,27 @@ def run(model, k, end, step, fmax, optimizer, min_step, forces, tol, n=10):
             "opt_steps": int(np.sum(d["optimizer_steps"])), "frames": res.frames, "model": model, "k": k}
 
 
+#: Largest distance (D) at which a transition of a run is matched with a reference transition of
+#: the same labels: two grid steps of the baseline.  Farther ones count as missed and extra.
+MATCH_WINDOW = 0.1
+
+
+def match_transitions(ref, run):
+    """Pairs (reference, run) of transitions with equal (from, to) labels, nearest first, one-to-one,
+    closer than :data:`MATCH_WINDOW`; returns (pairs, missed, extra)."""
+    candidates = sorted((abs(x - y), i, j) for i, (a, b, x) in enumerate(ref) for j, (c, d, y) in enumerate(run)
+                        if (a, b) == (c, d) and abs(x - y) <= MATCH_WINDOW)
+    used_i, used_j, pairs = set(), set(), []
+    for _, i, j in candidates:
+        if i not in used_i and j not in used_j:
+            used_i.add(i)
+            used_j.add(j)
+            pairs.append((float(ref[i][2]), float(run[j][2])))
+    return pairs, len(ref) - len(pairs), len(run) - len(pairs)
+
+
 def _keyed(trans):
+    """{(from, to, occurrence): length} of a transition list (occurrence counts repeats of a label pair)."""
     seen, out = {}, {}
     for a, b, length in trans:
         key = (a, b, seen.get((a, b), 0))
@@ -93,10 +114,8 @@ def dedup(labels):
 
 def compare(r, ref):
     """Errors (a), (b), (c) of run ``r`` against ``ref``."""
-    kr, kx = _keyed(ref["trans"]), _keyed(r["trans"])
-    common = [key for key in kr if key in kx]
-    err_a = max((abs(kr[key] - kx[key]) for key in common), default=float("nan"))
-    missed, extra = len(kr) - len(common), len(kx) - len(common)
+    pairs, missed, extra = match_transitions(ref["trans"], r["trans"])
+    err_a = max((abs(x - y) for x, y in pairs), default=float("nan"))
     grid = ref["L"]
     mask = (grid <= r["L"].max() + 1e-9) & (grid >= r["L"].min() - 1e-9)
     order = np.argsort(r["L"])
@@ -369,7 +388,7 @@ def profile(end):
     parts = [
         ("whole sweep (profiled)", ("sweep.py", "sweep")),
         ("ASE optimiser runs (relax, force calls included)", ("sweep.py", "relax")),
-        ("force Jacobians (finite differences: stability check and Newton)", ("stability.py", "hessian")),
+        ("force Jacobians (stability.hessian: analytic for MW contact forces)", ("stability.py", "hessian")),
         ("Newton steps (PseudoTransient.step, its Jacobians included)", ("optimize.py", "step")),
         ("stability check (lowest_mode: eig of the Jacobian)", ("stability.py", "lowest_mode")),
         ("leaving saddles (root search along the mode)", ("sweep.py", "_leave_saddle")),
@@ -508,7 +527,7 @@ def main():
     if "paper" in only:
         paper_vs_exact(9.5 if args.quick else 8.5, 0.05, [1e-6] if args.quick else [1e-8, 1e-6, 1e-5])
     if "profile" in only:
-        profile(8.5)
+        profile(8.5 if args.quick else 3.0)
     if "column" in only:
         column([0.4] if args.quick else [0.1, 0.4], 8.0 if args.quick else 3.0, 1 if args.quick else 3)
     if "diagram" in only:

@@ -1,4 +1,4 @@
-"""Morse–Witten: time per force+energy call against N, and a full N = 10 compression sweep.
+"""Morse–Witten: time per force+energy call and per force Jacobian against N, and full N = 10 sweeps.
 
     python benchmarks/morse_witten.py [--quick]
 
@@ -11,14 +11,16 @@ import numpy as np
 
 from _common import machine, per_call, sweep_table
 
+from ase_bubbles.calculators.base import BubbleCalculator
 from ase_bubbles.ideal import boerdijk_coxeter
 from ase_bubbles.kernels import contacts as ct
 from ase_bubbles.system import make_system
 
 
 def force_calls(sizes):
-    print("| N | candidate contacts | kernel solve (warm) | calculator call (energy + forces, trap) |")
-    print("|---:|---:|---:|---:|")
+    print("| N | candidate contacts | kernel solve (warm) | calculator call (energy + forces, trap) "
+          "| force Jacobian: analytic | forward differences (3N probes) |")
+    print("|---:|---:|---:|---:|---:|---:|")
     rng = np.random.default_rng(0)
     for n in sizes:
         if n == 10:  # a 3-D packing with many contacts: the Boerdijk–Coxeter helix, 1 % squeezed
@@ -42,7 +44,11 @@ def force_calls(sizes):
             atoms.get_forces()
 
         calc = per_call(call)
-        print(f"| {n} | {len(sol.forces)} | {kernel * 1e3:.3f} ms | {calc * 1e3:.3f} ms |")
+        analytic = per_call(lambda: atoms.calc.force_jacobian(atoms), min_reps=3)
+        probes = (f"{per_call(lambda: BubbleCalculator.force_jacobian(atoms.calc, atoms), min_reps=2) * 1e3:.1f} ms"
+                  if n <= 100 else "—")
+        print(f"| {n} | {len(sol.forces)} | {kernel * 1e3:.3f} ms | {calc * 1e3:.3f} ms | {analytic * 1e3:.2f} ms "
+              f"| {probes} |")
 
 
 def full_sweep(step, optimizers, mode="contact"):
@@ -56,4 +62,4 @@ if __name__ == "__main__":
     print(machine())
     print()
     force_calls([10, 100] if quick else [10, 100, 1000])
-    full_sweep(0.05, ["fire"] if quick else ["fire", "lbfgs", "bfgs"])
+    full_sweep(0.05, ["newton"] if quick else ["newton", "fire", "bfgs", "lbfgs"])

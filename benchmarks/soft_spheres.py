@@ -42,4 +42,4 @@ if __name__ == "__main__":
     print(machine())
     print()
     force_calls([10, 100, 1000] if quick else [10, 100, 1000, 10000])
-    full_sweep(0.05 if quick else 0.01, ["lbfgs"] if quick else ["fire", "bfgs", "lbfgs"])
+    full_sweep(0.05 if quick else 0.01, ["newton"] if quick else ["newton", "fire", "bfgs", "lbfgs"])

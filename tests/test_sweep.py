@@ -230,3 +230,23 @@ def test_unevaluable_step_stops_with_sweep_error_and_keeps_the_file(tmp_path):
         sweep(atoms, to=5.0, step=0.1, h5=h5, refine=1)
     data, attrs = read_sweep(h5)
     assert not attrs["complete"] and data["length"].min() >= 5.45 and len(data["length"]) == 6
+
+
+def test_a_stability_test_that_does_not_converge_says_so(monkeypatch):
+    """ARPACK without convergence (large systems): the step is flagged, with the reason, never recorded as fine."""
+    from scipy.sparse.linalg import ArpackNoConvergence
+
+    import ase_bubbles.stability as stability
+
+    def no_convergence(*args, **kwargs):
+        raise ArpackNoConvergence("ARPACK error -1: No convergence", np.zeros(0), np.zeros((0, 0)))
+
+    monkeypatch.setattr(stability, "DENSE_MAX", 3)  # 4 soft spheres (12 coordinates) take the ARPACK path
+    monkeypatch.setattr(stability, "eigs", no_convergence)
+    monkeypatch.setattr(stability, "eigsh", no_convergence)
+    atoms = make_system("soft", 4, 0.4)
+    with pytest.raises(stability.StabilityTestFailed, match="ARPACK"):
+        stability.lowest_mode(atoms)
+    with pytest.warns(RuntimeWarning, match="ARPACK"):
+        result = sweep(atoms, to=3.9, step=0.05, optimizer="fire")
+    assert not result.converged.any()

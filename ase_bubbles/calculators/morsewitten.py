@@ -161,6 +161,11 @@ class MorseWitten(BubbleCalculator):
         """Forces (N, 3) in γD at centres ``positions`` (D): the solve alone, for the Jacobian's probes."""
         return self._centre_forces(self._solve(positions, length)[0])
 
+    @property
+    def analytic_jacobian(self):
+        """True if :meth:`force_jacobian` is analytic (contact forces)."""
+        return self.parameters.forces == "contact"
+
     def force_jacobian(self, atoms, step=1e-5):
         """J = −∂F/∂x (3N, 3N) of the Morse–Witten forces, γD per D (constraints not included).
 
