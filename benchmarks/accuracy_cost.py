@@ -493,6 +493,11 @@ def main():
     ap.add_argument("--only", default="knobs,models,paper,error,column,diagram,profile,scaling")
     args = ap.parse_args()
     only = set(args.only.split(","))
+    if args.quick:  # a smoke test: keep the documented figures
+        global FIG
+        import tempfile
+
+        FIG = tempfile.mkdtemp(prefix="accuracy_cost_quick_")
     os.makedirs(FIG, exist_ok=True)
     print(machine())
     print(f"load average at start: {os.getloadavg()}")

@@ -112,3 +112,13 @@ def test_auto_is_newton_for_dense_jacobians_and_fire_beyond():
 def test_bad_settings_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PseudoTransient(make_system("soft", 4, 0.4), logfile=None, **kwargs)
+
+
+def test_a_run_without_progress_stops_unconverged():
+    """With a tiny pseudo-time step the force cannot halve within ``patience`` steps: the run stops, says so."""
+    atoms = make_system("soft", 10, 0.4, length=9.5)
+    before = max_force(atoms)
+    opt = PseudoTransient(atoms, logfile=None, tau=1e-4, patience=3)
+    assert not opt.run(fmax=1e-9, steps=1000)
+    assert opt.stalled and opt.nsteps <= 4
+    assert 0.5 * before < max_force(atoms) <= before
