@@ -3,7 +3,9 @@
 The protocol of the source paper (§3.1–3.3): start from a straight chain, move
 the upper cap by ΔL, relax, record, repeat — each step starting from the
 previous relaxed configuration.  Here each relaxation is an ASE optimiser run
-(FIRE by default) with step sizes set for the project's reduced units, the new
+(by default :class:`ase_bubbles.optimize.PseudoTransient`, Newton steps that
+start from the previous state's force Jacobian, up to N = 200; FIRE beyond)
+with step sizes set for the project's reduced units, the new
 step starts from the old configuration stretched affinely in z (so that the
 caps' displacement is shared by the whole chain, not felt only by the end
 bubbles), and every relaxed state is tested for stability: if the force
@@ -80,6 +82,10 @@ def resolve_optimizer(name, atoms):
         return name
     return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
 
+
+#: Up to this many coordinates (N = 30) a sweep keeps the Jacobian of every relaxed state
+#: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
+KEEP_JACOBIANS_MAX = 90
 
 #: Default force tolerance (force unit): well below the smallest forces of interest.
 DEFAULT_FMAX = 1e-6
@@ -377,8 +383,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
     memo = {}  # the force Jacobian a 'newton' relaxation starts from, and leaves
-    # Jacobians of relaxed states, so that a bisection trial starts from its own state's (small N only)
-    by_state = {} if atoms.positions.size <= 90 else None
+    # Jacobians of relaxed states, so that a bisection trial starts from its own state's
+    by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
     def relax_at(target, name):
         """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
