@@ -110,15 +110,16 @@ def max_force(atoms):
     return float(np.sqrt((atoms.get_forces() ** 2).sum(axis=1).max()))
 
 
-def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, memo=None, **options):
+def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
     ----------
     fmax : float
         Force tolerance (k_b·D or γD).
-    optimizer : {'fire', 'bfgs', 'lbfgs', 'newton'}
-        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`).
+    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`;
+        'auto': :func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps allowed.
     memo : dict, optional
@@ -132,7 +133,8 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer="fire", max_steps=5000, memo=None,
     -------
     RelaxResult
     """
-    cls, defaults = OPTIMIZERS[optimizer]
+    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
+    cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
         if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:

@@ -122,3 +122,13 @@ def test_a_run_without_progress_stops_unconverged():
     assert not opt.run(fmax=1e-9, steps=1000)
     assert opt.stalled and opt.nsteps <= 4
     assert 0.5 * before < max_force(atoms) <= before
+
+
+def test_relax_takes_auto_and_refuses_unknown_optimisers():
+    from ase_bubbles.sweep import relax
+
+    atoms = make_system("soft", 10, 0.4, length=9.5)
+    result = relax(atoms, fmax=1e-9)  # 'auto' = newton at N = 10
+    assert result.converged and result.steps < 50
+    with pytest.raises(ValueError, match="optimizer"):
+        relax(atoms, optimizer="sd")
