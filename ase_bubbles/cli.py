@@ -27,6 +27,8 @@ class _Parser(argparse.ArgumentParser):
 #: The main job: the source paper's Table 1 run (Morse-Witten, N = 10, k/γ = 0.4, L 10 -> 3,
 #: ΔL = 0.05 D, the paper's "not more than five percent of a bubble diameter").
 DEMO = {"model": "mw", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.05}
+#: Default bracket (D) of the located transitions: ±0.001 D, below the MW model's own error (docs/accuracy_cost.md).
+DEFAULT_TRANSITION_TOL = 0.002
 
 
 def _positive(text):
@@ -70,6 +72,10 @@ def _add_sweep_options(p, required):
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D) where the "
                         "structure or the contacts change")
+    p.add_argument("--transition-tol", type=_positive, default=None,
+                   help="locate each change of structure to this bracket, in D (default 0.002, or --step "
+                        "if smaller)")
+    p.add_argument("--no-transitions", action="store_true", help="do not locate the changes of structure")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -107,7 +113,7 @@ def build_parser():
     p.add_argument("--from", dest="start", type=_positive, default=None, help="first L/D (default N)")
     p.add_argument("--to", type=_positive, required=True, help="last L/D")
     p.add_argument("--step", type=_positive, required=True, help="|Delta L| per recorded step, in D")
-    p.add_argument("--transition-tol", type=_positive, default=0.002,
+    p.add_argument("--transition-tol", type=_positive, default=DEFAULT_TRANSITION_TOL,
                    help="locate each change of structure to this bracket, in D (default %(default)g)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
     p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
@@ -150,6 +156,16 @@ def summary_table(data, max_rows=30):
     return "\n".join(lines)
 
 
+def transitions_text(data):
+    """'L: before -> after' items of the located transitions of a sweep's ``data`` (lengths in D)."""
+    lengths = data.get("transition_length", ())
+    reproduced = data.get("transition_reproduced", np.ones(len(lengths), dtype=bool))
+    items = [f"{x:.3f}: {a} -> {b}" + ("" if ok else " (not reproduced from the upper state: a branch choice)")
+             for x, a, b, ok in zip(lengths, data.get("transition_from", ()), data.get("transition_to", ()),
+                                    reproduced)]
+    return "; ".join(items) if items else "(none)"
+
+
 def _run_sweep(args, out, traj, plot):
     from .plotting import plot_sweep
     from .system import make_system
@@ -158,12 +174,16 @@ def _run_sweep(args, out, traj, plot):
     params = {"law": args.law} if args.model == "soft" else {}
     atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
+    tol = None if args.no_transitions else (
+        min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
     result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
-                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step)
+                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol)
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
     print(summary_table(result.data))
+    if tol is not None:
+        print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")
     ok = int(result.converged.sum())
     print(f"{len(result.length)} steps ({ok} converged) in {elapsed:.1f} s; wrote "
           + ", ".join(p for p in (out, traj, plot) if p))
@@ -184,10 +204,7 @@ def _run_diagram(args):
         plot_diagram(result, args.plot)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:
-        d = column.data
-        items = [f"{x:.3f}: {a} -> {b}" for x, a, b in zip(d["transition_length"], d["transition_from"],
-                                                          d["transition_to"])]
-        print(f"{column.k:8.4g}  " + ("; ".join(items) if items else "(none)"))
+        print(f"{column.k:8.4g}  " + transitions_text(column.data))
     bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in result.columns)
     print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps); wrote "
           + ", ".join(p for p in (args.out, args.plot) if p))

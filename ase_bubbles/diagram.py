@@ -39,7 +39,8 @@ from .validation import check_choice, check_int, check_number
 SCHEMA = "diagram-1"
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
-                   "positions", "transition_length", "transition_bracket", "transition_from", "transition_to")
+                   "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
+                   "transition_reproduced")
 
 
 def parse_range(text):

@@ -23,7 +23,9 @@ dataset                shape      meaning
 With transitions located (``transition_tol``): ``transition_length`` (T,), the
 bisected L of each change of structure; ``transition_bracket`` (T, 2), the
 final bracket (uncompressed side first); ``transition_from``, ``transition_to``
-(T,) the labels on either side.
+(T,) the labels on either side; ``transition_reproduced`` (T,) bool, False where
+the bisection from the upper state never reached the recorded lower label (a
+branch choice: the length is then the bracket's lower end).
 
 Root attributes: ``model``, ``n``, ``k`` (trap ratio), every calculator and sweep
 parameter, ``axis``, ``units_length``, ``units_force``, ``units_energy``,

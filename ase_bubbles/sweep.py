@@ -250,7 +250,8 @@ def locate_transitions(atoms, recorder, tol, relax_at, params=None):
     """Bisect every change of structure between consecutive recorded steps; restores the last state."""
     rows = recorder.rows
     labels, lengths, positions = rows["structure"], rows["length"], rows["positions"]
-    found = [bisect_transition(atoms, positions[s - 1], lengths[s - 1], lengths[s], relax_at, tol, params)
+    found = [bisect_transition(atoms, positions[s - 1], lengths[s - 1], lengths[s], relax_at, tol, params,
+                               lower_label=labels[s])
              for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
     atoms.positions = positions[-1]
     set_cap_separation(atoms, lengths[-1])

@@ -50,15 +50,23 @@ def classify_atoms(atoms, params=None):
 
 @dataclass
 class Transition:
-    """A change of structure: ``before`` at ``bracket[0]``, ``after`` at ``bracket[1]`` (D)."""
+    """A change of structure: ``before`` at ``bracket[0]``, ``after`` at ``bracket[1]`` (D).
+
+    ``reproduced`` is False when relaxing from the upper state never gave the
+    recorded lower label inside the bracket — the sweep step and the bisection
+    took different branches (e.g. at a symmetric pitchfork); ``after`` is then
+    the sweep's label and ``length`` the lower end of the bracket.
+    """
 
     length: float
     bracket: tuple
     before: str
     after: str
+    reproduced: bool = True
 
 
-def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_at, tol, params=None):
+def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_at, tol, params=None,
+                      lower_label=None):
     """Locate the label change between ``upper_length`` (state given) and ``lower_length``.
 
     Parameters
@@ -73,6 +81,10 @@ def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_
         Moves the cap of ``atoms`` to the target and relaxes; returns convergence.
     tol : float
         Bracket length (D) at which to stop.
+    lower_label : str, optional
+        The label recorded at ``lower_length``, reported (with
+        ``reproduced=False``) if no relaxation from the upper side gives a
+        different label.
 
     Returns
     -------
@@ -98,6 +110,8 @@ def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_
         set_cap_separation(atoms, hi)
         relax_at(lo)
         after = classify_atoms(atoms, params).label
+        if after == before and lower_label is not None and lower_label != before:
+            return Transition(lo, (hi, lo), before, lower_label, reproduced=False)
     return Transition(0.5 * (hi + lo), (hi, lo), before, after)
 
 
@@ -108,4 +122,5 @@ def transition_arrays(transitions):
         "transition_bracket": np.array([t.bracket for t in transitions], dtype=float).reshape(-1, 2),
         "transition_from": np.array([t.before for t in transitions], dtype=object),
         "transition_to": np.array([t.after for t in transitions], dtype=object),
+        "transition_reproduced": np.array([t.reproduced for t in transitions], dtype=bool),
     }

@@ -24,6 +24,21 @@ def test_sweep_command_writes_files(tmp_path):
     assert traj.stat().st_size > 0 and png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_sweep_command_locates_transitions_unless_told_not_to(tmp_path, capsys):
+    out = tmp_path / "t.h5"
+    args = ["sweep", "--model", "soft", "--n", "6", "--k", "0.3", "--to", "5", "--step", "0.1", "--out", str(out),
+            "--no-progress"]
+    assert main(args) == 0
+    data, attrs = read_sweep(out)
+    assert attrs["sweep_transition_tol"] == 0.002  # the default bracket
+    first = list(data["transition_from"]).index("straight")
+    assert data["transition_to"][first] == "buckled"
+    assert f"{data['transition_length'][first]:.3f}: straight -> buckled" in capsys.readouterr().out
+    assert main(args + ["--no-transitions"]) == 0
+    data, attrs = read_sweep(out)
+    assert "transition_length" not in data
+
+
 @pytest.mark.parametrize("args, word", [
     (["sweep", "--n", "10", "--k", "-1", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--k"),
     (["sweep", "--n", "0", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--n"),

@@ -61,6 +61,32 @@ def test_brackets_really_contain_the_transition(soft_run):
     assert soft_buckling_length(8, 0.4) - 0.06 < onset <= soft_buckling_length(8, 0.4) + 0.004
 
 
+def test_all_transitions_of_a_plain_run_are_reproduced(soft_run):
+    _, result, _ = soft_run
+    assert result.transition_reproduced.dtype == bool and result.transition_reproduced.all()
+
+
+def test_a_transition_the_upper_state_never_reaches_is_flagged():
+    """A recorded lower label that no relaxation from the upper state gives: reported as a branch choice."""
+    from ase_bubbles.transitions import bisect_transition
+
+    atoms = make_system("soft", 6, 0.4, perturbation=0.0)
+    upper = atoms.positions.copy()
+    before = classify_atoms(atoms).label
+
+    def relax_at(target):  # keeps the straight chain straight: the upper branch all the way down
+        atoms.positions[:, 2] *= target / atoms.cell[2, 2]
+        set_cap_separation(atoms, target)
+        return True
+
+    found = bisect_transition(atoms, upper, 6.0, 5.9, relax_at, 0.01, lower_label="buckled")
+    assert not found.reproduced and found.before == before and found.after == "buckled"
+    assert found.length == 5.9 and found.bracket[1] == 5.9 and found.bracket[0] - 5.9 <= 0.01
+    # without the recorded label the lower end's own label stands, as before
+    plain = bisect_transition(atoms, upper, 6.0, 5.9, relax_at, 0.01)
+    assert plain.reproduced and plain.after == before
+
+
 def test_transition_tol_is_checked():
     atoms = make_system("soft", 5, 0.4)
     with pytest.raises(ValueError, match="transition_tol"):
