@@ -171,6 +171,8 @@ def _run_sweep(args, out, traj, plot):
     from .system import make_system
     from .sweep import sweep
 
+    if args.no_transitions and args.transition_tol is not None:
+        raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
     params = {"law": args.law} if args.model == "soft" else {}
     atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()

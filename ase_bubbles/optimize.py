@@ -29,9 +29,9 @@ Units: lengths in D, forces in the model's unit, τ in D per force unit.
 
 import numpy as np
 import scipy.linalg
-from ase.optimize.optimize import Optimizer
+from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
-from .stability import hessian, rotation_free_basis
+from .stability import free_basis, hessian
 
 
 class PseudoTransient(Optimizer):
@@ -90,7 +90,7 @@ class PseudoTransient(Optimizer):
         self.jacobian_evaluations = 0
         self.patience = int(patience)
         self.stalled = False
-        self._best = (np.inf, 0)
+        self._best = None
         self._reduced = self._factor = self._last = None
 
     def initialize(self):
@@ -98,28 +98,23 @@ class PseudoTransient(Optimizer):
 
     def _reduce(self):
         """J in the basis without the rotation about the axis, and its lowest real part."""
-        basis = rotation_free_basis(self.atoms, self.jacobian)
+        basis = free_basis(self.atoms, self.jacobian)
         reduced = basis.T @ self.jacobian @ basis
         self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
         self._factor = None
 
     def _factorise(self):
         """LU of the reduced J + I/τ."""
-        basis, _, lowest = self._reduced
-        reduced = basis.T @ self.jacobian @ basis
+        basis, reduced, lowest = self._reduced
         # along an unstable mode (Re λ < 0) keep 1/τ > 2|λ| so that the step follows the flow
         shift = max(1.0 / self.tau, -2.0 * lowest, 1.0 / self.tau_max)
         self._factor = (basis, scipy.linalg.lu_factor(reduced + shift * np.eye(len(reduced))), self.tau)
 
     def step(self, forces=None):
         forces = self.atoms.get_forces() if forces is None else forces
-        largest = float(np.sqrt((forces ** 2).sum(axis=1).max()))
-        if largest <= 0.5 * self._best[0]:
+        largest = _largest(forces)
+        if self._best is None:
             self._best = (largest, self.nsteps)
-        elif self.nsteps - self._best[1] >= self.patience:
-            self.stalled = True
-            self.max_steps = self.nsteps  # ends ASE's run loop after this call, unconverged
-            return
         if self._last is not None:
             previous, old_forces, dx = self._last
             self.tau = min(self.tau_max, self.tau * previous / max(largest, 1e-300))  # switched evolution relaxation
@@ -142,3 +137,23 @@ class PseudoTransient(Optimizer):
             dx *= self.maxstep / longest
         self._last = (largest, forces.copy(), dx)
         self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
+        # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
+        done, new = self.nsteps + 1, _largest(self.atoms.get_forces())
+        if new <= 0.5 * self._best[0]:
+            self._best = (new, done)
+        elif done - self._best[1] >= self.patience and new > self.fmax:
+            self.stalled = True
+            self.max_steps = done  # ends ASE's run loop after this step, unconverged
+
+    def irun(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
+        self._best, self.stalled = None, False  # patience counts within one run
+        return super().irun(fmax=fmax, steps=steps)
+
+    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
+        self._best, self.stalled = None, False
+        return super().run(fmax=fmax, steps=steps)
+
+
+def _largest(forces):
+    """Largest force on any bubble (force unit)."""
+    return float(np.sqrt((forces ** 2).sum(axis=1).max()))

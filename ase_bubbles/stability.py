@@ -21,6 +21,7 @@ the energy in fact rises.  Units: lengths in D, eigenvalues in force per D.
 import numpy as np
 import scipy.linalg
 from ase.calculators.calculator import CalculationFailed
+from ase.constraints import FixAtoms
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
 from .caps import cell_axis
@@ -92,42 +93,56 @@ class StabilityTestFailed(CalculationFailed):
 def dense_affordable(atoms):
     """Is the dense Jacobian and its eigen-decomposition the way to the lowest mode?
 
-    Up to :data:`DENSE_MAX` coordinates always; up to 3 × DENSE_MAX where the Jacobian is analytic
-    (soft spheres' ``hessian``, Morse–Witten contact forces' ``force_jacobian``), since then the
-    matrix costs about one force call and only the O(N³) eigen-decomposition grows.
+    Up to :data:`DENSE_MAX` coordinates always; up to 3 × DENSE_MAX where :func:`hessian` is
+    analytic (soft spheres' ``hessian``; Morse–Witten contact forces' ``force_jacobian`` with only
+    the trap and gravity as constraints), since then the matrix costs about one force call and
+    only the O(N³) eigen-decomposition grows.
     """
     n3 = 3 * len(atoms)
     calc = atoms.calc
-    analytic = hasattr(calc, "hessian") or bool(getattr(calc, "analytic_jacobian", False))
+    analytic = hasattr(calc, "hessian") or (bool(getattr(calc, "analytic_jacobian", False))
+                                            and _only_smooth_body_forces(atoms))
     return n3 <= DENSE_MAX or analytic and n3 <= 3 * DENSE_MAX
 
 
-def rotation_free_basis(atoms, jacobian=None):
-    """Orthonormal basis (3N, 3N or 3N − 1) of displacements orthogonal to a rigid rotation about the axis.
+def free_basis(atoms, jacobian=None):
+    """Orthonormal basis (3N, F) of the displacements that matter for stability and for Newton steps.
 
-    The trap and the caps are symmetric under rotation about the tube axis, so an
-    off-axis configuration has an exact zero mode that says nothing about its
-    stability; leaving it out makes the lowest eigenvalue informative and the
-    Newton solve of :class:`ase_bubbles.optimize.PseudoTransient` regular.  With
-    ``jacobian`` given, the rotation is left in if it is not a zero mode of it
-    (a scene that breaks the symmetry, e.g. glued off-centre bubbles).
+    Coordinates fixed by an ASE ``FixAtoms`` (e.g. glued bubbles) are left out:
+    they cannot move, and a finite-difference Jacobian has zero rows but not
+    zero columns there.  The trap and the caps are symmetric under rotation
+    about the tube axis, so an off-axis configuration has an exact zero mode
+    that says nothing about its stability; it is left out too, which makes the
+    lowest eigenvalue informative and the Newton solve of
+    :class:`ase_bubbles.optimize.PseudoTransient` regular.  With ``jacobian``
+    given, the rotation (of the free bubbles) is kept if it is not a zero mode
+    of it (e.g. glued off-centre bubbles break the symmetry).
     """
+    n3 = 3 * len(atoms)
+    fixed = np.zeros(len(atoms), dtype=bool)
+    for constraint in atoms.constraints:
+        if isinstance(constraint, FixAtoms):
+            fixed[constraint.index] = True
+    free = np.flatnonzero(~np.repeat(fixed, 3))
+    embed = np.eye(n3)[:, free]
     offset = atoms.positions.copy()
     offset[:, :2] -= cell_axis(atoms)
+    offset[fixed] = 0.0
     rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
     norm = np.linalg.norm(rotation)
     if norm < 1e-8:  # on the axis: rotation moves nothing
-        return np.eye(rotation.size)
-    if jacobian is not None and np.linalg.norm(jacobian @ rotation) > 1e-3 * np.abs(jacobian).max() * norm:
-        return np.eye(rotation.size)
-    return scipy.linalg.null_space(rotation[None, :])
+        return embed
+    if jacobian is not None and np.linalg.norm(jacobian[free] @ rotation) > 1e-3 * np.abs(jacobian).max() * norm:
+        return embed
+    return embed @ scipy.linalg.null_space(rotation[free][None, :])
 
 
 def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
     """Eigenvalue of smallest real part (force per D) and its unit real mode (N, 3) of J.
 
-    The rigid rotation about the tube axis (an exact zero mode) is left out.
-    ``jacobian`` is J at the current positions if already known (dense sizes).
+    Fixed coordinates and the rigid rotation about the tube axis (an exact zero
+    mode) are left out (:func:`free_basis`).  ``jacobian`` is J at the current
+    positions if already known (dense sizes).
     Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise,
     where :func:`dense_affordable`; beyond, ARPACK on finite-difference
     Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
@@ -138,7 +153,7 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
     symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
     if dense_affordable(atoms):
         jacobian = hessian(atoms, step) if jacobian is None else jacobian
-        basis = rotation_free_basis(atoms, jacobian)
+        basis = free_basis(atoms, jacobian)
         matrix = basis.T @ jacobian @ basis
         if symmetric:
             values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])

@@ -48,6 +48,10 @@ def test_sweep_command_locates_transitions_unless_told_not_to(tmp_path, capsys):
      "--optimizer"),
     (["sweep", "--n", "10", "--k", "0.4", "--from", "12", "--to", "3", "--step", "0.1", "--out", "x.h5"], "start"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "-3", "--step", "0.1", "--out", "x.h5"], "--to"),
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.01",
+      "--no-transitions", "--out", "x.h5"], "--no-transitions"),
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.5", "--out", "x.h5"],
+     "transition_tol"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, word, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", *args], capture_output=True, text=True,

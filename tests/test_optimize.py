@@ -120,8 +120,11 @@ def test_a_run_without_progress_stops_unconverged():
     before = max_force(atoms)
     opt = PseudoTransient(atoms, logfile=None, tau=1e-4, patience=3)
     assert not opt.run(fmax=1e-9, steps=1000)
-    assert opt.stalled and opt.nsteps <= 4
+    assert opt.stalled and opt.nsteps == 3
     assert 0.5 * before < max_force(atoms) <= before
+    # patience counts within a run: a second run takes its own three steps before it gives up
+    assert not opt.run(fmax=1e-9, steps=1000)
+    assert opt.stalled and opt.nsteps == 6
 
 
 def test_relax_takes_auto_and_refuses_unknown_optimisers():

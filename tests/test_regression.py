@@ -6,7 +6,7 @@ against unintended changes of the physics or the protocol, not against the analy
 comparison uses rotation-invariant quantities: heights, distances from the axis, all centre
 distances, energies and cap forces.  The bubbles are identical and the caps make the problem
 symmetric under the mirror z → L − z, so which bubbles form the doublet is a free choice at a
-symmetric saddle (round-off decides it): the invariants do not depend on the numbering, and a
+symmetric saddle (the numerical path decides it): the invariants do not depend on the numbering, and a
 frame matches if it or its mirror image does.
 Tolerances: 1e-6 D on lengths, 1e-7 relative on energies and cap forces (fmax is 1e-9 γD).
 """

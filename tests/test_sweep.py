@@ -250,3 +250,38 @@ def test_a_stability_test_that_does_not_converge_says_so(monkeypatch):
     with pytest.warns(RuntimeWarning, match="ARPACK"):
         result = sweep(atoms, to=3.9, step=0.05, optimizer="fire")
     assert not result.converged.any()
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_stability_ignores_glued_coordinates_and_keeps_the_broken_rotation(model):
+    """A bubble glued off the axis: its coordinates cannot move and the rotation is no longer free.
+
+    The lowest eigenvalue must be that of the Jacobian of the total forces on the free coordinates
+    (central differences here), rotation included — not a zero from the glued rows, nor a
+    projected-out rotation of the free bubbles.
+    """
+    from ase.optimize import FIRE
+
+    from ase_bubbles.pins import GluedBubbles
+    from ase_bubbles.stability import free_basis, hessian, lowest_mode
+
+    atoms = make_system(model, 6, 0.4, length=5.8, perturbation=1e-2, seed=2)
+    glued = atoms.positions[:1] + [0.1, 0.0, 0.0]
+    atoms.set_constraint([*atoms.constraints, GluedBubbles([0], glued, length=5.8)])
+    atoms.positions[0] = glued[0]
+    FIRE(atoms, logfile=None, dt=0.1, maxstep=0.05).run(fmax=1e-9, steps=20000)
+    basis = free_basis(atoms, hessian(atoms))
+    assert basis.shape == (18, 15)  # three glued coordinates out, the rotation kept (symmetry broken)
+    x0, free, h = atoms.positions.copy(), np.arange(3, 18), 1e-6
+    jac = np.empty((15, 15))
+    for col, a in enumerate(free):
+        out = []
+        for sign in (1, -1):
+            atoms.positions = x0
+            atoms.positions.flat[a] += sign * h
+            out.append(atoms.get_forces().ravel()[free])
+        jac[:, col] = -(out[0] - out[1]) / (2 * h)
+    atoms.positions = x0
+    expected = np.linalg.eigvals(jac).real.min()
+    assert expected > 1e-4  # a true minimum: the free rotation costs energy against the glue
+    assert lowest_mode(atoms)[0] == pytest.approx(expected, rel=1e-3, abs=1e-6)

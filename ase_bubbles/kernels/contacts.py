@@ -115,8 +115,9 @@ class BubbleWalls:
     planes : (K, M, 2, 3) or (M, 2, 3) array-like of [point P_km, unit inward
         normal n_km]; h_km = (Y_m − P_km)·n_km.
     turn : optional (K, M, 3, 3) Jacobians J = ∂u/∂Y_m of the contact direction
-        u = −n as the bubble moves (a tangent plane turns with it); only the
-        exact-gradient forces use it.  None: planes fixed while Y moves.
+        u = −n as the bubble moves (a tangent plane turns with it); the
+        exact-gradient forces and :meth:`ContactSolution.centre_force_jacobian`
+        use it.  None: planes fixed while Y moves.
     check : validate (finite, unit normals); False for planes built here.
 
     The plane is taken as tangent at the nearest point, so h(Y) has gradient n
@@ -150,7 +151,8 @@ def cylinder_walls(centres, radius, axis=(0.0, 0.0), turn=True):
     For a bubble at distance r from the axis in radial direction r̂, the plane
     touches the cylinder at azimuth of r̂ with inward normal −r̂, so h = radius − r.
     The contact direction u = r̂ turns with the bubble: ∂u/∂Y = φ̂φ̂ᵀ / r
-    (built only with ``turn``, for the exact-gradient forces).  A bubble exactly
+    (built only with ``turn``, for the exact-gradient forces and the force
+    Jacobian).  A bubble exactly
     on the axis gets r̂ = x̂ and J = 0 (no preferred direction).
     """
     y = np.asarray(centres, dtype=float)
