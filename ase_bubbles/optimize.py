@@ -23,7 +23,7 @@ it predicts the forces after a step, F − J Δx, to within ``model_tol`` |F|, a
 recomputed otherwise.  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
-that the caller can hand the state to FIRE (the sweep's fallback).
+that the caller can hand the state to another optimiser (the sweep's fallback, BFGS).
 Units: lengths in D, forces in the model's unit, τ in D per force unit.
 """
 

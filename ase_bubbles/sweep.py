@@ -61,8 +61,12 @@ OPTIMIZERS = {
 #: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
 #: estimate, so it copes with the non-convex stretches near transitions where
 #: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
-#: finishes the slow, nearly flat relaxations where FIRE runs out of steps.
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "fire"}
+#: finishes the slow, nearly flat relaxations where FIRE runs out of steps, and
+#: is the better rescue of a Newton run that stalled (measured: MW N = 12,
+#: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
+#: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
+#: in all).
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
 
 #: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
 OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")

@@ -135,3 +135,18 @@ def test_relax_takes_auto_and_refuses_unknown_optimisers():
     assert result.converged and result.steps < 50
     with pytest.raises(ValueError, match="optimizer"):
         relax(atoms, optimizer="sd")
+
+
+def test_default_sweep_converges_where_a_stalled_newton_run_needs_rescue():
+    """MW N = 12, k/γ = 0.75, L 12 → 4.7: Newton stalls at a few steps (contact kinks, flat modes);
+    the BFGS fallback finishes them — with FIRE as the fallback the step at L = 4.8 stayed unconverged."""
+    import warnings
+
+    from ase_bubbles.sweep import FALLBACK_OPTIMIZER
+
+    assert FALLBACK_OPTIMIZER["newton"] == "bfgs"
+    atoms = make_system("mw", 12, 0.75)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = sweep(atoms, to=4.7, step=0.05)
+    assert result.attrs["sweep_optimizer"] == "newton" and result.converged.all()
