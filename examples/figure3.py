@@ -18,17 +18,24 @@ import numpy as np
 from ase_bubbles.diagram import diagram
 from ase_bubbles.plotting import plot_diagram
 
-outdir = next((a for a in sys.argv[1:] if not a.startswith("--")), "out")
-quick = "--quick" in sys.argv
-os.makedirs(outdir, exist_ok=True)
-ks = np.round(np.arange(1, 17) * 0.05, 10) if not quick else np.array([0.1, 0.4])
-for n in (10, 12):
-    t0 = time.perf_counter()
-    mw = diagram("mw", n, ks, to=2.8, step=0.05, transition_tol=0.002, progress=True,
-                 out=os.path.join(outdir, f"figure3_n{n}.h5"))
-    overlay = None
-    if n == 10:
-        overlay = diagram("soft", n, [0.04, 0.08, 0.12, 0.16], to=2.8, step=0.05, transition_tol=0.002,
-                          progress=True, out=os.path.join(outdir, "figure3_n10_soft.h5"))
-    path = plot_diagram(mw, os.path.join(outdir, f"figure3_n{n}.png"), overlay=overlay)
-    print(f"N = {n}: {len(mw.columns)} columns in {time.perf_counter() - t0:.0f} s on {os.cpu_count()} cores -> {path}")
+
+def main():
+    outdir = next((a for a in sys.argv[1:] if not a.startswith("--")), "out")
+    quick = "--quick" in sys.argv
+    os.makedirs(outdir, exist_ok=True)
+    ks = np.round(np.arange(1, 17) * 0.05, 10) if not quick else np.array([0.1, 0.4])
+    for n in (10, 12):
+        t0 = time.perf_counter()
+        mw = diagram("mw", n, ks, to=2.8, step=0.05, transition_tol=0.002, progress=True,
+                     out=os.path.join(outdir, f"figure3_n{n}.h5"))
+        overlay = None
+        if n == 10:
+            overlay = diagram("soft", n, [0.04, 0.08, 0.12, 0.16], to=2.8, step=0.05, transition_tol=0.002,
+                              progress=True, out=os.path.join(outdir, "figure3_n10_soft.h5"))
+        path = plot_diagram(mw, os.path.join(outdir, f"figure3_n{n}.png"), overlay=overlay)
+        print(f"N = {n}: {len(mw.columns)} columns in {time.perf_counter() - t0:.0f} s on {os.cpu_count()} cores "
+              f"-> {path}")
+
+
+if __name__ == "__main__":  # the diagram's process pool re-imports this file in each worker
+    main()
