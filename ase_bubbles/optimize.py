@@ -97,7 +97,7 @@ class PseudoTransient(Optimizer):
         self._reduced = self._factor = self._last = None
 
     def _reduce(self):
-        """J in the basis without the rotation about the axis, and its lowest real part."""
+        """J on the free coordinates (:func:`ase_bubbles.stability.free_basis`) and its lowest real part."""
         basis = free_basis(self.atoms, self.jacobian)
         reduced = basis.T @ self.jacobian @ basis
         self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
@@ -141,7 +141,7 @@ class PseudoTransient(Optimizer):
         done, new = self.nsteps + 1, _largest(self.atoms.get_forces())
         if new <= 0.5 * self._best[0]:
             self._best = (new, done)
-        elif done - self._best[1] >= self.patience and new > self.fmax:
+        elif done - self._best[1] >= self.patience and new > getattr(self, "fmax", 0.0):
             self.stalled = True
             self.max_steps = done  # ends ASE's run loop after this step, unconverged
 
