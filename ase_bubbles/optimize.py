@@ -112,7 +112,7 @@ class PseudoTransient(Optimizer):
 
     def step(self, forces=None):
         forces = self.atoms.get_forces() if forces is None else forces
-        largest = _largest(forces)
+        largest = largest_force(forces)
         if self._best is None:
             self._best = (largest, self.nsteps)
         if self._last is not None:
@@ -138,7 +138,7 @@ class PseudoTransient(Optimizer):
         self._last = (largest, forces.copy(), dx)
         self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
         # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
-        done, new = self.nsteps + 1, _largest(self.atoms.get_forces())
+        done, new = self.nsteps + 1, largest_force(self.atoms.get_forces())
         if new <= 0.5 * self._best[0]:
             self._best = (new, done)
         elif done - self._best[1] >= self.patience and new > getattr(self, "fmax", 0.0):
@@ -154,6 +154,6 @@ class PseudoTransient(Optimizer):
         return super().run(fmax=fmax, steps=steps)
 
 
-def _largest(forces):
-    """Largest force on any bubble (force unit)."""
+def largest_force(forces):
+    """Largest force (N, 3) on any bubble (force unit): ASE's fmax criterion."""
     return float(np.sqrt((forces ** 2).sum(axis=1).max()))

@@ -74,16 +74,24 @@ def hessian(atoms, step=1e-5):
     if hasattr(calc, "force_jacobian") and _only_smooth_body_forces(atoms):
         return calc.force_jacobian(atoms, step) + np.diag(_trap_hessian_diagonal(atoms))
     x0 = atoms.positions.copy()
-    f0 = _total_forces(atoms, x0)
-    n3 = x0.size
-    hess = np.empty((n3, n3))
-    for a in range(n3):
-        dx = np.zeros(n3)
-        dx[a] = step
-        # forward differences: half the force calls of central ones, and O(step) is ample
-        # to tell a saddle (eigenvalues ~1e-3 and more) from a minimum
-        hess[:, a] = (f0 - _total_forces(atoms, x0 + dx.reshape(x0.shape))) / step
-    return hess
+    return forward_difference_jacobian(lambda x: _total_forces(atoms, x), x0, step)
+
+
+def forward_difference_jacobian(forces, x0, step, f0=None):
+    """J = −∂F/∂x (n, n) by forward differences of ``forces(x)`` (positions (N, 3) → array of n values).
+
+    ``f0`` is ``forces(x0)`` if already known.
+
+    Forward, not central: half the force calls, and O(step) is ample to tell a
+    saddle (eigenvalues ~1e-3 and more) from a minimum or to steer Newton steps.
+    """
+    f0 = np.asarray(forces(x0) if f0 is None else f0).ravel()
+    jacobian = np.empty((f0.size, x0.size))
+    for a in range(x0.size):
+        x = x0.copy()
+        x.flat[a] += step
+        jacobian[:, a] = (f0 - np.asarray(forces(x)).ravel()) / step
+    return jacobian
 
 
 class StabilityTestFailed(CalculationFailed):

@@ -40,7 +40,7 @@ from scipy.optimize import brentq
 from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
-from .optimize import PseudoTransient
+from .optimize import PseudoTransient, largest_force
 from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
@@ -111,7 +111,7 @@ class RelaxResult:
 
 def max_force(atoms):
     """Largest total force (trap included) on any bubble, in the force unit."""
-    return float(np.sqrt((atoms.get_forces() ** 2).sum(axis=1).max()))
+    return largest_force(atoms.get_forces())
 
 
 def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, **options):

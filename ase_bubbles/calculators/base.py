@@ -21,6 +21,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation, cell_axis
+from ..stability import forward_difference_jacobian
 from ..validation import check_positions
 from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
 
@@ -116,15 +117,10 @@ class BubbleCalculator(Calculator):
         as a Morse–Witten solve at N = 10.  The results of the calculation at ``atoms``
         are left in place.
         """
-        base = self.get_forces(atoms).ravel()
+        base = self.get_forces(atoms)
         saved = {name: getattr(self, name) for name in self._probe_restores}
-        x0, length = self.atoms.positions, cap_separation(self.atoms)
-        jacobian = np.empty((base.size, base.size))
+        x0, length = self.atoms.positions.copy(), cap_separation(self.atoms)
         try:
-            for a in range(base.size):
-                x = x0.copy()
-                x.flat[a] += step
-                jacobian[:, a] = (base - self.probe_forces(x, length).ravel()) / step
+            return forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
         finally:
             self.__dict__.update(saved)
-        return jacobian
