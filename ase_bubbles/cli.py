@@ -52,6 +52,11 @@ def _count(text):
     return value
 
 
+def _add_optimizer_option(p):
+    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
+                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
+
+
 def _add_sweep_options(p, required):
     p.add_argument("--model", choices=sorted(MODELS), default=DEMO["model"],
                    help="soft: soft spheres (Durian's bubble model); mw: Morse-Witten bubbles")
@@ -65,8 +70,7 @@ def _add_sweep_options(p, required):
                    help="|Delta L| per recorded step, in D")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
-    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
-                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
+    _add_optimizer_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
     p.add_argument("--min-step", type=_positive, default=None,
@@ -116,8 +120,7 @@ def build_parser():
     p.add_argument("--transition-tol", type=_positive, default=DEFAULT_TRANSITION_TOL,
                    help="locate each change of structure to this bracket, in D (default %(default)g)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
-    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
-                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
+    _add_optimizer_option(p)
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
