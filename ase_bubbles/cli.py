@@ -14,7 +14,7 @@ from importlib import resources
 import numpy as np
 
 from .calculators import MODELS
-from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
+from .relaxation import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,6 +57,20 @@ def _add_optimizer_option(p):
                    help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
 
 
+def _add_stability_option(p):
+    p.add_argument("--stability-tol", type=_nonnegative, default=DEFAULT_STABILITY_TOL,
+                   help="relative stability tolerance: a state is a saddle if its lowest eigenvalue is below "
+                        "-tol times the largest diagonal element of the force Jacobian (default %(default)g)")
+
+
+def _settings(args, transition_tol):
+    """The :class:`~ase_bubbles.settings.SweepSettings` of the parsed options (checked there)."""
+    from .settings import SweepSettings
+
+    return SweepSettings(fmax=args.fmax, optimizer=args.optimizer, stability_tol=args.stability_tol,
+                         transition_tol=transition_tol, min_step=args.min_step)
+
+
 def _add_sweep_options(p, required):
     p.add_argument("--model", choices=sorted(MODELS), default=DEMO["model"],
                    help="soft: soft spheres (Durian's bubble model); mw: Morse-Witten bubbles")
@@ -71,6 +85,7 @@ def _add_sweep_options(p, required):
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
     _add_optimizer_option(p)
+    _add_stability_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
     p.add_argument("--min-step", type=_positive, default=None,
@@ -121,6 +136,7 @@ def build_parser():
                    help="locate each change of structure to this bracket, in D (default %(default)g)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
     _add_optimizer_option(p)
+    _add_stability_option(p)
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
@@ -181,8 +197,8 @@ def _run_sweep(args, out, traj, plot):
     t0 = time.perf_counter()
     tol = None if args.no_transitions else (
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
-    result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
-                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol)
+    result = sweep(atoms, to=args.to, step=args.step, settings=_settings(args, tol), h5=out, traj=traj,
+                   progress=not args.no_progress)
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
@@ -202,8 +218,8 @@ def _run_diagram(args):
     ks = parse_range(args.k)
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
-                     workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
-                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step)
+                     workers=args.workers, progress=not args.no_progress, seed=args.seed,
+                     settings=_settings(args, args.transition_tol))
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)

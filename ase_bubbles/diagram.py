@@ -21,6 +21,7 @@ Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres
 """
 
 import concurrent.futures as cf
+import dataclasses
 import multiprocessing
 import os
 import warnings
@@ -33,7 +34,7 @@ import numpy as np
 from . import __version__
 from .calculators import MODELS
 from .storage import atomic_write, read_group, write_group
-from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
+from .settings import as_settings
 from .validation import check_choice, check_int, check_number
 
 SCHEMA = "diagram-1"
@@ -102,18 +103,27 @@ def write_diagram(path, attrs, columns):
 
 
 def run_column(settings, k):
-    """Compute one column (a top-level function, so that process pools can pickle it)."""
+    """Compute one column (a top-level function, so that process pools can pickle it).
+
+    ``settings``: ``model``, ``n``, ``start``, ``to``, ``step`` (D), ``seed``,
+    ``params`` (calculator parameters) and ``sweep``, the
+    :class:`~ase_bubbles.settings.SweepSettings` of the column (or, instead,
+    some of its fields as keys: ``fmax``, ``optimizer``, ...).
+    """
     from .calculators import ModelValidityWarning
+    from .settings import SweepSettings
     from .sweep import sweep
     from .system import make_system
+
+    if "sweep" not in settings:
+        names = [f.name for f in dataclasses.fields(SweepSettings)]
+        settings = {**settings, "sweep": SweepSettings(**{key: settings[key] for key in names if key in settings})}
 
     atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
                         **settings["params"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
-                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
-                       min_step=settings.get("min_step"))
+        result = sweep(atoms, to=settings["to"], step=settings["step"], settings=settings["sweep"])
     return Column(float(k), {key: result.data[key] for key in COLUMN_DATASETS if key in result.data})
 
 
@@ -134,7 +144,8 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None, **params):
+            transition_tol=None, fmax=None, optimizer=None, seed=0, min_step=None, stability_tol=None,
+            settings=None, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -156,9 +167,14 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
-    fmax, optimizer, seed, min_step, **params :
-        Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
-        and calculator parameters.
+    fmax, optimizer, min_step, stability_tol :
+        Sweep settings overriding those of ``settings`` (see :func:`ase_bubbles.sweep.sweep`).
+    settings : ase_bubbles.settings.SweepSettings, optional
+        The protocol options of every column (default ``SweepSettings()``).
+    seed : int
+        Seed of the symmetry-breaking perturbation of the straight start.
+    **params :
+        Calculator parameters.
 
     Returns
     -------
@@ -171,20 +187,16 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         raise ValueError(f"ks must be finite numbers >= 0 (trap ratios), got {ks.tolist()}")
     start = float(n) if start is None else check_number("start (D)", start, low=0.0, high=float(n), low_open=True)
     to = check_number("to (D)", to, low=0.0, high=start, low_open=True)
-    step = check_number("step (D)", step, low=0.0, low_open=True)
-    if transition_tol is not None:
-        check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    fmax = check_number("fmax", fmax, low=0.0, low_open=True)
-    if min_step is not None:
-        check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
+    sweep_settings = as_settings(settings).merged(fmax=fmax, optimizer=optimizer, transition_tol=transition_tol,
+                                                  min_step=min_step, stability_tol=stability_tol)
+    step = sweep_settings.check_step(step)
     if workers is not None:
         workers = check_int("workers", workers, low=1)
     MODELS[model](**params)  # parameter errors now, not in a worker
-    settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
-                "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
-                "params": dict(params)}
-    attrs = {**{key: value for key, value in settings.items() if key != "params"},
+    settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "seed": int(seed),
+                "params": dict(params), "sweep": sweep_settings}
+    attrs = {**{key: value for key, value in settings.items() if key not in ("params", "sweep")},
+             **sweep_settings.attributes(prefix=""),
              **{f"param_{key}": value for key, value in params.items()},
              "schema": SCHEMA, "package_version": __version__, "units_length": "D"}
 

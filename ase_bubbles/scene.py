@@ -9,7 +9,8 @@ add energy and forces, glued bubbles are :class:`~ase_bubbles.pins.GluedBubbles`
 (a FixAtoms), the walls are calculator parameters (``caps``,
 ``cylinder_diameter``) whose terms are skipped when absent.
 :func:`run_scene` runs the protocol with :func:`ase_bubbles.sweep.sweep`
-(compress, expand, cycle) or :func:`ase_bubbles.sweep.stabilise` (relax).
+(compress, expand, cycle) or :func:`ase_bubbles.relaxation.relax_with_fallback` (relax), with the
+protocol's :class:`~ase_bubbles.settings.SweepSettings`.
 
 TOML schema (every field optional unless marked; lengths in D, forces in the
 model's unit k_b·D or γD, angles in degrees)::
@@ -54,6 +55,7 @@ model's unit k_b·D or γD, angles in degrees)::
     optimizer = "auto"            # 'auto' | 'newton' | 'fire' | 'bfgs' | 'lbfgs'
     max_steps = 5000
     stability = true              # leave saddles along unstable modes
+    stability_tol = 1e-6          # saddle: lowest eigenvalue < -tol x largest diagonal of the Jacobian
 
     [outputs]                     # paths relative to the working directory (or --outdir)
     h5 = "{name}.h5"
@@ -74,21 +76,20 @@ import warnings
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
-from ase.calculators.calculator import CalculationFailed
 
-from . import __version__
 from .calculators import MODELS
 from .calculators.base import WALL_PARAMETERS
 from .caps import cap_separation, cell_axis
 from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
-from .storage import SCHEMA_VERSION, SweepRecorder
-from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult,
-                    SweepResult, recorded_state, relax, resolve_optimizer, stabilise, sweep)
-from .system import DEFAULT_PERTURBATION, make_system, model_name
+from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL,
+                         relax_with_fallback)
+from .settings import SweepSettings, check_setting
+from .storage import SweepRecorder
+from .sweep import SweepResult, recorded_state, sweep, system_attributes
+from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
-from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
 from .walls import MAX_CAP_ANGLE
 
@@ -122,6 +123,14 @@ def _prefixed(where, fn, *args, **kwargs):
         return fn(*args, **kwargs)
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
+
+
+def _prefixed_setting(path, name, value):
+    """:func:`ase_bubbles.settings.check_setting`, its message starting with the dotted ``path``."""
+    try:
+        return check_setting(name, value)
+    except ValueError as exc:
+        raise ValueError(f"{path}.{exc}") from None
 
 
 def _optional(path, value, low=0.0, low_open=True, units="D"):
@@ -361,6 +370,8 @@ class ProtocolSpec:
         Optimiser steps per relaxation.
     stability : bool
         Test each relaxed state and leave saddles along their unstable mode.
+    stability_tol : float
+        Relative stability tolerance (:class:`ase_bubbles.settings.SweepSettings`).
     """
 
     kind: str = "relax"
@@ -368,8 +379,16 @@ class ProtocolSpec:
     step: float = 0.05
     fmax: float = DEFAULT_FMAX
     optimizer: str = DEFAULT_OPTIMIZER
-    max_steps: int = 5000
+    max_steps: int = DEFAULT_MAX_STEPS
     stability: bool = True
+    stability_tol: float = DEFAULT_STABILITY_TOL
+
+    #: The fields that are :class:`~ase_bubbles.settings.SweepSettings` fields, checked there.
+    SETTINGS = ("fmax", "optimizer", "max_steps", "stability", "stability_tol")
+
+    def sweep_settings(self):
+        """The :class:`~ase_bubbles.settings.SweepSettings` of this protocol."""
+        return SweepSettings(**{name: getattr(self, name) for name in self.SETTINGS})
 
     def validate(self, path="protocol"):
         _check(f"{path}.kind", check_choice, f"{path}.kind", self.kind, PROTOCOLS)
@@ -380,12 +399,8 @@ class ProtocolSpec:
             raise SceneError(f"{path}.to is required for kind = {self.kind!r} (final L/D)", f"{path}.to")
         self.to = _optional(f"{path}.to", self.to, units="L/D")
         self.step = _check(f"{path}.step", check_number, f"{path}.step (D)", self.step, low=0.0, low_open=True)
-        self.fmax = _check(f"{path}.fmax", check_number, f"{path}.fmax (force unit)", self.fmax,
-                           low=0.0, low_open=True)
-        _check(f"{path}.optimizer", check_choice, f"{path}.optimizer", self.optimizer, OPTIMIZER_CHOICES)
-        self.max_steps = _check(f"{path}.max_steps", check_int, f"{path}.max_steps", self.max_steps, low=1)
-        if not isinstance(self.stability, bool):
-            raise SceneError(f"{path}.stability must be true or false, got {self.stability!r}", f"{path}.stability")
+        for name in self.SETTINGS:
+            setattr(self, name, _check(f"{path}.{name}", _prefixed_setting, path, name, getattr(self, name)))
 
 
 @dataclass
@@ -682,29 +697,12 @@ def _paths(scene, n, leg, outdir):
     return out
 
 
-def _relax_at_rest(atoms, p):
-    """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step."""
-    saved = atoms.positions.copy()
-    result, value = None, float("nan")
-    first = resolve_optimizer(p.optimizer, atoms)
-    for name in (first, FALLBACK_OPTIMIZER[first]):
-        atoms.positions = saved
-        try:
-            if p.stability:
-                result, value = stabilise(atoms, p.fmax, name, p.max_steps)
-            else:
-                result = relax(atoms, p.fmax, name, p.max_steps)
-        except CalculationFailed as exc:
-            result, value = None, float("nan")
-            reason = f"calculation failed: {exc}"
-            continue
-        if result.converged:
-            return result, value
-        reason = result.reason
-    if result is None:
-        result = RelaxResult(False, 0, float("inf"), reason)
-    warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({reason})",
-                  RuntimeWarning, stacklevel=3)
+def _relax_at_rest(atoms, settings):
+    """Relax at the current L as the sweep does per step (:func:`ase_bubbles.relaxation.relax_with_fallback`)."""
+    result, value = relax_with_fallback(atoms, settings)
+    if not result.converged:
+        warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({result.reason})",
+                      RuntimeWarning, stacklevel=3)
     return result, value
 
 
@@ -722,14 +720,9 @@ def _record_state(atoms, result, value, attrs, paths):
 
 def _state_attrs(atoms, scene):
     """Root attributes of a relaxed state's HDF5 file, as a sweep writes them, plus the scene."""
-    model, trap = model_name(atoms.calc), trap_of(atoms)
-    params = dict(atoms.calc.parameters)
-    return {"model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k, "parameters": params,
-            **{f"param_{k}": v for k, v in params.items()},
+    return {**system_attributes(atoms), "parameters": dict(atoms.calc.parameters),
             **{f"protocol_{k}": v for k, v in asdict(scene.protocol).items() if v is not None},
-            "diameters": bubble_diameters(atoms).tolist(), "axis": cell_axis(atoms).tolist(),
-            "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
-            "schema_version": SCHEMA_VERSION, "package_version": __version__, "scene": scene.to_dict()}
+            "scene": scene.to_dict()}
 
 
 def run_scene(scene, outdir=None, progress=False):
@@ -749,6 +742,7 @@ def run_scene(scene, outdir=None, progress=False):
         One per N (two per N for a cycle), in order.
     """
     p = scene.protocol
+    settings = p.sweep_settings()
     runs = []
     if outdir is not None:
         os.makedirs(outdir, exist_ok=True)
@@ -760,10 +754,9 @@ def run_scene(scene, outdir=None, progress=False):
         for leg, to in legs:
             paths = _paths(scene, n, leg, outdir)
             if leg == "relax":
-                result = _record_state(atoms, *_relax_at_rest(atoms, p), _state_attrs(atoms, scene), paths)
+                result = _record_state(atoms, *_relax_at_rest(atoms, settings), _state_attrs(atoms, scene), paths)
             else:
-                result = sweep(atoms, to=to, step=p.step, fmax=p.fmax, optimizer=p.optimizer,
-                               max_steps=p.max_steps, stability=p.stability, h5=paths["h5"], traj=paths["traj"],
+                result = sweep(atoms, to=to, step=p.step, settings=settings, h5=paths["h5"], traj=paths["traj"],
                                progress=progress, extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
             if paths["plot"]:
                 plot_result(result, atoms, paths["plot"])

@@ -34,178 +34,52 @@ from dataclasses import dataclass
 import numpy as np
 from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
-from ase.optimize import BFGS, FIRE, LBFGS
-from scipy.optimize import brentq
 
 from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
-from .optimize import PseudoTransient, largest_force
-from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
+# Relaxation at one L lives in :mod:`ase_bubbles.relaxation`; re-exported here, where it used to be.
+from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER,  # noqa: F401
+                         OPTIMIZER_CHOICES, OPTIMIZERS, RelaxResult, leave_saddle, max_force, relax,
+                         relax_with_fallback, resolve_optimizer, stabilise)
+from .relaxation import leave_saddle as _leave_saddle  # noqa: F401  (old private name)
+from .settings import SweepSettings, as_settings  # noqa: F401
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_choice, check_int, check_number
-
-#: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
-#: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
-OPTIMIZERS = {
-    "fire": (FIRE, {"dt": 0.1, "dtmax": 0.5, "maxstep": 0.05}),
-    "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
-    "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
-    "newton": (PseudoTransient, {"maxstep": 0.05}),
-}
-
-#: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
-#: estimate, so it copes with the non-convex stretches near transitions where
-#: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
-#: finishes the slow, nearly flat relaxations where FIRE runs out of steps, and
-#: is the better rescue of a Newton run that stalled (measured: MW N = 12,
-#: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
-#: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
-#: in all).
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
-
-#: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
-OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
-#: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
-DEFAULT_OPTIMIZER = "auto"
-
-
-def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
-
-    'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes densely anyway up to
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
-    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
-    """
-    if name != "auto":
-        return name
-    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
-
+from .validation import check_number
 
 #: Up to this many coordinates (N = 30) a sweep keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
 KEEP_JACOBIANS_MAX = 90
-
-#: Default force tolerance (force unit): well below the smallest forces of interest.
-DEFAULT_FMAX = 1e-6
 
 
 class SweepError(RuntimeError):
     """A sweep step could not be relaxed (raised with ``on_failure='raise'``)."""
 
 
-@dataclass
-class RelaxResult:
-    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force."""
+def system_attributes(atoms):
+    """Root attributes describing the system of a run (model, N, k, calculator parameters, units, versions).
 
-    converged: bool
-    steps: int
-    fmax: float
-    reason: str = ""
-
-
-def max_force(atoms):
-    """Largest total force (trap included) on any bubble, in the force unit."""
-    return largest_force(atoms.get_forces())
-
-
-def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, **options):
-    """Relax ``atoms`` with an ASE optimiser set for reduced units.
-
-    Parameters
-    ----------
-    fmax : float
-        Force tolerance (k_b·D or γD).
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`;
-        'auto': :func:`resolve_optimizer`).
-    max_steps : int
-        Optimiser steps allowed.
-    memo : dict, optional
-        Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
-        'newton' starts from it and leaves its own there.
-    **options :
-        Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
-        in force/D for BFGS).
-
-    Returns
-    -------
-    RelaxResult
+    Shared by every file a protocol writes (:func:`sweep`, the scenes' relaxed
+    states): ``model``, ``n``, ``k`` (k/k_b or k/γ; 0 without a trap),
+    ``param_<name>``, ``diameters`` and ``axis`` (D), ``units_*``,
+    ``schema_version``, ``package_version``.
     """
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
-    extra = {}
-    if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
-        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
-            extra["jacobian"] = memo["jacobian"]
-    opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    converged = bool(opt.run(fmax=fmax, steps=max_steps))
-    if cls is PseudoTransient and memo is not None:
-        memo["jacobian"] = opt.jacobian
-    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
-
-
-def _leave_saddle(atoms, mode, largest=0.5):
-    """Move along an unstable ``mode`` to where the force along it vanishes again.
-
-    Along the mode the force projection g(a) = F(x + a v)·v grows from zero
-    (negative curvature) and turns back once the structure has formed; its
-    root (scipy's brentq) is the new state's amplitude, found whatever the
-    curvature — a fixed kick would be too small for a barely unstable mode
-    and too large for a strongly unstable one.  ``largest`` is the largest
-    amplitude tried (D, on the bubble that moves most).
-    """
-    x0 = atoms.positions.copy()
-    v = mode / np.abs(mode).max()
-
-    def g(a):
-        atoms.positions = x0 + a * v
-        return float(np.vdot(atoms.get_forces(), v))
-
-    lo, hi = 1e-4, 2e-3
-    while g(hi) > 0 and hi < largest:
-        lo, hi = hi, 2 * hi
-    if g(hi) > 0:
-        atoms.positions = x0 + hi * v
-        return
-    if g(lo) < 0:  # the restoring force starts at once: the smallest amplitude tried
-        atoms.positions = x0 + lo * v
-        return
-    atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
-
-
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo=None, **options):
-    """Relax, then leave saddles along their unstable mode until the lowest eigenvalue is ≥ −``eig_tol``.
-
-    ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
-    (e.g. the rotation about the axis, exactly zero).  Each saddle is left by
-    :func:`_leave_saddle` and relaxed again, at most ``max_kicks`` times.
-    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
-    Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not converged
-    if a saddle remains.
-    """
-    memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
-    steps, value = result.steps, float("nan")
-    for attempt in range(max_kicks + 1):
-        if not result.converged:
-            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
-        jacobian = hessian(atoms) if dense_affordable(atoms) else None
-        value, mode = lowest_mode(atoms, jacobian=jacobian)
-        memo["jacobian"] = jacobian
-        if value >= -eig_tol:
-            return RelaxResult(True, steps, result.fmax), value
-        if attempt == max_kicks:
-            break
-        _leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
-        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
-        steps += result.steps
-    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
+    trap = trap_of(atoms)
+    model = model_name(atoms.calc)
+    params = dict(atoms.calc.parameters)
+    return {
+        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
+        **{f"param_{key}": value for key, value in params.items()},
+        "diameters": bubble_diameters(atoms).tolist(),
+        "axis": cell_axis(atoms).tolist(),
+        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
+        "units_energy": ENERGY_UNIT.get(model, "model unit"),
+        "schema_version": SCHEMA_VERSION, "package_version": __version__,
+    }
 
 
 def _move_cap(atoms, length):
@@ -286,11 +160,15 @@ class SweepResult:
             raise AttributeError(name) from None
 
 
-def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
-          stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
-          checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
-          min_step=None, **options):
+def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
+          on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
+          transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
+          **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
+
+    The protocol options are one :class:`ase_bubbles.settings.SweepSettings`
+    (``settings``, default ``SweepSettings()``); each keyword of it given here
+    (``fmax``, ``optimizer``, ...) overrides the settings' value.
 
     Parameters
     ----------
@@ -305,18 +183,22 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         Must not exceed the sum of the diameters: beyond it the bubbles do not
         touch both caps and the chain is not held in z.
     fmax : float
-        Force tolerance of each relaxation (force unit).
+        Force tolerance of each relaxation (force unit; default 1e-6).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`OPTIMIZERS`); 'auto' (the
         default) is 'newton' up to N = 200, 'fire' beyond (:func:`resolve_optimizer`).
     max_steps : int
-        Optimiser steps per relaxation attempt.
+        Optimiser steps per relaxation attempt (default 5000).
     stability : bool
-        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles.
+        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles (default True).
+    stability_tol : float
+        Relative stability tolerance (default 1e-6): a state is a saddle if its
+        lowest eigenvalue is below −stability_tol × the largest diagonal element
+        of the force Jacobian (:func:`ase_bubbles.relaxation.stability_threshold`).
     refine : int
-        Levels of sub-step halving tried when a step does not converge.
+        Levels of sub-step halving tried when a step does not converge (default 3).
     on_failure : {'flag', 'raise'}
-        What to do with a step that still does not converge (see module doc).
+        What to do with a step that still does not converge (see module doc; default 'flag').
     h5, traj : str, optional
         HDF5 and ASE trajectory output paths.
     progress : bool
@@ -336,14 +218,21 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         step; a step doubles (up to ``step``) while the structure label and the
         contact numbers stay the same, and a step that changes them is undone
         and halved, down to ``min_step``.  Recorded lengths are then uneven.
+    settings : ase_bubbles.settings.SweepSettings, optional
+        All of the above protocol options at once.
     **options :
-        Optimiser settings (see :func:`relax`).
+        Optimiser settings (see :func:`relax`), added to ``settings.options``.
 
     Returns
     -------
     SweepResult
     """
     # All checks before any work.
+    settings = as_settings(settings).merged(
+        options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
+        on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
+        min_step=min_step, stability_tol=stability_tol)
+    step = settings.check_step(step)
     if atoms.calc is None:
         raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
     total = float(bubble_diameters(atoms).sum())
@@ -352,75 +241,37 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     if start > total + 1e-12:
         raise ValueError(f"start must lie in (0, {total:g}] D (the sum of the diameters), got {start:g}")
     to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
-    step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
-    fmax = check_number("fmax (force tolerance)", fmax, low=0.0, low_open=True)
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    optimizer = resolve_optimizer(optimizer, atoms)
-    check_choice("on_failure", on_failure, ("flag", "raise"))
-    max_steps = check_int("max_steps", max_steps, low=1)
-    refine = check_int("refine", refine, low=0)
-    if transition_tol is not None:
-        transition_tol = check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
-    if min_step is not None:
-        min_step = check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
+    settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
+    refine, min_step, classifier_params = settings.refine, settings.min_step, settings.classifier_params
 
     lengths = sweep_lengths(start, to, step)
-    trap = trap_of(atoms)
-    model = model_name(atoms.calc)
-    params = {key: value for key, value in atoms.calc.parameters.items()}
-    run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
-                  "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure,
-                  "transition_tol": transition_tol, "min_step": min_step}
-    attrs = {
-        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
-        **{f"param_{key}": value for key, value in params.items()},
-        **{f"sweep_{key}": value for key, value in run_params.items()},
-        "optimizer_options": dict(options),
-        "diameters": bubble_diameters(atoms).tolist(),
-        "axis": cell_axis(atoms).tolist(),
-        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
-        "units_energy": ENERGY_UNIT.get(model, "model unit"),
-        "schema_version": SCHEMA_VERSION, "package_version": __version__,
-        **(extra_attrs or {}),
-    }
+    attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
+             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
+    model = attrs["model"]
     recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds)
-    info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
+    info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
     memo = {}  # the force Jacobian a 'newton' relaxation starts from, and leaves
     # Jacobians of relaxed states, so that a bisection trial starts from its own state's
     by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
-    def relax_at(target, name):
-        """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
+    def relax_at(target):
+        """Move the cap to ``target`` and relax there (:func:`ase_bubbles.relaxation.relax_with_fallback`)."""
         if by_state is not None and atoms.positions.tobytes() in by_state:
             memo["jacobian"] = by_state[atoms.positions.tobytes()]
         _move_cap(atoms, target)
-        settings = options if name == optimizer else {}
-        try:
-            if stability:
-                outcome = stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
-            else:
-                outcome = relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
-        except CalculationFailed as exc:
-            # e.g. an optimiser step into a geometry the contact model refuses
-            return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+        outcome = relax_with_fallback(atoms, settings, memo)
         if by_state is not None and memo.get("jacobian") is not None:
             by_state[atoms.positions.tobytes()] = memo["jacobian"]
         return outcome
 
     def attempt(target, level):
-        """Relax at ``target`` from the current state; on failure try the fallback optimiser, then halve."""
+        """Relax at ``target`` from the current state (optimiser, then fallback); on failure halve the step."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = relax_at(target, optimizer)
-        if not result.converged:
-            atoms.positions = saved_positions
-            set_cap_separation(atoms, saved_length)
-            spent = result.steps
-            result, value = relax_at(target, FALLBACK_OPTIMIZER[optimizer])
-            result.steps += spent
+        result, value = relax_at(target)
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
@@ -436,8 +287,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         """Check, label and store the relaxed state at ``length``."""
         if not result.converged:
             message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
-                       f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
-            if on_failure == "raise":
+                       f"{result.fmax:.3g}, fmax {settings.fmax:.3g}, {result.steps} optimiser steps")
+            if settings.on_failure == "raise":
                 raise SweepError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
         row, frame = recorded_state(atoms, length, result, value, info_common, classifier_params)
@@ -480,9 +331,9 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             record(float(length), *attempt(float(length), 0))
         if min_step is not None:
             adaptive_steps()
-        if transition_tol is not None:
+        if settings.transition_tol is not None:
             recorder.extra = transition_arrays(
-                locate_transitions(atoms, recorder, transition_tol,
+                locate_transitions(atoms, recorder, settings.transition_tol,
                                    lambda target: attempt(target, 0)[0].converged, classifier_params))
     except BaseException:
         recorder.write(complete=False)

@@ -1,0 +1,303 @@
+"""Relaxation at one cap separation: the protocol layer's single step.
+
+Everything a sweep, a scene or a branch search does at one L lives here:
+
+* :data:`OPTIMIZERS` — the ASE optimisers with settings for the project's
+  reduced units, and :func:`resolve_optimizer` ('auto');
+* :func:`relax` — one optimiser run, returning a :class:`RelaxResult`;
+* :func:`stabilise` — relax, then test the state with the force Jacobian's
+  lowest eigenvalue and leave saddles along their unstable mode
+  (:func:`leave_saddle`), with the stability criterion of
+  :func:`stability_threshold` (relative to the system's own stiffness);
+* :func:`relax_with_fallback` — the one call the protocols use: the chosen
+  optimiser, then :data:`FALLBACK_OPTIMIZER` from the same start, a
+  ``CalculationFailed`` (an optimiser step into a geometry the contact model
+  refuses) turned into an unconverged result.
+
+The settings of all of this are one :class:`ase_bubbles.settings.SweepSettings`.
+
+Stability criterion
+-------------------
+A relaxed state is stable when the lowest real part of the eigenvalues of the
+force Jacobian J = −∂F/∂x (rotation about the axis and glued coordinates left
+out, :func:`ase_bubbles.stability.lowest_mode`) satisfies
+
+    Re λ_min ≥ −max(ε s, fmax / D),     s = max_a J_aa,
+
+where s, the largest diagonal element of J, is the stiffness of the stiffest
+bubble coordinate — its trap constant k plus the stiffness of its contacts —
+and ε is ``stability_tol`` (default :data:`DEFAULT_STABILITY_TOL`).  A relative
+tolerance makes the test independent of the units and of the trap: an absolute
+one (1e-4 force/D) passes, at k = 1e-3, saddles whose unstable eigenvalue is a
+tenth of the trap constant.  The floor fmax / D is what a relaxation to
+residual force fmax can resolve (:func:`stability_threshold`).  See
+docs/theory.md ("Stability criterion").
+
+Units: lengths in D, forces in k_b·D or γD, eigenvalues and stiffnesses in
+force per D.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from ase.calculators.calculator import CalculationFailed
+from ase.optimize import BFGS, FIRE, LBFGS
+from scipy.optimize import brentq
+
+from .optimize import PseudoTransient, largest_force
+from .stability import DENSE_MAX, _total_forces, dense_affordable, hessian, lowest_mode
+
+#: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
+#: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
+OPTIMIZERS = {
+    "fire": (FIRE, {"dt": 0.1, "dtmax": 0.5, "maxstep": 0.05}),
+    "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
+    "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
+    "newton": (PseudoTransient, {"maxstep": 0.05}),
+}
+
+#: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
+#: estimate, so it copes with the non-convex stretches near transitions where
+#: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
+#: finishes the slow, nearly flat relaxations where FIRE runs out of steps, and
+#: is the better rescue of a Newton run that stalled (measured: MW N = 12,
+#: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
+#: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
+#: in all).
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
+
+#: Optimiser names accepted by :func:`relax` and the sweeps ('auto': :func:`resolve_optimizer`).
+OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
+#: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
+DEFAULT_OPTIMIZER = "auto"
+#: Default force tolerance (force unit): well below the smallest forces of interest.
+DEFAULT_FMAX = 1e-6
+#: Default optimiser steps per relaxation attempt.
+DEFAULT_MAX_STEPS = 5000
+#: Default relative stability tolerance ε: a state is a saddle if Re λ_min < −ε s (module doc).
+DEFAULT_STABILITY_TOL = 1e-6
+#: Default number of saddles :func:`stabilise` leaves before it gives up.
+DEFAULT_MAX_KICKS = 6
+
+
+def resolve_optimizer(name, atoms):
+    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
+
+    'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
+    Jacobian, which the stability test computes densely anyway up to
+    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
+    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
+    """
+    if name != "auto":
+        return name
+    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
+
+
+@dataclass
+class RelaxResult:
+    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force (force unit)."""
+
+    converged: bool
+    steps: int
+    fmax: float
+    reason: str = ""
+
+
+def max_force(atoms):
+    """Largest total force (trap included) on any bubble, in the force unit."""
+    return largest_force(atoms.get_forces())
+
+
+def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAULT_MAX_STEPS, memo=None,
+          **options):
+    """Relax ``atoms`` with an ASE optimiser set for reduced units.
+
+    Parameters
+    ----------
+    fmax : float
+        Force tolerance (k_b·D or γD).
+    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`;
+        'auto': :func:`resolve_optimizer`).
+    max_steps : int
+        Optimiser steps allowed.
+    memo : dict, optional
+        Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
+        'newton' starts from it and leaves its own there.
+    **options :
+        Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
+        in force/D for BFGS).
+
+    Returns
+    -------
+    RelaxResult
+    """
+    from .settings import check_setting  # the settings' own checks (that module imports this one)
+
+    fmax, max_steps = check_setting("fmax", fmax), check_setting("max_steps", max_steps)
+    check_setting("optimizer", optimizer)
+    cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
+    extra = {}
+    if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
+        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
+            extra["jacobian"] = memo["jacobian"]
+    opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
+    converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    if cls is PseudoTransient and memo is not None:
+        memo["jacobian"] = opt.jacobian
+    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
+
+
+def leave_saddle(atoms, mode, largest=0.5):
+    """Move along an unstable ``mode`` to where the force along it vanishes again.
+
+    Along the mode the force projection g(a) = F(x + a v)·v grows from zero
+    (negative curvature) and turns back once the structure has formed; its
+    root (scipy's brentq) is the new state's amplitude, found whatever the
+    curvature — a fixed kick would be too small for a barely unstable mode
+    and too large for a strongly unstable one.  ``largest`` is the largest
+    amplitude tried (D, on the bubble that moves most).
+    """
+    x0 = atoms.positions.copy()
+    v = mode / np.abs(mode).max()
+
+    def g(a):
+        atoms.positions = x0 + a * v
+        return float(np.vdot(atoms.get_forces(), v))
+
+    lo, hi = 1e-4, 2e-3
+    while g(hi) > 0 and hi < largest:
+        lo, hi = hi, 2 * hi
+    if g(hi) > 0:
+        atoms.positions = x0 + hi * v
+        return
+    if g(lo) < 0:  # the restoring force starts at once: the smallest amplitude tried
+        atoms.positions = x0 + lo * v
+        return
+    atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
+
+
+def stiffness_scale(atoms, jacobian=None):
+    """s = max_a J_aa: the stiffness of the stiffest bubble coordinate (force per D), trap and contacts.
+
+    ``jacobian`` is J = −∂F/∂x at the current positions (dense or scipy sparse)
+    if known.  Without it (sizes beyond the dense eigen-solve), s is estimated
+    as the largest of the trap constant and the Rayleigh quotient |v·J v| / |v|²
+    of a probe v = the bubbles' own displacements from the axis plus a unit z
+    (central differences of the forces, 2 force calls).  1 if the system has no
+    stiffness at all (no trap, no contact).
+    """
+    if jacobian is not None:
+        diagonal = jacobian.diagonal() if hasattr(jacobian, "diagonal") else np.diagonal(jacobian)
+        scale = float(np.max(diagonal)) if np.size(diagonal) else 0.0
+    else:
+        from .trap import trap_of
+
+        trap = trap_of(atoms)
+        x0 = atoms.positions.copy()
+        v = np.zeros_like(x0)
+        v[:, 2] = np.linspace(-1.0, 1.0, len(atoms))
+        v /= np.linalg.norm(v)
+        h = 1e-5
+        jv = (_total_forces(atoms, x0 - h * v) - _total_forces(atoms, x0 + h * v)) / (2 * h)
+        scale = max(0.0 if trap is None else trap.k, abs(float(np.vdot(v.ravel(), jv))))
+    return scale if scale > 0 else 1.0
+
+
+def stability_threshold(atoms, stability_tol=DEFAULT_STABILITY_TOL, jacobian=None, fmax=0.0):
+    """The eigenvalue (force per D) below which a state is a saddle: −max(ε s, fmax / D).
+
+    ε is ``stability_tol``, s the :func:`stiffness_scale`.  The second term is
+    the resolution of a relaxation to residual force ``fmax`` (force unit): an
+    unstable mode with |λ| < fmax / D pulls with less than fmax even one bubble
+    diameter from the saddle, so no relaxation at that tolerance can leave it.
+    """
+    return -max(stability_tol * stiffness_scale(atoms, jacobian), fmax / 1.0)
+
+
+def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
+              memo=None, **options):
+    """Relax, then leave saddles along their unstable mode until the state is stable.
+
+    Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
+    stiffness scale, ``fmax`` / D); see the module doc).  Each saddle is left by
+    :func:`leave_saddle` and relaxed again, at most ``max_kicks`` times.
+    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
+
+    Returns
+    -------
+    (RelaxResult, float)
+        The result (not converged if a saddle remains) and the lowest eigenvalue
+        (force per D; NaN if the relaxation did not converge before any test).
+    """
+    memo = {} if memo is None else memo
+    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+    steps, value = result.steps, float("nan")
+    for attempt in range(max_kicks + 1):
+        if not result.converged:
+            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
+        jacobian = hessian(atoms) if dense_affordable(atoms) else None
+        value, mode = lowest_mode(atoms, jacobian=jacobian)
+        memo["jacobian"] = jacobian
+        if value >= stability_threshold(atoms, stability_tol, jacobian, fmax):
+            return RelaxResult(True, steps, result.fmax), value
+        if attempt == max_kicks:
+            break
+        leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
+        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+        steps += result.steps
+    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
+
+
+def relax_once(atoms, settings, name=None, memo=None):
+    """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
+
+    ``settings`` is a :class:`ase_bubbles.settings.SweepSettings`; its
+    optimiser ``options`` apply only to its own optimiser.  A
+    ``CalculationFailed`` during the run is returned as an unconverged result
+    (steps 0, residual force inf).  Returns ``(RelaxResult, lowest eigenvalue)``
+    (NaN without the stability test).
+    """
+    first = resolve_optimizer(settings.optimizer, atoms)
+    name = first if name is None else name
+    options = dict(settings.options) if name == first else {}
+    try:
+        if settings.stability:
+            return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
+                             settings.max_kicks, memo=memo, **options)
+        return relax(atoms, settings.fmax, name, settings.max_steps, memo, **options), float("nan")
+    except CalculationFailed as exc:  # e.g. an optimiser step into a geometry the contact model refuses
+        return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+
+
+def relax_with_fallback(atoms, settings, memo=None):
+    """Relax at the current L: the settings' optimiser, then its fallback from the same start.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With calculator; relaxed in place (left at the last attempt's state).
+    settings : ase_bubbles.settings.SweepSettings
+        fmax, optimizer, max_steps, stability, stability_tol, max_kicks, options.
+    memo : dict, optional
+        Jacobian carried between 'newton' relaxations (see :func:`relax`).
+
+    Returns
+    -------
+    (RelaxResult, float)
+        Converged only if one of the two optimisers converged (and, with the
+        stability test, ended on a stable state); steps of both attempts
+        counted.  The lowest eigenvalue is NaN without the stability test.
+    """
+    saved = atoms.positions.copy()
+    first = resolve_optimizer(settings.optimizer, atoms)
+    result, value = relax_once(atoms, settings, first, memo)
+    if result.converged:
+        return result, value
+    atoms.positions = saved
+    spent, reason = result.steps, result.reason
+    result, value = relax_once(atoms, settings, FALLBACK_OPTIMIZER[first], memo)
+    result.steps += spent
+    if not result.converged:
+        result.reason = f"{first}: {reason}; {FALLBACK_OPTIMIZER[first]}: {result.reason}"
+    return result, value
