@@ -22,14 +22,14 @@ A relaxed state is stable when the lowest real part of the eigenvalues of the
 force Jacobian J = −∂F/∂x (rotation about the axis and glued coordinates left
 out, :func:`ase_bubbles.stability.lowest_mode`) satisfies
 
-    Re λ_min ≥ −max(ε s, fmax / D),     s = max_a J_aa,
+    Re λ_min ≥ −max(ε s, fmax / ℓ),     s = max_a J_aa,  ℓ = 0.1 D,
 
 where s, the largest diagonal element of J, is the stiffness of the stiffest
 bubble coordinate — its trap constant k plus the stiffness of its contacts —
 and ε is ``stability_tol`` (default :data:`DEFAULT_STABILITY_TOL`).  A relative
 tolerance makes the test independent of the units and of the trap: an absolute
 one (1e-4 force/D) passes, at k = 1e-3, saddles whose unstable eigenvalue is a
-tenth of the trap constant.  The floor fmax / D is what a relaxation to
+tenth of the trap constant.  The floor fmax / ℓ is what a relaxation to
 residual force fmax can resolve (:func:`stability_threshold`).  See
 docs/theory.md ("Stability criterion").
 
@@ -148,7 +148,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
 
 
-def leave_saddle(atoms, mode, largest=0.5):
+def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
     """Move along an unstable ``mode`` to where the force along it vanishes again.
 
     Along the mode the force projection g(a) = F(x + a v)·v grows from zero
@@ -156,7 +156,10 @@ def leave_saddle(atoms, mode, largest=0.5):
     root (scipy's brentq) is the new state's amplitude, found whatever the
     curvature — a fixed kick would be too small for a barely unstable mode
     and too large for a strongly unstable one.  ``largest`` is the largest
-    amplitude tried (D, on the bubble that moves most).
+    amplitude tried (D, on the bubble that moves most).  With the mode's
+    ``eigenvalue`` λ < 0 (force per D) given, the search starts where the
+    mode's own pull |λ| a |v|² is twice the residual force g(0) along it: closer
+    in, the root found would be the relaxation's residual, not the structure.
     """
     x0 = atoms.positions.copy()
     v = mode / np.abs(mode).max()
@@ -165,7 +168,10 @@ def leave_saddle(atoms, mode, largest=0.5):
         atoms.positions = x0 + a * v
         return float(np.vdot(atoms.get_forces(), v))
 
-    lo, hi = 1e-4, 2e-3
+    lo = 1e-4
+    if eigenvalue is not None and eigenvalue < 0:
+        lo = min(max(lo, 2.0 * abs(g(0.0)) / (-eigenvalue * float(np.vdot(v, v)))), 0.5 * largest)
+    hi = max(2e-3, 2.0 * lo)
     while g(hi) > 0 and hi < largest:
         lo, hi = hi, 2 * hi
     if g(hi) > 0:
@@ -204,15 +210,27 @@ def stiffness_scale(atoms, jacobian=None):
     return scale if scale > 0 else 1.0
 
 
-def stability_threshold(atoms, stability_tol=DEFAULT_STABILITY_TOL, jacobian=None, fmax=0.0):
-    """The eigenvalue (force per D) below which a state is a saddle: −max(ε s, fmax / D).
+#: Length (D) over which a relaxation must be able to feel an unstable mode: the floor of the
+#: stability threshold is fmax / RESOLVED_LENGTH (:func:`stability_threshold`).
+RESOLVED_LENGTH = 0.1
 
-    ε is ``stability_tol``, s the :func:`stiffness_scale`.  The second term is
-    the resolution of a relaxation to residual force ``fmax`` (force unit): an
-    unstable mode with |λ| < fmax / D pulls with less than fmax even one bubble
-    diameter from the saddle, so no relaxation at that tolerance can leave it.
+
+def stability_threshold(atoms, stability_tol=DEFAULT_STABILITY_TOL, jacobian=None, fmax=0.0):
+    """The eigenvalue (force per D) below which a state is a saddle: −max(ε s, fmax / ℓ).
+
+    ε is ``stability_tol``, s the :func:`stiffness_scale`, ℓ =
+    :data:`RESOLVED_LENGTH` = 0.1 D.  The second term is the resolution of a
+    relaxation to residual force ``fmax`` (force unit): an unstable mode with
+    |λ| < fmax / ℓ pulls with less than fmax anywhere within 0.1 D of the saddle,
+    so a relaxation at that tolerance cannot tell it from a flat direction —
+    kicked off, it stops a few thousandths of a D further on, still marginal.
     """
-    return -max(stability_tol * stiffness_scale(atoms, jacobian), fmax / 1.0)
+    return saddle_limit(stiffness_scale(atoms, jacobian), stability_tol, fmax)
+
+
+def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
+    """:func:`stability_threshold` for a known stiffness scale s: −max(ε s, fmax / ℓ) (force per D)."""
+    return -max(stability_tol * scale, fmax / RESOLVED_LENGTH)
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
@@ -220,9 +238,12 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
-    stiffness scale, ``fmax`` / D); see the module doc).  Each saddle is left by
+    stiffness scale, 10 ``fmax`` / D); see the module doc).  Each saddle is left by
     :func:`leave_saddle` and relaxed again, at most ``max_kicks`` times.
-    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
+    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test
+    (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes,
+    eigenvalue, mode (N, 3), stiffness scale), which the sweep's branch rule
+    (:mod:`ase_bubbles.default_path`) reads.
 
     Returns
     -------
@@ -239,11 +260,13 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         jacobian = hessian(atoms) if dense_affordable(atoms) else None
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
-        if value >= stability_threshold(atoms, stability_tol, jacobian, fmax):
+        scale = stiffness_scale(atoms, jacobian)
+        memo["lowest"] = (atoms.positions.tobytes(), value, mode, scale)
+        if value >= saddle_limit(scale, stability_tol, fmax):
             return RelaxResult(True, steps, result.fmax), value
         if attempt == max_kicks:
             break
-        leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
+        leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]), eigenvalue=value)  # sign: fixed
         result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value

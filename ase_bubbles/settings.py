@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,
                          DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES)
+from .default_path import DEFAULT_BRANCH_TOL
 from .validation import check_choice, check_int, check_number
 
 #: Largest relative stability tolerance accepted: beyond, saddles with |λ| of 10 % of the stiffest
@@ -52,6 +53,9 @@ def check_setting(name, value):
         return _boolean("stability", value)
     if name == "stability_tol":
         return check_number("stability_tol (relative to the stiffness scale)", value, low=0.0,
+                            high=MAX_STABILITY_TOL)
+    if name == "branch_tol":
+        return check_number("branch_tol (relative to the stiffness scale; 0: off)", value, low=0.0,
                             high=MAX_STABILITY_TOL)
     if name == "max_kicks":
         return check_int("max_kicks (saddles left per relaxation)", value, low=0)
@@ -93,6 +97,11 @@ class SweepSettings:
         Relative stability tolerance ε in [0, 0.1]: a state is a saddle if its
         lowest eigenvalue (real part) is below −ε s, s the largest diagonal
         element of the force Jacobian (:func:`ase_bubbles.relaxation.stability_threshold`).
+    branch_tol : float
+        Relative eigenvalue in [0, 0.1] below which the state a step starts from
+        counts as near a bifurcation: the step is then relaxed on both sides of
+        the soft mode and the branch is chosen by the rule of
+        :mod:`ase_bubbles.default_path` (0: off; needs ``stability``).
     max_kicks : int
         Saddles left per relaxation before it is reported unconverged, ≥ 0.
     refine : int
@@ -115,6 +124,7 @@ class SweepSettings:
     max_steps: int = DEFAULT_MAX_STEPS
     stability: bool = True
     stability_tol: float = DEFAULT_STABILITY_TOL
+    branch_tol: float = DEFAULT_BRANCH_TOL
     max_kicks: int = DEFAULT_MAX_KICKS
     refine: int = 3
     on_failure: str = "flag"

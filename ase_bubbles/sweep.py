@@ -43,7 +43,10 @@ from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, FAL
                          OPTIMIZER_CHOICES, OPTIMIZERS, RelaxResult, leave_saddle, max_force, relax,
                          relax_with_fallback, resolve_optimizer, stabilise)
 from .relaxation import leave_saddle as _leave_saddle  # noqa: F401  (old private name)
+from .default_path import near_bifurcation, relax_both_sides
+from .relaxation import stiffness_scale
 from .settings import SweepSettings, as_settings  # noqa: F401
+from .stability import dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
@@ -254,24 +257,77 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
+    # the Newton continuation that decides steps where another optimiser changes the structure
+    continuation = (settings.replace(optimizer="newton", options={})
+                    if settings.optimizer != "newton" and dense_affordable(atoms) else None)
     memo = {}  # the force Jacobian a 'newton' relaxation starts from, and leaves
     # Jacobians of relaxed states, so that a bisection trial starts from its own state's
     by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
-    def relax_at(target):
-        """Move the cap to ``target`` and relax there (:func:`ase_bubbles.relaxation.relax_with_fallback`)."""
-        if by_state is not None and atoms.positions.tobytes() in by_state:
-            memo["jacobian"] = by_state[atoms.positions.tobytes()]
+    def lowest_here():
+        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed."""
+        key = atoms.positions.tobytes()
+        known = memo.get("lowest")
+        if known is None or known[0] != key:
+            jacobian = hessian(atoms) if dense_affordable(atoms) else None
+            value, mode = lowest_mode(atoms, jacobian=jacobian)
+            known = (key, value, mode, stiffness_scale(atoms, jacobian))
+            memo["lowest"] = known
+        return known[1:]
+
+    def relax_at(target, trend=None):
+        """Move the cap to ``target`` and relax there: :func:`ase_bubbles.relaxation.relax_with_fallback`,
+        on both sides of the soft mode near a bifurcation (:mod:`ase_bubbles.default_path`).
+
+        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known.
+        """
+        key = atoms.positions.tobytes()
+        if by_state is not None and key in by_state:
+            memo["jacobian"], memo["lowest"] = by_state[key]
+        branch = None
+        if settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
+            value, mode, scale = lowest_here()
+            if near_bifurcation(value, scale, settings.branch_tol, trend):
+                branch = mode
+        arbiter = continuation is not None and target != cap_separation(atoms)
+        before = signature() if arbiter else None
         _move_cap(atoms, target)
-        outcome = relax_with_fallback(atoms, settings, memo)
+        predictor = atoms.positions.copy()
+        outcome = relax_step(settings, branch)
+        if arbiter and signature() != before:
+            # the structure or the contacts changed: the Newton continuation decides (module doc)
+            kept, memo_kept = (atoms.positions.copy(), outcome), dict(memo)
+            atoms.positions = predictor
+            newton = relax_step(continuation, branch)
+            if newton[0].converged:
+                newton[0].steps += outcome[0].steps
+                outcome = newton
+            else:
+                atoms.positions = kept[0]
+                memo.clear()
+                memo.update(memo_kept)
         if by_state is not None and memo.get("jacobian") is not None:
-            by_state[atoms.positions.tobytes()] = memo["jacobian"]
+            by_state[atoms.positions.tobytes()] = (memo["jacobian"], memo.get("lowest"))
         return outcome
 
-    def attempt(target, level):
+    def relax_step(with_settings, branch):
+        """Relax at the current L with ``with_settings``, on both sides of ``branch`` (a mode) if given."""
+        if branch is not None:
+            start = atoms.positions.copy()
+            both = relax_both_sides(atoms, branch, lambda: relax_with_fallback(atoms, with_settings, memo), memo)
+            if both is not None:
+                return both[:2]
+            atoms.positions = start
+        return relax_with_fallback(atoms, with_settings, memo)
+
+    def signature():
+        """Structure label and contact numbers of the current state."""
+        return classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"])
+
+    def attempt(target, level, trend=None):
         """Relax at ``target`` from the current state (optimiser, then fallback); on failure halve the step."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = relax_at(target)
+        result, value = relax_at(target, trend)
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
@@ -282,6 +338,14 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         # what is recorded is the state at ``target``: its convergence is the second half's
         return RelaxResult(second.converged, first.steps + second.steps + result.steps,
                            second.fmax, second.reason), value
+
+    def trend_to(target):
+        """Linear extrapolation of the recorded lowest eigenvalue from the last two steps to ``target``."""
+        rows = recorder.rows
+        if len(rows["length"]) < 2:
+            return None
+        (l0, l1), (v0, v1) = rows["length"][-2:], rows["lowest_eigenvalue"][-2:]
+        return (v1 - v0) * abs(target - l1) / abs(l1 - l0) if l1 != l0 else None
 
     def record(length, result, value):
         """Check, label and store the relaxed state at ``length``."""
@@ -306,9 +370,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         while (to - length) * direction > 1e-12:
             target = float(to if abs(to - length) <= h * (1 + 1e-9) else length + direction * h)
             saved = atoms.positions.copy()
-            result, value = attempt(target, 0)
-            signature = (classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"]))
-            if signature != previous and h > min_step * (1 + 1e-9):
+            result, value = attempt(target, 0, trend_to(target))
+            here = signature()
+            if here != previous and h > min_step * (1 + 1e-9):
                 atoms.positions = saved
                 set_cap_separation(atoms, length)
                 h = max(0.5 * h, min_step)
@@ -317,8 +381,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             result.steps += rejected
             rejected = 0
             record(target, result, value)
-            h = min(2.0 * h, step) if signature == previous else h
-            length, previous = target, signature
+            h = min(2.0 * h, step) if here == previous else h
+            length, previous = target, here
 
     bar = None
     if progress:
@@ -328,7 +392,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
                    disable=None)
     try:
         for length in lengths if min_step is None else []:
-            record(float(length), *attempt(float(length), 0))
+            record(float(length), *attempt(float(length), 0, trend_to(float(length))))
         if min_step is not None:
             adaptive_steps()
         if settings.transition_tol is not None:
