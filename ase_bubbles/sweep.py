@@ -49,7 +49,8 @@ from .settings import SweepSettings, as_settings  # noqa: F401
 from .stability import dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
-from .transitions import bisect_transition, classify_atoms, transition_arrays
+from .transitions import classify_atoms, transition_arrays
+from .transitions import locate_transitions as find_transitions
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_number
@@ -128,15 +129,10 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
 
 
 def locate_transitions(atoms, recorder, tol, relax_at, params=None):
-    """Bisect every change of structure between consecutive recorded steps; restores the last state."""
+    """:func:`ase_bubbles.transitions.locate_transitions` of the recorded steps; restores the last state."""
     rows = recorder.rows
-    labels, lengths, positions = rows["structure"], rows["length"], rows["positions"]
-    found = [bisect_transition(atoms, positions[s - 1], lengths[s - 1], lengths[s], relax_at, tol, params,
-                               lower_label=labels[s])
-             for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
-    atoms.positions = positions[-1]
-    set_cap_separation(atoms, lengths[-1])
-    return found
+    return find_transitions(atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"],
+                            relax_at, tol, params)
 
 
 def sweep_lengths(start, to, step):
@@ -211,9 +207,10 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     extra_attrs : dict, optional
         More root attributes for the HDF5 file.
     transition_tol : float, optional
-        If given (D, > 0), every change of structure label between two steps
-        is located by bisection to this bracket length
-        (:func:`ase_bubbles.transitions.bisect_transition`) and stored.
+        If given (D, > 0), every change of structure — hidden ones inside a
+        step included, wherever the contacts change — is located to this
+        bracket length (:func:`ase_bubbles.transitions.locate_transitions`)
+        and stored, as a chain from the first step's label to the last's.
     classifier_params : ase_bubbles.structures.ClassifierParams, optional
         Thresholds of the structure classifier that labels every step.
     min_step : float, optional

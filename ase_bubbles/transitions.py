@@ -2,11 +2,25 @@
 
 Each relaxed state is named by :func:`ase_bubbles.structures.classify` using the
 calculator's own contact list (Morse–Witten contacts can form beyond D and end
-before it; soft-sphere contacts are the overlapping pairs).  A transition
-between two recorded steps is located by bisection on L: every trial
-relaxes at the midpoint *from the state on the uncompressed side* (so the
-quasi-static path, hysteresis included, is respected) and moves the bracket
-end whose label it shares, until the bracket is shorter than ``tol``.
+before it; soft-sphere contacts are the overlapping pairs).
+
+The transitions of a sweep (:func:`locate_transitions`) are found by
+refining every recorded step across which anything changes *underneath* the
+label too: the :func:`signature` of a state is its label and its contact
+numbers (sorted: the contact graph's degree sequence, blind to relabelling),
+so a window of a homogeneous structure hidden inside an inhomogeneous stretch,
+or inside a step whose two ends carry the same label, is looked for wherever
+contacts form or break.  A step [L_a, L_b] whose end signatures differ is
+split at its midpoint, relaxed there *from the state on the uncompressed side*
+(so the quasi-static path, hysteresis included, is respected), and both halves
+are refined in turn, until the halves whose ends still differ are no longer
+than ``tol`` (:func:`refine_step`).  The transitions are the label changes
+along the resulting sequence of states, recorded and refined — so the list is
+a chain: each entry's ``after`` is the next entry's ``before``, the first
+``before`` is the first step's label and the last ``after`` the last step's
+(:func:`check_chain`, applied to every sweep).  A window narrower than ``tol``,
+or one entered and left between two states of equal signature, can still be
+missed.
 
 Units: lengths in D.
 """
@@ -124,3 +138,118 @@ def transition_arrays(transitions):
         "transition_to": np.array([t.after for t in transitions], dtype=object),
         "transition_reproduced": np.array([t.reproduced for t in transitions], dtype=bool),
     }
+
+
+@dataclass
+class Sample:
+    """A relaxed state along a sweep: cap separation (D), positions (N, 3), label, :func:`signature`."""
+
+    length: float
+    positions: np.ndarray
+    label: str
+    signature: tuple
+    recorded: bool = True
+
+
+def signature(label, contacts):
+    """What refinement compares between states: the label and the sorted contact numbers."""
+    return label, tuple(sorted(int(c) for c in np.asarray(contacts).ravel()))
+
+
+def _relaxed_sample(atoms, upper, target, relax_at, params):
+    """Relax at ``target`` from the ``upper`` sample; the new Sample, or None if it did not converge."""
+    atoms.positions = upper.positions
+    set_cap_separation(atoms, upper.length)
+    if not relax_at(target):
+        return None
+    label = classify_atoms(atoms, params).label
+    return Sample(float(target), atoms.positions.copy(), label,
+                  signature(label, atoms.calc.results["contacts"]), recorded=False)
+
+
+def refine_step(atoms, upper, lower, relax_at, tol, params=None):
+    """The states inside the step ``upper`` → ``lower`` (two :class:`Sample`) needed to resolve it to ``tol``.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        Calculator and trap attached; its positions are overwritten.
+    upper, lower : Sample
+        The recorded states at the step's ends (``upper`` on the uncompressed side).
+    relax_at : callable(target_length) -> bool
+        Moves the cap of ``atoms`` to the target and relaxes from its current
+        state; returns convergence.
+    tol : float
+        Length (D) below which a step whose ends differ is not split further.
+
+    Returns
+    -------
+    list of Sample
+        The interior states, ordered from ``upper`` to ``lower``.  A midpoint whose
+        relaxation does not converge is left out and its interval not refined.
+    """
+    if upper.signature == lower.signature or abs(upper.length - lower.length) <= tol * (1 + 1e-9):
+        return []
+    middle = _relaxed_sample(atoms, upper, 0.5 * (upper.length + lower.length), relax_at, params)
+    if middle is None:
+        return []
+    return (refine_step(atoms, upper, middle, relax_at, tol, params) + [middle]
+            + refine_step(atoms, middle, lower, relax_at, tol, params))
+
+
+def transitions_along(samples, atoms=None, relax_at=None, params=None):
+    """The label changes along ``samples`` (ordered along the sweep) as a chain of :class:`Transition`.
+
+    Each change between consecutive samples a → b is a Transition at the
+    bracket's midpoint.  Where b is a recorded state and ``relax_at`` is given,
+    the recorded label is checked by relaxing at b's L from a: a different
+    outcome marks the entry ``reproduced = False`` (the sweep took another branch
+    there than a relaxation from the upper side does), its length then b's L.
+    """
+    found = []
+    for a, b in zip(samples[:-1], samples[1:]):
+        if a.label == b.label:
+            continue
+        reproduced = True
+        if b.recorded and relax_at is not None:
+            check = _relaxed_sample(atoms, a, b.length, relax_at, params)
+            reproduced = check is not None and check.label == b.label
+        length = 0.5 * (a.length + b.length) if reproduced else b.length
+        found.append(Transition(length, (a.length, b.length), a.label, b.label, reproduced))
+    return found
+
+
+def check_chain(transitions, first_label, last_label):
+    """Raise ``RuntimeError`` unless ``transitions`` chain from ``first_label`` to ``last_label``.
+
+    Chain: each entry's ``after`` is the next entry's ``before``; the first
+    ``before`` is ``first_label`` and the last ``after`` is ``last_label`` (no
+    entries: the two labels are equal).
+    """
+    labels = [first_label] + [x for t in transitions for x in (t.before, t.after)] + [last_label]
+    pairs = list(zip(labels[::2], labels[1::2]))
+    broken = [k for k, (end, start) in enumerate(pairs) if end != start]
+    if broken:
+        raise RuntimeError(f"transition list is not a chain (from {first_label!r} to {last_label!r}): "
+                           + "; ".join(f"{t.length:.4g}: {t.before} -> {t.after}" for t in transitions))
+
+
+def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, tol, params=None):
+    """Every change of structure along recorded steps, hidden ones included; restores the last state.
+
+    ``lengths`` (D), ``positions``, ``labels`` and ``contacts`` are the recorded
+    steps in sweep order; ``relax_at`` and ``tol`` as in :func:`refine_step`.
+    Returns the chain of :class:`Transition` (checked by :func:`check_chain`).
+    """
+    recorded = [Sample(float(L), np.asarray(p), str(lab), signature(lab, c))
+                for L, p, lab, c in zip(lengths, positions, labels, contacts)]
+    samples = recorded[:1]
+    for upper, lower in zip(recorded[:-1], recorded[1:]):
+        samples.extend(refine_step(atoms, upper, lower, relax_at, tol, params))
+        samples.append(lower)
+    found = transitions_along(samples, atoms, relax_at, params)
+    if recorded:
+        check_chain(found, recorded[0].label, recorded[-1].label)
+        atoms.positions = recorded[-1].positions
+        set_cap_separation(atoms, recorded[-1].length)
+    return found
