@@ -10,7 +10,10 @@ killed at any moment and started again skips the finished columns and loses
 nothing.
 
 HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
-``to``, ``step``, ``fmax``, ``optimizer``, ``transition_tol``, ``seed``,
+``to``, ``step``, ``seed``, every field of the columns'
+:class:`~ase_bubbles.settings.SweepSettings` (``fmax``, ``optimizer``,
+``max_steps``, ``stability``, ``stability_tol``, ``branch_tol``, ``max_kicks``,
+``refine``, ``on_failure``, ``transition_tol``, ``min_step``),
 ``param_<name>`` for the calculator parameters, ``ks`` (all requested k),
 ``complete``; one group ``columns/k=<k>`` per finished column with attribute
 ``k`` and the datasets of a sweep (:mod:`ase_bubbles.storage`): ``length``,

@@ -11,7 +11,24 @@ caps' displacement is shared by the whole chain, not felt only by the end
 bubbles), and every relaxed state is tested for stability: if the force
 Jacobian has an eigenvalue with negative real part (a saddle such as the
 straight chain past its buckling threshold), the configuration is moved along
-that mode to where the force along it vanishes and relaxed again.
+that mode to where the force along it vanishes and relaxed again
+(:func:`ase_bubbles.relaxation.stabilise`; the criterion is relative to the
+system's stiffness, :func:`ase_bubbles.relaxation.stability_threshold`).  All
+options are one :class:`ase_bubbles.settings.SweepSettings`.
+
+The default path is deterministic, the same for every optimiser and ΔL:
+
+* near a bifurcation (the lowest eigenvalue of the state a step starts from,
+  or its extrapolation to the target, below ``branch_tol`` × the stiffness
+  scale) the step is relaxed on both sides of the soft mode and the branch kept
+  by the rule of :mod:`ase_bubbles.default_path` — at a symmetric pitchfork
+  where the symmetric (achiral) state stays stable, that state;
+* a step at which an optimiser other than Newton changes the structure label
+  or the contact numbers is relaxed again from the same predictor with Newton
+  (:class:`~ase_bubbles.optimize.PseudoTransient`, the continuation of the
+  previous state: a Newton corrector on the affine predictor), and Newton's
+  state is kept if it converges — so FIRE, BFGS and LBFGS, which can hop into
+  another basin near a fold, record the path Newton does (N ≤ 200).
 
 A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
 calculation fails, e.g. an optimiser step into a geometry the contact model
@@ -289,12 +306,15 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         arbiter = continuation is not None and target != cap_separation(atoms)
         before = signature() if arbiter else None
         _move_cap(atoms, target)
-        predictor = atoms.positions.copy()
+        predictor, memo_start = atoms.positions.copy(), dict(memo)
         outcome = relax_step(settings, branch)
         if arbiter and signature() != before:
-            # the structure or the contacts changed: the Newton continuation decides (module doc)
+            # the structure or the contacts changed: the Newton continuation decides (module doc),
+            # starting from the Jacobian of the state the step starts from
             kept, memo_kept = (atoms.positions.copy(), outcome), dict(memo)
             atoms.positions = predictor
+            memo.clear()
+            memo.update(memo_start)
             newton = relax_step(continuation, branch)
             if newton[0].converged:
                 newton[0].steps += outcome[0].steps

@@ -5,7 +5,8 @@ The paper's protocol: start from a straight chain at L = N, shorten by at most
 caps in the same environment).  Its statements checked here:
 
 * Morse–Witten (MW), k/γ = 0.4: straight → buckled → doublet → zipper →
-  2-2-0-A → 3-2-1 → 2-2-0-B → 4-2-2, with inhomogeneous (white) steps between;
+  2-2-0-A → 3-2-1 → 2-2-0-B → 4-2-2, with inhomogeneous (white) steps between,
+  on the sweep's default path (:mod:`ase_bubbles.default_path`);
 * MW shows no twisted zipper: the compressed zipper turns gradually, from its
   ends, into 2-2-0-A; a twist put into the zipper disappears;
 * soft spheres, k/k_b = 0.1 (Table 1's image): the zipper twists before 2-2-0-A.
@@ -74,8 +75,9 @@ def run(model, k, to, optimizer="auto"):
 
 @pytest.fixture(scope="module")
 def mw():
-    # FIRE takes the paper's branch at the pitchfork near L = 5.45 (see test_mw_end_turn_is_a_pitchfork)
-    return run("mw", 0.4, 2.75, optimizer="fire")
+    # the default path (newton) keeps the paper's achiral branch at the pitchfork near L = 5.45
+    # (ase_bubbles.default_path; optimiser independence: tests/test_default_path.py)
+    return run("mw", 0.4, 2.75)
 
 
 @pytest.fixture(scope="module")
@@ -149,30 +151,21 @@ def test_soft_spheres_show_a_twisted_zipper(soft):
 
 
 def test_mw_end_turn_is_a_pitchfork(mw):
-    """Where the second end of the MW zipper turns (L ≈ 5.45, k/γ = 0.4) the sense is a free choice.
+    """Where the second end of the MW zipper turns (L ≈ 5.45, k/γ = 0.4) the default path keeps the achiral state.
 
-    Up to L = 5.50 the sweeps with FIRE and with the default (Newton) optimiser pass through
-    the same states: one end turned, the lowest eigenvalue close to zero at 5.50.  At 5.45 the
-    other end turns — in the opposite sense with FIRE (the paper's achiral route), in the same
-    sense with Newton (a twisted zipper) — and the two states have the same energy, as the two
-    branches of a symmetric pitchfork must.  Below, the chiral branch has the lower energy, and
-    both end in 2-2-0-A by L = 5.15.
+    At 5.50 one end is turned and the lowest eigenvalue is close to zero (the soft mode of the
+    pitchfork); at 5.45 the other end has turned in the opposite sense — the paper's achiral route,
+    not the twisted zipper that is the other, equally stable branch (tests/test_default_path.py) —
+    and the chain reaches 2-2-0-A by L = 5.10.
     """
-    fire, fire_states = mw
-    result, states = run("mw", 0.4, 5.15)
-    for s in range(len(result.length)):
-        assert result.length[s] == pytest.approx(fire.length[s])
-        if result.length[s] > 5.5 - 1e-9:
-            assert result.energy[s] == pytest.approx(fire.energy[s], abs=1e-6), result.length[s]
+    result, states = mw
     at = {round(float(L), 2): s for s, L in enumerate(result.length)}
-    assert abs(result.lowest_eigenvalue[at[5.5]]) < 1e-3
-    a, b = states[at[5.45]].half_twists, fire_states[at[5.45]].half_twists
-    assert min(abs(h) for h in a + b) > TWIST_TOL
-    assert a[0] * a[1] > 0 and b[0] * b[1] < 0  # same sense (chiral) and opposite senses (achiral)
-    assert result.energy[at[5.45]] == pytest.approx(fire.energy[at[5.45]], abs=1e-5)
-    assert result.energy[at[5.3]] < fire.energy[at[5.3]] - 1e-5
-    assert states[at[5.3]].label == "twisted zipper" and fire_states[at[5.3]].label != "twisted zipper"
-    assert states[at[5.15]].label == fire_states[at[5.15]].label == "2-2-0-A"
+    assert 0 < result.lowest_eigenvalue[at[5.5]] < 1e-3
+    lower, upper = states[at[5.5]].half_twists
+    assert min(abs(lower), abs(upper)) < TWIST_TOL < max(abs(lower), abs(upper))  # one end turned
+    lower, upper = states[at[5.45]].half_twists
+    assert min(abs(lower), abs(upper)) > TWIST_TOL and lower * upper < 0  # both, in opposite senses
+    assert states[at[5.1]].label == "2-2-0-A"
 
 
 def test_mw_forgets_an_introduced_twist():
@@ -230,26 +223,28 @@ def test_mw_full_sweep_converges_and_buckles_then_doublet_then_leaves_the_plane(
     assert first["buckled"] < 10.0 - 0.3
 
 
-def test_mw_n12_reaches_330_directly_or_through_321b(tmp_path):
-    """Paper §3.3, N = 12: after 2-2-0-B, 3-3-0 directly at small k/γ, through 3-2-1-B at larger k/γ.
+def test_mw_n12_reaches_330_through_321b(tmp_path):
+    """Paper §3.3, N = 12: after 2-2-0-B, 3-3-0 — through a 3-2-1-B window at every k/γ, narrow at small k/γ.
 
-    The two columns run in parallel (the diagram's process pool).  Here the split lies between
-    k/γ = 0.1 and 0.2 (the paper puts it near 0.3); the test takes the two sides of it.
+    The paper (and this project's docs before the transitions were complete) saw a direct route
+    2-2-0-B → 3-3-0 at small k/γ: at k/γ = 0.1 the 3-2-1-B window is only ≈ 0.02 D wide and lies
+    between two recorded steps at ΔL = 0.05, found by the transition refinement
+    (:func:`ase_bubbles.transitions.locate_transitions`).  The two columns run in parallel.
     """
     from ase_bubbles.diagram import diagram
 
-    result = diagram("mw", 12, [0.1, 0.6], to=3.45, step=STEP, workers=2, out=str(tmp_path / "n12.h5"))
+    result = diagram("mw", 12, [0.1, 0.6], to=3.45, step=STEP, workers=2, out=str(tmp_path / "n12.h5"),
+                     transition_tol=0.002)
+    widths = {}
     for column in result.columns:
-        assert column.data["converged"].all()
-        labels = list(column.data["structure"])
-        seq = [lab for i, lab in enumerate(labels) if lab != "inhomogeneous" and
-               (i == 0 or lab != labels[i - 1])]
+        data = column.data
+        assert data["converged"].all()
+        chain = [data["transition_from"][0]] + list(data["transition_to"])
+        seq = [lab for lab in chain if lab != "inhomogeneous"]
         seq = [lab for i, lab in enumerate(seq) if i == 0 or lab != seq[i - 1]]
-        after = seq[seq.index("2-2-0-B") + 1:]
-        assert "3-3-0" in after and "4-2-2" not in seq, (column.k, seq)
-        if column.k < 0.3:
-            assert after[0] == "3-3-0", (column.k, seq)
-        else:
-            assert after[:2] == ["3-2-1-B", "3-3-0"], (column.k, seq)
-            lengths = column.data["length"][np.array(labels) == "3-2-1-B"]
-            assert lengths.max() - lengths.min() >= 0.1 - 1e-9
+        after = seq[len(seq) - 1 - seq[::-1].index("2-2-0-B") + 1:]
+        assert after == ["3-2-1-B", "3-3-0"] and "4-2-2" not in seq, (column.k, seq)
+        enter = list(data["transition_to"]).index("3-2-1-B")
+        leave = len(chain) - 1 - chain[::-1].index("3-2-1-B")  # the transition out of its last stretch
+        widths[column.k] = data["transition_length"][enter] - data["transition_length"][leave]
+    assert 0.01 < widths[0.1] < 0.05 < 0.1 - 1e-9 <= widths[0.6], widths

@@ -1,5 +1,7 @@
 """Structure labels along sweeps, and bisected transitions whose brackets really contain them."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,54 @@ def test_adaptive_steps_find_the_fixed_step_sequence_and_transitions():
     np.testing.assert_allclose(adaptive.transition_length, fine.transition_length, atol=0.002 + 1e-9)
     steps = -np.diff(adaptive.length)
     assert steps.max() <= 0.2 + 1e-9 and steps.min() >= 0.0125 - 1e-9
+
+
+def _assert_chain_consistent_with_the_steps(result, tol):
+    """The transitions chain from the first step's label to the last's, every bracket is ≤ tol, and every
+    recorded step carries the label the chain gives at its L."""
+    labels, lengths = list(result.structure), result.length
+    before, after = list(result.transition_from), list(result.transition_to)
+    assert before[:1] == labels[:1] and after[-1:] == labels[-1:]
+    assert all(a == b for a, b in zip(after[:-1], before[1:])), list(zip(before, after))
+    brackets = result.transition_bracket
+    assert (brackets[:, 0] - brackets[:, 1] <= tol + 1e-12).all() and (np.diff(brackets[:, 1]) <= 0).all()
+    for length, label in zip(lengths, labels):
+        passed = [t for t in range(len(before)) if brackets[t, 1] >= length - 1e-12]
+        assert label == (after[passed[-1]] if passed else labels[0]), (length, label)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model, k, to", [("soft", 0.4, 3.3), ("mw", 0.75, 5.2)])
+def test_transition_lists_are_chains(model, k, to):
+    """Issue 10 item 2: soft N = 10 (inhomogeneous at 4.07, 2-2-0-B at 4.03: the bisection met a third label) and
+    MW k/γ = 0.75 (zipper → twisted zipper listed though 5.35 was inhomogeneous)."""
+    result = sweep(make_system(model, 10, k), to=to, step=0.05, transition_tol=0.002)
+    assert result.converged.all()
+    _assert_chain_consistent_with_the_steps(result, 0.002)
+
+
+@pytest.mark.slow
+def test_window_hidden_inside_an_inhomogeneous_stretch_is_found():
+    """Issue 10 item 1: MW N = 12, k/γ = 0.1.  At ΔL = 0.05 the steps at 4.20 and 4.15 are both inhomogeneous; a
+    3-2-1-B window lies between (4.197 → 4.177 in the issue).  Found from the contacts that change across the step,
+    and checked against a fine sweep (ΔL = 0.005) from the same state."""
+    atoms = make_system("mw", 12, 0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        approach = sweep(atoms, to=4.35, step=0.05)
+        start = approach.positions[-1].copy()
+        coarse = sweep(atoms, to=4.1, step=0.05, transition_tol=0.002)
+        atoms.positions = start
+        set_cap_separation(atoms, 4.35)
+        fine = sweep(atoms, to=4.1, step=0.005)
+    assert approach.structure[-1] == "2-2-0-B" and "3-2-1-B" not in set(coarse.structure)
+    window = fine.length[fine.structure == "3-2-1-B"]
+    assert len(window) >= 3
+    pairs = list(zip(coarse.transition_from, coarse.transition_to))
+    enter, leave = pairs.index(("inhomogeneous", "3-2-1-B")), pairs.index(("3-2-1-B", "inhomogeneous"))
+    assert leave == enter + 1
+    # each located end lies within the fine sweep's resolution of the fine sweep's first / last 3-2-1-B step
+    assert window.max() - 0.002 <= coarse.transition_length[enter] <= window.max() + 0.005 + 0.002
+    assert window.min() - 0.005 - 0.002 <= coarse.transition_length[leave] <= window.min() + 0.002
+    assert abs(coarse.transition_length[enter] - 4.197) < 0.005 and abs(coarse.transition_length[leave] - 4.177) < 0.005
+    _assert_chain_consistent_with_the_steps(coarse, 0.002)
