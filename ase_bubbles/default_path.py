@@ -16,7 +16,7 @@ makes the choice itself, by one rule:
    component is 1, the sign fixed so that that component is positive).
 3. **Choice.** Of the converged, stable outcomes the sweep keeps the one that
    keeps more symmetry — the smaller chirality |χ| (:func:`chirality`), when the
-   two differ by more than :data:`CHIRALITY_TOL`: at a symmetric pitchfork
+   two differ by more than :data:`CHIRALITY_TOL` (0.002): at a symmetric pitchfork
    where the symmetric (achiral) state stays stable, the main path keeps it; if
    equally chiral, the lower energy, when the energies differ by more than
    :data:`ENERGY_TOL` (relative); else the + side.
@@ -31,8 +31,10 @@ import numpy as np
 
 #: Displacement (D, of the bubble that moves most) along the soft mode at a branch point.
 BRANCH_KICK = 0.02
-#: Chiralities closer than this count as equal (χ is in [−1, 1]; a twisted MW zipper has |χ| ≈ 0.07).
-CHIRALITY_TOL = 0.01
+#: Chiralities closer than this count as equal (χ is in [−1, 1]; a twisted MW zipper has |χ| ≈ 0.07, an
+#: achiral state |χ| ≲ 1e-4 from the relaxation residual; close to the bifurcation the chiral side's |χ| is
+#: small too, so the tolerance sits just above the noise).
+CHIRALITY_TOL = 2e-3
 #: Relative energy difference below which two outcomes count as equally low.
 ENERGY_TOL = 1e-9
 #: Default ``branch_tol`` of :class:`ase_bubbles.settings.SweepSettings` (relative to the stiffness scale).

@@ -14,7 +14,11 @@ contacts form or break.  A step [L_a, L_b] whose end signatures differ is
 split at its midpoint, relaxed there *from the state on the uncompressed side*
 (so the quasi-static path, hysteresis included, is respected), and both halves
 are refined in turn, until the halves whose ends still differ are no longer
-than ``tol`` (:func:`refine_step`).  The transitions are the label changes
+than ``tol`` (:func:`refine_step`).  If relaxing at the step's lower end from
+the last refined state does not give the recorded label, the refinement has
+followed another branch than the sweep (e.g. past a pitchfork, the twisted
+zipper where the sweep kept the achiral one): its states with labels other
+than the step's two ends are dropped.  The transitions are the label changes
 along the resulting sequence of states, recorded and refined — so the list is
 a chain: each entry's ``after`` is the next entry's ``before``, the first
 ``before`` is the first step's label and the last ``after`` the last step's
@@ -149,6 +153,8 @@ class Sample:
     label: str
     signature: tuple
     recorded: bool = True
+    #: For a recorded state: relaxing at its L from the state before it (recorded or refined) gives its label.
+    reached: bool = True
 
 
 def signature(label, contacts):
@@ -197,25 +203,20 @@ def refine_step(atoms, upper, lower, relax_at, tol, params=None):
             + refine_step(atoms, middle, lower, relax_at, tol, params))
 
 
-def transitions_along(samples, atoms=None, relax_at=None, params=None):
+def transitions_along(samples):
     """The label changes along ``samples`` (ordered along the sweep) as a chain of :class:`Transition`.
 
     Each change between consecutive samples a → b is a Transition at the
-    bracket's midpoint.  Where b is a recorded state and ``relax_at`` is given,
-    the recorded label is checked by relaxing at b's L from a: a different
-    outcome marks the entry ``reproduced = False`` (the sweep took another branch
-    there than a relaxation from the upper side does), its length then b's L.
+    bracket's midpoint; where b is a recorded state that relaxing from a does
+    not reach (``b.reached`` False), it is marked ``reproduced = False`` (the
+    sweep took another branch there than a relaxation from the upper side
+    does), its length then b's L.
     """
     found = []
     for a, b in zip(samples[:-1], samples[1:]):
-        if a.label == b.label:
-            continue
-        reproduced = True
-        if b.recorded and relax_at is not None:
-            check = _relaxed_sample(atoms, a, b.length, relax_at, params)
-            reproduced = check is not None and check.label == b.label
-        length = 0.5 * (a.length + b.length) if reproduced else b.length
-        found.append(Transition(length, (a.length, b.length), a.label, b.label, reproduced))
+        if a.label != b.label:
+            length = 0.5 * (a.length + b.length) if b.reached else b.length
+            found.append(Transition(length, (a.length, b.length), a.label, b.label, b.reached))
     return found
 
 
@@ -245,9 +246,17 @@ def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, to
                 for L, p, lab, c in zip(lengths, positions, labels, contacts)]
     samples = recorded[:1]
     for upper, lower in zip(recorded[:-1], recorded[1:]):
-        samples.extend(refine_step(atoms, upper, lower, relax_at, tol, params))
+        interior = refine_step(atoms, upper, lower, relax_at, tol, params)
+        if interior or upper.label != lower.label:
+            check = _relaxed_sample(atoms, interior[-1] if interior else upper, lower.length, relax_at, params)
+            lower.reached = check is not None and check.label == lower.label
+            if not lower.reached:
+                # the refinement followed another branch than the sweep: keep only its states that carry
+                # the step's own labels, not structures of that other branch
+                interior = [x for x in interior if x.label in (upper.label, lower.label)]
+        samples.extend(interior)
         samples.append(lower)
-    found = transitions_along(samples, atoms, relax_at, params)
+    found = transitions_along(samples)
     if recorded:
         check_chain(found, recorded[0].label, recorded[-1].label)
         atoms.positions = recorded[-1].positions
