@@ -136,9 +136,12 @@ def build_parser():
     p.add_argument("--outdir", default=None, help="folder for the scene's relative output paths (default: .)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("plot", help="plot a sweep HDF5 file")
-    p.add_argument("file", help="sweep HDF5 file")
-    p.add_argument("--out", required=True, help="PNG output")
+    p = sub.add_parser("plot", help="plot a sweep, scene or diagram HDF5 file (the kind is detected)",
+                       description="Picture of an ase_bubbles HDF5 file: a sweep (cap force, structure, "
+                                   "contacts vs L), a scene's single relaxed state (side views) or a diagram "
+                                   "(structure over L/D and k). Any other file is named and refused (exit 2).")
+    p.add_argument("file", help="sweep, scene or diagram HDF5 file")
+    p.add_argument("--out", required=True, help="image output (PNG; the format follows the extension)")
 
     sub.add_parser("gui-config", help="print the path of the ase gui config that draws bubbles at true size")
     return parser
@@ -244,11 +247,10 @@ def main(argv=None):
             print(resources.files("ase_bubbles") / "data" / "gui.ini")
             return 0
         if args.command == "plot":
-            from .plotting import plot_sweep
-            from .storage import read_sweep
+            from .plotting import plot_file
 
-            plot_sweep(*read_sweep(args.file), args.out)
-            print(f"wrote {args.out}")
+            kind = plot_file(args.file, args.out)
+            print(f"wrote {args.out} ({kind} picture of {args.file})")
             return 0
         if args.command == "diagram":
             return _run_diagram(args)

@@ -9,13 +9,18 @@ uses a process per core; a ``dask.distributed`` client works too, through its
 killed at any moment and started again skips the finished columns and loses
 nothing.
 
-HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
-``to``, ``step``, ``fmax``, ``optimizer``, ``transition_tol``, ``seed``,
-``param_<name>`` for the calculator parameters, ``ks`` (all requested k),
-``complete``; one group ``columns/k=<k>`` per finished column with attribute
-``k`` and the datasets of a sweep (:mod:`ase_bubbles.storage`): ``length``,
-``structure``, ``notation``, ``cap_force``, ``contacts``, ``converged``,
-``energy``, ``positions`` and the ``transition_*`` datasets.
+HDF5 layout (schema version 2, the conventions of :mod:`ase_bubbles.storage`;
+docs/files.md): root attributes ``kind = 'diagram'``, ``model``, ``n``,
+``seed``, the sweep settings as in a sweep file (``sweep_start``, ``sweep_to``,
+``sweep_step``, ``sweep_fmax``, ``sweep_optimizer``, ``sweep_transition_tol``,
+``sweep_min_step``), ``param_<name>`` for the calculator parameters, ``ks``
+(all requested k, a numeric array), the units, ``schema_version``,
+``package_version``, ``complete``; one group ``columns/k=<k>`` per finished
+column with attribute ``k`` and the datasets of a sweep, each with its
+``units``: ``length``, ``structure``, ``notation``, ``cap_force``,
+``contacts``, ``converged``, ``energy``, ``positions`` and the
+``transition_*`` datasets.  Files of schema 1 (attributes ``schema``,
+``fmax``, ...) are still read.
 
 Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres).
 """
@@ -32,11 +37,15 @@ import numpy as np
 
 from . import __version__
 from .calculators import MODELS
-from .storage import atomic_write, read_group, write_group
+from .storage import SCHEMA_VERSION, atomic_write, read_group, write_group
+from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
 from .validation import check_choice, check_int, check_number
 
-SCHEMA = "diagram-1"
+#: Root attributes of the settings, by name in the file (a sweep's ``sweep_<name>``).
+_SETTING_ATTRS = {"start": "sweep_start", "to": "sweep_to", "step": "sweep_step", "fmax": "sweep_fmax",
+                  "optimizer": "sweep_optimizer", "transition_tol": "sweep_transition_tol",
+                  "min_step": "sweep_min_step", "model": "model", "n": "n", "seed": "seed"}
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
@@ -88,6 +97,9 @@ def read_diagram(path):
     """Read a diagram HDF5 file into a :class:`Diagram`."""
     with h5py.File(path, "r") as h5:
         _, attrs = read_group(h5)
+        if attrs.get("schema") == "diagram-1":  # schema 1: the settings without the sweep_ prefix
+            attrs = {_SETTING_ATTRS.get(key, key): value for key, value in attrs.items() if key != "schema"}
+            attrs.update(kind="diagram", schema_version=1)
         columns = [Column(float(g.attrs["k"]), read_group(g)[0]) for g in h5.get("columns", {}).values()]
     return Diagram(attrs, sorted(columns, key=lambda c: c.k))
 
@@ -98,7 +110,8 @@ def write_diagram(path, attrs, columns):
         write_group(h5, {}, attrs)
         group = h5.create_group("columns")
         for column in columns:
-            write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k})
+            write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k},
+                        model=attrs["model"])
 
 
 def run_column(settings, k):
@@ -184,14 +197,16 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
                 "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
                 "params": dict(params)}
-    attrs = {**{key: value for key, value in settings.items() if key != "params"},
+    attrs = {"kind": "diagram", **{_SETTING_ATTRS[key]: value for key, value in settings.items() if key != "params"},
              **{f"param_{key}": value for key, value in params.items()},
-             "schema": SCHEMA, "package_version": __version__, "units_length": "D"}
+             "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
+             "schema_version": SCHEMA_VERSION, "package_version": __version__}
 
     done = {}
     if out is not None and os.path.exists(out):
         old = read_diagram(out)
-        differ = [key for key in attrs if key not in ("package_version",) and old.attrs.get(key) != attrs[key]]
+        differ = [key for key in attrs if key not in ("package_version",)
+                  and not _same_value(old.attrs.get(key), attrs[key])]
         if differ:
             raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): "
                              "choose another output file or delete it")
@@ -232,6 +247,16 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     wanted = {round(float(k), 12) for k in ks}
     return Diagram({**attrs, "complete": True}, sorted((c for key, c in done.items() if key in wanted),
                                                        key=lambda c: c.k))
+
+
+def _same_value(a, b):
+    """Equality of two attribute values, numeric arrays and lists included."""
+    if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
+        try:
+            return np.array_equal(np.asarray(a), np.asarray(b))
+        except (TypeError, ValueError):
+            return False
+    return a == b
 
 
 @contextmanager

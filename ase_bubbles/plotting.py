@@ -1,6 +1,7 @@
-"""Pictures of a sweep: cap force and contact numbers against the cap separation.
+"""Pictures of sweeps, single relaxed states and stability diagrams.
 
-Units: L in D; forces in k_b·D or γD (as recorded in the file's ``units_force``).
+Units: L in D; forces in k_b·D or γD (as recorded in the file's ``units_force``);
+the trap as the ratio k/k_b or k/γ.
 """
 
 import os
@@ -9,9 +10,67 @@ import numpy as np
 
 from .storage import atomic_write
 
+#: Names of the models in titles; soft spheres carry their overlap law.
+MODEL_TITLES = {"mw": "Morse–Witten", "soft": "Soft spheres"}
+LAW_TITLES = {"hooke": "Hookean", "hertz": "Hertzian"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def pretty_unit(text):
+    """'gamma*D^2' → 'γ·D²': a file's unit attribute as printed on an axis."""
+    return str(text).replace("gamma", "γ").replace("*", "·").replace("^2", "²")
+
+
+def trap_ratio(attrs):
+    """The trap as the paper's ratio k/γ or k/k_b from a file's root attributes.
+
+    Sweep files store the trap constant ``k`` (ratio × the model's stiffness
+    ``param_gamma`` or ``param_k_b``); diagram columns store the ratio itself.
+    """
+    unit = attrs.get("param_gamma", 1.0) if attrs.get("model") == "mw" else attrs.get("param_k_b", 1.0)
+    return float(attrs.get("k", 0.0)) / float(unit or 1.0)
+
+
+def model_title(attrs, k=True):
+    """'Morse–Witten, N = 10, k/γ = 0.4' or 'Soft spheres (Hookean), N = 10, k/k_b = 0.4'.
+
+    A scene's file is named by its scene: "scene 'lathe': Soft spheres ...".
+    """
+    model = attrs.get("model", "")
+    name = MODEL_TITLES.get(model, str(model))
+    if model == "soft":
+        from .calculators import SoftSpheres
+
+        law = attrs.get("param_law", SoftSpheres.default_parameters["law"])
+        name += f" ({LAW_TITLES.get(law, law)})"
+    parts = [name, f"N = {attrs.get('n', '?')}"]
+    if k:
+        parts.append(f"{'k/γ' if model == 'mw' else 'k/k_b'} = {trap_ratio(attrs):.4g}")
+    title = ", ".join(parts)
+    scene = attrs.get("scene")
+    if isinstance(scene, dict) and scene.get("name"):
+        leg = attrs.get("scene_leg")
+        title = f"scene '{scene['name']}'{f' ({leg})' if leg else ''}: {title}"
+    return title
+
 
 def plot_sweep(data, attrs, path):
-    """Write a two-panel PNG: cap force vs L, and contacts per bubble vs L.
+    """Write a three-panel picture of a sweep against L/D (compression reads left to right).
+
+    Top: the force on the caps, with unconverged steps marked.  Middle: the
+    structure of every step as coloured bands (:data:`STRUCTURE_COLOURS`), cut
+    at the located transitions.  Bottom: contacts per bubble (caps included)
+    on an integer colour scale.  The located transitions (``transition_*``
+    datasets) are dashed vertical lines through all panels, dotted where the
+    bisection did not reproduce the lower state (a branch choice).
 
     Parameters
     ----------
@@ -19,36 +78,195 @@ def plot_sweep(data, attrs, path):
         As returned by :func:`ase_bubbles.storage.read_sweep` (or a
         :class:`~ase_bubbles.sweep.SweepResult`'s ``data`` and ``attrs``).
     path : str
-        Output image; written atomically.
+        Output image, format from the extension (PNG by default); written atomically.
+
+    Returns
+    -------
+    str
+        ``path``.
     """
-    import matplotlib
+    plt = _pyplot()
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    length = data["length"]
-    contacts = data["contacts"]
-    fig, (ax_f, ax_c) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, constrained_layout=True)
-    ax_f.plot(length, data["cap_force"].mean(axis=1), color="k", lw=1.2)
-    bad = ~data["converged"].astype(bool)
+    length = np.asarray(data["length"], dtype=float)
+    if length.size == 0:
+        raise ValueError("the sweep has no recorded step: nothing to plot")
+    contacts = np.asarray(data["contacts"])
+    cap_force = np.asarray(data["cap_force"], dtype=float)
+    fig, (ax_f, ax_s, ax_c) = plt.subplots(3, 1, figsize=(8, 7.2), sharex=True, constrained_layout=True,
+                                           gridspec_kw={"height_ratios": [3.0, 0.55, 2.4]})
+    if np.abs(cap_force[:, 0] - cap_force[:, 1]).max() <= 1e-3 * max(np.abs(cap_force).max(), 1e-300):
+        ax_f.plot(length, cap_force.mean(axis=1), color="k", lw=1.2, marker=".", ms=3, label="caps")
+    else:  # e.g. gravity: the caps carry different loads
+        ax_f.plot(length, cap_force[:, 0], color="k", lw=1.2, marker=".", ms=3, label="cap at z = 0")
+        ax_f.plot(length, cap_force[:, 1], color="0.5", lw=1.2, marker=".", ms=3, label="cap at z = L")
+    bad = ~np.asarray(data["converged"]).astype(bool)
     if bad.any():
-        ax_f.plot(length[bad], data["cap_force"].mean(axis=1)[bad], "rx", label="not converged")
-        ax_f.legend()
-    ax_f.set_ylabel(f"cap force [{attrs.get('units_force', '')}]")
-    ax_f.set_title(f"{attrs.get('model', '')} N = {attrs.get('n', '')}, k = {float(attrs.get('k', 0)):g}")
+        ax_f.plot(length[bad], cap_force.mean(axis=1)[bad], "rx", ms=7, label="not converged")
+    ax_f.set_ylabel(f"cap force [{pretty_unit(attrs.get('units_force', 'model unit'))}]")
+    ax_f.set_title(model_title(attrs))
+
+    # the structure of every step, as bands between the midpoints (or the located transitions)
+    seen = []
+    for high, low, label in _column_intervals(data):
+        ax_s.axvspan(min(high, low), max(high, low), color=STRUCTURE_COLOURS.get(label, "#ffffff"), lw=0)
+        if label not in seen:
+            seen.append(label)
+    ax_s.set_yticks([])
+    ax_s.set_ylabel("structure", rotation=0, ha="right", va="center")
+    notations = dict(zip(data["structure"], data["notation"]))
+    handles = [Patch(facecolor=STRUCTURE_COLOURS.get(lab, "#ffffff"), edgecolor="k", lw=0.5,
+                     label=f"{lab} ({notations[lab]})" if notations.get(lab) else lab)
+               for lab in STRUCTURE_COLOURS if lab in seen]
+    structure_legend = {"handles": handles, "loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8,
+                        "frameon": False, "title": "structure", "title_fontsize": 8}
+
+    # contacts per bubble on a discrete, integer colour scale
+    top = max(int(contacts.max()) if contacts.size else 0, 1)
+    cmap = ListedColormap(plt.get_cmap("viridis")(np.linspace(0.0, 1.0, top + 1)))
+    norm = BoundaryNorm(np.arange(top + 2) - 0.5, cmap.N)
     order = np.argsort(length)
-    edges = np.concatenate([[length[order][0]], 0.5 * (length[order][1:] + length[order][:-1]), [length[order][-1]]])
-    mesh = ax_c.pcolormesh(edges, np.arange(contacts.shape[1] + 1) - 0.5, contacts[order].T,
-                           cmap="viridis", vmin=0, vmax=max(int(contacts.max()), 1), shading="flat")
-    fig.colorbar(mesh, ax=ax_c, label="contacts (caps included)")
-    ax_c.set_ylabel("bubble (by index)")
+    sl = length[order]
+    if len(sl) > 1:
+        edges = np.concatenate([[1.5 * sl[0] - 0.5 * sl[1]], 0.5 * (sl[1:] + sl[:-1]), [1.5 * sl[-1] - 0.5 * sl[-2]]])
+    else:
+        edges = sl[0] + np.array([-0.05, 0.05])
+    mesh = ax_c.pcolormesh(edges, np.arange(contacts.shape[1] + 1) + 0.5, contacts[order].T, cmap=cmap, norm=norm,
+                           shading="flat")
+    step = max(1, int(np.ceil((top + 1) / 12)))
+    # in the margin the structure legend opens, so that the three panels keep one width
+    fig.colorbar(mesh, cax=ax_c.inset_axes([1.03, 0.0, 0.03, 1.0]), label="contacts (caps included)",
+                 ticks=np.arange(0, top + 1, step))
+    ax_c.set_ylabel("bubble")
+    ax_c.yaxis.get_major_locator().set_params(integer=True)
     ax_c.set_xlabel("L / D")
-    ax_c.invert_xaxis()
-    root, ext = os.path.splitext(path)
-    with atomic_write(path) as tmp:
-        fig.savefig(tmp, dpi=120, format=(ext[1:] or "png"))
-    plt.close(fig)
+
+    lengths = np.asarray(data.get("transition_length", []), dtype=float)
+    reproduced = np.asarray(data.get("transition_reproduced", np.ones(len(lengths), bool))).astype(bool)
+    for x, ok in zip(lengths, reproduced):
+        for ax in (ax_f, ax_s, ax_c):
+            ax.axvline(x, color="crimson", lw=0.8, alpha=0.8, ls="--" if ok else ":")
+    if len(lengths):
+        ax_f.plot([], [], color="crimson", lw=0.8, ls="--", label="located transition")
+    if not reproduced.all():
+        ax_f.plot([], [], color="crimson", lw=0.8, ls=":", label="transition not reproduced\n(branch choice)")
+    ax_f.add_artist(ax_f.legend(fontsize=8, loc="best"))
+    ax_f.legend(**structure_legend)  # the main legend: constrained layout makes room for it
+    high, low = edges[-1], edges[0]
+    ax_c.set_xlim(high, low) if length[0] >= length[-1] else ax_c.set_xlim(low, high)
+    _save(fig, path, dpi=120)
     return path
+
+
+def plot_state(positions, diameters, length, path, axis=(0.0, 0.0), title=None, planes=None,
+               cylinder_diameter=None):
+    """Side views (x–z and y–z, seen across the tube) of one relaxed state, the caps and any wall.
+
+    Parameters
+    ----------
+    positions : (N, 3) array
+        Centres in D (cell frame: the tube's axis at ``axis``).
+    diameters : (N,) array
+        Bubble diameters in D.
+    length : float
+        Cap separation L in D.
+    path : str
+        Output image (format from the extension); written atomically.
+    axis : (2,) array
+        The tube's axis (x, y) in D.
+    title : str, optional
+        Figure title (the cap separation is added).
+    planes : sequence of (point, normal), optional
+        The caps as planes (D; default: flat caps at z = 0 and z = L).
+    cylinder_diameter : float, optional
+        Draw the cylinder wall of this diameter (D).
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    plt = _pyplot()
+    from matplotlib.patches import Circle
+
+    pos = np.asarray(positions, dtype=float) - [*np.asarray(axis, dtype=float)[:2], 0.0]
+    radii = 0.5 * np.asarray(diameters, dtype=float)
+    if planes is None:
+        planes = np.array([[[0, 0, 0], [0, 0, 1]], [[0, 0, length], [0, 0, -1]]], float)
+    fig, axes = plt.subplots(1, 2, figsize=(6, 2.4 + 0.45 * length), constrained_layout=True)
+    span = max(1.5, float(np.abs(pos[:, :2]).max() + radii.max()) + 0.3)
+    if cylinder_diameter:
+        span = max(span, 0.5 * cylinder_diameter + 0.3)
+    for k, ax in enumerate(axes):
+        for index, (x, r) in enumerate(zip(pos[:, [k, 2]], radii)):
+            ax.add_patch(Circle(x, r, facecolor=plt.get_cmap("tab20")(index % 20), alpha=0.35, edgecolor="k",
+                                lw=0.8))
+        u = np.linspace(-span, span, 2)
+        for point, normal in planes:  # the cap's trace in this view: n_k u + n_z (z − z0) = 0
+            ax.plot(u, point[2] - normal[k] * u / normal[2], "k-", lw=2.5)
+        if cylinder_diameter:
+            for side in (-0.5 * cylinder_diameter, 0.5 * cylinder_diameter):
+                ax.axvline(side, color="0.4", lw=2)
+        ax.set(xlim=(-span, span), ylim=(-0.5, length + 0.5), aspect="equal",
+               xlabel=("x", "y")[k] + " / D (from the axis)", ylabel="z / D")
+    axes[1].annotate("", xy=(0.85 * span, length), xytext=(0.85 * span, 0.0),
+                     arrowprops={"arrowstyle": "<->", "color": "crimson", "lw": 1.2})
+    axes[1].text(0.8 * span, 0.5 * length, f"L = {length:.4g} D", color="crimson", rotation=90, ha="right",
+                 va="center", fontsize=9)
+    fig.suptitle(f"{title}\nL = {length:.4g} D" if title else f"L = {length:.4g} D", fontsize=10)
+    _save(fig, path, dpi=110)
+    return path
+
+
+def plot_file(path, out):
+    """Plot an ase_bubbles file of any kind (:func:`ase_bubbles.storage.file_kind`) to ``out``.
+
+    A sweep with several steps gives :func:`plot_sweep`; a single relaxed state
+    (a scene's ``relax`` output) gives :func:`plot_state`; a diagram gives
+    :func:`plot_diagram`.
+
+    Returns
+    -------
+    str
+        The kind of file that was plotted: ``'sweep'``, ``'state'`` or ``'diagram'``.
+
+    Raises
+    ------
+    ValueError
+        Saying what the file is, when it is not a sweep or diagram with data.
+    """
+    from .storage import file_kind, read_sweep
+    from .walls import cap_planes, is_flat
+
+    kind = file_kind(path)
+    if kind == "diagram":
+        from .diagram import read_diagram
+
+        plot_diagram(read_diagram(path), out)
+        return kind
+    data, attrs = read_sweep(path)
+    if len(data["length"]) > 1:
+        plot_sweep(data, attrs, out)
+        return "sweep"
+    planes, caps = None, attrs.get("param_caps")
+    axis = np.asarray(attrs.get("axis", (0.0, 0.0)), dtype=float)
+    if caps is not None and not is_flat(caps):  # slanted or absent caps, from the calculator's parameter
+        planes = cap_planes(caps, float(data["length"][0]), axis)[0]
+    plot_state(data["positions"][0], attrs.get("diameters", np.ones(int(attrs["n"]))), float(data["length"][0]),
+               out, axis=axis, title=f"{model_title(attrs)}: {data['structure'][0]}", planes=planes,
+               cylinder_diameter=attrs.get("param_cylinder_diameter"))
+    return "state"
+
+
+def _save(fig, path, dpi):
+    """Save ``fig`` atomically in the format of ``path``'s extension (PNG without one) and close it."""
+    ext = os.path.splitext(path)[1][1:].lower() or "png"
+    try:
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=ext)
+    finally:
+        _pyplot().close(fig)
 
 
 #: Colours of the named structures in a diagram (the paper colours the homogeneous ones;
@@ -58,6 +276,8 @@ STRUCTURE_COLOURS = {
     "twisted zipper": "#a63603", "2-2-0-A": "#9ecae1", "2-2-0-B": "#3182bd", "3-2-1": "#a1d99b",
     "3-2-1-B": "#31a354", "4-2-2": "#bcbddc", "3-3-0": "#756bb1", "inhomogeneous": "#ffffff",
 }
+#: Background of a diagram where nothing was computed (hatched), unlike 'inhomogeneous' (white).
+NOT_COMPUTED_COLOUR = "#bdbdbd"
 #: Table A1 structure -> the classifier label whose colour its hard-sphere marker takes.
 _HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "zipper": "zipper",
                       "2-2-0-A": "2-2-0-A", "3-2-1": "3-2-1", "2-2-0-B": "2-2-0-B", "3-3-0": "3-3-0",
@@ -65,17 +285,29 @@ _HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "z
 
 
 def _column_intervals(data):
-    """(L_high, L_low, label) pieces of one column, cut at the bisected transitions where known."""
-    length, labels = np.asarray(data["length"]), list(data["structure"])
+    """(L_first, L_last, label) pieces of one sweep or column, in recorded order.
+
+    Cut halfway between recorded steps, or at the bisected transition where
+    one was located between them; the first and last pieces reach half a step
+    beyond the first and last recorded L.  Works for compression and expansion
+    and for uneven (adaptive) steps.
+    """
+    length, labels = np.asarray(data["length"], dtype=float), list(data["structure"])
+    if len(length) == 0:
+        return []
     cuts = 0.5 * (length[1:] + length[:-1])
-    tl = np.asarray(data.get("transition_length", []))
-    tb = np.asarray(data.get("transition_bracket", np.zeros((0, 2)))).reshape(-1, 2)
+    tl = np.asarray(data.get("transition_length", []), dtype=float)
+    tb = np.asarray(data.get("transition_bracket", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
     for i in range(len(cuts)):
-        inside = (tb[:, 0] <= length[i] + 1e-12) & (tb[:, 1] >= length[i + 1] - 1e-12) if len(tl) else []
-        if labels[i] != labels[i + 1] and np.any(inside):
+        if labels[i] == labels[i + 1] or not len(tl):
+            continue
+        lo, hi = sorted((length[i], length[i + 1]))
+        inside = (tb.min(axis=1) >= lo - 1e-12) & (tb.max(axis=1) <= hi + 1e-12)
+        if inside.any():
             cuts[i] = tl[np.flatnonzero(inside)[0]]
-    half = 0.5 * abs(length[1] - length[0]) if len(length) > 1 else 0.5
-    edges = np.concatenate([[length[0] + half], cuts, [length[-1] - half]])
+    first = 0.5 * (length[0] - length[1]) if len(length) > 1 else 0.025
+    last = 0.5 * (length[-1] - length[-2]) if len(length) > 1 else -0.025
+    edges = np.concatenate([[length[0] + first], cuts, [length[-1] + last]])
     return [(edges[i], edges[i + 1], labels[i]) for i in range(len(labels))]
 
 
@@ -95,23 +327,27 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
         lines, its k multiplied by ``overlay_k_scale`` (0.5 maps k/k_b to k/γ with the
         paper's k_b = γ/2).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.patches import Patch, Rectangle
 
     from .hardspheres import STRUCTURES, applicable, hard_sphere_length
 
-    ks = diag.ks
+    if not diag.columns:
+        raise ValueError("the diagram has no finished column: nothing to plot")
+    requested = np.asarray(diag.attrs.get("ks", diag.ks), dtype=float).ravel()
+    ks = np.union1d(diag.ks, requested)
     dk = np.diff(ks).min() if len(ks) > 1 else max(ks[0], 0.1)
     fig, ax = plt.subplots(figsize=(9, 5.5), constrained_layout=True)
+    # what no column covers (columns not computed, lengths outside a column) is hatched grey
+    ax.set_facecolor(NOT_COMPUTED_COLOUR)
+    ax.add_patch(Rectangle((0, 0), 1, 1, transform=ax.transAxes, facecolor=NOT_COMPUTED_COLOUR,
+                           edgecolor="0.55", hatch="///", lw=0, zorder=0))
     seen = {}
     for column in diag.columns:
         notations = dict(zip(column.data["structure"], column.data["notation"]))
-        for high, low, label in _column_intervals(column.data):
-            ax.add_patch(Rectangle((low, column.k - dk / 2), high - low, dk, facecolor=STRUCTURE_COLOURS[label],
-                                   edgecolor="none"))
+        for first, last, label in _column_intervals(column.data):
+            ax.add_patch(Rectangle((min(first, last), column.k - dk / 2), abs(first - last), dk,
+                                   facecolor=STRUCTURE_COLOURS[label], edgecolor="none", zorder=1))
             seen.setdefault(label, notations.get(label, ""))
     if overlay is not None:
         for column in overlay.columns:
@@ -119,26 +355,27 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
             for x in column.data.get("transition_length", []):
                 ax.plot([x, x], [y - dk / 2, y + dk / 2], color="k", lw=1.5)
     n = int(diag.attrs["n"])
-    lengths = np.concatenate([c.data["length"] for c in diag.columns])
-    low, high = lengths.min(), lengths.max()
+    edges = np.array([[a, b] for c in diag.columns for a, b, _ in _column_intervals(c.data)])
+    low, high = edges.min(), edges.max()
     if hard_spheres:
         for structure in STRUCTURES:
             if applicable(structure, n) and low <= hard_sphere_length(structure, n) <= high:
                 colour = STRUCTURE_COLOURS[_HARD_SPHERE_LABEL[structure]]
-                ax.plot(hard_sphere_length(structure, n), 0.0, "D", color=colour, mec="k", ms=7, clip_on=False)
+                ax.plot(hard_sphere_length(structure, n), 0.0, "D", color=colour, mec="k", ms=7, clip_on=False,
+                        zorder=3)
     ax.set_xlim(high, low)
     ax.set_ylim(min(0.0, ks.min() - dk / 2), ks.max() + dk / 2)
     unit = "k/γ" if diag.attrs.get("model") == "mw" else "k/k_b"
     ax.set_xlabel("L / D")
     ax.set_ylabel(unit)
-    ax.set_title(f"{'Morse–Witten' if diag.attrs.get('model') == 'mw' else 'soft spheres'}, N = {n}")
+    ax.set_title(model_title(diag.attrs, k=False) + " — stability diagram")
     order = [label for label in STRUCTURE_COLOURS if label in seen]
     handles = [Patch(facecolor=STRUCTURE_COLOURS[lab], edgecolor="k", lw=0.5,
                      label=f"{lab} ({seen[lab]})" if seen[lab] else lab) for lab in order]
+    handles.append(Patch(facecolor=NOT_COMPUTED_COLOUR, edgecolor="0.55", hatch="///", lw=0.5,
+                         label="not computed"))
     if hard_spheres:
         handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
-    with atomic_write(path) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
-    plt.close(fig)
+    _save(fig, path, dpi=130)
     return path

@@ -772,40 +772,15 @@ def run_scene(scene, outdir=None, progress=False):
 
 
 def plot_result(result, atoms, path):
-    """A sweep's cap force and contacts (:func:`ase_bubbles.plotting.plot_sweep`), or, for one
-    relaxed state, side views (x–z, y–z) of the bubbles with the caps and the cylinder wall."""
-    from .plotting import plot_sweep
-    from .storage import atomic_write
+    """A sweep's picture (:func:`ase_bubbles.plotting.plot_sweep`), or, for one relaxed state,
+    side views (:func:`ase_bubbles.plotting.plot_state`) with the caps and the cylinder wall;
+    both titled with the scene's name."""
+    from .plotting import model_title, plot_state, plot_sweep
 
     if len(result.data["length"]) > 1:
         return plot_sweep(result.data, result.attrs, path)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
-
-    calc, axis, length = atoms.calc, cell_axis(atoms), cap_separation(atoms)
-    pos, radii = atoms.positions - [*axis, 0.0], 0.5 * bubble_diameters(atoms)
-    fig, axes = plt.subplots(1, 2, figsize=(6, 2 + 0.45 * length), constrained_layout=True)
-    span = max(1.5, float(np.abs(pos[:, :2]).max() + radii.max()) + 0.3)
-    planes = calc.wall_planes(atoms)
-    if planes is None:
-        planes = (np.array([[[0, 0, 0], [0, 0, 1]], [[0, 0, length], [0, 0, -1]]], float), None)
-    for k, ax in enumerate(axes):
-        for (x, r) in zip(pos[:, [k, 2]], radii):
-            ax.add_patch(Circle(x, r, fill=False, lw=1.0))
-        u = np.linspace(-span, span, 2)
-        for point, normal in planes[0]:  # the cap's trace in this view: n_k u + n_z (z − z0) = 0
-            ax.plot(u, point[2] - normal[k] * u / normal[2], "k-", lw=2)
-        cyl = calc.parameters.get("cylinder_diameter")
-        if cyl:
-            for side in (-0.5 * cyl, 0.5 * cyl):
-                ax.axvline(side, color="0.4", lw=2)
-        ax.set(xlim=(-span, span), ylim=(-0.5, length + 0.5), aspect="equal",
-               xlabel=("x", "y")[k] + " / D (from the axis)", ylabel="z / D")
-    fig.suptitle(f"N = {len(atoms)}, L = {length:.4g} D, {result.data['structure'][0]}")
-    with atomic_write(path) as tmp:
-        fig.savefig(tmp, dpi=110, format=os.path.splitext(path)[1][1:] or "png")
-    plt.close(fig)
-    return path
+    planes = atoms.calc.wall_planes(atoms)
+    return plot_state(atoms.positions, bubble_diameters(atoms), cap_separation(atoms), path, axis=cell_axis(atoms),
+                      title=f"{model_title(result.attrs)}: {result.data['structure'][0]}",
+                      planes=None if planes is None else planes[0],
+                      cylinder_diameter=atoms.calc.parameters.get("cylinder_diameter"))

@@ -113,8 +113,34 @@ def write_obj(path, meshes):
     return path
 
 
-def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
-    """Render meshes with matplotlib (shaded, one colour per bubble); save to ``path`` if given."""
+def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, length=None, axis=None,
+                scale=1.0):
+    """Render bubble meshes with matplotlib, with the caps, a scale bar and L.
+
+    Parameters
+    ----------
+    meshes : list of (vertices (V, 3), faces (F, 3))
+        Triangle meshes in D (:func:`chain_meshes`), one colour per bubble.
+    path : str, optional
+        Save the picture here (PNG, atomically) and close it.
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+        Draw into these axes (e.g. one panel of a figure) instead of a new figure.
+    cmap : str
+        Matplotlib colour map of the bubbles.
+    elev, azim : float
+        Viewing angles in degrees.
+    length : float, optional
+        Cap separation L in D: the caps are drawn as translucent squares at
+        z = 0 and z = L, and L is marked beside the chain.
+    axis : (2,) array, optional
+        (x, y) of the tube's axis in D (default: the centre of the meshes).
+    scale : float
+        Length of the scale bar in D (0 for none).
+
+    Returns
+    -------
+    Axes3D
+    """
     import matplotlib
 
     if path is not None:
@@ -125,7 +151,7 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
 
     fig = None
     if ax is None:
-        fig = plt.figure(figsize=(4, 7))
+        fig = plt.figure(figsize=(4.5, 7))
         ax = fig.add_subplot(projection="3d")
     colours = plt.get_cmap(cmap)
     light = LightSource(azdeg=225, altdeg=45)
@@ -137,11 +163,34 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
         shade = light.shade_normals(normals, fraction=0.9)
         base = np.array(colours(index % colours.N)[:3])
         ax.add_collection3d(Poly3DCollection(tri, facecolors=shade[:, None] * base, edgecolors="none"))
-    centre = 0.5 * (allv.max(axis=0) + allv.min(axis=0))
-    half = 0.5 * (allv.max(axis=0) - allv.min(axis=0)).max()
+    low, high = allv.min(axis=0), allv.max(axis=0)
+    if length is not None:
+        low[2], high[2] = min(low[2], 0.0), max(high[2], float(length))
+    centre = 0.5 * (high + low)
+    half = 0.5 * (high - low).max()
+    cx, cy = (centre[:2] if axis is None else np.asarray(axis, dtype=float)[:2])
+    reach = 0.5 * (allv[:, :2].max(axis=0) - allv[:, :2].min(axis=0)).max() + 0.35
+    if length is not None:
+        for z in (0.0, float(length)):
+            square = [[cx - reach, cy - reach, z], [cx + reach, cy - reach, z], [cx + reach, cy + reach, z],
+                      [cx - reach, cy + reach, z]]
+            ax.add_collection3d(Poly3DCollection([square], facecolors=(0.5, 0.5, 0.55, 0.25),
+                                                 edgecolors=(0.2, 0.2, 0.2, 0.8), linewidths=0.8))
+        x = cx + reach + 0.25
+        ax.plot([x, x], [cy, cy], [0.0, float(length)], color="crimson", lw=1.2)
+        for z in (0.0, float(length)):
+            ax.plot([x - 0.12, x + 0.12], [cy, cy], [z, z], color="crimson", lw=1.2)
+        ax.text(x + 0.15, cy, 0.5 * float(length), f"L = {float(length):.3g} D", color="crimson", fontsize=9,
+                ha="left", va="center")
+    if scale:
+        x, y, z = cx - reach - 0.25, cy, low[2]
+        ax.plot([x, x], [y, y], [z, z + scale], color="k", lw=2.5)
+        ax.text(x - 0.1, y, z + 0.5 * scale, f"{scale:g} D", color="k", fontsize=9, ha="right", va="center")
+    half = max(half, reach + 0.6)
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
         setter(c - half, c + half)
     ax.set_box_aspect((1, 1, 1))
+    ax.set_proj_type("ortho")  # the scale bar holds everywhere in the picture
     ax.view_init(elev=elev, azim=azim)
     ax.set_axis_off()
     if path is not None and fig is not None:

@@ -1,7 +1,18 @@
 """Recording a sweep: an ASE trajectory and an HDF5 file, both written atomically.
 
-HDF5 schema (version 1; S recorded steps, N bubbles; lengths in D, forces and
-energies in the model's unit — k_b·D, k_b·D² or γD, γD²):
+HDF5 conventions (schema version 2, shared by sweep and diagram files; the full
+layout is in docs/files.md):
+
+- root attribute ``kind`` (``'sweep'`` or ``'diagram'``) and ``schema_version``
+  (:data:`SCHEMA_VERSION`);
+- calculator parameters as ``param_<name>``, sweep settings as ``sweep_<name>``;
+- every dataset carries a ``units`` attribute (:data:`DATASET_UNITS`: ``'D'``,
+  the model's force or energy unit, ``'1'`` for counts, flags and labels);
+- numeric lists (``axis``, ``diameters``, ``ks``) are numeric attribute
+  arrays; only None, dicts and mixed lists are JSON text.
+
+Sweep datasets (S recorded steps, N bubbles; lengths in D, forces and energies
+in the model's unit — k_b·D, k_b·D² or γD, γD²):
 
 =====================  =========  ==============================================
 dataset                shape      meaning
@@ -27,16 +38,17 @@ final bracket (uncompressed side first); ``transition_from``, ``transition_to``
 the bisection from the upper state never reached the recorded lower label (a
 branch choice: the length is then the bracket's lower end).
 
-Root attributes: ``model``, ``n``, ``k`` (trap ratio), every calculator and sweep
-parameter, ``axis``, ``units_length``, ``units_force``, ``units_energy``,
-``schema_version``, ``package_version``, ``complete`` (False while a sweep runs
-or after it was interrupted: the file then holds every step finished so far).
+Root attributes: ``kind``, ``model``, ``n``, ``k`` (trap constant), every
+calculator and sweep parameter, ``diameters``, ``axis``, ``units_length``,
+``units_force``, ``units_energy``, ``schema_version``, ``package_version``,
+``complete`` (False while a sweep runs or after it was interrupted: the file
+then holds every step finished so far).
 
 Neither file is ever half written: each checkpoint writes a temporary file in
 the same folder and renames it over the old one (``os.replace`` is atomic).
-The trajectory frames carry no custom constraint (ASE could not read them back,
-ase-notes.md); the trap's parameters and the step's data are in ``atoms.info``
-and the stored forces are the total ones.
+The trajectory frames carry no custom constraint (ASE could not rebuild it
+from the file); the trap's parameters and the step's data are in
+``atoms.info`` and the stored forces are the total ones.
 """
 
 import json
@@ -49,7 +61,22 @@ import h5py
 import numpy as np
 from ase.io.trajectory import Trajectory
 
-SCHEMA_VERSION = 1
+from .units import ENERGY_UNIT, FORCE_UNIT
+
+#: Version of the HDF5 layout of sweep and diagram files.  2: ``kind`` attribute, ``units``
+#: on every dataset, numeric ``axis``/``diameters``; diagrams use the sweeps' attribute names.
+SCHEMA_VERSION = 2
+
+#: Units of every dataset name, written as its ``units`` attribute.  ``'force'``,
+#: ``'energy'`` and ``'stiffness'`` stand for the model's unit (:func:`dataset_units`).
+#: A module that stores a new dataset adds its name here.
+DATASET_UNITS = {
+    "length": "D", "positions": "D", "energy": "energy", "cap_force": "force", "contacts": "1",
+    "converged": "1", "fmax": "force", "optimizer_steps": "1", "lowest_eigenvalue": "stiffness",
+    "max_radial": "D", "structure": "1", "notation": "1",
+    "transition_length": "D", "transition_bracket": "D", "transition_from": "1", "transition_to": "1",
+    "transition_reproduced": "1",
+}
 
 DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged", "fmax",
             "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation")
@@ -72,22 +99,50 @@ def atomic_write(path):
             os.unlink(tmp)
 
 
+def dataset_units(name, model):
+    """The ``units`` attribute of dataset ``name`` in a file of ``model`` ('soft' or 'mw').
+
+    Lengths in D; forces in k_b·D or γD, energies in k_b·D² or γD², stiffnesses
+    (force per D) in k_b or γ; '1' for counts, flags and labels.
+    """
+    try:
+        unit = DATASET_UNITS[name]
+    except KeyError:
+        raise ValueError(f"dataset {name!r} has no unit: add it to ase_bubbles.storage.DATASET_UNITS") from None
+    stiffness = {"soft": "k_b", "mw": "gamma"}.get(model, "model unit")
+    return {"force": FORCE_UNIT.get(model, "model unit"), "energy": ENERGY_UNIT.get(model, "model unit"),
+            "stiffness": stiffness}.get(unit, unit)
+
+
 def _attr(value):
-    """An HDF5-storable version of a parameter value (None and dicts become JSON text)."""
+    """An HDF5-storable version of a parameter value.
+
+    Non-empty lists of numbers become numeric arrays; None, dicts and other
+    lists become JSON text.
+    """
+    if isinstance(value, (list, tuple)) and value:
+        array = np.asarray(value)
+        if array.dtype.kind in "biuf":
+            return array
     if value is None or isinstance(value, (dict, list, tuple)):
         return json.dumps(value)
     return value
 
 
-def write_group(group, data, attrs):
-    """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group."""
+def write_group(group, data, attrs, model=None):
+    """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group.
+
+    Every dataset gets a ``units`` attribute (:func:`dataset_units` of ``model``,
+    default ``attrs['model']``).
+    """
+    model = attrs.get("model") if model is None else model
     for key, value in attrs.items():
         group.attrs[key] = _attr(value)
     for key, value in data.items():
         value = np.asarray(value)
         if value.dtype.kind in "OUS":
             value = np.array([str(v) for v in value.ravel()], dtype=h5py.string_dtype()).reshape(value.shape)
-        group.create_dataset(key, data=value)
+        group.create_dataset(key, data=value).attrs["units"] = dataset_units(key, model)
 
 
 def read_group(group):
@@ -122,6 +177,61 @@ def read_sweep(path):
         return read_group(h5)
 
 
+def file_kind(path):
+    """What an output file of ase_bubbles is: ``'sweep'`` or ``'diagram'``.
+
+    Recognises schema 2 files by their ``kind`` attribute and schema 1 files
+    by their attributes (sweeps: ``schema_version``; diagrams: ``schema``).
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        For anything else, saying what the file is: empty, not HDF5 (an ASE
+        trajectory is named as such), an HDF5 file of another program, or an
+        ase_bubbles file with nothing in it to plot (a sweep with no recorded
+        step, a diagram with no finished column).
+    """
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise ValueError(f"{path} is a folder, not a sweep or diagram file")
+    size = os.path.getsize(path)
+    if size == 0:
+        raise ValueError(f"{path} is empty (0 bytes), not a sweep or diagram file")
+    if not h5py.is_hdf5(path):
+        with open(path, "rb") as f:
+            head = f.read(64)
+        what = "an ASE trajectory (open it with ase gui)" if head.startswith(b"- of Ulm") else "not an HDF5 file"
+        raise ValueError(f"{path} is {what}, not a sweep or diagram file ({size} bytes)")
+    try:
+        with h5py.File(path, "r") as h5:
+            attrs = dict(h5.attrs)
+            names = list(h5.keys())
+            kind = attrs.get("kind")
+            kind = kind.decode() if isinstance(kind, bytes) else kind
+            if kind is None and "schema" in attrs:  # schema 1 diagram
+                kind = "diagram"
+            elif kind is None and "schema_version" in attrs and "length" in h5:  # schema 1 sweep
+                kind = "sweep"
+            if kind == "sweep":
+                rows = h5["length"].shape[0] if "length" in h5 else 0
+                if rows == 0:
+                    raise ValueError(f"{path} is a sweep with no recorded step (complete = "
+                                     f"{bool(attrs.get('complete', False))}): nothing to plot")
+            elif kind == "diagram":
+                if len(h5.get("columns", {})) == 0:
+                    raise ValueError(f"{path} is a diagram with no finished column: nothing to plot")
+    except OSError as exc:
+        raise ValueError(f"{path} is an HDF5 file that cannot be read ({exc})") from None
+    if kind not in ("sweep", "diagram"):
+        held = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "") if names else "nothing"
+        raise ValueError(f"{path} is an HDF5 file but not an ase_bubbles sweep or diagram "
+                         f"(no 'kind' attribute; it holds: {held})")
+    return kind
+
+
 class SweepRecorder:
     """Collects the relaxed steps of a sweep and checkpoints them to disk.
 
@@ -137,7 +247,7 @@ class SweepRecorder:
 
     def __init__(self, h5_path=None, traj_path=None, attrs=None, checkpoint_seconds=10.0):
         self.h5_path, self.traj_path = h5_path, traj_path
-        self.attrs = dict(attrs or {})
+        self.attrs = {"kind": "sweep", **(attrs or {})}
         self.checkpoint_seconds = checkpoint_seconds
         self.rows = {key: [] for key in DATASETS}
         self.extra = {}  # further datasets (e.g. transitions), written as they are
