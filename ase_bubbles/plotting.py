@@ -63,7 +63,27 @@ def model_title(attrs, k=True):
 
 
 def plot_sweep(data, attrs, path):
-    """Write a three-panel picture of a sweep against L/D (compression reads left to right).
+    """Write :func:`sweep_figure` of a sweep to ``path`` (format from the extension, PNG by default).
+
+    Parameters
+    ----------
+    data, attrs : dict
+        As returned by :func:`ase_bubbles.storage.read_sweep` (or a
+        :class:`~ase_bubbles.sweep.SweepResult`'s ``data`` and ``attrs``).
+    path : str
+        Output image; written atomically.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    _save(sweep_figure(data, attrs), path, dpi=120)
+    return path
+
+
+def sweep_figure(data, attrs):
+    """A three-panel matplotlib figure of a sweep against L/D (compression reads left to right).
 
     Top: the force on the caps, with unconverged steps marked.  Middle: the
     structure of every step as coloured bands (:data:`STRUCTURE_COLOURS`), cut
@@ -75,15 +95,12 @@ def plot_sweep(data, attrs, path):
     Parameters
     ----------
     data, attrs : dict
-        As returned by :func:`ase_bubbles.storage.read_sweep` (or a
-        :class:`~ase_bubbles.sweep.SweepResult`'s ``data`` and ``attrs``).
-    path : str
-        Output image, format from the extension (PNG by default); written atomically.
+        As for :func:`plot_sweep`.
 
     Returns
     -------
-    str
-        ``path``.
+    matplotlib.figure.Figure
+        Axes: cap force, structure, contacts, and the contacts' colour bar.
     """
     plt = _pyplot()
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -155,8 +172,7 @@ def plot_sweep(data, attrs, path):
     ax_f.legend(**structure_legend)  # the main legend: constrained layout makes room for it
     high, low = edges[-1], edges[0]
     ax_c.set_xlim(high, low) if length[0] >= length[-1] else ax_c.set_xlim(low, high)
-    _save(fig, path, dpi=120)
-    return path
+    return fig
 
 
 def plot_state(positions, diameters, length, path, axis=(0.0, 0.0), title=None, planes=None,
@@ -312,20 +328,41 @@ def _column_intervals(data):
 
 
 def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
+    """Write :func:`diagram_figure` (the paper's Figure 3) to ``path``, atomically.
+
+    Parameters are those of :func:`diagram_figure`; ``path`` is the output
+    image (format from the extension, PNG by default).
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    _save(diagram_figure(diag, hard_spheres, overlay, overlay_k_scale), path, dpi=130)
+    return path
+
+
+def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     """The paper's Figure 3: structure against L/D (x) and the trap ratio (y).
+
+    Where no column was computed (a requested k not finished, lengths outside
+    a column) the picture is hatched grey ("not computed"); the structure
+    'inhomogeneous' is white.
 
     Parameters
     ----------
     diag : ase_bubbles.diagram.Diagram
         Columns with a ``structure`` label per step.
-    path : str
-        Output PNG (written atomically).
     hard_spheres : bool
         Mark the hard-sphere lengths of Table A1 (k → 0) as diamonds at k = 0.
     overlay : Diagram, optional
         A second diagram (e.g. soft spheres) whose transitions are drawn as black
         lines, its k multiplied by ``overlay_k_scale`` (0.5 maps k/k_b to k/γ with the
         paper's k_b = γ/2).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     plt = _pyplot()
     from matplotlib.patches import Patch, Rectangle
@@ -377,5 +414,4 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
     if hard_spheres:
         handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
-    _save(fig, path, dpi=130)
-    return path
+    return fig

@@ -171,11 +171,11 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, len
     cx, cy = (centre[:2] if axis is None else np.asarray(axis, dtype=float)[:2])
     reach = 0.5 * (allv[:, :2].max(axis=0) - allv[:, :2].min(axis=0)).max() + 0.35
     if length is not None:
-        for z in (0.0, float(length)):
+        for name, z in (("cap at z = 0", 0.0), ("cap at z = L", float(length))):
             square = [[cx - reach, cy - reach, z], [cx + reach, cy - reach, z], [cx + reach, cy + reach, z],
                       [cx - reach, cy + reach, z]]
             ax.add_collection3d(Poly3DCollection([square], facecolors=(0.5, 0.5, 0.55, 0.25),
-                                                 edgecolors=(0.2, 0.2, 0.2, 0.8), linewidths=0.8))
+                                                 edgecolors=(0.2, 0.2, 0.2, 0.8), linewidths=0.8, label=name))
         x = cx + reach + 0.25
         ax.plot([x, x], [cy, cy], [0.0, float(length)], color="crimson", lw=1.2)
         for z in (0.0, float(length)):

@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 
 from ase_bubbles.calculators import ModelValidityWarning
-from ase_bubbles.caps import set_cap_separation
+from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.shapes import chain_meshes, plot_meshes, write_obj
 from ase_bubbles.structures import classify
 from ase_bubbles.sweep import relax, sweep
@@ -42,7 +42,7 @@ for panel, target in enumerate((3.75, 3.35)):
     meshes = chain_meshes(atoms, resolution=2500)
     write_obj(os.path.join(outdir, f"bubbles_L{result.length[s]:.2f}.obj"), meshes)
     ax = fig.add_subplot(1, 2, panel + 1, projection="3d")
-    plot_meshes(meshes, ax=ax)
+    plot_meshes(meshes, ax=ax, length=result.length[s], axis=cell_axis(atoms))
     ax.set_title(f"L/D = {result.length[s]:.2f}: {label}")
 path = os.path.join(outdir, "figure2.png")
 fig.savefig(path, dpi=130, bbox_inches="tight")

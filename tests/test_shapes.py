@@ -86,3 +86,27 @@ def test_chain_meshes_touch_at_the_solved_contact_points():
     # caps: no vertex beyond them
     z = np.concatenate([v[:, 2] for v, _ in meshes])
     assert z.min() >= -1e-12 and z.max() <= atoms.cell[2, 2] + 1e-12
+
+
+def test_shapes_picture_shows_the_caps_a_scale_bar_and_L(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ase_bubbles.shapes import plot_meshes, unit_sphere
+
+    vertices, faces = unit_sphere(200)
+    meshes = [(0.5 * vertices + [1.5, 1.5, 0.5 + z], faces) for z in range(3)]  # three touching spheres
+    ax = plot_meshes(meshes, length=3.0, axis=(1.5, 1.5))
+    texts = [t.get_text() for t in ax.texts]
+    assert "L = 3 D" in texts and "1 D" in texts
+    caps = [c.get_label() for c in ax.collections if isinstance(c, Poly3DCollection)]
+    assert caps.count("cap at z = 0") == 1 and caps.count("cap at z = L") == 1
+    # the scale bar is 1 D long in z, the L marker spans the caps from z = 0 to z = L
+    bars = {tuple(np.round(np.sort(line.get_data_3d()[2])[[0, -1]], 9)) for line in ax.get_lines()}
+    assert (0.0, 3.0) in bars and (0.0, 1.0) in bars
+    plt.close(ax.figure)
+    plot_meshes(meshes, str(tmp_path / "m.png"), length=3.0)
+    assert (tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
