@@ -103,12 +103,17 @@ def dataset_units(name, model):
     """The ``units`` attribute of dataset ``name`` in a file of ``model`` ('soft' or 'mw').
 
     Lengths in D; forces in k_b·D or γD, energies in k_b·D² or γD², stiffnesses
-    (force per D) in k_b or γ; '1' for counts, flags and labels.
+    (force per D) in k_b or γ; '1' for counts, flags and labels.  A name
+    ``<prefix>_<dataset>`` (e.g. ``decompression_length``) is the same quantity
+    as ``<dataset>`` and has its unit.
     """
-    try:
-        unit = DATASET_UNITS[name]
-    except KeyError:
-        raise ValueError(f"dataset {name!r} has no unit: add it to ase_bubbles.storage.DATASET_UNITS") from None
+    parts = name.split("_")
+    for i in range(len(parts)):
+        unit = DATASET_UNITS.get("_".join(parts[i:]))
+        if unit is not None:
+            break
+    else:
+        raise ValueError(f"dataset {name!r} has no unit: add it to ase_bubbles.storage.DATASET_UNITS")
     stiffness = {"soft": "k_b", "mw": "gamma"}.get(model, "model unit")
     return {"force": FORCE_UNIT.get(model, "model unit"), "energy": ENERGY_UNIT.get(model, "model unit"),
             "stiffness": stiffness}.get(unit, unit)

@@ -10,7 +10,7 @@ tilted by the angle α from the axis towards the azimuth φ (from the x axis).
 A bubble resting on either cap is pushed sideways towards φ; equal azimuths
 at both ends make a wedge opening towards φ, azimuths 180° apart two parallel
 planes (a sheared column).  The cylinder wall of diameter D_c is coaxial with
-the trap axis.  Calculators take both as JSON-serialisable parameters:
+the trap axis.  Calculators take both as JSON-serialisable parameters::
 
     caps = None                                   # flat at both ends (the default)
     caps = {'bottom': {'angle': 10, 'azimuth': 0},   # degrees

@@ -98,6 +98,9 @@ def test_schema_1_diagram_files_are_still_read(tmp_path):
 
 
 def test_a_dataset_without_a_unit_is_refused(tmp_path):
+    # the same quantity of another sweep (a prefix) has the quantity's unit
+    assert dataset_units("decompression_cap_force", "mw") == "gamma*D"
+    assert dataset_units("decompression_transition_length", "soft") == "D"
     with pytest.raises(ValueError, match="'mystery'.*DATASET_UNITS"):
         dataset_units("mystery", "mw")
     with h5py.File(tmp_path / "x.h5", "w") as h5, pytest.raises(ValueError, match="mystery"):

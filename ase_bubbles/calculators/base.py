@@ -3,10 +3,10 @@
 Besides ``energy``, ``free_energy`` (the same value) and ``forces``, a bubble
 calculator leaves in ``results``:
 
-``cap_forces``  (2,) normal force carried by the bottom and top cap (0 if absent),
-                compressive positive;
-``contacts``    (N,) int, contacts per bubble, caps and cylinder wall included;
-``wall_force``  only with a cylinder wall: the summed normal force it carries.
+- ``cap_forces``: (2,) normal force carried by the bottom and top cap (0 if absent),
+  compressive positive;
+- ``contacts``: (N,) int, contacts per bubble, caps and cylinder wall included;
+- ``wall_force``: only with a cylinder wall, the summed normal force it carries.
 
 Walls (:mod:`ase_bubbles.walls`): the parameters ``caps`` (None: flat caps at
 z = 0 and z = L = ``atoms.cell[2, 2]``; or slanted/absent ends) and

@@ -112,6 +112,8 @@ class Walls:
 class BubbleWalls:
     """Per-bubble wall planes (R units): family k gives bubble m its own plane.
 
+    Parameters
+    ----------
     planes : (K, M, 2, 3) or (M, 2, 3) array-like of [point P_km, unit inward
         normal n_km]; h_km = (Y_m − P_km)·n_km.
     turn : optional (K, M, 3, 3) Jacobians J = ∂u/∂Y_m of the contact direction
@@ -390,8 +392,8 @@ def _same(sig_a, sig_b):
 class ContactSolution:
     """Solved contact problem (R units: lengths R, forces γR, energies γR²).
 
-    Fields
-    ------
+    Attributes
+    ----------
     geometry : :class:`ContactGeometry` of the candidate contacts.
     centres : (M, 3) the centres solved for.
     forces : (C,) f_c ≥ 0 per candidate contact (``pairs``).

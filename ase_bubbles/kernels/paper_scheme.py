@@ -96,8 +96,8 @@ class PaperSchemeNotConverged(RuntimeError):
 class PaperSchemeResult:
     """State reached by :func:`relax_paper_scheme` (R units, forces γR).
 
-    Fields
-    ------
+    Attributes
+    ----------
     centres : (M, 3) bubble centres.
     length : cap separation L; caps at z = 0 and z = L.
     k : trap constant (γR/R).
