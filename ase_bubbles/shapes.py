@@ -151,7 +151,7 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, len
 
     fig = None
     if ax is None:
-        fig = plt.figure(figsize=(4.5, 7))
+        fig = plt.figure(figsize=(3.5, 7))
         ax = fig.add_subplot(projection="3d")
     colours = plt.get_cmap(cmap)
     light = LightSource(azdeg=225, altdeg=45)
@@ -166,9 +166,7 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, len
     low, high = allv.min(axis=0), allv.max(axis=0)
     if length is not None:
         low[2], high[2] = min(low[2], 0.0), max(high[2], float(length))
-    centre = 0.5 * (high + low)
-    half = 0.5 * (high - low).max()
-    cx, cy = (centre[:2] if axis is None else np.asarray(axis, dtype=float)[:2])
+    cx, cy = (0.5 * (high + low)[:2] if axis is None else np.asarray(axis, dtype=float)[:2])
     reach = 0.5 * (allv[:, :2].max(axis=0) - allv[:, :2].min(axis=0)).max() + 0.35
     if length is not None:
         for name, z in (("cap at z = 0", 0.0), ("cap at z = L", float(length))):
@@ -186,10 +184,13 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, len
         x, y, z = cx - reach - 0.25, cy, low[2]
         ax.plot([x, x], [y, y], [z, z + scale], color="k", lw=2.5)
         ax.text(x - 0.1, y, z + 0.5 * scale, f"{scale:g} D", color="k", fontsize=9, ha="right", va="center")
-    half = max(half, reach + 0.6)
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-        setter(c - half, c + half)
-    ax.set_box_aspect((1, 1, 1))
+    # limits fit the chain (tall and thin), with equal scales on the three axes
+    span_xy = reach + 0.7
+    z_low, z_high = low[2] - 0.1, high[2] + 0.1
+    ax.set_xlim(cx - span_xy, cx + span_xy)
+    ax.set_ylim(cy - span_xy, cy + span_xy)
+    ax.set_zlim(z_low, z_high)
+    ax.set_box_aspect((2 * span_xy, 2 * span_xy, z_high - z_low))
     ax.set_proj_type("ortho")  # the scale bar holds everywhere in the picture
     ax.view_init(elev=elev, azim=azim)
     ax.set_axis_off()

@@ -53,10 +53,10 @@ if "twisted zipper" in soft_picks and "twisted zipper" not in picks:
     panels.append((f"twisted zipper\nL/D = {soft_result.length[s]:.2f} (soft, k/k_b = 0.1)", meshes))
 
 columns = (len(panels) + 1) // 2
-fig = plt.figure(figsize=(3.2 * columns, 11))
+fig = plt.figure(figsize=(3.2 * columns, 7.4))
 for i, (title, meshes) in enumerate(panels):
     ax = fig.add_subplot(2, columns, i + 1, projection="3d")
-    plot_meshes(meshes, ax=ax, elev=10)
+    plot_meshes(meshes, ax=ax, elev=10, scale=1.0 if i == 0 else 0)  # one scale bar: the scales are equal
     ax.set_title(title, fontsize=9)
 path = os.path.join(outdir, "table1_gallery.png")
 fig.savefig(path, dpi=110, bbox_inches="tight")
