@@ -38,8 +38,8 @@ import numpy as np
 from . import __version__
 from .calculators import MODELS
 from .storage import SCHEMA_VERSION, atomic_write, read_group, write_group
-from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
+from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
 
 #: Root attributes of the settings, by name in the file (a sweep's ``sweep_<name>``).

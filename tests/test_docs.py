@@ -1,0 +1,54 @@
+"""The documentation: every page is in the Sphinx toctree, and every relative link of the Markdown
+pages (read as plain Markdown on GitHub, and by MyST in the Sphinx site) reaches an existing file
+and heading.  The Sphinx build itself (``python -m sphinx -W``) runs in CI."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+PAGES = sorted(DOCS.glob("*.md"))
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def toctree_entries():
+    text = (DOCS / "index.md").read_text()
+    block = re.search(r"```\{toctree\}\n(.*?)```", text, re.S).group(1)
+    return {line.strip() for line in block.splitlines() if line.strip() and not line.startswith(":")}
+
+
+def github_slug(heading):
+    """The anchor GitHub (and MyST's ``myst_heading_anchors``) gives a heading."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def anchors(page):
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # no headings inside code blocks
+    return {github_slug(m.group(1)) for m in re.finditer(r"^#{1,6} (.+)$", text, re.M)}
+
+
+def test_every_page_is_in_the_toctree():
+    pages = {page.stem for page in PAGES if page.stem != "index"}
+    assert not pages - toctree_entries(), "add these pages to the toctree of docs/index.md"
+    assert not toctree_entries() - pages, "the toctree of docs/index.md names missing pages"
+
+
+def test_slug_rule():
+    assert github_slug("The force Jacobian") == "the-force-jacobian"
+    assert github_slug("HDF5 (schema version 2)") == "hdf5-schema-version-2"
+    assert github_slug("Scenes: walls, gravity") == "scenes-walls-gravity"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_relative_links_reach_files_and_headings(page):
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    for target in LINK.findall(text):
+        if re.match(r"[a-z]+:", target):
+            continue  # web links are not checked (offline)
+        path, _, anchor = target.partition("#")
+        destination = (page.parent / path).resolve() if path else page
+        assert destination.exists(), f"{page.name}: link to missing {target}"
+        if anchor and destination.suffix == ".md":
+            assert anchor in anchors(destination), f"{page.name}: no heading #{anchor} in {destination.name}"
