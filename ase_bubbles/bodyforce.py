@@ -2,9 +2,22 @@
 
 A body-force term adds to the forces (``adjust_forces``) and to the potential
 energy (``adjust_potential_energy``), removes no degree of freedom, leaves
-positions and momenta alone, and is serialisable (``todict``/``copy``).  ASE
-cannot rebuild a third-party constraint from a file, so sweeps write frames
-without it (see :mod:`ase_bubbles.storage`).  Units as in the subclasses.
+positions and momenta alone, and is serialisable (``todict``/``copy``).
+
+Files: ASE rebuilds a constraint from its ``todict()`` only if the name is one of
+``ase.constraints.__all__``, so :meth:`BodyForce.todict` writes a stand-in ASE
+knows, a ``FixAtoms`` that fixes nothing, and the full record under the extra
+key ``"ase_bubbles"`` (which ASE ignores)::
+
+    {"name": "FixAtoms", "kwargs": {"indices": []},
+     "ase_bubbles": {"name": "RadialConfinement", "kwargs": {"k": 0.4, "axis": [1.5, 1.5], "indices": None}}}
+
+With ase_bubbles importable, :func:`ase_bubbles.plugin.install` (run on import,
+and by ASE itself through the package's ``ase.ioformats`` entry point whenever
+``ase.io`` or ``ase.db`` is loaded) makes ``ase.constraints.dict2constraint``
+rebuild the body force from the record; without the package the file still
+opens, with the no-op stand-in, and the record stays in the file (docs/files.md).
+Units as in the subclasses.
 """
 
 import numpy as np
@@ -12,8 +25,18 @@ from ase.constraints import FixConstraint
 from ase.constraints.constraint import slice2enlist
 
 
+#: Key of the body-force record inside a constraint's ``todict()``.
+RECORD_KEY = "ase_bubbles"
+#: Body-force classes by name, rebuilt from their file record (filled by subclassing).
+REGISTRY = {}
+
+
 class BodyForce(FixConstraint):
     """Base of a force on the bubbles in ``indices`` (None: all); subclasses give ``parameters()``."""
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        REGISTRY[cls.__name__] = cls
 
     def __init__(self, indices=None):
         self.indices = None if indices is None else np.asarray(indices, dtype=int)
@@ -47,12 +70,17 @@ class BodyForce(FixConstraint):
         kept = set(old.tolist())
         self.indices = np.array([new for new, o in slice2enlist(ind, len(atoms)) if o in kept], dtype=int)
 
-    def todict(self):
+    def record(self):
+        """``{"name": class name, "kwargs": constructor arguments}`` (JSON-encodable)."""
         indices = None if self.indices is None else self.indices.tolist()
         return {"name": type(self).__name__, "kwargs": {**self.parameters(), "indices": indices}}
 
+    def todict(self):
+        """ASE's constraint dict: a no-op ``FixAtoms`` stand-in carrying :meth:`record`."""
+        return {"name": "FixAtoms", "kwargs": {"indices": []}, RECORD_KEY: self.record()}
+
     def copy(self):
-        return type(self)(**self.todict()["kwargs"])
+        return type(self)(**self.record()["kwargs"])
 
     def __deepcopy__(self, memo):
         # Atoms.copy() deep-copies constraints on every calculator call: keep it cheap.

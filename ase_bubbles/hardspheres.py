@@ -4,7 +4,7 @@ Units: lengths in bubble diameters D, so every length returned here reads
 directly as L/D.  N is the number of spheres.
 
 The closed forms are those of the paper's Table A1 (all checked against its
-printed N = 10, 12 columns, physics.md §4).  Each is the cap separation of an
+printed N = 10, 12 columns, docs/theory.md: Analytic results).  Each is the cap separation of an
 explicit hard-sphere packing at contact; :mod:`ase_bubbles.ideal` builds those
 packings and the tests check the formulas against them, including odd N.
 
@@ -45,7 +45,7 @@ SQRT2 = math.sqrt(2.0)
 SQRT3 = math.sqrt(3.0)
 
 #: N → ∞ limit of each phyllotactic structure: (axial spacing per sphere,
-#: centre distance from the axis), both in D (physics.md §4; Winkelmann et al.).
+#: centre distance from the axis), both in D (docs/theory.md: Analytic results; Winkelmann et al.).
 INFINITE_N = {
     "1-1-0": (1.0, 0.0),
     "2-1-1": (0.5, SQRT3 / 4.0),

@@ -1,4 +1,4 @@
-"""Ideal hard-sphere line structures (physics.md §5), built from their geometry.
+"""Ideal hard-sphere line structures (docs/structures.md: Naming a structure), built from their geometry.
 
 Units: lengths in bubble diameters D.  Every builder returns the centres of N
 spheres of diameter D at exact contact (touching distance 1) as an (N, 3) array
@@ -17,12 +17,12 @@ instead (:func:`ase_bubbles.chain.make_chain`): cell diag(w, w, L) with the
 cap separation L in ``cell[2, 2]``, the axis at the centre of the xy face
 (positions shifted by (w/2, w/2)), and ``info['structure']``.
 
-Structures (physics.md §5; source paper Table 1 and Appendix 1)
+Structures (docs/structures.md: Naming a structure; source paper Table 1 and Appendix 1)
 ---------------------------------------------------------------
 =================  ===========================================================
 straight (1-1-0)   z_i = 1/2 + i on the axis.
 buckled            zig-zag x_i = (−1)^i A sin(π(i + ½)/N) (the buckling mode,
-                   physics.md §2), consecutive spheres touching.
+                   docs/theory.md: Soft spheres), consecutive spheres touching.
 doublet            straight chain with one planar rhombus of 4 spheres
                    i..i+3 (two equilateral triangles; i, i+3 on the axis).
 zipper (2-1-1)     x = ±√3/4, spacing 1/2: i touches i±1 and i±2; optionally
@@ -114,7 +114,7 @@ def buckled_chain(N, amplitude=DEFAULT_AMPLITUDE, compression=1.0, as_atoms=Fals
     """Buckled chain: planar zig-zag under a half-sine envelope, consecutive spheres touching.
 
     x_i = (−1)^i A sin(π(i + ½)/N), y_i = 0, z_{i+1} − z_i = √(1 − (x_{i+1} − x_i)²),
-    the buckling mode of the straight chain (physics.md §2).  Only i, i±1 touch
+    the buckling mode of the straight chain (docs/theory.md: Soft spheres).  Only i, i±1 touch
     if A < √3/4 (at A = √3/4 the middle spheres i, i+2 touch: a doublet).
 
     Parameters

@@ -10,7 +10,7 @@ replaced near each contact by a flat facet, the plane n̂·u_c ρ = R (1 + x_c)
 where x_c is the contact's surface displacement from the contact solve.  G
 diverges (logarithmically) towards the contact; to leading order the field
 touches the facet plane tangentially at the angle θ_c with sin²θ_c = f/2π (the
-facet radius of physics.md §3.4), so the facet is the cone θ < θ_c, with θ_c
+facet radius of docs/theory.md: Validity), so the facet is the cone θ < θ_c, with θ_c
 found as the closest approach of field and plane along the contact's own
 profile (the other contacts' smooth background held at its value at u_c).
 

@@ -1,6 +1,6 @@
 """Is a relaxed configuration stable?  The lowest eigenmode of the force Jacobian.
 
-A straight chain past the buckling threshold (physics.md §2) and a planar
+A straight chain past the buckling threshold (docs/theory.md: Soft spheres) and a planar
 zig-zag past its out-of-plane threshold are saddles that an optimiser, which
 preserves their symmetry exactly, never leaves.  After each relaxation the
 sweep asks for the lowest eigenvalue of the full Hessian (calculator + trap)

@@ -5,7 +5,7 @@ angles in radians.
 
 Method (source paper §3.3: "homogeneous structures in which all bubbles, except
 the ones in contact with a hard wall, are in the same environment";
-physics.md §5)
+docs/structures.md: Naming a structure)
 ---------------------------------------------------------------------------
 
 1. **Contacts.**  Taken from ``contacts`` when given (the calculator's list),

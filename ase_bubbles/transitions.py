@@ -22,12 +22,9 @@ from .structures import classify
 
 
 def calculator_contacts(atoms):
-    """Contact pairs of the last calculation: MW ``contact_pairs`` or soft ``pairs`` (None if absent)."""
+    """Contact pairs ``results['contact_pairs']`` of the last calculation (None if absent)."""
     results = atoms.calc.results if atoms.calc is not None else {}
-    for key in ("contact_pairs", "pairs"):
-        if key in results:
-            return results[key]
-    return None
+    return results.get("contact_pairs")
 
 
 def classify_atoms(atoms, params=None):

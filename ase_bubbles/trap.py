@@ -2,7 +2,7 @@
 
 A bubble whose centre sits at distance r_perp from the axis feels the radial
 body force F = −k r_perp (buoyancy in the centrifugal field, k = V Δρ ω²; source
-paper §3), with energy ½ k r_perp².  Written the way ASE's own
+paper §3 and :mod:`ase_bubbles.lab`), with energy ½ k r_perp².  Written the way ASE's own
 :class:`ase.constraints.Hookean` is: a small serialisable constraint that adds
 to the forces and to the potential energy.
 
@@ -14,6 +14,7 @@ forces in γD); lengths in D.
 import numpy as np
 
 from .bodyforce import BodyForce
+from .caps import cell_axis
 from .validation import check_number
 
 
@@ -24,27 +25,35 @@ class RadialConfinement(BodyForce):
     ----------
     k : float
         Trap constant (≥ 0) in force per D: the paper's k/k_b or k/γ.
-    axis : (2,) sequence of float
-        (x, y) of the axis in D.  :func:`ase_bubbles.chain.make_chain` puts the
-        axis at the centre of the cell's xy face; use
-        :func:`ase_bubbles.caps.cell_axis` to read it.
+    axis : (2,) sequence of float or None
+        (x, y) of the axis in D.  None (default): the tube axis of the atoms'
+        cell, :func:`ase_bubbles.caps.cell_axis` — the centre of the cell's xy
+        face, where :func:`ase_bubbles.chain.make_chain` puts the chain and where
+        the calculators put a cylinder wall — read from the cell at every call,
+        so the trap stays coaxial with the cell.
     indices : sequence of int, optional
         Bubbles that feel the trap (default: all).
     """
 
-    def __init__(self, k, axis=(0.0, 0.0), indices=None):
+    def __init__(self, k, axis=None, indices=None):
         super().__init__(indices)
-        self.k = check_number("k", k, low=0.0)
-        axis = np.asarray(axis, dtype=float)
-        if axis.shape != (2,) or not np.all(np.isfinite(axis)):
-            raise ValueError(f"axis must be two finite numbers (x, y) in D, got {axis!r}")
+        self.k = check_number("k (trap constant, force per D)", k, low=0.0)
+        if axis is not None:
+            axis = np.asarray(axis, dtype=float)
+            if axis.shape != (2,) or not np.all(np.isfinite(axis)):
+                raise ValueError(f"axis must be None (the cell's axis) or two finite numbers (x, y) in D, "
+                                 f"got {axis!r}")
         self.axis = axis
 
     def parameters(self):
-        return {"k": self.k, "axis": self.axis.tolist()}
+        return {"k": self.k, "axis": None if self.axis is None else self.axis.tolist()}
+
+    def axis_of(self, atoms):
+        """(x, y) of the trap axis in D for ``atoms``: ``axis``, or the cell's axis if it is None."""
+        return cell_axis(atoms) if self.axis is None else self.axis
 
     def _offsets(self, atoms):
-        return self.selected(atoms.positions)[:, :2] - self.axis
+        return self.selected(atoms.positions)[:, :2] - self.axis_of(atoms)
 
     def adjust_forces(self, atoms, forces):
         self.add(forces, -self.k * self._offsets(atoms), slice(0, 2))

@@ -10,10 +10,10 @@ rims the surface is axisymmetric with constant mean curvature, Young–Laplace
 
 a segment of a Delaunay unduloid.  This module gives the exact solution to
 machine precision; it is the reference against which the Morse–Witten (MW)
-law is judged (physics.md §3.4).
+law is judged (docs/theory.md: Validity).
 
 Units: R = 1 (lengths in R), forces in γR, pressures in γ/R, areas in R²,
-energies in γR² — as in the MW literature (physics.md §3).  Convert to the
+energies in γR² — as in the MW literature (docs/theory.md).  Convert to the
 package's diameter units (D = 2R) with :mod:`ase_bubbles.units` if needed.
 
 Meridian equations
@@ -69,11 +69,11 @@ degree 2 in (V^{1/3}, h) with ∂A/∂V = Δp/γ and ∂A/∂h = −2f/γ, so
 3V Δp − 2 f h = 2γA, i.e. (units R, γ) E = 2π(Δp − 2) − f h exactly.
 
 Limits: f → 0 is the sphere (a → 0, Δp → 2, a² → f/2π).  Morse–Witten for two
-antipodal contacts (physics.md §4) gives δ_MW(f) = (f/4π) ln(8π/f) per contact
+antipodal contacts (docs/theory.md: Analytic results) gives δ_MW(f) = (f/4π) ln(8π/f) per contact
 and E_MW = (f²/4π)[ln(8π/f) − 1/2].  MW over-predicts the indentation at
 given force (:func:`mw_indentation_error`): 0.31 % at f = 0.016, 1.16 % at
 0.063, 4.33 % at 0.26, 8.79 % at 0.59, 14.4 % at 1.1; and E_MW exceeds the
-exact energy by 1.64 % at f = 0.063 (physics.md §3.3, §3.4).
+exact energy by 1.64 % at f = 0.063 (docs/theory.md: Energy, Validity).
 """
 
 from dataclasses import dataclass
@@ -562,10 +562,10 @@ def mw_indentation_error(forces):
 
     ε(f) = δ_MW(f) / δ_exact(f) − 1, with δ_MW(f) = (f/4π) ln(8π/f), the MW
     indentation per contact of a bubble with two antipodal contacts
-    (physics.md §4), and δ_exact = 1 − h the exact Young–Laplace indentation
+    (docs/theory.md: Analytic results), and δ_exact = 1 − h the exact Young–Laplace indentation
     per plate at the same force (:func:`plates_solution`).  ε(0) = 0 (MW is
     exact to leading order); ε ≈ 0.3 %, 1.2 %, 4.3 %, 8.8 %, 14 % at
-    f = 0.016, 0.063, 0.26, 0.59, 1.1 (physics.md §3.4).
+    f = 0.016, 0.063, 0.26, 0.59, 1.1 (docs/theory.md: Validity).
 
     Parameters
     ----------

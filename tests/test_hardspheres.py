@@ -26,7 +26,7 @@ PRINTED = {
 PRINTED_LIMIT = {"doublet": 1.0, "zipper_end_corrected": 0.5, "zipper": 0.5, "2-2-0-A": 0.35,
                  "3-2-1": 0.32, "2-2-0-B": 0.354, "3-3-0": 0.27, "4-2-2": 0.25}
 
-# physics.md §4, typed in independently of the module: (spacing per sphere, centre radius).
+# docs/theory.md: Analytic results, typed in independently of the module: (spacing per sphere, centre radius).
 PHYSICS_MD = {
     "1-1-0": (1.0, 0.0),
     "2-1-1": (0.5, math.sqrt(3) / 4),
@@ -80,7 +80,7 @@ def test_table_order_and_text():
 
 
 def test_n12_column_is_not_monotonic():
-    # physics.md §4: 3-2-1 is shorter than 2-2-0-B at N = 12 although it comes first.
+    # docs/theory.md: Analytic results: 3-2-1 is shorter than 2-2-0-B at N = 12 although it comes first.
     L = dict((r.structure, r.lengths[0]) for r in hs.table_a1((12,)))
     assert L["3-2-1"] < L["2-2-0-B"]
 

@@ -24,7 +24,7 @@ def chain(n, length, **params):
 
 
 def analytic_chain(n, length):
-    """physics.md §4 in R units: L/D = N[1 − Δ(f)], E = N (f²/4π)[ln(8π/f) − 1/2]; then to D units."""
+    """docs/theory.md: Analytic results in R units: L/D = N[1 − Δ(f)], E = N (f²/4π)[ln(8π/f) − 1/2]; then to D units."""
     f = float(chain_force(1.0 - length / n))
     energy = n * f**2 / (4 * np.pi) * (np.log(EIGHT_PI / f) - 0.5)
     return 0.5 * f, 0.25 * energy

@@ -1,4 +1,4 @@
-"""The exact Morse–Witten contact solve against analytic results (physics.md §3–§6).
+"""The exact Morse–Witten contact solve against analytic results (docs/theory.md: The contact problem to Hard cases).
 
 Units: R = 1, forces γR, energies γR².  Reference values are computed here from
 the law (morse_witten) or closed forms, never from the solver's own internals.
@@ -71,7 +71,7 @@ def independent_gaps(sol, y, walls):
 
 
 def energy_by_bubble(sol, n_bubbles):
-    """Σ_m E_bubble from mw.bubble_energy (physics.md §3.3), bubble by bubble."""
+    """Σ_m E_bubble from mw.bubble_energy (docs/theory.md: Energy), bubble by bubble."""
     total = 0.0
     for m in range(n_bubbles):
         f, u = [], []
@@ -92,7 +92,7 @@ def solve_or_skip(y, walls, **kw):
         assume(False)
 
 
-# --- straight chain (physics.md §4) -------------------------------------------
+# --- straight chain (docs/theory.md: Analytic results) -------------------------------------------
 
 @pytest.mark.parametrize("m", [1, 2, 5, 12])
 @pytest.mark.parametrize("f", [1e-6, 0.01, 0.2, 1.0])     # 1e-6: towards hard spheres
@@ -159,7 +159,7 @@ def test_long_chain_uses_band_path_and_scales_linearly():
     assert times[1000] / times[250] < 10          # linear: 4, quadratic: 16
 
 
-# --- coordination (physics.md §4) and bending (§3.3) -----------------------------
+# --- coordination (docs/theory.md: Analytic results) and bending (§3.3) -----------------------------
 
 def _icosahedron():
     p = (1 + 5**0.5) / 2
@@ -239,7 +239,7 @@ def test_kkt_and_energy_identity_random(seed, m):
     # complementarity, and no contact missed outside the candidate list
     assert min(gaps.values()) >= -tol
     assert np.all(np.abs(sol.forces * sol.gaps) <= 1e-12)
-    # E = −Φ* equals the stored energy of physics.md §3.3
+    # E = −Φ* equals the stored energy of docs/theory.md: Energy
     assert sol.energy == pytest.approx(energy_by_bubble(sol, m), rel=1e-10, abs=1e-14)
     assert sol.bubble_energies.sum() == pytest.approx(sol.energy, rel=1e-10, abs=1e-14)
     # contact points: on both surfaces, at the paper's p
@@ -364,7 +364,7 @@ def test_band_and_dense_paths_agree(seed):
                           band_threshold=0)
 
 
-# --- contacts that appear and vanish (physics.md §3.2, §6) ---------------------------
+# --- contacts that appear and vanish (docs/theory.md: The contact problem, Hard cases) ---------------------------
 
 def side_by_side(d, length=1.8):
     """Two bubbles squeezed by the caps, centres d apart sideways."""
@@ -426,7 +426,7 @@ def test_zero_contacts_and_single_bubble():
     assert np.all(sol.wall_loads == 0)
 
 
-# --- hard cases: errors, not garbage (physics.md §6) -------------------------------------
+# --- hard cases: errors, not garbage (docs/theory.md: Hard cases) -------------------------------------
 
 def test_close_contacts_on_one_bubble_are_ill_posed():
     def wedge(angle):

@@ -1,4 +1,4 @@
-"""The Morse–Witten law against the analytic facts of physics.md §3.1, §3.3, §4.
+"""The Morse–Witten law against the analytic facts of docs/theory.md: The displacement law, Energy, Analytic results.
 
 Units: R = 1, forces γR, energies γR².
 """
@@ -111,7 +111,7 @@ SYMMETRIC = {
     6: np.concatenate([np.eye(3), -np.eye(3)]),
     12: _icosahedron(),
 }
-# physics.md §4: C_2 = 0, C_6 = −2 exactly, C_4 ≈ −1.4055, C_12 ≈ −2.848
+# docs/theory.md: Analytic results: C_2 = 0, C_6 = −2 exactly, C_4 ≈ −1.4055, C_12 ≈ −2.848
 PHYSICS_C = {2: (0.0, 1e-13), 4: (-1.4055, 5e-5), 6: (-2.0, 1e-13), 12: (-2.848, 5e-4)}
 
 
@@ -133,7 +133,7 @@ def test_coordination_indentation(z, f):
 
 @pytest.mark.parametrize("seed", range(5))
 def test_energy_is_work_of_the_forces(seed):
-    """dE = Σ f dδ on random 5-contact bubbles (physics.md §3.3)."""
+    """dE = Σ f dδ on random 5-contact bubbles (docs/theory.md: Energy)."""
     rng = np.random.default_rng(seed)
     u = rng.standard_normal((5, 3))
     u /= np.linalg.norm(u, axis=1)[:, None]

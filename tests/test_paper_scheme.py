@@ -1,5 +1,5 @@
 """The paper's iterative Morse–Witten scheme (seed paper §3.2) against analytic
-results (physics.md §4) and the exact contact solve (kernels/contacts.py).
+results (docs/theory.md: Analytic results) and the exact contact solve (kernels/contacts.py).
 
 Units: R = 1, forces γR, energies γR², k in γR/R.  Reference values come from
 morse_witten's closed forms or from contacts.solve_contacts, never from the
@@ -144,7 +144,7 @@ def test_invert_bubble_reports_tension_as_negative_force():
 
 
 # ---------------------------------------------------------------------------
-# straight chain: physics.md §4
+# straight chain: docs/theory.md: Analytic results
 
 
 @pytest.mark.parametrize("m, l_over_d, k, seed", [(5, 4.7, 0.4, 0), (6, 5.8, 0.1, 1),
@@ -169,7 +169,7 @@ def test_straight_chain_converges_to_analytic_law(m, l_over_d, k, seed):
     delta = mw.chain_indentation(f_law)
     np.testing.assert_allclose(res.centres[:, 2], (2 * np.arange(m) + 1) * (1 - delta),
                                atol=1e-6)
-    # every side satisfies Eq. (1), and the energy is the chain's (physics.md §3.3, §4)
+    # every side satisfies Eq. (1), and the energy is the chain's (docs/theory.md: Energy, Analytic results)
     x = displacements_from_law(res)
     np.testing.assert_allclose(x[:, 0], res.x_mi, atol=1e-11)
     np.testing.assert_allclose(x[: m - 1, 1], res.x_im[: m - 1], atol=1e-11)

@@ -159,7 +159,7 @@ def test_soft_spheres_in_a_cylinder_of_2039_return_to_the_three_spiral():
     r = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
     middle = np.argsort(atoms.positions[:, 2])[3:-3]
     assert np.all(r[middle] + 0.5 > 0.5 * d_c)                       # every middle sphere on the wall
-    pairs = atoms.calc.results["pairs"]
+    pairs = atoms.calc.results["contact_pairs"]
     order = np.argsort(np.argsort(atoms.positions[:, 2]))
     gaps = np.sort(np.abs(order[pairs[:, 0]] - order[pairs[:, 1]]))
     assert set(gaps.tolist()) == {1, 2, 3}

@@ -58,14 +58,13 @@ def run(model, k, to, optimizer="auto"):
         warnings.simplefilter("ignore", ModelValidityWarning)
         result = sweep(atoms, to=to, step=STEP, optimizer=optimizer)
     assert result.converged.all()
-    key = "contact_pairs" if model == "mw" else "pairs"
     states = []
     for s, (length, pos) in enumerate(zip(result.length, result.positions)):
         atoms.positions = pos
         set_cap_separation(atoms, length)
         state = classify_atoms(atoms)
         if s > 0:  # at L = N the chain only just touches: no loaded contact, only classify_atoms counts it
-            plain = classify(pos, L=length, axis=cell_axis(atoms), contacts=atoms.calc.results[key])
+            plain = classify(pos, L=length, axis=cell_axis(atoms), contacts=atoms.calc.results["contact_pairs"])
             assert plain.label == state.label
         states.append(state)
     assert [c.label for c in states] == list(result.structure)  # the sweep's own labels agree

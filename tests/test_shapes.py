@@ -36,7 +36,7 @@ def test_two_antipodal_contacts(force):
     assert r[:, 2].max() <= plane * (1 + 1e-12) and -r[:, 2].max() <= plane * (1 + 1e-12)
     on_facet = np.abs(r[:, 2] - plane) < 1e-12
     assert on_facet.sum() >= 3  # a flat facet, not a point
-    # physics.md §3.4: facet radius² ≈ f/2π (R = 1); the mesh resolves it to its spacing
+    # docs/theory.md: Validity: facet radius² ≈ f/2π (R = 1); the mesh resolves it to its spacing
     theta = facet_angles(u, force * np.ones(2), x)
     np.testing.assert_allclose(np.sin(theta), np.sqrt(force / (2 * np.pi)), rtol=0.25)
     spacing = np.sqrt(4 * np.pi / 6000)

@@ -139,8 +139,8 @@ def test_trap_constraint_serialises_and_shuffles():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"k": -0.1}, "k must lie in"),
-    ({"k": float("nan")}, "k must lie in"),
+    ({"k": -0.1}, "k \\(trap constant"),
+    ({"k": float("nan")}, "k \\(trap constant"),
     ({"axis": (0, float("inf"))}, "axis"),
 ])
 def test_trap_bad_input(kwargs, match):

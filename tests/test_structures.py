@@ -1,7 +1,7 @@
 """Ideal structures (ase_bubbles.ideal) and the structure classifier (ase_bubbles.structures).
 
 Lengths in D.  The builders are checked against neighbour rules and geometric
-facts stated independently here (physics.md §5); the classifier is checked on
+facts stated independently here (docs/structures.md: Naming a structure); the classifier is checked on
 the builders' output and on structures constructed in this file, after
 rotation about the axis, reflection, relabelling, perturbation and compression,
 and on relaxed frames of this package's sweeps (soft spheres; N = 10
@@ -104,7 +104,7 @@ def chain_with_rhombi(n, starts):
     return np.array(pos, dtype=float)
 
 
-# Independent constructions from physics.md §5 (not through ase_bubbles.ideal).
+# Independent constructions from docs/structures.md: Naming a structure (not through ase_bubbles.ideal).
 
 def own_zipper(n):
     """Closed zipper: end spheres on the axis, the rest a planar zig-zag."""
@@ -144,7 +144,7 @@ OWN = {
 
 
 def expected_contacts(label, n):
-    """Touching pairs of the builders' output (rows in z order, layer-major), from the rules of physics.md §5."""
+    """Touching pairs of the builders' output (rows in z order, layer-major), from the rules of docs/structures.md: Naming a structure."""
     path = {(i, i + 1) for i in range(n - 1)}
     if label in ("straight", "buckled"):
         return path
@@ -563,7 +563,7 @@ def test_soft_sphere_calculator_pairs():
         atoms = ideal.build(label, 12, compression=0.98, as_atoms=True)
         atoms.calc = SoftSpheres()
         atoms.get_potential_energy()
-        r = classify(atoms, contacts=atoms.calc.results["pairs"])
+        r = classify(atoms, contacts=atoms.calc.results["contact_pairs"])
         assert r.label == label
         assert np.array_equal(r.bubble_contacts + r.cap_contacts, atoms.calc.results["contacts"])
 

@@ -19,7 +19,7 @@ from ase_bubbles.system import make_system
 
 
 def soft_buckling_length(n, k, k_b=1.0, k_w=1.0):
-    """physics.md §2: L_c = N − F_c[(N−1)/k_b + 2/k_w], F_c = k/(λ_max + k/k_b)."""
+    """docs/theory.md: Soft spheres: L_c = N − F_c[(N−1)/k_b + 2/k_w], F_c = k/(λ_max + k/k_b)."""
     lam = 2 + 2 * np.cos(np.pi / n)
     force = k / (lam + k / k_b)
     return n - force * ((n - 1) / k_b + 2 / k_w)

@@ -56,7 +56,7 @@ def test_brackets_really_contain_the_transition(soft_run):
             assert result_.converged
             label = classify_atoms(atoms).label
             assert label == expected, (target, label, expected)
-    # the buckling onset lies just below the analytic threshold of physics.md §2
+    # the buckling onset lies just below the analytic threshold of docs/theory.md: Soft spheres
     onset = result.transition_length[list(result.transition_from).index("straight")]
     assert soft_buckling_length(8, 0.4) - 0.06 < onset <= soft_buckling_length(8, 0.4) + 0.004
 

@@ -1,7 +1,7 @@
 """Tests of the exact Young–Laplace reference for a bubble between two plates.
 
-Units R = 1, forces in γR, energies in γR² (physics.md §3).  The published
-comparison with Morse–Witten is physics.md §3.3–§3.4.
+Units R = 1, forces in γR, energies in γR² (docs/theory.md).  The published
+comparison with Morse–Witten is docs/theory.md: Energy, Validity.
 """
 
 import dataclasses
@@ -170,7 +170,7 @@ def test_unconverged_root_solves_raise(monkeypatch):
 
 
 # --------------------------------------------------------------------------
-# the published comparison with Morse–Witten (physics.md §3.3, §3.4)
+# the published comparison with Morse–Witten (docs/theory.md: Energy, Validity)
 
 # (f, stated over-prediction %, tolerance: half a unit of the last stated digit)
 PUBLISHED = [(0.016, 0.3, 0.05), (0.063, 1.2, 0.05), (0.26, 4.3, 0.05), (0.59, 8.8, 0.05),
@@ -197,7 +197,7 @@ def test_mw_indentation_error_values():
 
 def test_mw_energy_two_antipodal_contacts():
     f = 0.063
-    # physics.md §3.3 with two antipodal contacts: 2 (f²/8π)[ln(8π/f) − 4/3] + G(π) f²
+    # docs/theory.md: Energy with two antipodal contacts: 2 (f²/8π)[ln(8π/f) − 4/3] + G(π) f²
     e_mw = 2 * f**2 / (8 * np.pi) * (np.log(8 * np.pi / f) - 4 / 3) + green(np.pi) * f**2
     assert green(np.pi) == pytest.approx(5 / (24 * np.pi), rel=1e-14)
     assert e_mw == pytest.approx(f**2 / (4 * np.pi) * (np.log(8 * np.pi / f) - 0.5), rel=1e-14)

@@ -3,10 +3,17 @@
 Besides ``energy``, ``free_energy`` (the same value) and ``forces``, a bubble
 calculator leaves in ``results``:
 
-``cap_forces``  (2,) normal force carried by the bottom and top cap (0 if absent),
-                compressive positive;
-``contacts``    (N,) int, contacts per bubble, caps and cylinder wall included;
-``wall_force``  only with a cylinder wall: the summed normal force it carries.
+``cap_forces``     (2,) normal force carried by the bottom and top cap (0 if absent),
+                   compressive positive;
+``contacts``       (N,) int, contacts per bubble, caps and cylinder wall included;
+``contact_pairs``  (C, 2) int, the contacts (m, i): i ≥ 0 another bubble; i < 0 a
+                   wall (−1 bottom cap, −2 top cap, −3 cylinder; Morse–Witten
+                   only — soft spheres list bubble pairs m < i, their wall
+                   contacts are counted in ``contacts``);
+``wall_force``     only with a cylinder wall: the summed normal force it carries.
+
+All but ``wall_force`` are ``implemented_properties``, so
+``calc.get_property('cap_forces', atoms)`` computes them as ASE computes forces.
 
 Walls (:mod:`ase_bubbles.walls`): the parameters ``caps`` (None: flat caps at
 z = 0 and z = L = ``atoms.cell[2, 2]``; or slanted/absent ends) and
@@ -14,7 +21,8 @@ z = 0 and z = L = ``atoms.cell[2, 2]``; or slanted/absent ends) and
 at the centre of the cell's xy face).  Absent walls cost nothing.
 
 These extra keys are not stored by ASE's file formats (the sweep records them
-itself).  Units: lengths in D, forces and energies in the model's unit.
+itself); the calculator's name (``soft_spheres``, ``morse_witten``: its ASE
+registration) and all its parameters are (:meth:`todict`).  Units: lengths in D, forces and energies in the model's unit.
 """
 
 import numpy as np
@@ -32,7 +40,16 @@ WALL_PARAMETERS = {"caps": None, "cylinder_diameter": None}
 class BubbleCalculator(Calculator):
     """Base class: validates the geometry and dispatches to :meth:`compute`."""
 
-    implemented_properties = ["energy", "free_energy", "forces"]
+    implemented_properties = ["energy", "free_energy", "forces", "cap_forces", "contacts", "contact_pairs"]
+    #: Name under which ASE knows the calculator (``get_calculator_class``), also written to files.
+    ase_name = None
+
+    def _get_name(self):
+        return self.ase_name or super()._get_name()
+
+    def todict(self, skip_default=False):
+        """Every parameter (defaults included), so that a file keeps them even if a default changes."""
+        return super().todict(skip_default=skip_default)
 
     def set(self, **kwargs):
         changed = super().set(**kwargs)

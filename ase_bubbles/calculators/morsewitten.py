@@ -37,9 +37,9 @@ class MorseWitten(BubbleCalculator):
 
         x_m(c) = s(f_c) − Σ_{c' ≠ c on m} G(θ_cc') f_c',   s(f) = (f/24π)[5 + 6 ln(f/8π)]
 
-    (units R, γR; physics.md §3.1) of the two sides of a contact add up to the
+    (units R, γR; docs/theory.md: The displacement law) of the two sides of a contact add up to the
     centre distance, with the complementarity f ≥ 0, gap ≥ 0, f·gap = 0.  The
-    energy is the stored surface energy of physics.md §3.3.  L is read from
+    energy is the stored surface energy of docs/theory.md: Energy.  L is read from
     ``atoms.cell[2, 2]``.
 
     Parameters
@@ -51,7 +51,7 @@ class MorseWitten(BubbleCalculator):
         'contact' (default, the source paper's definition): the sum of the
         contact forces on each centre, along the centre lines.  'gradient': the
         exact −∇E, which adds a small many-body bending term (tilting two
-        antipodal contacts by ε costs (11/48π) f² ε², physics.md §3.3).  The two
+        antipodal contacts by ε costs (11/48π) f² ε², docs/theory.md: Energy).  The two
         agree at straight and symmetric configurations and to leading order in
         f elsewhere; 'gradient' makes ASE's line searches exact.
     validity : {'warn', 'raise', 'ignore'}
@@ -61,7 +61,7 @@ class MorseWitten(BubbleCalculator):
     max_force : float
         Largest contact force (γD) where the model is trusted.  Default 0.3 γD
         (0.6 γR): against an exact Young–Laplace solution MW over-predicts the
-        indentation by 8.8 % at 0.59 γR and 14 % at 1.1 γR (physics.md §3.4).
+        indentation by 8.8 % at 0.59 γR and 14 % at 1.1 γR (docs/theory.md: Validity).
         Beyond 8π e^{−11/6} γR ≈ 2.0 γD the law itself is not monotone and the
         calculator always refuses.
     tol : float
@@ -100,6 +100,8 @@ class MorseWitten(BubbleCalculator):
     Units: lengths in D, forces in γD, energies in γD².
     """
 
+    implemented_properties = BubbleCalculator.implemented_properties + ["contact_forces", "max_contact_force"]
+    ase_name = "morse_witten"
     default_parameters = {"gamma": 1.0, "forces": "contact", "validity": "warn", "max_force": 0.3,
                           "tol": 1e-12, "max_iter": 50, "min_angle": float(np.pi / 6), **WALL_PARAMETERS}
 
@@ -189,7 +191,7 @@ class MorseWitten(BubbleCalculator):
         if p.validity == "warn" and f_max > p.max_force * p.gamma and not self._warned:
             self._warned = True  # once per calculator (until reset), not on every force call
             warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD exceeds max_force = {p.max_force:g} γD: "
-                          "the model over-predicts indentations there (physics.md §3.4)",
+                          "the model over-predicts indentations there (docs/theory.md: Validity)",
                           ModelValidityWarning, stacklevel=2)
         pairs = sol.pairs[loaded]
         n = len(positions)

@@ -14,7 +14,7 @@ from .base import WALL_PARAMETERS, BubbleCalculator
 class SoftSpheres(BubbleCalculator):
     """Harmonic or Hertzian soft spheres with hard-ish caps at z = 0 and z = L.
 
-    Energy (physics.md §2; source paper §3.1)::
+    Energy (docs/theory.md: Soft spheres; source paper §3.1)::
 
         E = Σ_pairs V(δ_ij; k_b) + Σ_i V(δ_iw; k_w),   δ_ij = (d_i + d_j)/2 − |Y_i − Y_j|
 
@@ -48,6 +48,7 @@ class SoftSpheres(BubbleCalculator):
     Units: lengths in D, forces in k_b·D, energies in k_b·D² (Hooke).
     """
 
+    ase_name = "soft_spheres"
     default_parameters = {"k_b": 1.0, "k_w": None, "law": "hooke", **WALL_PARAMETERS}
 
     def __init__(self, **kwargs):
@@ -75,7 +76,7 @@ class SoftSpheres(BubbleCalculator):
         energy, forces, cap_forces, contacts, pairs = soft_sphere_forces(
             positions, diameters, length, p.k_b, k_w, p.law, planes=None if walls is None else walls[0]
         )
-        extra = {"pairs": pairs}
+        extra = {"contact_pairs": pairs}
         if walls is not None:
             cap_forces = self.cap_loads(cap_forces, walls[1])
         cylinder = self.cylinder(self.atoms)

@@ -4,7 +4,7 @@ Units: radius R = 1, lengths in R, forces in γR, energies in γR².
 
 Each contact c carries one force f_c ≥ 0 (Newton's third law built in).  Its
 direction from a bubble's centre is the centre line (or minus the wall
-normal), so all angles θ follow from the centres alone (physics.md §3.2).  The
+normal), so all angles θ follow from the centres alone (docs/theory.md: The contact problem).  The
 forces minimise the potential
 
     Φ(f) = Σ_c n_c Ŝ(f_c) + ½ Σ_m Σ_{c≠c' on m} G(θ_cc') f_c f_c' − Σ_c o_c f_c,
@@ -13,10 +13,10 @@ with Ŝ(f) = (f²/8π)[ln(8π/f) − 1/3] = −∫₀^f s, n_c = 2 sides (bubble
 or 1 (wall), and the centre overlap o_c = 2 − |Y_m − Y_i| or o_c = 1 − h.
 ∂Φ/∂f_c is the surface gap along the centre line (bulge of the other contacts
 included), so the KKT conditions f ≥ 0, gap ≥ 0, f·gap = 0 are the contact
-complementarity of physics.md §3.2.  The Hessian diag(−n_c s′(f_c)) + K,
+complementarity of docs/theory.md: The contact problem.  The Hessian diag(−n_c s′(f_c)) + K,
 K_cc' = G(θ_cc') for contacts sharing a bubble, is positive definite while the
 model is valid, so Φ is convex and the solution unique.  At the minimum the
-stored energy of physics.md §3.3 is E(Y) = −Φ*(Y), hence (envelope theorem)
+stored energy of docs/theory.md: Energy is E(Y) = −Φ*(Y), hence (envelope theorem)
 −∇E = ∇_Y Φ at fixed f: contact forces along the centre lines plus a bending
 term from ∂G/∂Y.  Morse & Witten 1993; Lacasse, Grest & Levine 1996.
 
@@ -67,7 +67,7 @@ class ContactSolveError(RuntimeError):
 
 class IllPosedContactsError(ContactSolveError):
     """Loaded contacts of one bubble too close, or Φ not convex: the solution
-    need not be unique (physics.md §3.4, §6)."""
+    need not be unique (docs/theory.md: Validity, Hard cases)."""
 
 
 class ModelValidityError(ContactSolveError):
@@ -396,7 +396,7 @@ class ContactSolution:
     centres : (M, 3) the centres solved for.
     forces : (C,) f_c ≥ 0 per candidate contact (``pairs``).
     gaps : (C,) surface gap along the centre line, ∂Φ/∂f_c (0 where f > 0).
-    energy : stored energy −Φ* = Σ_bubbles E_bubble (physics.md §3.3).
+    energy : stored energy −Φ* = Σ_bubbles E_bubble (docs/theory.md: Energy).
     iterations, residual, converged : Newton steps, KKT residual
         max|f − clip(f − gap, 0, F_MAX)|, whether residual ≤ tol · max f.
 
@@ -430,7 +430,7 @@ class ContactSolution:
     @cached_property
     def x(self):
         """(C, 2) displacements x_m(c), x_i(c) = s(f_c) − Σ_{c'} G f_c' in R
-        (column 1 is 0 for a wall).  physics.md §3.1."""
+        (column 1 is 0 for a wall).  docs/theory.md: The displacement law."""
         nb, xs = self.geometry.topology.n_bb, self._side_x
         x = np.zeros((len(self.forces), 2))
         x[:nb, 0], x[:nb, 1], x[nb:, 0] = xs[:nb], xs[nb:2 * nb], xs[2 * nb:]
@@ -530,7 +530,7 @@ class ContactSolution:
         centre line away from the partner (wall: along its normal); Newton's
         third law holds contact by contact.
         mode='gradient': −∇E exactly = the above plus the many-body bending
-        term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (physics.md §3.3).
+        term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (docs/theory.md: Energy).
         """
         g, t = self.geometry, self.geometry.topology
         fs = self.forces[t.side_contact]
@@ -807,7 +807,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
                    max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1,
                    bubble_walls=None):
-    """Solve the Morse–Witten contact problem exactly (physics.md §3.2).
+    """Solve the Morse–Witten contact problem exactly (docs/theory.md: The contact problem).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
     Newton: ε-active set, Cholesky of the Hessian diag(−n_c s′(f_c)) + K

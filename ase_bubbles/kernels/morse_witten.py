@@ -5,12 +5,12 @@ Units: radius R = 1, forces in γR, lengths (indentations) in R, energies in
 
 A bubble with point forces f_i at contacts i (directions from its centre) has
 surface displacement at contact i (Morse & Witten 1993, Europhys. Lett. 22,
-549; Lacasse, Grest & Levine 1996, Phys. Rev. E 54, 5436; physics.md §3.1)::
+549; Lacasse, Grest & Levine 1996, Phys. Rev. E 54, 5436; docs/theory.md: The displacement law)::
 
     x_i = s(f_i) − Σ_{j≠i} G(θ_ij) f_j,   s(f) = (f/24π)[5 + 6 ln(f/8π)]
     G(θ) = −(1/4π){1/2 + (4/3)cos θ + cos θ ln[sin²(θ/2)]}
 
-x_i < 0 is an indentation δ_i = −x_i.  The stored energy (physics.md §3.3) is
+x_i < 0 is an indentation δ_i = −x_i.  The stored energy (docs/theory.md: Energy) is
 E = Σ_i (f_i²/8π)[ln(8π/f_i) − 4/3] + ½ Σ_{i≠j} G(θ_ij) f_i f_j.
 All f-functions are vectorised and take their limits at f = 0 (never NaN).
 """
@@ -23,7 +23,7 @@ EIGHT_PI = 8.0 * np.pi
 F_MAX_MONOTONE = EIGHT_PI * np.exp(-11.0 / 6.0)
 #: Largest straight-chain indentation Δ(f) = (f/4π) ln(8π/f), reached at f = 8π/e.
 DELTA_MAX_CHAIN = 2.0 / np.e
-#: Coordination constants C_z of :func:`coordination_indentation` (physics.md §4).
+#: Coordination constants C_z of :func:`coordination_indentation` (docs/theory.md: Analytic results).
 COORDINATION_CONSTANTS = {2: 0.0, 4: -1.4054651081081642, 6: -2.0,
                           12: -2.8479552951799794}
 
@@ -37,7 +37,7 @@ def flogf(f):
 def self_term(f):
     """Self displacement s(f) = (f/24π)[5 + 6 ln(f/8π)] in R, f in γR.
 
-    Morse & Witten 1993; physics.md §3.1.  s(0) = 0; s < 0 (indentation) for
+    Morse & Witten 1993; docs/theory.md: The displacement law  s(0) = 0; s < 0 (indentation) for
     f < 8π e^{−5/6}.
     """
     f = np.asarray(f, dtype=float)
@@ -57,7 +57,7 @@ def self_term_derivative(f):
 def self_potential(f):
     """Ŝ(f) = −∫₀^f s = (f²/8π)[ln(8π/f) − 1/3] in γR², f in γR.
 
-    The per-side self term of the contact potential Φ (physics.md §3.2,
+    The per-side self term of the contact potential Φ (docs/theory.md: The contact problem,
     :mod:`ase_bubbles.kernels.contacts`).  Ŝ(0) = 0.
     """
     f = np.asarray(f, dtype=float)
@@ -67,7 +67,7 @@ def self_potential(f):
 def contact_energy(f):
     """Self energy of one contact side (f²/8π)[ln(8π/f) − 4/3] in γR².
 
-    The diagonal term of E_bubble, physics.md §3.3.  Zero at f = 0.
+    The diagonal term of E_bubble, docs/theory.md: Energy.  Zero at f = 0.
     """
     f = np.asarray(f, dtype=float)
     return -(f * flogf(f) + 4.0 * f * f / 3.0) / EIGHT_PI
@@ -107,7 +107,7 @@ def green_cos_derivative(c):
 def green(theta):
     """G(θ) = −(1/4π){1/2 + (4/3)cos θ + cos θ ln[sin²(θ/2)]}, θ in rad.
 
-    Morse & Witten 1993; physics.md §3.1.  ∫G dΩ = ∫G cos θ dΩ = 0.
+    Morse & Witten 1993; docs/theory.md: The displacement law  ∫G dΩ = ∫G cos θ dΩ = 0.
     """
     return green_cos(np.cos(theta))
 
@@ -133,7 +133,7 @@ def indentation(forces, directions):
 
     Returns
     -------
-    (k,) array in R (positive = indented).  physics.md §3.1.
+    (k,) array in R (positive = indented).  docs/theory.md: The displacement law.
     """
     f = np.asarray(forces, dtype=float)
     u = np.asarray(directions, dtype=float)
@@ -143,7 +143,7 @@ def indentation(forces, directions):
 
 
 def bubble_energy(forces, directions):
-    """Stored energy of one bubble in γR² (physics.md §3.3).
+    """Stored energy of one bubble in γR² (docs/theory.md: Energy).
 
     E = Σ_i (f_i²/8π)[ln(8π/f_i) − 4/3] + ½ Σ_{i≠j} G(θ_ij) f_i f_j, with
     forces (k,) in γR and unit contact directions (k, 3).
@@ -159,7 +159,7 @@ def coordination_indentation(f, c_z):
     """Indentation (f/4π)[ln(8π/f) + C_z] (R) for z symmetric contacts of force f.
 
     C_z = −5/6 + 4π Σ_{j≠i} G(θ_ij); see :data:`COORDINATION_CONSTANTS`
-    (physics.md §4).  Zero at f = 0.
+    (docs/theory.md: Analytic results).  Zero at f = 0.
     """
     f = np.asarray(f, dtype=float)
     return -(flogf(f) - c_z * f) / (4.0 * np.pi)
@@ -173,7 +173,7 @@ def coordination_constant(directions):
 
 def chain_indentation(f):
     """Δ(f) = (f/4π) ln(8π/f) in R: indentation per contact of a bubble with two
-    antipodal contacts of force f (γR).  physics.md §4."""
+    antipodal contacts of force f (γR).  docs/theory.md: Analytic results."""
     return coordination_indentation(f, 0.0)
 
 
@@ -200,6 +200,6 @@ def chain_length(f, n_bubbles):
 
 
 def chain_energy(f, n_bubbles):
-    """Straight-chain energy N (f²/4π)[ln(8π/f) − 1/2] in γR² (physics.md §4)."""
+    """Straight-chain energy N (f²/4π)[ln(8π/f) − 1/2] in γR² (docs/theory.md: Analytic results)."""
     f = np.asarray(f, dtype=float)
     return -n_bubbles * (f * flogf(f) + 0.5 * f * f) / (4.0 * np.pi)

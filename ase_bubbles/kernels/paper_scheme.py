@@ -13,7 +13,7 @@ kept as a baseline for the exact contact solve of :mod:`.contacts`:
 * Displacements from the geometry: x_mi = (1 − p)|Y_m − Y_i| − 1,
   x_im = p|Y_m − Y_i| − 1, x_mw = h_m − 1 (h = centre-to-cap distance).
   Initial contacts are the overlaps of the spheres (|Y_m − Y_i| < 2, h < 1).
-* For every bubble, the corrected Eq. (1) (physics.md §3.1)
+* For every bubble, the corrected Eq. (1) (docs/theory.md: The displacement law)
   x_mi = s(f_mi) − Σ_{j≠i} G(θ_ij) f_mj is inverted for its contact forces with
   ``scipy.optimize.root(method='hybr')`` (MINPACK's Powell hybrid / dog-leg
   method, as in the paper), warm-started from the previous iteration.  s is
@@ -46,7 +46,7 @@ changes the path, not the fixed point).
 
 At a converged state every bubble satisfies Eq. (1) with f_mi = f_im, which is
 exactly the contact problem that :func:`.contacts.solve_contacts` solves in one
-go (physics.md §3.2), and the centres balance the paper's force (the sum of
+go (docs/theory.md: The contact problem), and the centres balance the paper's force (the sum of
 contact forces; ``centre_forces(mode='contact')`` there, not −∇E).
 
 Contact convention (as in :mod:`.contacts`): ``pairs[c] = (m, i)``; i ≥ 0 is a
@@ -55,7 +55,7 @@ Bubble–bubble contacts come first, in lexicographic order, then cap contacts b
 bubble.
 
 References: the seed paper, §3.2; Morse & Witten 1993, Europhys. Lett. 22, 549;
-physics.md §3, §4.
+docs/theory.md: Analytic results.
 """
 
 from dataclasses import dataclass
@@ -110,7 +110,7 @@ class PaperSchemeResult:
     x_mi, x_im : (C,) displacements of the two sides (R; x_im = 0 at a cap).
     net_forces : (M, 3) net force on each centre (contacts + trap).
     cap_forces : (2,) total normal force on the caps at z = 0 and z = L.
-    energy : stored energy Σ_m E_bubble(f_m·) + Σ ½ k r_perp² (physics.md §3.3), γR².
+    energy : stored energy Σ_m E_bubble(f_m·) + Σ ½ k r_perp² (docs/theory.md: Energy), γR².
     iterations : iterations performed (inversions of Eq. (1) for all bubbles).
     converged : equilibrium reached to ``threshold``.
     status : 'converged', 'max_iter', 'diverged', 'model_invalid' (a force beyond
@@ -588,7 +588,7 @@ def compress_paper_scheme(n_bubbles, k, lengths, *, jitter=0.0, seed=None, symme
     jitter : rms transverse displacement (R, Gaussian, ``seed``) added to every
         bubble at the start of each relaxation.  0 (default) is the protocol from
         an exactly straight chain, which then stays straight by symmetry even
-        past its buckling threshold (a saddle, physics.md §6); a small jitter
+        past its buckling threshold (a saddle, docs/theory.md: Hard cases); a small jitter
         (e.g. 1e-3) lets the chain buckle where the straight chain is unstable.
 
     Returns the list of :class:`PaperSchemeResult`, one per length; with

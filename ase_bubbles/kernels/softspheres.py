@@ -1,6 +1,6 @@
 """Soft-sphere ("bubble model") energy and forces between two flat caps.
 
-Durian's bubble model as used by the source paper (§3.1) and physics.md §2:
+Durian's bubble model as used by the source paper (§3.1) and docs/theory.md: Soft spheres:
 
     E = Σ_pairs V(δ_ij; k_b) + Σ_i V(δ_iw; k_w),
     δ_ij = (d_i + d_j)/2 − |Y_i − Y_j|  (only if > 0),

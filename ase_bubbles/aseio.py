@@ -1,0 +1,105 @@
+"""Sweep files as ASE frames: the ``ase-bubbles`` read format and the extxyz export.
+
+A sweep HDF5 file (docs/files.md) holds one relaxed state per recorded step.
+:func:`sweep_frames` turns it into ASE frames — bubbles ``X`` with
+``arrays['diameters']``, the cell ``diag(2 x_0, 2 y_0, L)`` around the stored
+axis, the trap as a :class:`~ase_bubbles.trap.RadialConfinement`, a
+single-point calculator holding the total energy, and the step's data in
+``info`` (``L``, ``structure``, ``notation``, ``cap_force``, ``converged``, ...).
+ASE reads the file through the package's ``ase.ioformats`` entry point
+(``ase.io.read('run.h5', ':')``, ``ase gui run.h5``; format name
+``ase-bubbles``), and :func:`write_extxyz` writes the frames for OVITO and other
+extended-XYZ readers with a per-particle ``radius``.
+
+Units: lengths in D, forces in the model's unit (k_b·D or γD), energies in
+k_b·D² or γD².
+"""
+
+import json
+
+import numpy as np
+from ase import Atoms
+from ase.calculators.singlepoint import SinglePointCalculator
+
+from .storage import atomic_write, read_sweep
+from .trap import RadialConfinement
+
+#: Per-frame ``info`` keys taken from the sweep's datasets (the extxyz comment line).
+FRAME_KEYS = ("structure", "notation", "energy", "converged", "fmax", "optimizer_steps",
+              "lowest_eigenvalue", "max_radial")
+
+
+def _parameters(attrs):
+    return {key[len("param_"):]: value for key, value in attrs.items() if key.startswith("param_")}
+
+
+def sweep_frames(path):
+    """The recorded states of the sweep HDF5 file ``path`` as a list of :class:`ase.Atoms`.
+
+    Raises ``ValueError`` naming the file if it is not a sweep file (e.g. a
+    diagram file, which holds one sweep per trap ratio).
+    """
+    data, attrs = read_sweep(path)
+    missing = [key for key in ("length", "positions") if key not in data]
+    if missing or "model" not in attrs:
+        raise ValueError(f"{path} is not an ase_bubbles sweep file (no {', '.join(missing) or 'model'}; "
+                         "a diagram file holds one sweep per column: use ase-bubbles plot)")
+    axis = np.asarray(attrs.get("axis", (1.5, 1.5)), dtype=float)
+    diameters = np.asarray(attrs.get("diameters", np.ones(data["positions"].shape[1])), dtype=float)
+    parameters = _parameters(attrs)
+    frames = []
+    for s, length in enumerate(data["length"]):
+        atoms = Atoms(["X"] * len(diameters), positions=data["positions"][s],
+                      cell=np.diag([2 * axis[0], 2 * axis[1], length]), pbc=False)
+        atoms.new_array("diameters", diameters.copy())
+        atoms.set_constraint(RadialConfinement(float(attrs.get("k", 0.0)), axis=axis))
+        atoms.info.update({"L": float(length), "model": attrs["model"], "k": float(attrs.get("k", 0.0)),
+                           "parameters": json.dumps(parameters)})
+        for key in FRAME_KEYS:
+            if key in data:
+                value = data[key][s]
+                atoms.info[key] = value.item() if isinstance(value, np.generic) else value
+        for key in ("cap_force", "contacts"):
+            if key in data:
+                atoms.info[key] = np.asarray(data[key][s]).tolist()
+        if "energy" in data:
+            atoms.calc = SinglePointCalculator(atoms, energy=float(data["energy"][s]))
+        frames.append(atoms)
+    return frames
+
+
+def read_ase_bubbles(filename, index=slice(None)):
+    """ASE reader of the ``ase-bubbles`` format (a sweep HDF5 file): yields the frames at ``index``."""
+    frames = sweep_frames(filename)
+    yield from (frames[index] if isinstance(index, slice) else [frames[index]])
+
+
+def extxyz_frame(atoms):
+    """A copy of ``atoms`` ready for extxyz: per-particle ``radius`` (D), scalar cap forces in ``info``."""
+    frame = atoms.copy()
+    frame.set_constraint()
+    frame.calc = atoms.calc
+    frame.new_array("radius", 0.5 * np.asarray(atoms.arrays.get("diameters", np.ones(len(atoms))), dtype=float))
+    if "cap_force" in atoms.info:
+        bottom, top = atoms.info["cap_force"]
+        frame.info.update({"cap_force_bottom": float(bottom), "cap_force_top": float(top)})
+        del frame.info["cap_force"]
+    if "contacts" in frame.info:
+        frame.new_array("contacts", np.asarray(frame.info.pop("contacts"), dtype=int))
+    trap = atoms.constraints and next((c for c in atoms.constraints if isinstance(c, RadialConfinement)), None)
+    if trap:
+        frame.info["trap"] = json.dumps(trap.record())
+    return frame
+
+
+def write_extxyz(path, frames):
+    """Write ``frames`` (from :func:`sweep_frames`) to the extended-XYZ file ``path`` atomically.
+
+    Per particle: ``species``, ``pos`` (D), ``radius`` (D, what OVITO draws),
+    ``diameters``, ``contacts``; per frame (comment line): ``L``, ``structure``,
+    ``cap_force_bottom``, ``cap_force_top``, the energy and the trap record.
+    """
+    from ase.io import write
+
+    with atomic_write(path) as tmp:
+        write(tmp, [extxyz_frame(atoms) for atoms in frames], format="extxyz")
