@@ -5,9 +5,8 @@ Units: lengths in bubble diameters D; forces in k_b·D (soft spheres) or γD
 or k/γ.  See :mod:`ase_bubbles.units`.
 
 ASE imports this package while it loads :mod:`ase.io` (the ``ase.ioformats``
-entry point, :mod:`ase_bubbles.plugin`), so the modules imported here must not
-import :mod:`ase.io` themselves; :func:`relax` and :func:`sweep` (which write
-trajectories) are imported on first use.
+entry point, :mod:`ase_bubbles.plugin`): modules imported here import
+:mod:`ase.io` only inside functions.
 """
 
 __version__ = "0.1.0"
@@ -15,20 +14,10 @@ __version__ = "0.1.0"
 from .calculators import MorseWitten, SoftSpheres  # noqa: E402  (registers the calculators with ASE)
 from .chain import make_chain  # noqa: E402
 from .plugin import install as _install  # noqa: E402
+from .sweep import relax, sweep  # noqa: E402
 from .system import make_system  # noqa: E402
 from .trap import RadialConfinement  # noqa: E402
 
 _install()  # calculators by name, body forces read back from ASE files (ase_bubbles.plugin)
-
-_LAZY = {"relax": "sweep", "sweep": "sweep"}
-
-
-def __getattr__(name):
-    if name in _LAZY:
-        from importlib import import_module
-
-        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = ["MorseWitten", "SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]

@@ -4,7 +4,8 @@ A sweep HDF5 file (docs/files.md) holds one relaxed state per recorded step.
 :func:`sweep_frames` turns it into ASE frames — bubbles ``X`` with
 ``arrays['diameters']``, the cell ``diag(2 x_0, 2 y_0, L)`` around the stored
 axis, the trap as a :class:`~ase_bubbles.trap.RadialConfinement`, a
-single-point calculator holding the total energy, and the step's data in
+single-point calculator holding the calculator's energy (the trap's is added back by the
+constraint, as for frames ASE writes), and the step's data in
 ``info`` (``L``, ``structure``, ``notation``, ``cap_force``, ``converged``, ...).
 ASE reads the file through the package's ``ase.ioformats`` entry point
 (``ase.io.read('run.h5', ':')``, ``ase gui run.h5``; format name
@@ -22,10 +23,10 @@ from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 
 from .storage import atomic_write, read_sweep
-from .trap import RadialConfinement
+from .trap import RadialConfinement, record_trap
 
 #: Per-frame ``info`` keys taken from the sweep's datasets (the extxyz comment line).
-FRAME_KEYS = ("structure", "notation", "energy", "converged", "fmax", "optimizer_steps",
+FRAME_KEYS = ("structure", "notation", "converged", "fmax", "optimizer_steps",
               "lowest_eigenvalue", "max_radial")
 
 
@@ -52,7 +53,9 @@ def sweep_frames(path):
         atoms = Atoms(["X"] * len(diameters), positions=data["positions"][s],
                       cell=np.diag([2 * axis[0], 2 * axis[1], length]), pbc=False)
         atoms.new_array("diameters", diameters.copy())
-        atoms.set_constraint(RadialConfinement(float(attrs.get("k", 0.0)), axis=axis))
+        trap = RadialConfinement(float(attrs.get("k", 0.0)), axis=axis)
+        atoms.set_constraint(trap)
+        record_trap(atoms)
         atoms.info.update({"L": float(length), "model": attrs["model"], "k": float(attrs.get("k", 0.0)),
                            "parameters": json.dumps(parameters)})
         for key in FRAME_KEYS:
@@ -62,8 +65,9 @@ def sweep_frames(path):
         for key in ("cap_force", "contacts"):
             if key in data:
                 atoms.info[key] = np.asarray(data[key][s]).tolist()
-        if "energy" in data:
-            atoms.calc = SinglePointCalculator(atoms, energy=float(data["energy"][s]))
+        if "energy" in data:  # the stored energy is the total: the calculator's is that minus the trap's
+            own = float(data["energy"][s]) - trap.adjust_potential_energy(atoms)
+            atoms.calc = SinglePointCalculator(atoms, energy=own, free_energy=own)
         frames.append(atoms)
     return frames
 
@@ -77,8 +81,8 @@ def read_ase_bubbles(filename, index=slice(None)):
 def extxyz_frame(atoms):
     """A copy of ``atoms`` ready for extxyz: per-particle ``radius`` (D), scalar cap forces in ``info``."""
     frame = atoms.copy()
+    record_trap(frame)  # extxyz keeps info, not constraints
     frame.set_constraint()
-    frame.calc = atoms.calc
     frame.new_array("radius", 0.5 * np.asarray(atoms.arrays.get("diameters", np.ones(len(atoms))), dtype=float))
     if "cap_force" in atoms.info:
         bottom, top = atoms.info["cap_force"]
@@ -86,9 +90,9 @@ def extxyz_frame(atoms):
         del frame.info["cap_force"]
     if "contacts" in frame.info:
         frame.new_array("contacts", np.asarray(frame.info.pop("contacts"), dtype=int))
-    trap = atoms.constraints and next((c for c in atoms.constraints if isinstance(c, RadialConfinement)), None)
-    if trap:
-        frame.info["trap"] = json.dumps(trap.record())
+    if atoms.calc is not None:  # extxyz stores the calculator's results: make them the totals
+        energy = atoms.get_potential_energy()
+        frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy)
     return frame
 
 

@@ -47,7 +47,6 @@ from contextlib import contextmanager
 
 import h5py
 import numpy as np
-from ase.io.trajectory import Trajectory
 
 SCHEMA_VERSION = 1
 
@@ -174,6 +173,8 @@ class SweepRecorder:
         if self.h5_path:
             write_hdf5(self.h5_path, self.arrays(), {**self.attrs, "complete": bool(complete)})
         if self.traj_path:
+            from ase.io.trajectory import Trajectory  # not at import: ASE imports this package from ase.io
+
             with atomic_write(self.traj_path) as tmp:
                 with Trajectory(tmp, "w") as traj:
                     for frame in self.frames:

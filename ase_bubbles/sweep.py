@@ -45,7 +45,7 @@ from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
-from .trap import trap_of
+from .trap import record_trap, trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
 
@@ -218,14 +218,17 @@ def _move_cap(atoms, length):
 def recorded_state(atoms, length, result, value, info, classifier_params=None):
     """The HDF5 row (:data:`ase_bubbles.storage.DATASETS`) and trajectory frame of a relaxed state.
 
-    The frame is a copy of ``atoms`` without constraints (ASE could not read a
-    custom one back), with a single-point calculator holding the energy and the
-    total forces, and ``info`` plus the step's data in ``frame.info``.  Raises
-    :class:`SweepError` if the calculator cannot evaluate the state.
+    The frame is a copy of ``atoms`` with its constraints (the trap and gravity
+    are read back by ASE, :mod:`ase_bubbles.plugin`) and a single-point
+    calculator holding the calculator's own energy and forces, as ASE's
+    optimisers write them, so that ``frame.get_forces()`` and
+    ``frame.get_potential_energy()`` give the totals again; ``info`` plus the
+    step's data are in ``frame.info``.  Raises :class:`SweepError` if the
+    calculator cannot evaluate the state.
     """
     try:
         energy = float(atoms.get_potential_energy())
-        forces = atoms.get_forces()
+        atoms.get_forces()
     except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
         raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
     res = atoms.calc.results
@@ -239,9 +242,10 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
         "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
     }
     frame = atoms.copy()
-    frame.set_constraint()
-    frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+    own = atoms.get_potential_energy(apply_constraint=False)
+    frame.calc = SinglePointCalculator(frame, energy=own, free_energy=own, forces=atoms.get_forces(apply_constraint=False))
     frame.info.update(info)
+    record_trap(frame)
     frame.info.update({
         "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
         "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),

@@ -7,7 +7,7 @@ spheres) or k/γ (Morse–Witten).
 from .calculators import MODELS
 from .caps import cell_axis
 from .chain import make_chain
-from .trap import RadialConfinement
+from .trap import RadialConfinement, record_trap
 from .validation import check_choice, check_number
 
 #: Default amplitude (D) of the seeded symmetry-breaking perturbation of a new chain.
@@ -42,6 +42,9 @@ def make_system(model, n, k, length=None, perturbation=DEFAULT_PERTURBATION, see
         Bubble diameters in D (soft spheres only).
     **params :
         Calculator parameters (e.g. ``k_b``, ``law`` for soft spheres).
+
+    The trap is also recorded in ``atoms.info['trap']``
+    (:func:`ase_bubbles.trap.record_trap`), which extxyz keeps.
     """
     check_choice("model", model, tuple(MODELS))
     k = check_number("k (trap ratio k/k_b or k/γ)", k, low=0.0)
@@ -50,4 +53,5 @@ def make_system(model, n, k, length=None, perturbation=DEFAULT_PERTURBATION, see
     atoms.calc = calc
     unit = calc.parameters.get("k_b", calc.parameters.get("gamma", 1.0))
     atoms.set_constraint(RadialConfinement(k * unit, axis=cell_axis(atoms)))
+    record_trap(atoms)  # also in info, for formats that keep no constraint (extxyz)
     return atoms

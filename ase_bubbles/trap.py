@@ -11,6 +11,8 @@ paper's ratio k/k_b (soft spheres, forces in k_b·D) or k/γ (Morse–Witten,
 forces in γD); lengths in D.
 """
 
+import json
+
 import numpy as np
 
 from .bodyforce import BodyForce
@@ -68,3 +70,40 @@ def trap_of(atoms):
         if isinstance(c, RadialConfinement):
             return c
     return None
+
+
+#: ``atoms.info`` key of the trap's record (JSON text), kept by formats that drop constraints (extxyz).
+INFO_KEY = "trap"
+
+
+def record_trap(atoms):
+    """Write the attached trap's record into ``atoms.info['trap']`` (JSON text), or remove a stale one.
+
+    The record is ``{"name": "RadialConfinement", "kwargs": {"k": ..., "axis": ..., "indices": ...}}``
+    (k in force per D, axis in D).  Formats that keep no constraint, such as
+    extxyz, keep it with the rest of ``info``; :func:`restore_trap` attaches it again.
+    """
+    trap = trap_of(atoms)
+    if trap is None:
+        atoms.info.pop(INFO_KEY, None)
+    else:
+        atoms.info[INFO_KEY] = json.dumps(trap.record())
+    return trap
+
+
+def restore_trap(atoms):
+    """Attach the trap recorded in ``atoms.info['trap']`` if ``atoms`` has none; return the trap (or None).
+
+    For frames read from formats without constraints (extxyz); files written by
+    ASE's own writers (.traj, .json, .db) rebuild the trap themselves.
+    """
+    trap = trap_of(atoms)
+    if trap is not None or INFO_KEY not in atoms.info:
+        return trap
+    record = atoms.info[INFO_KEY]
+    record = json.loads(record) if isinstance(record, str) else record
+    if not isinstance(record, dict) or record.get("name") != "RadialConfinement":
+        raise ValueError(f"atoms.info[{INFO_KEY!r}] is not a RadialConfinement record: {record!r}")
+    trap = RadialConfinement(**record["kwargs"])
+    atoms.set_constraint(list(atoms.constraints) + [trap])
+    return trap

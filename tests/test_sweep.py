@@ -66,27 +66,37 @@ def test_sweep_files_schema_and_trajectory_round_trip(tmp_path):
     # compression increases the cap force (monotone for a soft chain far from transitions at start)
     assert data["cap_force"][1, 0] > data["cap_force"][0, 0]
 
-    script = textwrap.dedent(f"""
-        import json, sys
-        from ase.io import read
-        frames = read({traj!r}, ":")
-        assert "ase_bubbles" not in sys.modules
-        out = [dict(L=f.info["L"], converged=f.info["converged"], e=f.get_potential_energy(),
-                    fz=f.get_forces()[:, 2].tolist(), z=f.positions[:, 2].tolist(),
-                    cell=f.cell[2, 2], cons=len(f.constraints)) for f in frames]
-        print(json.dumps(out))
-    """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
-                          cwd=str(tmp_path), env={**os.environ, "PYTHONPATH": ""})
-    frames = json.loads(proc.stdout)
+    def frames_read(hide_package):
+        script = textwrap.dedent(f"""
+            import json, sys, warnings
+            if {hide_package!r}:
+                sys.modules["ase_bubbles"] = None   # as if not installed (ASE warns that its plugin fails)
+                warnings.simplefilter("ignore")
+            from ase.io import read
+            frames = read({traj!r}, ":")
+            out = [dict(L=f.info["L"], converged=f.info["converged"], e=f.get_potential_energy(),
+                        fz=f.get_forces()[:, 2].tolist(), z=f.positions[:, 2].tolist(), k=f.info["k"],
+                        cell=f.cell[2, 2], cons=[type(c).__name__ for c in f.constraints]) for f in frames]
+            print(json.dumps(out))
+        """)
+        proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                              cwd=str(tmp_path), env={**os.environ, "PYTHONPATH": ""})
+        return json.loads(proc.stdout)
+
+    # a fresh interpreter that imports only ASE: the package's entry point rebuilds the trap
+    frames = frames_read(hide_package=False)
     assert len(frames) == steps
     for s, f in enumerate(frames):
         assert f["L"] == pytest.approx(data["length"][s]) == pytest.approx(f["cell"])
-        assert f["e"] == pytest.approx(data["energy"][s], rel=1e-12)
+        assert f["e"] == pytest.approx(data["energy"][s], rel=1e-12)   # calculator + trap again
         np.testing.assert_allclose(f["z"], data["positions"][s, :, 2])
-        # stored forces are the total ones: relaxed, so below the tolerance
+        # the total forces again: relaxed, so below the tolerance
         assert np.abs(f["fz"]).max() <= data["fmax"][s] + 1e-15
-        assert f["cons"] == 0 and f["converged"]
+        assert f["cons"] == ["RadialConfinement"] and f["converged"]
+    # without the package the file opens all the same, the trap a no-op stand-in and in info
+    for s, f in enumerate(frames_read(hide_package=True)):
+        assert f["cons"] == ["FixAtoms"] and f["k"] == pytest.approx(0.3)
+        np.testing.assert_allclose(f["z"], data["positions"][s, :, 2])
 
 
 def test_gui_config_draws_true_size():
