@@ -24,6 +24,21 @@ def set_cap_separation(atoms, length):
     atoms.set_cell(cell, scale_atoms=False)
 
 
+def compress_to(atoms, length):
+    """Move the upper cap to z = ``length`` (D) and scale every centre's z by the same factor.
+
+    The affine map z → z L_new/L_old keeps each bubble's place between the caps,
+    so a compressed chain does not start with its top bubbles pushed into the cap:
+    the sweep's predictor of the next step, and the way to change L by hand
+    before :func:`ase_bubbles.sweep.relax`.  (:func:`set_cap_separation` moves
+    the cap alone.)
+    """
+    old = cap_separation(atoms)
+    length = check_number("length (cap separation in D)", length, low=0.0, low_open=True)
+    atoms.positions[:, 2] *= length / old
+    set_cap_separation(atoms, length)
+
+
 def cell_axis(atoms):
     """(x, y) of the tube axis in D: the centre of the cell's xy face."""
     cell = np.array(atoms.cell)

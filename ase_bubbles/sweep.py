@@ -38,7 +38,7 @@ from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
 from . import __version__
-from .caps import cap_separation, cell_axis, set_cap_separation
+from .caps import cap_separation, cell_axis, compress_to, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient, largest_force
 from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
@@ -206,13 +206,6 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo
         result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
-
-
-def _move_cap(atoms, length):
-    """Set L and stretch the z coordinates affinely (the predictor of the next step)."""
-    old = cap_separation(atoms)
-    atoms.positions[:, 2] *= length / old
-    set_cap_separation(atoms, length)
 
 
 def recorded_state(atoms, length, result, value, info, classifier_params=None):
@@ -401,7 +394,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
         if by_state is not None and atoms.positions.tobytes() in by_state:
             memo["jacobian"] = by_state[atoms.positions.tobytes()]
-        _move_cap(atoms, target)
+        compress_to(atoms, target)  # affine in z: the predictor of the next step
         settings = options if name == optimizer else {}
         try:
             if stability:
