@@ -17,6 +17,8 @@ k_b·D² or γD².
 """
 
 import json
+import os
+import sys
 
 import numpy as np
 from ase import Atoms
@@ -107,3 +109,57 @@ def write_extxyz(path, frames):
 
     with atomic_write(path) as tmp:
         write(tmp, [extxyz_frame(atoms) for atoms in frames], format="extxyz")
+
+
+#: ``ase gui --rotations`` that shows the chain side-on, z (the tube axis) running left to right.
+SIDE_VIEW = "90y"
+#: Diameters (D) closer than this are drawn as one size (one element) in ase gui.
+SIZE_DECIMALS = 3
+
+
+def frame_diameters(atoms):
+    """Diameters in D of a frame: ``arrays['diameters']``, else ``info['diameters']`` (.traj keeps only
+    ``info``), else all 1."""
+    if "diameters" in atoms.arrays:
+        return np.asarray(atoms.arrays["diameters"], dtype=float)
+    if "diameters" in atoms.info:
+        return np.asarray(atoms.info["diameters"], dtype=float)
+    return np.ones(len(atoms))
+
+
+def gui_command(path, workdir, rotations=SIDE_VIEW):
+    """The ``ase gui`` command that shows the file ``path`` side-on with bubbles at their true size.
+
+    ase gui draws one radius per element (``covalent_radii`` × ``radii_scale``
+    of its config), so equal bubbles (element ``X``) use the package's
+    ``gui.ini``; for polydisperse frames a copy of the file with one element
+    per diameter (rounded to :data:`SIZE_DECIMALS` decimals, at most 118 sizes)
+    and a config giving each element its radius are written into ``workdir``.
+    Returns the command as a list of arguments.
+    """
+    from importlib import resources
+
+    from ase.data import chemical_symbols
+    from ase.io import read, write
+
+    first = read(path, 0)
+    sizes = np.unique(np.round(frame_diameters(first), SIZE_DECIMALS))
+    base = [sys.executable, "-m", "ase", "gui", "--rotations", rotations]
+    if len(sizes) == 1 and sizes[0] == 1.0:
+        return base + ["--configfile", str(resources.files("ase_bubbles") / "data" / "gui.ini"), str(path)]
+    if len(sizes) > len(chemical_symbols) - 1:
+        raise ValueError(f"{path}: {len(sizes)} different bubble sizes, but ase gui draws one radius per "
+                         f"element ({len(chemical_symbols) - 1} elements)")
+    symbols = chemical_symbols[1:len(sizes) + 1]
+    frames = read(path, ":")
+    for atoms in frames:
+        index = np.searchsorted(sizes, np.round(frame_diameters(atoms), SIZE_DECIMALS))
+        atoms.set_chemical_symbols([symbols[i] for i in index])
+    copy = os.path.join(workdir, "sizes_" + os.path.splitext(os.path.basename(path))[0] + ".traj")
+    write(copy, frames)
+    config = os.path.join(workdir, "gui.ini")
+    radii = {symbol: 0.5 * float(d) for symbol, d in zip(symbols, sizes)}
+    with open(config, "w", encoding="utf-8") as f:
+        f.write(f"# one element per bubble size: radius d/2 in D\n[gui]\ncovalent_radii = {radii!r}\n"
+                "radii_scale = 1.0\n")
+    return base + ["--configfile", config, copy]

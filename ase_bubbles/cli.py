@@ -1,24 +1,44 @@
-"""Command line: ``ase-bubbles sweep | demo | run | plot | gui-config``.
+"""Command line: ``ase-bubbles sweep | demo | diagram | run | plot | export | view | lab | gui-config``.
 
 Units: lengths (``--from``, ``--to``, ``--step``) in bubble diameters D; ``--k``
 is the dimensionless trap ratio k/k_b (soft spheres) or k/γ (Morse–Witten);
-``--fmax`` in k_b·D or γD.
+``--fmax`` in k_b·D or γD.  The trap can instead be given in laboratory units
+(``--rpm`` with densities, diameter and surface tension or stiffness;
+:mod:`ase_bubbles.lab`).  Warnings print as one line each.
 """
 
 import argparse
 import os
 import sys
 import time
+import warnings
 from importlib import resources
 
 import numpy as np
 
+from . import __version__
 from .calculators import MODELS
 from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every default in ``--help``, except where there is none to show (None, flags, required) or
+    the help text already says it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("default" in text or action.required or not action.option_strings
+                or any(action.default is nothing for nothing in (None, False, argparse.SUPPRESS))):
+            return text
+        return text + " (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
-    """Bad arguments: one line on stderr and exit status 2."""
+    """Bad arguments: one line on stderr and exit status 2; defaults shown in --help."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -61,8 +81,10 @@ def _add_sweep_options(p, required):
     p.add_argument("--model", choices=sorted(MODELS), default=DEMO["model"],
                    help="soft: soft spheres (Durian's bubble model); mw: Morse-Witten bubbles")
     p.add_argument("--n", type=_count, required=required, default=DEMO["n"], help="number of bubbles N")
-    p.add_argument("--k", type=_nonnegative, required=required, default=DEMO["k"],
-                   help="trap strength as the ratio k/k_b (soft) or k/gamma (mw)")
+    p.add_argument("--k", type=_nonnegative, default=None,
+                   help="trap strength as the ratio k/k_b (soft) or k/gamma (mw)"
+                        + ("; or give the experiment with --rpm" if required else f" (default {DEMO['k']:g}, "
+                                                                                  "unless --rpm)"))
     p.add_argument("--from", dest="start", type=_positive, default=None,
                    help="first cap separation L/D (default N: just touching)")
     p.add_argument("--to", type=_positive, required=required, default=DEMO["to"], help="last cap separation L/D")
@@ -72,7 +94,12 @@ def _add_sweep_options(p, required):
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
     _add_optimizer_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
-    p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
+    p.add_argument("--law", choices=("hooke", "hertz"), default=None,
+                   help="soft-sphere overlap law (default hooke; soft spheres only)")
+    p.add_argument("--forces", choices=("contact", "gradient"), default=None,
+                   help="Morse-Witten forces: the paper's contact-force sum, or the exact gradient of the "
+                        "stored energy (default contact; mw only; docs/theory.md, Two force definitions)")
+    _add_lab_options(p)
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D) where the "
                         "structure or the contacts change")
@@ -83,6 +110,56 @@ def _add_sweep_options(p, required):
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_lab_options(p, rpm_help="trap from the experiment instead of --k: rotation rate of the tube, rpm"):
+    g = p.add_argument_group("the trap in laboratory units (ase_bubbles.lab, docs/units.md)")
+    g.add_argument("--rpm", type=_nonnegative, default=None, help=rpm_help)
+    g.add_argument("--liquid-density", type=_positive, default=0.998, help="liquid density, g/cm^3 (water)")
+    g.add_argument("--density", type=_nonnegative, default=None, help="bubble or bead density, g/cm^3")
+    size = g.add_mutually_exclusive_group()
+    size.add_argument("--diameter", type=_positive, default=None, help="bubble or bead diameter, mm")
+    size.add_argument("--volume", type=_positive, default=None, help="bubble volume, mm^3")
+    g.add_argument("--surface-tension", type=_positive, default=None,
+                   help="surface tension, mN/m (mw; for soft it sets k_b = gamma/2)")
+    g.add_argument("--stiffness", type=_positive, default=None, help="soft-sphere pair stiffness k_b, N/m")
+
+
+def _lab_inputs(args):
+    """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line."""
+    if args.density is None or (args.diameter is None and args.volume is None):
+        raise ValueError("--rpm needs --density (g/cm^3) and --diameter (mm) or --volume (mm^3)")
+    return dict(liquid_density=args.liquid_density, particle_density=args.density, diameter=args.diameter,
+                volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness)
+
+
+def _trap_ratio(args, default=None):
+    """k/γ or k/k_b from --k or from --rpm and the experiment's numbers; ValueError if neither or both."""
+    if args.rpm is None:
+        if args.k is None and default is None:
+            raise ValueError("give the trap: --k (k/k_b or k/gamma) or --rpm with the experiment's numbers")
+        lab_only = [name for name in ("density", "diameter", "volume", "surface_tension", "stiffness")
+                    if getattr(args, name) is not None]
+        if lab_only:
+            raise ValueError(f"--{lab_only[0].replace('_', '-')} is an input of --rpm: give --rpm too, or drop it")
+        return default if args.k is None else args.k
+    if args.k is not None:
+        raise ValueError("give --k or --rpm, not both")
+    from .lab import trap_ratio
+
+    return trap_ratio(args.model, args.rpm, **_lab_inputs(args))
+
+
+def _calculator_parameters(args):
+    """Calculator parameters from --law (soft only) and --forces (mw only), refused for the other model."""
+    if args.model == "mw":
+        if args.law is not None:
+            raise ValueError("--law is a soft-sphere option: Morse-Witten bubbles have their own law (drop --law "
+                             "or use --model soft)")
+        return {} if args.forces is None else {"forces": args.forces}
+    if args.forces is not None:
+        raise ValueError("--forces is a Morse-Witten option (--model mw)")
+    return {"law": "hooke" if args.law is None else args.law}
+
+
 def build_parser():
     parser = _Parser(
         prog="ase-bubbles",
@@ -90,6 +167,7 @@ def build_parser():
                     "(harmonic radial trap) between two flat caps, and record every relaxed step. "
                     "Lengths in bubble diameters D; trap strength as k/k_b or k/gamma.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("sweep", help="one compression (or expansion) sweep",
@@ -103,14 +181,14 @@ def build_parser():
     p = sub.add_parser("demo", help="the main job on defaults: N=10 Morse-Witten bubbles, k/gamma=0.4, L 10 -> 3",
                        description="Run the default sweep and write OUTDIR/demo.h5, demo.traj and demo.png.")
     _add_sweep_options(p, required=False)
-    p.add_argument("--outdir", default="out", help="output folder (default ./out)")
+    p.add_argument("--outdir", default="out", help="output folder")
 
     p = sub.add_parser("diagram", help="stability diagram: one sweep per trap strength, in parallel, resumable",
                        description="Compress a chain from straight for each trap ratio, label every step, "
                                    "locate the transitions and write them to an HDF5 file column by column "
                                    "(a killed run started again skips the finished columns).")
     p.add_argument("--model", choices=sorted(MODELS), default="mw",
-                   help="soft: soft spheres; mw: Morse-Witten bubbles (default)")
+                   help="soft: soft spheres; mw: Morse-Witten bubbles")
     p.add_argument("--n", type=_count, required=True, help="number of bubbles N")
     p.add_argument("--k", required=True, help="trap ratios k/gamma (mw) or k/k_b (soft): 'start:stop:step' "
                                               "(stop included) or 'a,b,c'")
@@ -139,6 +217,33 @@ def build_parser():
     p = sub.add_parser("plot", help="plot a sweep HDF5 file")
     p.add_argument("file", help="sweep HDF5 file")
     p.add_argument("--out", required=True, help="PNG output")
+
+    p = sub.add_parser("export", help="write a sweep HDF5 file for other viewers (OVITO ...)",
+                       description="Write every recorded state of a sweep HDF5 file as extended XYZ: per "
+                                   "particle 'radius' (D, what OVITO draws) and 'contacts'; per frame L, "
+                                   "structure, cap forces (bottom, top), energy and the trap.")
+    p.add_argument("file", help="sweep HDF5 file")
+    p.add_argument("--format", choices=("extxyz",), default="extxyz", help="output format")
+    p.add_argument("--out", default=None, help="output file (default: FILE with the format's extension)")
+
+    p = sub.add_parser("view", help="open a trajectory or sweep file in ase gui, side-on, bubbles at true size",
+                       description="Run ase gui on FILE (.traj, a sweep .h5, any file ASE reads) with the "
+                                   "package's config, looking across the tube so the chain is seen side-on. "
+                                   "ase gui labels lengths in Angstrom and energies in eV: read them as D "
+                                   "and as the model's energy unit.")
+    p.add_argument("file", help="file to view")
+    p.add_argument("--rotations", default=None,
+                   help="ase gui --rotations (default 90y: the tube axis z from left to right)")
+    p.add_argument("--dry-run", action="store_true", help="print the ase gui command instead of running it")
+
+    p = sub.add_parser("lab", help="convert experiment units (rpm, g/cm^3, mm, mN/m) to k/gamma or k/k_b",
+                       description="Trap ratio of a spinning tube, k = (rho_liquid - rho_particle) V omega^2, "
+                                   "divided by gamma (mw) or k_b (soft); with --ratio the rpm that gives a "
+                                   "ratio; with --length the cap separation in D (docs/units.md).")
+    p.add_argument("--model", choices=sorted(MODELS), default="mw", help="mw: bubbles (k/gamma); soft: k/k_b")
+    _add_lab_options(p, rpm_help="rotation rate of the tube, rpm")
+    p.add_argument("--ratio", type=_nonnegative, default=None, help="instead of --rpm: the k/gamma or k/k_b wanted")
+    p.add_argument("--length", type=_positive, default=None, help="cap separation in mm, printed as L/D")
 
     sub.add_parser("gui-config", help="print the path of the ase gui config that draws bubbles at true size")
     return parser
@@ -176,8 +281,9 @@ def _run_sweep(args, out, traj, plot):
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
-    params = {"law": args.law} if args.model == "soft" else {}
-    atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
+    params = _calculator_parameters(args)
+    k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
+    atoms = make_system(args.model, args.n, k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
     tol = None if args.no_transitions else (
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
@@ -236,10 +342,78 @@ def _run_scene(args):
     return 0 if bad == 0 else 1
 
 
+def _run_export(args):
+    from .aseio import sweep_frames, write_extxyz
+
+    out = args.out or os.path.splitext(args.file)[0] + "." + args.format
+    if os.path.abspath(out) == os.path.abspath(args.file):
+        raise ValueError(f"--out {out} is the input file")
+    frames = sweep_frames(args.file)
+    write_extxyz(out, frames)
+    print(f"wrote {out}: {len(frames)} frames (per particle: radius, contacts; per frame: L, structure, "
+          "cap_force_bottom, cap_force_top, energy, trap)")
+    return 0
+
+
+def _run_view(args):
+    import shlex
+    import subprocess
+    import tempfile
+
+    from .aseio import SIDE_VIEW, gui_command
+
+    if not os.path.exists(args.file):
+        raise ValueError(f"{args.file}: no such file")
+    with tempfile.TemporaryDirectory(prefix="ase-bubbles-view-") as workdir:
+        command = gui_command(args.file, workdir, rotations=args.rotations or SIDE_VIEW)
+        if args.dry_run:
+            print(shlex.join(command))
+            return 0
+        print("ase gui: lengths shown in Angstrom are D, energies in eV are the model's unit "
+              "(k_b*D^2 or gamma*D^2)", file=sys.stderr)
+        return subprocess.run(command).returncode
+
+
+def _run_lab(args):
+    from . import lab
+
+    inputs = _lab_inputs(args)
+    unit = "gamma" if args.model == "mw" else "k_b"
+    if (args.rpm is None) == (args.ratio is None):
+        raise ValueError("give one of --rpm (to get the ratio) and --ratio (to get the rpm)")
+    rpm = args.rpm if args.ratio is None else lab.rotation_rate(args.model, args.ratio, **inputs)
+    ratio = lab.trap_ratio(args.model, rpm, **inputs)
+    d, v = lab.particle_size(args.diameter, args.volume)
+    print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, "
+          f"delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")
+    print(f"omega = {lab.angular_frequency(rpm):.5g} rad/s ({rpm:.5g} rpm)")
+    print(f"k = delta rho V omega^2 = {lab.trap_constant(rpm, **{x: inputs[x] for x in ('liquid_density', 'particle_density', 'diameter', 'volume')}):.5g} N/m")
+    print(f"k/{unit} = {ratio:.5g}    (ase-bubbles ... --model {args.model} --k {ratio:.5g})")
+    force = lab.force_unit(args.model, args.diameter, args.volume, args.surface_tension, args.stiffness)
+    print(f"force unit {unit}*D = {force:.5g} N")
+    if args.length is not None:
+        print(f"L = {args.length:g} mm = {lab.length_in_diameters(args.length, args.diameter, args.volume):.5g} D")
+    return 0
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """One line per warning, no source line: ``ase-bubbles: warning: <message>``."""
+    text = " ".join(str(message).split())
+    print(f"ase-bubbles: warning: {text}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
+        if args.command == "export":
+            return _run_export(args)
+        if args.command == "view":
+            return _run_view(args)
+        if args.command == "lab":
+            return _run_lab(args)
         if args.command == "gui-config":
             print(resources.files("ase_bubbles") / "data" / "gui.ini")
             return 0
@@ -265,6 +439,8 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("ase-bubbles: interrupted; the output files hold every finished step", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """The command line: a real sweep, and one-line errors with exit status 2."""
 
+import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from ase_bubbles.cli import main
@@ -65,3 +67,129 @@ def test_bad_arguments_exit_2_with_one_line(args, word, tmp_path):
 def test_help_names_units():
     proc = run("sweep", "--help")
     assert proc.returncode == 0 and "L/D" in proc.stdout and "k/k_b" in proc.stdout
+
+
+def test_version():
+    from ase_bubbles import __version__
+
+    proc = run("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"ase-bubbles {__version__}"
+
+
+def test_every_default_is_shown_in_help():
+    """Each option with a value to show (not None, not a flag, not required) names it in --help."""
+    import argparse
+
+    from ase_bubbles.cli import build_parser
+
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    checked = 0
+    for name, sub in subparsers.choices.items():
+        text = " ".join(sub.format_help().split())
+        for action in sub._actions:
+            if (not action.option_strings or action.required or action.default is None
+                    or action.default is False or action.default is argparse.SUPPRESS):
+                continue
+            shown = {str(action.default)} | ({f"{action.default:g}"} if isinstance(action.default, float) else set())
+            assert any(f"default: {v})" in text or f"default {v}" in text for v in shown), (name, action.dest)
+            checked += 1
+    assert checked > 20
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--model", "mw", "--law", "hertz"], "--law"),
+    (["--model", "soft", "--forces", "gradient"], "--forces"),
+    (["--rpm", "1800", "--k", "0.4", "--density", "0.9", "--diameter", "3", "--stiffness", "1"], "not both"),
+    (["--density", "0.9", "--k", "0.4"], "--density"),
+    (["--model", "soft", "--rpm", "1800", "--density", "0.9", "--diameter", "3"], "stiffness"),
+    (["--model", "soft", "--rpm", "1800", "--density", "1.2", "--diameter", "3", "--stiffness", "1"],
+     "flung outwards"),
+    (["--model", "soft", "--n", "4"], "--k"),
+])
+def test_model_options_and_lab_trap_are_checked_before_any_work(args, word, tmp_path):
+    base = ["sweep", "--n", "4", "--to", "3.5", "--step", "0.1", "--out", "x.h5"]
+    proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", *base, *args], capture_output=True,
+                          text=True, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], proc.stderr
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_forces_option_reaches_the_calculator(tmp_path):
+    out = tmp_path / "g.h5"
+    assert main(["sweep", "--model", "mw", "--n", "3", "--k", "0.4", "--to", "2.9", "--step", "0.05",
+                 "--forces", "gradient", "--no-transitions", "--out", str(out), "--no-progress"]) == 0
+    assert read_sweep(out)[1]["param_forces"] == "gradient"
+
+
+def test_rpm_gives_the_lab_trap_ratio(tmp_path):
+    """The paper's lathe numbers with a bead stiffness of 0.1 N/m: k/k_b = 0.049226 / 0.1 by hand."""
+    out = tmp_path / "lab.h5"
+    assert main(["sweep", "--model", "soft", "--n", "4", "--rpm", "1800", "--density", "0.900", "--diameter", "3",
+                 "--stiffness", "0.1", "--to", "3.8", "--step", "0.1", "--no-transitions", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert read_sweep(out)[1]["k"] == pytest.approx(0.49226, rel=1e-4)
+
+
+def test_lab_command_prints_the_conversion():
+    proc = run("lab", "--model", "soft", "--rpm", "1800", "--density", "0.9", "--diameter", "3",
+               "--stiffness", "0.1", "--length", "40.7")
+    assert proc.returncode == 0, proc.stderr
+    assert "k = delta rho V omega^2 = 0.049226 N/m" in proc.stdout
+    assert "k/k_b = 0.49226" in proc.stdout and "= 13.567 D" in proc.stdout
+    back = run("lab", "--model", "soft", "--ratio", "0.49226", "--density", "0.9", "--diameter", "3",
+               "--stiffness", "0.1")
+    assert "(1800 rpm)" in back.stdout
+
+
+def test_warnings_are_one_line_naming_L(tmp_path):
+    """Two touching bubbles in a stiff trap squeezed to L = 1.4 D pass the MW validity bound."""
+    proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", "sweep", "--model", "mw", "--n", "2",
+                           "--k", "5", "--to", "1.4", "--step", "0.1", "--no-transitions", "--no-progress",
+                           "--out", "w.h5"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("ase-bubbles: warning: Morse-Witten contact force") and "at L = " in lines[0]
+    assert "warnings.warn" not in proc.stderr and ".py:" not in proc.stderr
+
+
+def test_export_extxyz_reads_back_with_true_sizes(tmp_path):
+    import ase.io
+
+    out = tmp_path / "r.h5"
+    assert main(["sweep", "--model", "soft", "--n", "5", "--k", "0.3", "--to", "4.6", "--step", "0.1",
+                 "--no-transitions", "--out", str(out), "--no-progress"]) == 0
+    assert main(["export", str(out)]) == 0
+    data, attrs = read_sweep(out)
+    frames = ase.io.read(str(tmp_path / "r.extxyz"), ":")
+    assert len(frames) == len(data["length"])
+    for s, frame in enumerate(frames):
+        np.testing.assert_allclose(frame.arrays["radius"], 0.5)             # diameter 1 D
+        assert frame.info["L"] == pytest.approx(data["length"][s]) == pytest.approx(frame.cell[2, 2])
+        assert frame.info["structure"] == data["structure"][s]
+        assert frame.info["cap_force_bottom"] == pytest.approx(data["cap_force"][s, 0], rel=1e-9, abs=1e-15)
+        assert frame.info["cap_force_top"] == pytest.approx(data["cap_force"][s, 1], rel=1e-9, abs=1e-15)
+        assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-9, abs=1e-15)
+        np.testing.assert_allclose(frame.positions, data["positions"][s], atol=1e-8)
+        assert json.loads(frame.info["trap"])["kwargs"]["k"] == pytest.approx(0.3)
+    assert main(["export", str(out), "--out", str(out)]) == 2                  # never over its input
+
+
+def test_view_builds_the_ase_gui_command(tmp_path, capsys):
+    import shlex
+
+    traj = tmp_path / "r.traj"
+    assert main(["sweep", "--model", "soft", "--n", "3", "--k", "0.3", "--to", "2.9", "--step", "0.1",
+                 "--no-transitions", "--out", str(tmp_path / "r.h5"), "--traj", str(traj), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["view", str(traj), "--dry-run"]) == 0
+    command = shlex.split(capsys.readouterr().out)
+    assert command[:4] == [sys.executable, "-m", "ase", "gui"]
+    assert command[command.index("--rotations") + 1] == "90y"               # side-on: z left to right
+    config = command[command.index("--configfile") + 1]
+    assert config.endswith("gui.ini") and "covalent_radii = {'X': 0.5}" in open(config).read()
+    assert command[-1] == str(traj)
+    assert main(["view", str(tmp_path / "missing.traj"), "--dry-run"]) == 2

@@ -190,7 +190,8 @@ class MorseWitten(BubbleCalculator):
         f_max = float(force_d.max(initial=0.0))
         if p.validity == "warn" and f_max > p.max_force * p.gamma and not self._warned:
             self._warned = True  # once per calculator (until reset), not on every force call
-            warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD exceeds max_force = {p.max_force:g} γD: "
+            warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD at L = {length:.6g} D exceeds "
+                          f"max_force = {p.max_force:g} γD: "
                           "the model over-predicts indentations there (docs/theory.md: Validity)",
                           ModelValidityWarning, stacklevel=2)
         pairs = sol.pairs[loaded]
