@@ -1,0 +1,71 @@
+"""Sweep files as ASE frames (the 'ase-bubbles' read format), and what ase gui is given to draw them."""
+
+import ast
+import configparser
+
+import ase.io
+import h5py
+import numpy as np
+import pytest
+
+from ase_bubbles import make_chain, make_system, sweep
+from ase_bubbles.aseio import gui_command, sweep_frames
+from ase_bubbles.storage import read_sweep
+from ase_bubbles.trap import trap_of
+
+
+@pytest.fixture(scope="module")
+def soft_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("aseio")
+    atoms = make_system("soft", 5, 0.3, perturbation=0.01, seed=3)
+    sweep(atoms, to=4.0, step=0.2, h5=str(folder / "r.h5"), traj=str(folder / "r.traj"), progress=False,
+          transition_tol=None)
+    return folder
+
+
+def test_ase_reads_a_sweep_file_as_frames_with_the_trap(soft_run):
+    data, attrs = read_sweep(soft_run / "r.h5")
+    frames = ase.io.read(str(soft_run / "r.h5"), ":")        # found by extension through the entry point
+    assert len(frames) == len(data["length"])
+    for s, atoms in enumerate(frames):
+        np.testing.assert_array_equal(atoms.positions, data["positions"][s])
+        assert atoms.cell[2, 2] == data["length"][s] == atoms.info["L"]
+        assert atoms.info["structure"] == data["structure"][s]
+        trap = trap_of(atoms)
+        assert trap.k == attrs["k"] and trap.axis.tolist() == list(attrs["axis"])
+        # the single-point energy plus the trap's is the stored total
+        assert atoms.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-12, abs=1e-15)
+    # and the same states as the sweep's own trajectory
+    traj = ase.io.read(str(soft_run / "r.traj"), ":")
+    for a, b in zip(frames, traj):
+        np.testing.assert_allclose(a.positions, b.positions)
+        assert a.get_potential_energy() == pytest.approx(b.get_potential_energy(), rel=1e-12, abs=1e-15)
+    last = ase.io.read(str(soft_run / "r.h5"), -1)
+    np.testing.assert_array_equal(last.positions, data["positions"][-1])
+    assert len(ase.io.read(str(soft_run / "r.h5") + "@1:3")) == 2
+
+
+def test_a_file_that_is_no_sweep_is_named(tmp_path):
+    path = tmp_path / "other.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("columns", data=np.arange(3))
+    with pytest.raises(ValueError, match="other.h5 is not an ase_bubbles sweep file"):
+        sweep_frames(str(path))
+
+
+def test_gui_draws_each_size_as_its_own_element(tmp_path):
+    """Polydisperse spheres: one element per diameter, each with radius d/2 in the config."""
+    diameters = np.array([1.0, 1.2, 1.0, 0.8])
+    atoms = make_chain(4, diameters=diameters)
+    path = tmp_path / "poly.extxyz"                           # extxyz keeps arrays['diameters']
+    ase.io.write(str(path), atoms)
+    command = gui_command(str(path), str(tmp_path))
+    parser = configparser.ConfigParser()
+    parser.read(command[command.index("--configfile") + 1])
+    radii = ast.literal_eval(parser["gui"]["covalent_radii"])
+    assert float(parser["gui"]["radii_scale"]) == 1.0
+    copy = ase.io.read(command[-1])
+    drawn = np.array([radii[symbol] for symbol in copy.get_chemical_symbols()])
+    np.testing.assert_allclose(drawn, diameters / 2)          # every bubble at its true size
+    assert len(set(copy.get_chemical_symbols())) == 3
+    np.testing.assert_allclose(copy.positions, atoms.positions)
