@@ -34,9 +34,9 @@ or after it was interrupted: the file then holds every step finished so far).
 
 Neither file is ever half written: each checkpoint writes a temporary file in
 the same folder and renames it over the old one (``os.replace`` is atomic).
-The trajectory frames carry no custom constraint (ASE could not read them back,
-ase-notes.md); the trap's parameters and the step's data are in ``atoms.info``
-and the stored forces are the total ones.
+The trajectory frames keep their constraints (ASE reads the trap back through
+:mod:`ase_bubbles.plugin`; docs/files.md), hold the calculator's own energy and
+forces, and carry the trap's parameters and the step's data in ``atoms.info``.
 """
 
 import json

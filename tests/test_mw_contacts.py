@@ -159,7 +159,7 @@ def test_long_chain_uses_band_path_and_scales_linearly():
     assert times[1000] / times[250] < 10          # linear: 4, quadratic: 16
 
 
-# --- coordination (docs/theory.md: Analytic results) and bending (§3.3) -----------------------------
+# --- coordination (docs/theory.md: Analytic results) and bending (Energy) ------------------------------
 
 def _icosahedron():
     p = (1 + 5**0.5) / 2

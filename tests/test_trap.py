@@ -204,3 +204,17 @@ def test_script_snippet_in_files_doc():
     assert d == {"name": "FixAtoms", "kwargs": {"indices": []},
                  "ase_bubbles": {"name": "RadialConfinement",
                                  "kwargs": {"k": 0.4, "axis": [1.5, 1.5], "indices": None}}}
+
+
+def test_trajectory_append_mode_opens_a_file_with_the_trap(tmp_path):
+    """Trajectory(path, 'a') reads the header's constraints back before it appends."""
+    from ase.io.trajectory import Trajectory
+
+    atoms = build("mw")
+    path = str(tmp_path / "a.traj")
+    with Trajectory(path, "w") as traj:
+        traj.write(atoms)
+    with Trajectory(path, "a") as traj:
+        traj.write(atoms)
+    frames = ase.io.read(path, ":")
+    assert len(frames) == 2 and all(trap_of(f).k == trap_of(atoms).k for f in frames)
