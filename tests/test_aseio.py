@@ -69,3 +69,17 @@ def test_gui_draws_each_size_as_its_own_element(tmp_path):
     np.testing.assert_allclose(drawn, diameters / 2)          # every bubble at its true size
     assert len(set(copy.get_chemical_symbols())) == 3
     np.testing.assert_allclose(copy.positions, atoms.positions)
+
+
+@pytest.mark.parametrize("name", ["r.h5", "r.traj"])
+def test_ase_gui_accepts_the_command_in_terminal_mode(soft_run, name, tmp_path):
+    """The command `ase-bubbles view` runs, with ase gui's terminal mode (-t, no window): its
+    options, config and the file are accepted, and it reads the energies the sweep stored."""
+    import os
+    import subprocess
+
+    command = gui_command(str(soft_run / name), str(tmp_path)) + ["-t", "-g", "i,e"]
+    proc = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""})
+    assert proc.returncode == 0, proc.stderr
+    energies = [float(line.split()[1]) for line in proc.stdout.strip().splitlines()]
+    np.testing.assert_allclose(energies, read_sweep(soft_run / "r.h5")[0]["energy"], rtol=1e-9, atol=1e-15)

@@ -8,6 +8,15 @@ import sys
 import pytest
 
 
+def test_entry_points_are_installed():
+    from importlib.metadata import entry_points
+
+    names = {ep.name for ep in entry_points(group="ase.ioformats")} | {ep.name for ep in entry_points(group="ase.plugins")}
+    assert {"ase-bubbles", "ase_bubbles"} <= names, (
+        "the package's ASE entry points are missing: they are registered when the package is installed "
+        "(re-run pip install -e . after pulling a change of pyproject.toml)")
+
+
 def run_python(code):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": ""})
