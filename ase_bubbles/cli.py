@@ -94,11 +94,7 @@ def _add_sweep_options(p, required):
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
     _add_optimizer_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
-    p.add_argument("--law", choices=("hooke", "hertz"), default=None,
-                   help="soft-sphere overlap law (default hooke; soft spheres only)")
-    p.add_argument("--forces", choices=("contact", "gradient"), default=None,
-                   help="Morse-Witten forces: the paper's contact-force sum, or the exact gradient of the "
-                        "stored energy (default contact; mw only; docs/theory.md, Two force definitions)")
+    _add_model_options(p)
     _add_lab_options(p)
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D) where the "
@@ -108,6 +104,15 @@ def _add_sweep_options(p, required):
                         "if smaller)")
     p.add_argument("--no-transitions", action="store_true", help="do not locate the changes of structure")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_model_options(p):
+    """--law (soft spheres) and --forces (Morse-Witten); each refused with the other model."""
+    p.add_argument("--law", choices=("hooke", "hertz"), default=None,
+                   help="soft-sphere overlap law (default hooke; soft spheres only)")
+    p.add_argument("--forces", choices=("contact", "gradient"), default=None,
+                   help="Morse-Witten forces: the paper's contact-force sum, or the exact gradient of the "
+                        "stored energy (default contact; mw only; docs/theory.md, Two force definitions)")
 
 
 def _add_lab_options(p, rpm_help="trap from the experiment instead of --k: rotation rate of the tube, rpm"):
@@ -126,7 +131,7 @@ def _add_lab_options(p, rpm_help="trap from the experiment instead of --k: rotat
 def _lab_inputs(args):
     """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line."""
     if args.density is None or (args.diameter is None and args.volume is None):
-        raise ValueError("--rpm needs --density (g/cm^3) and --diameter (mm) or --volume (mm^3)")
+        raise ValueError("the experiment needs --density (g/cm^3) and --diameter (mm) or --volume (mm^3)")
     return dict(liquid_density=args.liquid_density, particle_density=args.density, diameter=args.diameter,
                 volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness)
 
@@ -157,7 +162,7 @@ def _calculator_parameters(args):
         return {} if args.forces is None else {"forces": args.forces}
     if args.forces is not None:
         raise ValueError("--forces is a Morse-Witten option (--model mw)")
-    return {"law": "hooke" if args.law is None else args.law}
+    return {} if args.law is None else {"law": args.law}
 
 
 def build_parser():
@@ -203,6 +208,7 @@ def build_parser():
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    _add_model_options(p)
     p.add_argument("--out", required=True, help="HDF5 output file (resumed if it exists)")
     p.add_argument("--plot", help="PNG of the diagram (the paper's Figure 3 style)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -306,10 +312,11 @@ def _run_diagram(args):
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
+    params = _calculator_parameters(args)
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
-                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step)
+                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step, **params)
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)
@@ -387,7 +394,8 @@ def _run_lab(args):
     print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, "
           f"delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")
     print(f"omega = {lab.angular_frequency(rpm):.5g} rad/s ({rpm:.5g} rpm)")
-    print(f"k = delta rho V omega^2 = {lab.trap_constant(rpm, **{x: inputs[x] for x in ('liquid_density', 'particle_density', 'diameter', 'volume')}):.5g} N/m")
+    k = lab.trap_constant(rpm, args.liquid_density, args.density, args.diameter, args.volume)
+    print(f"k = delta rho V omega^2 = {k:.5g} N/m")
     print(f"k/{unit} = {ratio:.5g}    (ase-bubbles ... --model {args.model} --k {ratio:.5g})")
     force = lab.force_unit(args.model, args.diameter, args.volume, args.surface_tension, args.stiffness)
     print(f"force unit {unit}*D = {force:.5g} N")

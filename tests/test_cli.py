@@ -193,3 +193,10 @@ def test_view_builds_the_ase_gui_command(tmp_path, capsys):
     assert config.endswith("gui.ini") and "covalent_radii = {'X': 0.5}" in open(config).read()
     assert command[-1] == str(traj)
     assert main(["view", str(tmp_path / "missing.traj"), "--dry-run"]) == 2
+
+
+def test_diagram_checks_the_model_options_too(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", "diagram", "--model", "soft", "--forces",
+                           "gradient", "--n", "3", "--k", "0.4", "--to", "2.9", "--step", "0.05", "--out", "d.h5"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2 and "--forces" in proc.stderr and not (tmp_path / "d.h5").exists()
