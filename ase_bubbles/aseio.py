@@ -32,8 +32,14 @@ FRAME_KEYS = ("structure", "notation", "converged", "fmax", "optimizer_steps",
               "lowest_eigenvalue", "max_radial")
 
 
+def _plain(value):
+    """A Python value of an HDF5 attribute (numpy scalars and arrays as int, float, bool, list)."""
+    return value.tolist() if isinstance(value, (np.generic, np.ndarray)) else value
+
+
 def _parameters(attrs):
-    return {key[len("param_"):]: value for key, value in attrs.items() if key.startswith("param_")}
+    """Calculator parameters from the ``param_<name>`` attributes of a sweep file."""
+    return {key[len("param_"):]: _plain(value) for key, value in attrs.items() if key.startswith("param_")}
 
 
 def sweep_frames(path):
@@ -62,8 +68,7 @@ def sweep_frames(path):
                            "parameters": json.dumps(parameters)})
         for key in FRAME_KEYS:
             if key in data:
-                value = data[key][s]
-                atoms.info[key] = value.item() if isinstance(value, np.generic) else value
+                atoms.info[key] = _plain(data[key][s])
         for key in ("cap_force", "contacts"):
             if key in data:
                 atoms.info[key] = np.asarray(data[key][s]).tolist()

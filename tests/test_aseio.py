@@ -83,3 +83,25 @@ def test_ase_gui_accepts_the_command_in_terminal_mode(soft_run, name, tmp_path):
     assert proc.returncode == 0, proc.stderr
     energies = [float(line.split()[1]) for line in proc.stdout.strip().splitlines()]
     np.testing.assert_allclose(energies, read_sweep(soft_run / "r.h5")[0]["energy"], rtol=1e-9, atol=1e-15)
+
+
+def test_mw_sweep_frames_rebuild_their_calculator(tmp_path):
+    """HDF5 attributes come back as plain values: the frames' parameters rebuild the calculator,
+    which gives the stored total energy again (with the trap) and writes to extxyz."""
+    import json
+
+    from ase.calculators.calculator import get_calculator_class
+
+    from ase_bubbles.aseio import write_extxyz
+
+    atoms = make_system("mw", 3, 0.4, forces="gradient")
+    sweep(atoms, to=2.85, step=0.05, h5=str(tmp_path / "m.h5"), progress=False, transition_tol=None)
+    data, _ = read_sweep(tmp_path / "m.h5")
+    frames = sweep_frames(str(tmp_path / "m.h5"))
+    for s, frame in enumerate(frames):
+        params = json.loads(frame.info["parameters"])
+        assert params["forces"] == "gradient" and isinstance(params["max_iter"], int)
+        frame.calc = get_calculator_class("morse_witten")(**params)
+        assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-9, abs=1e-14)
+    write_extxyz(str(tmp_path / "m.extxyz"), sweep_frames(str(tmp_path / "m.h5")))
+    assert len(ase.io.read(str(tmp_path / "m.extxyz"), ":")) == len(frames)
