@@ -147,7 +147,10 @@ def gui_command(path, workdir, rotations=SIDE_VIEW):
     from ase.data import chemical_symbols
     from ase.io import read, write
 
-    first = read(path, 0)
+    try:
+        first = read(path, 0)
+    except Exception as exc:  # ASE raises many kinds (UnknownFileTypeError, StopIteration, ...)
+        raise ValueError(f"{path}: ASE cannot read it ({type(exc).__name__}: {exc})") from exc
     sizes = np.unique(np.round(frame_diameters(first), SIZE_DECIMALS))
     base = [sys.executable, "-m", "ase", "gui", "--rotations", rotations]
     if len(sizes) == 1 and sizes[0] == 1.0:

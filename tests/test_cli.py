@@ -193,6 +193,8 @@ def test_view_builds_the_ase_gui_command(tmp_path, capsys):
     assert config.endswith("gui.ini") and "covalent_radii = {'X': 0.5}" in open(config).read()
     assert command[-1] == str(traj)
     assert main(["view", str(tmp_path / "missing.traj"), "--dry-run"]) == 2
+    (tmp_path / "notes.txt").write_text("not a structure\n")
+    assert main(["view", str(tmp_path / "notes.txt"), "--dry-run"]) == 2       # named, not a traceback
 
 
 def test_diagram_checks_the_model_options_too(tmp_path):
