@@ -218,3 +218,23 @@ def test_trajectory_append_mode_opens_a_file_with_the_trap(tmp_path):
         traj.write(atoms)
     frames = ase.io.read(path, ":")
     assert len(frames) == 2 and all(trap_of(f).k == trap_of(atoms).k for f in frames)
+
+
+def test_every_body_force_comes_back_with_its_parameters(tmp_path):
+    """Trap with a subset of bubbles, gravity along a tilted direction, glued bubbles: one .traj."""
+    from ase_bubbles.gravity import Gravity
+    from ase_bubbles.pins import GluedBubbles
+
+    atoms = build("soft")
+    glue = GluedBubbles([3], atoms.positions[[3]], top=[True], length=atoms.cell[2, 2])
+    atoms.set_constraint([RadialConfinement(0.25, axis=(1.4, 1.6), indices=[0, 2]),
+                          Gravity(0.02, direction=[0.0, 0.6, -0.8]), glue])
+    path = str(tmp_path / "all.traj")
+    ase.io.write(path, atoms)
+    back = ase.io.read(path)
+    assert [type(c).__name__ for c in back.constraints] == ["RadialConfinement", "Gravity", "FixAtoms"]
+    assert [c.todict() for c in back.constraints[:2]] == [c.todict() for c in atoms.constraints[:2]]
+    assert back.constraints[2].index.tolist() == [3]          # glued: a plain FixAtoms in files
+    back.calc = atoms.calc
+    np.testing.assert_allclose(back.get_forces(), atoms.get_forces(), atol=1e-14)
+    np.testing.assert_allclose(back.get_potential_energy(), atoms.get_potential_energy(), rtol=1e-14)
