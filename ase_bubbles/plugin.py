@@ -5,7 +5,8 @@ loads calculators by itself, but it does load the ``ase.ioformats`` entry
 points of every installed package whenever :mod:`ase.io` (and so ``ase gui``,
 ``ase.io.read``, :mod:`ase.db`) is imported.  ase_bubbles declares one there —
 :data:`sweep_format`, a genuine reader of its sweep HDF5 files
-(``ase gui run.h5``) — and loading it runs :func:`install`:
+(``ase gui run.h5``) — and loading it imports the package, whose import runs
+:func:`install`:
 
 - the calculators are registered with ASE under ``soft_spheres`` and
   ``morse_witten`` (``get_calculator_class('morse_witten')``);
