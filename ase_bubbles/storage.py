@@ -46,9 +46,9 @@ then holds every step finished so far).
 
 Neither file is ever half written: each checkpoint writes a temporary file in
 the same folder and renames it over the old one (``os.replace`` is atomic).
-The trajectory frames carry no custom constraint (ASE could not rebuild it
-from the file); the trap's parameters and the step's data are in
-``atoms.info`` and the stored forces are the total ones.
+The trajectory frames keep their constraints (ASE reads the trap back through
+:mod:`ase_bubbles.plugin`; docs/files.md), hold the calculator's own energy and
+forces, and carry the trap's parameters and the step's data in ``atoms.info``.
 """
 
 import json
@@ -59,7 +59,6 @@ from contextlib import contextmanager
 
 import h5py
 import numpy as np
-from ase.io.trajectory import Trajectory
 
 from .units import ENERGY_UNIT, FORCE_UNIT
 
@@ -289,6 +288,8 @@ class SweepRecorder:
         if self.h5_path:
             write_hdf5(self.h5_path, self.arrays(), {**self.attrs, "complete": bool(complete)})
         if self.traj_path:
+            from ase.io.trajectory import Trajectory  # not at import: ASE imports this package from ase.io
+
             with atomic_write(self.traj_path) as tmp:
                 with Trajectory(tmp, "w") as traj:
                     for frame in self.frames:
