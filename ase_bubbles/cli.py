@@ -3,6 +3,13 @@
 Units: lengths (``--from``, ``--to``, ``--step``) in bubble diameters D; ``--k``
 is the dimensionless trap ratio k/k_b (soft spheres) or k/γ (Morse–Witten);
 ``--fmax`` in k_b·D or γD.
+
+Exit status (:data:`EXIT_CODES`): 0 done; 1 done, but some steps did not
+converge (flagged in the files); 2 refused before any work (bad input, an
+output that exists without ``--overwrite``, clashing or unwritable outputs) or
+stopped at a model limit (the partial file kept, ``complete = False``); 3 a
+diagram with failed columns (stored with their reason; run it again to retry
+them); 130 interrupted (Ctrl-C).
 """
 
 import argparse
@@ -14,7 +21,12 @@ from importlib import resources
 import numpy as np
 
 from .calculators import MODELS
-from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
+from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES, SweepError
+from .validation import check_outputs, check_seed
+
+#: Exit status of ``ase-bubbles`` (see the module doc).
+EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
+              3: "diagram: some columns failed", 130: "interrupted"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,6 +57,18 @@ def _nonnegative(text):
     return value
 
 
+def _seed(text):
+    try:
+        return check_seed("seed", int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, 2**32), got {text}") from None
+
+
+def _add_overwrite_option(p):
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (kept otherwise; replaced only by a finished run)")
+
+
 def _count(text):
     value = int(text)
     if value < 1:
@@ -71,7 +95,7 @@ def _add_sweep_options(p, required):
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
     _add_optimizer_option(p)
-    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--law", choices=("hooke", "hertz"), default="hooke", help="soft-sphere overlap law")
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D) where the "
@@ -99,9 +123,11 @@ def build_parser():
     p.add_argument("--out", required=True, help="HDF5 output file")
     p.add_argument("--traj", help="ASE trajectory output (open with ase gui)")
     p.add_argument("--plot", help="PNG of cap force and contacts vs L")
+    _add_overwrite_option(p)
 
     p = sub.add_parser("demo", help="the main job on defaults: N=10 Morse-Witten bubbles, k/gamma=0.4, L 10 -> 3",
-                       description="Run the default sweep and write OUTDIR/demo.h5, demo.traj and demo.png.")
+                       description="Run the default sweep and write OUTDIR/demo.h5, demo.traj and demo.png "
+                                   "(replacing those of an earlier demo once the new run has finished).")
     _add_sweep_options(p, required=False)
     p.add_argument("--outdir", default="out", help="output folder (default ./out)")
 
@@ -124,9 +150,10 @@ def build_parser():
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
-    p.add_argument("--out", required=True, help="HDF5 output file (resumed if it exists)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--out", required=True, help="HDF5 output file (resumed if it holds this diagram)")
     p.add_argument("--plot", help="PNG of the diagram (the paper's Figure 3 style)")
+    _add_overwrite_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("run", help="run a scene file (TOML): bubbles, walls, trap, gravity, pins, protocol",
@@ -134,6 +161,7 @@ def build_parser():
                                    "protocol (relax, compress, expand or cycle) and write the outputs it names.")
     p.add_argument("scene", help="scene TOML file")
     p.add_argument("--outdir", default=None, help="folder for the scene's relative output paths (default: .)")
+    _add_overwrite_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("plot", help="plot a sweep HDF5 file")
@@ -169,20 +197,41 @@ def transitions_text(data):
     return "; ".join(items) if items else "(none)"
 
 
-def _run_sweep(args, out, traj, plot):
+def _model_limit(exc, args, files):
+    """One line for a sweep stopped where the model fails: the cause, the parameter, the partial file."""
+    partial = exc.partial
+    steps = 0 if partial is None else len(partial.data["length"])
+    cause = str(exc.__cause__ or exc)
+    where = (f"--from {args.start if args.start is not None else args.n:g} is a start the model cannot hold for "
+             f"--n {args.n} (choose a larger --from; the default, N, is just touching)" if steps == 0 else
+             f"--to {args.to:g} is beyond what the model reaches at --k {args.k:g} (stop above "
+             f"L = {partial.data['length'][-1]:.4g} D, lower --k or use --model soft)")
+    kept = f"{', '.join(files)} kept{'' if steps else ' with no step'}, marked incomplete" if files else "nothing written"
+    return f"{cause}: {where}; {kept} ({steps} steps)"
+
+
+def _run_sweep(args, out, traj, plot, overwrite=None):
     from .plotting import plot_sweep
+    from .storage import partial_path
     from .system import make_system
     from .sweep import sweep
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
+    overwrite = args.overwrite if overwrite is None else overwrite
+    check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
+    existed = {path for path in (out, traj) if path and os.path.exists(path)}
     params = {"law": args.law} if args.model == "soft" else {}
     atoms = make_system(args.model, args.n, args.k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
     tol = None if args.no_transitions else (
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
-    result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
-                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol)
+    try:
+        result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
+                       h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol)
+    except SweepError as exc:
+        files = [partial_path(p) if p in existed else p for p in (out, traj) if p]
+        raise ValueError(_model_limit(exc, args, [p for p in files if os.path.exists(p)])) from exc
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
@@ -200,20 +249,26 @@ def _run_diagram(args):
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
+    check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
+    check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
-                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step)
+                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step,
+                     overwrite=args.overwrite)
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:
         print(f"{column.k:8.4g}  " + transitions_text(column.data))
+    for column in result.failed:
+        print(f"{column.k:8.4g}  FAILED after {len(column.data.get('length', ()))} steps: {column.reason}")
     bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in result.columns)
-    print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps); wrote "
-          + ", ".join(p for p in (args.out, args.plot) if p))
-    return 0 if bad == 0 else 1
+    print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps"
+          + (f", {len(result.failed)} columns failed: run the same command again to retry them" if result.failed
+             else "") + "); wrote " + ", ".join(p for p in (args.out, args.plot) if p))
+    return 3 if result.failed else 0 if bad == 0 else 1
 
 
 def _run_scene(args):
@@ -221,7 +276,7 @@ def _run_scene(args):
 
     scene = load_scene(args.scene)
     t0 = time.perf_counter()
-    runs = run_scene(scene, outdir=args.outdir, progress=not args.no_progress)
+    runs = run_scene(scene, outdir=args.outdir, progress=not args.no_progress, overwrite=args.overwrite)
     elapsed = time.perf_counter() - t0
     bad = 0
     for run in runs:
@@ -237,6 +292,8 @@ def _run_scene(args):
 
 
 def main(argv=None):
+    from .diagram import DiagramError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -257,11 +314,14 @@ def main(argv=None):
         if args.command == "demo":
             os.makedirs(args.outdir, exist_ok=True)
             base = os.path.join(args.outdir, "demo")
-            return _run_sweep(args, base + ".h5", base + ".traj", base + ".png")
+            return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
         return _run_sweep(args, args.out, args.traj, args.plot)
     except (ValueError, OSError) as exc:
         print(f"ase-bubbles: error: {exc}", file=sys.stderr)
         return 2
+    except DiagramError as exc:
+        print(f"ase-bubbles: error: {exc}; the finished columns are saved, run it again to resume", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("ase-bubbles: interrupted; the output files hold every finished step", file=sys.stderr)
         return 130

@@ -15,17 +15,34 @@ HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
 ``complete``; one group ``columns/k=<k>`` per finished column with attribute
 ``k`` and the datasets of a sweep (:mod:`ase_bubbles.storage`): ``length``,
 ``structure``, ``notation``, ``cap_force``, ``contacts``, ``converged``,
-``energy``, ``positions`` and the ``transition_*`` datasets.
+``energy``, ``positions`` and the ``transition_*`` datasets; one group
+``failed/k=<k>`` per column that failed (e.g. the Morse–Witten model cannot
+hold the compression at a strong trap), with attributes ``k`` and ``reason``
+and the datasets of the steps it recorded before the failure.  Each column
+succeeds or fails on its own; ``complete`` is True only when every requested
+column finished, and a resume recomputes the failed ones.
+
+Parallel workers exit by themselves within about a second when the process
+that started them dies (:func:`exit_with_parent`).  With the default process
+pool (the ``spawn`` start method) a *script* that calls :func:`diagram` must
+do so under ``if __name__ == "__main__":`` — every worker imports the script
+again — otherwise :class:`DiagramError` says so.
 
 Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres).
 """
 
 import concurrent.futures as cf
+import ctypes
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 import warnings
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import h5py
 import numpy as np
@@ -34,7 +51,8 @@ from . import __version__
 from .calculators import MODELS
 from .storage import atomic_write, read_group, write_group
 from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
-from .validation import check_choice, check_int, check_number
+from .validation import (MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs,
+                         check_seed, check_sweep_size)
 
 SCHEMA = "diagram-1"
 #: Datasets of a sweep kept in each column.
@@ -51,29 +69,45 @@ def parse_range(text):
             if not (np.isfinite([lo, hi, inc]).all() and inc > 0 and hi >= lo):
                 raise ValueError
             count = int(np.floor((hi - lo) / inc + 1e-9))
+            check_count(f"k {text!r} (number of columns)", count + 1, MAX_COLUMNS, "use a larger k step")
             return np.round(lo + inc * np.arange(count + 1), 12)
         values = np.array([float(x) for x in text.split(",")])
-    except ValueError:
+    except ValueError as exc:
+        if "allowed" in str(exc):
+            raise
         raise ValueError(f"k must be 'start:stop:step' (step > 0, stop >= start) or a list 'a,b,c', got {text!r}")
     if not np.isfinite(values).all():
         raise ValueError(f"k values must be finite, got {text!r}")
     return values
 
 
+class DiagramError(RuntimeError):
+    """The diagram's workers could not run (a worker process died, or a script lacks its main guard)."""
+
+
 @dataclass
 class Column:
-    """One finished sweep of a diagram: its trap ratio ``k`` and its datasets."""
+    """One sweep of a diagram: its trap ratio ``k``, its datasets and, if it failed, why.
+
+    A failed column (``reason`` not empty) holds the steps recorded before the failure.
+    """
 
     k: float
     data: dict
+    reason: str = ""
+
+    @property
+    def failed(self):
+        return bool(self.reason)
 
 
 @dataclass
 class Diagram:
-    """A stability diagram: root attributes and the finished columns, sorted by k."""
+    """A stability diagram: root attributes, the finished columns and the failed ones, sorted by k."""
 
     attrs: dict
     columns: list
+    failed: list = field(default_factory=list)
 
     @property
     def ks(self):
@@ -85,48 +119,109 @@ def column_name(k):
 
 
 def read_diagram(path):
-    """Read a diagram HDF5 file into a :class:`Diagram`."""
+    """Read a diagram HDF5 file into a :class:`Diagram`; ``ValueError`` if it holds no diagram."""
     with h5py.File(path, "r") as h5:
         _, attrs = read_group(h5)
+        if attrs.get("schema") != SCHEMA:
+            raise ValueError(f"{path} is not a stability diagram file (schema {attrs.get('schema')!r}, "
+                             f"expected {SCHEMA!r})")
         columns = [Column(float(g.attrs["k"]), read_group(g)[0]) for g in h5.get("columns", {}).values()]
-    return Diagram(attrs, sorted(columns, key=lambda c: c.k))
+        failed = [Column(float(g.attrs["k"]), read_group(g)[0], str(g.attrs["reason"]))
+                  for g in h5.get("failed", {}).values()]
+    return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k))
 
 
-def write_diagram(path, attrs, columns):
-    """Write ``attrs`` and the ``columns`` (list of :class:`Column`) to ``path`` atomically."""
+def write_diagram(path, attrs, columns, failed=()):
+    """Write ``attrs``, the finished ``columns`` and the ``failed`` ones (lists of :class:`Column`)
+    to ``path`` atomically."""
     with atomic_write(path) as tmp, h5py.File(tmp, "w") as h5:
         write_group(h5, {}, attrs)
-        group = h5.create_group("columns")
-        for column in columns:
-            write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k})
+        for name, items in (("columns", columns), ("failed", failed)):
+            if name == "columns" or items:
+                group = h5.create_group(name)
+            for column in items:
+                extra = {"reason": column.reason} if column.failed else {}
+                write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k, **extra})
 
 
 def run_column(settings, k):
-    """Compute one column (a top-level function, so that process pools can pickle it)."""
+    """Compute one column (a top-level function, so that process pools can pickle it).
+
+    A column whose sweep fails (any ``Exception``, e.g. :class:`ase_bubbles.sweep.SweepError` where
+    the Morse–Witten model cannot hold the compression) is returned as a failed :class:`Column`
+    with the reason and the steps recorded before the failure; it does not stop the other columns.
+    """
     from .calculators import ModelValidityWarning
     from .sweep import sweep
     from .system import make_system
 
-    atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
-                        **settings["params"])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
-                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
-                       min_step=settings.get("min_step"))
-    return Column(float(k), {key: result.data[key] for key in COLUMN_DATASETS if key in result.data})
+    def keep(data):
+        return {key: data[key] for key in COLUMN_DATASETS if key in data}
+
+    try:
+        atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
+                            **settings["params"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
+                           optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
+                           min_step=settings.get("min_step"))
+    except Exception as exc:
+        partial = getattr(exc, "partial", None)
+        return Column(float(k), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")
+    return Column(float(k), keep(result.data))
+
+
+#: Seconds between two checks of a worker's watchdog that its parent is alive.
+WATCHDOG_SECONDS = 0.5
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def exit_with_parent(parent_pid, poll=WATCHDOG_SECONDS):
+    """Make this (worker) process end when the process ``parent_pid`` dies: a pool initializer.
+
+    Two guards, because a worker blocked on its task queue would otherwise wait forever for a
+    parent killed by SIGKILL or SIGTERM (holding its memory and the caller's output pipes):
+    on Linux the kernel sends SIGTERM on the parent's death (``prctl(PR_SET_PDEATHSIG)``), and
+    everywhere a daemon thread polls ``os.getppid()`` every ``poll`` seconds and calls
+    ``os._exit`` once the worker has been re-parented.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl: the watchdog thread alone
+    if os.getppid() != parent_pid:  # the parent died before the guard was set
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(poll)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="ase-bubbles-parent-watchdog", daemon=True).start()
 
 
 @contextmanager
 def _default_executor(workers):
-    """A process pool of fresh interpreters, one BLAS thread each (tiny matrices, 2 cores)."""
+    """A process pool of fresh interpreters, one BLAS thread each (tiny matrices, 2 cores),
+    whose workers exit when this process dies (:func:`exit_with_parent`)."""
     saved = {var: os.environ.get(var) for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     for var, value in saved.items():
         if value is None:
             os.environ[var] = "1"
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=exit_with_parent, initargs=(os.getpid(),))
     try:
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            yield pool
+        yield pool
+    except BaseException:
+        # interrupted twice (the running columns were already waited for once): do not wait again
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    else:
+        pool.shutdown(wait=True)
     finally:
         for var, value in saved.items():
             if value is None:
@@ -134,7 +229,8 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None, **params):
+            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None,
+            overwrite=False, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -143,35 +239,53 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     n : int
         Number of bubbles.
     ks : sequence of float
-        Trap ratios k/γ or k/k_b (≥ 0), one column each.
+        Trap ratios k/γ or k/k_b (≥ 0), one column each (at most
+        :data:`ase_bubbles.validation.MAX_COLUMNS`).
     to, step, start :
         Sweep from ``start`` (default N, just touching) to ``to`` in steps of ``step`` (D).
     out : str, optional
-        HDF5 file.  If it exists with the same settings, its finished columns
-        are kept and skipped; with other settings it is an error.
+        HDF5 file.  If it holds a diagram with the same settings, its finished
+        columns are kept and skipped and its failed ones computed again; any
+        other existing file is an error unless ``overwrite``.
     executor : concurrent.futures.Executor or dask.distributed.Client, optional
         Where the columns run (default: a process pool of ``workers`` processes,
-        ``os.cpu_count()`` by default).
+        ``os.cpu_count()`` by default; a script using it needs the
+        ``if __name__ == "__main__":`` guard, see the module doc).
     progress : bool
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
     fmax, optimizer, seed, min_step, **params :
         Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
-        and calculator parameters.
+        and calculator parameters (misspelt names are refused).
+    overwrite : bool
+        Replace an existing ``out`` that is not this diagram (another diagram,
+        a sweep, any file); it is replaced once the first column is done.
 
     Returns
     -------
     Diagram
+        ``columns`` the finished columns, ``failed`` those that failed (with
+        their reason); ``attrs['complete']`` is True only if none failed.
+
+    Raises
+    ------
+    DiagramError
+        If the workers could not run (a worker process died); the finished
+        columns are saved first.
+    KeyboardInterrupt
+        After saving every column finished before or during the shutdown wait.
     """
     check_choice("model", model, tuple(MODELS))
     n = check_int("n (number of bubbles)", n, low=1)
     ks = np.atleast_1d(np.asarray(ks, dtype=float))
     if ks.size == 0 or not np.isfinite(ks).all() or (ks < 0).any():
         raise ValueError(f"ks must be finite numbers >= 0 (trap ratios), got {ks.tolist()}")
+    check_count("ks (number of columns)", ks.size, MAX_COLUMNS, "use a coarser k grid")
     start = float(n) if start is None else check_number("start (D)", start, low=0.0, high=float(n), low_open=True)
     to = check_number("to (D)", to, low=0.0, high=start, low_open=True)
     step = check_number("step (D)", step, low=0.0, low_open=True)
+    check_sweep_size(start, to, step)
     if transition_tol is not None:
         check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
     check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
@@ -180,28 +294,55 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
     if workers is not None:
         workers = check_int("workers", workers, low=1)
-    MODELS[model](**params)  # parameter errors now, not in a worker
+    seed = check_seed("seed", seed)
+    MODELS[model](**params)  # parameter errors (misspelt names included) now, not in a worker
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
-                "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
+                "optimizer": optimizer, "transition_tol": transition_tol, "seed": seed, "min_step": min_step,
                 "params": dict(params)}
     attrs = {**{key: value for key, value in settings.items() if key != "params"},
              **{f"param_{key}": value for key, value in params.items()},
              "schema": SCHEMA, "package_version": __version__, "units_length": "D"}
 
-    done = {}
+    done, failed = {}, {}
+    replacing = False
+    if out is not None:
+        check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
     if out is not None and os.path.exists(out):
-        old = read_diagram(out)
-        differ = [key for key in attrs if key not in ("package_version",) and old.attrs.get(key) != attrs[key]]
-        if differ:
-            raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): "
-                             "choose another output file or delete it")
-        done = {round(c.k, 12): c for c in old.columns}
+        try:
+            old = read_diagram(out)
+        except (OSError, ValueError, KeyError) as exc:
+            if not overwrite:
+                raise ValueError(f"{out} exists and is not a diagram file ({exc}); choose another output "
+                                 "file, or overwrite=True (--overwrite) to replace it") from None
+            old, replacing = None, True
+        if old is not None:
+            differ = [key for key in attrs if key not in ("package_version",) and old.attrs.get(key) != attrs[key]]
+            if differ and not overwrite:
+                raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): choose "
+                                 "another output file, or overwrite=True (--overwrite) to replace it")
+            if differ:
+                replacing = True
+            else:
+                done = {round(c.k, 12): c for c in old.columns}  # failed columns are computed again
     todo = [k for k in ks if round(float(k), 12) not in done]
     attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(done))
 
     def save(complete):
         if out is not None:
-            write_diagram(out, {**attrs, "complete": complete}, sorted(done.values(), key=lambda c: c.k))
+            write_diagram(out, {**attrs, "complete": complete, "failed_ks": sorted(failed)},
+                          sorted(done.values(), key=lambda c: c.k), sorted(failed.values(), key=lambda c: c.k))
+
+    def take(future):
+        """Store a finished future's column (done or failed); False if it holds no column."""
+        exc = future.exception()
+        if isinstance(exc, (KeyboardInterrupt, SystemExit, BrokenProcessPool, cf.CancelledError)):
+            return False
+        column = Column(futures[future], {}, f"{type(exc).__name__}: {exc}") if exc is not None \
+            else future.result()
+        key = round(column.k, 12)
+        (failed if column.failed else done)[key] = column
+        (done if column.failed else failed).pop(key, None)
+        return True
 
     bar = None
     if progress:
@@ -209,29 +350,53 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
 
         bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
                    disable=None)
+    futures, taken = {}, set()
     try:
-        save(complete=False)  # the file exists, with its settings, from the start
+        if not replacing:
+            save(complete=False)  # the file exists, with its settings, from the start
         if todo:
             with (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
-                futures = [pool.submit(run_column, settings, float(k)) for k in todo]
+                futures = {pool.submit(run_column, settings, float(k)): float(k) for k in todo}
                 try:
                     for future in cf.as_completed(futures):
-                        column = future.result()
-                        done[round(column.k, 12)] = column
+                        exc = future.exception()
+                        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                            raise exc
+                        if isinstance(exc, BrokenProcessPool):
+                            raise DiagramError(
+                                "a diagram worker process died (killed, out of memory, or a script that calls "
+                                "diagram() without an `if __name__ == \"__main__\":` guard, which every spawned "
+                                f"worker imports again): {exc}") from exc
+                        taken.add(future)
+                        take(future)
+                        replacing = False
                         save(complete=False)
                         if bar is not None:
                             bar.update()
                 except BaseException:
-                    for future in futures:
-                        future.cancel()
+                    _shut_down(futures)  # the columns that finish meanwhile are saved too
+                    late = [take(f) for f in futures if f not in taken and f.done() and not f.cancelled()]
+                    if any(late) or not replacing:
+                        save(complete=False)
                     raise
-        save(complete=True)
+        save(complete=not failed)
     finally:
         if bar is not None:
             bar.close()
     wanted = {round(float(k), 12) for k in ks}
-    return Diagram({**attrs, "complete": True}, sorted((c for key, c in done.items() if key in wanted),
-                                                       key=lambda c: c.k))
+    return Diagram({**attrs, "complete": not failed, "failed_ks": sorted(failed)},
+                   sorted((c for key, c in done.items() if key in wanted), key=lambda c: c.k),
+                   sorted((c for key, c in failed.items() if key in wanted), key=lambda c: c.k))
+
+
+def _shut_down(futures):
+    """Cancel the columns not started and wait for the running ones (a second interrupt stops the wait)."""
+    for future in futures:
+        future.cancel()
+    try:
+        cf.wait(futures)
+    except KeyboardInterrupt:
+        pass
 
 
 @contextmanager

@@ -89,7 +89,7 @@ from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER, OPTIMIZ
 from .system import DEFAULT_PERTURBATION, make_system, model_name
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_choice, check_int, check_number
+from .validation import check_choice, check_int, check_number, check_outputs
 from .walls import MAX_CAP_ANGLE
 
 if sys.version_info >= (3, 11):
@@ -732,7 +732,7 @@ def _state_attrs(atoms, scene):
             "schema_version": SCHEMA_VERSION, "package_version": __version__, "scene": scene.to_dict()}
 
 
-def run_scene(scene, outdir=None, progress=False):
+def run_scene(scene, outdir=None, progress=False, overwrite=False):
     """Run every N of ``scene`` with its protocol; write the outputs it names.
 
     Parameters
@@ -742,6 +742,10 @@ def run_scene(scene, outdir=None, progress=False):
         Folder for the scene's relative output paths (created; default: the working directory).
     progress : bool
         tqdm progress bar of the sweeps.
+    overwrite : bool
+        Replace existing output files (each only by its finished run).  Without it
+        an existing output is refused before any work, as are two outputs naming the
+        same file and a folder that cannot be written.
 
     Returns
     -------
@@ -752,6 +756,11 @@ def run_scene(scene, outdir=None, progress=False):
     runs = []
     if outdir is not None:
         os.makedirs(outdir, exist_ok=True)
+    legs_of = {"relax": ["relax"], "compress": ["compress"], "expand": ["expand"], "cycle": ["compress", "expand"]}
+    check_outputs({f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in legs_of[p.kind]
+                   for key, path in _paths(scene, n, leg, outdir).items()},
+                  overwrite=overwrite, images=[f"outputs.plot (N = {n}, {leg})" for n in scene.bubbles.sizes()
+                                               for leg in legs_of[p.kind]])
     for n in scene.bubbles.sizes():
         atoms = scene.build(n)
         start = cap_separation(atoms)

@@ -55,11 +55,51 @@ DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged
             "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation")
 
 
+def _temporary_prefix(path, pid):
+    return f".{os.path.basename(path)}.pid{pid}."
+
+
+def remove_stale_temporaries(path):
+    """Delete the temporary files of ``path`` left by writers that no longer run (a SIGKILL mid-write).
+
+    Each temporary carries its writer's process id (``.<name>.pid<pid>.<random>.tmp``); one whose
+    process is gone is removed.  POSIX only (``os.kill(pid, 0)`` probes a process there).
+    """
+    if os.name != "posix":
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    head = f".{os.path.basename(path)}.pid"
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(head) and name.endswith(".tmp")):
+            continue
+        pid = name[len(head):].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            try:
+                os.unlink(os.path.join(folder, name))
+            except OSError:
+                pass
+        except OSError:
+            pass  # alive (another user's process): not ours to remove
+
+
 @contextmanager
 def atomic_write(path):
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success."""
+    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+
+    The temporary's name carries this process's id, so that the next write of ``path`` deletes
+    one left behind by a killed writer (:func:`remove_stale_temporaries`).
+    """
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path, os.getpid()), suffix=".tmp", dir=folder)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -133,10 +173,17 @@ class SweepRecorder:
         Root attributes of the HDF5 file (model, parameters, units, ...).
     checkpoint_seconds : float
         Rewrite the files at most this often while running (and always at the end).
+
+    An output file that exists when the recorder is made is replaced only by the
+    complete record (``write(complete=True)``): until then the checkpoints go to
+    :func:`partial_path` beside it (removed at the end), so that an interrupted
+    or failed run never replaces a good file, and a run that recorded no step
+    writes nothing there.
     """
 
     def __init__(self, h5_path=None, traj_path=None, attrs=None, checkpoint_seconds=10.0):
         self.h5_path, self.traj_path = h5_path, traj_path
+        self.protected = {path for path in (h5_path, traj_path) if path and os.path.exists(path)}
         self.attrs = dict(attrs or {})
         self.checkpoint_seconds = checkpoint_seconds
         self.rows = {key: [] for key in DATASETS}
@@ -169,13 +216,30 @@ class SweepRecorder:
         out["notation"] = out["notation"].astype(object)
         return {**out, **self.extra}
 
+    def target(self, path, complete):
+        """Where a write of ``path`` goes now: ``path``, its :func:`partial_path`, or None (nothing to write)."""
+        if not path or complete or path not in self.protected:
+            return path
+        return partial_path(path) if self.frames else None
+
     def write(self, complete):
         """Write both files now (atomically); ``complete`` marks a finished sweep."""
-        if self.h5_path:
-            write_hdf5(self.h5_path, self.arrays(), {**self.attrs, "complete": bool(complete)})
-        if self.traj_path:
-            with atomic_write(self.traj_path) as tmp:
+        h5_path, traj_path = self.target(self.h5_path, complete), self.target(self.traj_path, complete)
+        if h5_path:
+            write_hdf5(h5_path, self.arrays(), {**self.attrs, "complete": bool(complete)})
+        if traj_path:
+            with atomic_write(traj_path) as tmp:
                 with Trajectory(tmp, "w") as traj:
                     for frame in self.frames:
                         traj.write(frame)
+        if complete:
+            for path in self.protected:
+                if os.path.exists(partial_path(path)):
+                    os.unlink(partial_path(path))
         self._last = time.monotonic()
+
+
+def partial_path(path):
+    """``run.h5`` → ``run.partial.h5``: where an unfinished run's record goes while ``path`` is kept."""
+    root, ext = os.path.splitext(path)
+    return f"{root}.partial{ext}"

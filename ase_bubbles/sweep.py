@@ -38,6 +38,7 @@ from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
 from . import __version__
+from .calculators import ModelValidityWarning
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient, largest_force
@@ -47,7 +48,7 @@ from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_choice, check_int, check_number
+from .validation import check_choice, check_int, check_number, check_relax_settings, check_sweep_size
 
 #: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
 #: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
@@ -96,7 +97,12 @@ DEFAULT_FMAX = 1e-6
 
 
 class SweepError(RuntimeError):
-    """A sweep step could not be relaxed (raised with ``on_failure='raise'``)."""
+    """A sweep step could not be relaxed (with ``on_failure='raise'``) or its state not evaluated.
+
+    ``partial`` (set by :func:`sweep`) is the :class:`SweepResult` of the steps recorded before it.
+    """
+
+    partial = None
 
 
 @dataclass
@@ -138,6 +144,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
     RelaxResult
     """
     check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
+    fmax, max_steps = check_relax_settings(fmax, max_steps)
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
@@ -366,6 +373,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
 
+    check_sweep_size(start, to, step)
     lengths = sweep_lengths(start, to, step)
     trap = trap_of(atoms)
     model = model_name(atoms.calc)
@@ -400,10 +408,12 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         _move_cap(atoms, target)
         settings = options if name == optimizer else {}
         try:
-            if stability:
-                outcome = stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
-            else:
-                outcome = relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
+            with warnings.catch_warnings():  # trial states are not recorded: record() warns about the recorded one
+                warnings.simplefilter("ignore", ModelValidityWarning)
+                if stability:
+                    outcome = stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
+                else:
+                    outcome = relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
         except CalculationFailed as exc:
             # e.g. an optimiser step into a geometry the contact model refuses
             return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
@@ -434,13 +444,18 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
 
     def record(length, result, value):
         """Check, label and store the relaxed state at ``length``."""
-        if not result.converged:
-            message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
-                       f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
-            if on_failure == "raise":
-                raise SweepError(message)
-            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+                   f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
+        if not result.converged and on_failure == "raise":
+            raise SweepError(message)
         row, frame = recorded_state(atoms, length, result, value, info_common, classifier_params)
+        if not result.converged:  # after recorded_state, which stops the sweep if there is no state at all
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        validity = getattr(atoms.calc, "validity_warning", None)
+        message = validity and validity(f"in the recorded state at L = {length:.6g} D")
+        if message and not warned:
+            warned.append(length)
+            warnings.warn(message, ModelValidityWarning, stacklevel=2)
         recorder.append(row, frame)
         if bar is not None:
             bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
@@ -469,6 +484,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             h = min(2.0 * h, step) if signature == previous else h
             length, previous = target, signature
 
+    warned = []  # the model-validity warning, once per sweep
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -484,8 +500,10 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, transition_tol,
                                    lambda target: attempt(target, 0)[0].converged, classifier_params))
-    except BaseException:
+    except BaseException as exc:
         recorder.write(complete=False)
+        if isinstance(exc, SweepError):
+            exc.partial = SweepResult(recorder.arrays(), {**attrs, "complete": False}, recorder.frames)
         raise
     finally:
         if bar is not None:

@@ -2,6 +2,8 @@
 
 import math
 import numbers
+import os
+import tempfile
 
 import numpy as np
 
@@ -64,3 +66,93 @@ def check_no_coincident(i, j, dist, min_distance=1e-9):
             f"positions: bubbles {i[k]} and {j[k]} have coincident centres "
             f"(distance {dist[k]:.3g} D < {min_distance:g} D)"
         )
+
+
+#: Most recorded steps one sweep may have (``|to - start| / step + 1``): beyond it the run would
+#: not fit in memory or finish in a working day; the model's own error is ~1e-3 D anyway.
+MAX_STEPS = 1_000_000
+#: Most columns (trap ratios) one diagram may have.
+MAX_COLUMNS = 10_000
+
+
+def check_count(name, count, limit, hint):
+    """Raise ``ValueError`` if ``count`` (of steps, columns, ...) exceeds ``limit``."""
+    if not count <= limit:
+        raise ValueError(f"{name}: {count:.3g} is more than the {limit:,} allowed; {hint}")
+    return count
+
+
+def check_sweep_size(start, to, step, name="step (D)"):
+    """Raise ``ValueError`` if a sweep from ``start`` to ``to`` by ``step`` (D) has more than
+    :data:`MAX_STEPS` steps; computed without building the list of lengths."""
+    count = abs(float(to) - float(start)) / float(step) + 1
+    return check_count(f"{name} {step:g} from L = {start:g} to {to:g} D (number of steps)", count, MAX_STEPS,
+                       "choose a larger step")
+
+
+def check_seed(name, seed):
+    """Return ``int(seed)`` if it is a valid NumPy seed (an integer in [0, 2**32)), else ``ValueError``."""
+    if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)) or not 0 <= seed < 2 ** 32:
+        raise ValueError(f"{name} must be an integer in [0, 2**32), got {seed!r}")
+    return int(seed)
+
+
+def check_parameter_names(what, given, allowed):
+    """Raise ``ValueError`` for keyword names in ``given`` that are not in ``allowed`` (a misspelling)."""
+    unknown = sorted(set(given) - set(allowed))
+    if unknown:
+        raise ValueError(f"{what}: unknown parameter{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}")
+
+
+def check_relax_settings(fmax, max_steps):
+    """Return ``(fmax, max_steps)`` of a relaxation checked: fmax a finite number > 0 (force
+    unit), max_steps an integer ≥ 1."""
+    return (check_number("fmax (force tolerance)", fmax, low=0.0, low_open=True),
+            check_int("max_steps (optimiser steps)", max_steps, low=1))
+
+
+#: File suffixes matplotlib writes (``Figure.savefig`` decides the format from them).
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp",
+                  ".pgf")
+
+
+def check_outputs(paths, overwrite=False, images=()):
+    """Check output files before any work; raise ``ValueError`` naming the option.
+
+    Parameters
+    ----------
+    paths : dict
+        Option name → path (None entries are skipped).
+    overwrite : bool
+        Allow existing files to be replaced.
+    images : sequence of str
+        The option names whose files are pictures (suffix in :data:`IMAGE_SUFFIXES`).
+
+    Refused: two options naming the same file; an existing file without
+    ``overwrite``; a folder that does not exist or cannot be written; a
+    picture with a suffix matplotlib cannot write.
+    """
+    seen = {}
+    for name, path in paths.items():
+        if path is None:
+            continue
+        path = os.fspath(path)
+        real = os.path.realpath(path)
+        if real in seen:
+            raise ValueError(f"{seen[real]} and {name} name the same file {path!r}: give them different paths")
+        seen[real] = name
+        if name in images and os.path.splitext(path)[1].lower() not in IMAGE_SUFFIXES:
+            raise ValueError(f"{name} {path!r}: a picture needs one of the suffixes {', '.join(IMAGE_SUFFIXES)}")
+        if os.path.isdir(path):
+            raise ValueError(f"{name} {path!r} is a folder: give a file name")
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise ValueError(f"{name} {path!r}: the folder {folder!r} does not exist")
+        try:  # a real probe: permission bits do not tell for root, read-only mounts, quotas
+            tempfile.TemporaryFile(dir=folder).close()
+        except OSError as exc:
+            raise ValueError(f"{name} {path!r}: cannot write in the folder {folder!r} ({exc.strerror})") from None
+        if os.path.exists(path) and not overwrite:
+            raise ValueError(f"{name} {path!r} exists: choose another file or pass --overwrite "
+                             "(overwrite=True) to replace it")

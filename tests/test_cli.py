@@ -34,7 +34,7 @@ def test_sweep_command_locates_transitions_unless_told_not_to(tmp_path, capsys):
     first = list(data["transition_from"]).index("straight")
     assert data["transition_to"][first] == "buckled"
     assert f"{data['transition_length'][first]:.3f}: straight -> buckled" in capsys.readouterr().out
-    assert main(args + ["--no-transitions"]) == 0
+    assert main(args + ["--no-transitions", "--overwrite"]) == 0
     data, attrs = read_sweep(out)
     assert "transition_length" not in data
 

@@ -22,7 +22,7 @@ from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation, cell_axis
 from ..stability import forward_difference_jacobian
-from ..validation import check_positions
+from ..validation import check_parameter_names, check_positions
 from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
 
 #: Wall parameters every bubble calculator takes (defaults: flat caps, no cylinder).
@@ -35,6 +35,7 @@ class BubbleCalculator(Calculator):
     implemented_properties = ["energy", "free_energy", "forces"]
 
     def set(self, **kwargs):
+        check_parameter_names(type(self).__name__, kwargs, self.default_parameters)
         changed = super().set(**kwargs)
         if changed:
             self.reset()  # ASE only discards results on a geometry change

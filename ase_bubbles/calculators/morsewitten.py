@@ -153,6 +153,20 @@ class MorseWitten(BubbleCalculator):
         self._solution = sol
         return sol, ends, planes, cylinder
 
+    def _validity_message(self, f_max, where=""):
+        p = self.parameters
+        return (f"Morse-Witten contact force {f_max:.3g} γD{' ' + where if where else ''} exceeds max_force = "
+                f"{p.max_force:g} γD: the model over-predicts indentations there (physics.md §3.4)")
+
+    def validity_warning(self, where=""):
+        """The model-validity message for the last calculated state, or None if it is within ``max_force``
+        (or ``validity`` is not 'warn'); ``where`` names the state in the message."""
+        p = self.parameters
+        f_max = self.results.get("max_contact_force")
+        if p.validity != "warn" or f_max is None or not f_max > p.max_force * p.gamma:
+            return None
+        return self._validity_message(f_max, where)
+
     def _centre_forces(self, sol):
         """Forces (N, 3) on the centres in γD of a contact solution."""
         return sol.centre_forces(self.parameters.forces) * (FORCE_R_TO_D * self.parameters.gamma)
@@ -188,9 +202,7 @@ class MorseWitten(BubbleCalculator):
         f_max = float(force_d.max(initial=0.0))
         if p.validity == "warn" and f_max > p.max_force * p.gamma and not self._warned:
             self._warned = True  # once per calculator (until reset), not on every force call
-            warnings.warn(f"Morse-Witten contact force {f_max:.3g} γD exceeds max_force = {p.max_force:g} γD: "
-                          "the model over-predicts indentations there (physics.md §3.4)",
-                          ModelValidityWarning, stacklevel=2)
+            warnings.warn(self._validity_message(f_max), ModelValidityWarning, stacklevel=2)
         pairs = sol.pairs[loaded]
         n = len(positions)
         contacts = np.bincount(pairs[:, 0], minlength=n) + np.bincount(pairs[pairs[:, 1] >= 0, 1], minlength=n)
