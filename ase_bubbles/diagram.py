@@ -141,7 +141,9 @@ def write_diagram(path, attrs, columns, failed=()):
                 group = h5.create_group(name)
             for column in items:
                 extra = {"reason": column.reason} if column.failed else {}
-                write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k, **extra})
+                # datasets in name order, the order a read gives back: a resumed file is byte-identical
+                write_group(group.create_group(column_name(column.k)), dict(sorted(column.data.items())),
+                            {"k": column.k, **extra})
 
 
 def run_column(settings, k):

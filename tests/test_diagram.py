@@ -124,3 +124,148 @@ def test_cli_diagram_writes_file_and_figure(tmp_path):
                  "--plot", str(png), "--no-progress"])
     assert code == 0 and png.read_bytes()[:4] == b"\x89PNG"
     assert read_diagram(str(out)).ks.tolist() == [0.2, 0.5]
+
+
+#: MW N = 3 to L = 1.2 D: at k/γ = 5 the chain stays straight and a contact force passes the model's
+#: limit (the law stops being monotone) near L = 1.8 D; at k/γ = 0.4 it buckles and reaches the end.
+FAILING = dict(model="mw", n=3, to=1.2, step=0.1, transition_tol=None)
+
+
+def test_a_failing_column_is_stored_with_its_reason_and_the_others_saved(tmp_path):
+    out = str(tmp_path / "d.h5")
+    with CountingExecutor() as pool:
+        result = diagram(ks=[0.4, 5.0], out=out, executor=pool, **FAILING)
+    assert result.ks.tolist() == [0.4] and [c.k for c in result.failed] == [5.0]
+    bad = result.failed[0]
+    assert "Morse-Witten" in bad.reason and "too large" in bad.reason
+    # the steps before the failure are kept: all straight, the chain shorter than N
+    assert 0 < len(bad.data["length"]) and (bad.data["length"] < 3.0 + 1e-12).all()
+    assert set(bad.data["structure"]) == {"straight"}
+    good = result.columns[0]
+    assert good.data["converged"].all() and good.data["length"][-1] == pytest.approx(1.2)
+    stored = read_diagram(out)
+    assert not stored.attrs["complete"] and stored.attrs["failed_ks"] == [5.0]
+    assert stored.ks.tolist() == [0.4] and stored.failed[0].reason == bad.reason
+    np.testing.assert_array_equal(stored.failed[0].data["length"], bad.data["length"])
+    with CountingExecutor() as again:  # a resume computes only the failed column again
+        result = diagram(ks=[0.4, 5.0], out=out, executor=again, **FAILING)
+    assert again.submitted == [5.0] and [c.k for c in result.failed] == [5.0]
+
+
+class Raising(cf.ThreadPoolExecutor):
+    """An executor whose second task raises outside run_column (e.g. a lost remote worker)."""
+
+    def __init__(self):
+        super().__init__(1)
+        self.count = 0
+
+    def submit(self, fn, *args, **kwargs):
+        self.count += 1
+        if self.count == 2:
+            future = cf.Future()
+            future.set_exception(OSError("connection to the worker lost"))
+            return future
+        return super().submit(fn, *args, **kwargs)
+
+
+def test_an_executor_error_fails_that_column_only(tmp_path):
+    out = str(tmp_path / "d.h5")
+    with Raising() as pool:
+        result = diagram(ks=[0.3, 0.6], out=out, executor=pool, **SMALL)
+    assert result.ks.tolist() == [0.3] and result.failed[0].k == 0.6
+    assert "connection to the worker lost" in result.failed[0].reason
+    assert read_diagram(out).failed[0].k == 0.6
+
+
+def test_resumed_diagram_is_byte_identical_to_an_uninterrupted_one(tmp_path):
+    whole, resumed = tmp_path / "whole.h5", tmp_path / "resumed.h5"
+    with CountingExecutor() as pool:
+        diagram(ks=[0.3, 0.6], out=str(whole), executor=pool, **SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        with CrashAfterOne() as pool:
+            diagram(ks=[0.3, 0.6], out=str(resumed), executor=pool, **SMALL)
+    assert len(read_diagram(str(resumed)).columns) == 1
+    with CountingExecutor() as pool:
+        diagram(ks=[0.3, 0.6], out=str(resumed), executor=pool, **SMALL)
+    assert pool.submitted == [0.6]
+    assert whole.read_bytes() == resumed.read_bytes()
+
+
+def test_output_that_is_not_a_diagram_is_named_so_and_kept(tmp_path):
+    from ase_bubbles.storage import write_hdf5
+
+    out = tmp_path / "sweep.h5"
+    write_hdf5(str(out), {"length": [1.0]}, {"model": "soft"})
+    before = out.read_bytes()
+    with pytest.raises(ValueError, match="not a diagram file"):
+        diagram(ks=[0.3], out=str(out), **SMALL)
+    text = tmp_path / "notes.h5"
+    text.write_text("not HDF5 at all")
+    with pytest.raises(ValueError, match="not a diagram file"):
+        diagram(ks=[0.3], out=str(text), **SMALL)
+    assert out.read_bytes() == before and text.read_text() == "not HDF5 at all"
+    with CountingExecutor() as pool:  # replaced only when asked
+        result = diagram(ks=[0.3], out=str(out), executor=pool, overwrite=True, **SMALL)
+    assert read_diagram(str(out)).ks.tolist() == [0.3] == result.ks.tolist()
+
+
+def test_other_settings_replaced_only_with_overwrite(tmp_path):
+    out = str(tmp_path / "d.h5")
+    with CountingExecutor() as pool:
+        diagram(ks=[0.3], out=out, executor=pool, **SMALL)
+    with pytest.raises(ValueError, match="other settings.*step"):
+        diagram(ks=[0.3], out=out, **{**SMALL, "step": 0.2})
+    with CountingExecutor() as pool:
+        diagram(ks=[0.3], out=out, executor=pool, overwrite=True, **{**SMALL, "step": 0.2})
+    assert read_diagram(out).attrs["step"] == 0.2 and pool.submitted == [0.3]
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"ks": [0.1], "kb": 2.0}, "unknown parameter 'kb'.*k_b"),
+    ({"ks": np.linspace(0, 1, 10_001)}, "number of columns"),
+    ({"ks": [0.1], "step": 1e-9}, "number of steps"),
+    ({"ks": [0.1], "seed": -1}, "seed"),
+    ({"ks": [0.1], "out": "/nonexistent-folder/d.h5"}, "does not exist"),
+])
+def test_more_bad_input_before_any_work(kwargs, word, tmp_path):
+    kwargs = {"out": str(tmp_path / "bad.h5"), **SMALL, **kwargs}
+    with pytest.raises(ValueError, match=word):
+        diagram(**kwargs)
+    assert not (tmp_path / "bad.h5").exists()
+
+
+def test_parse_range_bounds_the_number_of_columns():
+    with pytest.raises(ValueError, match="number of columns"):
+        parse_range("0:1e6:1e-6")
+
+
+def test_a_dead_worker_is_reported_and_the_finished_columns_kept(tmp_path):
+    """A process pool whose worker dies (here: a crash at once) gives DiagramError, not a traceback chain."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from ase_bubbles.diagram import DiagramError
+
+    class Broken(cf.ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):
+            future = cf.Future()
+            future.set_exception(BrokenProcessPool("A process in the process pool was terminated abruptly"))
+            return future
+
+    out = tmp_path / "d.h5"
+    with pytest.raises(DiagramError, match="__main__"):
+        with Broken(1) as pool:
+            diagram(ks=[0.3], out=str(out), executor=pool, **SMALL)
+    assert not read_diagram(str(out)).attrs["complete"]
+
+
+def test_cli_diagram_with_a_failing_column_exits_3_and_resumes(tmp_path, capsys):
+    from ase_bubbles.cli import main
+
+    out = tmp_path / "d.h5"
+    args = ["diagram", "--model", "mw", "--n", "3", "--k", "0.4,5", "--to", "1.2", "--step", "0.1",
+            "--workers", "1", "--out", str(out), "--no-progress"]
+    assert main(args) == 3
+    text = capsys.readouterr().out
+    assert "FAILED" in text and "run the same command again" in text
+    assert read_diagram(str(out)).ks.tolist() == [0.4]
+    assert main(args) == 3  # the resume retries the failed column (the model limit is the same)

@@ -256,3 +256,27 @@ def test_contact_set_does_not_chatter_near_a_forming_contact():
     fine = sweep(atoms, to=coarse.length[s + 1], step=0.005)
     most = fine.contacts.max(axis=1)
     assert (np.diff(most) >= 0).all() and most[0] == 2 and most[-1] >= 3
+
+
+def test_sweep_warns_about_a_recorded_state_only():
+    """The validity warning names a recorded step and that step's own largest contact force."""
+    import re
+
+    atoms = make_system("mw", 4, 0.4, max_force=0.05)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = sweep(atoms, to=3.2, step=0.1, transition_tol=None)
+    messages = [str(w.message) for w in caught if issubclass(w.category, ModelValidityWarning)]
+    assert len(messages) == 1
+    found = re.search(r"force ([0-9.e+-]+) γD in the recorded state at L = ([0-9.]+) D", messages[0])
+    force, length = float(found.group(1)), float(found.group(2))
+    step = int(np.flatnonzero(np.isclose(result.length, length))[0])
+    largest = []
+    for s in range(step + 1):  # an independent evaluation of each recorded state, from its positions
+        probe = make_chain(4, length=result.length[s])
+        probe.positions = result.positions[s]
+        probe.calc = MorseWitten(validity="ignore")
+        probe.get_forces()
+        largest.append(probe.calc.results["max_contact_force"])
+    assert largest[-1] == pytest.approx(force, rel=2e-3)
+    assert largest[-1] > 0.05 and max(largest[:-1]) <= 0.05  # the first recorded state beyond max_force

@@ -285,3 +285,34 @@ def test_stability_ignores_glued_coordinates_and_keeps_the_broken_rotation(model
     expected = np.linalg.eigvals(jac).real.min()
     assert expected > 1e-4  # a true minimum: the free rotation costs energy against the glue
     assert lowest_mode(atoms)[0] == pytest.approx(expected, rel=1e-3, abs=1e-6)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"fmax": 0.0}, "fmax"), ({"fmax": -1e-6}, "fmax"), ({"fmax": float("nan")}, "fmax"),
+    ({"fmax": float("inf")}, "fmax"), ({"max_steps": 0}, "max_steps"), ({"max_steps": -5}, "max_steps"),
+    ({"max_steps": 2.5}, "max_steps"),
+])
+def test_relax_settings_checked_before_any_work(kwargs, match):
+    from ase_bubbles.sweep import relax
+
+    atoms = make_system("soft", 4, 0.4, length=3.5)
+    calls = []
+    atoms.calc.compute = lambda *a: calls.append(1)
+    with pytest.raises(ValueError, match=match):
+        relax(atoms, **kwargs)
+    assert not calls
+
+
+@pytest.mark.parametrize("model, wrong, right", [("soft", "kb", "k_b"), ("mw", "gama", "gamma"),
+                                                 ("soft", "Law", "law")])
+def test_misspelt_calculator_parameters_refused(model, wrong, right):
+    from ase_bubbles.calculators import MODELS
+
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'.*{right}"):
+        make_system(model, 4, 0.4, **{wrong: 2})
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'"):
+        MODELS[model](**{wrong: 2})
+    calc = MODELS[model]()
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'"):
+        calc.set(**{wrong: 2})
+    assert wrong not in calc.parameters

@@ -1,0 +1,133 @@
+"""Reliability under kills and interrupts: real subprocesses, real signals (Linux /proc used to find them).
+
+What is tried here and what must happen is tabulated in docs/reliability.md.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import pytest
+
+from ase_bubbles.diagram import read_diagram
+from ase_bubbles.storage import atomic_write, write_hdf5
+
+linux = pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
+
+#: A diagram whose two columns keep two workers busy for a few seconds each (MW N = 10).
+DIAGRAM = ["diagram", "--model", "mw", "--n", "10", "--k", "0.3,0.4", "--to", "3", "--step", "0.05",
+           "--workers", "2", "--no-progress"]
+
+
+def _state(pid):
+    """The /proc state letter of ``pid`` ('Z' zombie), or None if there is no such process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return None
+
+
+def _alive(pid):
+    return _state(pid) not in (None, "Z", "X")
+
+
+def _children(pid):
+    """Pids of the living processes whose parent is ``pid``."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] not in "ZX":
+                out.append(int(entry))
+    return out
+
+
+def _wait_for(condition, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.1)
+    pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+
+def _start_diagram(out, tmp_path):
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *DIAGRAM, "--out", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    # the two workers and the resource tracker are children; wait until both workers run
+    _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
+    return proc
+
+
+@linux
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_workers_exit_when_the_parent_is_killed(sig, tmp_path):
+    proc = _start_diagram(tmp_path / "d.h5", tmp_path)
+    time.sleep(1.5)  # the workers are past their start-up and inside a column
+    helpers = _children(proc.pid)
+    assert len(helpers) >= 3
+    proc.send_signal(sig)
+    proc.wait(timeout=30)
+    _wait_for(lambda: not any(_alive(pid) for pid in helpers), 20, f"the orphans {helpers} to exit")
+    # nobody holds the caller's output pipes any more: reading them ends
+    proc.stdout.read(), proc.stderr.read()
+    proc.stdout.close(), proc.stderr.close()
+
+
+@linux
+def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(tmp_path):
+    out = tmp_path / "d.h5"
+    proc = _start_diagram(out, tmp_path)
+    time.sleep(0.5)  # the workers start up (> 1 s): both columns are queued to them, none has finished
+    proc.send_signal(signal.SIGINT)  # to the parent only: the workers finish the columns they hold
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    stored = read_diagram(str(out))
+    assert stored.ks.tolist() == [0.3, 0.4]  # both columns were running: both are kept
+    assert not stored.attrs["complete"]
+    assert all(c.data["converged"].all() for c in stored.columns)
+    assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
+
+
+_KILLED_WRITER = """
+import os, signal, sys
+from ase_bubbles.storage import atomic_write
+with atomic_write(sys.argv[1]) as tmp:
+    with open(tmp, "w") as f:
+        f.write("half a file")
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX process probe")
+def test_sigkill_during_a_write_leaves_no_stale_temporary(tmp_path):
+    path = tmp_path / "run.h5"
+    write_hdf5(str(path), {"length": [1.0]}, {"complete": True})
+    before = path.read_bytes()
+    code = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(path)]).returncode
+    assert code == -signal.SIGKILL
+    stale = [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
+    assert len(stale) == 1 and path.read_bytes() == before  # killed mid-write: the old file is intact
+    write_hdf5(str(path), {"length": [1.0, 2.0]}, {"complete": True})  # the next write cleans up
+    assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
+    with h5py.File(path) as h5:
+        assert h5["length"].shape == (2,)
+
+
+def test_a_live_writers_temporary_is_left_alone(tmp_path):
+    path = tmp_path / "run.h5"
+    with atomic_write(str(path)) as tmp:
+        with open(tmp, "w") as f:
+            f.write("in progress")
+        write_hdf5(str(path), {"length": [1.0]}, {})  # another write of the same file meanwhile
+        assert os.path.exists(tmp)
