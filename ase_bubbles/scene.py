@@ -84,7 +84,7 @@ from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
 from .storage import SCHEMA_VERSION, SweepRecorder
-from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult,
+from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult, fallback_chain,
                     SweepResult, recorded_state, relax, resolve_optimizer, stabilise, sweep)
 from .system import DEFAULT_PERTURBATION, make_system, model_name
 from .trap import trap_of
@@ -683,11 +683,13 @@ def _paths(scene, n, leg, outdir):
 
 
 def _relax_at_rest(atoms, p):
-    """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step."""
+    """Relax at the current L; if the optimiser fails, its fallbacks in turn (:func:`fallback_chain`),
+    each from the starting state (a free fall under gravity stalls Newton, and gives BFGS a zero
+    curvature, while FIRE settles it)."""
     saved = atoms.positions.copy()
     result, value = None, float("nan")
     first = resolve_optimizer(p.optimizer, atoms)
-    for name in (first, FALLBACK_OPTIMIZER[first]):
+    for name in fallback_chain(first):
         atoms.positions = saved
         try:
             if p.stability:

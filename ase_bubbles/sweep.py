@@ -69,6 +69,14 @@ OPTIMIZERS = {
 #: in all).
 FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
 
+def fallback_chain(name):
+    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: newton → bfgs → fire."""
+    chain = [name]
+    while FALLBACK_OPTIMIZER[chain[-1]] not in chain:
+        chain.append(FALLBACK_OPTIMIZER[chain[-1]])
+    return chain
+
+
 #: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
 OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
 #: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
@@ -151,7 +159,20 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
         if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
+    opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all() else None)
+    try:
+        with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is caught below
+            converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    except ValueError as exc:  # numpy's LinAlgError included
+        if not isinstance(exc, np.linalg.LinAlgError) and np.isfinite(atoms.positions).all():
+            raise
+        # e.g. BFGS's curvature update divides by zero after a step that changed no force (free
+        # fall): the next step is NaN, or the NaN curvature fails to diagonalise.  Reject it, so
+        # that the caller's fallback starts from the last state the calculator evaluated.
+        atoms.positions = last
+        return RelaxResult(False, int(opt.nsteps), max_force(atoms),
+                           f"the optimiser ({optimizer}) broke down: a non-finite step or curvature model")
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
@@ -201,7 +222,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
-            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
+            return RelaxResult(False, steps, result.fmax, result.reason or "fmax not reached"), value
         jacobian = hessian(atoms) if dense_affordable(atoms) else None
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian

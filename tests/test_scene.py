@@ -210,3 +210,128 @@ def test_cli_run_writes_the_outputs_and_bad_files_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["run"])
     assert exit_info.value.code == 2
+
+
+# --- every example scene runs, with assertions on what its header says it shows ------------------
+
+def _first(labels, name):
+    """Index of the first recorded step labelled ``name``."""
+    return list(labels).index(name)
+
+
+def _planarity(positions, axis):
+    """Second over first singular value of the centres' offsets from the axis (0: one plane)."""
+    s = np.linalg.svd(positions[:, :2] - axis, compute_uv=False)
+    return s[1] / s[0]
+
+
+def check_figure3_mw_n10(runs, scene):
+    r = runs[0].result
+    np.testing.assert_allclose(r.length, 10.0 - 0.05 * np.arange(141), atol=1e-12)  # 10 -> 3 D by 0.05 D
+    assert r.converged.all()
+    order = [_first(r.structure, s) for s in ("straight", "buckled", "doublet", "zipper", "2-2-0-A", "3-2-1",
+                                              "2-2-0-B")]
+    assert order == sorted(order) and order[0] == 0  # the paper's Table 1 sequence, in that order
+
+
+def check_lathe(runs, scene):
+    by_n = {run.n: run for run in runs}
+    for run in runs:  # compressed from L = N (just touching) to the stopper spacing
+        assert run.result.length[0] == pytest.approx(run.n) and run.result.length[-1] == pytest.approx(13.567)
+        assert run.result.converged.all()
+    final = {n: (run.result.structure[-1], run.result.contacts[-1], run.result.positions[-1],
+                 np.asarray(run.result.attrs["axis"])) for n, run in by_n.items()}
+    assert final[14][0] == "buckled" and final[14][1].max() == 2
+    assert final[15][0] == "doublet" and (final[15][1] == 3).sum() == 4  # four spheres with extra contacts
+    label, contacts, positions, axis = final[17]
+    assert contacts.max() == 4 and contacts[0] == contacts[-1] == 2  # a zipper stretch between the ends
+    for n, (label, contacts, positions, axis) in final.items():
+        assert _planarity(positions, axis) < 1e-4, n  # planar, as the experiment's zippers up to N = 22
+
+
+def check_foam_column_cylinder(runs, scene):
+    r = runs[0].result
+    load = r.cap_force.mean(axis=1)
+    assert r.converged.all() and r.length[-1] == pytest.approx(4.5)
+    assert np.all(np.abs(load[r.length > 5.3]) < 1e-6)  # folds at zero load: nothing resists buckling
+    assert load[-1] > 1e-3  # jammed against the wall, it carries force
+    wall = 0.5 * 1.8 - 0.5  # largest centre distance from the axis inside the D_c = 1.8 D cylinder
+    assert r.max_radial[-1] > wall - 0.01  # a bubble at the wall (pressed into it: centre beyond by its indentation)
+    jammed = (r.contacts == 3).all(axis=1)  # two neighbours (or a cap) and the wall: a zig-zag against the wall
+    jam = r.length[jammed].max()
+    assert 5.1 < jam < 5.3 and (load[r.length < jam - 1e-9] > 1e-4).all()  # jams at L ~ 5.2 D, then carries force
+
+
+def check_gravity_column(runs, scene):
+    r = runs[0].result
+    n, g = 12, 0.02
+    assert r.converged.all()
+    np.testing.assert_allclose(r.cap_force[0], [n * g, 0.0], rtol=1e-4, atol=1e-9)  # the bottom cap carries N g
+    assert r.positions[0, :, 2].max() < 14.0 - 2.0  # settled well below where the chain started
+    atoms = runs[0].atoms
+    atoms.calc = scene.build(n).calc
+    contact = atoms.calc.get_forces(atoms)  # contact forces alone (gravity is a constraint)
+    order = np.argsort(-atoms.positions[:, 2])
+    for k in range(1, n + 1):  # the spheres below hold up the k highest: their weight k g, no more
+        assert contact[order[:k], 2].sum() == pytest.approx(k * g, abs=1e-5)
+
+
+def check_glued_ends(runs, scene):
+    r = runs[0].result
+    axis = np.asarray(r.attrs["axis"])
+    bottom, top = r.positions[:, 0], r.positions[:, -1]
+    np.testing.assert_allclose(bottom, np.tile([*(axis + [0.15, 0.0]), 0.5], (len(r.length), 1)), atol=1e-12)
+    np.testing.assert_allclose(top[:, :2], np.tile(axis + [0.0, 0.15], (len(r.length), 1)), atol=1e-12)
+    np.testing.assert_allclose(r.length - top[:, 2], 0.5, atol=1e-12)  # rides on the moving upper cap
+    assert r.length[-1] == pytest.approx(5.0) and r.converged.all()
+    assert r.max_radial[0] > 0.1  # off-centre from the start: no straight chain to buckle
+
+
+def check_slanted_caps(runs, scene):
+    r = runs[0].result
+    axis = np.asarray(r.attrs["axis"])
+    x = r.positions[1, [0, -1], 0] - axis[0]  # the first compressed step
+    assert x[0] * x[1] < 0 and np.abs(x).min() > 1e-3  # the end bubbles pushed sideways, opposite ways
+    assert r.converged.all() and r.length[-1] == pytest.approx(5.0)
+
+
+def check_cycle_soft(runs, scene):
+    compress, expand = (run.result for run in runs)
+    assert [run.leg for run in runs] == ["compress", "expand"]
+    assert expand.length[-1] == pytest.approx(10.0) and expand.max_radial[-1] < 1e-6  # back on the axis
+    assert expand.structure[-2] == "straight"  # (at L = N exactly the contacts are lost: not labelled straight)
+    assert compress.converged.all() and expand.converged.all()
+    on_the_way_in = dict(zip(np.round(compress.length, 6), compress.structure))
+    differ = [L for L, s in zip(np.round(expand.length, 6), expand.structure) if on_the_way_in.get(L, s) != s]
+    assert differ  # hysteresis: at some L the two legs hold different structures
+
+
+EXAMPLE_CHECKS = {
+    "figure3_mw_n10": (check_figure3_mw_n10, {}),
+    "lathe": (check_lathe, {"n": [14, 15, 17]}),  # three of the ten sizes (the same protocol)
+    "foam_column_cylinder": (check_foam_column_cylinder, {}),
+    "gravity_column": (check_gravity_column, {}),
+    "glued_ends": (check_glued_ends, {}),
+    "slanted_caps": (check_slanted_caps, {}),
+    "cycle_soft": (check_cycle_soft, {}),
+}
+
+
+def test_every_example_scene_has_a_run_check():
+    assert sorted(EXAMPLE_CHECKS) == sorted(os.path.basename(p)[:-5] for p in EXAMPLES)
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLE_CHECKS))
+def test_example_scene_runs_and_shows_what_it_says(name, tmp_path):
+    import warnings
+
+    check, shorten = EXAMPLE_CHECKS[name]
+    scene = load_scene(os.path.join(os.path.dirname(__file__), "..", "examples", "scenes", f"{name}.toml"))
+    if "n" in shorten:
+        scene.bubbles.n = shorten["n"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the model-validity warning of the MW scenes is expected
+        runs = run_scene(scene, outdir=str(tmp_path))
+    check(runs, scene)
+    for run in runs:
+        assert all(os.path.exists(f) for f in run.files)

@@ -316,3 +316,21 @@ def test_misspelt_calculator_parameters_refused(model, wrong, right):
     with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'"):
         calc.set(**{wrong: 2})
     assert wrong not in calc.parameters
+
+
+def test_an_optimiser_step_to_non_finite_positions_is_rejected():
+    """Free fall (constant forces, no curvature) makes BFGS divide by zero; relax() rejects that step."""
+    from ase_bubbles.gravity import Gravity
+    from ase_bubbles.sweep import relax
+
+    atoms = make_system("soft", 3, 0.0, length=6.0)  # gaps: no contact, no trap
+    atoms.positions[:, 2] = [1.0, 2.5, 4.0]
+    atoms.set_constraint(Gravity(0.02))
+    start = atoms.positions.copy()
+    result = relax(atoms, 1e-6, "bfgs", 100)
+    assert not result.converged and "broke down" in result.reason
+    assert np.isfinite(atoms.positions).all() and np.isfinite(result.fmax)
+    assert atoms.positions[:, 2].max() <= start[:, 2].max()  # the last finite state, not the start or NaN
+    result = relax(atoms, 1e-6, "fire", 20000)  # the fallback then settles the column from there
+    assert result.converged
+    np.testing.assert_allclose(atoms.calc.results["cap_forces"], [3 * 0.02, 0.0], rtol=1e-4)
