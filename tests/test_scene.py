@@ -335,3 +335,41 @@ def test_example_scene_runs_and_shows_what_it_says(name, tmp_path):
     check(runs, scene)
     for run in runs:
         assert all(os.path.exists(f) for f in run.files)
+
+
+def test_scene_outputs_checked_before_any_work(tmp_path):
+    calls = []
+    clash = Scene(name="c", bubbles=BubblesSpec(n=4), confinement=ConfinementSpec(trap=0.4),
+                  protocol=ProtocolSpec(kind="compress", to=3.8, step=0.1),
+                  outputs=OutputsSpec(h5="{name}.h5", traj="{name}.h5"))
+    with pytest.raises(ValueError, match="outputs.h5 .* and outputs.traj .* name the same file"):
+        run_scene(clash, outdir=str(tmp_path))
+    plain = Scene(name="p", bubbles=BubblesSpec(n=4), confinement=ConfinementSpec(trap=0.4),
+                  protocol=ProtocolSpec(kind="compress", to=3.8, step=0.1),
+                  outputs=OutputsSpec(h5="{name}.h5", plot="{name}.xyz"))
+    with pytest.raises(ValueError, match="outputs.plot .* a picture needs"):
+        run_scene(plain, outdir=str(tmp_path))
+    plain.outputs.plot = None
+    run_scene(plain, outdir=str(tmp_path))
+    before = (tmp_path / "p.h5").read_bytes()
+    original = Scene.build
+
+    def counting(self, n=None):
+        calls.append(n)
+        return original(self, n)
+
+    Scene.build = counting
+    try:
+        with pytest.raises(ValueError, match="exists.*--overwrite"):
+            run_scene(plain, outdir=str(tmp_path))
+    finally:
+        Scene.build = original
+    assert not calls and (tmp_path / "p.h5").read_bytes() == before
+    assert main(["run", _write(tmp_path, plain), "--outdir", str(tmp_path), "--no-progress"]) == 2
+    assert main(["run", _write(tmp_path, plain), "--outdir", str(tmp_path), "--no-progress", "--overwrite"]) == 0
+
+
+def _write(tmp_path, scene):
+    path = tmp_path / f"{scene.name}.toml"
+    path.write_text(scene.to_toml())
+    return str(path)
