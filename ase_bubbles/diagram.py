@@ -204,6 +204,27 @@ def exit_with_parent(parent_pid, poll=WATCHDOG_SECONDS):
     threading.Thread(target=watch, name="ase-bubbles-parent-watchdog", daemon=True).start()
 
 
+def _init_worker(parent_pid):
+    """Initializer of the default pool's workers: exit with the parent; leave Ctrl-C to the parent,
+    which cancels the columns not started and waits for the running ones (a second Ctrl-C ends them)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exit_with_parent(parent_pid)
+
+
+@contextmanager
+def _spawned_ignore_sigint(active):
+    """Ignore SIGINT while the pool spawns its workers, so that they start with it ignored (a
+    Ctrl-C during their start-up, before :func:`_init_worker` runs, would kill them with a traceback)."""
+    if not active or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @contextmanager
 def _default_executor(workers):
     """A process pool of fresh interpreters, one BLAS thread each (tiny matrices, 2 cores),
@@ -213,7 +234,7 @@ def _default_executor(workers):
         if value is None:
             os.environ[var] = "1"
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=exit_with_parent, initargs=(os.getpid(),))
+                                  initializer=_init_worker, initargs=(os.getpid(),))
     try:
         yield pool
     except BaseException:
@@ -358,7 +379,8 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
             save(complete=False)  # the file exists, with its settings, from the start
         if todo:
             with (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
-                futures = {pool.submit(run_column, settings, float(k)): float(k) for k in todo}
+                with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
+                    futures = {pool.submit(run_column, settings, float(k)): float(k) for k in todo}
                 try:
                     for future in cf.as_completed(futures):
                         exc = future.exception()
@@ -395,6 +417,10 @@ def _shut_down(futures):
     """Cancel the columns not started and wait for the running ones (a second interrupt stops the wait)."""
     for future in futures:
         future.cancel()
+    running = [future for future in futures if not future.done()]
+    if running:
+        print(f"diagram: stopping; waiting for the {len(running)} running columns to finish and be saved "
+              "(Ctrl-C again to stop them now)", file=sys.stderr, flush=True)
     try:
         cf.wait(futures)
     except KeyboardInterrupt:

@@ -59,10 +59,16 @@ def _wait_for(condition, timeout, what):
     pytest.fail(f"timed out after {timeout} s waiting for {what}")
 
 
-def _start_diagram(out, tmp_path):
+#: Two short columns (soft N = 5): shorter than the workers' start-up, so still running at a SIGINT sent then.
+SHORT = ["diagram", "--model", "soft", "--n", "5", "--k", "0.3,0.4", "--to", "3.6", "--step", "0.1",
+         "--optimizer", "lbfgs", "--transition-tol", "0.01", "--workers", "2", "--no-progress"]
+
+
+def _start_diagram(out, tmp_path, new_session=False, args=DIAGRAM):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *DIAGRAM, "--out", str(out)], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *args, "--out", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
+                            start_new_session=new_session)
     # the two workers and the resource tracker are children; wait until both workers run
     _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
     return proc
@@ -84,14 +90,18 @@ def test_workers_exit_when_the_parent_is_killed(sig, tmp_path):
 
 
 @linux
-def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(tmp_path):
+@pytest.mark.parametrize("group", [False, True], ids=["parent", "process-group"])
+def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(group, tmp_path):
     out = tmp_path / "d.h5"
-    proc = _start_diagram(out, tmp_path)
+    proc = _start_diagram(out, tmp_path, new_session=group, args=SHORT)
     time.sleep(0.5)  # the workers start up (> 1 s): both columns are queued to them, none has finished
-    proc.send_signal(signal.SIGINT)  # to the parent only: the workers finish the columns they hold
+    if group:  # Ctrl-C in a terminal: the whole process group; the workers leave it to the parent
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
-    assert "interrupted" in err
+    assert "interrupted" in err and "Traceback" not in err
     stored = read_diagram(str(out))
     assert stored.ks.tolist() == [0.3, 0.4]  # both columns were running: both are kept
     assert not stored.attrs["complete"]
