@@ -238,7 +238,7 @@ def _default_executor(workers):
     try:
         yield pool
     except BaseException:
-        # interrupted twice (the running columns were already waited for once): do not wait again
+        # the running columns were waited for (or a second Ctrl-C stopped the wait): end the workers now
         for process in list(getattr(pool, "_processes", {}).values()):
             process.terminate()
         pool.shutdown(wait=True, cancel_futures=True)

@@ -48,7 +48,8 @@ from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
 from .trap import trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_choice, check_int, check_number, check_relax_settings, check_sweep_size
+from .validation import (check_choice, check_int, check_number, check_outputs, check_relax_settings,
+                         check_sweep_size)
 
 #: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
 #: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
@@ -395,6 +396,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
 
     check_sweep_size(start, to, step)
+    check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
     lengths = sweep_lengths(start, to, step)
     trap = trap_of(atoms)
     model = model_name(atoms.calc)

@@ -164,12 +164,16 @@ def test_expansion_sweep_releases_the_chain():
     ({"to": 5.0, "step": float("nan")}, "step"),
     ({"to": 5.0, "optimizer": "sgd"}, "optimizer"),
     ({"to": 5.0, "fmax": -1}, "fmax"),
+    ({"to": 5.0, "step": 1e-12}, "number of steps"),
+    ({"to": 5.0, "traj": "SAME"}, "h5 and traj name the same file"),
 ])
 def test_sweep_bad_input_before_any_work(kwargs, match, tmp_path):
     atoms = make_system("soft", 10, 0.4)
     calls = []
     atoms.calc.compute = lambda *a: calls.append(1)
     h5 = tmp_path / "x.h5"
+    if kwargs.get("traj") == "SAME":
+        kwargs["traj"] = str(h5)
     with pytest.raises(ValueError, match=match):
         sweep(atoms, **{"step": 0.1, "h5": str(h5), **kwargs})
     assert not calls and not h5.exists()
