@@ -210,6 +210,13 @@ def _model_limit(exc, args, files):
     return f"{cause}: {where}; {kept} ({steps} steps)"
 
 
+def _check_start(args):
+    """``--from`` no larger than the chain's length N (D): the bubbles must touch both caps."""
+    if args.start is not None and args.start > args.n:
+        raise ValueError(f"--from {args.start:g} must not exceed N = {args.n} D (the length of the chain of "
+                         "--n bubbles: beyond it they do not touch both caps)")
+
+
 def _run_sweep(args, out, traj, plot, overwrite=None):
     from .plotting import plot_sweep
     from .storage import partial_path
@@ -218,6 +225,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
+    _check_start(args)
     overwrite = args.overwrite if overwrite is None else overwrite
     check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
@@ -249,6 +257,7 @@ def _run_diagram(args):
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
+    _check_start(args)
     check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     t0 = time.perf_counter()

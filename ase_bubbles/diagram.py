@@ -179,16 +179,17 @@ WATCHDOG_SECONDS = 0.5
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
-def exit_with_parent(parent_pid, poll=WATCHDOG_SECONDS):
+def exit_with_parent(parent_pid, poll=WATCHDOG_SECONDS, kernel=True):
     """Make this (worker) process end when the process ``parent_pid`` dies: a pool initializer.
 
     Two guards, because a worker blocked on its task queue would otherwise wait forever for a
     parent killed by SIGKILL or SIGTERM (holding its memory and the caller's output pipes):
     on Linux the kernel sends SIGTERM on the parent's death (``prctl(PR_SET_PDEATHSIG)``), and
     everywhere a daemon thread polls ``os.getppid()`` every ``poll`` seconds and calls
-    ``os._exit`` once the worker has been re-parented.
+    ``os._exit`` once the worker has been re-parented.  ``kernel=False`` leaves out the first
+    (to test the second alone).
     """
-    if sys.platform.startswith("linux"):
+    if kernel and sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         except (OSError, AttributeError):

@@ -109,6 +109,37 @@ def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(group, tm
     assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
 
 
+_PARENT = """
+import multiprocessing, sys, time
+from ase_bubbles.diagram import exit_with_parent
+
+def child(parent_pid):
+    exit_with_parent(parent_pid, poll=0.2, kernel=False)  # the portable watchdog alone
+    time.sleep(600)
+
+if __name__ == "__main__":
+    import os
+    process = multiprocessing.get_context("spawn").Process(target=child, args=(os.getpid(),))
+    process.start()
+    print(process.pid, flush=True)
+    time.sleep(600)
+"""
+
+
+@linux
+def test_the_watchdog_thread_alone_ends_an_orphan(tmp_path):
+    script = tmp_path / "parent.py"
+    script.write_text(_PARENT)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    child = int(proc.stdout.readline())
+    _wait_for(lambda: _alive(child), 30, "the child")
+    time.sleep(2.0)  # past its start-up: the watchdog runs
+    proc.kill()
+    proc.wait(timeout=30)
+    _wait_for(lambda: not _alive(child), 20, "the orphaned child to exit")
+    proc.stdout.close()
+
+
 _KILLED_WRITER = """
 import os, signal, sys
 from ase_bubbles.storage import atomic_write
