@@ -325,7 +325,7 @@ def main(argv=None):
             base = os.path.join(args.outdir, "demo")
             return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
         return _run_sweep(args, args.out, args.traj, args.plot)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, SweepError) as exc:  # SweepError here: a scene's sweep at a model limit
         print(f"ase-bubbles: error: {exc}", file=sys.stderr)
         return 2
     except DiagramError as exc:

@@ -373,3 +373,13 @@ def _write(tmp_path, scene):
     path = tmp_path / f"{scene.name}.toml"
     path.write_text(scene.to_toml())
     return str(path)
+
+
+def test_scene_at_a_model_limit_is_one_line_exit_2(tmp_path, capsys):
+    scene = Scene(name="limit", bubbles=BubblesSpec(n=3, model="mw"), confinement=ConfinementSpec(trap=5.0),
+                  protocol=ProtocolSpec(kind="compress", to=1.2, step=0.1), outputs=OutputsSpec(h5="{name}.h5"))
+    assert main(["run", _write(tmp_path, scene), "--outdir", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("ase-bubbles: error:") and "Morse-Witten" in err[-1]
+    data, attrs = read_sweep(tmp_path / "limit.h5")
+    assert not attrs["complete"] and len(data["length"]) > 0
