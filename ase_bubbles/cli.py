@@ -113,6 +113,7 @@ def build_parser():
         description="Compress a line of bubbles or soft spheres held on the axis of a spinning tube "
                     "(harmonic radial trap) between two flat caps, and record every relaxed step. "
                     "Lengths in bubble diameters D; trap strength as k/k_b or k/gamma.",
+        epilog="exit status: " + "; ".join(f"{code} {meaning}" for code, meaning in EXIT_CODES.items()),
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -266,7 +267,7 @@ def _run_diagram(args):
                      fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step,
                      overwrite=args.overwrite)
     elapsed = time.perf_counter() - t0
-    if args.plot:
+    if args.plot and result.columns:  # nothing to draw if every column failed
         plot_diagram(result, args.plot)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:

@@ -140,3 +140,8 @@ def test_existing_plot_and_traj_refused_without_overwrite(tmp_path, capsys):
     assert not (tmp_path / "s.h5").exists()
     assert main([*SOFT, "--out", str(tmp_path / "s.h5"), "--plot", str(png), "--overwrite"]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_help_lists_the_exit_status():
+    proc = run("--help")
+    assert proc.returncode == 0 and "exit status" in proc.stdout and "3 diagram" in proc.stdout

@@ -269,3 +269,12 @@ def test_cli_diagram_with_a_failing_column_exits_3_and_resumes(tmp_path, capsys)
     assert "FAILED" in text and "run the same command again" in text
     assert read_diagram(str(out)).ks.tolist() == [0.4]
     assert main(args) == 3  # the resume retries the failed column (the model limit is the same)
+
+
+def test_cli_diagram_whose_every_column_fails_exits_3_without_a_picture(tmp_path):
+    from ase_bubbles.cli import main
+
+    out, png = tmp_path / "d.h5", tmp_path / "d.png"
+    assert main(["diagram", "--model", "mw", "--n", "3", "--k", "5", "--to", "1.2", "--step", "0.1", "--workers", "1",
+                 "--out", str(out), "--plot", str(png), "--no-progress"]) == 3
+    assert not png.exists() and read_diagram(str(out)).ks.tolist() == [] and len(read_diagram(str(out)).failed) == 1
