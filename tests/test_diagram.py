@@ -59,20 +59,25 @@ def test_resume_skips_finished_columns(tmp_path):
         diagram(ks=[0.3], out=out, **{**SMALL, "step": 0.2})
 
 
-class CrashAfterOne(cf.ThreadPoolExecutor):
-    """Runs the first column, then the process 'dies' (KeyboardInterrupt) before the second."""
+class SecondFails(cf.ThreadPoolExecutor):
+    """Runs the first column; the second ends with ``exc`` before it runs (a kill, a lost worker)."""
 
-    def __init__(self):
+    def __init__(self, exc):
         super().__init__(1)
-        self.count = 0
+        self.exc, self.count = exc, 0
 
     def submit(self, fn, *args, **kwargs):
         self.count += 1
-        if self.count == 1:
+        if self.count != 2:
             return super().submit(fn, *args, **kwargs)
         future = cf.Future()
-        future.set_exception(KeyboardInterrupt())
+        future.set_exception(self.exc)
         return future
+
+
+def CrashAfterOne():
+    """The process 'dies' (KeyboardInterrupt) after the first column."""
+    return SecondFails(KeyboardInterrupt())
 
 
 def test_killed_run_keeps_finished_columns(tmp_path):
@@ -152,25 +157,9 @@ def test_a_failing_column_is_stored_with_its_reason_and_the_others_saved(tmp_pat
     assert again.submitted == [5.0] and [c.k for c in result.failed] == [5.0]
 
 
-class Raising(cf.ThreadPoolExecutor):
-    """An executor whose second task raises outside run_column (e.g. a lost remote worker)."""
-
-    def __init__(self):
-        super().__init__(1)
-        self.count = 0
-
-    def submit(self, fn, *args, **kwargs):
-        self.count += 1
-        if self.count == 2:
-            future = cf.Future()
-            future.set_exception(OSError("connection to the worker lost"))
-            return future
-        return super().submit(fn, *args, **kwargs)
-
-
 def test_an_executor_error_fails_that_column_only(tmp_path):
     out = str(tmp_path / "d.h5")
-    with Raising() as pool:
+    with SecondFails(OSError("connection to the worker lost")) as pool:
         result = diagram(ks=[0.3, 0.6], out=out, executor=pool, **SMALL)
     assert result.ks.tolist() == [0.3] and result.failed[0].k == 0.6
     assert "connection to the worker lost" in result.failed[0].reason
