@@ -347,9 +347,10 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
             if differ:
                 replacing = True
             else:
-                done = {round(c.k, 12): c for c in old.columns}  # failed columns are computed again
+                done = {round(c.k, 12): c for c in old.columns}
+                failed = {round(c.k, 12): c for c in old.failed}  # kept on record until computed again
     todo = [k for k in ks if round(float(k), 12) not in done]
-    attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(done))
+    attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(done) | set(failed))
 
     def save(complete):
         if out is not None:
