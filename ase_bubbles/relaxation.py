@@ -10,7 +10,7 @@ Everything a sweep, a scene or a branch search does at one L lives here:
   (:func:`leave_saddle`), with the stability criterion of
   :func:`stability_threshold` (relative to the system's own stiffness);
 * :func:`relax_with_fallback` — the one call the protocols use: the chosen
-  optimiser, then :data:`FALLBACK_OPTIMIZER` from the same start, a
+  optimiser, then its fallbacks (:func:`fallback_chain`) from the same start, a
   ``CalculationFailed`` (an optimiser step into a geometry the contact model
   refuses) turned into an unconverged result.
 
@@ -65,6 +65,18 @@ OPTIMIZERS = {
 #: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
 #: in all).
 FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
+
+
+def fallback_chain(name):
+    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: newton → bfgs → fire.
+
+    The third try matters under gravity: a free fall stalls Newton and gives BFGS a zero
+    curvature, while FIRE settles it.
+    """
+    chain = [name]
+    while FALLBACK_OPTIMIZER[chain[-1]] not in chain:
+        chain.append(FALLBACK_OPTIMIZER[chain[-1]])
+    return chain
 
 #: Optimiser names accepted by :func:`relax` and the sweeps ('auto': :func:`resolve_optimizer`).
 OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
@@ -142,7 +154,20 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
+    opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all() else None)
+    try:
+        with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is caught below
+            converged = bool(opt.run(fmax=fmax, steps=max_steps))
+    except ValueError as exc:  # numpy's LinAlgError included
+        if not isinstance(exc, np.linalg.LinAlgError) and np.isfinite(atoms.positions).all():
+            raise
+        # e.g. BFGS's curvature update divides by zero after a step that changed no force (free
+        # fall): the next step is NaN, or the NaN curvature fails to diagonalise.  Reject it, so
+        # that the caller's fallback starts from the last state the calculator evaluated.
+        atoms.positions = last
+        return RelaxResult(False, int(opt.nsteps), max_force(atoms),
+                           f"the optimiser ({optimizer}) broke down: a non-finite step or curvature model")
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
@@ -256,7 +281,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
-            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
+            return RelaxResult(False, steps, result.fmax, result.reason or "fmax not reached"), value
         jacobian = hessian(atoms) if dense_affordable(atoms) else None
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
@@ -294,7 +319,7 @@ def relax_once(atoms, settings, name=None, memo=None):
 
 
 def relax_with_fallback(atoms, settings, memo=None):
-    """Relax at the current L: the settings' optimiser, then its fallback from the same start.
+    """Relax at the current L: the settings' optimiser, then its fallbacks (:func:`fallback_chain`) from the same start.
 
     Parameters
     ----------
@@ -308,19 +333,19 @@ def relax_with_fallback(atoms, settings, memo=None):
     Returns
     -------
     (RelaxResult, float)
-        Converged only if one of the two optimisers converged (and, with the
-        stability test, ended on a stable state); steps of both attempts
+        Converged only if one of the optimisers converged (and, with the
+        stability test, ended on a stable state); steps of every attempt
         counted.  The lowest eigenvalue is NaN without the stability test.
     """
     saved = atoms.positions.copy()
-    first = resolve_optimizer(settings.optimizer, atoms)
-    result, value = relax_once(atoms, settings, first, memo)
-    if result.converged:
-        return result, value
-    atoms.positions = saved
-    spent, reason = result.steps, result.reason
-    result, value = relax_once(atoms, settings, FALLBACK_OPTIMIZER[first], memo)
-    result.steps += spent
-    if not result.converged:
-        result.reason = f"{first}: {reason}; {FALLBACK_OPTIMIZER[first]}: {result.reason}"
+    spent, reasons = 0, []
+    for name in fallback_chain(resolve_optimizer(settings.optimizer, atoms)):
+        atoms.positions = saved
+        result, value = relax_once(atoms, settings, name, memo)
+        result.steps += spent
+        if result.converged:
+            return result, value
+        spent = result.steps
+        reasons.append(f"{name}: {result.reason}")
+    result.reason = "; ".join(reasons)
     return result, value

@@ -90,7 +90,7 @@ from .storage import SweepRecorder
 from .sweep import SweepResult, recorded_state, sweep, system_attributes
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
-from .validation import check_choice, check_int, check_number
+from .validation import check_choice, check_int, check_number, check_outputs
 from .walls import MAX_CAP_ANGLE
 
 if sys.version_info >= (3, 11):
@@ -698,7 +698,9 @@ def _paths(scene, n, leg, outdir):
 
 
 def _relax_at_rest(atoms, settings):
-    """Relax at the current L as the sweep does per step (:func:`ase_bubbles.relaxation.relax_with_fallback`)."""
+    """Relax at the current L as the sweep does per step (:func:`ase_bubbles.relaxation.relax_with_fallback`:
+    the optimiser, then its fallbacks in turn — a free fall under gravity stalls Newton and gives BFGS a
+    zero curvature, while FIRE settles it)."""
     result, value = relax_with_fallback(atoms, settings)
     if not result.converged:
         warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({result.reason})",
@@ -725,7 +727,13 @@ def _state_attrs(atoms, scene):
             "scene": scene.to_dict()}
 
 
-def run_scene(scene, outdir=None, progress=False):
+def _legs(protocol, start):
+    """The legs of a protocol: (name, final L in D) — a cycle expands back to ``start``."""
+    return {"relax": [("relax", None)], "compress": [("compress", protocol.to)], "expand": [("expand", protocol.to)],
+            "cycle": [("compress", protocol.to), ("expand", start)]}[protocol.kind]
+
+
+def run_scene(scene, outdir=None, progress=False, overwrite=False):
     """Run every N of ``scene`` with its protocol; write the outputs it names.
 
     Parameters
@@ -735,6 +743,10 @@ def run_scene(scene, outdir=None, progress=False):
         Folder for the scene's relative output paths (created; default: the working directory).
     progress : bool
         tqdm progress bar of the sweeps.
+    overwrite : bool
+        Replace existing output files (each only by its finished run).  Without it
+        an existing output is refused before any work, as are two outputs naming the
+        same file and a folder that cannot be written.
 
     Returns
     -------
@@ -746,12 +758,14 @@ def run_scene(scene, outdir=None, progress=False):
     runs = []
     if outdir is not None:
         os.makedirs(outdir, exist_ok=True)
+    names = [leg for leg, _ in _legs(p, None)]
+    check_outputs({f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in names
+                   for key, path in _paths(scene, n, leg, outdir).items()},
+                  overwrite=overwrite, images=[f"outputs.plot (N = {n}, {leg})" for n in scene.bubbles.sizes()
+                                               for leg in names])
     for n in scene.bubbles.sizes():
         atoms = scene.build(n)
-        start = cap_separation(atoms)
-        legs = {"relax": [("relax", None)], "compress": [("compress", p.to)], "expand": [("expand", p.to)],
-                "cycle": [("compress", p.to), ("expand", start)]}[p.kind]
-        for leg, to in legs:
+        for leg, to in _legs(p, cap_separation(atoms)):
             paths = _paths(scene, n, leg, outdir)
             if leg == "relax":
                 result = _record_state(atoms, *_relax_at_rest(atoms, settings), _state_attrs(atoms, scene), paths)

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,
                          DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES)
 from .default_path import DEFAULT_BRANCH_TOL
-from .validation import check_choice, check_int, check_number
+from .validation import check_choice, check_int, check_number, check_sweep_size
 
 #: Largest relative stability tolerance accepted: beyond, saddles with |λ| of 10 % of the stiffest
 #: coordinate's stiffness would pass as stable.
@@ -152,9 +152,12 @@ class SweepSettings:
             changes["options"] = {**self.options, **options}
         return self.replace(**changes) if changes else self
 
-    def check_step(self, step):
-        """Check ``step`` (|ΔL| in D, > 0) against the settings' lengths; return it as a float."""
+    def check_step(self, step, start=None, to=None):
+        """Check ``step`` (|ΔL| in D, > 0) against the settings' lengths and, given the range
+        ``start`` → ``to`` (D), against the largest number of steps; return it as a float."""
         step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
+        if start is not None and to is not None:
+            check_sweep_size(start, to, step)
         for name in ("transition_tol", "min_step"):
             if getattr(self, name) is not None:
                 _optional_length(name, getattr(self, name), high=step)

@@ -53,6 +53,7 @@ from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
 
 from . import __version__
+from .calculators import ModelValidityWarning
 from .caps import cap_separation, cell_axis, compress_to, set_cap_separation
 from .chain import bubble_diameters
 # Relaxation at one L lives in :mod:`ase_bubbles.relaxation`; re-exported here, where it used to be.
@@ -70,7 +71,7 @@ from .transitions import classify_atoms, transition_arrays
 from .transitions import locate_transitions as find_transitions
 from .trap import record_trap, trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_number
+from .validation import check_number, check_outputs
 
 #: Up to this many coordinates (N = 30) a sweep keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
@@ -78,7 +79,12 @@ KEEP_JACOBIANS_MAX = 90
 
 
 class SweepError(RuntimeError):
-    """A sweep step could not be relaxed (raised with ``on_failure='raise'``)."""
+    """A sweep step could not be relaxed (with ``on_failure='raise'``) or its state not evaluated.
+
+    ``partial`` (set by :func:`sweep`) is the :class:`SweepResult` of the steps recorded before it.
+    """
+
+    partial = None
 
 
 def system_attributes(atoms):
@@ -260,6 +266,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
     refine, min_step, classifier_params = settings.refine, settings.min_step, settings.classifier_params
 
+    settings.check_step(step, start, to)  # the number of steps, now that the range is known
+    check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
     lengths = sweep_lengths(start, to, step)
     attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
              "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
@@ -297,8 +305,11 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             memo["jacobian"], memo["lowest"] = by_state[key]
         branch = None
         if settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
-            value, mode, scale = lowest_here()
-            if near_bifurcation(value, scale, settings.branch_tol, trend):
+            try:
+                value, mode, scale = lowest_here()
+            except CalculationFailed:  # the model refuses this state: no soft mode to follow, relax plainly
+                value = None
+            if value is not None and near_bifurcation(value, scale, settings.branch_tol, trend):
                 branch = mode
         arbiter = continuation is not None and target != cap_separation(atoms)
         before = signature() if arbiter else None
@@ -325,14 +336,21 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         return outcome
 
     def relax_step(with_settings, branch):
-        """Relax at the current L with ``with_settings``, on both sides of ``branch`` (a mode) if given."""
-        if branch is not None:
-            start = atoms.positions.copy()
-            both = relax_both_sides(atoms, branch, lambda: relax_with_fallback(atoms, with_settings, memo), memo)
-            if both is not None:
-                return both[:2]
-            atoms.positions = start
-        return relax_with_fallback(atoms, with_settings, memo)
+        """Relax at the current L with ``with_settings``, on both sides of ``branch`` (a mode) if given.
+
+        Trial states are not recorded, so their model-validity warnings are silenced: ``record``
+        warns about the recorded state.
+        """
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            if branch is not None:
+                start = atoms.positions.copy()
+                both = relax_both_sides(atoms, branch, lambda: relax_with_fallback(atoms, with_settings, memo),
+                                        memo)
+                if both is not None:
+                    return both[:2]
+                atoms.positions = start
+            return relax_with_fallback(atoms, with_settings, memo)
 
     def signature():
         """Structure label and contact numbers of the current state."""
@@ -363,13 +381,18 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
 
     def record(length, result, value):
         """Check, label and store the relaxed state at ``length``."""
-        if not result.converged:
-            message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
-                       f"{result.fmax:.3g}, fmax {settings.fmax:.3g}, {result.steps} optimiser steps")
-            if settings.on_failure == "raise":
-                raise SweepError(message)
-            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+                   f"{result.fmax:.3g}, fmax {settings.fmax:.3g}, {result.steps} optimiser steps")
+        if not result.converged and settings.on_failure == "raise":
+            raise SweepError(message)
         row, frame = recorded_state(atoms, length, result, value, info_common, classifier_params)
+        if not result.converged:  # after recorded_state, which stops the sweep if there is no state at all
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        validity = getattr(atoms.calc, "validity_warning", None)
+        message = validity and validity(f"in the recorded state at L = {length:.6g} D")
+        if message and not warned:
+            warned.append(length)
+            warnings.warn(message, ModelValidityWarning, stacklevel=2)
         recorder.append(row, frame)
         if bar is not None:
             bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
@@ -398,6 +421,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             h = min(2.0 * h, step) if here == previous else h
             length, previous = target, here
 
+    warned = []  # the model-validity warning, once per sweep
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -413,8 +437,10 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, settings.transition_tol,
                                    lambda target: attempt(target, 0)[0].converged, classifier_params))
-    except BaseException:
+    except BaseException as exc:
         recorder.write(complete=False)
+        if isinstance(exc, SweepError):
+            exc.partial = SweepResult(recorder.arrays(), {**attrs, "complete": False}, recorder.frames)
         raise
     finally:
         if bar is not None:

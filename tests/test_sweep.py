@@ -174,12 +174,16 @@ def test_expansion_sweep_releases_the_chain():
     ({"to": 5.0, "step": float("nan")}, "step"),
     ({"to": 5.0, "optimizer": "sgd"}, "optimizer"),
     ({"to": 5.0, "fmax": -1}, "fmax"),
+    ({"to": 5.0, "step": 1e-12}, "number of steps"),
+    ({"to": 5.0, "traj": "SAME"}, "h5 and traj name the same file"),
 ])
 def test_sweep_bad_input_before_any_work(kwargs, match, tmp_path):
     atoms = make_system("soft", 10, 0.4)
     calls = []
     atoms.calc.compute = lambda *a: calls.append(1)
     h5 = tmp_path / "x.h5"
+    if kwargs.get("traj") == "SAME":
+        kwargs["traj"] = str(h5)
     with pytest.raises(ValueError, match=match):
         sweep(atoms, **{"step": 0.1, "h5": str(h5), **kwargs})
     assert not calls and not h5.exists()
@@ -295,3 +299,52 @@ def test_stability_ignores_glued_coordinates_and_keeps_the_broken_rotation(model
     expected = np.linalg.eigvals(jac).real.min()
     assert expected > 1e-4  # a true minimum: the free rotation costs energy against the glue
     assert lowest_mode(atoms)[0] == pytest.approx(expected, rel=1e-3, abs=1e-6)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"fmax": 0.0}, "fmax"), ({"fmax": -1e-6}, "fmax"), ({"fmax": float("nan")}, "fmax"),
+    ({"fmax": float("inf")}, "fmax"), ({"max_steps": 0}, "max_steps"), ({"max_steps": -5}, "max_steps"),
+    ({"max_steps": 2.5}, "max_steps"),
+])
+def test_relax_settings_checked_before_any_work(kwargs, match):
+    from ase_bubbles.sweep import relax
+
+    atoms = make_system("soft", 4, 0.4, length=3.5)
+    calls = []
+    atoms.calc.compute = lambda *a: calls.append(1)
+    with pytest.raises(ValueError, match=match):
+        relax(atoms, **kwargs)
+    assert not calls
+
+
+@pytest.mark.parametrize("model, wrong, right", [("soft", "kb", "k_b"), ("mw", "gama", "gamma"),
+                                                 ("soft", "Law", "law")])
+def test_misspelt_calculator_parameters_refused(model, wrong, right):
+    from ase_bubbles.calculators import MODELS
+
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'.*{right}"):
+        make_system(model, 4, 0.4, **{wrong: 2})
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'"):
+        MODELS[model](**{wrong: 2})
+    calc = MODELS[model]()
+    with pytest.raises(ValueError, match=f"unknown parameter '{wrong}'"):
+        calc.set(**{wrong: 2})
+    assert wrong not in calc.parameters
+
+
+def test_an_optimiser_step_to_non_finite_positions_is_rejected():
+    """Free fall (constant forces, no curvature) makes BFGS divide by zero; relax() rejects that step."""
+    from ase_bubbles.gravity import Gravity
+    from ase_bubbles.sweep import relax
+
+    atoms = make_system("soft", 3, 0.0, length=6.0)  # gaps: no contact, no trap
+    atoms.positions[:, 2] = [1.0, 2.5, 4.0]
+    atoms.set_constraint(Gravity(0.02))
+    start = atoms.positions.copy()
+    result = relax(atoms, 1e-6, "bfgs", 100)
+    assert not result.converged and "broke down" in result.reason
+    assert np.isfinite(atoms.positions).all() and np.isfinite(result.fmax)
+    assert atoms.positions[:, 2].max() <= start[:, 2].max()  # the last finite state, not the start or NaN
+    result = relax(atoms, 1e-6, "fire", 20000)  # the fallback then settles the column from there
+    assert result.converged
+    np.testing.assert_allclose(atoms.calc.results["cap_forces"], [3 * 0.02, 0.0], rtol=1e-4)

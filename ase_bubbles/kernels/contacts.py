@@ -719,10 +719,17 @@ class _Phi:
         return -w6 / np.maximum(f if free is None else f[free], _F_FLOOR)  # −n s″ = −n/4πf
 
 
+#: Absolute floor of the KKT residual (γR, or R for the gaps): 100 machine epsilons of the O(1)
+#: centre distances, the round-off of a gap however small the forces are.
+ROUNDOFF = 100 * np.finfo(float).eps
+
+
 def _newton(phi, f, tol, max_iter):
     """Safeguarded projected Newton (Bertsekas 1982) for min Φ, 0 ≤ f ≤ F_MAX.
 
-    Converged when the KKT residual max|f − clip(f − gap, 0, F_MAX)| ≤ tol·max f.
+    Converged when the KKT residual max|f − clip(f − gap, 0, F_MAX)| ≤ tol·max f + ROUNDOFF
+    (the floor: the gaps of barely touching bubbles carry the round-off of their centre distances,
+    which no Newton step removes).
     ε-active set: contacts with f ≤ ε and gap > 0 (or at the cap with gap < 0)
     are sent to their bound; Newton on the rest.  A full step is taken if it
     halves the best residual so far, otherwise Armijo backtracking on Φ
@@ -733,7 +740,7 @@ def _newton(phi, f, tol, max_iter):
     for it in range(max_iter):
         f, lf, kf, g, r = pt
         f_max = np.maximum.reduce(f, initial=0.0)
-        if r <= tol * f_max:
+        if r <= tol * f_max + ROUNDOFF:
             return pt, it
         eps = min(r, 1e-3)
         bound = (f <= eps) & (g > 0)
@@ -886,7 +893,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     f_max = f.max(initial=0.0)
     result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
                              forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
-                             iterations=it, residual=res, converged=res <= tol * f_max)
+                             iterations=it, residual=res, converged=res <= tol * f_max + ROUNDOFF)
     close = geom.cpl_cos > math.cos(min_angle)
     if close.any():
         c = t.cpl_contacts
@@ -898,7 +905,7 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
                 f"are {np.degrees(np.arccos(geom.cpl_cos[j])):.3g} deg apart on one bubble "
                 f"(min_angle {np.degrees(min_angle):.3g} deg)", result)
     if not result.converged:
-        raise NotConvergedError(f"KKT residual {res:.3g} > tol * max f = {tol * f_max:.3g} "
+        raise NotConvergedError(f"KKT residual {res:.3g} > tol * max f + round-off = {tol * f_max + ROUNDOFF:.3g} "
                                 f"after {it} Newton steps", result)
     if f_max >= _F_CAP * (1.0 - 1e-12):
         raise ModelValidityError(
