@@ -54,7 +54,7 @@ def _count(text):
 
 def _add_optimizer_option(p):
     p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
-                   help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
+                   help="ASE optimiser (default auto: newton, sparse at any N; fire only for a large N without an analytic Jacobian)")
 
 
 def _add_sweep_options(p, required):

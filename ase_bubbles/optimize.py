@@ -24,6 +24,11 @@ recomputed otherwise.  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
 that the caller can hand the state to another optimiser (the sweep's fallback, BFGS).
+Long columns: beyond :data:`ase_bubbles.stability.DENSE_MAX` coordinates an
+analytic J is sparse (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`) and
+each solve is one sparse LU (SuperLU) of the bordered matrix of J + I/τ, with the
+rotation about the axis held by a penalty instead of the projection (its zero
+mode would make the solve singular): a step costs O(N).
 Units: lengths in D, forces in the model's unit, τ in D per force unit.
 """
 
@@ -31,7 +36,9 @@ import numpy as np
 import scipy.linalg
 from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
-from .stability import free_basis, hessian
+from .kernels.jacobian import SparseJacobian
+from .stability import (free_basis, free_coordinates, hessian, rotation_penalty, sparse_lowest_mode,
+                        stability_jacobian)
 
 
 class PseudoTransient(Optimizer):
@@ -54,9 +61,11 @@ class PseudoTransient(Optimizer):
         The Jacobian is recomputed after a step whose forces differ from its
         linear prediction by more than ``model_tol`` times the forces before
         the step (0 < model_tol < 1).
-    jacobian : ndarray (3N, 3N), optional
+    jacobian : ndarray or SparseJacobian (3N, 3N), optional
         A Jacobian to start from (force per D), e.g. the previous step's of a
-        sweep; computed at the first step if not given.
+        sweep; computed at the first step if not given
+        (:func:`ase_bubbles.stability.stability_jacobian`: dense for small systems,
+        sparse for long columns with an analytic Jacobian).
     fd_step : float
         Forward-difference step of the Jacobian (D).
     patience : int
@@ -84,9 +93,12 @@ class PseudoTransient(Optimizer):
             raise ValueError(f"maxstep (D) must be > 0, got {maxstep!r}")
         self.tau, self.tau_max, self.model_tol, self.fd_step = float(tau), float(tau_max), model_tol, fd_step
         n3 = 3 * len(atoms)
-        if jacobian is not None and np.shape(jacobian) != (n3, n3):
-            raise ValueError(f"jacobian must have shape ({n3}, {n3}), got {np.shape(jacobian)}")
-        self.jacobian = None if jacobian is None else np.asarray(jacobian, dtype=float)
+        shape = getattr(jacobian, "shape", np.shape(jacobian))
+        if jacobian is not None and shape != (n3, n3):
+            raise ValueError(f"jacobian must have shape ({n3}, {n3}), got {shape}")
+        if jacobian is not None and not isinstance(jacobian, SparseJacobian):
+            jacobian = np.asarray(jacobian, dtype=float)
+        self.jacobian = jacobian
         self.jacobian_evaluations = 0
         self.patience = int(patience)
         self.stalled = False
@@ -98,17 +110,40 @@ class PseudoTransient(Optimizer):
 
     def _reduce(self):
         """J on the free coordinates (:func:`ase_bubbles.stability.free_basis`) and its lowest real part."""
-        basis = free_basis(self.atoms, self.jacobian)
-        reduced = basis.T @ self.jacobian @ basis
-        self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
+        if isinstance(self.jacobian, SparseJacobian):
+            free, rotation = free_coordinates(self.atoms, self.jacobian)
+            if self.jacobian.lowest is None:
+                sparse_lowest_mode(self.atoms, self.jacobian)
+            self._reduced = (free, rotation, float(self.jacobian.lowest))
+        else:
+            basis = free_basis(self.atoms, self.jacobian)
+            reduced = basis.T @ self.jacobian @ basis
+            self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
         self._factor = None
 
     def _factorise(self):
-        """LU of the reduced J + I/τ."""
-        basis, reduced, lowest = self._reduced
+        """LU of the reduced J + I/τ: a solver of the Newton step dx = (J + I/τ)⁻¹ F."""
+        coordinates, reduced, lowest = self._reduced
         # along an unstable mode (Re λ < 0) keep 1/τ > 2|λ| so that the step follows the flow
         shift = max(1.0 / self.tau, -2.0 * lowest, 1.0 / self.tau_max)
-        self._factor = (basis, scipy.linalg.lu_factor(reduced + shift * np.eye(len(reduced))), self.tau)
+        if isinstance(self.jacobian, SparseJacobian):
+            free, rotation = coordinates, reduced
+            n3 = self.jacobian.shape[0]
+            jac = self.jacobian.restrict(free) if len(free) < n3 else self.jacobian
+            vectors = None if rotation is None else rotation[:, None]
+            solve = jac.shifted_solver(shift, vectors, rotation_penalty(jac) if rotation is not None else 1.0)
+
+            def step(forces):
+                dx = np.zeros(n3)
+                dx[free] = solve(forces[free])
+                return dx
+        else:
+            basis = coordinates
+            lu = scipy.linalg.lu_factor(reduced + shift * np.eye(len(reduced)))
+
+            def step(forces):
+                return basis @ scipy.linalg.lu_solve(lu, basis.T @ forces)
+        self._factor = (step, self.tau)
 
     def step(self, forces=None):
         forces = self.atoms.get_forces() if forces is None else forces
@@ -122,16 +157,17 @@ class PseudoTransient(Optimizer):
             if np.linalg.norm(miss) > self.model_tol * np.linalg.norm(old_forces):
                 self.jacobian = None  # the model no longer describes the forces: recompute it
         if self.jacobian is None:
-            self.jacobian = hessian(self.atoms, self.fd_step)
+            self.jacobian = stability_jacobian(self.atoms, self.fd_step)
+            if self.jacobian is None:  # a long column without an analytic Jacobian
+                self.jacobian = hessian(self.atoms, self.fd_step, sparse=True)
             self.jacobian_evaluations += 1
             self._reduced = None
             forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
         if self._reduced is None:
             self._reduce()
-        if self._factor is None or self._factor[2] != self.tau:
+        if self._factor is None or self._factor[1] != self.tau:
             self._factorise()
-        basis, lu, _ = self._factor
-        dx = basis @ scipy.linalg.lu_solve(lu, basis.T @ forces.ravel())
+        dx = self._factor[0](forces.ravel())
         longest = np.sqrt((dx.reshape(-1, 3) ** 2).sum(axis=1).max())
         if longest > self.maxstep:
             dx *= self.maxstep / longest

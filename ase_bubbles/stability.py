@@ -15,21 +15,32 @@ with the paper's contact forces) J is not symmetric, and the stability of the
 equilibrium of the relaxation dynamics ẋ ∝ F is decided by the real parts of
 its eigenvalues, not by its symmetric part — the two differ near transitions,
 where the symmetric part can show a spurious negative curvature along which
-the energy in fact rises.  Units: lengths in D, eigenvalues in force per D.
+the energy in fact rises.
+
+Long columns: beyond :data:`DENSE_MAX` coordinates an analytic J is kept sparse
+(:class:`ase_bubbles.kernels.jacobian.SparseJacobian`, O(N) memory) and the
+lowest eigenvalues come from shift-invert ARPACK on sparse LU solves
+(:func:`sparse_lowest_mode`), so that a stability test costs O(N).
+Units: lengths in D, eigenvalues in force per D.
 """
 
 import numpy as np
 import scipy.linalg
 from ase.calculators.calculator import CalculationFailed
 from ase.constraints import FixAtoms
-from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
+from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs, eigsh
 
 from .caps import cell_axis
 from .gravity import Gravity
+from .kernels.jacobian import SparseJacobian
 from .trap import RadialConfinement, trap_of
 
-#: Above this many coordinates the dense Hessian is replaced by Lanczos on Hessian-vector products.
-DENSE_MAX = 600
+#: Up to this many coordinates the Jacobian is dense and its eigenvalues come from LAPACK;
+#: beyond, an analytic Jacobian is sparse (:func:`sparse_lowest_mode`) and any other is
+#: probed by ARPACK on finite-difference Jacobian-vector products.
+DENSE_MAX = 300
+#: Eigenvalues ARPACK finds around its shift per attempt (:func:`sparse_lowest_mode`).
+SPARSE_EIGENVALUES = 6
 
 
 def _total_forces(atoms, positions):
@@ -56,8 +67,8 @@ def _trap_hessian_diagonal(atoms):
     return diag.ravel()
 
 
-def hessian(atoms, step=1e-5):
-    """Dense force Jacobian J = −∂F/∂x (3N, 3N) of the total forces (calculator + trap), force per D.
+def hessian(atoms, step=1e-5, sparse=False):
+    """Force Jacobian J = −∂F/∂x (3N, 3N) of the total forces (calculator + trap), force per D.
 
     The Hessian of the energy when the forces are its gradient (then symmetric).
 
@@ -67,14 +78,41 @@ def hessian(atoms, step=1e-5):
         With a calculator; its trap, if any, is included.
     step : float
         Forward-difference step in D, used only where the Jacobian is not analytic.
+    sparse : bool
+        False: a dense array.  True: a :class:`ase_bubbles.kernels.jacobian.SparseJacobian`
+        (O(N) memory where J is analytic, see :func:`analytic_jacobian`; otherwise the
+        forward-difference matrix, dense inside).
     """
     calc = atoms.calc
+    trap = _trap_hessian_diagonal(atoms)
     if hasattr(calc, "hessian"):
-        return calc.hessian(atoms) + np.diag(_trap_hessian_diagonal(atoms))
+        if not sparse:
+            return calc.hessian(atoms) + np.diag(trap)
+        return SparseJacobian(calc.hessian(atoms, sparse=True), symmetric=True).plus_diagonal(trap)
     if hasattr(calc, "force_jacobian") and _only_smooth_body_forces(atoms):
-        return calc.force_jacobian(atoms, step) + np.diag(_trap_hessian_diagonal(atoms))
+        if not sparse:
+            return calc.force_jacobian(atoms, step) + np.diag(trap)
+        return calc.force_jacobian(atoms, step, sparse=True).plus_diagonal(trap)
     x0 = atoms.positions.copy()
-    return forward_difference_jacobian(lambda x: _total_forces(atoms, x), x0, step)
+    jac = forward_difference_jacobian(lambda x: _total_forces(atoms, x), x0, step)
+    return SparseJacobian(jac) if sparse else jac
+
+
+def analytic_jacobian(atoms):
+    """Is :func:`hessian` analytic (soft spheres' ``hessian``; Morse–Witten contact forces'
+    ``force_jacobian`` with only the trap and gravity as constraints), so about one force call?"""
+    calc = atoms.calc
+    return hasattr(calc, "hessian") or (bool(getattr(calc, "analytic_jacobian", False))
+                                        and _only_smooth_body_forces(atoms))
+
+
+def stability_jacobian(atoms, step=1e-5):
+    """The Jacobian the stability test and Newton share, in the form that scales: dense up to
+    :data:`DENSE_MAX` coordinates, sparse beyond where analytic, else None (ARPACK then probes
+    the forces, :func:`lowest_mode`)."""
+    if dense_affordable(atoms):
+        return hessian(atoms, step)
+    return hessian(atoms, step, sparse=True) if analytic_jacobian(atoms) else None
 
 
 def forward_difference_jacobian(forces, x0, step, f0=None):
@@ -101,16 +139,39 @@ class StabilityTestFailed(CalculationFailed):
 def dense_affordable(atoms):
     """Is the dense Jacobian and its eigen-decomposition the way to the lowest mode?
 
-    Up to :data:`DENSE_MAX` coordinates always; up to 3 × DENSE_MAX where :func:`hessian` is
-    analytic (soft spheres' ``hessian``; Morse–Witten contact forces' ``force_jacobian`` with only
-    the trap and gravity as constraints), since then the matrix costs about one force call and
-    only the O(N³) eigen-decomposition grows.
+    Up to :data:`DENSE_MAX` coordinates, where LAPACK on the (3N, 3N) matrix is faster than
+    sparse shift-invert (docs/performance.md); beyond, :func:`stability_jacobian` is sparse.
     """
-    n3 = 3 * len(atoms)
-    calc = atoms.calc
-    analytic = hasattr(calc, "hessian") or (bool(getattr(calc, "analytic_jacobian", False))
-                                            and _only_smooth_body_forces(atoms))
-    return n3 <= DENSE_MAX or analytic and n3 <= 3 * DENSE_MAX
+    return 3 * len(atoms) <= DENSE_MAX
+
+
+def free_coordinates(atoms, jacobian=None):
+    """The free coordinates (index array) and the unit rotation about the tube axis on them
+    (or None where it is not an exact zero mode), the sparse form of :func:`free_basis`."""
+    fixed = np.zeros(len(atoms), dtype=bool)
+    for constraint in atoms.constraints:
+        if isinstance(constraint, FixAtoms):
+            fixed[constraint.index] = True
+    free = np.flatnonzero(~np.repeat(fixed, 3))
+    offset = atoms.positions.copy()
+    offset[:, :2] -= cell_axis(atoms)
+    offset[fixed] = 0.0
+    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
+    norm = np.linalg.norm(rotation)
+    if norm < 1e-8:  # on the axis: rotation moves nothing
+        return free, None
+    if jacobian is not None and np.linalg.norm((jacobian @ rotation)[free]) > 1e-3 * _scale(jacobian) * norm:
+        return free, None
+    return free, rotation[free] / norm
+
+
+def _scale(jacobian):
+    """Largest entry of a dense J; for a sparse one the root-mean-square eigenvalue magnitude
+    ‖J x‖/‖x‖ of a fixed random x (the same order, without forming J)."""
+    if isinstance(jacobian, np.ndarray):
+        return float(np.abs(jacobian).max())
+    x = np.random.default_rng(0).standard_normal(jacobian.shape[0])
+    return float(np.linalg.norm(jacobian @ x) / np.linalg.norm(x))
 
 
 def free_basis(atoms, jacobian=None):
@@ -124,25 +185,20 @@ def free_basis(atoms, jacobian=None):
     lowest eigenvalue informative and the Newton solve of
     :class:`ase_bubbles.optimize.PseudoTransient` regular.  With ``jacobian``
     given, the rotation (of the free bubbles) is kept if it is not a zero mode
-    of it (e.g. glued off-centre bubbles break the symmetry).
+    of it (e.g. glued off-centre bubbles break the symmetry).  Dense (small systems);
+    long columns use :func:`free_coordinates` and a penalty instead.
     """
-    n3 = 3 * len(atoms)
-    fixed = np.zeros(len(atoms), dtype=bool)
-    for constraint in atoms.constraints:
-        if isinstance(constraint, FixAtoms):
-            fixed[constraint.index] = True
-    free = np.flatnonzero(~np.repeat(fixed, 3))
-    embed = np.eye(n3)[:, free]
-    offset = atoms.positions.copy()
-    offset[:, :2] -= cell_axis(atoms)
-    offset[fixed] = 0.0
-    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
-    norm = np.linalg.norm(rotation)
-    if norm < 1e-8:  # on the axis: rotation moves nothing
+    free, rotation = free_coordinates(atoms, jacobian)
+    embed = np.eye(3 * len(atoms))[:, free]
+    if rotation is None:
         return embed
-    if jacobian is not None and np.linalg.norm(jacobian[free] @ rotation) > 1e-3 * np.abs(jacobian).max() * norm:
-        return embed
-    return embed @ scipy.linalg.null_space(rotation[free][None, :])
+    return embed @ scipy.linalg.null_space(rotation[None, :])
+
+
+def rotation_penalty(jacobian):
+    """Weight C of the penalty C r rᵀ that moves the rotation's zero mode far above the lowest
+    eigenvalues (force per D): 100 × :func:`_scale`, at least 1."""
+    return max(100.0 * _scale(jacobian), 1.0)
 
 
 def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
@@ -150,26 +206,24 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
 
     Fixed coordinates and the rigid rotation about the tube axis (an exact zero
     mode) are left out (:func:`free_basis`).  ``jacobian`` is J at the current
-    positions if already known (dense sizes).
+    positions if already known (:func:`stability_jacobian`: dense or sparse).
     Dense: ``eigh`` for an analytic (symmetric) Hessian, ``eig`` otherwise,
-    where :func:`dense_affordable`; beyond, ARPACK on finite-difference
-    Jacobian-vector products (``eigsh`` for gradient forces, ``eigs`` otherwise),
-    started from ``guess`` (e.g. the previous step's mode); if ARPACK does not
-    converge, :class:`StabilityTestFailed`.
+    where :func:`dense_affordable`.  Beyond, an analytic J is sparse and
+    :func:`sparse_lowest_mode` finds the lowest eigenvalues by shift-invert; any
+    other J is probed by ARPACK on finite-difference Jacobian-vector products
+    (``eigsh`` for gradient forces, ``eigs`` otherwise).  ``guess`` (e.g. the
+    previous step's mode) starts ARPACK.  If no eigensolver converges,
+    :class:`StabilityTestFailed`.
     """
     n3 = 3 * len(atoms)
     symmetric = hasattr(atoms.calc, "hessian") or getattr(atoms.calc, "parameters", {}).get("forces") == "gradient"
-    if dense_affordable(atoms):
+    if jacobian is None and not dense_affordable(atoms) and analytic_jacobian(atoms):
+        jacobian = hessian(atoms, step, sparse=True)
+    if isinstance(jacobian, SparseJacobian):
+        return sparse_lowest_mode(atoms, jacobian, guess)
+    if dense_affordable(atoms) or jacobian is not None:
         jacobian = hessian(atoms, step) if jacobian is None else jacobian
-        basis = free_basis(atoms, jacobian)
-        matrix = basis.T @ jacobian @ basis
-        if symmetric:
-            values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
-            return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)
-        values, vectors = scipy.linalg.eig(matrix)
-        k = int(np.argmin(values.real))
-        mode = basis @ (vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag)
-        return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
+        return _dense_lowest_mode(atoms, jacobian, symmetric)
     x0 = atoms.positions.copy()
 
     def matvec(v):
@@ -187,7 +241,99 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
     except ArpackNoConvergence as exc:
         raise StabilityTestFailed(f"stability test at N = {len(atoms)}: ARPACK found no lowest eigenvalue of the "
                                   f"{n3}-dimensional Jacobian ({exc}); sweep with stability=False, or use a "
-                                  "calculator with an analytic Jacobian (dense up to "
-                                  f"{3 * DENSE_MAX} coordinates)") from exc
+                                  "calculator with an analytic Jacobian (sparse at any size)") from exc
     mode = vectors[:, 0].real
     return float(values[0].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
+
+
+def _dense_lowest_mode(atoms, jacobian, symmetric):
+    """:func:`lowest_mode` with LAPACK on the dense J projected on :func:`free_basis`."""
+    basis = free_basis(atoms, jacobian)
+    matrix = basis.T @ jacobian @ basis
+    if symmetric:
+        values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
+        return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)
+    values, vectors = scipy.linalg.eig(matrix)
+    k = int(np.argmin(values.real))
+    mode = basis @ (vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag)
+    return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
+
+
+def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=6):
+    """:func:`lowest_mode` for a sparse J (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`).
+
+    J is restricted to the free coordinates and the rotation about the axis is moved out
+    of the way by a penalty C r rᵀ (:func:`rotation_penalty`; with J r = 0 the other
+    eigenvalues are those of J on the complement of r, as with :func:`free_basis`).
+    ARPACK in shift-invert mode (``eigsh`` for a symmetric J, ``eigs`` otherwise; each
+    iteration one solve with the sparse LU of the bordered matrix of J − σI) finds the
+    :data:`SPARSE_EIGENVALUES` eigenvalues nearest a shift σ below zero and below the
+    Rayleigh quotient of ``guess``.  Where one of them lies below σ, lower ones may lie
+    beyond the disc searched: σ moves below it and the search repeats.  For a symmetric J
+    the answer is certified by Sylvester's law of inertia (no eigenvalue below it,
+    :meth:`~ase_bubbles.kernels.jacobian.SparseJacobian.count_below`).  Fallbacks: a new
+    shift and a larger Krylov space when ARPACK does not converge, then LAPACK on the dense
+    J where 3N ≤ 3 × :data:`DENSE_MAX`, else :class:`StabilityTestFailed`.  The value is
+    left in ``jacobian.lowest``.
+    """
+    n3 = 3 * len(atoms)
+    free, rotation = free_coordinates(atoms, jacobian)
+    reduced = jacobian.restrict(free) if len(free) < n3 else jacobian
+    n = reduced.shape[0]
+    weight = rotation_penalty(reduced) if rotation is not None else 1.0
+    vectors = None if rotation is None else rotation[:, None]
+    penalised = reduced if rotation is None else LinearOperator(
+        (n, n), matvec=lambda x: reduced @ np.ravel(x) + weight * rotation * (rotation @ np.ravel(x)), dtype=float)
+    scale = _scale(reduced)
+    v0 = None
+    sigma = 0.0
+    if guess is not None:
+        v0 = np.asarray(guess, dtype=float).ravel()[free]
+        if np.linalg.norm(v0) > 0:
+            sigma = min(sigma, float(v0 @ (penalised @ v0)) / float(v0 @ v0))
+        else:
+            v0 = None
+    sigma -= max(1e-3 * abs(sigma), 1e-6 * scale)
+    k = min(SPARSE_EIGENVALUES, n - 2)
+    ncv = None
+    failure = "no attempt"
+    for _ in range(attempts):
+        try:
+            solve = reduced.shifted_solver(-sigma, vectors, weight)
+            inverse = LinearOperator((n, n), matvec=solve, dtype=float)
+            if reduced.symmetric:
+                values, modes = eigsh(penalised, k=k, sigma=sigma, OPinv=inverse, v0=v0, ncv=ncv, tol=1e-10)
+            else:
+                values, modes = eigs(penalised, k=k, sigma=sigma, OPinv=inverse, v0=v0, ncv=ncv, tol=1e-10)
+        except (ArpackNoConvergence, ArpackError, RuntimeError) as exc:  # RuntimeError: σ is an eigenvalue
+            failure = str(exc)
+            sigma -= max(0.1 * abs(sigma), 1e-3 * scale)
+            ncv = min(n - 1, 2 * (ncv or 2 * k + 1))
+            continue
+        lowest = int(np.argmin(values.real))
+        value = float(values[lowest].real)
+        radius = float(np.abs(values - sigma).max())
+        if value < sigma:  # eigenvalues below σ: lower ones may lie outside the disc searched
+            sigma = value - max(radius, 1e-6 * scale)
+            v0 = modes[:, lowest].real
+            failure = f"the search moved below {value:.6g}"
+            continue
+        if reduced.symmetric:
+            below = reduced.count_below(value - 1e-9 * max(abs(value), scale), vectors, weight)
+            if below:  # not the lowest: search below it
+                sigma = value - max(radius, abs(value), 1e-3 * scale)
+                failure = f"{below} eigenvalue(s) below {value:.6g} (inertia)"
+                continue
+        mode = modes[:, lowest]
+        mode = mode.real if np.abs(mode.real).max() > 0 else mode.imag
+        full = np.zeros(n3)
+        full[free] = mode / np.linalg.norm(mode)
+        jacobian.lowest = value
+        return value, full.reshape(-1, 3)
+    if n3 <= 3 * DENSE_MAX:
+        value, mode = _dense_lowest_mode(atoms, jacobian.toarray(), reduced.symmetric)
+        jacobian.lowest = value
+        return value, mode
+    raise StabilityTestFailed(f"stability test at N = {len(atoms)}: shift-invert ARPACK found no lowest eigenvalue "
+                              f"of the sparse {n3}-dimensional Jacobian in {attempts} attempts ({failure}); "
+                              "sweep with stability=False")

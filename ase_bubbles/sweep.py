@@ -4,7 +4,7 @@ The protocol of the source paper (§3.1–3.3): start from a straight chain, mov
 the upper cap by ΔL, relax, record, repeat — each step starting from the
 previous relaxed configuration.  Here each relaxation is an ASE optimiser run
 (by default :class:`ase_bubbles.optimize.PseudoTransient`, Newton steps that
-start from the previous state's force Jacobian, up to N = 200; FIRE beyond)
+start from the previous state's force Jacobian, sparse for long columns)
 with step sizes set for the project's reduced units, the new
 step starts from the old configuration stretched affinely in z (so that the
 caps' displacement is shared by the whole chain, not felt only by the end
@@ -41,7 +41,7 @@ from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient, largest_force
-from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
+from .stability import analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
@@ -75,16 +75,19 @@ DEFAULT_OPTIMIZER = "auto"
 
 
 def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
+    """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
     'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes densely anyway up to
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
-    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
+    Jacobian, which the stability test computes anyway: dense up to
+    :data:`ase_bubbles.stability.DENSE_MAX` coordinates, and sparse at any N where it
+    is analytic (soft spheres; Morse–Witten contact forces with only the trap and
+    gravity as constraints), so newton is used at every size there.  Beyond
+    DENSE_MAX a forward-difference Jacobian costs 3N force calls that nothing
+    else shares, and FIRE is used.
     """
     if name != "auto":
         return name
-    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
+    return "newton" if dense_affordable(atoms) or analytic_jacobian(atoms) else "fire"
 
 
 #: Up to this many coordinates (N = 30) a sweep keeps the Jacobian of every relaxed state
@@ -141,7 +144,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
-        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
+        if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
     converged = bool(opt.run(fmax=fmax, steps=max_steps))
@@ -195,7 +198,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo
     for attempt in range(max_kicks + 1):
         if not result.converged:
             return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
-        jacobian = hessian(atoms) if dense_affordable(atoms) else None
+        jacobian = stability_jacobian(atoms)
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
         if value >= -eig_tol:
@@ -308,7 +311,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         Force tolerance of each relaxation (force unit).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`OPTIMIZERS`); 'auto' (the
-        default) is 'newton' up to N = 200, 'fire' beyond (:func:`resolve_optimizer`).
+        default) is 'newton' wherever the Jacobian is analytic or small (:func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps per relaxation attempt.
     stability : bool

@@ -96,9 +96,12 @@ def test_newton_sweep_finds_the_transitions_lbfgs_finds():
     np.testing.assert_allclose(a.transition_length, b.transition_length, atol=2 * tol)
 
 
-def test_auto_is_newton_for_dense_jacobians_and_fire_beyond():
+def test_auto_is_newton_for_dense_or_analytic_jacobians_and_fire_beyond():
     assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "newton"
-    assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "fire"
+    assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "newton"  # sparse analytic Hessian
+    assert resolve_optimizer("auto", make_system("mw", 201, 0.4)) == "newton"  # sparse analytic Jacobian
+    # exact-gradient MW forces have no analytic Jacobian: 3N force calls per Jacobian beyond DENSE_MAX
+    assert resolve_optimizer("auto", make_system("mw", 201, 0.4, forces="gradient")) == "fire"
     assert resolve_optimizer("bfgs", make_system("soft", 10, 0.4)) == "bfgs"
     atoms = make_system("soft", 4, 0.4)
     assert sweep(atoms, to=3.9, step=0.05).attrs["sweep_optimizer"] == "newton"

@@ -21,6 +21,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation, cell_axis
+from ..kernels.jacobian import SparseJacobian
 from ..stability import forward_difference_jacobian
 from ..validation import check_positions
 from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
@@ -109,18 +110,21 @@ class BubbleCalculator(Calculator):
         """Forces (N, 3) at centres ``positions`` (D) and cap separation ``length`` (D), nothing else."""
         return self.compute(positions, length)[1]
 
-    def force_jacobian(self, atoms, step=1e-5):
+    def force_jacobian(self, atoms, step=1e-5, sparse=False):
         """J = −∂F/∂x (3N, 3N) of this calculator's forces (constraints not included), force per D.
 
         Forward differences with step ``step`` (D) through :meth:`probe_forces` directly: ASE's
         per-call machinery (state check, Atoms copy, constraints) would cost about as much
         as a Morse–Witten solve at N = 10.  The results of the calculation at ``atoms``
-        are left in place.
+        are left in place.  ``sparse=True`` returns the same matrix as a
+        :class:`ase_bubbles.kernels.jacobian.SparseJacobian` (3N force calls and a dense
+        intermediate: no cheaper at large N; the analytic Jacobians are).
         """
         base = self.get_forces(atoms)
         saved = {name: getattr(self, name) for name in self._probe_restores}
         x0, length = self.atoms.positions.copy(), cap_separation(self.atoms)
         try:
-            return forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
+            jac = forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
         finally:
             self.__dict__.update(saved)
+        return SparseJacobian(jac) if sparse else jac

@@ -166,17 +166,21 @@ class MorseWitten(BubbleCalculator):
         """True if :meth:`force_jacobian` is analytic (contact forces)."""
         return self.parameters.forces == "contact"
 
-    def force_jacobian(self, atoms, step=1e-5):
+    def force_jacobian(self, atoms, step=1e-5, sparse=False):
         """J = −∂F/∂x (3N, 3N) of the Morse–Witten forces, γD per D (constraints not included).
 
         Contact forces: analytic, by implicit differentiation of the contact problem
-        (:meth:`ase_bubbles.kernels.contacts.ContactSolution.centre_force_jacobian`);
+        (:meth:`ase_bubbles.kernels.contacts.ContactSolution.centre_force_jacobian`), dense or,
+        with ``sparse=True``, as the sparse factors of its Schur complement
+        (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`, O(N) memory);
         gradient forces: forward differences with step ``step`` (D).
         """
         if self.parameters.forces != "contact":
-            return super().force_jacobian(atoms, step)
+            return super().force_jacobian(atoms, step, sparse)
         self.get_forces(atoms)
-        return -self._solution.centre_force_jacobian() * (FORCE_R_TO_D * self.parameters.gamma / RADIUS)
+        scale = -FORCE_R_TO_D * self.parameters.gamma / RADIUS
+        jac = self._solution.centre_force_jacobian(sparse=sparse)
+        return jac.scaled(scale) if sparse else scale * jac
 
     def compute(self, positions, length):
         p = self.parameters

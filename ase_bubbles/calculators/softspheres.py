@@ -1,10 +1,12 @@
 """Soft spheres (Durian's bubble model) between two caps, as an ASE calculator."""
 
 import numpy as np
+import scipy.sparse as sp
 from ase.constraints import FixAtoms
 
 from ..chain import bubble_diameters
 from ..caps import cap_separation
+from ..kernels.jacobian import block_matrix
 from ..kernels.softspheres import (LAWS, cylinder_hessian, cylinder_overlaps, soft_sphere_forces,
                                    soft_sphere_hessian)
 from ..validation import check_choice, check_number, check_positions
@@ -85,9 +87,11 @@ class SoftSpheres(BubbleCalculator):
             extra["wall_force"] = load
         return float(energy), forces, cap_forces, contacts, extra
 
-    def hessian(self, atoms):
+    def hessian(self, atoms, sparse=False):
         """Analytic Hessian (3N, 3N) of the calculator's energy (trap excluded), force per D.
 
+        ``sparse=False``: a dense array; ``sparse=True``: a CSR matrix with one 3×3 block per
+        touching pair and per sphere (O(N) memory, for long columns).
         Coordinates held by :class:`ase.constraints.FixAtoms` (pinned bubbles)
         are not degrees of freedom: their rows and columns are zero.
         """
@@ -96,16 +100,15 @@ class SoftSpheres(BubbleCalculator):
         positions, diameters, length = check_positions(atoms.positions), bubble_diameters(atoms), cap_separation(atoms)
         walls = self.wall_planes(atoms)
         hess = soft_sphere_hessian(positions, diameters, length, p.k_b, k_w, p.law,
-                                   planes=None if walls is None else walls[0])
+                                   planes=None if walls is None else walls[0], sparse=sparse)
+        n = len(positions)
         cylinder = self.cylinder(atoms)
         if cylinder is not None:
             blocks = cylinder_hessian(positions, 0.5 * diameters, *cylinder, k_w, p.law)
-            n = len(positions)
-            h4 = hess.reshape(n, 3, n, 3)
-            h4[np.arange(n), :, np.arange(n), :] += blocks
+            hess = hess + block_matrix(np.arange(n), np.arange(n), blocks, n, sparse)
         fixed = [c.index for c in atoms.constraints if isinstance(c, FixAtoms)]
         if fixed:
-            dof = (3 * np.concatenate(fixed)[:, None] + np.arange(3)).ravel()
-            hess[dof, :] = 0.0
-            hess[:, dof] = 0.0
+            keep = np.ones(3 * n)
+            keep[(3 * np.concatenate(fixed)[:, None] + np.arange(3)).ravel()] = 0.0
+            hess = (sp.diags(keep) @ hess @ sp.diags(keep)).tocsr() if sparse else keep[:, None] * hess * keep
         return hess

@@ -45,6 +45,7 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
 from . import morse_witten as mw
+from .jacobian import SparseJacobian, block_matrix, triplet_matrix
 
 _INV_8PI = 1.0 / mw.EIGHT_PI
 _F_CAP = mw.F_MAX_MONOTONE
@@ -464,8 +465,8 @@ class ContactSolution:
         t = self.geometry.topology
         return np.bincount(t.wall_index, self.forces[t.n_bb:], minlength=t.n_walls)
 
-    def centre_force_jacobian(self):
-        """(3M, 3M) dF/dY of the contact-mode centre forces (γR per R), the contact set held fixed.
+    def centre_force_jacobian(self, sparse=False):
+        """dF/dY of the contact-mode centre forces (γR per R), the contact set held fixed.
 
         Implicit differentiation of the KKT conditions on the loaded contacts A:
         g_A(f, Y) = ∂Φ/∂f_A = 0 gives H_AA df_A = −(∂g_A/∂Y) dY with H the
@@ -480,16 +481,24 @@ class ContactSolution:
         their direction, ∂u/∂Y_m = ``wall_turn``, which they must then carry
         (:func:`cylinder_walls` with ``turn=True``); without it they count as
         fixed planes.
+
+        ``sparse=False``: the dense (3M, 3M) array.  ``sparse=True``: the four factors
+        ∂F/∂Y|_f, D_A, B_A = D_A + f·∂K/∂Y, H_AA as a
+        :class:`ase_bubbles.kernels.jacobian.SparseJacobian` (O(M) memory; H⁻¹ makes the
+        matrix itself dense).
         """
         g, t, f = self.geometry, self.geometry.topology, self.forces
         m3, n_c = 3 * t.n_bubbles, len(f)
         side_dir, invd = g.side_dir, g.side_invd
         sb, so, sc = t.side_bubble, t.side_other, t.side_contact
+        loaded = np.flatnonzero(f > 0)
+        row_of = np.full(n_c, -1)
+        row_of[loaded] = np.arange(len(loaded))
+        xyz = np.arange(3)
         # D = −∂o/∂Y: row c, the columns of each side's bubble get −u_side
-        d = np.zeros((n_c, t.n_bubbles, 3))
-        np.add.at(d, (sc, sb), -side_dir)
+        d_rows, d_cols, d_vals = [np.repeat(sc, 3)], [(3 * sb[:, None] + xyz).ravel()], [-side_dir.ravel()]
         # B = D + Σ_c' f_c' ∂K_cc'/∂Y over the couplings (s1, s2) on one bubble
-        b = d.copy()
+        b_rows, b_cols, b_vals = list(d_rows), list(d_cols), list(d_vals)
         s1, s2 = t.cpl_sides[:, 0], t.cpl_sides[:, 1]
         c1, c2 = t.cpl_contacts[:, 0], t.cpl_contacts[:, 1]
         gp = mw.green_cos_derivative(g.cpl_cos)
@@ -504,24 +513,37 @@ class ContactSolution:
             a_b = a_b + np.einsum("sij,si->sj", turn[s1], u2) + np.einsum("sij,si->sj", turn[s2], u1)
         for row, other in ((c1, c2), (c2, c1)):
             w = (gp * f[other])[:, None]
-            np.add.at(b, (row, so[s1]), w * a_o1)
-            np.add.at(b, (row, so[s2]), w * a_o2)
-            np.add.at(b, (row, sb[s1]), w * a_b)
+            for bubble, value in ((so[s1], a_o1), (so[s2], a_o2), (sb[s1], a_b)):
+                b_rows.append(np.repeat(row, 3))
+                b_cols.append((3 * bubble[:, None] + xyz).ravel())
+                b_vals.append((w * value).ravel())
         # ∂F/∂Y at fixed f: −f (I − u uᵀ)/d (dY_partner − dY_self) per bubble side; −f J for a turning wall
         proj = (np.eye(3)[None] - side_dir[:, :, None] * side_dir[:, None, :]) * (f[sc] * invd)[:, None, None]
-        dfy = np.zeros((t.n_bubbles, 3, t.n_bubbles, 3))
-        np.add.at(dfy, (sb, slice(None), so), -proj)
-        np.add.at(dfy, (sb, slice(None), sb), proj)
         if turn is not None:
-            np.add.at(dfy, (sb, slice(None), sb), -f[sc][:, None, None] * turn)
-        jac = dfy.reshape(m3, m3)
-        loaded = np.flatnonzero(f > 0)
-        if len(loaded):
-            hess = g.coupling_matrix()[loaded[:, None], loaded]
-            hess.flat[::len(loaded) + 1] -= t.n_sides[loaded] * mw.self_term_derivative(f[loaded])
-            da, ba = d[loaded].reshape(len(loaded), m3), b[loaded].reshape(len(loaded), m3)
-            jac -= da.T @ scipy.linalg.solve(hess, ba, assume_a="pos")
-        return jac
+            self_block = proj - f[sc][:, None, None] * turn
+        else:
+            self_block = proj
+        a = block_matrix(np.concatenate([sb, sb]), np.concatenate([so, sb]), np.concatenate([-proj, self_block]),
+                         t.n_bubbles, sparse)
+
+        def loaded_rows(rows, cols, vals):
+            rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+            keep = row_of[rows] >= 0
+            return triplet_matrix(row_of[rows[keep]], cols[keep], vals[keep], (len(loaded), m3), sparse)
+
+        if not len(loaded):
+            return SparseJacobian(a) if sparse else a
+        da, ba = loaded_rows(d_rows, d_cols, d_vals), loaded_rows(b_rows, b_cols, b_vals)
+        both = (row_of[c1] >= 0) & (row_of[c2] >= 0)
+        r1, r2 = row_of[c1[both]], row_of[c2[both]]
+        diag = np.arange(len(loaded))
+        hess = triplet_matrix(np.concatenate([r1, r2, diag]), np.concatenate([r2, r1, diag]),
+                              np.concatenate([g.cpl_green[both], g.cpl_green[both],
+                                              -t.n_sides[loaded] * mw.self_term_derivative(f[loaded])]),
+                              (len(loaded), len(loaded)), sparse)
+        if sparse:
+            return SparseJacobian(a, da, ba, hess)
+        return a - da.T @ scipy.linalg.solve(hess, ba, assume_a="pos")
 
     def centre_forces(self, mode="contact"):
         """(M, 3) forces on the bubble centres, γR.

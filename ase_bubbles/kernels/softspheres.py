@@ -22,6 +22,7 @@ k_b·D, energies in k_b·D² for the Hookean law).
 import numpy as np
 
 from ..validation import check_no_coincident
+from .jacobian import block_matrix
 from .neighbours import candidate_pairs, scatter_pair_forces
 
 LAWS = ("hooke", "hertz")
@@ -196,13 +197,14 @@ def _dense_pairs(positions, radii, k_b, law):
 
 
 
-def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None):
-    """Dense Hessian (3N, 3N) of the soft-sphere energy, in k_b (force per D).
+def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None, sparse=False):
+    """Hessian (3N, 3N) of the soft-sphere energy, in k_b (force per D): dense, or CSR with ``sparse``.
 
     For a pair at distance d with overlap δ and V(δ): the block in the relative
     coordinate is V″ n nᵀ + (V′/d)(1 − n nᵀ) with V′ = dV/dd = −f(δ); caps add
     V″ to zz (a plane with normal n: V″ n nᵀ; ``planes`` as in
     :func:`soft_sphere_forces`).  Lengths in D, stiffness in units of the reference k_b.
+    The sparse matrix has one 3×3 block per touching pair and per sphere (O(N) memory).
     """
     n = len(positions)
     radii = 0.5 * diameters
@@ -215,20 +217,17 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
     unit = vec / dist[:, None]
     nn = unit[:, :, None] * unit[:, None, :]
     blocks = curvature[:, None, None] * nn - (force / dist)[:, None, None] * (np.eye(3) - nn)
-    hess = np.zeros((n, 3, n, 3))
-    for a, b, blk in zip(i, j, blocks):
-        hess[a, :, a, :] += blk
-        hess[b, :, b, :] += blk
-        hess[a, :, b, :] -= blk
-        hess[b, :, a, :] -= blk
+    # (a, a), (b, b) get +block, (a, b), (b, a) get −block
+    first, second = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
+    values = np.concatenate([blocks, blocks, -blocks, -blocks])
     if planes is not None:
-        for point, normal in planes:
-            d_w = radii - (positions - point) @ normal
-            on = np.flatnonzero(d_w > 0)
-            hess[on, :, on, :] += overlap_curvature(d_w[on], k_w, law)[:, None, None] * np.outer(normal, normal)
-        return hess.reshape(3 * n, 3 * n)
-    z = positions[:, 2]
-    for d_w in (radii - z, z + radii - length):
-        on = d_w > 0
-        hess[on, 2, on, 2] += k_w * (1.0 if law == "hooke" else 1.5 * np.sqrt(d_w[on]))
-    return hess.reshape(3 * n, 3 * n)
+        walls = [(radii - (positions - point) @ normal, np.outer(normal, normal)) for point, normal in planes]
+    else:
+        z, zz = positions[:, 2], np.diag([0.0, 0.0, 1.0])
+        walls = [(radii - z, zz), (z + radii - length, zz)]
+    for d_w, direction in walls:
+        on = np.flatnonzero(d_w > 0)
+        first, second = np.concatenate([first, on]), np.concatenate([second, on])
+        values = np.concatenate([values, overlap_curvature(d_w[on], k_w, law)[:, None, None] * direction])
+    return block_matrix(first, second, values, n, sparse)
+
