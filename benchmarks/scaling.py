@@ -1,12 +1,11 @@
 """Long columns: time per checked sweep step and peak memory against N (issue 13).
 
-    python benchmarks/scaling.py [--model mw|soft|both] [--sizes 100,300,1000,3000] [--state chain|helix|both]
+    python benchmarks/scaling.py [--model mw|soft|both] [--sizes 100,300,1000,3000] [--state chain|buckled|both]
 
 ``chain``: the issue's measurement, ``make_system(model, n, 0.4, length=0.97 n)`` swept with
 ``sweep(to=0.97 n − 0.2, step=0.1)`` (three checked steps of a straight chain, the first one
-relaxing the seeded perturbation).  ``helix``: a 3-D state, the Boerdijk–Coxeter helix (3-2-1)
-of n bubbles squeezed by 1 %, relaxed once (not timed), then swept by two more steps of
-0.1 D.  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
+relaxing the seeded perturbation).  ``buckled``: the same chain relaxed at L = 0.9 N, where
+it has buckled (not timed), then swept by two more steps of 0.1 D.  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
 table: seconds per checked step, its ratio to N = 100 divided by N/100 (1 = linear growth), the
 optimiser steps per step and the peak resident memory of the process (ru_maxrss, grows
 monotonically, so the sizes run in increasing order).
@@ -20,7 +19,6 @@ import warnings
 from _common import machine
 
 from ase_bubbles.calculators import ModelValidityWarning
-from ase_bubbles.ideal import boerdijk_coxeter, ideal_length
 from ase_bubbles.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -35,15 +33,12 @@ def chain_step(model, n):
     return elapsed / steps, result.optimizer_steps.sum() / steps, result
 
 
-def helix_step(model, n):
-    """Seconds per checked step of a relaxed, squeezed Boerdijk–Coxeter helix swept by 2 × 0.1 D."""
-    pos = boerdijk_coxeter(n, compression=0.99)
-    length = ideal_length(pos, 0.99)
-    atoms = make_system(model, n, 0.4, length=length)
-    atoms.positions[:] = pos + atoms.cell.diagonal() * [0.5, 0.5, 0.0]
-    sweep(atoms, to=length, step=0.1)  # relax the ideal packing once (not timed)
+def buckled_step(model, n):
+    """Seconds per checked step of a buckled chain (relaxed at L = 0.9 N, not timed) swept by 2 × 0.1 D."""
+    atoms = make_system(model, n, 0.4, length=0.9 * n)
+    sweep(atoms, to=0.9 * n, step=0.1)  # buckle and relax once (not timed)
     t0 = time.perf_counter()
-    result = sweep(atoms, to=length - 0.2, step=0.1)
+    result = sweep(atoms, to=0.9 * n - 0.2, step=0.1)
     elapsed = time.perf_counter() - t0
     steps = len(result.length) - 1  # the first row is the relaxed state again
     return elapsed / steps, result.optimizer_steps[1:].sum() / steps, result
@@ -53,15 +48,19 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("mw", "soft", "both"), default="both")
     parser.add_argument("--sizes", default="100,300,1000,3000")
-    parser.add_argument("--state", choices=("chain", "helix", "both"), default="both")
+    parser.add_argument("--state", choices=("chain", "buckled", "both"), default="both")
     args = parser.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     models = ("mw", "soft") if args.model == "both" else (args.model,)
-    states = ("chain", "helix") if args.state == "both" else (args.state,)
+    states = ("chain", "buckled") if args.state == "both" else (args.state,)
     print(machine())
     with open("/proc/loadavg") as f:
         print("load average at start:", " ".join(f.read().split()[:3]))
     print()
+    with warnings.catch_warnings():  # imports and first-call costs out of the first row
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        for model in models:
+            chain_step(model, 20)
     print("| model | state | N | s per checked step | (t/t₁₀₀)/(N/100) | optimiser steps per step "
           "| lowest eigenvalue | structure | peak RSS |")
     print("|---|---|---:|---:|---:|---:|---:|---|---:|")
@@ -71,7 +70,7 @@ def main():
             for n in sizes:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", ModelValidityWarning)
-                    per, opt_steps, result = (chain_step if state == "chain" else helix_step)(model, n)
+                    per, opt_steps, result = (chain_step if state == "chain" else buckled_step)(model, n)
                 first = (per, n) if first is None else first
                 growth = (per / first[0]) / (n / first[1])
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -51,6 +51,12 @@ def _check(centres, walls, cylinder=None):
     analytic = base.centre_force_jacobian()
     scale = np.abs(fd).max()
     np.testing.assert_allclose(analytic, fd, atol=2e-6 * max(scale, 1.0))
+    # the sparse Schur factors (long columns): the same matrix, and its products without forming it
+    sparse = base.centre_force_jacobian(sparse=True)
+    np.testing.assert_allclose(sparse.toarray(), analytic, atol=1e-10 * max(scale, 1.0))
+    v = np.random.default_rng(0).standard_normal(fd.shape[0])
+    np.testing.assert_allclose(sparse @ v, fd @ v, atol=2e-6 * max(scale, 1.0) * np.abs(v).sum())
+    np.testing.assert_allclose(sparse.T @ v, fd.T @ v, atol=2e-6 * max(scale, 1.0) * np.abs(v).sum())
     return True
 
 
@@ -118,7 +124,33 @@ def test_calculator_jacobian_is_the_finite_difference_one():
     trap = np.zeros((10, 3))
     trap[:, :2] = 0.4
     np.testing.assert_allclose(hessian(atoms), analytic + np.diag(trap.ravel()), atol=1e-12)
+    sparse = hessian(atoms, sparse=True)
+    assert sparse.schur and not sparse.symmetric
+    np.testing.assert_allclose(sparse.toarray(), analytic + np.diag(trap.ravel()), atol=1e-12)
     # the results of the state itself are untouched
     before = atoms.get_forces().copy()
     atoms.calc.force_jacobian(atoms)
     np.testing.assert_array_equal(atoms.get_forces(), before)
+
+
+def test_sparse_jacobian_of_a_long_buckled_column_is_local_and_exact():
+    """N = 120 buckled MW chain: the Schur factors hold O(N) numbers, J v equals central
+    differences of the calculator's forces along v, and the dense matrix they stand for."""
+    n = 120
+    atoms = make_system("mw", n, 0.4, length=0.97 * n, perturbation=0.05, seed=3)
+    atoms.get_forces()
+    jac = atoms.calc.force_jacobian(atoms, sparse=True)
+    contacts = len(atoms.calc.results["contact_forces"])
+    assert contacts >= n - 1 and jac.nnz < 60 * (3 * n + contacts)  # O(N), not (3N)² = 129600
+    x0, h = atoms.positions.copy(), 1e-6
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        v = rng.standard_normal(x0.shape)
+        out = []
+        for sign in (1, -1):
+            atoms.positions = x0 + sign * h * v
+            out.append(atoms.calc.get_forces(atoms).ravel())
+        atoms.positions = x0
+        fd = -(out[0] - out[1]) / (2 * h)
+        np.testing.assert_allclose(jac @ v.ravel(), fd, atol=1e-6 * np.abs(fd).max())
+    np.testing.assert_allclose(jac.toarray(), atoms.calc.force_jacobian(atoms), atol=1e-12)

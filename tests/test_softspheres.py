@@ -84,6 +84,43 @@ def test_analytic_hessian_matches_finite_differences(law):
         numeric[a] = -(fp - fm) / (2 * h)
     atoms.positions = x0
     np.testing.assert_allclose(analytic, numeric, atol=1e-6)
+    sparse = hessian(atoms, sparse=True)
+    assert sparse.symmetric and not sparse.schur
+    np.testing.assert_allclose(sparse.toarray(), numeric, atol=1e-6)
+
+
+@pytest.mark.parametrize("walls", ["flat", "slanted", "cylinder"])
+def test_sparse_hessian_is_the_dense_one_with_walls_and_glued_spheres(walls):
+    """The CSR Hessian (long columns) equals the dense one entry by entry, and central
+    differences of the forces; spheres held by FixAtoms have zero rows and columns in both."""
+    from ase.constraints import FixAtoms
+
+    from ase_bubbles.kernels.neighbours import BRUTE_FORCE_MAX
+
+    atoms = jammed_cluster(4, n=BRUTE_FORCE_MAX + 6, law="hertz", polydisperse=True)  # k-d tree pairs
+    if walls == "slanted":
+        atoms.calc.set(caps={"bottom": {"angle": 10.0, "azimuth": 30.0}, "top": "flat"})
+    if walls == "cylinder":
+        atoms.calc.set(cylinder_diameter=1.2)
+    atoms.set_constraint([*atoms.constraints, FixAtoms(indices=[3])])
+    dense = atoms.calc.hessian(atoms)
+    sparse = atoms.calc.hessian(atoms, sparse=True)
+    atoms.calc.get_forces(atoms)
+    assert sparse.nnz <= 9 * (len(atoms) + 2 * len(atoms.calc.results["pairs"]))
+    np.testing.assert_allclose(sparse.toarray(), dense, atol=1e-13)
+    assert not dense[9:12].any() and not dense[:, 9:12].any()
+    x0, h = atoms.positions.copy(), 1e-6
+    for a in (0, 5, 31, x0.size - 1):  # a few columns against central differences of the calculator's forces
+        out = []
+        for sign in (1, -1):
+            atoms.positions = x0
+            atoms.positions.flat[a] += sign * h
+            out.append(atoms.calc.get_forces(atoms).ravel())
+        column = -(out[0] - out[1]) / (2 * h)
+        column[9:12] = 0.0
+        np.testing.assert_allclose(np.asarray(sparse[:, a].todense()).ravel() * (a not in (9, 10, 11)),
+                                   column * (a not in (9, 10, 11)), atol=1e-6)
+    atoms.positions = x0
 
 
 def test_caching_and_cell_invalidation():
