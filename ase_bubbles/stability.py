@@ -166,10 +166,8 @@ def free_coordinates(atoms, jacobian=None):
 
 
 def _scale(jacobian):
-    """Largest entry of a dense J; for a sparse one the root-mean-square eigenvalue magnitude
-    ‖J x‖/‖x‖ of a fixed random x (the same order, without forming J)."""
-    if isinstance(jacobian, np.ndarray):
-        return float(np.abs(jacobian).max())
+    """The size of J (force per D): the root-mean-square eigenvalue magnitude ‖J x‖/‖x‖ of a
+    fixed random x, the same for a dense and a sparse J without forming the latter."""
     x = np.random.default_rng(0).standard_normal(jacobian.shape[0])
     return float(np.linalg.norm(jacobian @ x) / np.linalg.norm(x))
 

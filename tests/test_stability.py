@@ -1,0 +1,113 @@
+"""The stability test of long columns: sparse shift-invert eigenvalues against dense LAPACK.
+
+Every sparse answer (ase_bubbles.stability.sparse_lowest_mode) is compared with the dense
+eigen-decomposition of the same Jacobian projected on the free coordinates without the
+rotation about the axis (stability.free_basis), for stable (relaxed, buckled) and unstable
+(straight past the buckling threshold) chains of both models, and must be an eigenpair of J.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from ase_bubbles import stability
+from ase_bubbles.kernels.jacobian import SparseJacobian
+from ase_bubbles.sweep import sweep
+from ase_bubbles.system import make_system
+
+
+def relaxed(model, n, fraction, **kwargs):
+    atoms = make_system(model, n, 0.4, length=fraction * n, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sweep(atoms, to=fraction * n, step=0.1)  # stability on: leaves the straight saddle
+    return atoms
+
+
+def straight(model, n, fraction):
+    atoms = make_system(model, n, 0.4, length=fraction * n, perturbation=0.0)
+    atoms.positions[:, 2] = (np.arange(n) + 0.5) * atoms.cell[2, 2] / n
+    return atoms
+
+
+def dense_reference(atoms):
+    jac = stability.hessian(atoms)
+    basis = stability.free_basis(atoms, jac)
+    values = np.linalg.eigvals(basis.T @ jac @ basis)
+    return jac, float(values.real.min())
+
+
+def check_eigenpair(atoms, value, mode):
+    jac, expected = dense_reference(atoms)
+    assert value == pytest.approx(expected, abs=1e-9 * max(1.0, np.abs(jac).max()))
+    v = mode.ravel()
+    assert np.linalg.norm(v) == pytest.approx(1.0)
+    offset = atoms.positions[:, :2] - atoms.cell.diagonal()[:2] / 2
+    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
+    residual = jac @ v - value * v
+    if stability.free_coordinates(atoms, jac)[1] is not None:  # an exact zero mode: left out
+        assert abs(v @ rotation) < 1e-6 * np.linalg.norm(rotation)
+        residual -= (residual @ rotation) / (rotation @ rotation) * rotation
+    assert np.linalg.norm(residual) < 1e-6 * max(1.0, np.abs(jac).max())
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+@pytest.mark.parametrize("state", ["buckled", "straight"])
+def test_sparse_lowest_mode_is_the_dense_one(model, state):
+    n = 60
+    atoms = relaxed(model, n, 0.9) if state == "buckled" else straight(model, n, 0.9)
+    jac = stability.hessian(atoms, sparse=True)
+    value, mode = stability.sparse_lowest_mode(atoms, jac)
+    assert jac.lowest == value
+    if state == "straight":
+        assert value < -1e-3  # past the buckling threshold: a saddle
+    check_eigenpair(atoms, value, mode)
+
+
+def test_the_lowest_of_a_deep_band_of_unstable_modes_is_found():
+    """A straight soft chain squeezed far past threshold has a band of negative eigenvalues
+    (zig-zags of every wavelength); shift-invert around zero sees the band's top first and
+    must walk down to its bottom, certified by the inertia count."""
+    atoms = straight("soft", 80, 0.8)
+    jac, expected = dense_reference(atoms)
+    values = np.linalg.eigvalsh(jac)
+    assert (values < -1e-3).sum() > 20 and expected < -0.1
+    value, mode = stability.sparse_lowest_mode(atoms, stability.hessian(atoms, sparse=True))
+    check_eigenpair(atoms, value, mode)
+
+
+def test_long_columns_take_the_sparse_path_without_a_dense_matrix(monkeypatch):
+    """N = 150 (3N > DENSE_MAX): lowest_mode and a newton sweep never form J densely."""
+    def refuse(self):
+        raise AssertionError("dense Jacobian formed on the long-column path")
+
+    n = 150
+    assert not stability.dense_affordable(make_system("soft", n, 0.4))
+    for model in ("soft", "mw"):
+        atoms = straight(model, n, 0.95)
+        expected = dense_reference(atoms)[1]
+        monkeypatch.setattr(SparseJacobian, "toarray", refuse)
+        assert stability.lowest_mode(atoms)[0] == pytest.approx(expected, abs=1e-9)
+        atoms = make_system(model, n, 0.4, length=0.97 * n)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = sweep(atoms, to=0.97 * n - 0.1, step=0.1)
+        assert result.converged.all() and result.attrs["sweep_optimizer"] == "newton"
+        monkeypatch.undo()
+
+
+def test_no_convergence_falls_back_to_dense_then_says_so(monkeypatch):
+    from scipy.sparse.linalg import ArpackNoConvergence
+
+    def no_convergence(*args, **kwargs):
+        raise ArpackNoConvergence("ARPACK error -1: No convergence", np.zeros(0), np.zeros((0, 0)))
+
+    atoms = straight("mw", 110, 0.95)  # 330 coordinates: sparse, dense still affordable as a fallback
+    expected = dense_reference(atoms)[1]
+    monkeypatch.setattr(stability, "eigs", no_convergence)
+    monkeypatch.setattr(stability, "eigsh", no_convergence)
+    assert stability.lowest_mode(atoms)[0] == pytest.approx(expected, abs=1e-9)
+    monkeypatch.setattr(stability, "DENSE_MAX", 90)  # now 330 > 3 × 90: no dense fallback
+    with pytest.raises(stability.StabilityTestFailed, match="shift-invert ARPACK"):
+        stability.lowest_mode(atoms)
