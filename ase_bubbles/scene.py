@@ -84,7 +84,7 @@ from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
 from .storage import SCHEMA_VERSION, SweepRecorder
-from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult,
+from .sweep import (DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES, RelaxResult, fallback_optimizer,
                     SweepResult, recorded_state, relax, resolve_optimizer, stabilise, sweep)
 from .system import DEFAULT_PERTURBATION, make_system, model_name
 from .trap import trap_of
@@ -687,7 +687,7 @@ def _relax_at_rest(atoms, p):
     saved = atoms.positions.copy()
     result, value = None, float("nan")
     first = resolve_optimizer(p.optimizer, atoms)
-    for name in (first, FALLBACK_OPTIMIZER[first]):
+    for name in (first, fallback_optimizer(first, atoms)):
         atoms.positions = saved
         try:
             if p.stability:

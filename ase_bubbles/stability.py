@@ -257,7 +257,7 @@ def _dense_lowest_mode(atoms, jacobian, symmetric):
     return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
 
 
-def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=6):
+def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     """:func:`lowest_mode` for a sparse J (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`).
 
     J is restricted to the free coordinates and the rotation about the axis is moved out
@@ -267,7 +267,8 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=6):
     iteration one solve with the sparse LU of the bordered matrix of J − σI) finds the
     :data:`SPARSE_EIGENVALUES` eigenvalues nearest a shift σ below zero and below the
     Rayleigh quotient of ``guess``.  Where one of them lies below σ, lower ones may lie
-    beyond the disc searched: σ moves below it and the search repeats.  For a symmetric J
+    beyond the disc searched: σ moves below it (to about twice it, so that a deep band of
+    unstable modes is crossed in a few steps) and the search repeats.  For a symmetric J
     the answer is certified by Sylvester's law of inertia (no eigenvalue below it,
     :meth:`~ase_bubbles.kernels.jacobian.SparseJacobian.count_below`).  Fallbacks: a new
     shift and a larger Krylov space when ARPACK does not converge, then LAPACK on the dense
@@ -291,7 +292,10 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=6):
             sigma = min(sigma, float(v0 @ (penalised @ v0)) / float(v0 @ v0))
         else:
             v0 = None
-    sigma -= max(1e-3 * abs(sigma), 1e-6 * scale)
+    # far enough below zero that the top of a band of unstable modes is among the nearest
+    # eigenvalues (1e-6 × scale was not: at N = 1000 six stable modes lay closer), near enough
+    # that ARPACK converges fast on the clustered soft modes of a long column
+    sigma -= max(1e-3 * abs(sigma), 1e-3 * scale)
     k = min(SPARSE_EIGENVALUES, n - 2)
     ncv = None
     failure = "no attempt"
@@ -312,7 +316,9 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=6):
         value = float(values[lowest].real)
         radius = float(np.abs(values - sigma).max())
         if value < sigma:  # eigenvalues below σ: lower ones may lie outside the disc searched
-            sigma = value - max(radius, 1e-6 * scale)
+            # a band of unstable modes (a long straight chain past threshold) can reach far below:
+            # step down geometrically (σ → ~2λ); a σ below the whole spectrum is harmless
+            sigma = value - max(radius, abs(value), 1e-6 * scale)
             v0 = modes[:, lowest].real
             failure = f"the search moved below {value:.6g}"
             continue

@@ -68,6 +68,14 @@ OPTIMIZERS = {
 #: in all).
 FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
 
+def fallback_optimizer(name, atoms):
+    """The optimiser that retries a relaxation ``name`` left unconverged: :data:`FALLBACK_OPTIMIZER`,
+    except that BFGS (a dense (3N)² inverse Hessian, O(N³) per step) gives way to FIRE beyond
+    :data:`ase_bubbles.stability.DENSE_MAX` coordinates, so that a long column stays O(N)."""
+    fallback = FALLBACK_OPTIMIZER[name]
+    return "fire" if fallback == "bfgs" and not dense_affordable(atoms) else fallback
+
+
 #: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
 OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
 #: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
@@ -422,7 +430,7 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             atoms.positions = saved_positions
             set_cap_separation(atoms, saved_length)
             spent = result.steps
-            result, value = relax_at(target, FALLBACK_OPTIMIZER[optimizer])
+            result, value = relax_at(target, fallback_optimizer(optimizer, atoms))
             result.steps += spent
         if result.converged or level >= refine or saved_length == target:
             return result, value
