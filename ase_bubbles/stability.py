@@ -257,6 +257,21 @@ def _dense_lowest_mode(atoms, jacobian, symmetric):
     return float(values[k].real), (mode / np.linalg.norm(mode)).reshape(-1, 3)
 
 
+def _coarse_eigenvalues(reduced, penalised, vectors, weight, sigma, k, ncv):
+    """Real parts of a few eigenvalues near ``sigma`` to three digits, within a few ARPACK restarts
+    (what has converged if ARPACK stops early; empty if nothing has)."""
+    n = reduced.shape[0]
+    try:
+        inverse = LinearOperator((n, n), matvec=reduced.shifted_solver(-sigma, vectors, weight), dtype=float)
+        values = eigs(penalised, k=k, sigma=sigma, OPinv=inverse, ncv=ncv, tol=1e-3, maxiter=5,
+                      return_eigenvectors=False)
+    except ArpackNoConvergence as exc:
+        values = exc.eigenvalues
+    except (ArpackError, RuntimeError):
+        values = np.zeros(0)
+    return np.asarray(values).real
+
+
 def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     """:func:`lowest_mode` for a sparse J (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`).
 
@@ -270,7 +285,9 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     beyond the disc searched: σ moves below it (to about twice it, so that a deep band of
     unstable modes is crossed in a few steps) and the search repeats.  For a symmetric J
     the answer is certified by Sylvester's law of inertia (no eigenvalue below it,
-    :meth:`~ase_bubbles.kernels.jacobian.SparseJacobian.count_below`).  Fallbacks: a new
+    :meth:`~ase_bubbles.kernels.jacobian.SparseJacobian.count_below`); for a non-symmetric
+    one, which has no such count, a coarse look 10⁻³ × the size of J below it
+    (:func:`_coarse_eigenvalues`) must find nothing lower.  Fallbacks: a new
     shift and a larger Krylov space when ARPACK does not converge, then LAPACK on the dense
     J where 3N ≤ 3 × :data:`DENSE_MAX`, else :class:`StabilityTestFailed`.  The value is
     left in ``jacobian.lowest``.
@@ -292,25 +309,23 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
             sigma = min(sigma, float(v0 @ (penalised @ v0)) / float(v0 @ v0))
         else:
             v0 = None
-    # far enough below zero that the top of a band of unstable modes is among the nearest
-    # eigenvalues (1e-6 × scale was not: at N = 1000 six stable modes lay closer), near enough
-    # that ARPACK converges fast on the clustered soft modes of a long column
-    sigma -= max(1e-3 * abs(sigma), 1e-3 * scale)
+    # just below zero: the soft modes of a long column cluster near zero (twists of a buckled
+    # chain, ~1/N²), and a shift far below them would make shift-invert converge slowly
+    sigma -= max(1e-3 * abs(sigma), 1e-6 * scale)
     k = min(SPARSE_EIGENVALUES, n - 2)
-    ncv = None
+    ncv = min(n - 1, max(2 * k + 1, 20))
     failure = "no attempt"
+    probed = False
     for _ in range(attempts):
         try:
             solve = reduced.shifted_solver(-sigma, vectors, weight)
             inverse = LinearOperator((n, n), matvec=solve, dtype=float)
-            if reduced.symmetric:
-                values, modes = eigsh(penalised, k=k, sigma=sigma, OPinv=inverse, v0=v0, ncv=ncv, tol=1e-10)
-            else:
-                values, modes = eigs(penalised, k=k, sigma=sigma, OPinv=inverse, v0=v0, ncv=ncv, tol=1e-10)
+            solver = eigsh if reduced.symmetric else eigs
+            values, modes = solver(penalised, k=k, sigma=sigma, OPinv=inverse, v0=v0, ncv=ncv, tol=1e-9)
         except (ArpackNoConvergence, ArpackError, RuntimeError) as exc:  # RuntimeError: σ is an eigenvalue
             failure = str(exc)
             sigma -= max(0.1 * abs(sigma), 1e-3 * scale)
-            ncv = min(n - 1, 2 * (ncv or 2 * k + 1))
+            ncv = min(n - 1, 2 * ncv)
             continue
         lowest = int(np.argmin(values.real))
         value = float(values[lowest].real)
@@ -327,6 +342,16 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
             if below:  # not the lowest: search below it
                 sigma = value - max(radius, abs(value), 1e-3 * scale)
                 failure = f"{below} eigenvalue(s) below {value:.6g} (inertia)"
+                continue
+        elif not probed:
+            # no inertia for a non-symmetric J: one short, coarse look further down (a band of
+            # unstable modes can lie beyond the stable modes nearest σ, as for a straight chain
+            # of 1000 squeezed 10 % at once); if it sees anything lower, search from there
+            probed = True
+            deeper = _coarse_eigenvalues(reduced, penalised, vectors, weight, min(value, 0.0) - 1e-3 * scale, k, ncv)
+            if deeper.size and deeper.min() < value - 1e-6 * scale:
+                sigma = float(deeper.min()) - 1e-3 * scale
+                failure = f"a coarse look found {deeper.min():.6g}"
                 continue
         mode = modes[:, lowest]
         mode = mode.real if np.abs(mode.real).max() > 0 else mode.imag

@@ -4,8 +4,8 @@
 
 ``chain``: the issue's measurement, ``make_system(model, n, 0.4, length=0.97 n)`` swept with
 ``sweep(to=0.97 n − 0.2, step=0.1)`` (three checked steps of a straight chain, the first one
-relaxing the seeded perturbation).  ``buckled``: the same chain relaxed at L = 0.9 N, where
-it has buckled (not timed), then swept by two more steps of 0.1 D.  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
+relaxing the seeded perturbation).  ``buckled``: the ideal zig-zag (amplitude 0.3 D, 1 %
+compression, L ≈ 0.89 N) relaxed once (not timed), then swept by two more steps of 0.1 D.  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
 table: seconds per checked step, its ratio to N = 100 divided by N/100 (1 = linear growth), the
 optimiser steps per step and the peak resident memory of the process (ru_maxrss, grows
 monotonically, so the sizes run in increasing order).
@@ -19,6 +19,7 @@ import warnings
 from _common import machine
 
 from ase_bubbles.calculators import ModelValidityWarning
+from ase_bubbles.ideal import buckled_chain, ideal_length
 from ase_bubbles.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -34,11 +35,18 @@ def chain_step(model, n):
 
 
 def buckled_step(model, n):
-    """Seconds per checked step of a buckled chain (relaxed at L = 0.9 N, not timed) swept by 2 × 0.1 D."""
-    atoms = make_system(model, n, 0.4, length=0.9 * n)
-    sweep(atoms, to=0.9 * n, step=0.1)  # buckle and relax once (not timed)
+    """Seconds per checked step of a buckled chain swept by 2 × 0.1 D.
+
+    Built as the ideal zig-zag of amplitude 0.3 D at 1 % compression
+    (:func:`ase_bubbles.ideal.buckled_chain`, L ≈ 0.89 N) and relaxed once there (not timed).
+    """
+    pos = buckled_chain(n, amplitude=0.3, compression=0.99)
+    length = ideal_length(pos, 0.99)
+    atoms = make_system(model, n, 0.4, length=length)
+    atoms.positions[:] = pos + atoms.cell.diagonal() * [0.5, 0.5, 0.0]
+    sweep(atoms, to=length, step=0.1)  # relax once (not timed)
     t0 = time.perf_counter()
-    result = sweep(atoms, to=0.9 * n - 0.2, step=0.1)
+    result = sweep(atoms, to=length - 0.2, step=0.1)
     elapsed = time.perf_counter() - t0
     steps = len(result.length) - 1  # the first row is the relaxed state again
     return elapsed / steps, result.optimizer_steps[1:].sum() / steps, result
