@@ -35,10 +35,14 @@ from .gravity import Gravity
 from .kernels.jacobian import SparseJacobian
 from .trap import RadialConfinement, trap_of
 
-#: Up to this many coordinates the Jacobian is dense and its eigenvalues come from LAPACK;
-#: beyond, an analytic Jacobian is sparse (:func:`sparse_lowest_mode`) and any other is
-#: probed by ARPACK on finite-difference Jacobian-vector products.
-DENSE_MAX = 300
+#: Up to this many coordinates an analytic Jacobian is dense and its eigenvalues come from
+#: LAPACK; beyond, it is sparse (:func:`sparse_lowest_mode`).
+DENSE_MAX = 150
+#: Up to this many coordinates a forward-difference Jacobian (3N force calls) is formed densely;
+#: beyond, ARPACK probes finite-difference Jacobian-vector products.
+FD_DENSE_MAX = 600
+#: Up to this many coordinates the dense eigenproblem is the fallback of a sparse search that failed.
+DENSE_FALLBACK_MAX = 1800
 #: Eigenvalues ARPACK finds around its shift per attempt (:func:`sparse_lowest_mode`).
 SPARSE_EIGENVALUES = 6
 
@@ -107,9 +111,9 @@ def analytic_jacobian(atoms):
 
 
 def stability_jacobian(atoms, step=1e-5):
-    """The Jacobian the stability test and Newton share, in the form that scales: dense up to
-    :data:`DENSE_MAX` coordinates, sparse beyond where analytic, else None (ARPACK then probes
-    the forces, :func:`lowest_mode`)."""
+    """The Jacobian the stability test and Newton share, in the form that scales: dense where
+    :func:`dense_affordable`, sparse beyond where analytic, else None (ARPACK then probes the
+    forces, :func:`lowest_mode`)."""
     if dense_affordable(atoms):
         return hessian(atoms, step)
     return hessian(atoms, step, sparse=True) if analytic_jacobian(atoms) else None
@@ -139,10 +143,12 @@ class StabilityTestFailed(CalculationFailed):
 def dense_affordable(atoms):
     """Is the dense Jacobian and its eigen-decomposition the way to the lowest mode?
 
-    Up to :data:`DENSE_MAX` coordinates, where LAPACK on the (3N, 3N) matrix is faster than
-    sparse shift-invert (docs/performance.md); beyond, :func:`stability_jacobian` is sparse.
+    An analytic J (:func:`analytic_jacobian`) up to :data:`DENSE_MAX` coordinates (N = 50),
+    where LAPACK on the (3N, 3N) matrix is about as fast as sparse shift-invert
+    (docs/performance.md), and sparse beyond; a forward-difference J up to
+    :data:`FD_DENSE_MAX` coordinates, and ARPACK on its products beyond.
     """
-    return 3 * len(atoms) <= DENSE_MAX
+    return 3 * len(atoms) <= (DENSE_MAX if analytic_jacobian(atoms) else FD_DENSE_MAX)
 
 
 def free_coordinates(atoms, jacobian=None):
@@ -289,7 +295,7 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     one, which has no such count, a coarse look 10⁻³ × the size of J below it
     (:func:`_coarse_eigenvalues`) must find nothing lower.  Fallbacks: a new
     shift and a larger Krylov space when ARPACK does not converge, then LAPACK on the dense
-    J where 3N ≤ 3 × :data:`DENSE_MAX`, else :class:`StabilityTestFailed`.  The value is
+    J where 3N ≤ :data:`DENSE_FALLBACK_MAX`, else :class:`StabilityTestFailed`.  The value is
     left in ``jacobian.lowest``.
     """
     n3 = 3 * len(atoms)
@@ -359,7 +365,7 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
         full[free] = mode / np.linalg.norm(mode)
         jacobian.lowest = value
         return value, full.reshape(-1, 3)
-    if n3 <= 3 * DENSE_MAX:
+    if n3 <= DENSE_FALLBACK_MAX:
         value, mode = _dense_lowest_mode(atoms, jacobian.toarray(), reduced.symmetric)
         jacobian.lowest = value
         return value, mode

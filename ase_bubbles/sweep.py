@@ -71,9 +71,13 @@ FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton":
 def fallback_optimizer(name, atoms):
     """The optimiser that retries a relaxation ``name`` left unconverged: :data:`FALLBACK_OPTIMIZER`,
     except that BFGS (a dense (3N)² inverse Hessian, O(N³) per step) gives way to FIRE beyond
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates, so that a long column stays O(N)."""
+    :data:`BFGS_MAX` coordinates, so that a long column stays O(N)."""
     fallback = FALLBACK_OPTIMIZER[name]
-    return "fire" if fallback == "bfgs" and not dense_affordable(atoms) else fallback
+    return "fire" if fallback == "bfgs" and atoms.positions.size > BFGS_MAX else fallback
+
+
+#: Beyond this many coordinates (N = 200) BFGS is no fallback: FIRE is (:func:`fallback_optimizer`).
+BFGS_MAX = 600
 
 
 #: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
@@ -86,12 +90,12 @@ def resolve_optimizer(name, atoms):
     """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
     'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes anyway: dense up to
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates, and sparse at any N where it
+    Jacobian, which the stability test computes anyway: sparse at any N where it
     is analytic (soft spheres; Morse–Witten contact forces with only the trap and
-    gravity as constraints), so newton is used at every size there.  Beyond
-    DENSE_MAX a forward-difference Jacobian costs 3N force calls that nothing
-    else shares, and FIRE is used.
+    gravity as constraints), so newton is used at every size there.  A
+    forward-difference Jacobian is dense up to
+    :data:`ase_bubbles.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
+    would cost 3N force calls that nothing else shares, and FIRE is used.
     """
     if name != "auto":
         return name

@@ -100,7 +100,7 @@ def test_auto_is_newton_for_dense_or_analytic_jacobians_and_fire_beyond():
     assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "newton"
     assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "newton"  # sparse analytic Hessian
     assert resolve_optimizer("auto", make_system("mw", 201, 0.4)) == "newton"  # sparse analytic Jacobian
-    # exact-gradient MW forces have no analytic Jacobian: 3N force calls per Jacobian beyond DENSE_MAX
+    # exact-gradient MW forces have no analytic Jacobian: 3N force calls per Jacobian beyond FD_DENSE_MAX
     assert resolve_optimizer("auto", make_system("mw", 201, 0.4, forces="gradient")) == "fire"
     assert resolve_optimizer("bfgs", make_system("soft", 10, 0.4)) == "bfgs"
     atoms = make_system("soft", 4, 0.4)

@@ -78,7 +78,7 @@ def test_the_lowest_of_a_deep_band_of_unstable_modes_is_found():
 
 
 def test_long_columns_take_the_sparse_path_without_a_dense_matrix(monkeypatch):
-    """N = 150 (3N > DENSE_MAX): lowest_mode and a newton sweep never form J densely."""
+    """N = 150 (3N = 450 > DENSE_MAX): lowest_mode and a newton sweep never form J densely."""
     def refuse(self):
         raise AssertionError("dense Jacobian formed on the long-column path")
 
@@ -108,6 +108,6 @@ def test_no_convergence_falls_back_to_dense_then_says_so(monkeypatch):
     monkeypatch.setattr(stability, "eigs", no_convergence)
     monkeypatch.setattr(stability, "eigsh", no_convergence)
     assert stability.lowest_mode(atoms)[0] == pytest.approx(expected, abs=1e-9)
-    monkeypatch.setattr(stability, "DENSE_MAX", 90)  # now 330 > 3 × 90: no dense fallback
+    monkeypatch.setattr(stability, "DENSE_FALLBACK_MAX", 90)  # now 330 > 90: no dense fallback
     with pytest.raises(stability.StabilityTestFailed, match="shift-invert ARPACK"):
         stability.lowest_mode(atoms)

@@ -242,6 +242,7 @@ def test_a_stability_test_that_does_not_converge_says_so(monkeypatch):
         raise ArpackNoConvergence("ARPACK error -1: No convergence", np.zeros(0), np.zeros((0, 0)))
 
     monkeypatch.setattr(stability, "DENSE_MAX", 3)  # 4 soft spheres (12 coordinates) take the ARPACK path
+    monkeypatch.setattr(stability, "DENSE_FALLBACK_MAX", 3)  # ... and have no dense fallback
     monkeypatch.setattr(stability, "eigs", no_convergence)
     monkeypatch.setattr(stability, "eigsh", no_convergence)
     atoms = make_system("soft", 4, 0.4)
