@@ -19,7 +19,8 @@ as the rotation about the tube axis) is one sparse LU (SuperLU) of the bordered 
     [B         −H      0   ] [y] = [0]        (y = H⁻¹ B x,  t = C Vᵀ x),
     [Vᵀ         0    −C⁻¹  ] [t]   [0]
 
-of size 3N + C + p with O(N) non-zeros.  Without the Schur part and with A symmetric the
+of size 3N + C + p with O(N) non-zeros (the solves factor it without the V rows and
+columns, which would fill the factors, and add V by the Sherman–Morrison–Woodbury formula).  Without the Schur part and with A symmetric the
 bordered matrix is symmetric, and the signs of the pivots of its LDLᵀ factorisation count
 the eigenvalues below a shift (Sylvester's law of inertia), which certifies the lowest one.
 Units: whatever the caller's (the calculators: force per D).
@@ -171,17 +172,29 @@ class SparseJacobian(LinearOperator):
     def shifted_solver(self, shift=0.0, vectors=None, weight=1.0):
         """x = (J + shift·I + weight·V Vᵀ)⁻¹ b as a function of b (one sparse LU, then O(N) per solve).
 
+        The LU (SuperLU, minimum-degree ordering of AᵀA, which keeps the band of a column
+        narrow) is of the bordered matrix without V; the penalty enters by the
+        Sherman–Morrison–Woodbury formula, so that its dense columns do not fill the factors.
         Raises RuntimeError (SuperLU's "Factor is exactly singular") where the matrix is singular.
         """
         n = self.shape[0]
-        matrix = self.bordered(shift, vectors, weight)
-        lu = splu(matrix)
+        matrix = self.bordered(shift)
+        lu = splu(matrix, permc_spec="MMD_ATA")
         extra = matrix.shape[0] - n
 
-        def solve(rhs):
+        def base(rhs):
             rhs = np.asarray(rhs, dtype=float)
-            full = np.concatenate([rhs, np.zeros((extra,) + rhs.shape[1:])])
-            return lu.solve(full)[:n]
+            return lu.solve(np.concatenate([rhs, np.zeros((extra,) + rhs.shape[1:])]))[:n]
+
+        if vectors is None:
+            return base
+        v = np.asarray(vectors, dtype=float).reshape(n, -1)
+        z = base(v)                                               # (J + sI)⁻¹ V
+        small = np.linalg.inv(np.eye(v.shape[1]) / weight + v.T @ z)
+
+        def solve(rhs):
+            y = base(rhs)
+            return y - z @ (small @ (v.T @ y))
 
         return solve
 
