@@ -153,3 +153,23 @@ def test_default_sweep_converges_where_a_stalled_newton_run_needs_rescue():
         warnings.simplefilter("ignore")
         result = sweep(atoms, to=4.7, step=0.05)
     assert result.attrs["sweep_optimizer"] == "newton" and result.converged.all()
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_newton_with_the_sparse_jacobian_relaxes_a_long_chain(model):
+    """N = 300 (900 coordinates, the sparse path): a perturbed chain at L = 0.97 N relaxes in a few
+    Newton steps to the straight chain, whose cap force is the analytic one — soft spheres
+    (k_w = k_b): F = (N − L)/(N + 1); Morse–Witten: L/D = N[1 − Δ(f)], F = f/2 γD."""
+    from ase_bubbles.kernels.jacobian import SparseJacobian
+    from ase_bubbles.kernels.morse_witten import chain_force
+
+    n = 300
+    length = 0.97 * n
+    atoms = make_system(model, n, 0.4, length=length, perturbation=0.02, seed=4)
+    opt = PseudoTransient(atoms, logfile=None)
+    assert opt.run(fmax=1e-9, steps=60)
+    assert isinstance(opt.jacobian, SparseJacobian) and 1 <= opt.nsteps <= 30
+    offset = atoms.positions[:, :2] - atoms.cell.diagonal()[:2] / 2
+    assert np.abs(offset).max() < 1e-6  # back on the axis
+    expected = (n - length) / (n + 1) if model == "soft" else 0.5 * float(chain_force(1.0 - length / n))
+    np.testing.assert_allclose(atoms.calc.results["cap_forces"], [expected, expected], rtol=1e-6)
