@@ -5,7 +5,8 @@
 ``chain``: the issue's measurement, ``make_system(model, n, 0.4, length=0.97 n)`` swept with
 ``sweep(to=0.97 n − 0.2, step=0.1)`` (three checked steps of a straight chain, the first one
 relaxing the seeded perturbation).  ``buckled``: the ideal zig-zag (amplitude 0.3 D, 1 %
-compression, L ≈ 0.89 N) relaxed once (not timed), then swept by two more steps of 0.1 D.  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
+compression, L ≈ 0.89 N) relaxed once (not timed), then swept by two more steps of 0.1 D (three
+checked steps: the first one re-checks the relaxed state).  Every step is a relaxation ('auto' optimiser) and a stability test.  Prints a Markdown
 table: seconds per checked step, its ratio to N = 100 divided by N/100 (1 = linear growth), the
 optimiser steps per step and the peak resident memory of the process (ru_maxrss, grows
 monotonically, so the sizes run in increasing order).
@@ -48,8 +49,8 @@ def buckled_step(model, n):
     t0 = time.perf_counter()
     result = sweep(atoms, to=length - 0.2, step=0.1)
     elapsed = time.perf_counter() - t0
-    steps = len(result.length) - 1  # the first row is the relaxed state again
-    return elapsed / steps, result.optimizer_steps[1:].sum() / steps, result
+    steps = len(result.length)  # the first row, the relaxed state again, is checked as well
+    return elapsed / steps, result.optimizer_steps.sum() / steps, result
 
 
 def main():
