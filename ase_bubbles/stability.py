@@ -24,6 +24,8 @@ lowest eigenvalues come from shift-invert ARPACK on sparse LU solves
 Units: lengths in D, eigenvalues in force per D.
 """
 
+from functools import lru_cache
+
 import numpy as np
 import scipy.linalg
 from ase.calculators.calculator import CalculationFailed
@@ -174,8 +176,17 @@ def free_coordinates(atoms, jacobian=None):
 def _scale(jacobian):
     """The size of J (force per D): the root-mean-square eigenvalue magnitude ‖J x‖/‖x‖ of a
     fixed random x, the same for a dense and a sparse J without forming the latter."""
-    x = np.random.default_rng(0).standard_normal(jacobian.shape[0])
-    return float(np.linalg.norm(jacobian @ x) / np.linalg.norm(x))
+    x = _probe_vector(jacobian.shape[0])
+    return float(np.linalg.norm(jacobian @ x))
+
+
+@lru_cache(maxsize=8)
+def _probe_vector(n):
+    """A fixed random unit vector of length n (read-only)."""
+    x = np.random.default_rng(0).standard_normal(n)
+    x /= np.linalg.norm(x)
+    x.setflags(write=False)
+    return x
 
 
 def free_basis(atoms, jacobian=None):
