@@ -303,8 +303,8 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     unstable modes is crossed in a few steps) and the search repeats.  For a symmetric J
     the answer is certified by Sylvester's law of inertia (no eigenvalue below it,
     :meth:`~ase_bubbles.kernels.jacobian.SparseJacobian.count_below`); for a non-symmetric
-    one, which has no such count, a coarse look 10⁻³ × the size of J below it
-    (:func:`_coarse_eigenvalues`) must find nothing lower.  Fallbacks: a new
+    one, which has no such count, a coarse look twice as deep (:func:`_coarse_eigenvalues`,
+    around 2λ, or 10⁻³ × the size of J below zero for λ ≥ 0) must find nothing lower.  Fallbacks: a new
     shift and a larger Krylov space when ARPACK does not converge, then LAPACK on the dense
     J where 3N ≤ :data:`DENSE_FALLBACK_MAX`, else :class:`StabilityTestFailed`.  The value is
     left in ``jacobian.lowest``.
@@ -332,7 +332,6 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
     k = min(SPARSE_EIGENVALUES, n - 2)
     ncv = min(n - 1, max(2 * k + 1, 20))
     failure = "no attempt"
-    probed = False
     for _ in range(attempts):
         try:
             solve = reduced.shifted_solver(-sigma, vectors, weight)
@@ -360,14 +359,15 @@ def sparse_lowest_mode(atoms, jacobian, guess=None, attempts=16):
                 sigma = value - max(radius, abs(value), 1e-3 * scale)
                 failure = f"{below} eigenvalue(s) below {value:.6g} (inertia)"
                 continue
-        elif not probed:
-            # no inertia for a non-symmetric J: one short, coarse look further down (a band of
-            # unstable modes can lie beyond the stable modes nearest σ, as for a straight chain
-            # of 1000 squeezed 10 % at once); if it sees anything lower, search from there
-            probed = True
-            deeper = _coarse_eigenvalues(reduced, penalised, vectors, weight, min(value, 0.0) - 1e-3 * scale, k, ncv)
-            if deeper.size and deeper.min() < value - 1e-6 * scale:
-                sigma = float(deeper.min()) - 1e-3 * scale
+        else:
+            # no inertia for a non-symmetric J: a short, coarse look twice as deep (or just below
+            # zero) must see nothing lower — a band of unstable modes can lie beyond the stable
+            # modes nearest σ (a straight chain of 1000 squeezed 10 % at once), and the walk down
+            # a band can stop inside it
+            depth = min(2.0 * value, 0.0) - 1e-3 * scale
+            deeper = _coarse_eigenvalues(reduced, penalised, vectors, weight, depth, k, ncv)
+            if deeper.size and deeper.min() < value - max(1e-2 * abs(value), 1e-6 * scale):
+                sigma = float(deeper.min()) - max(radius, 1e-3 * scale)
                 failure = f"a coarse look found {deeper.min():.6g}"
                 continue
         mode = modes[:, lowest]

@@ -111,3 +111,15 @@ def test_no_convergence_falls_back_to_dense_then_says_so(monkeypatch):
     monkeypatch.setattr(stability, "DENSE_FALLBACK_MAX", 90)  # now 330 > 90: no dense fallback
     with pytest.raises(stability.StabilityTestFailed, match="shift-invert ARPACK"):
         stability.lowest_mode(atoms)
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_a_band_beyond_the_nearest_stable_modes_is_not_missed(monkeypatch, model):
+    """A straight chain of 120 squeezed 10 % at once: a band of unstable modes from about −10⁻³
+    down to −0.22 γ, with stable modes nearer zero.  With one eigenvalue per ARPACK search the
+    nearest is stable; the inertia count (soft spheres) or the coarse look twice as deep
+    (Morse–Witten, non-symmetric) must still lead the search to the bottom of the band."""
+    monkeypatch.setattr(stability, "SPARSE_EIGENVALUES", 1)
+    atoms = straight(model, 120, 0.9)
+    value, mode = stability.sparse_lowest_mode(atoms, stability.hessian(atoms, sparse=True))
+    check_eigenpair(atoms, value, mode)
