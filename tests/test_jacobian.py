@@ -31,6 +31,7 @@ def test_schur_products_solves_and_array_are_the_dense_ones(seed):
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(a.shape[0])
     np.testing.assert_allclose(jac.toarray(), dense, atol=1e-12)
+    np.testing.assert_allclose(jac.diagonal(chunk=7), np.diagonal(dense), atol=1e-12)
     np.testing.assert_allclose(jac @ x, dense @ x, atol=1e-12)
     np.testing.assert_allclose(jac.T @ x, dense.T @ x, atol=1e-12)
     rotation = rng.standard_normal((a.shape[0], 1))

@@ -143,6 +143,19 @@ class SparseJacobian(LinearOperator):
         out._h_lu = self._h_lu
         return out
 
+    def diagonal(self, chunk=256):
+        """The diagonal of J (n,): diag(A) − diag(Dᵀ H⁻¹ B), the latter from solves with H on
+        ``chunk`` columns of B at a time (O(n) memory, O(n·C) time: H⁻¹ B is dense)."""
+        diag = self.a.diagonal().astype(float)
+        if self.schur:
+            d = self.d.tocsc()
+            b = self.b.tocsc()
+            for start in range(0, self.shape[0], chunk):
+                cols = slice(start, min(start + chunk, self.shape[0]))
+                y = self._solve_h(b[:, cols].toarray())
+                diag[cols] -= np.einsum("ck,ck->k", d[:, cols].toarray(), y)
+        return diag
+
     def toarray(self):
         """Dense (n, n) J (O(n²) memory: small systems and tests only)."""
         dense = self.a.toarray()
