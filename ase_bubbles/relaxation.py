@@ -40,12 +40,13 @@ force per D.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from ase.calculators.calculator import CalculationFailed
 from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
 from .optimize import PseudoTransient, largest_force
-from .stability import DENSE_MAX, _total_forces, dense_affordable, hessian, lowest_mode
+from .stability import _total_forces, analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian
 
 #: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
 #: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
@@ -67,15 +68,23 @@ OPTIMIZERS = {
 FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
 
 
-def fallback_chain(name):
+#: Beyond this many coordinates (N = 200) BFGS is no fallback (a dense (3N)² inverse Hessian,
+#: O(N³) per step): :func:`fallback_chain` leaves it out, so that a long column stays O(N).
+BFGS_MAX = 600
+
+
+def fallback_chain(name, atoms=None):
     """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: newton → bfgs → fire.
 
     The third try matters under gravity: a free fall stalls Newton and gives BFGS a zero
-    curvature, while FIRE settles it.
+    curvature, while FIRE settles it.  With ``atoms`` beyond :data:`BFGS_MAX` coordinates
+    BFGS is left out.
     """
     chain = [name]
     while FALLBACK_OPTIMIZER[chain[-1]] not in chain:
         chain.append(FALLBACK_OPTIMIZER[chain[-1]])
+    if atoms is not None and atoms.positions.size > BFGS_MAX:
+        chain = [opt for opt in chain if opt != "bfgs"] or ["fire"]
     return chain
 
 #: Optimiser names accepted by :func:`relax` and the sweeps ('auto': :func:`resolve_optimizer`).
@@ -93,16 +102,19 @@ DEFAULT_MAX_KICKS = 6
 
 
 def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
+    """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
     'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes densely anyway up to
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
-    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
+    Jacobian, which the stability test computes anyway: sparse at any N where it
+    is analytic (soft spheres; Morse–Witten contact forces with only the trap and
+    gravity as constraints), so newton is used at every size there.  A
+    forward-difference Jacobian is dense up to
+    :data:`ase_bubbles.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
+    would cost 3N force calls that nothing else shares, and FIRE is used.
     """
     if name != "auto":
         return name
-    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
+    return "newton" if dense_affordable(atoms) or analytic_jacobian(atoms) else "fire"
 
 
 @dataclass
@@ -151,7 +163,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
-        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
+        if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
     last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
@@ -212,14 +224,16 @@ def stiffness_scale(atoms, jacobian=None):
     """s = max_a J_aa: the stiffness of the stiffest bubble coordinate (force per D), trap and contacts.
 
     ``jacobian`` is J = −∂F/∂x at the current positions (dense or scipy sparse)
-    if known.  Without it (sizes beyond the dense eigen-solve), s is estimated
+    if known.  Without it, or for a long column's factored Jacobian
+    (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`, whose diagonal costs
+    O(N·C)), s is estimated
     as the largest of the trap constant and the Rayleigh quotient |v·J v| / |v|²
     of a probe v = the bubbles' own displacements from the axis plus a unit z
     (central differences of the forces, 2 force calls).  1 if the system has no
     stiffness at all (no trap, no contact).
     """
-    if jacobian is not None:
-        diagonal = jacobian.diagonal() if hasattr(jacobian, "diagonal") else np.diagonal(jacobian)
+    if jacobian is not None and (isinstance(jacobian, np.ndarray) or sp.issparse(jacobian)):
+        diagonal = jacobian.diagonal()
         scale = float(np.max(diagonal)) if np.size(diagonal) else 0.0
     else:
         from .trap import trap_of
@@ -282,7 +296,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     for attempt in range(max_kicks + 1):
         if not result.converged:
             return RelaxResult(False, steps, result.fmax, result.reason or "fmax not reached"), value
-        jacobian = hessian(atoms) if dense_affordable(atoms) else None
+        jacobian = stability_jacobian(atoms)
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
         scale = stiffness_scale(atoms, jacobian)
@@ -339,7 +353,7 @@ def relax_with_fallback(atoms, settings, memo=None):
     """
     saved = atoms.positions.copy()
     spent, reasons = 0, []
-    for name in fallback_chain(resolve_optimizer(settings.optimizer, atoms)):
+    for name in fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms):
         atoms.positions = saved
         result, value = relax_once(atoms, settings, name, memo)
         result.steps += spent

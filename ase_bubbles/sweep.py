@@ -4,7 +4,7 @@ The protocol of the source paper (§3.1–3.3): start from a straight chain, mov
 the upper cap by ΔL, relax, record, repeat — each step starting from the
 previous relaxed configuration.  Here each relaxation is an ASE optimiser run
 (by default :class:`ase_bubbles.optimize.PseudoTransient`, Newton steps that
-start from the previous state's force Jacobian, up to N = 200; FIRE beyond)
+start from the previous state's force Jacobian, sparse for long columns)
 with step sizes set for the project's reduced units, the new
 step starts from the old configuration stretched affinely in z (so that the
 caps' displacement is shared by the whole chain, not felt only by the end
@@ -64,7 +64,7 @@ from .relaxation import leave_saddle as _leave_saddle  # noqa: F401  (old privat
 from .default_path import near_bifurcation, relax_both_sides
 from .relaxation import stiffness_scale
 from .settings import SweepSettings, as_settings  # noqa: F401
-from .stability import dense_affordable, hessian, lowest_mode
+from .stability import dense_affordable, lowest_mode, stability_jacobian
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import classify_atoms, transition_arrays
@@ -205,7 +205,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         Force tolerance of each relaxation (force unit; default 1e-6).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`OPTIMIZERS`); 'auto' (the
-        default) is 'newton' up to N = 200, 'fire' beyond (:func:`resolve_optimizer`).
+        default) is 'newton' wherever the Jacobian is analytic or small (:func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps per relaxation attempt (default 5000).
     stability : bool
@@ -288,7 +288,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         key = atoms.positions.tobytes()
         known = memo.get("lowest")
         if known is None or known[0] != key:
-            jacobian = hessian(atoms) if dense_affordable(atoms) else None
+            jacobian = stability_jacobian(atoms)
             value, mode = lowest_mode(atoms, jacobian=jacobian)
             known = (key, value, mode, stiffness_scale(atoms, jacobian))
             memo["lowest"] = known

@@ -96,9 +96,12 @@ def test_newton_sweep_finds_the_transitions_lbfgs_finds():
     np.testing.assert_allclose(a.transition_length, b.transition_length, atol=2 * tol)
 
 
-def test_auto_is_newton_for_dense_jacobians_and_fire_beyond():
+def test_auto_is_newton_for_dense_or_analytic_jacobians_and_fire_beyond():
     assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "newton"
-    assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "fire"
+    assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "newton"  # sparse analytic Hessian
+    assert resolve_optimizer("auto", make_system("mw", 201, 0.4)) == "newton"  # sparse analytic Jacobian
+    # exact-gradient MW forces have no analytic Jacobian: 3N force calls per Jacobian beyond FD_DENSE_MAX
+    assert resolve_optimizer("auto", make_system("mw", 201, 0.4, forces="gradient")) == "fire"
     assert resolve_optimizer("bfgs", make_system("soft", 10, 0.4)) == "bfgs"
     atoms = make_system("soft", 4, 0.4)
     assert sweep(atoms, to=3.9, step=0.05).attrs["sweep_optimizer"] == "newton"
@@ -150,3 +153,23 @@ def test_default_sweep_converges_where_a_stalled_newton_run_needs_rescue():
         warnings.simplefilter("ignore")
         result = sweep(atoms, to=4.7, step=0.05)
     assert result.attrs["sweep_optimizer"] == "newton" and result.converged.all()
+
+
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_newton_with_the_sparse_jacobian_relaxes_a_long_chain(model):
+    """N = 300 (900 coordinates, the sparse path): a perturbed chain at L = 0.97 N relaxes in a few
+    Newton steps to the straight chain, whose cap force is the analytic one — soft spheres
+    (k_w = k_b): F = (N − L)/(N + 1); Morse–Witten: L/D = N[1 − Δ(f)], F = f/2 γD."""
+    from ase_bubbles.kernels.jacobian import SparseJacobian
+    from ase_bubbles.kernels.morse_witten import chain_force
+
+    n = 300
+    length = 0.97 * n
+    atoms = make_system(model, n, 0.4, length=length, perturbation=0.02, seed=4)
+    opt = PseudoTransient(atoms, logfile=None)
+    assert opt.run(fmax=1e-9, steps=60)
+    assert isinstance(opt.jacobian, SparseJacobian) and 1 <= opt.nsteps <= 30
+    offset = atoms.positions[:, :2] - atoms.cell.diagonal()[:2] / 2
+    assert np.abs(offset).max() < 1e-6  # back on the axis
+    expected = (n - length) / (n + 1) if model == "soft" else 0.5 * float(chain_force(1.0 - length / n))
+    np.testing.assert_allclose(atoms.calc.results["cap_forces"], [expected, expected], rtol=1e-6)
