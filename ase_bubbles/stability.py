@@ -24,7 +24,7 @@ from ase.calculators.calculator import CalculationFailed
 from ase.constraints import FixAtoms
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, eigsh
 
-from .caps import cell_axis
+from .caps import cap_separation, cell_axis
 from .gravity import Gravity
 from .trap import RadialConfinement, trap_of
 
@@ -32,13 +32,51 @@ from .trap import RadialConfinement, trap_of
 DENSE_MAX = 600
 
 
+def total_probe(atoms):
+    """A function x ↦ (energy, total forces (N, 3)) of ``atoms`` at positions x (N, 3) in D.
+
+    Total: calculator plus constraints (trap, gravity, fixed bubbles), as
+    ``get_potential_energy()`` and ``get_forces()`` give them.  For the probes of
+    one system at many nearby geometries (Jacobian columns, line searches,
+    eigensolver products): with a bubble calculator the calculator part is its
+    fast path :meth:`~ase_bubbles.calculators.base.BubbleCalculator.probe`
+    (no state check or ``Atoms`` copy per probe), the constraints are applied
+    as ASE applies them; any other calculator goes through ASE's ordinary
+    calls.  The positions of ``atoms`` are restored after each probe; the cell
+    (L) and diameters are those of ``atoms`` now.  Energies and forces in the
+    model's units.
+    """
+    calc = atoms.calc
+    if not hasattr(calc, "probe"):
+        def ordinary(x):
+            saved = atoms.positions.copy()
+            atoms.positions = x
+            try:
+                return atoms.get_potential_energy(), atoms.get_forces()
+            finally:
+                atoms.positions = saved
+        return ordinary
+    calc.get_forces(atoms)  # brings the calculator's cell, diameters and walls up to date
+    length, constraints = cap_separation(atoms), atoms.constraints
+
+    def probe(x):
+        energy, forces = calc.probe(x, length)
+        if constraints:
+            saved = atoms.positions.copy()
+            atoms.positions = x
+            try:
+                for c in constraints:
+                    if hasattr(c, "adjust_potential_energy"):
+                        energy += c.adjust_potential_energy(atoms)
+                    c.adjust_forces(atoms, forces)
+            finally:
+                atoms.positions = saved
+        return energy, forces
+    return probe
+
+
 def _total_forces(atoms, positions):
-    saved = atoms.positions.copy()
-    atoms.positions = positions
-    try:
-        return atoms.get_forces().ravel().copy()
-    finally:
-        atoms.positions = saved
+    return total_probe(atoms)(positions)[1].ravel()
 
 
 def _only_smooth_body_forces(atoms):

@@ -41,7 +41,7 @@ from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient, largest_force
-from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
+from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode, total_probe
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
 from .transitions import bisect_transition, classify_atoms, transition_arrays
@@ -162,10 +162,10 @@ def _leave_saddle(atoms, mode, largest=0.5):
     """
     x0 = atoms.positions.copy()
     v = mode / np.abs(mode).max()
+    probe = total_probe(atoms)
 
     def g(a):
-        atoms.positions = x0 + a * v
-        return float(np.vdot(atoms.get_forces(), v))
+        return float(np.vdot(probe(x0 + a * v)[1], v))
 
     lo, hi = 1e-4, 2e-3
     while g(hi) > 0 and hi < largest:

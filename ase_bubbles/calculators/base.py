@@ -34,6 +34,13 @@ class BubbleCalculator(Calculator):
 
     implemented_properties = ["energy", "free_energy", "forces"]
 
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        # ASE's get_property copies the atoms before calculate() copies them again; with
+        # use_cache off it leaves the one copy to calculate().  The state comparison that
+        # use_cache switches is check_state below, which ignores the flag.
+        self.use_cache = False
+
     def set(self, **kwargs):
         changed = super().set(**kwargs)
         if changed:
@@ -83,7 +90,11 @@ class BubbleCalculator(Calculator):
         return changes
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
-        super().calculate(atoms, properties, system_changes)
+        # What ASE's Calculator.calculate does (keep a copy of the state), without its
+        # working-directory check (no files here) and without a second Atoms.copy:
+        # use_cache=False below stops get_property from making one too.
+        if atoms is not None:
+            self.atoms = atoms.copy()
         if len(self.atoms) < 1:
             raise ValueError("atoms must contain at least one bubble")
         positions = check_positions(self.atoms.positions)
@@ -98,16 +109,38 @@ class BubbleCalculator(Calculator):
             **extra,
         }
 
-    def compute(self, positions, length):
-        """Return ``(energy, forces, cap_forces, contacts, extra_results)`` for centres in D."""
+    def compute(self, positions, length, details=True):
+        """Return ``(energy, forces, cap_forces, contacts, extra_results)`` for centres in D and
+        cap separation ``length`` (D); with ``details=False`` only ``(energy, forces)`` (:meth:`probe`)."""
         raise NotImplementedError
 
-    #: Attributes that :meth:`compute` updates (e.g. a warm start) and that a Jacobian probe restores.
-    _probe_restores = ()
+    def probe(self, positions, length=None):
+        """Energy and forces of this calculator at centres ``positions`` (N, 3) in D: the fast path.
 
-    def probe_forces(self, positions, length):
-        """Forces (N, 3) at centres ``positions`` (D) and cap separation ``length`` (D), nothing else."""
-        return self.compute(positions, length)[1]
+        Pure arrays in and out, for code that evaluates many nearby geometries
+        of one system (Jacobian probes, line searches, eigensolver products):
+        no state check, no ``Atoms`` copy, no constraints (add the trap
+        yourself, or use :func:`total_probe`), nothing stored in ``results``.
+        It runs the same kernel with the same caches (Morse–Witten: warm start
+        and candidate contacts) as an ordinary ``get_forces``, so it returns
+        what ``get_potential_energy(apply_constraint=False)`` and
+        ``get_forces(apply_constraint=False)`` would at these positions, to
+        round-off.  Everything else (cell, diameters, walls) is that of the
+        last ordinary calculation; ``length`` is the cap separation L (D),
+        default that of the last calculation.
+
+        Returns ``(energy, forces)`` in the model's units (energy unit, force unit).
+        """
+        if self.atoms is None:
+            raise RuntimeError("probe needs a previous calculation (get_forces) for the cell, "
+                               "diameters and walls")
+        if length is None:
+            length = cap_separation(self.atoms)
+        return self.compute(positions, length, details=False)
+
+    def probe_forces(self, positions, length=None):
+        """Forces (N, 3) of :meth:`probe` at centres ``positions`` and cap separation ``length`` (D)."""
+        return self.probe(positions, length)[1]
 
     def force_jacobian(self, atoms, step=1e-5):
         """J = −∂F/∂x (3N, 3N) of this calculator's forces (constraints not included), force per D.
@@ -118,9 +151,5 @@ class BubbleCalculator(Calculator):
         are left in place.
         """
         base = self.get_forces(atoms)
-        saved = {name: getattr(self, name) for name in self._probe_restores}
         x0, length = self.atoms.positions.copy(), cap_separation(self.atoms)
-        try:
-            return forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
-        finally:
-            self.__dict__.update(saved)
+        return forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)

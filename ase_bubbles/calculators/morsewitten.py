@@ -13,6 +13,10 @@ from ..validation import check_choice, check_int, check_number
 from .base import WALL_PARAMETERS, BubbleCalculator
 
 
+_BOTH_CAPS = np.arange(2)
+_BOTH_CAPS.flags.writeable = False
+
+
 class MorseWittenFailed(CalculationFailed):
     """The contact problem has no trustworthy solution at this geometry.
 
@@ -86,10 +90,13 @@ class MorseWitten(BubbleCalculator):
     Body forces (trap, gravity) do not deform a bubble at the order of the
     model (∫G cos θ dΩ = 0): they enter through the centres' force balance only.
 
-    State: the last contact solution is kept as the warm start of the next
-    call (its contact topology and forces) and cleared by :meth:`reset`.  The
-    contact problem is convex, so results do not depend on call history:
-    the warm start changes the cost only.
+    State: the contact solution of the last solve, at whatever geometry
+    (an ordinary call or a :meth:`probe`), is the warm start of the next one:
+    its candidate contacts and their index arrays (reused while the candidate
+    set is unchanged) and its forces.  The solution of the last ordinary call
+    is kept apart, for the force Jacobian and :meth:`contact_geometry`.  Both
+    are cleared by :meth:`reset`.  The contact problem is convex, so results
+    do not depend on call history: the warm start changes the cost only.
 
     Extra results (γD, D): ``contact_pairs`` (C, 2) of loaded contacts (m, i),
     i < 0 a wall (−1: bottom cap, −2: top cap, −3: cylinder); ``contact_forces`` (C,);
@@ -106,7 +113,8 @@ class MorseWitten(BubbleCalculator):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._check_parameters()
-        self._solution = None
+        self._solution = self._warm = None
+        self._walls = (None, None)
         self._warned = False
 
     def set(self, **kwargs):
@@ -116,10 +124,9 @@ class MorseWitten(BubbleCalculator):
 
     def reset(self):
         super().reset()
-        self._solution = None
+        self._solution = self._warm = None
+        self._walls = (None, None)
         self._warned = False
-
-    _probe_restores = ("_solution",)
 
     def _check_parameters(self):
         p = self.parameters
@@ -139,27 +146,25 @@ class MorseWitten(BubbleCalculator):
         centres = positions / RADIUS
         planes = self.wall_planes(self.atoms)
         if planes is None:
-            walls, ends = ct.cap_walls(length / RADIUS), np.arange(2)
+            if self._walls[0] != length:  # validated once per cap separation, not on every call
+                self._walls = (length, ct.Walls(ct.cap_walls(length / RADIUS)))
+            walls, ends = self._walls[1], _BOTH_CAPS
         else:
             walls, ends = np.stack([planes[0][:, 0] / RADIUS, planes[0][:, 1]], axis=1), planes[1]
         cylinder = self.cylinder(self.atoms)
         bubble_walls = None if cylinder is None else ct.cylinder_walls(
             centres, 0.5 * cylinder[1] / RADIUS, cylinder[0] / RADIUS, turn=True)  # the Jacobian needs the turn
         try:
-            sol = ct.solve_contacts(centres, walls, warm_start=self._solution, bubble_walls=bubble_walls,
+            sol = ct.solve_contacts(centres, walls, warm_start=self._warm, bubble_walls=bubble_walls,
                                     tol=p.tol, max_iter=p.max_iter, min_angle=p.min_angle, max_valid_force=limit)
         except ct.ContactSolveError as exc:
             raise MorseWittenFailed(f"Morse-Witten contact solve failed at L = {length:.6g} D: {exc}") from exc
-        self._solution = sol
+        self._warm = sol
         return sol, ends, planes, cylinder
 
     def _centre_forces(self, sol):
         """Forces (N, 3) on the centres in γD of a contact solution."""
         return sol.centre_forces(self.parameters.forces) * (FORCE_R_TO_D * self.parameters.gamma)
-
-    def probe_forces(self, positions, length):
-        """Forces (N, 3) in γD at centres ``positions`` (D): the solve alone, for the Jacobian's probes."""
-        return self._centre_forces(self._solve(positions, length)[0])
 
     @property
     def analytic_jacobian(self):
@@ -178,11 +183,15 @@ class MorseWitten(BubbleCalculator):
         self.get_forces(atoms)
         return -self._solution.centre_force_jacobian() * (FORCE_R_TO_D * self.parameters.gamma / RADIUS)
 
-    def compute(self, positions, length):
+    def compute(self, positions, length, details=True):
         p = self.parameters
+        if not details:  # a probe: the solve and the forces only (diameters checked by the last ordinary call)
+            sol = self._solve(positions, length)[0]
+            return float(sol.energy * ENERGY_R_TO_D * p.gamma), self._centre_forces(sol)
         if not np.all(bubble_diameters(self.atoms) == 1.0):
             raise ValueError("MorseWitten models equal bubbles: atoms.arrays['diameters'] must all be 1 (D)")
         sol, ends, planes, cylinder = self._solve(positions, length)
+        self._solution = sol
         loaded = sol.forces > 0
         force_d = sol.forces * (FORCE_R_TO_D * p.gamma)
         f_max = float(force_d.max(initial=0.0))

@@ -67,18 +67,24 @@ class SoftSpheres(BubbleCalculator):
         check_choice("law", p.law, LAWS)
         self._check_walls()
 
-    def compute(self, positions, length):
+    def compute(self, positions, length, details=True):
         p = self.parameters
         k_w = p.k_b if p.k_w is None else p.k_w
         diameters = bubble_diameters(self.atoms)
         walls = self.wall_planes(self.atoms)
-        energy, forces, cap_forces, contacts, pairs = soft_sphere_forces(
-            positions, diameters, length, p.k_b, k_w, p.law, planes=None if walls is None else walls[0]
-        )
+        cylinder = self.cylinder(self.atoms)
+        terms = soft_sphere_forces(positions, diameters, length, p.k_b, k_w, p.law,
+                                   planes=None if walls is None else walls[0], details=details)
+        if not details:
+            energy, forces = terms
+            if cylinder is not None:
+                e_c, f_c = cylinder_overlaps(positions, 0.5 * diameters, *cylinder, k_w, p.law)[:2]
+                energy, forces = energy + e_c, forces + f_c
+            return float(energy), forces
+        energy, forces, cap_forces, contacts, pairs = terms
         extra = {"pairs": pairs}
         if walls is not None:
             cap_forces = self.cap_loads(cap_forces, walls[1])
-        cylinder = self.cylinder(self.atoms)
         if cylinder is not None:
             e_c, f_c, load, c_c = cylinder_overlaps(positions, 0.5 * diameters, *cylinder, k_w, p.law)
             energy, forces, contacts = energy + e_c, forces + f_c, contacts + c_c

@@ -19,6 +19,8 @@ Units: lengths in D, stiffnesses in units of the reference k_b (so forces in
 k_b·D, energies in k_b·D² for the Hookean law).
 """
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..validation import check_no_coincident
@@ -115,7 +117,7 @@ def cylinder_hessian(positions, radii, axis, diameter, k_w=1.0, law="hooke"):
     return blocks
 
 
-def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None):
+def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None, details=True):
     """Energy, forces, cap forces and contact numbers of soft spheres between caps.
 
     Parameters
@@ -134,6 +136,9 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
         Walls [point, inward unit normal] in D replacing the flat caps (e.g.
         slanted or absent caps, :func:`ase_bubbles.walls.cap_planes`);
         ``length`` is then unused.  Default: the caps z = 0 and z = L.
+    details : bool
+        False: return ``(energy, forces)`` only, skipping the bookkeeping
+        (cap forces, contacts, pairs) that a force probe does not need.
 
     Returns
     -------
@@ -150,24 +155,27 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
     """
     n = len(positions)
     radii = 0.5 * diameters
-    if n <= DENSE_MAX:
-        forces, e_pair, contacts, pairs = _dense_pairs(positions, radii, k_b, law)
-    else:
-        forces, e_pair, contacts, pairs = _sparse_pairs(positions, radii, k_b, law)
+    pair_terms = _dense_pairs if n <= DENSE_MAX else _sparse_pairs
+    forces, e_pair, contacts, pairs = pair_terms(positions, radii, k_b, law, details)
 
     if planes is not None:
         e_w, f_w, loads, c_w = plane_overlaps(positions, radii, planes, k_w, law)
+        if not details:
+            return e_pair + e_w, forces + f_w
         return e_pair + e_w, forces + f_w, loads, contacts + c_w, pairs
     z = positions[:, 2]
     d_caps = np.maximum(np.stack([radii - z, z + radii - length]), 0.0)  # (2, N): bottom, top
     e_caps, f_caps = overlap_energy_force(d_caps, k_w, law)
     forces[:, 2] += f_caps[0] - f_caps[1]
+    if not details:
+        return e_pair + e_caps.sum(), forces
     contacts = contacts + (d_caps > 0).sum(axis=0)
     return e_pair + e_caps.sum(), forces, f_caps.sum(axis=1), contacts, pairs
 
 
-def _sparse_pairs(positions, radii, k_b, law):
-    """Pair forces, energy, contact numbers and pair list from a neighbour search."""
+def _sparse_pairs(positions, radii, k_b, law, details=True):
+    """Pair forces, energy, contact numbers and pair list (the last two None without
+    ``details``) from a neighbour search."""
     n = len(positions)
     i, j, vec, dist = candidate_pairs(positions, 2.0 * radii.max())
     check_no_coincident(i, j, dist)
@@ -176,24 +184,40 @@ def _sparse_pairs(positions, radii, k_b, law):
     i, j, vec, dist, delta = i[touching], j[touching], vec[touching], dist[touching], delta[touching]
     e_pair, f_pair = overlap_energy_force(delta, k_b, law)
     forces = scatter_pair_forces(n, i, j, (f_pair / dist)[:, None] * vec)
+    if not details:
+        return forces, e_pair.sum(), None, None
     contacts = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
     return forces, e_pair.sum(), contacts, np.column_stack([i, j])
 
 
-def _dense_pairs(positions, radii, k_b, law):
-    """The same as :func:`_sparse_pairs` with (N, N) arrays: fewer, larger numpy calls for short chains."""
+def _dense_pairs(positions, radii, k_b, law, details=True):
+    """The same as :func:`_sparse_pairs` with (N, N) arrays: fewer, larger numpy calls for short chains.
+
+    The diagonal gets distance 1 and contact distance 0, so it never overlaps: no masking needed.
+    """
+    n = len(positions)
     diff = positions[:, None, :] - positions[None, :, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(dist, np.inf)
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff) + _identity(n))
     if dist.min() < 1e-9:
-        i, j = np.unravel_index(np.argmin(dist), dist.shape)
-        check_no_coincident(np.array([min(i, j)]), np.array([max(i, j)]), np.array([dist[i, j]]))
-    delta = np.maximum(radii[:, None] + radii[None, :] - dist, 0.0)
+        off = dist + _identity(n)
+        i, j = np.unravel_index(np.argmin(off), off.shape)
+        check_no_coincident(np.array([min(i, j)]), np.array([max(i, j)]), np.array([off[i, j]]))
+    reach = radii[:, None] + radii
+    reach.flat[:: n + 1] = 0.0
+    delta = np.maximum(reach - dist, 0.0)
     e_pair, f_pair = overlap_energy_force(delta, k_b, law)
     forces = np.einsum("ij,ijk->ik", f_pair / dist, diff)
+    if not details:
+        return forces, 0.5 * e_pair.sum(), None, None
     touching = delta > 0.0
     return forces, 0.5 * e_pair.sum(), touching.sum(axis=1), np.argwhere(np.triu(touching))
 
+
+@lru_cache(maxsize=16)
+def _identity(n):
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
 
 
 def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hooke", planes=None):
