@@ -3,8 +3,8 @@
     python benchmarks/call_cost.py [--repeats R]
 
 The system is the 3-2-1 Boerdijk–Coxeter helix of 10 bubbles squeezed by 1 %
-(:func:`ase_bubbles.ideal.boerdijk_coxeter`, 26 contacts: 17 pairs and 2 × ... caps
-as built), k = 0.4, for both models.  Every call sees a new geometry (the
+(:func:`ase_bubbles.ideal.boerdijk_coxeter`, 26 contacts: 24 bubble pairs and the
+two caps), k = 0.4, for both models.  Every call sees a new geometry (the
 positions alternate between two configurations 1e-7 D apart, as the late
 steps of a relaxation do), so nothing is served from ASE's cache and the
 Morse–Witten warm start needs a Newton step, as in a sweep.  Each number is
@@ -31,14 +31,19 @@ from ase_bubbles.units import RADIUS
 
 
 def best_per_call(fn, repeats, calls=300):
-    """Minimum over ``repeats`` rounds of the mean seconds per call (``calls`` calls a round)."""
+    """Minimum over ``repeats`` rounds of the mean CPU seconds per call (``calls`` calls a round).
+
+    CPU time of this process (``time.process_time``), not wall time: on a shared
+    machine it leaves out the time the process waits for a core, and it equals
+    the wall time on a quiet one (one BLAS thread, no other threads here).
+    """
     fn()
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(calls):
             fn()
-        best = min(best, (time.perf_counter() - start) / calls)
+        best = min(best, (time.process_time() - start) / calls)
     return best
 
 

@@ -51,6 +51,7 @@ _F_CAP = mw.F_MAX_MONOTONE
 _F_FLOOR = 1e-14        # Ŝ″ is evaluated at max(f, floor): s′(0) = −inf
 _COS_MAX = 1.0 - 1e-12  # keeps G finite for (ill-posed) coincident directions
 _BRUTE_FORCE_MAX = 50   # bubbles; cKDTree above (measured crossover ≈ 55)
+_DENSE_SCATTER_MAX = 4096  # bubbles × contacts up to which the centre forces are one dense product
 try:  # the ufunc itself: np.clip's Python wrapper costs microseconds
     from numpy._core.umath import clip as _clip
 except ImportError:  # numpy < 2
@@ -222,6 +223,15 @@ class ContactTopology:
         self.cpl_sides = np.stack([order[first], order[second]], axis=1)
         self.cpl_contacts = self.side_contact[self.cpl_sides]
         self.cpl_sign = self.side_sign[self.cpl_sides].prod(axis=1)
+        self.cpl_first, self.cpl_second = (np.ascontiguousarray(self.cpl_contacts[:, k]) for k in (0, 1))
+        self.pair_select = self.wall_local = None  # set by _candidates: which searched pairs/walls these are
+        self.phi_weights = None  # set by solve_contacts
+        # contact forces on the centres, F = S (f u): S_mc = −1 on bubble m, +1 on its partner i
+        self.scatter = None
+        if n_bubbles * (nb + nw) <= _DENSE_SCATTER_MAX:
+            self.scatter = np.zeros((n_bubbles, nb + nw))
+            self.scatter[self.pairs[:, 0], np.arange(nb + nw)] = -1.0
+            self.scatter[bj, np.arange(nb)] = 1.0
         c, n = self.cpl_contacts, nb + nw
         self.k_flat = np.concatenate([c[:, 0] * n + c[:, 1], c[:, 1] * n + c[:, 0]])
         self.band = None
@@ -319,23 +329,23 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
     idx = None if active is None else np.flatnonzero(active)
     ya = y if idx is None else y[idx]
 
+    sel = None
     if len(ya) <= _BRUTE_FORCE_MAX:
         a, b = _triu(len(ya))
         diff = ya.take(b, axis=0) - ya.take(a, axis=0)
         d2 = np.einsum("ij,ij->i", diff, diff)
+        if len(d2) and d2.min() < 1e-18:
+            raise ValueError("coincident bubble centres")
         keep = d2 < cutoff * cutoff
-        sel = np.flatnonzero(keep)
-        diff, d = diff[sel], np.sqrt(d2[sel])
     else:
         ab = cKDTree(ya).query_pairs(cutoff, output_type="ndarray").reshape(-1, 2)
         ab = ab[np.lexsort((ab[:, 1], ab[:, 0]))]
-        sel = None
         a, b = ab[:, 0], ab[:, 1]
         diff = ya[b] - ya[a]
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        if len(d2) and d2.min() < 1e-18:
+            raise ValueError("coincident bubble centres")
         keep = ab
-    if len(d) and d.min() < 1e-9:
-        raise ValueError("coincident bubble centres")
     h = np.dot(ya, w.normals_t) - w.offsets
     n_walls = w.count
     if bw is not None:
@@ -346,16 +356,23 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
         h = np.concatenate([h, (np.einsum("kmj,mj->km", bn, ya) - bo).T], axis=1)
         n_walls += bw.count
     wmask = h < wall_cutoff
-    wm, ww = np.nonzero(wmask)
-    hw = h[wm, ww]
 
     t = topology
     if not (t is not None and t.n_bubbles == m_tot and t.n_walls == n_walls
             and _same(t.signature, (keep, wmask, idx))):
-        if sel is not None:
+        # a new candidate set: build its index arrays (reused while the set stays the same)
+        wm, ww = np.nonzero(wmask)
+        if len(ya) <= _BRUTE_FORCE_MAX:
+            sel = np.flatnonzero(keep)
             a, b = a[sel], b[sel]
         bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
         t = ContactTopology(m_tot, n_walls, bi, bj, wmi, ww, (keep, wmask, idx))
+        t.pair_select, t.wall_local = sel, wm
+    sel, wm, ww = t.pair_select, t.wall_local, t.wall_index
+    if sel is not None:
+        diff, d2 = diff.take(sel, axis=0), d2.take(sel)
+    d = np.sqrt(d2)
+    hw = h[wm, ww]
     turn = None
     if bw is None:
         wall_dir = w.directions.take(ww, axis=0)
@@ -369,9 +386,8 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
             turn[per] = bt[ww[per] - w.count, wm[per]]
     distance = np.concatenate([d, hw])
     direction = np.concatenate([diff / d[:, None], wall_dir])
-    c = t.cpl_contacts
-    cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction[c[:, 0]], direction[c[:, 1]]),
-                     _COS_MAX)
+    cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction.take(t.cpl_first, axis=0),
+                                            direction.take(t.cpl_second, axis=0)), _COS_MAX)
     # overlap: radii meeting at the contact (2, or 1 at a wall) minus the distance
     return ContactGeometry(topology=t, distance=distance, direction=direction,
                            overlap=t.n_sides - distance, cpl_cos=cos,
@@ -533,6 +549,8 @@ class ContactSolution:
         term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (physics.md §3.3).
         """
         g, t = self.geometry, self.geometry.topology
+        if mode == "contact" and t.scatter is not None:
+            return np.dot(t.scatter, self.forces[:, None] * g.direction)
         fs = self.forces[t.side_contact]
         side_dir = g.side_dir
         vec = -fs[:, None] * side_dir
@@ -681,6 +699,15 @@ def _band_structure(t):
     return pos, u, u + pos * (u + 1), (u + i - j) + j * (u + 1)
 
 
+_LN_8PI = math.log(mw.EIGHT_PI)
+
+
+def _phi_weights(n):
+    """The per-contact weights of :class:`_Phi` (they depend on the side counts n only)."""
+    wn = n / (24.0 * np.pi)
+    return 6.0 * wn, (5.0 - 6.0 * _LN_8PI) * wn, (11.0 - 6.0 * _LN_8PI) * wn, n * _INV_8PI
+
+
 class _Phi:
     """Φ(f), its gradient (the gaps) and the KKT residual on 0 ≤ f ≤ F_MAX.
 
@@ -688,15 +715,10 @@ class _Phi:
     −n s′(f) = −n (11 + 6ℓ − 6 ln 8π)/24π,  n Ŝ(f) = −n f² (ℓ + 1/3 − ln 8π)/8π.
     """
 
-    def __init__(self, o, n, hess):
+    def __init__(self, o, n, hess, weights=None):
         self.o, self.n, self.hess = o, n, hess
-        wn = n / (24.0 * np.pi)
-        ln8pi = np.log(mw.EIGHT_PI)
-        self.w6 = 6.0 * wn
-        self.w5 = (5.0 - 6.0 * ln8pi) * wn
-        self.w11 = (11.0 - 6.0 * ln8pi) * wn
-        self.n8 = n * _INV_8PI
-        self.c3 = 1.0 / 3.0 - ln8pi
+        self.w6, self.w5, self.w11, self.n8 = _phi_weights(n) if weights is None else weights
+        self.c3 = 1.0 / 3.0 - _LN_8PI
 
     def point(self, f):
         lf = np.log(np.maximum(f, _F_FLOOR))
@@ -869,7 +891,9 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
         t = geom.topology
         hess = (_BandHessian if len(t.pairs) > band_threshold else _DenseHessian)(geom)
-        phi = _Phi(geom.overlap, t.n_sides, hess)
+        if t.phi_weights is None:
+            t.phi_weights = _phi_weights(t.n_sides)
+        phi = _Phi(geom.overlap, t.n_sides, hess, t.phi_weights)
         pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter)
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
