@@ -112,11 +112,11 @@ class FailingSoftSpheres(SoftSpheres):
         self.fail_after = fail_after
         self.count = 0
 
-    def compute(self, positions, length):
+    def compute(self, positions, length, details=True):
         self.count += 1
         if self.count > self.fail_after:
             raise KeyboardInterrupt("simulated interrupt")
-        return super().compute(positions, length)
+        return super().compute(positions, length, details)
 
 
 def test_interrupted_sweep_leaves_valid_partial_files(tmp_path):
@@ -214,12 +214,12 @@ def test_lowest_mode_leaves_out_the_rotation_about_the_axis():
 class FailingBelow(SoftSpheres):
     """Soft spheres whose calculation fails below a cap separation (a model that gives up)."""
 
-    def compute(self, positions, length):
+    def compute(self, positions, length, details=True):
         from ase.calculators.calculator import CalculationFailed
 
         if length < 5.45:
             raise CalculationFailed("model refuses this geometry")
-        return super().compute(positions, length)
+        return super().compute(positions, length, details)
 
 
 def test_unevaluable_step_stops_with_sweep_error_and_keeps_the_file(tmp_path):
