@@ -504,3 +504,31 @@ def test_inactive_bubbles_take_no_part():
     sol = ct.solve_contacts(y, ct.cap_walls(length), active=[True, True, False, True])
     assert not np.any(sol.pairs == 2)
     assert np.all(sol.centre_forces()[2] == 0)
+
+
+@pytest.mark.parametrize("active", [None, [True, True, True, True, False, True]])
+def test_reused_candidate_arrays_match_a_fresh_search_and_renew_when_the_set_changes(active):
+    """The candidate topology of a previous call is reused while the candidate set is unchanged
+    and replaced when a pair or a wall crosses its cutoff; either way the geometry is the fresh one."""
+    y, length = straight_chain(6, 0.2)
+    y[:, 0] = 0.3 * (-1.0) ** np.arange(6)  # zig-zag: the i, i+2 pairs are near the 2.5 R cutoff
+    walls = ct.cap_walls(length)
+    first = ct.find_contacts(y, walls, active=active)
+
+    def agree(geo, fresh):
+        assert np.array_equal(geo.pairs, fresh.pairs)
+        for name in ("distance", "direction", "overlap", "cpl_cos", "cpl_green"):
+            assert np.array_equal(getattr(geo, name), getattr(fresh, name)), name
+
+    nudged = y + 1e-6 * np.random.default_rng(1).standard_normal(y.shape)
+    reused = ct.find_contacts(nudged, walls, active=active, topology=first.topology)
+    assert reused.topology is first.topology
+    agree(reused, ct.find_contacts(nudged, walls, active=active))
+    d02 = np.linalg.norm(y[2] - y[0])
+    for moved in (y[:, 2] * [1, 1, 1 + (2.5 + 0.05 - d02) / y[2, 2], 1, 1, 1],   # pair (0, 2) leaves
+                  y[:, 2] + [0.5, 0, 0, 0, 0, 0]):                            # bubble 0 leaves the cap
+        z = y.copy()
+        z[:, 2] = moved
+        renewed = ct.find_contacts(z, walls, active=active, topology=first.topology)
+        assert renewed.topology is not first.topology
+        agree(renewed, ct.find_contacts(z, walls, active=active))
