@@ -74,7 +74,9 @@ class BubbleCalculator(Calculator):
     def check_state(self, atoms, tol=1e-15):
         # ASE's generic comparison (allclose on every array) costs more than a
         # soft-sphere force call; an exact comparison of what bubbles depend on
-        # is equivalent at tol=1e-15 and an order of magnitude cheaper.
+        # is equivalent at tol=1e-15.  Bytes, not elementwise ==: ASE asks on every
+        # get_* call, cached or not, and a byte comparison costs a tenth of a
+        # numpy one (it only differs for −0.0 against 0.0: a harmless recalculation).
         old = self.atoms
         if old is None or len(old) != len(atoms):
             return list(all_changes)
@@ -83,9 +85,9 @@ class BubbleCalculator(Calculator):
             ("numbers", old.numbers, atoms.numbers),
             ("cell", old.cell.array, atoms.cell.array),
             ("pbc", old.pbc, atoms.pbc),
-        ) if not (a == b).all()]
+        ) if a.dtype != b.dtype or a.tobytes() != b.tobytes()]
         d_old, d_new = old.arrays.get("diameters"), atoms.arrays.get("diameters")
-        if (d_old is None) != (d_new is None) or d_old is not None and not (d_old == d_new).all():
+        if (d_old is None) != (d_new is None) or d_old is not None and not np.array_equal(d_old, d_new):
             changes.append("numbers")  # per-bubble sizes change the system as numbers do
         return changes
 
