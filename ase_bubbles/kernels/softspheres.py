@@ -164,7 +164,10 @@ def soft_sphere_forces(positions, diameters, length, k_b=1.0, k_w=1.0, law="hook
             return e_pair + e_w, forces + f_w
         return e_pair + e_w, forces + f_w, loads, contacts + c_w, pairs
     z = positions[:, 2]
-    d_caps = np.maximum(np.stack([radii - z, z + radii - length]), 0.0)  # (2, N): bottom, top
+    d_caps = np.empty((2, n))  # bottom, top; filled in place: np.stack costs more than the arithmetic
+    np.subtract(radii, z, out=d_caps[0])
+    np.add(z, radii - length, out=d_caps[1])
+    np.maximum(d_caps, 0.0, out=d_caps)
     e_caps, f_caps = overlap_energy_force(d_caps, k_w, law)
     forces[:, 2] += f_caps[0] - f_caps[1]
     if not details:
