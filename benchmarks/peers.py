@@ -23,8 +23,11 @@ same 16 sweeps one after the other.
 
 "Whole" times include the import (measured in a fresh interpreter) and, for
 jax-md, the compilation of the first relaxation; "warm" times exclude both
-(jax-md: the same run again once compiled).  Wall-clock times, the minimum of
-``R`` repeats; the machine may be shared, so the load average is printed.
+(jax-md: the same run again once compiled).  Each cell gives the wall-clock
+time and, in brackets, the CPU time (all threads and worker processes: the
+work done, which a shared machine inflates much less than the wall time), the
+minimum of ``R`` repeats for the sweep (one run of the diagram); the load
+average is printed.
 Sanity: the same model (jax-md's energy at ase_bubbles' relaxed states, and
 jax-md's FIRE started from them, which must stay put) and the path each
 finds (ase_bubbles' classifier applied to both; FIRE has no stability test,
@@ -34,6 +37,7 @@ script says so and stops.
 
 import importlib.util
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -48,12 +52,20 @@ DIAGRAM_KS = np.round(np.arange(1, 17) * 0.05, 10)
 MAX_FIRE_STEPS = 200_000
 
 
+def cpu_seconds():
+    """CPU seconds used so far by this process, its threads and its finished child processes."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def import_seconds(statement, repeats):
-    """Wall time of ``statement`` (imports) in a fresh interpreter, min of ``repeats``."""
-    code = f"import time; t = time.perf_counter(); {statement}; print(time.perf_counter() - t)"
+    """(wall, CPU) seconds of ``statement`` (imports) in a fresh interpreter, min of ``repeats`` each."""
+    code = ("import time; t, c = time.perf_counter(), time.process_time(); "
+            f"{statement}; print(time.perf_counter() - t, time.process_time() - c)")
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    return min(float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                                    env=env).stdout.split()[-1]) for _ in range(repeats))
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env=env).stdout.split()[-2:] for _ in range(repeats)]
+    return Seconds(min(float(w) for w, _ in runs), min(float(c) for _, c in runs))
 
 
 def start_system(k):
@@ -156,14 +168,35 @@ def structures(positions, length):
 
 
 # ----------------------------------------------------------------------------------------------- report
+class Seconds:
+    """Wall and CPU seconds of one piece of work (CPU: all threads and child processes)."""
+
+    def __init__(self, wall, cpu):
+        self.wall, self.cpu = wall, cpu
+
+    def __add__(self, other):
+        return Seconds(self.wall + other.wall, self.cpu + other.cpu)
+
+    def __sub__(self, other):
+        return Seconds(self.wall - other.wall, self.cpu - other.cpu)
+
+    def cell(self, digits=2):
+        return f"{self.wall:.{digits}f} s ({self.cpu:.{digits}f} s)"
+
+
+def ratio(a, b):
+    """The cell of a / b, wall (CPU)."""
+    return f"{a.wall / b.wall:.2f} ({a.cpu / b.cpu:.2f})"
+
+
 def timed(fn, repeats):
-    """(min wall seconds, last result) over ``repeats`` calls."""
-    best, result = float("inf"), None
+    """(min wall and min CPU seconds, last result) over ``repeats`` calls."""
+    wall, cpu, result = float("inf"), float("inf"), None
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), cpu_seconds()
         result = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, result
+        wall, cpu = min(wall, time.perf_counter() - start), min(cpu, cpu_seconds() - start_cpu)
+    return Seconds(wall, cpu), result
 
 
 def load():
@@ -182,9 +215,7 @@ def main(quick, repeats):
     imp_jax = import_seconds("import jax, jax_md", repeats)
 
     relax, energy_fn = jax_md_relaxer()
-    start = time.perf_counter()
-    first = jax_md_sweep(relax, energy_fn, K)  # includes the compilation of the relaxation
-    jax_first = time.perf_counter() - start
+    jax_first, _ = timed(lambda: jax_md_sweep(relax, energy_fn, K), 1)  # includes the compilation
     jax_warm, jax_run = timed(lambda: jax_md_sweep(relax, energy_fn, K), repeats)
     ours, run = timed(lambda: ase_bubbles_sweep(K), repeats)
     compile_s = jax_first - jax_warm
@@ -193,14 +224,14 @@ def main(quick, repeats):
     print(f"One sweep, N = {N}, k/k_b = {K}, L = {START:g} -> {TO:g}, ΔL = {STEP}, fmax = {FMAX:g} "
           f"({len(run.length)} relaxations), min of {repeats}, load after: {load()}")
     print()
-    print("| | ase_bubbles | jax-md (FIRE, jit + while_loop) | jax-md / ase_bubbles |")
+    print("| wall time (CPU time) | ase_bubbles | jax-md (FIRE, jit + while_loop) | jax-md / ase_bubbles |")
     print("|---|---:|---:|---:|")
-    print(f"| import | {imp_ours:.2f} s | {imp_jax:.2f} s | |")
-    print(f"| compile (first relaxation) | – | {compile_s:.2f} s | |")
-    print(f"| sweep, warm | {ours:.2f} s | {jax_warm:.2f} s | {jax_warm / ours:.2f} |")
+    print(f"| import | {imp_ours.cell()} | {imp_jax.cell()} | |")
+    print(f"| compile (first relaxation) | – | {compile_s.cell()} | |")
+    print(f"| sweep, warm | {ours.cell()} | {jax_warm.cell()} | {ratio(jax_warm, ours)} |")
     whole_ours, whole_jax = imp_ours + ours, imp_jax + jax_first
-    print(f"| whole (import + compile + sweep) | {whole_ours:.2f} s | {whole_jax:.2f} s "
-          f"| {whole_jax / whole_ours:.2f} |")
+    print(f"| whole (import + compile + sweep) | {whole_ours.cell()} | {whole_jax.cell()} "
+          f"| {ratio(whole_jax, whole_ours)} |")
     print(f"| optimiser steps | {int(run.optimizer_steps.sum())} | {int(jax_run['steps'].sum())} (FIRE) | |")
 
     # sanity 1, the same model: jax-md's energy at ase_bubbles' relaxed states, and its FIRE started there
@@ -231,11 +262,13 @@ def main(quick, repeats):
     print()
     print(f"Diagram, {len(DIAGRAM_KS)} columns k/k_b = 0.05:0.8:0.05, same sweeps, load after: {load()}")
     print()
-    print("| | ase_bubbles (diagram, process pool) | jax-md (16 sweeps, compiled once) | jax-md / ase_bubbles |")
+    print("| wall time (CPU time) | ase_bubbles (diagram, process pool) | jax-md (16 sweeps, compiled once) "
+          "| jax-md / ase_bubbles |")
     print("|---|---:|---:|---:|")
-    print(f"| warm | {ours_diag:.1f} s | {jax_cols:.1f} s | {jax_cols / ours_diag:.2f} |")
-    print(f"| whole (import + compile) | {imp_ours + ours_diag:.1f} s | {imp_jax + compile_s + jax_cols:.1f} s "
-          f"| {(imp_jax + compile_s + jax_cols) / (imp_ours + ours_diag):.2f} |")
+    print(f"| warm (ase_bubbles: its workers' imports included) | {ours_diag.cell(1)} | {jax_cols.cell(1)} "
+          f"| {ratio(jax_cols, ours_diag)} |")
+    whole_ours, whole_jax = imp_ours + ours_diag, imp_jax + compile_s + jax_cols
+    print(f"| whole (import + compile) | {whole_ours.cell(1)} | {whole_jax.cell(1)} | {ratio(whole_jax, whole_ours)} |")
 
 
 if __name__ == "__main__":

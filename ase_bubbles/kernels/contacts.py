@@ -44,6 +44,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
+from . import compiled
 from . import morse_witten as mw
 
 _INV_8PI = 1.0 / mw.EIGHT_PI
@@ -394,6 +395,26 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
                            cpl_green=mw.green_cos_open(cos), wall_turn=turn)
 
 
+def _compiled_geometry(centres, w, cutoff, wall_cutoff, t, band_threshold):
+    """(geometry, dense Hessian) for the candidate set of topology ``t`` by the compiled kernel
+    (:func:`ase_bubbles.kernels.compiled.dense_geometry`), or (None, None) if it does not apply
+    or the candidate set has changed: then :func:`_candidates` searches afresh."""
+    y = np.asarray(centres, dtype=float)
+    if (t.pair_select is None or len(t.pairs) > band_threshold or y.shape != (t.n_bubbles, 3)
+            or t.n_walls != w.count or not _finite(y)):
+        return None, None
+    keep, wmask, _ = t.signature
+    a, b = _triu(t.n_bubbles)
+    ok, distance, direction, overlap, cos, green, k, row_abs = compiled.dense_geometry(
+        y, a, b, keep, t.pair_select, w.normals_t, w.offsets, wmask, t.wall_local, t.wall_index,
+        w.directions, cutoff * cutoff, wall_cutoff, t.cpl_first, t.cpl_second, t.cpl_sign, t.n_sides, _COS_MAX)
+    if not ok:
+        return None, None
+    geom = ContactGeometry(topology=t, distance=distance, direction=direction, overlap=overlap,
+                           cpl_cos=cos, cpl_green=green)
+    return geom, _DenseHessian(geom, k, row_abs)
+
+
 def _same(sig_a, sig_b):
     for x, y in zip(sig_a, sig_b):
         if (x is None) != (y is None) or (x is not None and (
@@ -617,9 +638,9 @@ def _initial_forces(geom, warm_start):
 class _DenseHessian:
     """H = diag(h) + K with dense K; Cholesky (LAPACK potrf) of the free block."""
 
-    def __init__(self, geom):
-        self.k = geom.coupling_matrix()
-        self.row_abs = np.abs(self.k).sum(axis=1)
+    def __init__(self, geom, k=None, row_abs=None):
+        self.k = geom.coupling_matrix() if k is None else k
+        self.row_abs = np.abs(self.k).sum(axis=1) if row_abs is None else row_abs
 
     def matvec(self, f):
         return np.dot(self.k, f)
@@ -828,7 +849,7 @@ def _locally_unique(phi, pt, f_max, near_gap):
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
                    max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1,
-                   bubble_walls=None):
+                   bubble_walls=None, compiled_newton=None):
     """Solve the Morse–Witten contact problem exactly (physics.md §3.2).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
@@ -866,6 +887,13 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     bubble_walls : :class:`BubbleWalls`, optional; per-bubble planes (a
         cylinder: :func:`cylinder_walls`), walls W, W + 1, ... after ``walls``.
         They enter Φ, the certificates and ``wall_loads`` as any wall.
+    compiled_newton : bool or None
+        Run the small-system hot path compiled (:mod:`ase_bubbles.kernels.compiled`,
+        numba, the same algorithm; the ``fast`` extra): the candidate geometry
+        when the warm start's candidate set still holds (flat walls, no
+        ``active``, no ``bubble_walls``) and the dense Newton iterations.
+        None (default): when numba is installed; False: the numpy reference.
+        The banded path is always numpy.
 
     Returns
     -------
@@ -886,15 +914,29 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     """
     w = walls if isinstance(walls, Walls) else Walls(walls)
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
+    use_compiled = compiled.AVAILABLE if compiled_newton is None else bool(compiled_newton)
+    if use_compiled and not compiled.AVAILABLE:
+        raise ValueError("compiled_newton=True needs numba (pip install 'ase_bubbles[fast]')")
     topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
-        geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
+        geom = None
+        if use_compiled and topo is not None and active is None and bubble_walls is None:
+            geom, hess = _compiled_geometry(centres, w, cutoff, wall_cutoff, topo, band_threshold)
+        if geom is None:
+            geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
+            hess = (_BandHessian if len(geom.topology.pairs) > band_threshold else _DenseHessian)(geom)
         t = geom.topology
-        hess = (_BandHessian if len(t.pairs) > band_threshold else _DenseHessian)(geom)
         if t.phi_weights is None:
             t.phi_weights = _phi_weights(t.n_sides)
         phi = _Phi(geom.overlap, t.n_sides, hess, t.phi_weights)
-        pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter)
+        f0 = _initial_forces(geom, warm_start)
+        if use_compiled and isinstance(hess, _DenseHessian):
+            *pt, it, status = compiled.dense_newton(hess.k, phi.o, phi.w5, phi.w6, phi.w11, phi.n8, phi.c3,
+                                                    f0, tol, max_iter, _F_FLOOR, _F_CAP)
+            if status == compiled.NOT_REGULARISABLE:
+                raise IllPosedContactsError("contact Hessian cannot be regularised")
+        else:
+            pt, it = _newton(phi, f0, tol, max_iter)
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
                                         minlength=t.n_bubbles).max(initial=0.0)
