@@ -11,6 +11,7 @@ import pytest
 from hypothesis import assume, given, settings, strategies as st
 from scipy.special import lambertw
 
+from ase_bubbles.kernels import compiled
 from ase_bubbles.kernels import contacts as ct
 from ase_bubbles.kernels import morse_witten as mw
 
@@ -532,3 +533,66 @@ def test_reused_candidate_arrays_match_a_fresh_search_and_renew_when_the_set_cha
         renewed = ct.find_contacts(z, walls, active=active, topology=first.topology)
         assert renewed.topology is not first.topology
         agree(renewed, ct.find_contacts(z, walls, active=active))
+
+
+needs_numba = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed (the 'fast' extra)")
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_path_agrees_with_the_numpy_reference(seed):
+    """Cold and warm solves along a path whose contacts load, unload and leave the candidates:
+    the compiled geometry and Newton give the numpy solution to round-off."""
+    m = 4 + seed
+    y, length = random_cluster(seed, m)
+    walls = ct.Walls(ct.cap_walls(length))
+    rng = np.random.default_rng(seed)
+    ref = fast = None
+    for step in range(8):
+        ref = ct.solve_contacts(y, walls, warm_start=ref, compiled_newton=False)
+        fast = ct.solve_contacts(y, walls, warm_start=fast, compiled_newton=True)
+        assert fast.converged and np.array_equal(fast.pairs, ref.pairs)
+        scale = max(ref.forces.max(initial=0.0), 1e-300)
+        np.testing.assert_allclose(fast.forces, ref.forces, rtol=0, atol=1e-11 * scale)
+        np.testing.assert_allclose(fast.gaps, ref.gaps, rtol=0, atol=1e-11)
+        assert fast.energy == pytest.approx(ref.energy, rel=1e-10, abs=1e-15)
+        np.testing.assert_allclose(fast.centre_forces(), ref.centre_forces(), rtol=0, atol=1e-11 * scale)
+        kick = 1e-6 if step % 2 else 0.03
+        y = y + kick * rng.standard_normal(y.shape)
+        y[:, 2] = np.clip(y[:, 2], 0.9, length - 0.9)
+
+
+@needs_numba
+def test_compiled_geometry_notices_a_changed_candidate_set():
+    y, length = straight_chain(4, 0.2)
+    walls = ct.Walls(ct.cap_walls(length))
+    first = ct.solve_contacts(y, walls, compiled_newton=True)
+    far = y.copy()
+    far[3, 0] += 1.8  # bubble 3 leaves its neighbour's cutoff (2.5 R), still on the top cap
+    for start in (first, None):
+        got = ct.solve_contacts(far, walls, warm_start=start, compiled_newton=True)
+        expect = ct.solve_contacts(far, walls, compiled_newton=False)
+        assert np.array_equal(got.pairs, expect.pairs)
+        assert not any((p == [2, 3]).all() for p in got.pairs)
+        np.testing.assert_allclose(got.forces, expect.forces, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="finite"):
+        ct.solve_contacts(np.where(np.arange(12).reshape(4, 3) == 4, np.nan, y), walls, warm_start=first,
+                          compiled_newton=True)
+
+
+@needs_numba
+def test_compiled_path_refuses_what_the_numpy_path_refuses():
+    a = np.radians(10)
+    y = np.array([[0, 0, 0], [1.9 * np.sin(a), 0, 1.9 * np.cos(a)], [-1.9 * np.sin(a), 0, 1.9 * np.cos(a)]])
+    with pytest.raises(ct.IllPosedContactsError):
+        ct.solve_contacts(y, compiled_newton=True)
+    y, length = straight_chain(3, 0.2)
+    with pytest.raises(ct.NotConvergedError):
+        ct.solve_contacts(y, ct.cap_walls(length - 0.2), max_iter=1, compiled_newton=True)
+
+
+def test_compiled_request_without_numba_is_an_error(monkeypatch):
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    with pytest.raises(ValueError, match="numba"):
+        ct.solve_contacts(np.zeros((1, 3)), compiled_newton=True)
+    assert ct.solve_contacts(np.array([[0.0, 0.0, 0.95]]), ct.cap_walls(1.9)).converged  # default: numpy
