@@ -97,8 +97,8 @@ def _cho_solve(c, b):
 def _dense_newton(k, o, w5, w6, w11, n8, c3, f0, tol, max_iter, f_floor, f_cap):
     """contacts._newton with the dense Hessian diag(h) + K, as loops.
 
-    Returns ``(f, lf, kf, g, residual, steps, status)``; status 0, NOT_CONVERGED
-    (max_iter reached: the caller reports it) or NOT_REGULARISABLE.
+    Returns ``(f, lf, kf, g, residual, steps, status, Φ(f))``; status 0,
+    NOT_CONVERGED (max_iter reached: the caller reports it) or NOT_REGULARISABLE.
     """
     n = len(f0)
     f = f0.copy()
@@ -113,7 +113,7 @@ def _dense_newton(k, o, w5, w6, w11, n8, c3, f0, tol, max_iter, f_floor, f_cap):
         for i in range(n):
             f_max = max(f_max, f[i])
         if r <= tol * f_max:
-            return f, lf, kf, g, r, it, 0
+            return f, lf, kf, g, r, it, 0, _value(o, n8, c3, f, lf, kf)
         eps = min(r, 1e-3)
         upper = f_max > f_cap - eps
         n_bound = 0
@@ -154,7 +154,7 @@ def _dense_newton(k, o, w5, w6, w11, n8, c3, f0, tol, max_iter, f_floor, f_cap):
                 break
             shift = max(2.0 * shift, 1e-3 * (1.0 + h_abs))
             if shift > 1e12:
-                return f, lf, kf, g, r, it, NOT_REGULARISABLE
+                return f, lf, kf, g, r, it, NOT_REGULARISABLE, 0.0
         x = _cho_solve(c, rhs)
         t = np.empty(m)
         for a in range(m):
@@ -190,7 +190,7 @@ def _dense_newton(k, o, w5, w6, w11, n8, c3, f0, tol, max_iter, f_floor, f_cap):
         g, ng = ng, g
         r = nr
         r_best = min(r_best, r)
-    return f, lf, kf, g, r, max_iter, NOT_CONVERGED
+    return f, lf, kf, g, r, max_iter, NOT_CONVERGED, _value(o, n8, c3, f, lf, kf)
 
 
 def _dense_geometry(y, a, b, keep, sel, normals_t, offsets, wmask, wm, ww, wall_dirs, cut2, wall_cut,

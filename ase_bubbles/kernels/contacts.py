@@ -824,7 +824,7 @@ def _convex_up_to(phi, f_max):
     point has all forces ≤ f_max.  Gershgorin first, Cholesky if needed.
     """
     h = -phi.w11 - phi.w6 * math.log(f_max)
-    if np.all(h > phi.hess.row_abs):
+    if (h > phi.hess.row_abs).all():
         return True
     return phi.hess.factor(h, None) is not None
 
@@ -931,12 +931,13 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
         phi = _Phi(geom.overlap, t.n_sides, hess, t.phi_weights)
         f0 = _initial_forces(geom, warm_start)
         if use_compiled and isinstance(hess, _DenseHessian):
-            *pt, it, status = compiled.dense_newton(hess.k, phi.o, phi.w5, phi.w6, phi.w11, phi.n8, phi.c3,
-                                                    f0, tol, max_iter, _F_FLOOR, _F_CAP)
+            *pt, it, status, phi_min = compiled.dense_newton(hess.k, phi.o, phi.w5, phi.w6, phi.w11, phi.n8,
+                                                             phi.c3, f0, tol, max_iter, _F_FLOOR, _F_CAP)
             if status == compiled.NOT_REGULARISABLE:
                 raise IllPosedContactsError("contact Hessian cannot be regularised")
         else:
             pt, it = _newton(phi, f0, tol, max_iter)
+            phi_min = None
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
                                         minlength=t.n_bubbles).max(initial=0.0)
@@ -949,7 +950,8 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     res = float(pt[4])
     f_max = f.max(initial=0.0)
     result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
-                             forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
+                             forces=f, gaps=pt[3],
+                             energy=-float(phi.value(pt) if phi_min is None else phi_min),
                              iterations=it, residual=res, converged=res <= tol * f_max)
     close = geom.cpl_cos > math.cos(min_angle)
     if close.any():
