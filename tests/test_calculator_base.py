@@ -117,6 +117,16 @@ def test_probes_leave_the_calculated_state_alone(model):
     np.testing.assert_allclose(again, jacobian, rtol=0, atol=1e-9 * np.abs(jacobian).max())
 
 
+@pytest.mark.parametrize("model", ["mw", "soft"])
+def test_probe_refuses_non_finite_positions(model):
+    atoms = helix(model)
+    atoms.get_forces()
+    x = atoms.positions.copy()
+    x[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"bubbles \[3\]"):
+        atoms.calc.probe(x)
+
+
 def test_probe_needs_a_calculation_first():
     with pytest.raises(RuntimeError, match="previous calculation"):
         MorseWitten().probe(np.zeros((2, 3)))

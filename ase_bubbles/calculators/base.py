@@ -17,6 +17,8 @@ These extra keys are not stored by ASE's file formats (the sweep records them
 itself).  Units: lengths in D, forces and energies in the model's unit.
 """
 
+import math
+
 import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
@@ -94,7 +96,7 @@ class BubbleCalculator(Calculator):
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         # What ASE's Calculator.calculate does (keep a copy of the state), without its
         # working-directory check (no files here) and without a second Atoms.copy:
-        # use_cache=False below stops get_property from making one too.
+        # use_cache=False (__init__) stops get_property from making one too.
         if atoms is not None:
             self.atoms = atoms.copy()
         if len(self.atoms) < 1:
@@ -122,7 +124,8 @@ class BubbleCalculator(Calculator):
         Pure arrays in and out, for code that evaluates many nearby geometries
         of one system (Jacobian probes, line searches, eigensolver products):
         no state check, no ``Atoms`` copy, no constraints (add the trap
-        yourself, or use :func:`total_probe`), nothing stored in ``results``.
+        yourself, or use :func:`ase_bubbles.stability.total_probe`), nothing
+        stored in ``results``.
         It runs the same kernel with the same caches (Morse–Witten: warm start
         and candidate contacts) as an ordinary ``get_forces``, so it returns
         what ``get_potential_energy(apply_constraint=False)`` and
@@ -138,6 +141,9 @@ class BubbleCalculator(Calculator):
                                "diameters and walls")
         if length is None:
             length = cap_separation(self.atoms)
+        positions = np.asarray(positions, dtype=float)
+        if not math.isfinite(positions.sum()):
+            check_positions(positions)  # raises, naming the bubbles
         return self.compute(positions, length, details=False)
 
     def probe_forces(self, positions, length=None):
