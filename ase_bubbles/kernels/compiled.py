@@ -15,19 +15,16 @@ without numba, or with the environment variable ``ASE_BUBBLES_COMPILED=0``,
 Units as in :mod:`ase_bubbles.kernels.contacts`: forces γR, lengths R.
 """
 
+import importlib.util
 import math
 import os
 
 import numpy as np
 
-try:
-    if os.environ.get("ASE_BUBBLES_COMPILED", "1") == "0":
-        raise ImportError("disabled by ASE_BUBBLES_COMPILED=0")
-    from numba import njit
-except ImportError:
-    AVAILABLE = False
-else:
-    AVAILABLE = True
+#: Whether the compiled path can run (numba installed, not disabled).  numba itself is imported,
+#: and the functions compiled (or loaded from numba's disk cache), at the first call only, so
+#: that importing ase_bubbles for soft spheres does not pay for it.
+AVAILABLE = os.environ.get("ASE_BUBBLES_COMPILED", "1") != "0" and importlib.util.find_spec("numba") is not None
 
 #: Status codes of :func:`dense_newton` besides "converged" (0).
 NOT_CONVERGED, NOT_REGULARISABLE = 1, 2
@@ -253,12 +250,27 @@ def _dense_geometry(y, a, b, keep, sel, normals_t, offsets, wmask, wm, ww, wall_
     return True, distance, direction, overlap, cos, green, k, row_abs
 
 
-if AVAILABLE:
-    _point = njit(cache=True)(_point)
-    _value = njit(cache=True)(_value)
-    _cholesky = njit(cache=True)(_cholesky)
-    _cho_solve = njit(cache=True)(_cho_solve)
-    dense_newton = njit(cache=True)(_dense_newton)
-    dense_geometry = njit(cache=True)(_dense_geometry)
-else:
-    dense_newton = dense_geometry = None
+_JITTED = {}
+
+
+def _jitted():
+    """The compiled functions, built on first use (the helpers first: numba binds them by name)."""
+    if not _JITTED:
+        from numba import njit
+
+        global _point, _value, _cholesky, _cho_solve
+        _point, _value = njit(cache=True)(_point), njit(cache=True)(_value)
+        _cholesky, _cho_solve = njit(cache=True)(_cholesky), njit(cache=True)(_cho_solve)
+        _JITTED["newton"] = njit(cache=True)(_dense_newton)
+        _JITTED["geometry"] = njit(cache=True)(_dense_geometry)
+    return _JITTED
+
+
+def dense_newton(*args):
+    """Compiled :func:`_dense_newton`."""
+    return (_JITTED or _jitted())["newton"](*args)
+
+
+def dense_geometry(*args):
+    """Compiled :func:`_dense_geometry`."""
+    return (_JITTED or _jitted())["geometry"](*args)
