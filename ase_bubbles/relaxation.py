@@ -46,7 +46,8 @@ from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
 from .optimize import PseudoTransient, largest_force
-from .stability import _total_forces, analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian
+from .stability import (_total_forces, analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian,
+                        total_probe)
 
 #: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
 #: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
@@ -200,10 +201,10 @@ def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
     """
     x0 = atoms.positions.copy()
     v = mode / np.abs(mode).max()
+    probe = total_probe(atoms)  # the calculator's fast path: no ASE state check or copy per trial
 
     def g(a):
-        atoms.positions = x0 + a * v
-        return float(np.vdot(atoms.get_forces(), v))
+        return float(np.vdot(probe(x0 + a * v)[1], v))
 
     lo = 1e-4
     if eigenvalue is not None and eigenvalue < 0:

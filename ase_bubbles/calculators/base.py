@@ -25,6 +25,8 @@ itself); the calculator's name (``soft_spheres``, ``morse_witten``: its ASE
 registration) and all its parameters are (:meth:`todict`).  Units: lengths in D, forces and energies in the model's unit.
 """
 
+import math
+
 import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
@@ -51,6 +53,13 @@ class BubbleCalculator(Calculator):
     def todict(self, skip_default=False):
         """Every parameter (defaults included), so that a file keeps them even if a default changes."""
         return super().todict(skip_default=skip_default)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        # ASE's get_property copies the atoms before calculate() copies them again; with
+        # use_cache off it leaves the one copy to calculate().  The state comparison that
+        # use_cache switches is check_state below, which ignores the flag.
+        self.use_cache = False
 
     def set(self, **kwargs):
         check_parameter_names(type(self).__name__, kwargs, self.default_parameters)
@@ -86,7 +95,9 @@ class BubbleCalculator(Calculator):
     def check_state(self, atoms, tol=1e-15):
         # ASE's generic comparison (allclose on every array) costs more than a
         # soft-sphere force call; an exact comparison of what bubbles depend on
-        # is equivalent at tol=1e-15 and an order of magnitude cheaper.
+        # is equivalent at tol=1e-15.  Bytes, not elementwise ==: ASE asks on every
+        # get_* call, cached or not, and a byte comparison costs a tenth of a
+        # numpy one (it only differs for −0.0 against 0.0: a harmless recalculation).
         old = self.atoms
         if old is None or len(old) != len(atoms):
             return list(all_changes)
@@ -95,14 +106,18 @@ class BubbleCalculator(Calculator):
             ("numbers", old.numbers, atoms.numbers),
             ("cell", old.cell.array, atoms.cell.array),
             ("pbc", old.pbc, atoms.pbc),
-        ) if not (a == b).all()]
+        ) if a.dtype != b.dtype or a.tobytes() != b.tobytes()]
         d_old, d_new = old.arrays.get("diameters"), atoms.arrays.get("diameters")
-        if (d_old is None) != (d_new is None) or d_old is not None and not (d_old == d_new).all():
+        if (d_old is None) != (d_new is None) or d_old is not None and not np.array_equal(d_old, d_new):
             changes.append("numbers")  # per-bubble sizes change the system as numbers do
         return changes
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
-        super().calculate(atoms, properties, system_changes)
+        # What ASE's Calculator.calculate does (keep a copy of the state), without its
+        # working-directory check (no files here) and without a second Atoms.copy:
+        # use_cache=False (__init__) stops get_property from making one too.
+        if atoms is not None:
+            self.atoms = atoms.copy()
         if len(self.atoms) < 1:
             raise ValueError("atoms must contain at least one bubble")
         positions = check_positions(self.atoms.positions)
@@ -117,16 +132,42 @@ class BubbleCalculator(Calculator):
             **extra,
         }
 
-    def compute(self, positions, length):
-        """Return ``(energy, forces, cap_forces, contacts, extra_results)`` for centres in D."""
+    def compute(self, positions, length, details=True):
+        """Return ``(energy, forces, cap_forces, contacts, extra_results)`` for centres in D and
+        cap separation ``length`` (D); with ``details=False`` only ``(energy, forces)`` (:meth:`probe`)."""
         raise NotImplementedError
 
-    #: Attributes that :meth:`compute` updates (e.g. a warm start) and that a Jacobian probe restores.
-    _probe_restores = ()
+    def probe(self, positions, length=None):
+        """Energy and forces of this calculator at centres ``positions`` (N, 3) in D: the fast path.
 
-    def probe_forces(self, positions, length):
-        """Forces (N, 3) at centres ``positions`` (D) and cap separation ``length`` (D), nothing else."""
-        return self.compute(positions, length)[1]
+        Pure arrays in and out, for code that evaluates many nearby geometries
+        of one system (Jacobian probes, line searches, eigensolver products):
+        no state check, no ``Atoms`` copy, no constraints (add the trap
+        yourself, or use :func:`ase_bubbles.stability.total_probe`), nothing
+        stored in ``results``.
+        It runs the same kernel with the same caches (Morse–Witten: warm start
+        and candidate contacts) as an ordinary ``get_forces``, so it returns
+        what ``get_potential_energy(apply_constraint=False)`` and
+        ``get_forces(apply_constraint=False)`` would at these positions, to
+        round-off.  Everything else (cell, diameters, walls) is that of the
+        last ordinary calculation; ``length`` is the cap separation L (D),
+        default that of the last calculation.
+
+        Returns ``(energy, forces)`` in the model's units (energy unit, force unit).
+        """
+        if self.atoms is None:
+            raise RuntimeError("probe needs a previous calculation (get_forces) for the cell, "
+                               "diameters and walls")
+        if length is None:
+            length = cap_separation(self.atoms)
+        positions = np.asarray(positions, dtype=float)
+        if not math.isfinite(positions.sum()):
+            check_positions(positions)  # raises, naming the bubbles
+        return self.compute(positions, length, details=False)
+
+    def probe_forces(self, positions, length=None):
+        """Forces (N, 3) of :meth:`probe` at centres ``positions`` and cap separation ``length`` (D)."""
+        return self.probe(positions, length)[1]
 
     def force_jacobian(self, atoms, step=1e-5, sparse=False):
         """J = −∂F/∂x (3N, 3N) of this calculator's forces (constraints not included), force per D.
@@ -139,10 +180,6 @@ class BubbleCalculator(Calculator):
         intermediate: no cheaper at large N; the analytic Jacobians are).
         """
         base = self.get_forces(atoms)
-        saved = {name: getattr(self, name) for name in self._probe_restores}
         x0, length = self.atoms.positions.copy(), cap_separation(self.atoms)
-        try:
-            jac = forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
-        finally:
-            self.__dict__.update(saved)
+        jac = forward_difference_jacobian(lambda x: self.probe_forces(x, length), x0, step, f0=base)
         return SparseJacobian(jac) if sparse else jac

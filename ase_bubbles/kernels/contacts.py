@@ -44,6 +44,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
+from . import compiled
 from . import morse_witten as mw
 from .jacobian import SparseJacobian, block_matrix, triplet_matrix
 
@@ -52,6 +53,7 @@ _F_CAP = mw.F_MAX_MONOTONE
 _F_FLOOR = 1e-14        # Ŝ″ is evaluated at max(f, floor): s′(0) = −inf
 _COS_MAX = 1.0 - 1e-12  # keeps G finite for (ill-posed) coincident directions
 _BRUTE_FORCE_MAX = 50   # bubbles; cKDTree above (measured crossover ≈ 55)
+_DENSE_SCATTER_MAX = 4096  # bubbles × contacts up to which the centre forces are one dense product
 try:  # the ufunc itself: np.clip's Python wrapper costs microseconds
     from numpy._core.umath import clip as _clip
 except ImportError:  # numpy < 2
@@ -225,6 +227,15 @@ class ContactTopology:
         self.cpl_sides = np.stack([order[first], order[second]], axis=1)
         self.cpl_contacts = self.side_contact[self.cpl_sides]
         self.cpl_sign = self.side_sign[self.cpl_sides].prod(axis=1)
+        self.cpl_first, self.cpl_second = (np.ascontiguousarray(self.cpl_contacts[:, k]) for k in (0, 1))
+        self.pair_select = self.wall_local = None  # set by _candidates: which searched pairs/walls these are
+        self.phi_weights = None  # set by solve_contacts
+        # contact forces on the centres, F = S (f u): S_mc = −1 on bubble m, +1 on its partner i
+        self.scatter = None
+        if n_bubbles * (nb + nw) <= _DENSE_SCATTER_MAX:
+            self.scatter = np.zeros((n_bubbles, nb + nw))
+            self.scatter[self.pairs[:, 0], np.arange(nb + nw)] = -1.0
+            self.scatter[bj, np.arange(nb)] = 1.0
         c, n = self.cpl_contacts, nb + nw
         self.k_flat = np.concatenate([c[:, 0] * n + c[:, 1], c[:, 1] * n + c[:, 0]])
         self.band = None
@@ -322,23 +333,23 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
     idx = None if active is None else np.flatnonzero(active)
     ya = y if idx is None else y[idx]
 
+    sel = None
     if len(ya) <= _BRUTE_FORCE_MAX:
         a, b = _triu(len(ya))
         diff = ya.take(b, axis=0) - ya.take(a, axis=0)
         d2 = np.einsum("ij,ij->i", diff, diff)
+        if len(d2) and d2.min() < 1e-18:
+            raise ValueError("coincident bubble centres")
         keep = d2 < cutoff * cutoff
-        sel = np.flatnonzero(keep)
-        diff, d = diff[sel], np.sqrt(d2[sel])
     else:
         ab = cKDTree(ya).query_pairs(cutoff, output_type="ndarray").reshape(-1, 2)
         ab = ab[np.lexsort((ab[:, 1], ab[:, 0]))]
-        sel = None
         a, b = ab[:, 0], ab[:, 1]
         diff = ya[b] - ya[a]
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        if len(d2) and d2.min() < 1e-18:
+            raise ValueError("coincident bubble centres")
         keep = ab
-    if len(d) and d.min() < 1e-9:
-        raise ValueError("coincident bubble centres")
     h = np.dot(ya, w.normals_t) - w.offsets
     n_walls = w.count
     if bw is not None:
@@ -349,16 +360,23 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
         h = np.concatenate([h, (np.einsum("kmj,mj->km", bn, ya) - bo).T], axis=1)
         n_walls += bw.count
     wmask = h < wall_cutoff
-    wm, ww = np.nonzero(wmask)
-    hw = h[wm, ww]
 
     t = topology
     if not (t is not None and t.n_bubbles == m_tot and t.n_walls == n_walls
             and _same(t.signature, (keep, wmask, idx))):
-        if sel is not None:
+        # a new candidate set: build its index arrays (reused while the set stays the same)
+        wm, ww = np.nonzero(wmask)
+        if len(ya) <= _BRUTE_FORCE_MAX:
+            sel = np.flatnonzero(keep)
             a, b = a[sel], b[sel]
         bi, bj, wmi = (a, b, wm) if idx is None else (idx[a], idx[b], idx[wm])
         t = ContactTopology(m_tot, n_walls, bi, bj, wmi, ww, (keep, wmask, idx))
+        t.pair_select, t.wall_local = sel, wm
+    sel, wm, ww = t.pair_select, t.wall_local, t.wall_index
+    if sel is not None:
+        diff, d2 = diff.take(sel, axis=0), d2.take(sel)
+    d = np.sqrt(d2)
+    hw = h[wm, ww]
     turn = None
     if bw is None:
         wall_dir = w.directions.take(ww, axis=0)
@@ -372,13 +390,32 @@ def _candidates(centres, w, active, cutoff, wall_cutoff, topology, bw=None):
             turn[per] = bt[ww[per] - w.count, wm[per]]
     distance = np.concatenate([d, hw])
     direction = np.concatenate([diff / d[:, None], wall_dir])
-    c = t.cpl_contacts
-    cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction[c[:, 0]], direction[c[:, 1]]),
-                     _COS_MAX)
+    cos = np.minimum(t.cpl_sign * np.einsum("ij,ij->i", direction.take(t.cpl_first, axis=0),
+                                            direction.take(t.cpl_second, axis=0)), _COS_MAX)
     # overlap: radii meeting at the contact (2, or 1 at a wall) minus the distance
     return ContactGeometry(topology=t, distance=distance, direction=direction,
                            overlap=t.n_sides - distance, cpl_cos=cos,
                            cpl_green=mw.green_cos_open(cos), wall_turn=turn)
+
+
+def _compiled_geometry(centres, w, cutoff, wall_cutoff, t, band_threshold):
+    """(geometry, dense Hessian) for the candidate set of topology ``t`` by the compiled kernel
+    (:func:`ase_bubbles.kernels.compiled.dense_geometry`), or (None, None) if it does not apply
+    or the candidate set has changed: then :func:`_candidates` searches afresh."""
+    y = np.asarray(centres, dtype=float)
+    if (t.pair_select is None or len(t.pairs) > band_threshold or y.shape != (t.n_bubbles, 3)
+            or t.n_walls != w.count or not _finite(y)):
+        return None, None
+    keep, wmask, _ = t.signature
+    a, b = _triu(t.n_bubbles)
+    ok, distance, direction, overlap, cos, green, k, row_abs = compiled.dense_geometry(
+        y, a, b, keep, t.pair_select, w.normals_t, w.offsets, wmask, t.wall_local, t.wall_index,
+        w.directions, cutoff * cutoff, wall_cutoff, t.cpl_first, t.cpl_second, t.cpl_sign, t.n_sides, _COS_MAX)
+    if not ok:
+        return None, None
+    geom = ContactGeometry(topology=t, distance=distance, direction=direction, overlap=overlap,
+                           cpl_cos=cos, cpl_green=green)
+    return geom, _DenseHessian(geom, k, row_abs)
 
 
 def _same(sig_a, sig_b):
@@ -557,6 +594,8 @@ class ContactSolution:
         term Σ_{pairs on m} G′(cos θ) f f′ ∂cos θ/∂Y (docs/theory.md: Energy).
         """
         g, t = self.geometry, self.geometry.topology
+        if mode == "contact" and t.scatter is not None:
+            return np.dot(t.scatter, self.forces[:, None] * g.direction)
         fs = self.forces[t.side_contact]
         side_dir = g.side_dir
         vec = -fs[:, None] * side_dir
@@ -623,9 +662,9 @@ def _initial_forces(geom, warm_start):
 class _DenseHessian:
     """H = diag(h) + K with dense K; Cholesky (LAPACK potrf) of the free block."""
 
-    def __init__(self, geom):
-        self.k = geom.coupling_matrix()
-        self.row_abs = np.abs(self.k).sum(axis=1)
+    def __init__(self, geom, k=None, row_abs=None):
+        self.k = geom.coupling_matrix() if k is None else k
+        self.row_abs = np.abs(self.k).sum(axis=1) if row_abs is None else row_abs
 
     def matvec(self, f):
         return np.dot(self.k, f)
@@ -705,6 +744,15 @@ def _band_structure(t):
     return pos, u, u + pos * (u + 1), (u + i - j) + j * (u + 1)
 
 
+_LN_8PI = math.log(mw.EIGHT_PI)
+
+
+def _phi_weights(n):
+    """The per-contact weights of :class:`_Phi` (they depend on the side counts n only)."""
+    wn = n / (24.0 * np.pi)
+    return 6.0 * wn, (5.0 - 6.0 * _LN_8PI) * wn, (11.0 - 6.0 * _LN_8PI) * wn, n * _INV_8PI
+
+
 class _Phi:
     """Φ(f), its gradient (the gaps) and the KKT residual on 0 ≤ f ≤ F_MAX.
 
@@ -712,15 +760,10 @@ class _Phi:
     −n s′(f) = −n (11 + 6ℓ − 6 ln 8π)/24π,  n Ŝ(f) = −n f² (ℓ + 1/3 − ln 8π)/8π.
     """
 
-    def __init__(self, o, n, hess):
+    def __init__(self, o, n, hess, weights=None):
         self.o, self.n, self.hess = o, n, hess
-        wn = n / (24.0 * np.pi)
-        ln8pi = np.log(mw.EIGHT_PI)
-        self.w6 = 6.0 * wn
-        self.w5 = (5.0 - 6.0 * ln8pi) * wn
-        self.w11 = (11.0 - 6.0 * ln8pi) * wn
-        self.n8 = n * _INV_8PI
-        self.c3 = 1.0 / 3.0 - ln8pi
+        self.w6, self.w5, self.w11, self.n8 = _phi_weights(n) if weights is None else weights
+        self.c3 = 1.0 / 3.0 - _LN_8PI
 
     def point(self, f):
         lf = np.log(np.maximum(f, _F_FLOOR))
@@ -812,7 +855,7 @@ def _convex_up_to(phi, f_max):
     point has all forces ≤ f_max.  Gershgorin first, Cholesky if needed.
     """
     h = -phi.w11 - phi.w6 * math.log(f_max)
-    if np.all(h > phi.hess.row_abs):
+    if (h > phi.hess.row_abs).all():
         return True
     return phi.hess.factor(h, None) is not None
 
@@ -837,7 +880,7 @@ def _locally_unique(phi, pt, f_max, near_gap):
 def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=None,
                    warm_start=None, tol=1e-12, max_iter=50, min_angle=np.pi / 6,
                    max_valid_force=mw.F_MAX_MONOTONE, band_threshold=64, near_gap=0.1,
-                   bubble_walls=None):
+                   bubble_walls=None, compiled_newton=None):
     """Solve the Morse–Witten contact problem exactly (docs/theory.md: The contact problem).
 
     Minimises Φ(f) (module docstring) over f ≥ 0 by safeguarded projected
@@ -875,6 +918,13 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     bubble_walls : :class:`BubbleWalls`, optional; per-bubble planes (a
         cylinder: :func:`cylinder_walls`), walls W, W + 1, ... after ``walls``.
         They enter Φ, the certificates and ``wall_loads`` as any wall.
+    compiled_newton : bool or None
+        Run the small-system hot path compiled (:mod:`ase_bubbles.kernels.compiled`,
+        numba, the same algorithm; the ``fast`` extra): the candidate geometry
+        when the warm start's candidate set still holds (flat walls, no
+        ``active``, no ``bubble_walls``) and the dense Newton iterations.
+        None (default): when numba is installed; False: the numpy reference.
+        The banded path is always numpy.
 
     Returns
     -------
@@ -895,13 +945,30 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     """
     w = walls if isinstance(walls, Walls) else Walls(walls)
     wall_cutoff = 0.5 * cutoff if wall_cutoff is None else wall_cutoff
+    use_compiled = compiled.AVAILABLE if compiled_newton is None else bool(compiled_newton)
+    if use_compiled and not compiled.AVAILABLE:
+        raise ValueError("compiled_newton=True needs numba (pip install 'ase_bubbles[fast]')")
     topo = warm_start.geometry.topology if isinstance(warm_start, ContactSolution) else None
     while True:
-        geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
+        geom = None
+        if use_compiled and topo is not None and active is None and bubble_walls is None:
+            geom, hess = _compiled_geometry(centres, w, cutoff, wall_cutoff, topo, band_threshold)
+        if geom is None:
+            geom = _candidates(centres, w, active, cutoff, wall_cutoff, topo, bubble_walls)
+            hess = (_BandHessian if len(geom.topology.pairs) > band_threshold else _DenseHessian)(geom)
         t = geom.topology
-        hess = (_BandHessian if len(t.pairs) > band_threshold else _DenseHessian)(geom)
-        phi = _Phi(geom.overlap, t.n_sides, hess)
-        pt, it = _newton(phi, _initial_forces(geom, warm_start), tol, max_iter)
+        if t.phi_weights is None:
+            t.phi_weights = _phi_weights(t.n_sides)
+        phi = _Phi(geom.overlap, t.n_sides, hess, t.phi_weights)
+        f0 = _initial_forces(geom, warm_start)
+        if use_compiled and isinstance(hess, _DenseHessian):
+            *pt, it, status, phi_min = compiled.dense_newton(hess.k, phi.o, phi.w5, phi.w6, phi.w11, phi.n8,
+                                                             phi.c3, f0, tol, max_iter, _F_FLOOR, _F_CAP)
+            if status == compiled.NOT_REGULARISABLE:
+                raise IllPosedContactsError("contact Hessian cannot be regularised")
+        else:
+            pt, it = _newton(phi, f0, tol, max_iter)
+            phi_min = None
         f = pt[0]
         b = -mw.GREEN_MIN * np.bincount(t.side_bubble, f[t.side_contact],
                                         minlength=t.n_bubbles).max(initial=0.0)
@@ -914,7 +981,8 @@ def solve_contacts(centres, walls=(), *, active=None, cutoff=2.5, wall_cutoff=No
     res = float(pt[4])
     f_max = f.max(initial=0.0)
     result = ContactSolution(geometry=geom, centres=np.asarray(centres, dtype=float),
-                             forces=f, gaps=pt[3], energy=-float(phi.value(pt)),
+                             forces=f, gaps=pt[3],
+                             energy=-float(phi.value(pt) if phi_min is None else phi_min),
                              iterations=it, residual=res, converged=res <= tol * f_max + ROUNDOFF)
     close = geom.cpl_cos > math.cos(min_angle)
     if close.any():
