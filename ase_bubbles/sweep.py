@@ -289,17 +289,19 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             memo["lowest"] = known
         return known[1:]
 
-    def relax_at(target, trend=None):
+    def relax_at(target, trend=None, branch_rule=True):
         """Move the cap to ``target`` and relax there: :func:`ase_bubbles.relaxation.relax_with_fallback`,
         on both sides of the soft mode near a bifurcation (:mod:`ase_bubbles.default_path`).
 
-        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known.
+        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known;
+        ``branch_rule``: False for the transition refinement, which checks its own branch instead
+        (:func:`ase_bubbles.transitions.locate_transitions`).
         """
         key = atoms.positions.tobytes()
         if by_state is not None and key in by_state:
             memo["jacobian"], memo["lowest"] = by_state[key]
         branch = None
-        if settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
+        if branch_rule and settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
             value, mode, scale = lowest_here()
             if near_bifurcation(value, scale, settings.branch_tol, trend):
                 branch = mode
@@ -341,17 +343,17 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         """Structure label and contact numbers of the current state."""
         return classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"])
 
-    def attempt(target, level, trend=None):
+    def attempt(target, level, trend=None, branch_rule=True):
         """Relax at ``target`` from the current state (optimiser, then fallback); on failure halve the step."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = relax_at(target, trend)
+        result, value = relax_at(target, trend, branch_rule)
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
         set_cap_separation(atoms, saved_length)
         middle = 0.5 * (saved_length + target)
-        first, _ = attempt(middle, level + 1)
-        second, value = attempt(target, level + 1)
+        first, _ = attempt(middle, level + 1, branch_rule=branch_rule)
+        second, value = attempt(target, level + 1, branch_rule=branch_rule)
         # what is recorded is the state at ``target``: its convergence is the second half's
         return RelaxResult(second.converged, first.steps + second.steps + result.steps,
                            second.fmax, second.reason), value
@@ -415,7 +417,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         if settings.transition_tol is not None:
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, settings.transition_tol,
-                                   lambda target: attempt(target, 0)[0].converged, classifier_params))
+                                   lambda target: attempt(target, 0, branch_rule=False)[0].converged,
+                                   classifier_params))
     except BaseException:
         recorder.write(complete=False)
         raise

@@ -247,8 +247,9 @@ def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, to
     samples = recorded[:1]
     for upper, lower in zip(recorded[:-1], recorded[1:]):
         interior = refine_step(atoms, upper, lower, relax_at, tol, params)
-        if interior or upper.label != lower.label:
-            check = _relaxed_sample(atoms, interior[-1] if interior else upper, lower.length, relax_at, params)
+        last = interior[-1] if interior else upper
+        if last.signature != lower.signature:  # else the refinement stopped on a state like the recorded one
+            check = _relaxed_sample(atoms, last, lower.length, relax_at, params)
             lower.reached = check is not None and check.label == lower.label
             if not lower.reached:
                 # the refinement followed another branch than the sweep: keep only its states that carry
