@@ -188,9 +188,10 @@ def stiffness_scale(atoms, jacobian=None):
 
     ``jacobian`` is J = −∂F/∂x at the current positions (dense or scipy sparse)
     if known.  Without it (sizes beyond the dense eigen-solve), s is estimated
-    as the largest of the trap constant and the Rayleigh quotient |v·J v| / |v|²
-    of a probe v = the bubbles' own displacements from the axis plus a unit z
-    (central differences of the forces, 2 force calls).  1 if the system has no
+    as the larger of the trap constant and the Rayleigh quotient |v·J v| / |v|²
+    of a probe v: a uniform axial stretch (z components from −1 to 1 along
+    the chain), which loads every axial contact (central differences of the
+    forces, 2 force calls).  1 if the system has no
     stiffness at all (no trap, no contact).
     """
     if jacobian is not None:
