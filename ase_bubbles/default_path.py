@@ -11,15 +11,17 @@ makes the choice itself, by one rule:
    or λ extrapolated linearly to the target L from the previous recorded step,
    is below ``branch_tol`` × s, s the stiffness scale
    (:func:`ase_bubbles.relaxation.stiffness_scale`).
-2. **Both sides.** The step is then relaxed twice, from the predictor displaced
-   by ± :data:`BRANCH_KICK` along that soft mode v (scaled so that its largest
-   component is 1, the sign fixed so that that component is positive).
+2. **Both sides.** The step is relaxed from the predictor; if the outcome has
+   moved along that soft mode v (scaled so that its largest component is 1,
+   the sign fixed so that that component is positive) by more than a quarter
+   of :data:`BRANCH_KICK`, the predictor displaced by :data:`BRANCH_KICK` to the
+   other side is relaxed too (:func:`relax_both_sides`).
 3. **Choice.** Of the converged, stable outcomes the sweep keeps the one that
    keeps more symmetry — the smaller chirality |χ| (:func:`chirality`), when the
    two differ by more than :data:`CHIRALITY_TOL` (0.002): at a symmetric pitchfork
    where the symmetric (achiral) state stays stable, the main path keeps it; if
    equally chiral, the lower energy, when the energies differ by more than
-   :data:`ENERGY_TOL` (relative); else the + side.
+   :data:`ENERGY_TOL` (relative); else the + side (positive amplitude along v).
 
 Mirror images (the two sides of a buckling pitchfork) have equal |χ| and
 energy: the + side is kept, so the path is the same for every optimiser.
@@ -92,7 +94,16 @@ def preferred(outcomes):
 
 
 def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
-    """Step 2 and 3: relax from x ± ``kick`` v and keep the preferred stable outcome.
+    """Steps 2 and 3: the outcomes on both sides of the soft ``mode``; keep the preferred stable one.
+
+    First a plain relaxation from the predictor.  Its side is its amplitude
+    a = Δx·v / v·v along v (the oriented mode); if |a| < ``kick`` / 4 it took
+    no side and is kept.  Otherwise the predictor is displaced by ``kick`` to
+    the other side, −sign(a) ``kick`` v, and relaxed too, and the rule chooses
+    between the two (the side with a > 0 counting as the + side): the same
+    outcome whichever side the optimiser fell to first, at the price of one
+    relaxation where a branch is taken.  If the plain relaxation does not
+    converge, both sides are kicked.
 
     Parameters
     ----------
@@ -106,29 +117,48 @@ def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
     memo : dict, optional
         The relaxations' Jacobian memo (:func:`ase_bubbles.relaxation.relax`):
         left holding the kept side's entries.
+    kick : float
+        Displacement (D) of the bubble that moves most.
 
     Returns
     -------
     (RelaxResult, float, int) or None
-        The kept outcome and its side (+1 or −1); None if neither side converged.
+        The kept outcome and its side (+1 or −1; 0 if no side was taken); None if nothing converged.
     """
     x0 = atoms.positions.copy()
     v = oriented(mode)
+    start_memo = None if memo is None else dict(memo)
     found = []
-    for sign in (1, -1):
-        atoms.positions = x0 + sign * kick * v
+
+    def attempt(displacement):
+        atoms.positions = x0 + displacement * v
+        if memo is not None:
+            memo.clear()
+            memo.update(start_memo)
         result, value = relax()
+        side = float(np.vdot(atoms.positions - x0, v) / np.vdot(v, v))
         if result.converged:
-            found.append((sign, result, value, atoms.positions.copy(), chirality(atoms.positions),
+            found.append((side, result, value, atoms.positions.copy(), chirality(atoms.positions),
                           float(atoms.get_potential_energy()), None if memo is None else dict(memo)))
+        return result.converged, side
+
+    converged, side = attempt(0.0)
+    if converged and abs(side) < 0.25 * kick:
+        return found[0][1], found[0][2], 0
+    if converged:
+        attempt(-np.sign(side) * kick)
+    else:
+        attempt(kick)
+        attempt(-kick)
     if not found:
         atoms.positions = x0
         return None
-    k = preferred([(chi, energy) for *_, chi, energy, _ in found])
-    sign, result, value, positions, _, _, saved = found[k]
+    found.sort(key=lambda item: -item[0])  # the + side first
+    k = preferred([(chi, energy) for _, _, _, _, chi, energy, _ in found])
+    side, result, value, positions, _, _, saved = found[k]
+    result.steps += sum(other[1].steps for j, other in enumerate(found) if j != k)
+    atoms.positions = positions
     if memo is not None:
         memo.clear()
         memo.update(saved)
-    result.steps += sum(other[1].steps for j, other in enumerate(found) if j != k)
-    atoms.positions = positions
-    return result, value, sign
+    return result, value, int(np.sign(side))
