@@ -17,10 +17,11 @@ What these sweeps give, ΔL = 0.05 D, default sweep settings, seed 0 (the
 ranges are recorded lengths, D):
 
 MW k/γ = 0.4   straight 9.95–9.30, buckled 9.25–8.60, doublet 8.55–7.45,
-               zipper 6.20–5.75, 2-2-0-A 5.15–4.55, 3-2-1 4.30–4.15,
-               2-2-0-B 4.10–3.60, 4-2-2 2.95–2.75 (one closed dimer in the
-               middle); 5.70–5.20 a non-planar zipper whose ends turn in
-               opposite senses; 3.55–3.00 2-2-0-B morphing (tilted dimers).
+               zipper 6.20–5.75, 2-2-0-A 5.10–4.55, 3-2-1 4.30–4.25 and
+               4.15 (4.20 inhomogeneous), 2-2-0-B 4.10–3.60, 4-2-2 2.95–2.75
+               (one closed dimer in the middle); 5.70–5.15 a non-planar zipper
+               whose ends turn in opposite senses; 3.55–3.00 2-2-0-B morphing
+               (tilted dimers).
 soft k/k_b = 0.1  ... zipper 6.30–5.85, twisted zipper 5.60–5.00 (5.45 has
                one contact open), 2-2-0-A 4.95–...
 
@@ -28,7 +29,8 @@ Not reproduced, and so not tested: the paper's "any twist that we
 artificially introduce into the zipper eventually disappears" holds here at
 L ≥ 5.5 (tested below) but not at 5.40–5.20, where a chiral twisted zipper
 (the soft-sphere one relaxed with MW) is a stable MW equilibrium, of slightly
-lower energy than the sweep's achiral state.  Runtime: about 1 min on one core.
+lower energy than the sweep's achiral state (the sweep's default path keeps the
+achiral one: :mod:`ase_bubbles.default_path`).  Runtime: about 1 min on one core.
 """
 
 import warnings
