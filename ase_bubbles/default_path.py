@@ -39,6 +39,8 @@ BRANCH_KICK = 0.02
 CHIRALITY_TOL = 2e-3
 #: Relative energy difference below which two outcomes count as equally low.
 ENERGY_TOL = 1e-9
+#: Outcomes whose centres differ by less than this (D) are one state.
+SAME_STATE = 1e-3
 #: Default ``branch_tol`` of :class:`ase_bubbles.settings.SweepSettings` (relative to the stiffness scale).
 DEFAULT_BRANCH_TOL = 2e-4
 
@@ -153,6 +155,8 @@ def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
     if not found:
         atoms.positions = x0
         return None
+    if len(found) == 2 and np.abs(found[0][3] - found[1][3]).max() < SAME_STATE:
+        found = found[:1]  # both sides relaxed to one state: the first found stands
     found.sort(key=lambda item: -item[0])  # the + side first
     k = preferred([(chi, energy) for _, _, _, _, chi, energy, _ in found])
     side, result, value, positions, _, _, saved = found[k]

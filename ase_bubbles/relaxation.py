@@ -22,7 +22,7 @@ A relaxed state is stable when the lowest real part of the eigenvalues of the
 force Jacobian J = −∂F/∂x (rotation about the axis and glued coordinates left
 out, :func:`ase_bubbles.stability.lowest_mode`) satisfies
 
-    Re λ_min ≥ −max(ε s, fmax / ℓ),     s = max_a J_aa,  ℓ = 0.1 D,
+    Re λ_min ≥ −max(ε s, fmax / ℓ),     s = max_a J_aa,  ℓ = 10 D,
 
 where s, the largest diagonal element of J, is the stiffness of the stiffest
 bubble coordinate — its trap constant k plus the stiffness of its contacts —
@@ -213,18 +213,19 @@ def stiffness_scale(atoms, jacobian=None):
 
 #: Length (D) over which a relaxation must be able to feel an unstable mode: the floor of the
 #: stability threshold is fmax / RESOLVED_LENGTH (:func:`stability_threshold`).
-RESOLVED_LENGTH = 0.1
+RESOLVED_LENGTH = 10.0
 
 
 def stability_threshold(atoms, stability_tol=DEFAULT_STABILITY_TOL, jacobian=None, fmax=0.0):
     """The eigenvalue (force per D) below which a state is a saddle: −max(ε s, fmax / ℓ).
 
     ε is ``stability_tol``, s the :func:`stiffness_scale`, ℓ =
-    :data:`RESOLVED_LENGTH` = 0.1 D.  The second term is the resolution of a
-    relaxation to residual force ``fmax`` (force unit): an unstable mode with
-    |λ| < fmax / ℓ pulls with less than fmax anywhere within 0.1 D of the saddle,
-    so a relaxation at that tolerance cannot tell it from a flat direction —
-    kicked off, it stops a few thousandths of a D further on, still marginal.
+    :data:`RESOLVED_LENGTH` = 10 D (the length of the paper's N = 10 chain).  The
+    second term is the resolution of a relaxation to residual force ``fmax``
+    (force unit): an unstable mode with |λ| < fmax / ℓ pulls with less than fmax
+    even 10 D from the saddle, so a relaxation at that tolerance cannot tell it
+    from a flat direction (at fmax = 1e-3 the floor is 1e-4 force/D; at the
+    default 1e-6 it is 1e-7, below ε s).
     """
     return saddle_limit(stiffness_scale(atoms, jacobian), stability_tol, fmax)
 
@@ -239,7 +240,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
-    stiffness scale, 10 ``fmax`` / D); see the module doc).  Each saddle is left by
+    stiffness scale, ``fmax`` / 10 D); see the module doc).  Each saddle is left by
     :func:`leave_saddle` and relaxed again, at most ``max_kicks`` times.
     ``memo`` (see :func:`relax`) receives the Jacobian of the stability test
     (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes,

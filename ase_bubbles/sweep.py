@@ -23,8 +23,8 @@ The default path is deterministic, the same for every optimiser and ΔL:
   scale) the step is relaxed on both sides of the soft mode and the branch kept
   by the rule of :mod:`ase_bubbles.default_path` — at a symmetric pitchfork
   where the symmetric (achiral) state stays stable, that state;
-* a step at which an optimiser other than Newton changes the structure label
-  or the contact numbers is relaxed again from the same predictor with Newton
+* a step near a bifurcation, or at which an optimiser other than Newton changes
+  the structure label or the contact numbers, is relaxed again from the same predictor with Newton
   (:class:`~ase_bubbles.optimize.PseudoTransient`, the continuation of the
   previous state: a Newton corrector on the affine predictor), and Newton's
   state is kept if it converges — so FIRE, BFGS and LBFGS, which can hop into
@@ -279,12 +279,18 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
     def lowest_here():
-        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed."""
+        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed.
+
+        NaN if the stability test fails here (the relaxation that follows reports it).
+        """
         key = atoms.positions.tobytes()
         known = memo.get("lowest")
         if known is None or known[0] != key:
-            jacobian = hessian(atoms) if dense_affordable(atoms) else None
-            value, mode = lowest_mode(atoms, jacobian=jacobian)
+            try:
+                jacobian = hessian(atoms) if dense_affordable(atoms) else None
+                value, mode = lowest_mode(atoms, jacobian=jacobian)
+            except CalculationFailed:
+                return float("nan"), None, 1.0
             known = (key, value, mode, stiffness_scale(atoms, jacobian))
             memo["lowest"] = known
         return known[1:]
@@ -310,8 +316,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         _move_cap(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(memo)
         outcome = relax_step(settings, branch)
-        if arbiter and signature() != before:
-            # the structure or the contacts changed: the Newton continuation decides (module doc),
+        if arbiter and (branch is not None or signature() != before):
+            # near a bifurcation, or the structure or the contacts changed: the Newton continuation
+            # decides (module doc),
             # starting from the Jacobian of the state the step starts from
             kept, memo_kept = (atoms.positions.copy(), outcome), dict(memo)
             atoms.positions = predictor

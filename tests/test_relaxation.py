@@ -27,7 +27,7 @@ def test_stiffness_scale_of_a_compressed_straight_chain_is_two_contacts(k_b):
     estimate = stiffness_scale(atoms)
     assert 0.4 <= estimate <= 4 * k_b + 1e-6
     assert stability_threshold(atoms, 1e-3, hessian(atoms)) == pytest.approx(-2e-3 * k_b)
-    # the force-tolerance floor: an unstable mode weaker than fmax / 0.1 D cannot be left at that tolerance
+    # the force-tolerance floor: an unstable mode weaker than fmax / (10 D) cannot be left at that tolerance
     assert stability_threshold(atoms, 1e-9, hessian(atoms), fmax=1e-4) == pytest.approx(-1e-4 / RESOLVED_LENGTH)
 
 

@@ -135,16 +135,19 @@ def test_interrupted_sweep_leaves_valid_partial_files(tmp_path):
 
 
 def test_unconverged_steps_are_flagged_or_raise(tmp_path):
+    # FIRE (fallback BFGS): two steps cannot reach 1e-9 (Newton can, on the piecewise-linear Hooke forces,
+    # from the side of the soft mode the branch rule tries)
     atoms = make_system("soft", 6, 0.3, perturbation=1e-3)
     with pytest.warns(RuntimeWarning, match="did not converge"):
-        result = sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=1, fmax=1e-9)
+        result = sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=1, fmax=1e-9, optimizer="fire")
     assert not result.converged[1:].any()
     assert (result.fmax[1:] > 1e-9).all()
 
     h5 = str(tmp_path / "fail.h5")
     atoms = make_system("soft", 6, 0.3, perturbation=1e-3)
     with pytest.raises(SweepError, match="did not converge"):
-        sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=0, fmax=1e-9, on_failure="raise", h5=h5)
+        sweep(atoms, to=5.0, step=0.5, max_steps=2, refine=0, fmax=1e-9, on_failure="raise", h5=h5,
+              optimizer="fire")
     with h5py.File(h5) as f:
         assert not f.attrs["complete"]
 
@@ -153,7 +156,8 @@ def test_expansion_sweep_releases_the_chain():
     atoms = make_system("soft", 5, 0.3, length=4.5, perturbation=1e-4)
     result = sweep(atoms, to=5.0, step=0.1, optimizer="lbfgs")
     assert np.all(np.diff(result.length) > 0)
-    assert result.cap_force[-1].max() < 1e-9 < result.cap_force[0].min()
+    # released: the caps carry no more than the force tolerance (fmax = 1e-6)
+    assert result.cap_force[-1].max() < 1e-6 < result.cap_force[0].min()
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -116,7 +116,11 @@ def _assert_chain_consistent_with_the_steps(result, tol):
     assert before[:1] == labels[:1] and after[-1:] == labels[-1:]
     assert all(a == b for a, b in zip(after[:-1], before[1:])), list(zip(before, after))
     brackets = result.transition_bracket
-    assert (brackets[:, 0] - brackets[:, 1] <= tol + 1e-12).all() and (np.diff(brackets[:, 1]) <= 0).all()
+    # located to tol, except where the refinement left the sweep's branch (reproduced False: the lower end
+    # is then the recorded step)
+    ok = result.transition_reproduced
+    assert (brackets[ok, 0] - brackets[ok, 1] <= tol + 1e-12).all() and (np.diff(brackets[:, 1]) <= 0).all()
+    assert np.isin(brackets[~ok, 1], lengths).all()
     for length, label in zip(lengths, labels):
         passed = [t for t in range(len(before)) if brackets[t, 1] >= length - 1e-12]
         assert label == (after[passed[-1]] if passed else labels[0]), (length, label)
