@@ -23,8 +23,8 @@ The default path is deterministic, the same for every optimiser and ΔL:
   scale) the step is relaxed on both sides of the soft mode and the branch kept
   by the rule of :mod:`ase_bubbles.default_path` — at a symmetric pitchfork
   where the symmetric (achiral) state stays stable, that state;
-* a step at which an optimiser other than Newton changes the structure label
-  or the contact numbers is relaxed again from the same predictor with Newton
+* a step near a bifurcation, or at which an optimiser other than Newton changes
+  the structure label or the contact numbers, is relaxed again from the same predictor with Newton
   (:class:`~ase_bubbles.optimize.PseudoTransient`, the continuation of the
   previous state: a Newton corrector on the affine predictor), and Newton's
   state is kept if it converges — so FIRE, BFGS and LBFGS, which can hop into
@@ -284,40 +284,46 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
     def lowest_here():
-        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed."""
+        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed.
+
+        NaN if the stability test fails here (the relaxation that follows reports it).
+        """
         key = atoms.positions.tobytes()
         known = memo.get("lowest")
         if known is None or known[0] != key:
-            jacobian = stability_jacobian(atoms)
-            value, mode = lowest_mode(atoms, jacobian=jacobian)
+            try:
+                jacobian = stability_jacobian(atoms)
+                value, mode = lowest_mode(atoms, jacobian=jacobian)
+            except CalculationFailed:
+                return float("nan"), None, 1.0
             known = (key, value, mode, stiffness_scale(atoms, jacobian))
             memo["lowest"] = known
         return known[1:]
 
-    def relax_at(target, trend=None):
+    def relax_at(target, trend=None, branch_rule=True):
         """Move the cap to ``target`` and relax there: :func:`ase_bubbles.relaxation.relax_with_fallback`,
         on both sides of the soft mode near a bifurcation (:mod:`ase_bubbles.default_path`).
 
-        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known.
+        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known;
+        ``branch_rule``: False for the transition refinement, which checks its own branch instead
+        (:func:`ase_bubbles.transitions.locate_transitions`).
         """
         key = atoms.positions.tobytes()
         if by_state is not None and key in by_state:
             memo["jacobian"], memo["lowest"] = by_state[key]
         branch = None
-        if settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
-            try:
-                value, mode, scale = lowest_here()
-            except CalculationFailed:  # the model refuses this state: no soft mode to follow, relax plainly
-                value = None
-            if value is not None and near_bifurcation(value, scale, settings.branch_tol, trend):
+        if branch_rule and settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
+            value, mode, scale = lowest_here()
+            if near_bifurcation(value, scale, settings.branch_tol, trend):
                 branch = mode
         arbiter = continuation is not None and target != cap_separation(atoms)
         before = signature() if arbiter else None
         compress_to(atoms, target)  # affine in z: the predictor of the next step
         predictor, memo_start = atoms.positions.copy(), dict(memo)
         outcome = relax_step(settings, branch)
-        if arbiter and signature() != before:
-            # the structure or the contacts changed: the Newton continuation decides (module doc),
+        if arbiter and (branch is not None or signature() != before):
+            # near a bifurcation, or the structure or the contacts changed: the Newton continuation
+            # decides (module doc),
             # starting from the Jacobian of the state the step starts from
             kept, memo_kept = (atoms.positions.copy(), outcome), dict(memo)
             atoms.positions = predictor
@@ -356,17 +362,17 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         """Structure label and contact numbers of the current state."""
         return classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"])
 
-    def attempt(target, level, trend=None):
+    def attempt(target, level, trend=None, branch_rule=True):
         """Relax at ``target`` from the current state (optimiser, then fallback); on failure halve the step."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = relax_at(target, trend)
+        result, value = relax_at(target, trend, branch_rule)
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
         set_cap_separation(atoms, saved_length)
         middle = 0.5 * (saved_length + target)
-        first, _ = attempt(middle, level + 1)
-        second, value = attempt(target, level + 1)
+        first, _ = attempt(middle, level + 1, branch_rule=branch_rule)
+        second, value = attempt(target, level + 1, branch_rule=branch_rule)
         # what is recorded is the state at ``target``: its convergence is the second half's
         return RelaxResult(second.converged, first.steps + second.steps + result.steps,
                            second.fmax, second.reason), value
@@ -436,7 +442,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         if settings.transition_tol is not None:
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, settings.transition_tol,
-                                   lambda target: attempt(target, 0)[0].converged, classifier_params))
+                                   lambda target: attempt(target, 0, branch_rule=False)[0].converged,
+                                   classifier_params))
     except BaseException as exc:
         recorder.write(complete=False)
         if isinstance(exc, SweepError):
