@@ -38,6 +38,7 @@ from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
 from . import __version__
+from .bifurcations import bifurcation_arrays, locate_bifurcations
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
 from .optimize import PseudoTransient, largest_force
@@ -289,7 +290,7 @@ class SweepResult:
 def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
           stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
           checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
-          min_step=None, **options):
+          min_step=None, bifurcation_tol=None, **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
     Parameters
@@ -336,6 +337,11 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         step; a step doubles (up to ``step``) while the structure label and the
         contact numbers stay the same, and a step that changes them is undone
         and halved, down to ``min_step``.  Recorded lengths are then uneven.
+    bifurcation_tol : float, optional
+        If given (D, > 0), every loss of stability between two steps is located
+        to this bracket by root finding on the lowest eigenvalue and classified
+        (:func:`ase_bubbles.bifurcations.locate_bifurcations`), and stored
+        (``bifurcation_*`` datasets).
     **options :
         Optimiser settings (see :func:`relax`).
 
@@ -363,6 +369,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         transition_tol = check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
     if min_step is not None:
         min_step = check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
+    if bifurcation_tol is not None:
+        bifurcation_tol = check_number("bifurcation_tol (D)", bifurcation_tol, low=0.0, high=step, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
 
@@ -372,7 +380,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     params = {key: value for key, value in atoms.calc.parameters.items()}
     run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
                   "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure,
-                  "transition_tol": transition_tol, "min_step": min_step}
+                  "transition_tol": transition_tol, "min_step": min_step,
+                  "bifurcation_tol": bifurcation_tol}
     attrs = {
         "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
         **{f"param_{key}": value for key, value in params.items()},
@@ -484,6 +493,10 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             recorder.extra = transition_arrays(
                 locate_transitions(atoms, recorder, transition_tol,
                                    lambda target: attempt(target, 0)[0].converged, classifier_params))
+        if bifurcation_tol is not None:
+            recorder.extra.update(bifurcation_arrays(locate_bifurcations(
+                atoms, recorder.rows["length"], recorder.rows["positions"], tol=bifurcation_tol,
+                params=classifier_params), len(atoms)))
     except BaseException:
         recorder.write(complete=False)
         raise

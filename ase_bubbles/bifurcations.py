@@ -1,0 +1,393 @@
+"""Bifurcations along a sweep, located by root finding on the lowest eigenvalue of the force Jacobian.
+
+Quasi-static compression is natural-parameter continuation in L.  A state stops
+being a stable equilibrium where the eigenvalue of smallest real part, λ(L), of
+the force Jacobian J = −∂F/∂x (:func:`ase_bubbles.stability.hessian`; the
+rotation about the axis and fixed coordinates left out,
+:func:`ase_bubbles.stability.free_basis`) reaches zero (docs/theory.md,
+"Bifurcations").  The sweep leaves such a state along its unstable mode; here the
+point is located exactly:
+
+1. Between every two recorded steps the state of the upper step (the one the path
+   comes from) is relaxed at the lower step's L *without* leaving saddles
+   (``relax_at``), i.e. on the branch it belongs to.  If that state has
+   λ < −``eig_tol``, λ(L) along the branch changes sign in the bracket, and its
+   zero is found by :func:`scipy.optimize.brentq` on λ(L) — each trial relaxed
+   from the nearest state already computed on the upper side — to ``tol`` (D).
+2. If instead the branch jumps (the relaxed state lies farther than ``jump_tol``
+   from the affinely stretched upper state, after the best rotation about the
+   axis), the end of the branch is bisected: a trial belongs to the upper branch
+   if it lies closer to the tracked upper state than to the state landed in.
+
+Each event is classified at the located length:
+
+``'pitchfork'``
+    the two sides of the final bracket are the same branch (they differ by less
+    than :data:`JUMP`) and the critical mode is odd under a symmetry of the state
+    (:func:`ase_bubbles.symmetry.mode_parity` < −½; the symmetry is stored): a
+    symmetry-breaking bifurcation, the ± mode branches are images of each other
+    when the state keeps that symmetry;
+``'complex pair'``
+    the branch continues and the critical eigenvalue has an imaginary part (only
+    possible for the non-symmetric Jacobian of the paper's contact forces);
+``'crossing'``
+    the branch continues, the critical eigenvalue is real and its mode even under
+    every symmetry of the state (a transcritical-like crossing, e.g. where a contact
+    opens or closes and λ jumps);
+``'fold'``
+    the two sides are different states: the branch ends and the path jumps.  At a
+    smooth fold λ → 0 like √(L − L_f) on the upper side; where a contact forms it
+    can end at finite λ (the stored eigenvalues show which).
+
+Units: lengths in D, eigenvalues in force per D (k_b or γ).
+"""
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from ase.calculators.calculator import CalculationFailed
+from scipy.optimize import brentq
+
+from .caps import cap_separation, cell_axis, set_cap_separation
+from .chain import bubble_diameters
+from .stability import dense_affordable, free_basis, hessian, lowest_mode
+from .symmetry import mode_parity
+from .transitions import classify_atoms
+from .validation import check_number
+
+#: Default accuracy of a located bifurcation (D).
+DEFAULT_TOL = 1e-6
+#: Default: a relaxed state with λ below −eig_tol (force/D) is a saddle of its branch.
+DEFAULT_EIG_TOL = 1e-6
+#: Default largest move (D) of the continuation's corrector from its predictor: a larger one
+#: means the corrector found another branch, and the continuation step is halved.
+DEFAULT_MAX_CORRECTION = 0.01
+#: A mode is symmetry breaking if its overlap with its image under a symmetry of the state is below this.
+ODD = -0.5
+KINDS = ("pitchfork", "fold", "complex pair", "crossing")
+
+
+@dataclass
+class Bifurcation:
+    """A located loss of stability: ``kind`` at ``length`` (D), final ``bracket`` (path's upper side first).
+
+    ``eigenvalues`` are the real parts of λ at the two bracket ends (force/D), ``imag``
+    the imaginary part at the upper end; ``mode`` the unit critical mode (N, 3) there;
+    ``before``/``after`` the structure labels on either side; ``symmetry`` the symmetry
+    the mode breaks ('' if none); ``upper``/``lower`` the relaxed states at the bracket ends.
+    """
+
+    length: float
+    bracket: tuple
+    kind: str
+    eigenvalues: tuple
+    imag: float
+    mode: np.ndarray
+    before: str
+    after: str
+    symmetry: str = ""
+    upper: np.ndarray = field(default=None, repr=False)
+    lower: np.ndarray = field(default=None, repr=False)
+
+
+def critical_eigenvalue(atoms):
+    """Lowest eigenvalue of J at the current state: ``(real part, imaginary part, unit mode (N, 3))``.
+
+    Dense (:func:`~ase_bubbles.stability.hessian` on the free basis, ``eig``) where
+    :func:`~ase_bubbles.stability.dense_affordable`; beyond, the real part and mode of
+    :func:`~ase_bubbles.stability.lowest_mode` (imaginary part reported as 0).
+    """
+    if not dense_affordable(atoms):
+        value, mode = lowest_mode(atoms)
+        return value, 0.0, mode
+    jacobian = hessian(atoms)
+    basis = free_basis(atoms, jacobian)
+    values, vectors = scipy.linalg.eig(basis.T @ jacobian @ basis)
+    k = int(np.argmin(values.real))
+    vector = vectors[:, k]
+    vector = vector.real if np.abs(vector.real).max() >= np.abs(vector.imag).max() else vector.imag
+    mode = basis @ vector
+    return float(values[k].real), float(abs(values[k].imag)), (mode / np.linalg.norm(mode)).reshape(-1, 3)
+
+
+def align(a, b, axis):
+    """State ``a`` (N, 3) turned about the tube axis to fit ``b`` best (least squares; bubbles keep their indices).
+
+    The rotation is the exact zero mode of the trap and caps, along which a relaxation drifts freely.
+    """
+    wa = (a[:, 0] - axis[0]) + 1j * (a[:, 1] - axis[1])
+    wb = (b[:, 0] - axis[0]) + 1j * (b[:, 1] - axis[1])
+    overlap = np.vdot(wa, wb)
+    rotated = wa * (overlap / abs(overlap) if abs(overlap) > 0 else 1.0)
+    return np.column_stack([rotated.real + axis[0], rotated.imag + axis[1], a[:, 2]])
+
+
+def aligned_displacement(a, b, axis):
+    """Largest centre displacement (D) from state ``a`` to ``b`` after the best rotation about the axis (:func:`align`)."""
+    return float(np.sqrt(((align(a, b, axis) - b) ** 2).sum(axis=1)).max())
+
+
+def branch_corrector(atoms, fmax=1e-8, max_iterations=12):
+    """Newton's method on the forces: the equilibrium of the branch nearest the predictor, stable or a saddle.
+
+    ``correct(target, predicted)`` sets L = ``target`` (D) and the positions to
+    ``predicted`` (D), then iterates x ← x + B (Bᵀ J B)⁻¹ Bᵀ F(x) with the force
+    Jacobian J (:func:`~ase_bubbles.stability.hessian`, analytic for soft spheres and
+    MW contact forces) on the free coordinates B of
+    :func:`~ase_bubbles.stability.free_basis` (fixed bubbles and the rotation about the
+    axis left out, so that the reduced J is regular away from a bifurcation).  This is
+    the corrector of natural-parameter continuation: unlike an optimiser — the sweep's
+    pseudo-transient Newton steps included, which follow the relaxation flow away from
+    a saddle — it stays on the branch, so λ is continuous in L.  Returns True once the
+    largest force is ≤ ``fmax`` (force unit); False if that takes more than
+    ``max_iterations`` steps, the forces grow, or the calculator fails.
+    """
+    from .optimize import largest_force
+
+    def correct(target, predicted):
+        set_cap_separation(atoms, target)
+        atoms.positions = np.array(predicted, dtype=float)
+        try:
+            forces = atoms.get_forces()
+            for _ in range(max_iterations):
+                largest = largest_force(forces)
+                if largest <= fmax:
+                    return True
+                jacobian = hessian(atoms)
+                basis = free_basis(atoms, jacobian)
+                step = basis @ np.linalg.solve(basis.T @ jacobian @ basis, basis.T @ forces.ravel())
+                atoms.positions = atoms.positions + step.reshape(-1, 3)
+                forces = atoms.get_forces()
+                if largest_force(forces) > 2 * largest and largest > 1e3 * fmax:
+                    return False  # diverging: not this branch's basin
+            return largest_force(forces) <= fmax
+        except (CalculationFailed, np.linalg.LinAlgError):
+            return False
+
+    return correct
+
+
+class _Branch:
+    """Equilibria of one branch, by natural-parameter continuation in L with step control.
+
+    A trial at L' starts from the secant (or, for the first, affine) predictor of the two
+    nearest computed states upstream, and is accepted if the corrector converges within
+    ``max_correction`` (D) of the predictor; otherwise the step is halved.
+    """
+
+    def __init__(self, atoms, correct, length, positions, direction, max_correction, behind=None):
+        self.atoms, self.correct, self.direction = atoms, correct, direction
+        self.axis = cell_axis(atoms)
+        self.max_correction = max_correction
+        self.start = float(length)
+        self.states = {self.start: np.array(positions, dtype=float)}
+        if behind is not None:  # an earlier state of the same branch, for the secant predictor
+            self.states[float(behind[0])] = align(np.asarray(behind[1], dtype=float), self.states[self.start], self.axis)
+        self.values = {}
+
+    def _upstream(self, length):
+        return sorted((L for L in self.states if (L - length) * self.direction < 0),
+                      key=lambda L: abs(L - length))[:2]
+
+    def predict(self, length):
+        near = self._upstream(length)
+        x = self.states[near[0]].copy()
+        if len(near) == 2 and abs(near[0] - near[1]) <= 4 * abs(length - near[0]):
+            return x + (x - self.states[near[1]]) * (length - near[0]) / (near[0] - near[1])
+        x[:, 2] *= length / near[0]
+        return x
+
+    def relax(self, length):
+        """Corrected state at ``length`` (D), or None if the branch was not found there."""
+        predicted = self.predict(length)
+        if not self.correct(length, predicted):
+            return None
+        x = self.atoms.positions.copy()
+        if aligned_displacement(x, predicted, self.axis) > self.max_correction:
+            return None
+        return x
+
+    def value(self, length):
+        length = float(length)
+        if length not in self.values:
+            self.atoms.positions = self.states[length]
+            set_cap_separation(self.atoms, length)
+            self.values[length] = critical_eigenvalue(self.atoms)
+        return self.values[length]
+
+    def eigenvalue(self, length):
+        """λ (real part) on the branch at ``length``: the root-finding function."""
+        length = float(length)
+        if length not in self.states:
+            x = self.relax(length)
+            if x is None:
+                raise _Lost(length)
+            self.states[length] = x
+        return self.value(length)[0]
+
+    def follow(self, lo, tol, eig_tol):
+        """Continue from the first state towards ``lo``.
+
+        Returns ``('root', a, b)`` where λ first falls below −``eig_tol`` (λ(a) ≥ 0 > λ(b)),
+        ``('end', a, b)`` where the branch ends (no state found at b, |a − b| ≤ tol), or None.
+        """
+        L = self.start
+        full = h = abs(lo - L)
+        previous = self.value(L)[0]
+        while (lo - L) * self.direction > 1e-15:
+            t = lo if h >= abs(lo - L) else L + self.direction * h
+            x = self.relax(t)
+            if x is None:
+                if h <= tol:
+                    return "end", L, t
+                h *= 0.5
+                continue
+            self.states[t] = x
+            current = self.value(t)[0]
+            if current < -eig_tol and previous >= -eig_tol:
+                return "root", L, t
+            L, previous, h = t, current, min(2 * h, full)
+        return None
+
+
+class _Lost(RuntimeError):
+    """The continuation found no state of the branch at this L."""
+
+
+def _label(atoms, positions, length, params):
+    atoms.positions = positions
+    set_cap_separation(atoms, length)
+    return classify_atoms(atoms, params).label
+
+
+def _event(atoms, branch, upper, lower, params, landed=None):
+    """The :class:`Bifurcation` of the final bracket ``(upper, lower)`` of ``branch``.
+
+    ``landed``: (length, positions) of the state the path jumped to at a branch end.
+    """
+    xu = branch.states[upper]
+    lu, iu, mode = branch.value(upper)
+    if landed is not None:
+        L_after, x_after = landed
+        after = _label(atoms, x_after, L_after, params)
+        return Bifurcation(0.5 * (upper + lower), (upper, lower), "fold", (lu, critical_eigenvalue(atoms)[0]), iu,
+                           mode, _label(atoms, xu, upper, params), after, "", xu, x_after)
+    xl = branch.states[lower]
+    ll = branch.value(lower)[0]
+    parity, op = mode_parity(mode, xu, upper, branch.axis, diameters=bubble_diameters(atoms))
+    symmetry = ""
+    if iu > 1e-9 and iu > 1e-6 * abs(lu):
+        kind = "complex pair"
+    elif parity < ODD:
+        kind, symmetry = "pitchfork", op.name
+    else:
+        kind = "crossing"
+    return Bifurcation(0.5 * (upper + lower), (upper, lower), kind, (lu, ll), iu, mode,
+                       _label(atoms, xu, upper, params), _label(atoms, xl, lower, params), symmetry, xu, xl)
+
+
+def _root(branch, hi, lo, tol):
+    """Zero of λ(L) on ``branch`` between ``hi`` (λ ≥ 0, upstream) and ``lo`` (λ < 0): the final bracket."""
+    root = brentq(branch.eigenvalue, lo, hi, xtol=0.25 * tol, rtol=4 * np.finfo(float).eps)
+    a = min((L for L in branch.values if branch.values[L][0] >= 0 and (L - root) * branch.direction <= 0),
+            key=lambda L: abs(L - root), default=hi)
+    b = min((L for L in branch.values if branch.values[L][0] < 0 and (L - root) * branch.direction >= 0),
+            key=lambda L: abs(L - root), default=lo)
+    while abs(a - b) > tol:  # brentq's last iterates need not bracket the root this tightly: bisect
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if branch.eigenvalue(mid) >= 0 else (a, mid)
+    return a, b
+
+
+def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFAULT_EIG_TOL,
+                        max_correction=DEFAULT_MAX_CORRECTION, fmax=1e-8, params=None):
+    """Locate every loss of stability between consecutive recorded states of a sweep.
+
+    The branch through each recorded state is continued towards the next recorded
+    length (:func:`branch_corrector`, steps halved while the corrector moves the
+    state by more than ``max_correction`` from its predictor).  Where its λ falls
+    below −``eig_tol`` the zero is found by :func:`scipy.optimize.brentq`; where no
+    state of the branch is found within ``tol`` of the last one, the branch ends (a fold).
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        Calculator and trap attached; positions and L are overwritten and restored
+        to the last recorded state at the end.
+    lengths : array (S,)
+        Recorded cap separations (D), in the order of the path.
+    positions : array (S, N, 3)
+        The recorded relaxed states (D).
+    tol : float
+        Length of the final bracket (D).
+    eig_tol : float
+        λ < −eig_tol (force/D) marks a saddle.
+    max_correction : float
+        Largest accepted move (D) of the corrector from its predictor.
+    fmax : float
+        Force tolerance of the corrector (force unit).
+    params : ase_bubbles.structures.ClassifierParams, optional
+        Classifier thresholds of the labels.
+
+    Returns
+    -------
+    list of Bifurcation
+        In path order.  A root search that loses the branch is skipped with a
+        ``RuntimeWarning`` naming the bracket.
+    """
+    tol = check_number("tol (bifurcation bracket in D)", tol, low=0.0, low_open=True)
+    eig_tol = check_number("eig_tol (force/D)", eig_tol, low=0.0)
+    max_correction = check_number("max_correction (D)", max_correction, low=0.0, low_open=True)
+    lengths = np.asarray(lengths, dtype=float)
+    correct = branch_corrector(atoms, fmax)
+    found, smooth = [], False
+    for s in range(1, len(lengths)):
+        hi, lo = float(lengths[s - 1]), float(lengths[s])
+        if hi == lo:
+            continue
+        behind = (lengths[s - 2], positions[s - 2]) if smooth else None
+        branch = _Branch(atoms, correct, hi, positions[s - 1], np.sign(lo - hi), max_correction, behind)
+        smooth = False
+        if branch.value(hi)[0] < -eig_tol:
+            continue  # the recorded state itself is a saddle (no stability test): nothing to bracket
+        outcome = branch.follow(lo, tol, eig_tol)
+        if outcome is None:
+            # the recorded state is the branch's (not a jump the sweep took): the secant may use it
+            smooth = aligned_displacement(branch.states[lo], np.asarray(positions[s]), branch.axis) <= max_correction
+            continue
+        what, a, b = outcome
+        if what == "end":
+            found.append(_event(atoms, branch, a, b, params, landed=(lo, np.asarray(positions[s]))))
+            continue
+        try:
+            a, b = _root(branch, a, b, tol)
+        except _Lost as exc:
+            warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
+                          f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=2)
+            continue
+        found.append(_event(atoms, branch, a, b, params))
+    atoms.positions = np.asarray(positions[-1])
+    set_cap_separation(atoms, float(lengths[-1]))
+    return found
+
+
+def bifurcation_arrays(bifurcations, n):
+    """HDF5-ready arrays of a list of :class:`Bifurcation` (N = ``n`` bubbles; lengths in D)."""
+    b = bifurcations
+    return {
+        "bifurcation_length": np.array([x.length for x in b], dtype=float),
+        "bifurcation_bracket": np.array([x.bracket for x in b], dtype=float).reshape(-1, 2),
+        "bifurcation_kind": np.array([x.kind for x in b], dtype=object),
+        "bifurcation_eigenvalue": np.array([x.eigenvalues for x in b], dtype=float).reshape(-1, 2),
+        "bifurcation_imag": np.array([x.imag for x in b], dtype=float),
+        "bifurcation_mode": np.array([x.mode for x in b], dtype=float).reshape(-1, n, 3),
+        "bifurcation_from": np.array([x.before for x in b], dtype=object),
+        "bifurcation_to": np.array([x.after for x in b], dtype=object),
+        "bifurcation_symmetry": np.array([x.symmetry for x in b], dtype=object),
+        "bifurcation_upper_positions": np.array([x.upper for x in b], dtype=float).reshape(-1, n, 3),
+        "bifurcation_lower_positions": np.array([x.lower for x in b], dtype=float).reshape(-1, n, 3),
+    }
+
+

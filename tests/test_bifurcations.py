@@ -1,0 +1,119 @@
+"""Bifurcations located by root finding on the lowest eigenvalue (docs/theory.md, "Bifurcations")."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from ase_bubbles.bifurcations import (KINDS, aligned_displacement, branch_corrector, critical_eigenvalue,
+                                      locate_bifurcations)
+from ase_bubbles.calculators.morsewitten import ModelValidityWarning
+from ase_bubbles.caps import cell_axis, set_cap_separation
+from ase_bubbles.stability import lowest_mode
+from ase_bubbles.sweep import sweep
+from ase_bubbles.system import make_system
+
+
+def soft_buckling_length(n, k, k_b=1.0, k_w=1.0):
+    """docs/theory.md: L_c = N D − F_c[(N−1)/k_b + 2/k_w], F_c = k D/(λ_max + k/k_b), λ_max = 2 + 2cos(π/N)."""
+    lam = 2 + 2 * np.cos(np.pi / n)
+    force = k / (lam + k / k_b)
+    return n - force * ((n - 1) / k_b + 2 / k_w)
+
+
+@pytest.mark.parametrize("n, k, k_w", [(10, 0.4, 1.0), (6, 0.1, 1.0), (7, 0.2, 3.0), (10, 0.001, 1.0)])
+def test_soft_straight_chain_buckles_at_the_analytic_threshold(n, k, k_w):
+    l_c = soft_buckling_length(n, k, k_w=k_w)
+    atoms = make_system("soft", n, k, k_w=k_w)
+    result = sweep(atoms, start=min(l_c + 0.08, n), to=l_c - 0.07, step=0.05, bifurcation_tol=1e-6)
+    assert list(result.bifurcation_kind) == ["pitchfork"]
+    (upper, lower), = result.bifurcation_bracket
+    assert upper > l_c - 1e-6 and lower < l_c + 1e-6 and upper - lower <= 1e-6
+    assert abs(result.bifurcation_length[0] - l_c) <= 1e-6
+    assert result.bifurcation_from[0] == "straight"
+    # the mode is the path Laplacian's top eigenvector, (−1)^i sin(π(i + ½)/N), along one transverse
+    # direction; the eigenvalue crosses zero continuously
+    mode = result.bifurcation_mode[0]
+    direction = mode[np.argmax(np.linalg.norm(mode[:, :2], axis=1)), :2]
+    zigzag = (-1.0) ** np.arange(n) * np.sin(np.pi * (np.arange(n) + 0.5) / n)
+    overlap = np.dot(mode[:, :2] @ direction, zigzag) / np.linalg.norm(direction) / np.linalg.norm(zigzag)
+    assert abs(overlap) > 1 - 1e-6
+    assert np.abs(result.bifurcation_eigenvalue[0]).max() < 1e-5
+
+
+def straight_chain_eigenvalue(atoms, length):
+    """λ of the exactly straight, evenly spaced chain at L (an equilibrium by symmetry): no relaxation."""
+    n = len(atoms)
+    set_cap_separation(atoms, length)
+    atoms.positions[:, :2] = cell_axis(atoms)
+    atoms.positions[:, 2] = (np.arange(n) + 0.5) * length / n
+    return lowest_mode(atoms)[0]
+
+
+@pytest.mark.parametrize("forces", ["contact", "gradient"])
+def test_mw_buckling_threshold_is_the_zero_of_the_straight_chain_eigenvalue(forces):
+    n, k = 6, 0.4
+    atoms = make_system("mw", n, k, forces=forces)
+    probe = make_system("mw", n, k, forces=forces, perturbation=0.0)
+    threshold = brentq(lambda L: straight_chain_eigenvalue(probe, L), 5.3, 5.9, xtol=1e-10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result = sweep(atoms, start=threshold + 0.06, to=threshold - 0.06, step=0.05, bifurcation_tol=1e-6)
+    assert list(result.bifurcation_kind) == ["pitchfork"]
+    assert abs(result.bifurcation_length[0] - threshold) <= 1e-6
+
+
+def test_bifurcations_of_a_mw_sweep_are_classified_and_sit_at_zeros_of_the_eigenvalue():
+    """MW N = 8: every event is bracketed to 1e-6 D; pitchforks have λ → 0 on both sides and an odd mode."""
+    atoms = make_system("mw", 8, 0.4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result = sweep(atoms, to=5.0, step=0.05, bifurcation_tol=1e-6)
+    kinds = list(result.bifurcation_kind)
+    assert kinds and set(kinds) <= set(KINDS)
+    assert kinds[0] == "pitchfork" and result.bifurcation_from[0] == "straight"
+    brackets = result.bifurcation_bracket
+    assert (np.abs(brackets[:, 0] - brackets[:, 1]) <= 1e-6).all()
+    # between recorded steps, in path order
+    assert (np.diff(result.bifurcation_length) <= 0).all()
+    for kind, (up, low), symmetry in zip(kinds, result.bifurcation_eigenvalue, result.bifurcation_symmetry):
+        if kind == "pitchfork":
+            assert up >= 0 > low and symmetry
+        if kind == "fold":
+            assert up >= 0
+
+
+def test_branch_corrector_stays_on_a_saddle_that_an_optimiser_leaves():
+    """The exactly straight chain past threshold is an equilibrium; the corrector keeps it (λ < 0)."""
+    n, k = 10, 0.4
+    l_c = soft_buckling_length(n, k)
+    atoms = make_system("soft", n, k, perturbation=0.0, length=l_c + 0.01)
+    predicted = atoms.positions.copy()
+    predicted[:, 2] *= (l_c - 0.02) / (l_c + 0.01)
+    predicted[:, 0] += 1e-3 * np.sin(np.arange(n))  # off the branch, inside its basin
+    assert branch_corrector(atoms, fmax=1e-10)(l_c - 0.02, predicted)
+    assert np.abs(atoms.positions[:, :2] - cell_axis(atoms)).max() < 1e-9
+    value, imag, _ = critical_eigenvalue(atoms)
+    assert value < 0 and imag == 0
+
+
+def test_aligned_displacement_ignores_the_rotation_about_the_axis():
+    atoms = make_system("soft", 5, 0.4, perturbation=0.05, seed=3)
+    axis = cell_axis(atoms)
+    a = atoms.positions.copy()
+    turn = 0.9
+    w = (a[:, 0] - axis[0]) + 1j * (a[:, 1] - axis[1])
+    b = a.copy()
+    b[:, 0], b[:, 1] = (w * np.exp(1j * turn)).real + axis[0], (w * np.exp(1j * turn)).imag + axis[1]
+    assert aligned_displacement(a, b, axis) < 1e-12
+    b[2, 2] += 0.01
+    assert abs(aligned_displacement(a, b, axis) - 0.01) < 1e-12
+
+
+def test_bad_bifurcation_settings_are_refused_before_any_work():
+    atoms = make_system("soft", 4, 0.4)
+    with pytest.raises(ValueError, match="bifurcation_tol"):
+        sweep(atoms, to=3.5, step=0.05, bifurcation_tol=0.0)
+    with pytest.raises(ValueError, match="tol"):
+        locate_bifurcations(atoms, [4.0, 3.9], np.zeros((2, 4, 3)), tol=-1)
