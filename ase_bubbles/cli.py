@@ -52,6 +52,16 @@ def _count(text):
     return value
 
 
+#: Bracket (D) of the located bifurcations (``--bifurcations``): root finding on the lowest eigenvalue.
+DEFAULT_BIFURCATION_TOL = 1e-6
+
+
+def _add_bifurcation_option(p):
+    p.add_argument("--bifurcations", action="store_true",
+                   help="locate every loss of stability to 1e-6 D by root finding on the lowest eigenvalue "
+                        "and classify it (pitchfork, fold, complex pair, crossing)")
+
+
 def _add_optimizer_option(p):
     p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
                    help="ASE optimiser (default auto: newton up to N = 200, fire beyond)")
@@ -80,6 +90,7 @@ def _add_sweep_options(p, required):
                    help="locate each change of structure to this bracket, in D (default 0.002, or --step "
                         "if smaller)")
     p.add_argument("--no-transitions", action="store_true", help="do not locate the changes of structure")
+    _add_bifurcation_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -123,6 +134,9 @@ def build_parser():
     _add_optimizer_option(p)
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
+    _add_bifurcation_option(p)
+    p.add_argument("--cycle", action="store_true",
+                   help="decompress each column from its most compressed state back to --from (hysteresis)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--out", required=True, help="HDF5 output file (resumed if it exists)")
@@ -169,6 +183,14 @@ def transitions_text(data):
     return "; ".join(items) if items else "(none)"
 
 
+def bifurcations_text(data, prefix=""):
+    """'L: kind (before -> after)' items of the located bifurcations of a sweep's ``data`` (lengths in D)."""
+    items = [f"{x:.6f}: {kind} ({a} -> {b})" for x, kind, a, b in
+             zip(data.get(prefix + "bifurcation_length", ()), data.get(prefix + "bifurcation_kind", ()),
+                 data.get(prefix + "bifurcation_from", ()), data.get(prefix + "bifurcation_to", ()))]
+    return "; ".join(items) if items else "(none)"
+
+
 def _run_sweep(args, out, traj, plot):
     from .plotting import plot_sweep
     from .system import make_system
@@ -182,13 +204,17 @@ def _run_sweep(args, out, traj, plot):
     tol = None if args.no_transitions else (
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
     result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
-                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol)
+                   h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol,
+                   bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations else None)
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
     print(summary_table(result.data))
     if tol is not None:
         print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")
+    if args.bifurcations:
+        print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} D (L/D: kind (before -> after)): "
+              f"{bifurcations_text(result.data)}")
     ok = int(result.converged.sum())
     print(f"{len(result.length)} steps ({ok} converged) in {elapsed:.1f} s; wrote "
           + ", ".join(p for p in (out, traj, plot) if p))
@@ -203,13 +229,23 @@ def _run_diagram(args):
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
-                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step)
+                     fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step,
+                     bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations else None, cycle=args.cycle)
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:
         print(f"{column.k:8.4g}  " + transitions_text(column.data))
+        if args.bifurcations:
+            print(f"{'':8}  bifurcations: " + bifurcations_text(column.data))
+        if args.cycle:
+            print(f"{'':8}  decompression: " + transitions_text(
+                {key[len("decompression_"):]: value for key, value in column.data.items()
+                 if key.startswith("decompression_")}))
+            differ = column.data.get("hysteresis_length", [])
+            print(f"{'':8}  labels differ at {len(differ)} lengths"
+                  + (f" ({', '.join(f'{x:.3f}' for x in differ)})" if len(differ) else ""))
     bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in result.columns)
     print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps); wrote "
           + ", ".join(p for p in (args.out, args.plot) if p))

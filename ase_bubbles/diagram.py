@@ -12,10 +12,12 @@ nothing.
 HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
 ``to``, ``step``, ``fmax``, ``optimizer``, ``transition_tol``, ``seed``,
 ``param_<name>`` for the calculator parameters, ``ks`` (all requested k),
-``complete``; one group ``columns/k=<k>`` per finished column with attribute
-``k`` and the datasets of a sweep (:mod:`ase_bubbles.storage`): ``length``,
-``structure``, ``notation``, ``cap_force``, ``contacts``, ``converged``,
-``energy``, ``positions`` and the ``transition_*`` datasets.
+``complete`` (and ``bifurcation_tol``, ``cycle`` when used); one group
+``columns/k=<k>`` per finished column with attribute ``k`` and the datasets of a
+sweep (:mod:`ase_bubbles.storage`): ``length``, ``structure``, ``notation``,
+``cap_force``, ``contacts``, ``converged``, ``energy``, ``positions``, the
+``transition_*`` and ``bifurcation_*`` datasets; with ``cycle``, the same datasets
+of the decompression prefixed ``decompression_`` and ``hysteresis_length``.
 
 Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres).
 """
@@ -40,7 +42,28 @@ SCHEMA = "diagram-1"
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
-                   "transition_reproduced")
+                   "transition_reproduced", "bifurcation_length", "bifurcation_bracket", "bifurcation_kind",
+                   "bifurcation_eigenvalue", "bifurcation_imag", "bifurcation_mode", "bifurcation_from", "bifurcation_to",
+                   "bifurcation_symmetry")
+#: Prefix of the datasets of a column's decompression (``cycle=True``): ``decompression_length``, ...
+DECOMPRESSION = "decompression_"
+
+
+def hysteresis_lengths(data):
+    """Lengths (D) of the compression grid where the decompression's label differs from the compression's.
+
+    ``data`` is a column's datasets with the ``decompression_*`` ones; the two sweeps share
+    their grid of lengths (matched to 1e-9 D).  The first length (L = N, the chain just
+    touching both caps) is left out: there no contact carries load, and the label
+    depends on gaps of order the force tolerance.  Empty without a decompression.
+    """
+    if DECOMPRESSION + "length" not in data:
+        return np.zeros(0)
+    data = {**data, "length": data["length"][1:], "structure": data["structure"][1:]}
+    back = {round(float(L), 9): label for L, label in zip(data[DECOMPRESSION + "length"],
+                                                           data[DECOMPRESSION + "structure"])}
+    return np.array([L for L, label in zip(data["length"], data["structure"])
+                     if round(float(L), 9) in back and back[round(float(L), 9)] != label], dtype=float)
 
 
 def parse_range(text):
@@ -111,10 +134,16 @@ def run_column(settings, k):
                         **settings["params"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
-                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
-                       min_step=settings.get("min_step"))
-    return Column(float(k), {key: result.data[key] for key in COLUMN_DATASETS if key in result.data})
+        common = {"step": settings["step"], "fmax": settings["fmax"], "optimizer": settings["optimizer"],
+                  "transition_tol": settings["transition_tol"], "min_step": settings.get("min_step"),
+                  "bifurcation_tol": settings.get("bifurcation_tol")}
+        result = sweep(atoms, to=settings["to"], **common)
+        data = {key: result.data[key] for key in COLUMN_DATASETS if key in result.data}
+        if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms) to the start
+            back = sweep(atoms, to=settings["start"], **common)
+            data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
+            data["hysteresis_length"] = hysteresis_lengths(data)
+    return Column(float(k), data)
 
 
 @contextmanager
@@ -134,7 +163,8 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None, **params):
+            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None,
+            bifurcation_tol=None, cycle=False, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -156,6 +186,12 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+    bifurcation_tol : float, optional
+        Locate the bifurcations to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+    cycle : bool
+        Decompress each column from its most compressed state back to ``start``
+        (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
+        lengths where the two labels differ (:func:`hysteresis_lengths`).
     fmax, optimizer, seed, min_step, **params :
         Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
         and calculator parameters.
@@ -178,12 +214,19 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     fmax = check_number("fmax", fmax, low=0.0, low_open=True)
     if min_step is not None:
         check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
+    if bifurcation_tol is not None:
+        check_number("bifurcation_tol (D)", bifurcation_tol, low=0.0, high=step, low_open=True)
+    if not isinstance(cycle, (bool, np.bool_)):
+        raise ValueError(f"cycle must be True or False, got {cycle!r}")
     if workers is not None:
         workers = check_int("workers", workers, low=1)
     MODELS[model](**params)  # parameter errors now, not in a worker
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
                 "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
                 "params": dict(params)}
+    # new settings stored only when used, so that files written before them still resume
+    settings.update({key: value for key, value in (("bifurcation_tol", bifurcation_tol), ("cycle", bool(cycle)))
+                     if value})
     attrs = {**{key: value for key, value in settings.items() if key != "params"},
              **{f"param_{key}": value for key, value in params.items()},
              "schema": SCHEMA, "package_version": __version__, "units_length": "D"}

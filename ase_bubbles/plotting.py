@@ -64,18 +64,22 @@ _HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "z
                       "4-2-2": "4-2-2"}
 
 
-def _column_intervals(data):
-    """(L_high, L_low, label) pieces of one column, cut at the bisected transitions where known."""
-    length, labels = np.asarray(data["length"]), list(data["structure"])
+def _column_intervals(data, prefix=""):
+    """(L_a, L_b, label) pieces of one column, cut at the bisected transitions where known.
+
+    ``prefix`` selects another sweep of the column (``'decompression_'``).
+    """
+    length, labels = np.asarray(data[prefix + "length"]), list(data[prefix + "structure"])
     cuts = 0.5 * (length[1:] + length[:-1])
-    tl = np.asarray(data.get("transition_length", []))
-    tb = np.asarray(data.get("transition_bracket", np.zeros((0, 2)))).reshape(-1, 2)
+    tl = np.asarray(data.get(prefix + "transition_length", []))
+    tb = np.sort(np.asarray(data.get(prefix + "transition_bracket", np.zeros((0, 2)))).reshape(-1, 2), axis=1)
     for i in range(len(cuts)):
-        inside = (tb[:, 0] <= length[i] + 1e-12) & (tb[:, 1] >= length[i + 1] - 1e-12) if len(tl) else []
+        lo, hi = sorted((length[i], length[i + 1]))
+        inside = (tb[:, 1] <= hi + 1e-12) & (tb[:, 0] >= lo - 1e-12) if len(tl) else []
         if labels[i] != labels[i + 1] and np.any(inside):
             cuts[i] = tl[np.flatnonzero(inside)[0]]
-    half = 0.5 * abs(length[1] - length[0]) if len(length) > 1 else 0.5
-    edges = np.concatenate([[length[0] + half], cuts, [length[-1] - half]])
+    half = 0.5 * (length[1] - length[0]) if len(length) > 1 else 0.5
+    edges = np.concatenate([[length[0] - half], cuts, [length[-1] + half]])
     return [(edges[i], edges[i + 1], labels[i]) for i in range(len(labels))]
 
 
@@ -107,19 +111,29 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
     dk = np.diff(ks).min() if len(ks) > 1 else max(ks[0], 0.1)
     fig, ax = plt.subplots(figsize=(9, 5.5), constrained_layout=True)
     seen = {}
+    cycled = False
     for column in diag.columns:
         notations = dict(zip(column.data["structure"], column.data["notation"]))
-        for high, low, label in _column_intervals(column.data):
-            ax.add_patch(Rectangle((low, column.k - dk / 2), high - low, dk, facecolor=STRUCTURE_COLOURS[label],
-                                   edgecolor="none"))
-            seen.setdefault(label, notations.get(label, ""))
+        back = "decompression_length" in column.data
+        cycled |= back
+        # with a decompression: compression in the lower half of the strip, decompression in the upper
+        for prefix, bottom, height in (("", -dk / 2, dk / 2 if back else dk), ("decompression_", 0.0, dk / 2)):
+            if prefix and not back:
+                continue
+            for a, b, label in _column_intervals(column.data, prefix):
+                ax.add_patch(Rectangle((min(a, b), column.k + bottom), abs(b - a), height,
+                                       facecolor=STRUCTURE_COLOURS[label], edgecolor="none"))
+                seen.setdefault(label, notations.get(label, ""))
+        for x in column.data.get("hysteresis_length", []):
+            ax.plot([x], [column.k], "|", color="k", ms=4, mew=0.8)
     if overlay is not None:
         for column in overlay.columns:
             y = column.k * overlay_k_scale
             for x in column.data.get("transition_length", []):
                 ax.plot([x, x], [y - dk / 2, y + dk / 2], color="k", lw=1.5)
     n = int(diag.attrs["n"])
-    lengths = np.concatenate([c.data["length"] for c in diag.columns])
+    lengths = np.concatenate([c.data["length"] for c in diag.columns]
+                             + [c.data.get("decompression_length", np.zeros(0)) for c in diag.columns])
     low, high = lengths.min(), lengths.max()
     if hard_spheres:
         for structure in STRUCTURES:
@@ -137,6 +151,9 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
                      label=f"{lab} ({seen[lab]})" if seen[lab] else lab) for lab in order]
     if hard_spheres:
         handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
+    if cycled:
+        handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
+                                  label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
     with atomic_write(path) as tmp:
         fig.savefig(tmp, dpi=130, format="png")

@@ -124,3 +124,51 @@ def test_cli_diagram_writes_file_and_figure(tmp_path):
                  "--plot", str(png), "--no-progress"])
     assert code == 0 and png.read_bytes()[:4] == b"\x89PNG"
     assert read_diagram(str(out)).ks.tolist() == [0.2, 0.5]
+
+
+def test_cycle_decompresses_each_column_and_shows_the_doublet_hysteresis(tmp_path):
+    """Soft N = 8, k/k_b = 0.4: the buckling pitchfork is supercritical (no hysteresis: straightening on the way
+    back at the analytic L_c of docs/theory.md), the doublet forms at a fold and survives decompression well
+    beyond where it formed (a hysteresis loop)."""
+    from ase_bubbles.diagram import diagram, hysteresis_lengths, read_diagram
+
+    n, k = 8, 0.4
+    lam = 2 + 2 * np.cos(np.pi / n)
+    l_c = n - k / (lam + k) * ((n - 1) + 2)
+    out = tmp_path / "cycle.h5"
+    result = diagram("soft", n, [k], to=6.3, step=0.05, out=str(out), workers=1, transition_tol=0.002,
+                     bifurcation_tol=1e-6, cycle=True, executor=_Serial())
+    data = read_diagram(str(out)).columns[0].data
+    assert set(data) >= {"decompression_length", "decompression_structure", "decompression_cap_force",
+                         "decompression_bifurcation_kind", "hysteresis_length"}
+    back = data["decompression_length"]
+    assert back[0] == pytest.approx(6.3) and back[-1] == pytest.approx(n) and (np.diff(back) > 0).all()
+    assert np.allclose(data["decompression_cap_force"][-1], 0.0, atol=1e-6)  # released at L = N
+    transitions = dict(zip(zip(data["transition_from"], data["transition_to"]), data["transition_length"]))
+    returns = dict(zip(zip(data["decompression_transition_from"], data["decompression_transition_to"]),
+                       data["decompression_transition_length"]))
+    assert abs(transitions["straight", "buckled"] - l_c) < 0.002
+    assert abs(returns["buckled", "straight"] - l_c) < 0.002
+    formed, lost = transitions["buckled", "doublet"], returns["doublet", "buckled"]
+    assert lost - formed > 0.1
+    differ = data["hysteresis_length"]
+    assert len(differ) and (differ > formed - 1e-9).all() and (differ < lost + 1e-9).all()
+    assert np.array_equal(differ, hysteresis_lengths(data))
+    assert result.columns[0].data["bifurcation_kind"][0] == "pitchfork"
+
+
+class _Serial:
+    """A concurrent.futures-like executor that runs in this process (fast tests)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        import concurrent.futures as cf
+
+        future = cf.Future()
+        future.set_result(fn(*args))
+        return future
