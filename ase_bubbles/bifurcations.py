@@ -129,7 +129,7 @@ def aligned_displacement(a, b, axis):
     return float(np.sqrt(((align(a, b, axis) - b) ** 2).sum(axis=1)).max())
 
 
-def branch_corrector(atoms, fmax=1e-8, max_iterations=12):
+def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf):
     """Newton's method on the forces: the equilibrium of the branch nearest the predictor, stable or a saddle.
 
     ``correct(target, predicted)`` sets L = ``target`` (D) and the positions to
@@ -142,27 +142,33 @@ def branch_corrector(atoms, fmax=1e-8, max_iterations=12):
     pseudo-transient Newton steps included, which follow the relaxation flow away from
     a saddle — it stays on the branch, so λ is continuous in L.  Returns True once the
     largest force is ≤ ``fmax`` (force unit); False if that takes more than
-    ``max_iterations`` steps, the forces grow, or the calculator fails.
+    ``max_iterations`` steps, an iteration does not halve the largest force (no
+    Newton convergence: not this branch's basin), the state moves farther than
+    ``max_correction`` (D) from the predictor, or the calculator fails.
     """
     from .optimize import largest_force
 
     def correct(target, predicted):
         set_cap_separation(atoms, target)
-        atoms.positions = np.array(predicted, dtype=float)
+        x0 = np.array(predicted, dtype=float)
+        atoms.positions = x0
         try:
             forces = atoms.get_forces()
-            for _ in range(max_iterations):
-                largest = largest_force(forces)
+            largest = largest_force(forces)
+            for iteration in range(max_iterations):
                 if largest <= fmax:
                     return True
                 jacobian = hessian(atoms)
                 basis = free_basis(atoms, jacobian)
                 step = basis @ np.linalg.solve(basis.T @ jacobian @ basis, basis.T @ forces.ravel())
                 atoms.positions = atoms.positions + step.reshape(-1, 3)
+                if np.sqrt(((atoms.positions - x0) ** 2).sum(axis=1)).max() > max_correction:
+                    return False
                 forces = atoms.get_forces()
-                if largest_force(forces) > 2 * largest and largest > 1e3 * fmax:
-                    return False  # diverging: not this branch's basin
-            return largest_force(forces) <= fmax
+                previous, largest = largest, largest_force(forces)
+                if iteration > 0 and largest > 0.5 * previous and largest > 1e3 * fmax:
+                    return False
+            return largest <= fmax
         except (CalculationFailed, np.linalg.LinAlgError):
             return False
 
@@ -236,19 +242,23 @@ class _Branch:
         L = self.start
         full = h = abs(lo - L)
         previous = self.value(L)[0]
-        while (lo - L) * self.direction > 1e-15:
-            t = lo if h >= abs(lo - L) else L + self.direction * h
+        streak = 1  # successes since the last failure
+        while L != lo:
+            t = lo if h >= abs(lo - L) - 1e-12 else L + self.direction * h
             x = self.relax(t)
             if x is None:
                 if h <= tol:
                     return "end", L, t
-                h *= 0.5
+                h, streak = 0.5 * h, 0
                 continue
             self.states[t] = x
             current = self.value(t)[0]
             if current < -eig_tol and previous >= -eig_tol:
                 return "root", L, t
-            L, previous, h = t, current, min(2 * h, full)
+            # the step grows back after two successes in a row (so that bisecting where a branch ends
+            # does not retry every failed length)
+            streak += 1
+            L, previous, h = t, current, min(2 * h, full) if streak >= 2 else h
         return None
 
 
@@ -341,7 +351,7 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
     eig_tol = check_number("eig_tol (force/D)", eig_tol, low=0.0)
     max_correction = check_number("max_correction (D)", max_correction, low=0.0, low_open=True)
     lengths = np.asarray(lengths, dtype=float)
-    correct = branch_corrector(atoms, fmax)
+    correct = branch_corrector(atoms, fmax, max_correction=2 * max_correction)
     found, smooth = [], False
     for s in range(1, len(lengths)):
         hi, lo = float(lengths[s - 1]), float(lengths[s])
