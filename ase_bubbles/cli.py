@@ -56,10 +56,26 @@ def _count(text):
 DEFAULT_BIFURCATION_TOL = 1e-6
 
 
+def _count_or_zero(text):
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
 def _add_bifurcation_option(p):
     p.add_argument("--bifurcations", action="store_true",
                    help="locate every loss of stability to 1e-6 D by root finding on the lowest eigenvalue "
                         "and classify it (pitchfork, fold, complex pair, crossing)")
+
+
+def _add_branch_options(p):
+    p.add_argument("--branches", action="store_true",
+                   help="follow every stable branch from the bifurcations (implies --bifurcations); "
+                        "stored as the HDF5 group 'branches'")
+    p.add_argument("--branch-depth", type=_count_or_zero, default=1, help="generations of branches (default %(default)s)")
+    p.add_argument("--branch-width", type=_count, default=8,
+                   help="branches followed from one parent at most (default %(default)s)")
 
 
 def _add_optimizer_option(p):
@@ -91,6 +107,7 @@ def _add_sweep_options(p, required):
                         "if smaller)")
     p.add_argument("--no-transitions", action="store_true", help="do not locate the changes of structure")
     _add_bifurcation_option(p)
+    _add_branch_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -135,6 +152,7 @@ def build_parser():
     p.add_argument("--min-step", type=_positive, default=None,
                    help="adaptive stepping: --step is the largest step, halved down to this (D)")
     _add_bifurcation_option(p)
+    _add_branch_options(p)
     p.add_argument("--cycle", action="store_true",
                    help="decompress each column from its most compressed state back to --from (hysteresis)")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
@@ -191,6 +209,22 @@ def bifurcations_text(data, prefix=""):
     return "; ".join(items) if items else "(none)"
 
 
+def branches_text(tree):
+    """One line per branch of :func:`ase_bubbles.branches.follow_branches`: origin, lengths, structures."""
+    lines = [f"{len(tree) - 1} branches besides the main path"]
+    for branch in tree[1:]:
+        parent = tree[branch.parent].data
+        labels = list(branch.data["structure"])
+        sequence = [lab for i, lab in enumerate(labels) if i == 0 or lab != labels[i - 1]]
+        joined = (f", joins branch {branch.joined_into} at {branch.joined_at:.3f}" if branch.joined_into >= 0 else "")
+        lines.append(f"  branch {branch.index}: from branch {branch.parent}'s "
+                     f"{parent['bifurcation_kind'][branch.bifurcation]} at "
+                     f"{parent['bifurcation_length'][branch.bifurcation]:.6f} ({'+' if branch.side > 0 else '-'}mode), "
+                     f"L {branch.data['length'][0]:.3f} -> {branch.data['length'][-1]:.3f}: "
+                     + " -> ".join(sequence) + joined)
+    return "\n".join(lines)
+
+
 def _run_sweep(args, out, traj, plot):
     from .plotting import plot_sweep
     from .system import make_system
@@ -205,16 +239,27 @@ def _run_sweep(args, out, traj, plot):
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
     result = sweep(atoms, to=args.to, step=args.step, fmax=args.fmax, optimizer=args.optimizer,
                    h5=out, traj=traj, progress=not args.no_progress, min_step=args.min_step, transition_tol=tol,
-                   bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations else None)
+                   bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None)
     elapsed = time.perf_counter() - t0
     if plot:
         plot_sweep(result.data, result.attrs, plot)
     print(summary_table(result.data))
     if tol is not None:
         print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")
-    if args.bifurcations:
+    if args.bifurcations or args.branches:
         print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} D (L/D: kind (before -> after)): "
               f"{bifurcations_text(result.data)}")
+    if args.branches:
+        from .branches import branch_groups, follow_branches
+        from .storage import write_hdf5
+
+        tree = follow_branches(atoms, to=args.to, step=args.step, main=result, depth=args.branch_depth,
+                               width=args.branch_width, bifurcation_tol=DEFAULT_BIFURCATION_TOL, fmax=args.fmax,
+                               optimizer=args.optimizer, min_step=args.min_step)
+        if out:
+            write_hdf5(out, {**result.data, **branch_groups(tree)},
+                       {**result.attrs, "branch_depth": args.branch_depth, "branch_width": args.branch_width})
+        print(branches_text(tree))
     ok = int(result.converged.sum())
     print(f"{len(result.length)} steps ({ok} converged) in {elapsed:.1f} s; wrote "
           + ", ".join(p for p in (out, traj, plot) if p))
@@ -230,15 +275,23 @@ def _run_diagram(args):
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, transition_tol=args.transition_tol,
                      fmax=args.fmax, optimizer=args.optimizer, seed=args.seed, min_step=args.min_step,
-                     bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations else None, cycle=args.cycle)
+                     bifurcation_tol=DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None,
+                     cycle=args.cycle,
+                     branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None)
     elapsed = time.perf_counter() - t0
     if args.plot:
         plot_diagram(result, args.plot)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:
         print(f"{column.k:8.4g}  " + transitions_text(column.data))
-        if args.bifurcations:
+        if args.bifurcations or args.branches:
             print(f"{'':8}  bifurcations: " + bifurcations_text(column.data))
+        if args.branches:
+            count = np.asarray(column.data.get("coexisting_count", []))
+            both = [f"{L:.2f} ({labels})" for L, labels, c in
+                    zip(column.data["length"], column.data.get("coexisting", []), count) if c >= 2]
+            print(f"{'':8}  branches: {len(column.data.get('branches', {}))}; >= 2 stable homogeneous structures at "
+                  + (", ".join(both) if both else "no length"))
         if args.cycle:
             print(f"{'':8}  decompression: " + transitions_text(
                 {key[len("decompression_"):]: value for key, value in column.data.items()

@@ -17,7 +17,9 @@ HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
 sweep (:mod:`ase_bubbles.storage`): ``length``, ``structure``, ``notation``,
 ``cap_force``, ``contacts``, ``converged``, ``energy``, ``positions``, the
 ``transition_*`` and ``bifurcation_*`` datasets; with ``cycle``, the same datasets
-of the decompression prefixed ``decompression_`` and ``hysteresis_length``.
+of the decompression prefixed ``decompression_`` and ``hysteresis_length``; with
+``branches``, a subgroup ``branches/<i>`` per branch (:func:`ase_bubbles.branches.branch_groups`)
+and the main path's ``coexisting``, ``coexisting_count``, ``energy_above_lowest``.
 
 Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres).
 """
@@ -111,7 +113,8 @@ def read_diagram(path):
     """Read a diagram HDF5 file into a :class:`Diagram`."""
     with h5py.File(path, "r") as h5:
         _, attrs = read_group(h5)
-        columns = [Column(float(g.attrs["k"]), read_group(g)[0]) for g in h5.get("columns", {}).values()]
+        columns = [Column(float(g.attrs["k"]), read_group(g, nested=("branches",))[0])
+                   for g in h5.get("columns", {}).values()]
     return Diagram(attrs, sorted(columns, key=lambda c: c.k))
 
 
@@ -139,6 +142,15 @@ def run_column(settings, k):
                   "bifurcation_tol": settings.get("bifurcation_tol")}
         result = sweep(atoms, to=settings["to"], **common)
         data = {key: result.data[key] for key in COLUMN_DATASETS if key in result.data}
+        if settings.get("branches"):
+            from .branches import branch_groups, follow_branches
+
+            tree = follow_branches(atoms, to=settings["to"], step=settings["step"], main=result,
+                                   depth=settings["branches"]["depth"], width=settings["branches"]["width"],
+                                   bifurcation_tol=settings["bifurcation_tol"], fmax=settings["fmax"],
+                                   optimizer=settings["optimizer"], min_step=settings.get("min_step"))
+            data.update(branch_groups(tree))
+            atoms.positions = result.data["positions"][-1]
         if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms) to the start
             back = sweep(atoms, to=settings["start"], **common)
             data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
@@ -164,7 +176,7 @@ def _default_executor(workers):
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
             transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None,
-            bifurcation_tol=None, cycle=False, **params):
+            bifurcation_tol=None, cycle=False, branches=None, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -192,6 +204,11 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         Decompress each column from its most compressed state back to ``start``
         (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
         lengths where the two labels differ (:func:`hysteresis_lengths`).
+    branches : dict, optional
+        Follow every stable branch from the bifurcations of each column
+        (:func:`ase_bubbles.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;
+        needs ``bifurcation_tol``.  Stored as the ``branches`` subgroup of each column,
+        with ``coexisting``, ``coexisting_count`` and ``energy_above_lowest``.
     fmax, optimizer, seed, min_step, **params :
         Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
         and calculator parameters.
@@ -216,6 +233,14 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
     if bifurcation_tol is not None:
         check_number("bifurcation_tol (D)", bifurcation_tol, low=0.0, high=step, low_open=True)
+    if branches is not None:
+        if bifurcation_tol is None:
+            raise ValueError("branches needs bifurcation_tol (the branches start at the located bifurcations)")
+        unknown = set(branches) - {"depth", "width"}
+        if unknown:
+            raise ValueError(f"branches takes 'depth' and 'width', got {sorted(unknown)}")
+        branches = {"depth": check_int("branches depth", branches.get("depth", 1), low=0),
+                    "width": check_int("branches width", branches.get("width", 8), low=1)}
     if not isinstance(cycle, (bool, np.bool_)):
         raise ValueError(f"cycle must be True or False, got {cycle!r}")
     if workers is not None:
@@ -225,7 +250,8 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
                 "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
                 "params": dict(params)}
     # new settings stored only when used, so that files written before them still resume
-    settings.update({key: value for key, value in (("bifurcation_tol", bifurcation_tol), ("cycle", bool(cycle)))
+    settings.update({key: value for key, value in (("bifurcation_tol", bifurcation_tol), ("cycle", bool(cycle)),
+                                                               ("branches", branches))
                      if value})
     attrs = {**{key: value for key, value in settings.items() if key != "params"},
              **{f"param_{key}": value for key, value in params.items()},

@@ -111,7 +111,7 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
     dk = np.diff(ks).min() if len(ks) > 1 else max(ks[0], 0.1)
     fig, ax = plt.subplots(figsize=(9, 5.5), constrained_layout=True)
     seen = {}
-    cycled = False
+    cycled = coexisting = False
     for column in diag.columns:
         notations = dict(zip(column.data["structure"], column.data["notation"]))
         back = "decompression_length" in column.data
@@ -124,6 +124,14 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
                 ax.add_patch(Rectangle((min(a, b), column.k + bottom), abs(b - a), height,
                                        facecolor=STRUCTURE_COLOURS[label], edgecolor="none"))
                 seen.setdefault(label, notations.get(label, ""))
+        count = np.asarray(column.data.get("coexisting_count", []))
+        if count.size:
+            coexisting |= bool((count >= 2).any())
+            length = np.asarray(column.data["length"])
+            half = 0.5 * abs(length[1] - length[0]) if len(length) > 1 else 0.5
+            for x in length[count >= 2]:
+                ax.add_patch(Rectangle((x - half, column.k + (-dk / 2 if back else -dk / 2)), 2 * half,
+                                       dk / 2 if back else dk, fill=False, hatch="...", edgecolor="k", lw=0))
         for x in column.data.get("hysteresis_length", []):
             ax.plot([x], [column.k], "|", color="k", ms=4, mew=0.8)
     if overlay is not None:
@@ -151,6 +159,9 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
                      label=f"{lab} ({seen[lab]})" if seen[lab] else lab) for lab in order]
     if hard_spheres:
         handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
+    if coexisting:
+        handles.append(Patch(facecolor="w", edgecolor="k", hatch="...", lw=0.5,
+                             label="≥ 2 stable homogeneous structures\n(colour: the plain path's)"))
     if cycled:
         handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
                                   label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))

@@ -80,22 +80,33 @@ def _attr(value):
 
 
 def write_group(group, data, attrs):
-    """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group."""
+    """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group.
+
+    A value that is a dict becomes a subgroup of the same kind (e.g. the ``branches`` of a sweep).
+    """
     for key, value in attrs.items():
         group.attrs[key] = _attr(value)
     for key, value in data.items():
+        if isinstance(value, dict):
+            write_group(group.create_group(key), value, {})
+            continue
         value = np.asarray(value)
         if value.dtype.kind in "OUS":
             value = np.array([str(v) for v in value.ravel()], dtype=h5py.string_dtype()).reshape(value.shape)
         group.create_dataset(key, data=value)
 
 
-def read_group(group):
-    """Datasets and attributes of an h5py group as ``(dict of arrays, dict)``; text as ``str``."""
+def read_group(group, nested=()):
+    """Datasets and attributes of an h5py group as ``(dict of arrays, dict)``; text as ``str``.
+
+    Subgroups named in ``nested`` are read too, as dicts of their datasets (recursively).
+    """
     data = {}
     for key, item in group.items():
         if isinstance(item, h5py.Dataset):
             data[key] = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+        elif key in nested:
+            data[key] = {name: _read_nested(sub) for name, sub in item.items()}
     attrs = {}
     for key, value in group.attrs.items():
         if isinstance(value, bytes):
@@ -109,6 +120,12 @@ def read_group(group):
     return data, attrs
 
 
+def _read_nested(item):
+    if isinstance(item, h5py.Dataset):
+        return item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+    return {name: _read_nested(sub) for name, sub in item.items()}
+
+
 def write_hdf5(path, data, attrs):
     """Write the arrays ``data`` and ``attrs`` to ``path`` atomically."""
     with atomic_write(path) as tmp:
@@ -117,9 +134,9 @@ def write_hdf5(path, data, attrs):
 
 
 def read_sweep(path):
-    """Read a sweep HDF5 file: ``(datasets, attrs)`` as dicts of arrays and values."""
+    """Read a sweep HDF5 file: ``(datasets, attrs)`` as dicts of arrays and values (``branches`` as nested dicts)."""
     with h5py.File(path, "r") as h5:
-        return read_group(h5)
+        return read_group(h5, nested=("branches",))
 
 
 class SweepRecorder:

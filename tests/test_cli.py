@@ -39,7 +39,34 @@ def test_sweep_command_locates_transitions_unless_told_not_to(tmp_path, capsys):
     assert "transition_length" not in data
 
 
+def test_sweep_bifurcations_and_branches_are_stored_and_printed(tmp_path, capsys):
+    import numpy as np
+
+    n, k = 6, 0.3
+    lam = 2 + 2 * np.cos(np.pi / n)
+    l_c = n - k / (lam + k) * ((n - 1) + 2)  # docs/theory.md, soft spheres k_b = k_w = 1
+    out = tmp_path / "b.h5"
+    assert main(["sweep", "--model", "soft", "--n", str(n), "--k", str(k), "--to", "5.3", "--step", "0.05",
+                 "--branches", "--out", str(out), "--no-progress"]) == 0
+    data, attrs = read_sweep(out)
+    assert data["bifurcation_kind"][0] == "pitchfork" and abs(data["bifurcation_length"][0] - l_c) < 1e-6
+    assert "branches" in data and attrs["branch_depth"] == 1
+    printed = capsys.readouterr().out
+    assert f"{data['bifurcation_length'][0]:.6f}: pitchfork (straight -> straight)" in printed
+    assert "0 branches besides the main path" in printed
+
+
+def test_diagram_cycle_prints_the_decompression(tmp_path, capsys):
+    out = tmp_path / "c.h5"
+    assert main(["diagram", "--model", "soft", "--n", "6", "--k", "0.3", "--to", "5", "--step", "0.1", "--cycle",
+                 "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "decompression: " in printed and "buckled -> straight" in printed and "labels differ at" in printed
+
+
 @pytest.mark.parametrize("args, word", [
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--branches", "--branch-depth", "-1",
+      "--out", "x.h5"], "--branch-depth"),
     (["sweep", "--n", "10", "--k", "-1", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--k"),
     (["sweep", "--n", "0", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--n"),
     (["sweep", "--n", "10", "--k", "nan", "--to", "3", "--step", "0.1", "--out", "x.h5"], "--k"),

@@ -1,0 +1,237 @@
+"""Every stable branch of a compression: a tree of sweeps started at the bifurcations of their parent.
+
+A plain sweep follows one path: at a symmetric pitchfork it keeps one side, at a fold
+it lands in one of the states reachable from the end of the branch.  Here, from each
+bifurcation located on a branch (:mod:`ase_bubbles.bifurcations`: pitchfork, fold,
+complex pair or crossing), both sides are followed: the state just above the
+bifurcation pushed by ± ``kick`` D along the critical mode (for a fold, the
+unstable direction past its end), relaxed with the sweep's stability test at the next
+length of the parent's grid, and compressed on as a sweep of its own.  A new branch
+is kept only if its first state differs from the parent's and from every branch
+already known at that length *up to the chain's symmetries*
+(:func:`ase_bubbles.symmetry.equivalent_distance` ≤ ``same_tol``: rotation about the
+axis, mirror planes containing it, the reversal i → N − 1 − i, z → L − z) — so the
+two mirror images of a symmetric pitchfork count once.  A branch whose state becomes
+equivalent to another branch's at a later length is joined to it there (its record
+ends at the join).  Branches are followed in path order, ``width`` per parent at most,
+to ``depth`` generations (the main path is generation 0).
+
+Energies: for soft spheres and for Morse–Witten with ``forces='gradient'`` the total
+energy is a Lyapunov function of the relaxation dynamics ẋ ∝ F: of two coexisting
+stable branches, the lower one is the more stable, and any path that moves between them
+loses energy.  The paper's contact forces (``forces='contact'``) are not the gradient of
+the MW stored energy (docs/theory.md, "Two force definitions"): the relaxation need not
+lower it, and the energy difference of coexisting branches is then only the difference
+of their stored surface (plus trap) energies, not a statement about which state is
+reached or more robust — that is decided by the basins of the dynamics.
+
+Units: lengths in D, energies in k_b·D² or γD².
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .caps import cell_axis, set_cap_separation
+from .chain import bubble_diameters
+from .symmetry import equivalent_distance
+from .validation import check_int, check_number
+
+#: Default push (D, on the bubble that moves most) along the critical mode from the state above a bifurcation.
+DEFAULT_KICK = 0.01
+#: Default: two states closer than this (D, after the best symmetry operation) are the same state.
+DEFAULT_SAME_TOL = 5e-3
+#: Datasets of a sweep kept for each branch.
+BRANCH_DATASETS = ("length", "structure", "notation", "energy", "lowest_eigenvalue", "converged", "cap_force",
+                   "positions", "bifurcation_length", "bifurcation_kind")
+#: Labels that name no homogeneous structure (not counted as coexisting structures).
+NOT_HOMOGENEOUS = ("inhomogeneous",)
+
+
+@dataclass
+class Branch:
+    """One branch of the tree.
+
+    ``index`` 0 is the main path; ``parent`` the index of the branch it leaves (−1 for
+    the main path) at that branch's bifurcation number ``bifurcation`` (an index into the
+    parent's ``bifurcation_*`` datasets), along ``side`` (+1 or −1 times the critical mode);
+    ``data`` the sweep's datasets from ``start_length`` (D) on; ``joined_into`` and
+    ``joined_at`` the branch and length (D) where it merged into another (−1, NaN if never).
+    """
+
+    index: int
+    parent: int
+    bifurcation: int
+    side: int
+    depth: int
+    data: dict = field(repr=False)
+    joined_into: int = -1
+    joined_at: float = float("nan")
+
+    @property
+    def start_length(self):
+        return float(self.data["length"][0])
+
+
+def _state_at(branch, length):
+    """The recorded state of ``branch`` at ``length`` (matched to 1e-9 D), or None."""
+    lengths = np.asarray(branch.data["length"])
+    hit = np.flatnonzero(np.abs(lengths - length) <= 1e-9)
+    return None if hit.size == 0 else int(hit[0])
+
+
+def _same(atoms, a, b, length, tol):
+    return equivalent_distance(a, b, length, cell_axis(atoms), bubble_diameters(atoms)) <= tol
+
+
+def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_tol=DEFAULT_SAME_TOL,
+                    bifurcation_tol=1e-6, main=None, **sweep_options):
+    """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The chain with calculator and trap, at its first cap separation (D).
+    to, step :
+        Last cap separation and |ΔL| (D) of every branch (all share the main path's grid).
+    depth : int
+        Generations of branches followed (≥ 0; 0: the main path only).
+    width : int
+        Branches followed from one parent at most (≥ 1), the first in path order.
+    kick : float
+        Push (D) along the critical mode from the state above a bifurcation.
+    same_tol : float
+        States closer than this (D) up to the chain's symmetries are the same.
+    bifurcation_tol : float
+        Bracket (D) of the bifurcations located on every branch but the last generation.
+    main : SweepResult, optional
+        The main path, if already computed with bifurcations (its ``bifurcation_*`` data);
+        ``atoms`` then only provides the calculator and trap.
+    **sweep_options :
+        Further settings of :func:`ase_bubbles.sweep.sweep` (``fmax``, ``optimizer``, ...).
+
+    Returns
+    -------
+    list of Branch
+        The main path first, then the branches in the order they were found.
+    """
+    from .sweep import sweep
+
+    depth = check_int("depth (branch generations)", depth, low=0)
+    width = check_int("width (branches per parent)", width, low=1)
+    kick = check_number("kick (D)", kick, low=0.0, low_open=True)
+    same_tol = check_number("same_tol (D)", same_tol, low=0.0, low_open=True)
+    bifurcation_tol = check_number("bifurcation_tol (D)", bifurcation_tol, low=0.0, high=step, low_open=True)
+    if main is None:
+        main = sweep(atoms, to=to, step=step, bifurcation_tol=bifurcation_tol, **sweep_options)
+    elif "bifurcation_length" not in main.data:
+        raise ValueError("main must be a sweep run with bifurcation_tol (it has no bifurcation_* datasets)")
+    grid = np.asarray(main.data["length"], dtype=float)
+    tree = [Branch(0, -1, -1, 0, 0, dict(main.data))]
+    todo = [0]
+    while todo:
+        parent = tree[todo.pop(0)]
+        if parent.depth >= depth:
+            continue
+        started = 0
+        data = parent.data
+        for b, (length, kind) in enumerate(zip(data.get("bifurcation_length", []), data.get("bifurcation_kind", []))):
+            if started >= width:
+                break
+            below = grid[(grid - length) * np.sign(grid[-1] - grid[0]) > 1e-12]
+            if below.size == 0:
+                continue
+            start = float(below[0])
+            upper = np.asarray(data["bifurcation_upper_positions"][b])
+            upper_length = float(data["bifurcation_bracket"][b][0])
+            mode = np.asarray(data["bifurcation_mode"][b])
+            mode = mode / np.abs(mode).max()
+            for side in (+1, -1):
+                if started >= width:
+                    break
+                x = upper + side * kick * mode
+                x[:, 2] *= start / upper_length
+                atoms.positions = x
+                set_cap_separation(atoms, start)
+                # relax at the first length only, and keep the side if it is a state not known there
+                first = sweep(atoms, to=start, step=step, start=start, **sweep_options).data["positions"][0]
+                known = [br for br in tree if _state_at(br, start) is not None]
+                if any(_same(atoms, first, br.data["positions"][_state_at(br, start)], start, same_tol)
+                       for br in known):
+                    continue  # the parent's own path, or a symmetric image of a known branch
+                last = parent.depth + 1 == depth
+                result = sweep(atoms, to=to, step=step, start=start,
+                               bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
+                child = {key: result.data[key] for key in result.data
+                         if key in BRANCH_DATASETS or key.startswith("bifurcation_")}
+                branch = Branch(len(tree), parent.index, b, side, parent.depth + 1, child)
+                _join(atoms, branch, tree, same_tol)
+                tree.append(branch)
+                todo.append(branch.index)
+                started += 1
+    atoms.positions = main.data["positions"][-1]
+    set_cap_separation(atoms, float(grid[-1]))
+    return tree
+
+
+def _join(atoms, branch, tree, same_tol):
+    """Cut ``branch`` where its state becomes one of another branch's at the same length."""
+    lengths = branch.data["length"]
+    for s in range(1, len(lengths)):
+        for other in tree:
+            t = _state_at(other, lengths[s])
+            if t is not None and _same(atoms, branch.data["positions"][s], other.data["positions"][t], lengths[s],
+                                       same_tol):
+                branch.joined_into, branch.joined_at = other.index, float(lengths[s])
+                keep = np.arange(s + 1)
+                for key, value in branch.data.items():
+                    if not key.startswith("bifurcation_") and np.ndim(value) and len(value) == len(lengths):
+                        branch.data[key] = np.asarray(value)[keep]
+                bif = np.asarray(branch.data.get("bifurcation_length", []))
+                inside = (bif - lengths[s]) * np.sign(lengths[-1] - lengths[0]) <= 0
+                for key in [k for k in branch.data if k.startswith("bifurcation_")]:
+                    branch.data[key] = np.asarray(branch.data[key])[inside]
+                return
+
+
+def coexistence(tree):
+    """On the main path's lengths: the distinct stable homogeneous structures of all branches.
+
+    Returns ``(labels, count, energy_gap)``: per main-path length, the labels joined by
+    '|' (the main path's first), their number, and the energy of the main path minus
+    the lowest energy of a stable branch there (energy unit; 0 where the main path is
+    the lowest or alone).  Stable: converged (the sweep's stability test passed).
+    """
+    main = tree[0].data
+    labels, count, gap = [], [], []
+    for s, length in enumerate(main["length"]):
+        found, energies = [], []
+        for branch in tree:
+            t = _state_at(branch, length)
+            if t is None or not bool(branch.data["converged"][t]):
+                continue
+            energies.append(float(branch.data["energy"][t]))
+            label = str(branch.data["structure"][t])
+            if label not in NOT_HOMOGENEOUS and label not in found:
+                found.append(label)
+        labels.append("|".join(found))
+        count.append(len(found))
+        gap.append(float(main["energy"][s]) - min(energies) if energies else 0.0)
+    return np.array(labels, dtype=object), np.array(count, dtype=int), np.array(gap, dtype=float)
+
+
+def branch_groups(tree):
+    """The branches (all but the main path) as nested dicts for :func:`ase_bubbles.storage.write_group`.
+
+    One entry ``'<index>'`` per branch: its datasets and the scalars ``parent``,
+    ``bifurcation``, ``side``, ``depth``, ``joined_into``, ``joined_at``; plus the
+    main-path ``coexisting`` labels, ``coexisting_count`` and ``energy_above_lowest``
+    (:func:`coexistence`).
+    """
+    groups = {}
+    for branch in tree[1:]:
+        groups[str(branch.index)] = {**branch.data, "parent": branch.parent, "bifurcation": branch.bifurcation,
+                                     "side": branch.side, "depth": branch.depth, "joined_into": branch.joined_into,
+                                     "joined_at": branch.joined_at}
+    labels, count, gap = coexistence(tree)
+    return {"branches": groups, "coexisting": labels, "coexisting_count": count, "energy_above_lowest": gap}
