@@ -80,7 +80,15 @@ def _state_at(branch, length):
     return None if hit.size == 0 else int(hit[0])
 
 
-def _same(atoms, a, b, length, tol):
+#: Energies (energy unit) of two states equal up to symmetry agree to this (plus 1e-6 relative): a quick
+#: necessary test before the symmetry matching.
+ENERGY_TOL = 1e-7
+
+
+def _same(atoms, a, b, length, tol, energies=None):
+    """Are states ``a`` and ``b`` at ``length`` equal up to the chain's symmetries (to ``tol`` D)?"""
+    if energies is not None and abs(energies[0] - energies[1]) > ENERGY_TOL + 1e-6 * max(map(abs, energies)):
+        return False  # symmetric images have the same energy
     return equivalent_distance(a, b, length, cell_axis(atoms), bubble_diameters(atoms)) <= tol
 
 
@@ -154,10 +162,11 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
                 atoms.positions = x
                 set_cap_separation(atoms, start)
                 # relax at the first length only, and keep the side if it is a state not known there
-                first = sweep(atoms, to=start, step=step, start=start, **sweep_options).data["positions"][0]
-                known = [br for br in tree if _state_at(br, start) is not None]
-                if any(_same(atoms, first, br.data["positions"][_state_at(br, start)], start, same_tol)
-                       for br in known):
+                probe = sweep(atoms, to=start, step=step, start=start, **sweep_options).data
+                first, energy = probe["positions"][0], float(probe["energy"][0])
+                known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
+                if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
+                       for br, t in known):
                     continue  # the parent's own path, or a symmetric image of a known branch
                 last = parent.depth + 1 == depth
                 result = sweep(atoms, to=to, step=step, start=start,
@@ -181,7 +190,7 @@ def _join(atoms, branch, tree, same_tol):
         for other in tree:
             t = _state_at(other, lengths[s])
             if t is not None and _same(atoms, branch.data["positions"][s], other.data["positions"][t], lengths[s],
-                                       same_tol):
+                                       same_tol, (branch.data["energy"][s], other.data["energy"][t])):
                 branch.joined_into, branch.joined_at = other.index, float(lengths[s])
                 keep = np.arange(s + 1)
                 for key, value in branch.data.items():
