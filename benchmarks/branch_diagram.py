@@ -11,6 +11,8 @@ import os
 import tempfile
 import time
 
+import numpy as np
+
 from _common import machine
 
 from ase_bubbles.diagram import diagram, parse_range
@@ -47,7 +49,7 @@ def main():
             bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in cols)
             bif = sum(len(c.data.get("bifurcation_length", [])) for c in cols)
             br = sum(len(c.data.get("branches", {})) for c in cols)
-            co = sum(int((c.data.get("coexisting_count", [0]) >= 2).sum()) for c in cols)
+            co = sum(int((np.asarray(c.data.get("coexisting_count", [0])) >= 2).sum()) for c in cols)
             hy = sum(len(c.data.get("hysteresis_length", [])) for c in cols)
             print(f"| {name} | {elapsed:.1f} s | {load:.1f} / {os.getloadavg()[0]:.1f} | {bad} | {bif} | {br} | {co} "
                   f"| {hy} |")
