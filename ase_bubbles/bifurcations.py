@@ -298,6 +298,26 @@ def _event(atoms, branch, upper, lower, params, landed=None):
                        _label(atoms, xu, upper, params), _label(atoms, xl, lower, params), symmetry, xu, xl)
 
 
+#: A branch end is confirmed if the recorded state after it lies farther than this (D) from the
+#: stretched last state of the branch, when the check by reverse continuation is inconclusive.
+LANDING = 0.05
+
+
+def _jumped(atoms, correct, branch, end, lo, landed, tol, eig_tol):
+    """Did the path really leave the branch that ends at ``end``, or did only the corrector fail (e.g. at a
+    contact that opens or closes, where the forces have a kink)?
+
+    The recorded state ``landed`` at ``lo`` is continued back to ``end``: if it arrives at the branch's own
+    state there (to 1e-3 D), it is the same branch and there is no fold.
+    """
+    reverse = _Branch(atoms, correct, lo, landed, -branch.direction, branch.max_correction)
+    if reverse.follow(end, tol, -np.inf) is None:
+        return aligned_displacement(reverse.states[end], branch.states[end], branch.axis) > 1e-3
+    stretched = branch.states[end].copy()
+    stretched[:, 2] *= lo / end
+    return aligned_displacement(stretched, landed, branch.axis) > LANDING
+
+
 def _root(branch, hi, lo, tol):
     """Zero of λ(L) on ``branch`` between ``hi`` (λ ≥ 0, upstream) and ``lo`` (λ < 0): the final bracket."""
     root = brentq(branch.eigenvalue, lo, hi, xtol=0.25 * tol, rtol=4 * np.finfo(float).eps)
@@ -369,7 +389,8 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
             continue
         what, a, b = outcome
         if what == "end":
-            found.append(_event(atoms, branch, a, b, params, landed=(lo, np.asarray(positions[s]))))
+            if _jumped(atoms, correct, branch, a, lo, np.asarray(positions[s]), tol, eig_tol):
+                found.append(_event(atoms, branch, a, b, params, landed=(lo, np.asarray(positions[s]))))
             continue
         try:
             a, b = _root(branch, a, b, tol)
