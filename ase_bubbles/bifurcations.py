@@ -161,9 +161,10 @@ def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf)
                 jacobian = hessian(atoms)
                 basis = free_basis(atoms, jacobian)
                 step = basis @ np.linalg.solve(basis.T @ jacobian @ basis, basis.T @ forces.ravel())
-                atoms.positions = atoms.positions + step.reshape(-1, 3)
-                if np.sqrt(((atoms.positions - x0) ** 2).sum(axis=1)).max() > max_correction:
+                trial = atoms.positions + step.reshape(-1, 3)
+                if not np.isfinite(trial).all() or np.sqrt(((trial - x0) ** 2).sum(axis=1)).max() > max_correction:
                     return False
+                atoms.positions = trial
                 forces = atoms.get_forces()
                 previous, largest = largest, largest_force(forces)
                 if iteration > 0 and largest > 0.5 * previous and largest > 1e3 * fmax:
