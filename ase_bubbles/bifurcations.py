@@ -243,6 +243,7 @@ class _Branch:
         L = self.start
         full = h = abs(lo - L)
         previous = self.value(L)[0]
+        stable = L if previous >= 0 else None  # the last length with λ ≥ 0: the root's upper bracket end
         streak = 1  # successes since the last failure
         while L != lo:
             t = lo if h >= abs(lo - L) - 1e-12 else L + self.direction * h
@@ -255,7 +256,9 @@ class _Branch:
             self.states[t] = x
             current = self.value(t)[0]
             if current < -eig_tol and previous >= -eig_tol:
-                return "root", L, t
+                return None if stable is None else ("root", stable, t)
+            if current >= 0:
+                stable = t
             # the step grows back after two successes in a row (so that bisecting where a branch ends
             # does not retry every failed length)
             streak += 1
@@ -395,6 +398,10 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
             continue
         try:
             a, b = _root(branch, a, b, tol)
+        except ValueError:  # brentq: no sign change left (λ within rounding of zero at the upper end)
+            warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: λ does not change sign "
+                          "in the final bracket", RuntimeWarning, stacklevel=2)
+            continue
         except _Lost as exc:
             warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
                           f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=2)
