@@ -238,7 +238,8 @@ class _Branch:
         """Continue from the first state towards ``lo``.
 
         Returns ``('root', a, b)`` where λ first falls below −``eig_tol`` (λ(a) ≥ 0 > λ(b)),
-        ``('end', a, b)`` where the branch ends (no state found at b, |a − b| ≤ tol), or None.
+        ``('end', a, b)`` where the branch ends (no state found at b, |a − b| ≤ tol), or None
+        (``lo`` reached, or λ fell below −``eig_tol`` without a state with λ ≥ 0 before it).
         """
         L = self.start
         full = h = abs(lo - L)
@@ -389,7 +390,8 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
         outcome = branch.follow(lo, tol, eig_tol)
         if outcome is None:
             # the recorded state is the branch's (not a jump the sweep took): the secant may use it
-            smooth = aligned_displacement(branch.states[lo], np.asarray(positions[s]), branch.axis) <= max_correction
+            smooth = lo in branch.states and aligned_displacement(branch.states[lo], np.asarray(positions[s]),
+                                                                  branch.axis) <= max_correction
             continue
         what, a, b = outcome
         if what == "end":
