@@ -336,6 +336,34 @@ def _root(branch, hi, lo, tol):
     return a, b
 
 
+def _search(atoms, correct, branch, hi, lo, recorded, tol, eig_tol, params):
+    """One bracket of :func:`locate_bifurcations`: ``(Bifurcation or None, smooth)``; ``smooth`` if the
+    recorded state at ``lo`` is the branch's own (so the next bracket may use it for its secant)."""
+    if branch.value(hi)[0] < -eig_tol:
+        return None, False  # the recorded state itself is a saddle (no stability test): nothing to bracket
+    outcome = branch.follow(lo, tol, eig_tol)
+    if outcome is None:
+        smooth = lo in branch.states and aligned_displacement(branch.states[lo], recorded,
+                                                              branch.axis) <= branch.max_correction
+        return None, smooth
+    what, a, b = outcome
+    if what == "end":
+        if _jumped(atoms, correct, branch, a, lo, recorded, tol, eig_tol):
+            return _event(atoms, branch, a, b, params, landed=(lo, recorded)), False
+        return None, False
+    try:
+        a, b = _root(branch, a, b, tol)
+    except ValueError:  # brentq: no sign change left (λ within rounding of zero at the upper end)
+        warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: λ does not change sign "
+                      "in the final bracket", RuntimeWarning, stacklevel=3)
+        return None, False
+    except _Lost as exc:
+        warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
+                      f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=3)
+        return None, False
+    return _event(atoms, branch, a, b, params), False
+
+
 def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFAULT_EIG_TOL,
                         max_correction=DEFAULT_MAX_CORRECTION, fmax=1e-8, params=None):
     """Locate every loss of stability between consecutive recorded states of a sweep.
@@ -384,31 +412,14 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
             continue
         behind = (lengths[s - 2], positions[s - 2]) if smooth else None
         branch = _Branch(atoms, correct, hi, positions[s - 1], np.sign(lo - hi), max_correction, behind)
-        smooth = False
-        if branch.value(hi)[0] < -eig_tol:
-            continue  # the recorded state itself is a saddle (no stability test): nothing to bracket
-        outcome = branch.follow(lo, tol, eig_tol)
-        if outcome is None:
-            # the recorded state is the branch's (not a jump the sweep took): the secant may use it
-            smooth = lo in branch.states and aligned_displacement(branch.states[lo], np.asarray(positions[s]),
-                                                                  branch.axis) <= max_correction
-            continue
-        what, a, b = outcome
-        if what == "end":
-            if _jumped(atoms, correct, branch, a, lo, np.asarray(positions[s]), tol, eig_tol):
-                found.append(_event(atoms, branch, a, b, params, landed=(lo, np.asarray(positions[s]))))
-            continue
         try:
-            a, b = _root(branch, a, b, tol)
-        except ValueError:  # brentq: no sign change left (λ within rounding of zero at the upper end)
-            warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: λ does not change sign "
-                          "in the final bracket", RuntimeWarning, stacklevel=2)
-            continue
-        except _Lost as exc:
-            warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
-                          f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=2)
-            continue
-        found.append(_event(atoms, branch, a, b, params))
+            event, smooth = _search(atoms, correct, branch, hi, lo, np.asarray(positions[s]), tol, eig_tol, params)
+        except CalculationFailed as exc:  # a state of the search the model refuses
+            warnings.warn(f"bifurcation search between L = {hi:.6g} and {lo:.6g} D abandoned: {exc}", RuntimeWarning,
+                          stacklevel=2)
+            event, smooth = None, False
+        if event is not None:
+            found.append(event)
     atoms.positions = np.asarray(positions[-1])
     set_cap_separation(atoms, float(lengths[-1]))
     return found
