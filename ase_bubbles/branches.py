@@ -28,6 +28,7 @@ reached or more robust — that is decided by the basins of the dynamics.
 Units: lengths in D, energies in k_b·D² or γD².
 """
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -121,9 +122,11 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
     Returns
     -------
     list of Branch
-        The main path first, then the branches in the order they were found.
+        The main path first, then the branches in the order they were found.  A branch
+        whose sweep stops with :class:`~ase_bubbles.sweep.SweepError` (a state the
+        model refuses) is left out with a ``RuntimeWarning``.
     """
-    from .sweep import sweep
+    from .sweep import SweepError, sweep
 
     depth = check_int("depth (branch generations)", depth, low=0)
     width = check_int("width (branches per parent)", width, low=1)
@@ -162,15 +165,25 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
                 atoms.positions = x
                 set_cap_separation(atoms, start)
                 # relax at the first length only, and keep the side if it is a state not known there
-                probe = sweep(atoms, to=start, step=step, start=start, **sweep_options).data
+                try:
+                    probe = sweep(atoms, to=start, step=step, start=start, **sweep_options).data
+                except SweepError as exc:
+                    warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) not "
+                                  f"followed: {exc}", RuntimeWarning, stacklevel=2)
+                    continue
                 first, energy = probe["positions"][0], float(probe["energy"][0])
                 known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
                 if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
                        for br, t in known):
                     continue  # the parent's own path, or a symmetric image of a known branch
                 last = parent.depth + 1 == depth
-                result = sweep(atoms, to=to, step=step, start=start,
-                               bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
+                try:
+                    result = sweep(atoms, to=to, step=step, start=start,
+                                   bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
+                except SweepError as exc:  # e.g. a state the model refuses: the branch is not recorded
+                    warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) "
+                                  f"abandoned: {exc}", RuntimeWarning, stacklevel=2)
+                    continue
                 child = {key: result.data[key] for key in result.data
                          if key in BRANCH_DATASETS or key.startswith("bifurcation_")}
                 branch = Branch(len(tree), parent.index, b, side, parent.depth + 1, child)
