@@ -10,7 +10,7 @@ replaced near each contact by a flat facet, the plane n̂·u_c ρ = R (1 + x_c)
 where x_c is the contact's surface displacement from the contact solve.  G
 diverges (logarithmically) towards the contact; to leading order the field
 touches the facet plane tangentially at the angle θ_c with sin²θ_c = f/2π (the
-facet radius of physics.md §3.4), so the facet is the cone θ < θ_c, with θ_c
+facet radius of docs/theory.md: Validity), so the facet is the cone θ < θ_c, with θ_c
 found as the closest approach of field and plane along the contact's own
 profile (the other contacts' smooth background held at its value at u_c).
 
@@ -113,8 +113,34 @@ def write_obj(path, meshes):
     return path
 
 
-def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
-    """Render meshes with matplotlib (shaded, one colour per bubble); save to ``path`` if given."""
+def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60, length=None, axis=None,
+                scale=1.0):
+    """Render bubble meshes with matplotlib, with the caps, a scale bar and L.
+
+    Parameters
+    ----------
+    meshes : list of (vertices (V, 3), faces (F, 3))
+        Triangle meshes in D (:func:`chain_meshes`), one colour per bubble.
+    path : str, optional
+        Save the picture here (PNG, atomically) and close it.
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+        Draw into these axes (e.g. one panel of a figure) instead of a new figure.
+    cmap : str
+        Matplotlib colour map of the bubbles.
+    elev, azim : float
+        Viewing angles in degrees.
+    length : float, optional
+        Cap separation L in D: the caps are drawn as translucent squares at
+        z = 0 and z = L, and L is marked beside the chain.
+    axis : (2,) array, optional
+        (x, y) of the tube's axis in D (default: the centre of the meshes).
+    scale : float
+        Length of the scale bar in D (0 for none).
+
+    Returns
+    -------
+    Axes3D
+    """
     import matplotlib
 
     if path is not None:
@@ -125,7 +151,7 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
 
     fig = None
     if ax is None:
-        fig = plt.figure(figsize=(4, 7))
+        fig = plt.figure(figsize=(3.5, 7))
         ax = fig.add_subplot(projection="3d")
     colours = plt.get_cmap(cmap)
     light = LightSource(azdeg=225, altdeg=45)
@@ -137,11 +163,35 @@ def plot_meshes(meshes, path=None, ax=None, cmap="tab20", elev=15, azim=-60):
         shade = light.shade_normals(normals, fraction=0.9)
         base = np.array(colours(index % colours.N)[:3])
         ax.add_collection3d(Poly3DCollection(tri, facecolors=shade[:, None] * base, edgecolors="none"))
-    centre = 0.5 * (allv.max(axis=0) + allv.min(axis=0))
-    half = 0.5 * (allv.max(axis=0) - allv.min(axis=0)).max()
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-        setter(c - half, c + half)
-    ax.set_box_aspect((1, 1, 1))
+    low, high = allv.min(axis=0), allv.max(axis=0)
+    if length is not None:
+        low[2], high[2] = min(low[2], 0.0), max(high[2], float(length))
+    cx, cy = (0.5 * (high + low)[:2] if axis is None else np.asarray(axis, dtype=float)[:2])
+    reach = 0.5 * (allv[:, :2].max(axis=0) - allv[:, :2].min(axis=0)).max() + 0.35
+    if length is not None:
+        for name, z in (("cap at z = 0", 0.0), ("cap at z = L", float(length))):
+            square = [[cx - reach, cy - reach, z], [cx + reach, cy - reach, z], [cx + reach, cy + reach, z],
+                      [cx - reach, cy + reach, z]]
+            ax.add_collection3d(Poly3DCollection([square], facecolors=(0.5, 0.5, 0.55, 0.25),
+                                                 edgecolors=(0.2, 0.2, 0.2, 0.8), linewidths=0.8, label=name))
+        x = cx + reach + 0.25
+        ax.plot([x, x], [cy, cy], [0.0, float(length)], color="crimson", lw=1.2)
+        for z in (0.0, float(length)):
+            ax.plot([x - 0.12, x + 0.12], [cy, cy], [z, z], color="crimson", lw=1.2)
+        ax.text(x + 0.15, cy, 0.5 * float(length), f"L = {float(length):.3g} D", color="crimson", fontsize=9,
+                ha="left", va="center")
+    if scale:
+        x, y, z = cx - reach - 0.25, cy, low[2]
+        ax.plot([x, x], [y, y], [z, z + scale], color="k", lw=2.5)
+        ax.text(x - 0.1, y, z + 0.5 * scale, f"{scale:g} D", color="k", fontsize=9, ha="right", va="center")
+    # limits fit the chain (tall and thin), with equal scales on the three axes
+    span_xy = reach + 0.7
+    z_low, z_high = low[2] - 0.1, high[2] + 0.1
+    ax.set_xlim(cx - span_xy, cx + span_xy)
+    ax.set_ylim(cy - span_xy, cy + span_xy)
+    ax.set_zlim(z_low, z_high)
+    ax.set_box_aspect((2 * span_xy, 2 * span_xy, z_high - z_low))
+    ax.set_proj_type("ortho")  # the scale bar holds everywhere in the picture
     ax.view_init(elev=elev, azim=azim)
     ax.set_axis_off()
     if path is not None and fig is not None:

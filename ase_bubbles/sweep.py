@@ -11,7 +11,24 @@ caps' displacement is shared by the whole chain, not felt only by the end
 bubbles), and every relaxed state is tested for stability: if the force
 Jacobian has an eigenvalue with negative real part (a saddle such as the
 straight chain past its buckling threshold), the configuration is moved along
-that mode to where the force along it vanishes and relaxed again.
+that mode to where the force along it vanishes and relaxed again
+(:func:`ase_bubbles.relaxation.stabilise`; the criterion is relative to the
+system's stiffness, :func:`ase_bubbles.relaxation.stability_threshold`).  All
+options are one :class:`ase_bubbles.settings.SweepSettings`.
+
+The default path is deterministic, the same for every optimiser and ΔL:
+
+* near a bifurcation (the lowest eigenvalue of the state a step starts from,
+  or its extrapolation to the target, below ``branch_tol`` × the stiffness
+  scale) the step is relaxed on both sides of the soft mode and the branch kept
+  by the rule of :mod:`ase_bubbles.default_path` — at a symmetric pitchfork
+  where the symmetric (achiral) state stays stable, that state;
+* a step at which an optimiser other than Newton changes the structure label
+  or the contact numbers is relaxed again from the same predictor with Newton
+  (:class:`~ase_bubbles.optimize.PseudoTransient`, the continuation of the
+  previous state: a Newton corrector on the affine predictor), and Newton's
+  state is kept if it converges — so FIRE, BFGS and LBFGS, which can hop into
+  another basin near a fold, record the path Newton does (N ≤ 200).
 
 A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
 calculation fails, e.g. an optimiser step into a geometry the contact model
@@ -34,199 +51,73 @@ from dataclasses import dataclass
 import numpy as np
 from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
-from ase.optimize import BFGS, FIRE, LBFGS
-from scipy.optimize import brentq
 
 from . import __version__
 from .bifurcations import bifurcation_arrays, locate_bifurcations
-from .caps import cap_separation, cell_axis, set_cap_separation
+from .caps import cap_separation, cell_axis, compress_to, set_cap_separation
 from .chain import bubble_diameters
-from .optimize import PseudoTransient, largest_force
-from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
+# Relaxation at one L lives in :mod:`ase_bubbles.relaxation`; re-exported here, where it used to be.
+from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, FALLBACK_OPTIMIZER,  # noqa: F401
+                         OPTIMIZER_CHOICES, OPTIMIZERS, RelaxResult, leave_saddle, max_force, relax,
+                         relax_with_fallback, resolve_optimizer, stabilise)
+from .relaxation import leave_saddle as _leave_saddle  # noqa: F401  (old private name)
+from .default_path import near_bifurcation, relax_both_sides
+from .relaxation import stiffness_scale
+from .settings import SweepSettings, as_settings  # noqa: F401
+from .stability import dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
 from .system import model_name
-from .transitions import bisect_transition, classify_atoms, transition_arrays
-from .trap import trap_of
+from .transitions import classify_atoms, transition_arrays
+from .transitions import locate_transitions as find_transitions
+from .trap import record_trap, trap_of
 from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import check_choice, check_int, check_number
-
-#: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
-#: not ASE's eV/Å defaults (BFGS alpha=70, maxstep=0.2 Å).
-OPTIMIZERS = {
-    "fire": (FIRE, {"dt": 0.1, "dtmax": 0.5, "maxstep": 0.05}),
-    "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
-    "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
-    "newton": (PseudoTransient, {"maxstep": 0.05}),
-}
-
-#: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
-#: estimate, so it copes with the non-convex stretches near transitions where
-#: ASE's LBFGS and BFGS (no line search) can wander off; BFGS's curvature model
-#: finishes the slow, nearly flat relaxations where FIRE runs out of steps, and
-#: is the better rescue of a Newton run that stalled (measured: MW N = 12,
-#: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
-#: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
-#: in all).
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
-
-#: Optimiser names accepted by :func:`sweep` ('auto': :func:`resolve_optimizer`).
-OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
-#: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
-DEFAULT_OPTIMIZER = "auto"
-
-
-def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' while the dense Jacobian is affordable, else 'fire'.
-
-    'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes densely anyway up to
-    :data:`ase_bubbles.stability.DENSE_MAX` coordinates (N ≤ 200); beyond, each
-    Jacobian costs 3N force calls that nothing else shares, and FIRE is used.
-    """
-    if name != "auto":
-        return name
-    return "newton" if atoms.positions.size <= DENSE_MAX else "fire"
-
+from .validation import check_number
 
 #: Up to this many coordinates (N = 30) a sweep keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
 KEEP_JACOBIANS_MAX = 90
-
-#: Default force tolerance (force unit): well below the smallest forces of interest.
-DEFAULT_FMAX = 1e-6
 
 
 class SweepError(RuntimeError):
     """A sweep step could not be relaxed (raised with ``on_failure='raise'``)."""
 
 
-@dataclass
-class RelaxResult:
-    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force."""
+def system_attributes(atoms):
+    """Root attributes describing the system of a run (model, N, k, calculator parameters, units, versions).
 
-    converged: bool
-    steps: int
-    fmax: float
-    reason: str = ""
-
-
-def max_force(atoms):
-    """Largest total force (trap included) on any bubble, in the force unit."""
-    return largest_force(atoms.get_forces())
-
-
-def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, **options):
-    """Relax ``atoms`` with an ASE optimiser set for reduced units.
-
-    Parameters
-    ----------
-    fmax : float
-        Force tolerance (k_b·D or γD).
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`;
-        'auto': :func:`resolve_optimizer`).
-    max_steps : int
-        Optimiser steps allowed.
-    memo : dict, optional
-        Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
-        'newton' starts from it and leaves its own there.
-    **options :
-        Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
-        in force/D for BFGS).
-
-    Returns
-    -------
-    RelaxResult
+    Shared by every file a protocol writes (:func:`sweep`, the scenes' relaxed
+    states): ``model``, ``n``, ``k`` (k/k_b or k/γ; 0 without a trap),
+    ``param_<name>``, ``diameters`` and ``axis`` (D), ``units_*``,
+    ``schema_version``, ``package_version``.
     """
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
-    extra = {}
-    if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
-        if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
-            extra["jacobian"] = memo["jacobian"]
-    opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    converged = bool(opt.run(fmax=fmax, steps=max_steps))
-    if cls is PseudoTransient and memo is not None:
-        memo["jacobian"] = opt.jacobian
-    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
-
-
-def _leave_saddle(atoms, mode, largest=0.5):
-    """Move along an unstable ``mode`` to where the force along it vanishes again.
-
-    Along the mode the force projection g(a) = F(x + a v)·v grows from zero
-    (negative curvature) and turns back once the structure has formed; its
-    root (scipy's brentq) is the new state's amplitude, found whatever the
-    curvature — a fixed kick would be too small for a barely unstable mode
-    and too large for a strongly unstable one.  ``largest`` is the largest
-    amplitude tried (D, on the bubble that moves most).
-    """
-    x0 = atoms.positions.copy()
-    v = mode / np.abs(mode).max()
-
-    def g(a):
-        atoms.positions = x0 + a * v
-        return float(np.vdot(atoms.get_forces(), v))
-
-    lo, hi = 1e-4, 2e-3
-    while g(hi) > 0 and hi < largest:
-        lo, hi = hi, 2 * hi
-    if g(hi) > 0:
-        atoms.positions = x0 + hi * v
-        return
-    if g(lo) < 0:  # the restoring force starts at once: the smallest amplitude tried
-        atoms.positions = x0 + lo * v
-        return
-    atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
-
-
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo=None, **options):
-    """Relax, then leave saddles along their unstable mode until the lowest eigenvalue is ≥ −``eig_tol``.
-
-    ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
-    (e.g. the rotation about the axis, exactly zero).  Each saddle is left by
-    :func:`_leave_saddle` and relaxed again, at most ``max_kicks`` times.
-    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
-    Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not converged
-    if a saddle remains.
-    """
-    memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
-    steps, value = result.steps, float("nan")
-    for attempt in range(max_kicks + 1):
-        if not result.converged:
-            return RelaxResult(False, steps, result.fmax, "fmax not reached"), value
-        jacobian = hessian(atoms) if dense_affordable(atoms) else None
-        value, mode = lowest_mode(atoms, jacobian=jacobian)
-        memo["jacobian"] = jacobian
-        if value >= -eig_tol:
-            return RelaxResult(True, steps, result.fmax), value
-        if attempt == max_kicks:
-            break
-        _leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
-        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
-        steps += result.steps
-    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
-
-
-def _move_cap(atoms, length):
-    """Set L and stretch the z coordinates affinely (the predictor of the next step)."""
-    old = cap_separation(atoms)
-    atoms.positions[:, 2] *= length / old
-    set_cap_separation(atoms, length)
+    trap = trap_of(atoms)
+    model = model_name(atoms.calc)
+    params = dict(atoms.calc.parameters)
+    return {
+        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
+        **{f"param_{key}": value for key, value in params.items()},
+        "diameters": bubble_diameters(atoms).tolist(),
+        "axis": cell_axis(atoms).tolist(),
+        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
+        "units_energy": ENERGY_UNIT.get(model, "model unit"),
+        "schema_version": SCHEMA_VERSION, "package_version": __version__,
+    }
 
 
 def recorded_state(atoms, length, result, value, info, classifier_params=None):
     """The HDF5 row (:data:`ase_bubbles.storage.DATASETS`) and trajectory frame of a relaxed state.
 
-    The frame is a copy of ``atoms`` without constraints (ASE could not read a
-    custom one back), with a single-point calculator holding the energy and the
-    total forces, and ``info`` plus the step's data in ``frame.info``.  Raises
-    :class:`SweepError` if the calculator cannot evaluate the state.
+    The frame is a copy of ``atoms`` with its constraints (the trap and gravity
+    are read back by ASE, :mod:`ase_bubbles.plugin`) and a single-point
+    calculator holding the calculator's own energy and forces, as ASE's
+    optimisers write them, so that ``frame.get_forces()`` and
+    ``frame.get_potential_energy()`` give the totals again; ``info`` plus the
+    step's data are in ``frame.info``.  Raises :class:`SweepError` if the
+    calculator cannot evaluate the state.
     """
     try:
         energy = float(atoms.get_potential_energy())
-        forces = atoms.get_forces()
+        atoms.get_forces()
     except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
         raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
     res = atoms.calc.results
@@ -240,9 +131,10 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
         "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
     }
     frame = atoms.copy()
-    frame.set_constraint()
-    frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy, forces=forces)
+    own = atoms.get_potential_energy(apply_constraint=False)
+    frame.calc = SinglePointCalculator(frame, energy=own, free_energy=own, forces=atoms.get_forces(apply_constraint=False))
     frame.info.update(info)
+    record_trap(frame)
     frame.info.update({
         "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
         "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),
@@ -252,15 +144,10 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
 
 
 def locate_transitions(atoms, recorder, tol, relax_at, params=None):
-    """Bisect every change of structure between consecutive recorded steps; restores the last state."""
+    """:func:`ase_bubbles.transitions.locate_transitions` of the recorded steps; restores the last state."""
     rows = recorder.rows
-    labels, lengths, positions = rows["structure"], rows["length"], rows["positions"]
-    found = [bisect_transition(atoms, positions[s - 1], lengths[s - 1], lengths[s], relax_at, tol, params,
-                               lower_label=labels[s])
-             for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
-    atoms.positions = positions[-1]
-    set_cap_separation(atoms, lengths[-1])
-    return found
+    return find_transitions(atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"],
+                            relax_at, tol, params)
 
 
 def sweep_lengths(start, to, step):
@@ -287,11 +174,16 @@ class SweepResult:
             raise AttributeError(name) from None
 
 
-def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
-          stability=True, refine=3, on_failure="flag", h5=None, traj=None, progress=False,
-          checkpoint_seconds=10.0, extra_attrs=None, transition_tol=None, classifier_params=None,
-          min_step=None, bifurcation_tol=None, **options):
+def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
+          on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
+          transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
+          bifurcation_tol=None,
+          **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
+
+    The protocol options are one :class:`ase_bubbles.settings.SweepSettings`
+    (``settings``, default ``SweepSettings()``); each keyword of it given here
+    (``fmax``, ``optimizer``, ...) overrides the settings' value.
 
     Parameters
     ----------
@@ -306,18 +198,22 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         Must not exceed the sum of the diameters: beyond it the bubbles do not
         touch both caps and the chain is not held in z.
     fmax : float
-        Force tolerance of each relaxation (force unit).
+        Force tolerance of each relaxation (force unit; default 1e-6).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`OPTIMIZERS`); 'auto' (the
         default) is 'newton' up to N = 200, 'fire' beyond (:func:`resolve_optimizer`).
     max_steps : int
-        Optimiser steps per relaxation attempt.
+        Optimiser steps per relaxation attempt (default 5000).
     stability : bool
-        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles.
+        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles (default True).
+    stability_tol : float
+        Relative stability tolerance (default 1e-6): a state is a saddle if its
+        lowest eigenvalue is below −stability_tol × the largest diagonal element
+        of the force Jacobian (:func:`ase_bubbles.relaxation.stability_threshold`).
     refine : int
-        Levels of sub-step halving tried when a step does not converge.
+        Levels of sub-step halving tried when a step does not converge (default 3).
     on_failure : {'flag', 'raise'}
-        What to do with a step that still does not converge (see module doc).
+        What to do with a step that still does not converge (see module doc; default 'flag').
     h5, traj : str, optional
         HDF5 and ASE trajectory output paths.
     progress : bool
@@ -327,9 +223,10 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     extra_attrs : dict, optional
         More root attributes for the HDF5 file.
     transition_tol : float, optional
-        If given (D, > 0), every change of structure label between two steps
-        is located by bisection to this bracket length
-        (:func:`ase_bubbles.transitions.bisect_transition`) and stored.
+        If given (D, > 0), every change of structure — hidden ones inside a
+        step included, wherever the contacts change — is located to this
+        bracket length (:func:`ase_bubbles.transitions.locate_transitions`)
+        and stored, as a chain from the first step's label to the last's.
     classifier_params : ase_bubbles.structures.ClassifierParams, optional
         Thresholds of the structure classifier that labels every step.
     min_step : float, optional
@@ -342,14 +239,21 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         to this bracket by root finding on the lowest eigenvalue and classified
         (:func:`ase_bubbles.bifurcations.locate_bifurcations`), and stored
         (``bifurcation_*`` datasets).
+    settings : ase_bubbles.settings.SweepSettings, optional
+        All of the above protocol options at once.
     **options :
-        Optimiser settings (see :func:`relax`).
+        Optimiser settings (see :func:`relax`), added to ``settings.options``.
 
     Returns
     -------
     SweepResult
     """
     # All checks before any work.
+    settings = as_settings(settings).merged(
+        options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
+        on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
+        min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
+    step = settings.check_step(step)
     if atoms.calc is None:
         raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
     total = float(bubble_diameters(atoms).sum())
@@ -358,78 +262,93 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
     if start > total + 1e-12:
         raise ValueError(f"start must lie in (0, {total:g}] D (the sum of the diameters), got {start:g}")
     to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
-    step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
-    fmax = check_number("fmax (force tolerance)", fmax, low=0.0, low_open=True)
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    optimizer = resolve_optimizer(optimizer, atoms)
-    check_choice("on_failure", on_failure, ("flag", "raise"))
-    max_steps = check_int("max_steps", max_steps, low=1)
-    refine = check_int("refine", refine, low=0)
-    if transition_tol is not None:
-        transition_tol = check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
-    if min_step is not None:
-        min_step = check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
-    if bifurcation_tol is not None:
-        bifurcation_tol = check_number("bifurcation_tol (D)", bifurcation_tol, low=0.0, high=step, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
+    settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
+    refine, min_step, classifier_params = settings.refine, settings.min_step, settings.classifier_params
 
     lengths = sweep_lengths(start, to, step)
-    trap = trap_of(atoms)
-    model = model_name(atoms.calc)
-    params = {key: value for key, value in atoms.calc.parameters.items()}
-    run_params = {"fmax": fmax, "optimizer": optimizer, "max_steps": max_steps, "stability": stability,
-                  "refine": refine, "step": step, "start": start, "to": to, "on_failure": on_failure,
-                  "transition_tol": transition_tol, "min_step": min_step,
-                  "bifurcation_tol": bifurcation_tol}
-    attrs = {
-        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
-        **{f"param_{key}": value for key, value in params.items()},
-        **{f"sweep_{key}": value for key, value in run_params.items()},
-        "optimizer_options": dict(options),
-        "diameters": bubble_diameters(atoms).tolist(),
-        "axis": cell_axis(atoms).tolist(),
-        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
-        "units_energy": ENERGY_UNIT.get(model, "model unit"),
-        "schema_version": SCHEMA_VERSION, "package_version": __version__,
-        **(extra_attrs or {}),
-    }
+    attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
+             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
+    model = attrs["model"]
     recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds)
-    info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(params),
+    info_common = {"model": model, "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
                    "diameters": attrs["diameters"], "axis": attrs["axis"]}
 
+    # the Newton continuation that decides steps where another optimiser changes the structure
+    continuation = (settings.replace(optimizer="newton", options={})
+                    if settings.optimizer != "newton" and dense_affordable(atoms) else None)
     memo = {}  # the force Jacobian a 'newton' relaxation starts from, and leaves
     # Jacobians of relaxed states, so that a bisection trial starts from its own state's
     by_state = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
 
-    def relax_at(target, name):
-        """Move the cap to ``target`` and relax there with optimiser ``name`` (``options`` are the chosen one's)."""
-        if by_state is not None and atoms.positions.tobytes() in by_state:
-            memo["jacobian"] = by_state[atoms.positions.tobytes()]
-        _move_cap(atoms, target)
-        settings = options if name == optimizer else {}
-        try:
-            if stability:
-                outcome = stabilise(atoms, fmax, name, max_steps, memo=memo, **settings)
+    def lowest_here():
+        """(eigenvalue, mode, stiffness scale) of the current (relaxed) state, from the memo or computed."""
+        key = atoms.positions.tobytes()
+        known = memo.get("lowest")
+        if known is None or known[0] != key:
+            jacobian = hessian(atoms) if dense_affordable(atoms) else None
+            value, mode = lowest_mode(atoms, jacobian=jacobian)
+            known = (key, value, mode, stiffness_scale(atoms, jacobian))
+            memo["lowest"] = known
+        return known[1:]
+
+    def relax_at(target, trend=None):
+        """Move the cap to ``target`` and relax there: :func:`ase_bubbles.relaxation.relax_with_fallback`,
+        on both sides of the soft mode near a bifurcation (:mod:`ase_bubbles.default_path`).
+
+        ``trend``: the lowest eigenvalue's expected change over the step (force per D), if known.
+        """
+        key = atoms.positions.tobytes()
+        if by_state is not None and key in by_state:
+            memo["jacobian"], memo["lowest"] = by_state[key]
+        branch = None
+        if settings.stability and settings.branch_tol > 0 and target != cap_separation(atoms):
+            value, mode, scale = lowest_here()
+            if near_bifurcation(value, scale, settings.branch_tol, trend):
+                branch = mode
+        arbiter = continuation is not None and target != cap_separation(atoms)
+        before = signature() if arbiter else None
+        compress_to(atoms, target)  # affine in z: the predictor of the next step
+        predictor, memo_start = atoms.positions.copy(), dict(memo)
+        outcome = relax_step(settings, branch)
+        if arbiter and signature() != before:
+            # the structure or the contacts changed: the Newton continuation decides (module doc),
+            # starting from the Jacobian of the state the step starts from
+            kept, memo_kept = (atoms.positions.copy(), outcome), dict(memo)
+            atoms.positions = predictor
+            memo.clear()
+            memo.update(memo_start)
+            newton = relax_step(continuation, branch)
+            if newton[0].converged:
+                newton[0].steps += outcome[0].steps
+                outcome = newton
             else:
-                outcome = relax(atoms, fmax, name, max_steps, memo, **settings), float("nan")
-        except CalculationFailed as exc:
-            # e.g. an optimiser step into a geometry the contact model refuses
-            return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
+                atoms.positions = kept[0]
+                memo.clear()
+                memo.update(memo_kept)
         if by_state is not None and memo.get("jacobian") is not None:
-            by_state[atoms.positions.tobytes()] = memo["jacobian"]
+            by_state[atoms.positions.tobytes()] = (memo["jacobian"], memo.get("lowest"))
         return outcome
 
-    def attempt(target, level):
-        """Relax at ``target`` from the current state; on failure try the fallback optimiser, then halve."""
+    def relax_step(with_settings, branch):
+        """Relax at the current L with ``with_settings``, on both sides of ``branch`` (a mode) if given."""
+        if branch is not None:
+            start = atoms.positions.copy()
+            both = relax_both_sides(atoms, branch, lambda: relax_with_fallback(atoms, with_settings, memo), memo)
+            if both is not None:
+                return both[:2]
+            atoms.positions = start
+        return relax_with_fallback(atoms, with_settings, memo)
+
+    def signature():
+        """Structure label and contact numbers of the current state."""
+        return classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"])
+
+    def attempt(target, level, trend=None):
+        """Relax at ``target`` from the current state (optimiser, then fallback); on failure halve the step."""
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = relax_at(target, optimizer)
-        if not result.converged:
-            atoms.positions = saved_positions
-            set_cap_separation(atoms, saved_length)
-            spent = result.steps
-            result, value = relax_at(target, FALLBACK_OPTIMIZER[optimizer])
-            result.steps += spent
+        result, value = relax_at(target, trend)
         if result.converged or level >= refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
@@ -441,12 +360,20 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         return RelaxResult(second.converged, first.steps + second.steps + result.steps,
                            second.fmax, second.reason), value
 
+    def trend_to(target):
+        """Linear extrapolation of the recorded lowest eigenvalue from the last two steps to ``target``."""
+        rows = recorder.rows
+        if len(rows["length"]) < 2:
+            return None
+        (l0, l1), (v0, v1) = rows["length"][-2:], rows["lowest_eigenvalue"][-2:]
+        return (v1 - v0) * abs(target - l1) / abs(l1 - l0) if l1 != l0 else None
+
     def record(length, result, value):
         """Check, label and store the relaxed state at ``length``."""
         if not result.converged:
             message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
-                       f"{result.fmax:.3g}, fmax {fmax:.3g}, {result.steps} optimiser steps")
-            if on_failure == "raise":
+                       f"{result.fmax:.3g}, fmax {settings.fmax:.3g}, {result.steps} optimiser steps")
+            if settings.on_failure == "raise":
                 raise SweepError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
         row, frame = recorded_state(atoms, length, result, value, info_common, classifier_params)
@@ -464,9 +391,9 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
         while (to - length) * direction > 1e-12:
             target = float(to if abs(to - length) <= h * (1 + 1e-9) else length + direction * h)
             saved = atoms.positions.copy()
-            result, value = attempt(target, 0)
-            signature = (classify_atoms(atoms, classifier_params).label, tuple(atoms.calc.results["contacts"]))
-            if signature != previous and h > min_step * (1 + 1e-9):
+            result, value = attempt(target, 0, trend_to(target))
+            here = signature()
+            if here != previous and h > min_step * (1 + 1e-9):
                 atoms.positions = saved
                 set_cap_separation(atoms, length)
                 h = max(0.5 * h, min_step)
@@ -475,8 +402,8 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
             result.steps += rejected
             rejected = 0
             record(target, result, value)
-            h = min(2.0 * h, step) if signature == previous else h
-            length, previous = target, signature
+            h = min(2.0 * h, step) if here == previous else h
+            length, previous = target, here
 
     bar = None
     if progress:
@@ -486,16 +413,16 @@ def sweep(atoms, to, step, start=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTI
                    disable=None)
     try:
         for length in lengths if min_step is None else []:
-            record(float(length), *attempt(float(length), 0))
+            record(float(length), *attempt(float(length), 0, trend_to(float(length))))
         if min_step is not None:
             adaptive_steps()
-        if transition_tol is not None:
+        if settings.transition_tol is not None:
             recorder.extra = transition_arrays(
-                locate_transitions(atoms, recorder, transition_tol,
+                locate_transitions(atoms, recorder, settings.transition_tol,
                                    lambda target: attempt(target, 0)[0].converged, classifier_params))
-        if bifurcation_tol is not None:
+        if settings.bifurcation_tol is not None:
             recorder.extra.update(bifurcation_arrays(locate_bifurcations(
-                atoms, recorder.rows["length"], recorder.rows["positions"], tol=bifurcation_tol,
+                atoms, recorder.rows["length"], recorder.rows["positions"], tol=settings.bifurcation_tol,
                 params=classifier_params), len(atoms)))
     except BaseException:
         recorder.write(complete=False)
