@@ -21,7 +21,12 @@ docs/files.md): root attributes ``kind = 'diagram'``, ``model``, ``n``,
 column with attribute ``k`` and the datasets of a sweep, each with its
 ``units``: ``length``, ``structure``, ``notation``, ``cap_force``,
 ``contacts``, ``converged``, ``energy``, ``positions`` and the
-``transition_*`` datasets; one group ``failed/k=<k>`` per column that failed
+``transition_*`` and ``bifurcation_*`` datasets; with ``cycle``, the same
+datasets of the decompression prefixed ``decompression_`` and
+``hysteresis_length``; with ``branches``, a subgroup ``branches/<i>`` per branch
+(:func:`ase_bubbles.branches.branch_groups`) and the main path's ``coexisting``,
+``coexisting_count``, ``energy_above_lowest`` (root attributes ``cycle``,
+``branches`` when used); one group ``failed/k=<k>`` per column that failed
 (e.g. the Morse–Witten model cannot hold the compression at a strong trap),
 with attributes ``k`` and ``reason`` and the datasets of the steps it recorded
 before the failure.  Each column succeeds or fails on its own; ``complete`` is
@@ -67,7 +72,28 @@ _SCHEMA1_SETTINGS = ("start", "to", "step", "fmax", "optimizer", "transition_tol
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
-                   "transition_reproduced")
+                   "transition_reproduced", "bifurcation_length", "bifurcation_bracket", "bifurcation_kind",
+                   "bifurcation_eigenvalue", "bifurcation_imag", "bifurcation_mode", "bifurcation_from", "bifurcation_to",
+                   "bifurcation_symmetry")
+#: Prefix of the datasets of a column's decompression (``cycle=True``): ``decompression_length``, ...
+DECOMPRESSION = "decompression_"
+
+
+def hysteresis_lengths(data):
+    """Lengths (D) of the compression grid where the decompression's label differs from the compression's.
+
+    ``data`` is a column's datasets with the ``decompression_*`` ones; the two sweeps share
+    their grid of lengths (matched to 1e-9 D).  The first length (L = N, the chain just
+    touching both caps) is left out: there no contact carries load, and the label
+    depends on gaps of order the force tolerance.  Empty without a decompression.
+    """
+    if DECOMPRESSION + "length" not in data:
+        return np.zeros(0)
+    data = {**data, "length": data["length"][1:], "structure": data["structure"][1:]}
+    back = {round(float(L), 9): label for L, label in zip(data[DECOMPRESSION + "length"],
+                                                           data[DECOMPRESSION + "structure"])}
+    return np.array([L for L, label in zip(data["length"], data["structure"])
+                     if round(float(L), 9) in back and back[round(float(L), 9)] != label], dtype=float)
 
 
 def parse_range(text):
@@ -137,7 +163,8 @@ def read_diagram(path):
             attrs.update(kind="diagram", schema_version=1)
         if attrs.get("kind") != "diagram":
             raise ValueError(f"{path} is not a stability diagram file (kind {attrs.get('kind')!r})")
-        columns = [Column(float(g.attrs["k"]), read_group(g)[0]) for g in h5.get("columns", {}).values()]
+        columns = [Column(float(g.attrs["k"]), read_group(g, nested=("branches",))[0])
+                   for g in h5.get("columns", {}).values()]
         failed = [Column(float(g.attrs["k"]), read_group(g)[0], str(g.attrs["reason"]))
                   for g in h5.get("failed", {}).values()]
     return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k))
@@ -187,11 +214,26 @@ def run_column(settings, k):
                             **settings["params"])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            result = sweep(atoms, to=settings["to"], step=settings["step"], settings=settings["sweep"])
+            sweep_settings = settings["sweep"]
+            result = sweep(atoms, to=settings["to"], step=settings["step"], settings=sweep_settings)
+            data = keep(result.data)
+            if settings.get("branches"):
+                from .branches import branch_groups, follow_branches
+
+                tree = follow_branches(atoms, to=settings["to"], step=settings["step"], main=result,
+                                       depth=settings["branches"]["depth"], width=settings["branches"]["width"],
+                                       bifurcation_tol=sweep_settings.bifurcation_tol,
+                                       settings=sweep_settings.replace(bifurcation_tol=None))
+                data.update(branch_groups(tree))
+                atoms.positions = result.data["positions"][-1]
+            if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
+                back = sweep(atoms, to=settings["start"], step=settings["step"], settings=sweep_settings)
+                data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
+                data["hysteresis_length"] = hysteresis_lengths(data)
     except Exception as exc:
         partial = getattr(exc, "partial", None)
         return Column(float(k), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")
-    return Column(float(k), keep(result.data))
+    return Column(float(k), data)
 
 
 #: Seconds between two checks of a worker's watchdog that its parent is alive.
@@ -274,7 +316,7 @@ def _default_executor(workers):
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
             transition_tol=None, fmax=None, optimizer=None, seed=0, min_step=None, stability_tol=None,
-            settings=None, overwrite=False, **params):
+            settings=None, bifurcation_tol=None, cycle=False, branches=None, overwrite=False, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -299,6 +341,17 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+    bifurcation_tol : float, optional
+        Locate the bifurcations to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+    cycle : bool
+        Decompress each column from its most compressed state back to ``start``
+        (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
+        lengths where the two labels differ (:func:`hysteresis_lengths`).
+    branches : dict, optional
+        Follow every stable branch from the bifurcations of each column
+        (:func:`ase_bubbles.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;
+        needs ``bifurcation_tol``.  Stored as the ``branches`` subgroup of each column,
+        with ``coexisting``, ``coexisting_count`` and ``energy_above_lowest``.
     fmax, optimizer, min_step, stability_tol :
         Sweep settings overriding those of ``settings`` (see :func:`ase_bubbles.sweep.sweep`).
     settings : ase_bubbles.settings.SweepSettings, optional
@@ -334,16 +387,30 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     start = float(n) if start is None else check_number("start (D)", start, low=0.0, high=float(n), low_open=True)
     to = check_number("to (D)", to, low=0.0, high=start, low_open=True)
     sweep_settings = as_settings(settings).merged(fmax=fmax, optimizer=optimizer, transition_tol=transition_tol,
-                                                  min_step=min_step, stability_tol=stability_tol)
+                                                  min_step=min_step, stability_tol=stability_tol,
+                                                  bifurcation_tol=bifurcation_tol)
     step = sweep_settings.check_step(step, start, to)
+    if branches is not None:
+        if sweep_settings.bifurcation_tol is None:
+            raise ValueError("branches needs bifurcation_tol (the branches start at the located bifurcations)")
+        unknown = set(branches) - {"depth", "width"}
+        if unknown:
+            raise ValueError(f"branches takes 'depth' and 'width', got {sorted(unknown)}")
+        branches = {"depth": check_int("branches depth", branches.get("depth", 1), low=0),
+                    "width": check_int("branches width", branches.get("width", 8), low=1)}
+    if not isinstance(cycle, (bool, np.bool_)):
+        raise ValueError(f"cycle must be True or False, got {cycle!r}")
     if workers is not None:
         workers = check_int("workers", workers, low=1)
     seed = check_seed("seed", seed)
     MODELS[model](**params)  # parameter errors (misspelt names included) now, not in a worker
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "seed": seed,
                 "params": dict(params), "sweep": sweep_settings}
+    # new options stored only when used, so that files written before them still resume
+    extra = {key: value for key, value in (("cycle", bool(cycle)), ("branches", branches)) if value}
+    settings.update(extra)
     attrs = {"kind": "diagram", "model": model, "n": n, "seed": seed,
-             "sweep_start": start, "sweep_to": to, "sweep_step": step, **sweep_settings.attributes(),
+             "sweep_start": start, "sweep_to": to, "sweep_step": step, **sweep_settings.attributes(), **extra,
              **{f"param_{key}": value for key, value in params.items()},
              "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
              "schema_version": SCHEMA_VERSION, "package_version": __version__}

@@ -300,20 +300,22 @@ _HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "z
                       "4-2-2": "4-2-2"}
 
 
-def _column_intervals(data):
+def _column_intervals(data, prefix=""):
     """(L_first, L_last, label) pieces of one sweep or column, in recorded order.
+
+    ``prefix`` selects another sweep of the column (``'decompression_'``).
 
     Cut halfway between recorded steps, or at the bisected transition where
     one was located between them; the first and last pieces reach half a step
     beyond the first and last recorded L.  Works for compression and expansion
     and for uneven (adaptive) steps.
     """
-    length, labels = np.asarray(data["length"], dtype=float), list(data["structure"])
+    length, labels = np.asarray(data[prefix + "length"], dtype=float), list(data[prefix + "structure"])
     if len(length) == 0:
         return []
     cuts = 0.5 * (length[1:] + length[:-1])
-    tl = np.asarray(data.get("transition_length", []), dtype=float)
-    tb = np.asarray(data.get("transition_bracket", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
+    tl = np.asarray(data.get(prefix + "transition_length", []), dtype=float)
+    tb = np.asarray(data.get(prefix + "transition_bracket", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
     for i in range(len(cuts)):
         if labels[i] == labels[i + 1] or not len(tl):
             continue
@@ -380,19 +382,37 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     ax.add_patch(Rectangle((0, 0), 1, 1, transform=ax.transAxes, facecolor=NOT_COMPUTED_COLOUR,
                            edgecolor="0.55", hatch="///", lw=0, zorder=0))
     seen = {}
+    cycled = coexisting = False
     for column in diag.columns:
         notations = dict(zip(column.data["structure"], column.data["notation"]))
-        for first, last, label in _column_intervals(column.data):
-            ax.add_patch(Rectangle((min(first, last), column.k - dk / 2), abs(first - last), dk,
-                                   facecolor=STRUCTURE_COLOURS[label], edgecolor="none", zorder=1))
-            seen.setdefault(label, notations.get(label, ""))
+        back = "decompression_length" in column.data
+        cycled |= back
+        # with a decompression: compression in the lower half of the strip, decompression in the upper
+        for prefix, bottom, height in (("", -dk / 2, dk / 2 if back else dk), ("decompression_", 0.0, dk / 2)):
+            if prefix and not back:
+                continue
+            for a, b, label in _column_intervals(column.data, prefix):
+                ax.add_patch(Rectangle((min(a, b), column.k + bottom), abs(b - a), height,
+                                       facecolor=STRUCTURE_COLOURS[label], edgecolor="none", zorder=1))
+                seen.setdefault(label, notations.get(label, ""))
+        count = np.asarray(column.data.get("coexisting_count", []))
+        if count.size:
+            coexisting |= bool((count >= 2).any())
+            length = np.asarray(column.data["length"])
+            half = 0.5 * abs(length[1] - length[0]) if len(length) > 1 else 0.5
+            for x in length[count >= 2]:
+                ax.add_patch(Rectangle((x - half, column.k + (-dk / 2 if back else -dk / 2)), 2 * half,
+                                       dk / 2 if back else dk, fill=False, hatch="...", edgecolor="k", lw=0, zorder=2))
+        for x in column.data.get("hysteresis_length", []):
+            ax.plot([x], [column.k], "|", color="k", ms=4, mew=0.8, zorder=3)
     if overlay is not None:
         for column in overlay.columns:
             y = column.k * overlay_k_scale
             for x in column.data.get("transition_length", []):
                 ax.plot([x, x], [y - dk / 2, y + dk / 2], color="k", lw=1.5)
     n = int(diag.attrs["n"])
-    edges = np.array([[a, b] for c in diag.columns for a, b, _ in _column_intervals(c.data)])
+    edges = np.array([[a, b] for c in diag.columns for prefix in ("", "decompression_")
+                      if prefix + "length" in c.data for a, b, _ in _column_intervals(c.data, prefix)])
     low, high = edges.min(), edges.max()
     if hard_spheres:
         for structure in STRUCTURES:
@@ -413,5 +433,11 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
                          label="not computed"))
     if hard_spheres:
         handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
+    if coexisting:
+        handles.append(Patch(facecolor="w", edgecolor="k", hatch="...", lw=0.5,
+                             label="≥ 2 stable homogeneous structures\n(colour: the plain path's)"))
+    if cycled:
+        handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
+                                  label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
     return fig

@@ -40,7 +40,7 @@ def check_setting(name, value):
     """Check one setting by name (the fields of :class:`SweepSettings`); return it normalised.
 
     Raises ``ValueError`` naming the parameter and its allowed range.  The
-    range-dependent bounds (``transition_tol``, ``min_step`` ≤ step) are
+    range-dependent bounds (``transition_tol``, ``min_step``, ``bifurcation_tol`` ≤ step) are
     checked by :meth:`SweepSettings.check_step`.
     """
     if name == "fmax":
@@ -63,7 +63,7 @@ def check_setting(name, value):
         return check_int("refine (levels of sub-step halving)", value, low=0)
     if name == "on_failure":
         return check_choice("on_failure", value, ("flag", "raise"))
-    if name in ("transition_tol", "min_step"):
+    if name in ("transition_tol", "min_step", "bifurcation_tol"):
         return _optional_length(name, value)
     if name == "options":
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
@@ -113,6 +113,9 @@ class SweepSettings:
         Locate every change of structure to this bracket (D, 0 < tol ≤ step); None: not located.
     min_step : float or None
         Adaptive stepping down to this step (D, 0 < min_step ≤ step); None: fixed steps.
+    bifurcation_tol : float or None
+        Locate every loss of stability to this bracket (D, 0 < tol ≤ step) by root finding on the
+        lowest eigenvalue (:mod:`ase_bubbles.bifurcations`); None: not located.
     classifier_params : ase_bubbles.structures.ClassifierParams or None
         Thresholds of the structure classifier (None: its defaults).
     options : dict
@@ -130,6 +133,7 @@ class SweepSettings:
     on_failure: str = "flag"
     transition_tol: float = None
     min_step: float = None
+    bifurcation_tol: float = None
     classifier_params: object = None
     options: dict = field(default_factory=dict)
 
@@ -158,7 +162,7 @@ class SweepSettings:
         step = check_number("step (|ΔL| in D)", step, low=0.0, low_open=True)
         if start is not None and to is not None:
             check_sweep_size(start, to, step)
-        for name in ("transition_tol", "min_step"):
+        for name in ("transition_tol", "min_step", "bifurcation_tol"):
             if getattr(self, name) is not None:
                 _optional_length(name, getattr(self, name), high=step)
         return step

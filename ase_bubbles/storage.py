@@ -75,6 +75,13 @@ DATASET_UNITS = {
     "max_radial": "D", "structure": "1", "notation": "1",
     "transition_length": "D", "transition_bracket": "D", "transition_from": "1", "transition_to": "1",
     "transition_reproduced": "1",
+    # bifurcations (ase_bubbles.bifurcations) and branches (ase_bubbles.branches)
+    "bifurcation_length": "D", "bifurcation_bracket": "D", "bifurcation_kind": "1",
+    "bifurcation_eigenvalue": "stiffness", "bifurcation_imag": "stiffness", "bifurcation_mode": "1",
+    "bifurcation_from": "1", "bifurcation_to": "1", "bifurcation_symmetry": "1",
+    "bifurcation_upper_positions": "D", "bifurcation_lower_positions": "D",
+    "parent": "1", "bifurcation": "1", "side": "1", "depth": "1", "joined_into": "1", "joined_at": "D",
+    "coexisting": "1", "coexisting_count": "1", "energy_above_lowest": "energy", "hysteresis_length": "D",
 }
 
 DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged", "fmax",
@@ -177,24 +184,33 @@ def write_group(group, data, attrs, model=None):
     """Write arrays (strings as HDF5 variable-length text) and attributes into an h5py group.
 
     Every dataset gets a ``units`` attribute (:func:`dataset_units` of ``model``,
-    default ``attrs['model']``).
+    default ``attrs['model']``).  A value that is a dict becomes a subgroup of the
+    same kind (e.g. the ``branches`` of a sweep).
     """
     model = attrs.get("model") if model is None else model
     for key, value in attrs.items():
         group.attrs[key] = _attr(value)
     for key, value in data.items():
+        if isinstance(value, dict):
+            write_group(group.create_group(key), value, {}, model)
+            continue
         value = np.asarray(value)
         if value.dtype.kind in "OUS":
             value = np.array([str(v) for v in value.ravel()], dtype=h5py.string_dtype()).reshape(value.shape)
         group.create_dataset(key, data=value).attrs["units"] = dataset_units(key, model)
 
 
-def read_group(group):
-    """Datasets and attributes of an h5py group as ``(dict of arrays, dict)``; text as ``str``."""
+def read_group(group, nested=()):
+    """Datasets and attributes of an h5py group as ``(dict of arrays, dict)``; text as ``str``.
+
+    Subgroups named in ``nested`` are read too, as dicts of their datasets (recursively).
+    """
     data = {}
     for key, item in group.items():
         if isinstance(item, h5py.Dataset):
             data[key] = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+        elif key in nested:
+            data[key] = {name: _read_nested(sub) for name, sub in item.items()}
     attrs = {}
     for key, value in group.attrs.items():
         if isinstance(value, bytes):
@@ -208,6 +224,12 @@ def read_group(group):
     return data, attrs
 
 
+def _read_nested(item):
+    if isinstance(item, h5py.Dataset):
+        return item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+    return {name: _read_nested(sub) for name, sub in item.items()}
+
+
 def write_hdf5(path, data, attrs):
     """Write the arrays ``data`` and ``attrs`` to ``path`` atomically."""
     with atomic_write(path) as tmp:
@@ -216,9 +238,9 @@ def write_hdf5(path, data, attrs):
 
 
 def read_sweep(path):
-    """Read a sweep HDF5 file: ``(datasets, attrs)`` as dicts of arrays and values."""
+    """Read a sweep HDF5 file: ``(datasets, attrs)`` as dicts of arrays and values (``branches`` as nested dicts)."""
     with h5py.File(path, "r") as h5:
-        return read_group(h5)
+        return read_group(h5, nested=("branches",))
 
 
 def file_kind(path):

@@ -53,6 +53,7 @@ from ase.calculators.calculator import CalculationFailed
 from ase.calculators.singlepoint import SinglePointCalculator
 
 from . import __version__
+from .bifurcations import bifurcation_arrays, locate_bifurcations
 from .calculators import ModelValidityWarning
 from .caps import cap_separation, cell_axis, compress_to, set_cap_separation
 from .chain import bubble_diameters
@@ -182,6 +183,7 @@ class SweepResult:
 def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
           on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
           transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
+          bifurcation_tol=None,
           **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
@@ -238,6 +240,11 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         step; a step doubles (up to ``step``) while the structure label and the
         contact numbers stay the same, and a step that changes them is undone
         and halved, down to ``min_step``.  Recorded lengths are then uneven.
+    bifurcation_tol : float, optional
+        If given (D, > 0), every loss of stability between two steps is located
+        to this bracket by root finding on the lowest eigenvalue and classified
+        (:func:`ase_bubbles.bifurcations.locate_bifurcations`), and stored
+        (``bifurcation_*`` datasets).
     settings : ase_bubbles.settings.SweepSettings, optional
         All of the above protocol options at once.
     **options :
@@ -251,7 +258,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     settings = as_settings(settings).merged(
         options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
         on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
-        min_step=min_step, stability_tol=stability_tol)
+        min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
     step = settings.check_step(step)
     if atoms.calc is None:
         raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
@@ -444,6 +451,10 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
                 locate_transitions(atoms, recorder, settings.transition_tol,
                                    lambda target: attempt(target, 0, branch_rule=False)[0].converged,
                                    classifier_params))
+        if settings.bifurcation_tol is not None:
+            recorder.extra.update(bifurcation_arrays(locate_bifurcations(
+                atoms, recorder.rows["length"], recorder.rows["positions"], tol=settings.bifurcation_tol,
+                params=classifier_params), len(atoms)))
     except BaseException as exc:
         recorder.write(complete=False)
         if isinstance(exc, SweepError):
