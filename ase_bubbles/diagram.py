@@ -40,7 +40,7 @@ SCHEMA = "diagram-1"
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
-                   "transition_reproduced")
+                   "transition_reproduced", "local_structure", "local_notation")
 
 
 def parse_range(text):

@@ -344,6 +344,39 @@ BUILDERS = {
 }
 
 
+def stack(*segments, as_atoms=False):
+    """One column of ideal segments stacked along z, each resting on the one below.
+
+    Each segment (an (n, 3) array of a builder, lowest sphere at z = 1/2) is
+    lifted, as a whole, to the lowest height at which it overlaps no sphere
+    below and starts no lower than the highest of them: the closest pair
+    across the interface then touches (distance 1 D) unless the segments are
+    transversely apart.
+    A sphere a below and b above with transverse distance ρ < 1 need
+    z_b − z_a ≥ √(1 − ρ²), so the lift is the largest such bound.  The column
+    is returned sorted by z with the lower cap at z = 0; the caller knows the
+    interfaces from the segment sizes.
+
+    Parameters
+    ----------
+    *segments : (n, 3) arrays
+        Sphere centres in D (x, y from the axis), lowest segment first.
+    as_atoms : bool
+        Return an :class:`ase.Atoms` as the builders do (L: the upper cap
+        touching the highest sphere).
+    """
+    if not segments:
+        raise ValueError("stack needs at least one segment")
+    column = np.asarray(segments[0], dtype=float)
+    for seg in segments[1:]:
+        seg = np.asarray(seg, dtype=float)
+        rho2 = np.sum((column[:, None, :2] - seg[None, :, :2]) ** 2, axis=-1)
+        rise = column[:, None, 2] + np.sqrt(np.clip(1.0 - rho2, 0.0, None)) - seg[None, :, 2]
+        lift = np.max(np.where(rho2 < 1.0, rise, -np.inf), initial=column[:, 2].max() - seg[:, 2].min())
+        column = np.vstack([column, seg + [0.0, 0.0, lift]])
+    return _finish(column, "stack", 1.0, as_atoms)
+
+
 def uniform(notation, N, compression=1.0, as_atoms=False):
     """N spheres of the infinite structure ``notation`` ('1-1-0', '2-1-1', ...), no end effects."""
     check_choice("notation", notation, tuple(UNIFORM))

@@ -18,6 +18,8 @@ dataset                shape      meaning
 ``max_radial``         (S,)       largest distance of a centre from the axis (D)
 ``structure``          (S,)       structure label (:mod:`ase_bubbles.structures`)
 ``notation``           (S,)       phyllotactic notation ('' if none)
+``local_structure``    (S, N)     structure label of each bubble (:mod:`ase_bubbles.local_structure`)
+``local_notation``     (S, N)     notation of each bubble's local label ('' if none)
 =====================  =========  ==============================================
 
 With transitions located (``transition_tol``): ``transition_length`` (T,), the
@@ -52,7 +54,8 @@ from ase.io.trajectory import Trajectory
 SCHEMA_VERSION = 1
 
 DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged", "fmax",
-            "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation")
+            "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation",
+            "local_structure", "local_notation")
 
 
 @contextmanager
@@ -167,6 +170,8 @@ class SweepRecorder:
         out["converged"] = out["converged"].astype(bool)
         out["structure"] = out["structure"].astype(object)
         out["notation"] = out["notation"].astype(object)
+        for key in ("local_structure", "local_notation"):
+            out[key] = np.asarray(self.rows[key], dtype=object).reshape(len(self.frames), n)
         return {**out, **self.extra}
 
     def write(self, complete):

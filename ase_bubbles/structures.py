@@ -395,6 +395,31 @@ def _find_pattern(nbrs, by_rank, by_height, params):
     return "", None, (by_height[0], by_height[2], by_height[3])
 
 
+def bubble_environment(b, nbrs, by_rank, by_height, params, truncate=False):
+    """Notation of the first pattern of :data:`PATTERNS` whose environment bubble ``b`` has, or ''.
+
+    ``nbrs[b]``: the bubbles touching b.  ``by_rank = (rank, sizes)`` and
+    ``by_height = (layer, sizes)``: the layer index of every bubble and the
+    size of every layer for the single-bubble patterns (z order, every layer
+    of size 1) and the layered ones (heights cut at ``layer_tol``).  b has a
+    pattern of layer size m if its layer has m bubbles and its contacts' layer
+    offsets are the pattern's (plus its optional contacts, :data:`OPTIONAL`).
+    ``truncate``: drop the offsets that fall outside the chain (first to last
+    layer), so that the end bubbles have the pattern truncated at the chain
+    ends; otherwise the pattern is untruncated.
+    """
+    for name, (m, want) in PATTERNS.items():
+        lay, lay_sizes = by_rank if m == 1 else by_height
+        if lay_sizes[lay[b]] != m:
+            continue
+        if truncate:
+            want = {d: c for d, c in want.items() if 0 <= lay[b] + d < len(lay_sizes)}
+        got = Counter(int(lay[c] - lay[b]) for c in nbrs[b])
+        if _fits(got, want, _optional(name, params)):
+            return name
+    return ""
+
+
 def _twist(u, layer, sizes, tol):
     """Mean and largest local rotation per bubble (rad) of the transverse direction of consecutive layers."""
     sizes = np.asarray(sizes)
@@ -537,16 +562,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     zipped = sorted(set(zip_starts) | {p + 2 for p in zip_starts})
     path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
 
-    environment = []
-    for b in range(n):
-        env = ""
-        for name, (m, want) in PATTERNS.items():
-            lay, lay_sizes = (by_rank if m == 1 else by_height)[:2]
-            got = Counter(int(lay[c] - lay[b]) for c in nbrs[b])
-            if lay_sizes[lay[b]] == m and _fits(got, want, _optional(name, params)):
-                env = name
-                break
-        environment.append(env)
+    environment = [bubble_environment(b, nbrs, by_rank[:2], by_height[:2], params) for b in range(n)]
 
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())

@@ -40,6 +40,7 @@ from scipy.optimize import brentq
 from . import __version__
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
+from .local_structure import local_labels
 from .optimize import PseudoTransient, largest_force
 from .stability import DENSE_MAX, dense_affordable, hessian, lowest_mode
 from .storage import SCHEMA_VERSION, SweepRecorder
@@ -231,12 +232,14 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
     res = atoms.calc.results
     radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
     structure = classify_atoms(atoms, classifier_params)
+    local = local_labels(structure, atoms.positions, cell_axis(atoms))
     row = {
         "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
         "cap_force": np.asarray(res["cap_forces"], dtype=float),
         "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
         "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
         "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
+        "local_structure": local.label, "local_notation": local.notation,
     }
     frame = atoms.copy()
     frame.set_constraint()

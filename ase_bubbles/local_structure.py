@@ -1,0 +1,194 @@
+"""Local structure along a long column: a structure label for every bubble.
+
+A column of hundreds of bubbles is not one structure: under gravity, or with
+a defect, it holds a zipper in one stretch and a helix in another.  This
+module labels each bubble by its own environment, with the labels and
+notation of the whole-chain classifier (:mod:`ase_bubbles.structures`), and
+stores them per recorded step as the (S, N) datasets ``local_structure`` and
+``local_notation`` of a sweep file (docs/files.md).
+
+Units: lengths in bubble diameters D, angles in radians.
+
+Method
+------
+1. **Contacts and layers** are those of :func:`ase_bubbles.structures.classify`
+   (the calculator's contacts in a sweep; z order for the single-bubble
+   patterns, heights cut at ``layer_tol`` for the layered ones).
+2. **Environment.**  A bubble has pattern P (:data:`~ase_bubbles.structures.PATTERNS`)
+   if its layer has P's size and its contacts' layer offsets are P's
+   (:func:`~ase_bubbles.structures.bubble_environment`), truncated at the
+   chain ends -- so the end bubbles of an ideal segment on a cap keep their
+   label.  The same test, untruncated, gives the classifier's ``environment``.
+3. **Geometry**, as in the classifier but bubble by bubble: a 1-1-0 bubble is
+   'straight' within ``straight_tol`` of the axis, else 'buckled'; a 2-1-1
+   bubble is 'twisted zipper' if the mean rotation of the zig-zag direction
+   over the consecutive (z order) 2-1-1 bubbles within two places of it
+   exceeds ``twist_tol`` in magnitude (rotation between bubbles k, k+1:
+   arg(conj(u_k²) u_{k+1}²)/2, u = x + iy from the axis), else 'zipper'.
+4. **Labels.**  The classifier's labels without the end variants: -A/-B and
+   the plain/-B 3-2-1 tell how a whole chain meets its caps, which is no
+   property of a bubble, so locally the layered structures are named by their
+   notation ('2-2-0', '3-2-1', '4-2-2', '3-3-0').  A bubble in no pattern is
+   'inhomogeneous' (notation ''), as is a doublet's rhombus, which is a
+   pattern of four bubbles, not of one.
+5. **Window** (optional, ``window = w`` bubbles): the label of each bubble is
+   the commonest among the 2w + 1 bubbles nearest to it in z order (its own
+   label on a tie), which fills the interface bubbles of a noisy relaxed
+   column with their neighbours' label.
+
+A bubble's label depends on the bubbles it touches only, so it is exact (for
+ideal stacked segments, ``tests/test_local_structure.py``) for every bubble
+more than :func:`reach` bubbles away from an interface between two
+structures, and it is invariant under rotations about the axis, mirrors and
+the reversal z → L − z.
+"""
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from .structures import PATTERNS, bubble_environment, classify
+from .validation import check_int
+
+#: Every label :func:`local_labels` can give, lowest order first.
+LOCAL_LABELS = ("straight", "buckled", "zipper", "twisted zipper", "2-2-0", "3-2-1", "4-2-2", "3-3-0",
+                "inhomogeneous")
+#: Notation of each local label ('' for buckled and inhomogeneous, as in the classifier).
+LOCAL_NOTATION = {"straight": "1-1-0", "buckled": "", "zipper": "2-1-1", "twisted zipper": "2-1-1",
+                  "2-2-0": "2-2-0", "3-2-1": "3-2-1", "4-2-2": "4-2-2", "3-3-0": "3-3-0", "inhomogeneous": ""}
+
+
+def reach(notation):
+    """Bubbles (in z order) over which a bubble of ``notation`` has contacts: layer size × largest offset."""
+    m, offsets = PATTERNS[notation]
+    return m * max(offsets)
+
+
+@dataclass
+class LocalStructure:
+    """Per-bubble result of :func:`local_labels`, in the input order of the bubbles.
+
+    Attributes
+    ----------
+    label : (N,) array of str
+        One of :data:`LOCAL_LABELS` (after the window, if any).
+    notation : (N,) array of str
+        :data:`LOCAL_NOTATION` of the label.
+    environment : (N,) array of str
+        Notation of the pattern the bubble has, truncated at the chain ends, or ''.
+    twist : (N,) float array
+        Mean rotation per bubble of the zig-zag direction about a 2-1-1 bubble (rad; 0 elsewhere).
+    z : (N,) float array
+        Heights above the lower cap (D).
+    """
+
+    label: np.ndarray
+    notation: np.ndarray
+    environment: np.ndarray
+    twist: np.ndarray
+    z: np.ndarray
+
+
+def _zipper_twist(u, order, environment, tol):
+    """Mean rotation (rad per bubble) of the zig-zag direction about every 2-1-1 bubble (module notes, 3)."""
+    v, env = u[order], environment[order]
+    ok = (env == "2-1-1") & (np.abs(v) > tol)
+    bond = ok[:-1] & ok[1:]
+    rot = np.where(bond, np.angle(np.conj(v[:-1] ** 2) * v[1:] ** 2) / 2.0, 0.0)
+    twist = np.zeros(len(u))
+    for k in np.flatnonzero(ok):
+        lo, hi = max(k - 2, 0), min(k + 2, len(v) - 1)  # bonds (j, j+1) with both ends within two places
+        if bond[lo:hi].any():
+            twist[order[k]] = rot[lo:hi][bond[lo:hi]].mean()
+    return twist
+
+
+def _smooth(labels, order, window):
+    """Commonest label among the 2·window + 1 nearest bubbles in z order (own label on a tie)."""
+    ranked = labels[order]
+    out = ranked.copy()
+    for k in range(len(ranked)):
+        counts = Counter(ranked[max(k - window, 0):k + window + 1])
+        best = max(counts.values())
+        if counts[ranked[k]] < best:
+            out[k] = min((lab for lab, c in counts.items() if c == best), key=LOCAL_LABELS.index)
+    result = np.empty_like(labels)
+    result[order] = out
+    return result
+
+
+def local_labels(classification, positions, axis=None, window=0):
+    """Local structure of every bubble of a classified state.
+
+    Parameters
+    ----------
+    classification : ase_bubbles.structures.Classification
+        The whole-chain result for these positions (its contacts, layers and
+        thresholds are used, so that both labellings rest on one contact set).
+    positions : (N, 3) array
+        Bubble centres (D), as given to the classifier.
+    axis : (2,) sequence of float, optional
+        (x, y) of the tube axis (D; default (0, 0)).
+    window : int
+        Smoothing half-width in bubbles (≥ 0; 0: every bubble on its own).
+
+    Returns
+    -------
+    LocalStructure
+    """
+    window = check_int("window (bubbles)", window, low=0)
+    c, params = classification, classification.params
+    pos = np.asarray(positions, dtype=float)
+    n = len(pos)
+    if pos.shape != (len(c.order), 3):
+        raise ValueError(f"positions must be the (N, 3) array that was classified (N = {len(c.order)}), "
+                         f"got shape {pos.shape}")
+    axis = np.zeros(2) if axis is None else np.asarray(axis, dtype=float)
+    xy = pos[:, :2] - axis
+    u = xy[:, 0] + 1j * xy[:, 1]
+    nbrs = [[] for _ in range(n)]
+    for a, b in c.pairs:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    rank = np.empty(n, dtype=int)
+    rank[c.order] = np.arange(n)
+    by_rank, by_height = (rank, (1,) * n), (c.layer, c.layer_sizes)
+    environment = np.array([bubble_environment(b, nbrs, by_rank, by_height, params, truncate=True)
+                            for b in range(n)], dtype=object)
+    twist = _zipper_twist(u, c.order, environment, params.straight_tol)
+
+    label = np.empty(n, dtype=object)
+    for b in range(n):
+        env = environment[b]
+        if env == "1-1-0":
+            label[b] = "straight" if abs(u[b]) < params.straight_tol else "buckled"
+        elif env == "2-1-1":
+            label[b] = "twisted zipper" if abs(twist[b]) > params.twist_tol else "zipper"
+        else:
+            label[b] = env or "inhomogeneous"
+    if window:
+        label = _smooth(label, c.order, window)
+    notation = np.array([LOCAL_NOTATION[lab] for lab in label], dtype=object)
+    return LocalStructure(label=label, notation=notation, environment=environment, twist=twist, z=pos[:, 2].copy())
+
+
+def local_structure(positions, L=None, contacts=None, axis=None, params=None, window=0):
+    """Classify a column (:func:`ase_bubbles.structures.classify`) and label every bubble locally.
+
+    Parameters are those of :func:`~ase_bubbles.structures.classify` (positions
+    in D, or an ase.Atoms) and ``window`` of :func:`local_labels`.  For Atoms
+    with a calculator, use :func:`ase_bubbles.transitions.classify_atoms` and
+    :func:`local_labels` to take the calculator's contacts, as a sweep does.
+
+    Returns
+    -------
+    (Classification, LocalStructure)
+    """
+    c = classify(positions, L=L, contacts=contacts, axis=axis, params=params)
+    if hasattr(positions, "get_positions"):
+        from .caps import cell_axis
+
+        axis = cell_axis(positions) if axis is None else axis
+        positions = positions.get_positions()
+    return c, local_labels(c, positions, axis=axis, window=window)
