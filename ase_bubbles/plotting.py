@@ -142,3 +142,110 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
         fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
     return path
+
+
+#: Colour of each local label (:data:`ase_bubbles.local_structure.LOCAL_LABELS`): the diagram's colours,
+#: 2-2-0 in the colour of 2-2-0-B.
+LOCAL_COLOURS = {label: STRUCTURE_COLOURS.get(label, STRUCTURE_COLOURS.get(label + "-B"))
+                 for label in ("straight", "buckled", "zipper", "twisted zipper", "2-2-0", "3-2-1", "4-2-2",
+                           "3-3-0", "inhomogeneous")}
+#: Colour of the picture where there is no bubble (above the column, between the caps).
+_EMPTY = "#404040"
+
+
+def _local_map(data, dz):
+    """Label codes on a (step, z) grid: each cell takes the bubble nearest in z; −1 outside the column."""
+    from .local_structure import LOCAL_LABELS
+
+    codes = {label: k for k, label in enumerate(LOCAL_LABELS)}
+    z_all = np.asarray(data["positions"])[:, :, 2]
+    edges = np.arange(0.0, z_all.max() + 0.5 + dz, dz)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    grid = np.full((len(z_all), len(mid)), -1, dtype=int)
+    for s, (z, labels) in enumerate(zip(z_all, data["local_structure"])):
+        order = np.argsort(z)
+        zs = z[order]
+        k = np.clip(np.searchsorted(zs, mid), 1, len(zs) - 1) if len(zs) > 1 else np.zeros(len(mid), int)
+        if len(zs) > 1:
+            k = np.where(np.abs(mid - zs[k - 1]) <= np.abs(mid - zs[k]), k - 1, k)
+        inside = (mid >= zs[0] - 0.5) & (mid <= zs[-1] + 0.5)
+        grid[s, inside] = [codes[str(lab)] for lab in np.asarray(labels)[order][k[inside]]]
+    return edges, grid
+
+
+def plot_local_structure(data, attrs, path, dz=0.05):
+    """Structure against height: each bubble's local label (:mod:`ase_bubbles.local_structure`).
+
+    For a sweep, a map of the local label against L (x, compression to the
+    right) and the height z above the lower cap (y); each cell takes the label
+    of the bubble nearest in z.  For one state (a relaxed scene), the same strip
+    beside each bubble's distance from the axis and its number of contacts
+    against z, coloured by label.
+
+    Parameters
+    ----------
+    data, attrs : dict
+        A sweep file's datasets and attributes (:func:`ase_bubbles.storage.read_sweep`),
+        with ``local_structure`` and ``positions``.
+    path : str
+        Output PNG, written atomically.
+    dz : float
+        Height resolution of the map (D).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from .local_structure import LOCAL_LABELS
+
+    if "local_structure" not in data:
+        raise ValueError("no local_structure dataset (a file written before local structure was recorded): "
+                         "re-run the sweep")
+    cmap = ListedColormap([_EMPTY] + [LOCAL_COLOURS[label] for label in LOCAL_LABELS])
+    length = np.asarray(data["length"], dtype=float)
+    edges, grid = _local_map(data, dz)
+    present = [lab for lab in LOCAL_LABELS if np.any(np.asarray(data["local_structure"]) == lab)]
+    handles = [Patch(facecolor=LOCAL_COLOURS[lab], edgecolor="k", lw=0.5, label=lab) for lab in present]
+    handles.append(Patch(facecolor=_EMPTY, edgecolor="k", lw=0.5, label="no bubble"))
+    title = (f"{'Morse–Witten' if attrs.get('model') == 'mw' else 'soft spheres'}, N = {attrs.get('n', '')}: "
+             "local structure")
+    height = float(np.clip(0.06 * edges[-1], 4.5, 9.0))
+    if len(length) > 1:
+        fig, ax = plt.subplots(figsize=(9, height), constrained_layout=True)
+        order = np.argsort(length)
+        lx = length[order]
+        xedges = np.concatenate([[lx[0] - 0.5 * (lx[1] - lx[0])], 0.5 * (lx[1:] + lx[:-1]),
+                                 [lx[-1] + 0.5 * (lx[-1] - lx[-2])]])
+        ax.pcolormesh(xedges, edges, grid[order].T + 1, cmap=cmap, vmin=0, vmax=len(LOCAL_LABELS),
+                      shading="flat", rasterized=True)
+        ax.set_xlim(xedges[-1], xedges[0])
+        ax.set_xlabel("L / D")
+        ax.set_ylabel("height z / D")
+        ax.set_title(title)
+        ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+    else:
+        pos = np.asarray(data["positions"])[0]
+        labels = np.asarray(data["local_structure"])[0]
+        radius = np.linalg.norm(pos[:, :2] - np.asarray(attrs.get("axis", [0.0, 0.0]), dtype=float), axis=1)
+        fig, (ax_s, ax_r, ax_c) = plt.subplots(1, 3, figsize=(8, height), sharey=True, constrained_layout=True,
+                                               gridspec_kw={"width_ratios": [1, 3, 3]})
+        ax_s.pcolormesh([0.0, 1.0], edges, grid.T + 1, cmap=cmap, vmin=0, vmax=len(LOCAL_LABELS),
+                        shading="flat", rasterized=True)
+        ax_s.set_xticks([])
+        ax_s.set_ylabel("height z / D")
+        ax_s.set_xlabel(f"L = {length[0]:.4g} D")
+        colours = [LOCAL_COLOURS[str(lab)] for lab in labels]
+        ax_r.scatter(radius, pos[:, 2], c=colours, s=10, edgecolors="k", linewidths=0.3)
+        ax_r.set_xlabel("distance from the axis / D")
+        ax_c.scatter(np.asarray(data["contacts"])[0], pos[:, 2], c=colours, s=10, edgecolors="k", linewidths=0.3)
+        ax_c.set_xlabel("contacts (walls included)")
+        ax_r.set_title(title)
+        ax_c.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+        ax_s.set_ylim(edges[0], edges[-1])
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return path
