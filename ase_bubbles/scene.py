@@ -59,6 +59,7 @@ model's unit k_b·D or γD, angles in degrees)::
     h5 = "{name}.h5"
     traj = "{name}.traj"
     plot = "{name}.png"
+    local = "{name}-local.png"    # local structure against height (and L): plotting.plot_local_structure
 
 A cycle compresses to ``to`` and expands back, writing each leg with
 ``-compress`` / ``-expand`` before the file extension.  Errors name the dotted
@@ -71,6 +72,7 @@ import os
 import re
 import sys
 import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -390,14 +392,15 @@ class ProtocolSpec:
 
 @dataclass
 class OutputsSpec:
-    """Output paths (HDF5, ASE trajectory, PNG); ``{name}`` and ``{n}`` are filled in."""
+    """Output paths (HDF5, ASE trajectory, PNG, local-structure PNG); ``{name}`` and ``{n}`` are filled in."""
 
     h5: str = None
     traj: str = None
     plot: str = None
+    local: str = None
 
     def validate(self, path="outputs", several=False):
-        for key in ("h5", "traj", "plot"):
+        for key in ("h5", "traj", "plot", "local"):
             value = getattr(self, key)
             if value is None:
                 continue
@@ -669,7 +672,7 @@ class SceneRun:
 
 def _paths(scene, n, leg, outdir):
     out = {}
-    for key in ("h5", "traj", "plot"):
+    for key in ("h5", "traj", "plot", "local"):
         value = getattr(scene.outputs, key)
         if value is None:
             out[key] = None
@@ -682,8 +685,10 @@ def _paths(scene, n, leg, outdir):
     return out
 
 
-def _relax_at_rest(atoms, p):
-    """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step."""
+def _relax_at_rest(atoms, p, observer=None):
+    """Relax at the current L (fallback optimiser if the first fails), as the sweep does per step.
+
+    ``observer(atoms)`` is called after every optimiser step (a progress bar)."""
     saved = atoms.positions.copy()
     result, value = None, float("nan")
     first = resolve_optimizer(p.optimizer, atoms)
@@ -691,9 +696,9 @@ def _relax_at_rest(atoms, p):
         atoms.positions = saved
         try:
             if p.stability:
-                result, value = stabilise(atoms, p.fmax, name, p.max_steps)
+                result, value = stabilise(atoms, p.fmax, name, p.max_steps, observer=observer)
             else:
-                result = relax(atoms, p.fmax, name, p.max_steps)
+                result = relax(atoms, p.fmax, name, p.max_steps, observer=observer)
         except CalculationFailed as exc:
             result, value = None, float("nan")
             reason = f"calculation failed: {exc}"
@@ -706,6 +711,25 @@ def _relax_at_rest(atoms, p):
     warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({reason})",
                   RuntimeWarning, stacklevel=3)
     return result, value
+
+
+@contextmanager
+def _relax_bar(progress, n):
+    """A tqdm bar over optimiser steps showing the largest force, as an observer (None without progress)."""
+    if not progress:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    from .optimize import largest_force
+
+    with tqdm(desc=f"relax N={n}", unit="step", disable=None) as bar:
+        def observer(atoms):
+            bar.update()
+            if bar.n % 100 == 0:
+                bar.set_postfix(fmax=f"{largest_force(atoms.get_forces()):.2e}")
+
+        yield observer
 
 
 def _record_state(atoms, result, value, attrs, paths):
@@ -760,13 +784,19 @@ def run_scene(scene, outdir=None, progress=False):
         for leg, to in legs:
             paths = _paths(scene, n, leg, outdir)
             if leg == "relax":
-                result = _record_state(atoms, *_relax_at_rest(atoms, p), _state_attrs(atoms, scene), paths)
+                with _relax_bar(progress, n) as observer:
+                    relaxed = _relax_at_rest(atoms, p, observer)
+                result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths)
             else:
                 result = sweep(atoms, to=to, step=p.step, fmax=p.fmax, optimizer=p.optimizer,
                                max_steps=p.max_steps, stability=p.stability, h5=paths["h5"], traj=paths["traj"],
                                progress=progress, extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
             if paths["plot"]:
                 plot_result(result, atoms, paths["plot"])
+            if paths["local"]:
+                from .plotting import plot_local_structure
+
+                plot_local_structure(result.data, result.attrs, paths["local"])
             runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
     return runs
 

@@ -115,7 +115,8 @@ def max_force(atoms):
     return largest_force(atoms.get_forces())
 
 
-def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, **options):
+def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000, memo=None, observer=None,
+          **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
@@ -130,6 +131,9 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
     memo : dict, optional
         Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
         'newton' starts from it and leaves its own there.
+    observer : callable, optional
+        Called as ``observer(atoms)`` after every optimiser step (e.g. to
+        advance a progress bar).
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -145,6 +149,8 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=5000,
         if np.shape(memo["jacobian"]) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
+    if observer is not None:
+        opt.attach(observer, 1, atoms)
     converged = bool(opt.run(fmax=fmax, steps=max_steps))
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
@@ -180,18 +186,19 @@ def _leave_saddle(atoms, mode, largest=0.5):
     atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
 
 
-def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo=None, **options):
+def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo=None, observer=None, **options):
     """Relax, then leave saddles along their unstable mode until the lowest eigenvalue is ≥ −``eig_tol``.
 
     ``eig_tol`` (force/D) separates a saddle from a numerically flat direction
     (e.g. the rotation about the axis, exactly zero).  Each saddle is left by
     :func:`_leave_saddle` and relaxed again, at most ``max_kicks`` times.
-    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test.
+    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test;
+    ``observer`` is passed on to :func:`relax`.
     Returns ``(RelaxResult, lowest_eigenvalue)``; the result is not converged
     if a saddle remains.
     """
     memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
@@ -204,7 +211,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, eig_tol=1e-4, max_kicks=6, memo
         if attempt == max_kicks:
             break
         _leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]))  # deterministic sign
-        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
 

@@ -1,10 +1,16 @@
 """Local structure along a column: ideal columns stacked from ideal segments with known interfaces."""
 
+import os
+from collections import Counter
+
 import numpy as np
 import pytest
 
 from ase_bubbles import ideal
+from ase_bubbles.hardspheres import INFINITE_N
 from ase_bubbles.local_structure import LOCAL_LABELS, LOCAL_NOTATION, local_labels, local_structure, reach
+from ase_bubbles.scene import Scene, load_scene, run_scene
+from ase_bubbles.storage import read_sweep
 from ase_bubbles.structures import classify
 
 #: (segment builder, expected local label, notation) -- lowest segment first.
@@ -128,3 +134,45 @@ def test_stack_touches_across_the_interface():
     assert pos[3, 2] - pos[2, 2] == pytest.approx(np.sqrt(13.0) / 4.0, abs=1e-12)
     with pytest.raises(ValueError, match="segment"):
         ideal.stack()
+
+
+FOAM_COLUMN = os.path.join(os.path.dirname(__file__), "..", "examples", "scenes", "foam_column_gravity.toml")
+
+
+def test_foam_column_scene_is_more_compact_at_the_bottom(tmp_path):
+    """The foam-column scene, shortened to 40 spheres with the same weight on the bottom cap
+    (N g = 0.15 k_b D), shows what its header says: loose structures at the top, the three-spiral
+    below them, the densest layered structures at the bottom, and every sphere's weight on the cap."""
+    scene = load_scene(FOAM_COLUMN)
+    full = scene.bubbles.n
+    assert full >= 500 and scene.gravity.g * full == pytest.approx(0.15)
+    d = scene.to_dict()
+    n = 40
+    d["bubbles"]["n"], d["caps"]["length"], d["gravity"]["g"] = n, n + 2.0, 0.15 / n
+    short = Scene.from_dict(d)
+    (run,) = run_scene(short, outdir=str(tmp_path))
+    data, attrs = read_sweep(str(tmp_path / "foam_column_gravity.h5"))
+    assert data["converged"].all() and data["lowest_eigenvalue"][0] > 0
+    assert data["local_structure"].shape == (1, n)
+    assert (tmp_path / "foam_column_gravity-local.png").read_bytes()[:4] == b"\x89PNG"
+    # force balance: the bottom cap carries the whole weight (frictionless wall), to the residual forces
+    bottom, top = data["cap_force"][0]
+    assert top == 0.0 and abs(bottom - n * short.gravity.g) <= n * short.protocol.fmax
+    z = data["positions"][0][:, 2]
+    order = np.argsort(z)
+    labels = data["local_structure"][0][order]
+    third = n // 3
+    low, high = order[:third], order[-third:]
+    # denser packing at the bottom: height per sphere, and the hard-sphere spacing of the local labels
+    assert np.ptp(z[low]) < 0.9 * np.ptp(z[high])
+
+    def spacing(label):
+        return INFINITE_N[LOCAL_NOTATION[label]][0] if LOCAL_NOTATION[label] else np.nan
+
+    bottom_labels, top_labels = Counter(labels[:third]), Counter(labels[-third:])
+    dense = sum(c for lab, c in bottom_labels.items() if lab in ("3-3-0", "4-2-2"))
+    assert dense >= 0.6 * third
+    loose = sum(c for lab, c in top_labels.items() if lab in ("zipper", "twisted zipper", "2-2-0", "3-2-1"))
+    assert loose >= 0.5 * third
+    assert np.nanmean([spacing(lab) for lab in labels[:third]]) < np.nanmean([spacing(lab) for lab in labels[-third:]])
+    assert "3-2-1" in set(labels[third:-third]) | set(labels[-third:])
