@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from ase_bubbles.diagram import diagram, parse_range, read_diagram, run_column
+from ase_bubbles.diagram import Diagram, diagram, parse_range, read_diagram, run_column
 from ase_bubbles.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -90,21 +90,6 @@ def test_killed_run_keeps_finished_columns(tmp_path):
     assert result.ks.tolist() == [0.3, 0.6] and read_diagram(out).attrs["complete"]
 
 
-def test_default_process_pool(tmp_path):
-    result = diagram(ks=[0.25, 0.45], out=str(tmp_path / "p.h5"), workers=2, **SMALL)
-    assert result.ks.tolist() == [0.25, 0.45]
-    assert all(c.data["converged"].all() for c in result.columns)
-
-
-def test_dask_distributed_local_cluster(tmp_path):
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        with distributed.Client(cluster) as client:
-            result = diagram(ks=[0.2, 0.4], out=str(tmp_path / "dask.h5"), executor=client, **SMALL)
-    local = run_column({**SMALL, "n": 5, "start": 5.0, "fmax": 1e-6, "seed": 0, "params": {}}, 0.4)
-    np.testing.assert_allclose(result.columns[1].data["cap_force"], local.data["cap_force"], rtol=1e-9, atol=1e-12)
-
-
 @pytest.mark.parametrize("kwargs, word", [({"ks": [-0.1]}, "ks"), ({"ks": [float("nan")]}, "ks"),
                                            ({"ks": [0.1], "model": "lj"}, "model"), ({"ks": [0.1], "n": 0}, "n"),
                                            ({"ks": [0.1], "to": 6.0}, "to"), ({"ks": [0.1], "law": "x"}, "law")])
@@ -124,3 +109,32 @@ def test_cli_diagram_writes_file_and_figure(tmp_path):
                  "--plot", str(png), "--no-progress"])
     assert code == 0 and png.read_bytes()[:4] == b"\x89PNG"
     assert read_diagram(str(out)).ks.tolist() == [0.2, 0.5]
+
+
+def _assert_same_columns(a, b):
+    """Two diagrams hold the same columns with array-equal datasets (bit for bit, text equal)."""
+    assert a.ks.tolist() == b.ks.tolist()
+    for ca, cb in zip(a.columns, b.columns):
+        assert set(ca.data) == set(cb.data)
+        for key in ca.data:
+            np.testing.assert_array_equal(ca.data[key], cb.data[key], err_msg=f"k = {ca.k}, {key}")
+
+
+def test_many_columns_on_a_dask_local_cluster_equal_the_process_pool(tmp_path):
+    """Six columns at N = 6 on a two-worker LocalCluster (worker processes), on the default
+    process pool and (one of them) in this process: array-equal datasets, as the run of
+    docs/structures.md asserts at 200 columns."""
+    distributed = pytest.importorskip("distributed")
+    settings = dict(model="soft", n=6, to=4.5, step=0.1, transition_tol=0.01)
+    ks = np.round(np.linspace(0.1, 0.6, 6), 12)
+    pool = diagram(ks=ks, out=str(tmp_path / "pool.h5"), workers=2, **settings)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            dask = diagram(ks=ks, out=str(tmp_path / "dask.h5"), executor=client, **settings)
+            assert len(client.scheduler_info()["workers"]) == 2
+    assert len(pool.columns) == 6 and all(c.data["converged"].all() for c in pool.columns)
+    assert len({tuple(c.data["structure"]) for c in pool.columns}) > 1  # the columns differ from each other
+    _assert_same_columns(pool, dask)
+    here = run_column({**settings, "start": 6.0, "fmax": 1e-6, "optimizer": "auto", "seed": 0, "params": {}}, ks[2])
+    _assert_same_columns(Diagram({}, [here]), Diagram({}, [dask.columns[2]]))
+    _assert_same_columns(read_diagram(str(tmp_path / "pool.h5")), read_diagram(str(tmp_path / "dask.h5")))
