@@ -176,3 +176,29 @@ def test_foam_column_scene_is_more_compact_at_the_bottom(tmp_path):
     assert loose >= 0.5 * third
     assert np.nanmean([spacing(lab) for lab in labels[:third]]) < np.nanmean([spacing(lab) for lab in labels[-third:]])
     assert "3-2-1" in set(labels[third:-third]) | set(labels[-third:])
+
+
+def test_sweep_records_local_structure_per_step_and_bubble(tmp_path):
+    """(S, N) datasets in the file; a step the whole-chain classifier calls straight or a zipper
+    has that local label on every bubble (straight), or on every bubble away from the end
+    bubbles, which a closed zipper leaves unzipped (zipper)."""
+    from ase_bubbles.sweep import sweep
+    from ase_bubbles.system import make_system
+
+    out = str(tmp_path / "s.h5")
+    result = sweep(make_system("soft", 8, 0.2), to=4.4, step=0.2, h5=out)
+    data, _ = read_sweep(out)
+    assert data["local_structure"].shape == data["local_notation"].shape == (len(data["length"]), 8)
+    np.testing.assert_array_equal(data["local_structure"], result.data["local_structure"].astype(str))
+    seen = set(data["structure"])
+    assert {"straight", "zipper"} <= seen
+    for labels, notations, whole, pos in zip(data["local_structure"], data["local_notation"],
+                                             data["structure"], data["positions"]):
+        assert all(LOCAL_NOTATION[lab] == nota for lab, nota in zip(labels, notations))
+        if whole == "straight":
+            assert set(labels) == {"straight"}
+        if whole == "zipper":
+            # the end bubbles are off the pattern (the closed zipper: not zipped), an interface
+            # of their own: exact beyond reach('2-1-1') = 2 bubbles from them
+            inner = np.argsort(pos[:, 2])[1 + reach("2-1-1"):-1 - reach("2-1-1")]
+            assert len(inner) and set(labels[inner]) == {"zipper"}
