@@ -16,7 +16,7 @@ Method
    patterns, heights cut at ``layer_tol`` for the layered ones).
 2. **Environment.**  A bubble has pattern P (:data:`~ase_bubbles.structures.PATTERNS`)
    if its layer has P's size and its contacts' layer offsets are P's
-   (:func:`~ase_bubbles.structures.bubble_environment`), truncated at the
+   (:func:`~ase_bubbles.structures.environments`), truncated at the
    chain ends -- so the end bubbles of an ideal segment on a cap keep their
    label.  The same test, untruncated, gives the classifier's ``environment``.
 3. **Geometry**, as in the classifier but bubble by bubble: a 1-1-0 bubble is
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .structures import PATTERNS, bubble_environment, classify
+from .structures import PATTERNS, classify, environments
 from .validation import check_int
 
 #: Every label :func:`local_labels` can give, lowest order first.
@@ -96,11 +96,14 @@ def _zipper_twist(u, order, environment, tol):
     ok = (env == "2-1-1") & (np.abs(v) > tol)
     bond = ok[:-1] & ok[1:]
     rot = np.where(bond, np.angle(np.conj(v[:-1] ** 2) * v[1:] ** 2) / 2.0, 0.0)
+    # bonds (j, j+1) with both ends within two places of k: j = k-2 .. k+1, by cumulative sums
+    total = np.concatenate([[0.0], np.cumsum(rot)])
+    count = np.concatenate([[0], np.cumsum(bond)])
+    k = np.arange(len(v))
+    lo, hi = np.maximum(k - 2, 0), np.minimum(k + 2, len(v) - 1)
+    num, den = total[hi] - total[lo], count[hi] - count[lo]
     twist = np.zeros(len(u))
-    for k in np.flatnonzero(ok):
-        lo, hi = max(k - 2, 0), min(k + 2, len(v) - 1)  # bonds (j, j+1) with both ends within two places
-        if bond[lo:hi].any():
-            twist[order[k]] = rot[lo:hi][bond[lo:hi]].mean()
+    twist[order] = np.where(ok & (den > 0), num / np.maximum(den, 1), 0.0)
     return twist
 
 
@@ -147,26 +150,17 @@ def local_labels(classification, positions, axis=None, window=0):
     axis = np.zeros(2) if axis is None else np.asarray(axis, dtype=float)
     xy = pos[:, :2] - axis
     u = xy[:, 0] + 1j * xy[:, 1]
-    nbrs = [[] for _ in range(n)]
-    for a, b in c.pairs:
-        nbrs[a].append(b)
-        nbrs[b].append(a)
     rank = np.empty(n, dtype=int)
     rank[c.order] = np.arange(n)
     by_rank, by_height = (rank, (1,) * n), (c.layer, c.layer_sizes)
-    environment = np.array([bubble_environment(b, nbrs, by_rank, by_height, params, truncate=True)
-                            for b in range(n)], dtype=object)
+    environment = environments(c.pairs, by_rank, by_height, params, truncate=True)
     twist = _zipper_twist(u, c.order, environment, params.straight_tol)
 
-    label = np.empty(n, dtype=object)
-    for b in range(n):
-        env = environment[b]
-        if env == "1-1-0":
-            label[b] = "straight" if abs(u[b]) < params.straight_tol else "buckled"
-        elif env == "2-1-1":
-            label[b] = "twisted zipper" if abs(twist[b]) > params.twist_tol else "zipper"
-        else:
-            label[b] = env or "inhomogeneous"
+    label = np.where(environment == "", "inhomogeneous", environment).astype(object)
+    label[environment == "1-1-0"] = np.where(np.abs(u) < params.straight_tol, "straight", "buckled")[
+        environment == "1-1-0"]
+    label[environment == "2-1-1"] = np.where(np.abs(twist) > params.twist_tol, "twisted zipper", "zipper")[
+        environment == "2-1-1"]
     if window:
         label = _smooth(label, c.order, window)
     notation = np.array([LOCAL_NOTATION[lab] for lab in label], dtype=object)

@@ -395,29 +395,56 @@ def _find_pattern(nbrs, by_rank, by_height, params):
     return "", None, (by_height[0], by_height[2], by_height[3])
 
 
-def bubble_environment(b, nbrs, by_rank, by_height, params, truncate=False):
-    """Notation of the first pattern of :data:`PATTERNS` whose environment bubble ``b`` has, or ''.
+def environments(pairs, by_rank, by_height, params, truncate=False):
+    """Notation of the first pattern of :data:`PATTERNS` whose environment each bubble has, or ''.
 
-    ``nbrs[b]``: the bubbles touching b.  ``by_rank = (rank, sizes)`` and
+    ``pairs``: (P, 2) touching bubbles.  ``by_rank = (rank, sizes)`` and
     ``by_height = (layer, sizes)``: the layer index of every bubble and the
     size of every layer for the single-bubble patterns (z order, every layer
-    of size 1) and the layered ones (heights cut at ``layer_tol``).  b has a
-    pattern of layer size m if its layer has m bubbles and its contacts' layer
-    offsets are the pattern's (plus its optional contacts, :data:`OPTIONAL`).
-    ``truncate``: drop the offsets that fall outside the chain (first to last
-    layer), so that the end bubbles have the pattern truncated at the chain
-    ends; otherwise the pattern is untruncated.
+    of size 1) and the layered ones (heights cut at ``layer_tol``).  A bubble
+    has a pattern of layer size m if its layer has m bubbles and its contacts'
+    layer offsets are the pattern's (plus its optional contacts,
+    :data:`OPTIONAL`).  ``truncate``: drop the offsets that fall outside the
+    chain (first to last layer), so that the end bubbles have the pattern
+    truncated at the chain ends; otherwise the pattern is untruncated.
+    Vectorised over bubbles: a histogram of contact offsets per bubble, so the
+    cost is O(N + P).
+
+    Returns
+    -------
+    (N,) array of str
     """
+    pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    n = len(by_rank[0])
+    reach = max(max(offsets) for _, offsets in PATTERNS.values())
+    width = 2 * reach + 1
+    result = np.full(n, "", dtype=object)
+    histograms = {}
+    for key, (lay, sizes) in (("rank", by_rank), ("height", by_height)):
+        lay = np.asarray(lay)
+        src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        d = lay[dst] - lay[src]
+        near = np.abs(d) <= reach
+        counts = np.zeros((n, width), dtype=int)
+        np.add.at(counts, (src[near], d[near] + reach), 1)
+        far = np.bincount(src[~near], minlength=n)
+        histograms[key] = (lay, np.asarray(sizes), counts, far)
     for name, (m, want) in PATTERNS.items():
-        lay, lay_sizes = by_rank if m == 1 else by_height
-        if lay_sizes[lay[b]] != m:
-            continue
+        lay, sizes, counts, far = histograms["rank" if m == 1 else "height"]
+        low, extra = np.zeros(width, dtype=int), np.zeros(width, dtype=int)
+        for off, c in want.items():
+            low[off + reach] = c
+        for off, c in _optional(name, params).items():
+            extra[off + reach] = c
+        low = np.broadcast_to(low, (n, width))
         if truncate:
-            want = {d: c for d, c in want.items() if 0 <= lay[b] + d < len(lay_sizes)}
-        got = Counter(int(lay[c] - lay[b]) for c in nbrs[b])
-        if _fits(got, want, _optional(name, params)):
-            return name
-    return ""
+            inside = (lay[:, None] + np.arange(-reach, reach + 1) >= 0) & (
+                lay[:, None] + np.arange(-reach, reach + 1) < len(sizes))
+            low = np.where(inside, low, 0)
+        fits = (sizes[lay] == m) & (far == 0) & np.all((counts >= low) & (counts <= low + extra), axis=1)
+        result[(result == "") & fits] = name
+    return result
 
 
 def _twist(u, layer, sizes, tol):
@@ -562,7 +589,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     zipped = sorted(set(zip_starts) | {p + 2 for p in zip_starts})
     path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
 
-    environment = [bubble_environment(b, nbrs, by_rank[:2], by_height[:2], params) for b in range(n)]
+    environment = environments(pairs, by_rank[:2], by_height[:2], params).tolist()
 
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())
