@@ -9,18 +9,26 @@ uses a process per core; a ``dask.distributed`` client works too, through its
 killed at any moment and started again skips the finished columns and loses
 nothing.
 
-HDF5 layout (schema ``diagram-1``): root attributes ``model``, ``n``, ``start``,
-``to``, ``step``, ``fmax``, ``optimizer``, ``transition_tol``, ``seed``,
-``param_<name>`` for the calculator parameters, ``ks`` (all requested k),
-``complete``; one group ``columns/k=<k>`` per finished column with attribute
-``k`` and the datasets of a sweep (:mod:`ase_bubbles.storage`): ``length``,
-``structure``, ``notation``, ``cap_force``, ``contacts``, ``converged``,
-``energy``, ``positions`` and the ``transition_*`` datasets.
+HDF5 layout (schema version 2, the conventions of :mod:`ase_bubbles.storage`;
+docs/files.md): root attributes ``kind = 'diagram'``, ``model``, ``n``,
+``seed``, the sweep settings as in a sweep file (``sweep_start``, ``sweep_to``,
+``sweep_step`` and ``sweep_<name>`` for every field of the columns'
+:class:`~ase_bubbles.settings.SweepSettings`: ``sweep_fmax``,
+``sweep_optimizer``, ``sweep_stability_tol``, ``sweep_transition_tol``,
+``sweep_min_step``, ...), ``param_<name>`` for the calculator parameters,
+``ks`` (all requested k, a numeric array), the units, ``schema_version``,
+``package_version``, ``complete``; one group ``columns/k=<k>`` per finished
+column with attribute ``k`` and the datasets of a sweep, each with its
+``units``: ``length``, ``structure``, ``notation``, ``cap_force``,
+``contacts``, ``converged``, ``energy``, ``positions`` and the
+``transition_*`` datasets.  Files of schema 1 (attributes ``schema``,
+``fmax``, ...) are still read.
 
 Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres).
 """
 
 import concurrent.futures as cf
+import dataclasses
 import multiprocessing
 import os
 import warnings
@@ -32,11 +40,13 @@ import numpy as np
 
 from . import __version__
 from .calculators import MODELS
-from .storage import atomic_write, read_group, write_group
-from .sweep import DEFAULT_FMAX, DEFAULT_OPTIMIZER, OPTIMIZER_CHOICES
+from .settings import as_settings
+from .storage import SCHEMA_VERSION, atomic_write, read_group, write_group
+from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from .validation import check_choice, check_int, check_number
 
-SCHEMA = "diagram-1"
+#: Schema-1 root attributes that schema 2 names ``sweep_<name>``, as in a sweep file.
+_SCHEMA1_SETTINGS = ("start", "to", "step", "fmax", "optimizer", "transition_tol", "min_step")
 #: Datasets of a sweep kept in each column.
 COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
@@ -88,6 +98,10 @@ def read_diagram(path):
     """Read a diagram HDF5 file into a :class:`Diagram`."""
     with h5py.File(path, "r") as h5:
         _, attrs = read_group(h5)
+        if attrs.get("schema") == "diagram-1":  # schema 1: the settings without the sweep_ prefix
+            attrs = {f"sweep_{key}" if key in _SCHEMA1_SETTINGS else key: value
+                     for key, value in attrs.items() if key != "schema"}
+            attrs.update(kind="diagram", schema_version=1)
         columns = [Column(float(g.attrs["k"]), read_group(g)[0]) for g in h5.get("columns", {}).values()]
     return Diagram(attrs, sorted(columns, key=lambda c: c.k))
 
@@ -98,22 +112,32 @@ def write_diagram(path, attrs, columns):
         write_group(h5, {}, attrs)
         group = h5.create_group("columns")
         for column in columns:
-            write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k})
+            write_group(group.create_group(column_name(column.k)), column.data, {"k": column.k},
+                        model=attrs["model"])
 
 
 def run_column(settings, k):
-    """Compute one column (a top-level function, so that process pools can pickle it)."""
+    """Compute one column (a top-level function, so that process pools can pickle it).
+
+    ``settings``: ``model``, ``n``, ``start``, ``to``, ``step`` (D), ``seed``,
+    ``params`` (calculator parameters) and ``sweep``, the
+    :class:`~ase_bubbles.settings.SweepSettings` of the column (or, instead,
+    some of its fields as keys: ``fmax``, ``optimizer``, ...).
+    """
     from .calculators import ModelValidityWarning
+    from .settings import SweepSettings
     from .sweep import sweep
     from .system import make_system
+
+    if "sweep" not in settings:
+        names = [f.name for f in dataclasses.fields(SweepSettings)]
+        settings = {**settings, "sweep": SweepSettings(**{key: settings[key] for key in names if key in settings})}
 
     atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
                         **settings["params"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
-        result = sweep(atoms, to=settings["to"], step=settings["step"], fmax=settings["fmax"],
-                       optimizer=settings["optimizer"], transition_tol=settings["transition_tol"],
-                       min_step=settings.get("min_step"))
+        result = sweep(atoms, to=settings["to"], step=settings["step"], settings=settings["sweep"])
     return Column(float(k), {key: result.data[key] for key in COLUMN_DATASETS if key in result.data})
 
 
@@ -134,7 +158,8 @@ def _default_executor(workers):
 
 
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
-            transition_tol=None, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, seed=0, min_step=None, **params):
+            transition_tol=None, fmax=None, optimizer=None, seed=0, min_step=None, stability_tol=None,
+            settings=None, **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -156,9 +181,14 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         A progress bar over columns.
     transition_tol : float, optional
         Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
-    fmax, optimizer, seed, min_step, **params :
-        Sweep settings (``min_step``: adaptive stepping, see :func:`ase_bubbles.sweep.sweep`)
-        and calculator parameters.
+    fmax, optimizer, min_step, stability_tol :
+        Sweep settings overriding those of ``settings`` (see :func:`ase_bubbles.sweep.sweep`).
+    settings : ase_bubbles.settings.SweepSettings, optional
+        The protocol options of every column (default ``SweepSettings()``).
+    seed : int
+        Seed of the symmetry-breaking perturbation of the straight start.
+    **params :
+        Calculator parameters.
 
     Returns
     -------
@@ -171,27 +201,25 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         raise ValueError(f"ks must be finite numbers >= 0 (trap ratios), got {ks.tolist()}")
     start = float(n) if start is None else check_number("start (D)", start, low=0.0, high=float(n), low_open=True)
     to = check_number("to (D)", to, low=0.0, high=start, low_open=True)
-    step = check_number("step (D)", step, low=0.0, low_open=True)
-    if transition_tol is not None:
-        check_number("transition_tol (D)", transition_tol, low=0.0, high=step, low_open=True)
-    check_choice("optimizer", optimizer, OPTIMIZER_CHOICES)
-    fmax = check_number("fmax", fmax, low=0.0, low_open=True)
-    if min_step is not None:
-        check_number("min_step (D)", min_step, low=0.0, high=step, low_open=True)
+    sweep_settings = as_settings(settings).merged(fmax=fmax, optimizer=optimizer, transition_tol=transition_tol,
+                                                  min_step=min_step, stability_tol=stability_tol)
+    step = sweep_settings.check_step(step)
     if workers is not None:
         workers = check_int("workers", workers, low=1)
     MODELS[model](**params)  # parameter errors now, not in a worker
-    settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "fmax": fmax,
-                "optimizer": optimizer, "transition_tol": transition_tol, "seed": int(seed), "min_step": min_step,
-                "params": dict(params)}
-    attrs = {**{key: value for key, value in settings.items() if key != "params"},
+    settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "seed": int(seed),
+                "params": dict(params), "sweep": sweep_settings}
+    attrs = {"kind": "diagram", "model": model, "n": n, "seed": int(seed),
+             "sweep_start": start, "sweep_to": to, "sweep_step": step, **sweep_settings.attributes(),
              **{f"param_{key}": value for key, value in params.items()},
-             "schema": SCHEMA, "package_version": __version__, "units_length": "D"}
+             "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
+             "schema_version": SCHEMA_VERSION, "package_version": __version__}
 
     done = {}
     if out is not None and os.path.exists(out):
         old = read_diagram(out)
-        differ = [key for key in attrs if key not in ("package_version",) and old.attrs.get(key) != attrs[key]]
+        differ = [key for key in attrs if key not in ("package_version",)
+                  and not _same_value(old.attrs.get(key), attrs[key])]
         if differ:
             raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): "
                              "choose another output file or delete it")
@@ -232,6 +260,16 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     wanted = {round(float(k), 12) for k in ks}
     return Diagram({**attrs, "complete": True}, sorted((c for key, c in done.items() if key in wanted),
                                                        key=lambda c: c.k))
+
+
+def _same_value(a, b):
+    """Equality of two attribute values, numeric arrays and lists included."""
+    if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
+        try:
+            return np.array_equal(np.asarray(a), np.asarray(b))
+        except (TypeError, ValueError):
+            return False
+    return a == b
 
 
 @contextmanager
