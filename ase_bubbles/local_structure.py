@@ -38,9 +38,11 @@ Method
 
 A bubble's label depends on the bubbles it touches only, so it is exact (for
 ideal stacked segments, ``tests/test_local_structure.py``) for every bubble
-more than :func:`reach` bubbles away from an interface between two
-structures, and it is invariant under rotations about the axis, mirrors and
-the reversal z → L − z.
+with at least r bubbles (z order) between it and an interface, r the larger
+:func:`reach` of the two structures there.  It is invariant under rotations
+about the axis and mirrors, and under the reversal z → L − z except next to
+an interface where bubbles at equal height (a dimer, a triangle) make the z
+order of the single-bubble patterns arbitrary.
 """
 
 from collections import Counter
@@ -51,7 +53,7 @@ import numpy as np
 from .structures import PATTERNS, classify, environments
 from .validation import check_int
 
-#: Every label :func:`local_labels` can give, lowest order first.
+#: Every label :func:`local_labels` can give, in the classifier's order (:data:`~ase_bubbles.structures.LABELS`).
 LOCAL_LABELS = ("straight", "buckled", "zipper", "twisted zipper", "2-2-0", "3-2-1", "4-2-2", "3-3-0",
                 "inhomogeneous")
 #: Notation of each local label ('' for buckled and inhomogeneous, as in the classifier).
