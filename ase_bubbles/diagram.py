@@ -74,7 +74,7 @@ COLUMN_DATASETS = ("length", "structure", "notation", "cap_force", "contacts", "
                    "positions", "transition_length", "transition_bracket", "transition_from", "transition_to",
                    "transition_reproduced", "bifurcation_length", "bifurcation_bracket", "bifurcation_kind",
                    "bifurcation_eigenvalue", "bifurcation_imag", "bifurcation_mode", "bifurcation_from", "bifurcation_to",
-                   "bifurcation_symmetry")
+                   "bifurcation_symmetry", "local_structure", "local_notation")
 #: Prefix of the datasets of a column's decompression (``cycle=True``): ``decompression_length``, ...
 DECOMPRESSION = "decompression_"
 

@@ -134,7 +134,7 @@ def max_force(atoms):
 
 
 def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAULT_MAX_STEPS, memo=None,
-          **options):
+          observer=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
@@ -149,6 +149,9 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     memo : dict, optional
         Holds the force Jacobian last computed (key ``'jacobian'``, force per D):
         'newton' starts from it and leaves its own there.
+    observer : callable, optional
+        Called as ``observer(atoms)`` after every optimiser step (e.g. to
+        advance a progress bar).
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -167,6 +170,8 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
+    if observer is not None:
+        opt.attach(observer, 1, atoms)
     last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
     opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all() else None)
     try:
@@ -276,7 +281,7 @@ def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
-              memo=None, **options):
+              memo=None, observer=None, **options):
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
@@ -285,7 +290,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     ``memo`` (see :func:`relax`) receives the Jacobian of the stability test
     (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes,
     eigenvalue, mode (N, 3), stiffness scale), which the sweep's branch rule
-    (:mod:`ase_bubbles.default_path`) reads.
+    (:mod:`ase_bubbles.default_path`) reads.  ``observer`` is passed on to :func:`relax`.
 
     Returns
     -------
@@ -294,7 +299,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         (force per D; NaN if the relaxation did not converge before any test).
     """
     memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
@@ -309,12 +314,12 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         if attempt == max_kicks:
             break
         leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]), eigenvalue=value)  # sign: fixed
-        result = relax(atoms, fmax, optimizer, max_steps, memo, **options)
+        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
 
 
-def relax_once(atoms, settings, name=None, memo=None):
+def relax_once(atoms, settings, name=None, memo=None, observer=None):
     """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
 
     ``settings`` is a :class:`ase_bubbles.settings.SweepSettings`; its
@@ -329,13 +334,13 @@ def relax_once(atoms, settings, name=None, memo=None):
     try:
         if settings.stability:
             return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
-                             settings.max_kicks, memo=memo, **options)
-        return relax(atoms, settings.fmax, name, settings.max_steps, memo, **options), float("nan")
+                             settings.max_kicks, memo=memo, observer=observer, **options)
+        return relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, **options), float("nan")
     except CalculationFailed as exc:  # e.g. an optimiser step into a geometry the contact model refuses
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
 
-def relax_with_fallback(atoms, settings, memo=None):
+def relax_with_fallback(atoms, settings, memo=None, observer=None):
     """Relax at the current L: the settings' optimiser, then its fallbacks (:func:`fallback_chain`) from the same start.
 
     Parameters
@@ -346,6 +351,8 @@ def relax_with_fallback(atoms, settings, memo=None):
         fmax, optimizer, max_steps, stability, stability_tol, max_kicks, options.
     memo : dict, optional
         Jacobian carried between 'newton' relaxations (see :func:`relax`).
+    observer : callable, optional
+        Called as ``observer(atoms)`` after every optimiser step (see :func:`relax`).
 
     Returns
     -------
@@ -358,7 +365,7 @@ def relax_with_fallback(atoms, settings, memo=None):
     spent, reasons = 0, []
     for name in fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms):
         atoms.positions = saved
-        result, value = relax_once(atoms, settings, name, memo)
+        result, value = relax_once(atoms, settings, name, memo, observer)
         result.steps += spent
         if result.converged:
             return result, value

@@ -61,6 +61,7 @@ model's unit k_b·D or γD, angles in degrees)::
     h5 = "{name}.h5"
     traj = "{name}.traj"
     plot = "{name}.png"
+    local = "{name}-local.png"    # local structure against height (and L): plotting.plot_local_structure
 
 A cycle compresses to ``to`` and expands back, writing each leg with
 ``-compress`` / ``-expand`` before the file extension.  Errors name the dotted
@@ -73,6 +74,7 @@ import os
 import re
 import sys
 import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -405,14 +407,15 @@ class ProtocolSpec:
 
 @dataclass
 class OutputsSpec:
-    """Output paths (HDF5, ASE trajectory, PNG); ``{name}`` and ``{n}`` are filled in."""
+    """Output paths (HDF5, ASE trajectory, PNG, local-structure PNG); ``{name}`` and ``{n}`` are filled in."""
 
     h5: str = None
     traj: str = None
     plot: str = None
+    local: str = None
 
     def validate(self, path="outputs", several=False):
-        for key in ("h5", "traj", "plot"):
+        for key in ("h5", "traj", "plot", "local"):
             value = getattr(self, key)
             if value is None:
                 continue
@@ -684,7 +687,7 @@ class SceneRun:
 
 def _paths(scene, n, leg, outdir):
     out = {}
-    for key in ("h5", "traj", "plot"):
+    for key in ("h5", "traj", "plot", "local"):
         value = getattr(scene.outputs, key)
         if value is None:
             out[key] = None
@@ -697,15 +700,35 @@ def _paths(scene, n, leg, outdir):
     return out
 
 
-def _relax_at_rest(atoms, settings):
+def _relax_at_rest(atoms, settings, observer=None):
     """Relax at the current L as the sweep does per step (:func:`ase_bubbles.relaxation.relax_with_fallback`:
     the optimiser, then its fallbacks in turn — a free fall under gravity stalls Newton and gives BFGS a
-    zero curvature, while FIRE settles it)."""
-    result, value = relax_with_fallback(atoms, settings)
+    zero curvature, while FIRE settles it); ``observer(atoms)`` is called after every optimiser step
+    (a progress bar)."""
+    result, value = relax_with_fallback(atoms, settings, observer=observer)
     if not result.converged:
         warnings.warn(f"relaxation at L = {cap_separation(atoms):.6g} D did not converge ({result.reason})",
                       RuntimeWarning, stacklevel=3)
     return result, value
+
+
+@contextmanager
+def _relax_bar(progress, n):
+    """A tqdm bar over optimiser steps showing the largest force, as an observer (None without progress)."""
+    if not progress:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    from .optimize import largest_force
+
+    with tqdm(desc=f"relax N={n}", unit="step", disable=None) as bar:
+        def observer(atoms):
+            bar.update()
+            if bar.n % 100 == 0:
+                bar.set_postfix(fmax=f"{largest_force(atoms.get_forces()):.2e}")
+
+        yield observer
 
 
 def _record_state(atoms, result, value, attrs, paths):
@@ -761,19 +784,25 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
     names = [leg for leg, _ in _legs(p, None)]
     check_outputs({f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in names
                    for key, path in _paths(scene, n, leg, outdir).items()},
-                  overwrite=overwrite, images=[f"outputs.plot (N = {n}, {leg})" for n in scene.bubbles.sizes()
-                                               for leg in names])
+                  overwrite=overwrite, images=[f"outputs.{key} (N = {n}, {leg})" for key in ("plot", "local")
+                                               for n in scene.bubbles.sizes() for leg in names])
     for n in scene.bubbles.sizes():
         atoms = scene.build(n)
         for leg, to in _legs(p, cap_separation(atoms)):
             paths = _paths(scene, n, leg, outdir)
             if leg == "relax":
-                result = _record_state(atoms, *_relax_at_rest(atoms, settings), _state_attrs(atoms, scene), paths)
+                with _relax_bar(progress, n) as observer:
+                    relaxed = _relax_at_rest(atoms, settings, observer)
+                result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths)
             else:
                 result = sweep(atoms, to=to, step=p.step, settings=settings, h5=paths["h5"], traj=paths["traj"],
                                progress=progress, extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
             if paths["plot"]:
                 plot_result(result, atoms, paths["plot"])
+            if paths["local"]:
+                from .plotting import plot_local_structure
+
+                plot_local_structure(result.data, result.attrs, paths["local"])
             runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
     return runs
 

@@ -29,6 +29,8 @@ dataset                shape      meaning
 ``max_radial``         (S,)       largest distance of a centre from the axis (D)
 ``structure``          (S,)       structure label (:mod:`ase_bubbles.structures`)
 ``notation``           (S,)       phyllotactic notation ('' if none)
+``local_structure``    (S, N)     structure label of each bubble (:mod:`ase_bubbles.local_structure`)
+``local_notation``     (S, N)     notation of each bubble's local label ('' if none)
 =====================  =========  ==============================================
 
 With transitions located (``transition_tol``): ``transition_length`` (T,), the
@@ -72,7 +74,7 @@ SCHEMA_VERSION = 2
 DATASET_UNITS = {
     "length": "D", "positions": "D", "energy": "energy", "cap_force": "force", "contacts": "1",
     "converged": "1", "fmax": "force", "optimizer_steps": "1", "lowest_eigenvalue": "stiffness",
-    "max_radial": "D", "structure": "1", "notation": "1",
+    "max_radial": "D", "structure": "1", "notation": "1", "local_structure": "1", "local_notation": "1",
     "transition_length": "D", "transition_bracket": "D", "transition_from": "1", "transition_to": "1",
     "transition_reproduced": "1",
     # bifurcations (ase_bubbles.bifurcations) and branches (ase_bubbles.branches)
@@ -85,7 +87,8 @@ DATASET_UNITS = {
 }
 
 DATASETS = ("length", "positions", "energy", "cap_force", "contacts", "converged", "fmax",
-            "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation")
+            "optimizer_steps", "lowest_eigenvalue", "max_radial", "structure", "notation",
+            "local_structure", "local_notation")
 
 
 def _temporary_prefix(path, pid):
@@ -350,6 +353,8 @@ class SweepRecorder:
         out["converged"] = out["converged"].astype(bool)
         out["structure"] = out["structure"].astype(object)
         out["notation"] = out["notation"].astype(object)
+        for key in ("local_structure", "local_notation"):
+            out[key] = np.asarray(self.rows[key], dtype=object).reshape(len(self.frames), n)
         return {**out, **self.extra}
 
     def target(self, path, complete):

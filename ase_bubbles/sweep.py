@@ -63,6 +63,7 @@ from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, FAL
                          relax_with_fallback, resolve_optimizer, stabilise)
 from .relaxation import leave_saddle as _leave_saddle  # noqa: F401  (old private name)
 from .default_path import near_bifurcation, relax_both_sides
+from .local_structure import local_labels
 from .relaxation import stiffness_scale
 from .settings import SweepSettings, as_settings  # noqa: F401
 from .stability import dense_affordable, lowest_mode, stability_jacobian
@@ -129,12 +130,14 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
     res = atoms.calc.results
     radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
     structure = classify_atoms(atoms, classifier_params)
+    local = local_labels(structure, atoms.positions, cell_axis(atoms))
     row = {
         "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
         "cap_force": np.asarray(res["cap_forces"], dtype=float),
         "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
         "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
         "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
+        "local_structure": local.label, "local_notation": local.notation,
     }
     frame = atoms.copy()
     own = atoms.get_potential_energy(apply_constraint=False)
