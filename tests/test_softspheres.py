@@ -106,7 +106,7 @@ def test_sparse_hessian_is_the_dense_one_with_walls_and_glued_spheres(walls):
     dense = atoms.calc.hessian(atoms)
     sparse = atoms.calc.hessian(atoms, sparse=True)
     atoms.calc.get_forces(atoms)
-    assert sparse.nnz <= 9 * (len(atoms) + 2 * len(atoms.calc.results["pairs"]))
+    assert sparse.nnz <= 9 * (len(atoms) + 2 * len(atoms.calc.results["contact_pairs"]))
     np.testing.assert_allclose(sparse.toarray(), dense, atol=1e-13)
     assert not dense[9:12].any() and not dense[:, 9:12].any()
     x0, h = atoms.positions.copy(), 1e-6
