@@ -18,7 +18,7 @@ cap separation L in ``cell[2, 2]``, the axis at the centre of the xy face
 (positions shifted by (w/2, w/2)), and ``info['structure']``.
 
 Structures (docs/structures.md: Naming a structure; source paper Table 1 and Appendix 1)
----------------------------------------------------------------
+----------------------------------------------------------------------------------------
 =================  ===========================================================
 straight (1-1-0)   z_i = 1/2 + i on the axis.
 buckled            zig-zag x_i = (−1)^i A sin(π(i + ½)/N) (the buckling mode,

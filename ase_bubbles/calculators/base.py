@@ -3,14 +3,14 @@
 Besides ``energy``, ``free_energy`` (the same value) and ``forces``, a bubble
 calculator leaves in ``results``:
 
-``cap_forces``     (2,) normal force carried by the bottom and top cap (0 if absent),
-                   compressive positive;
-``contacts``       (N,) int, contacts per bubble, caps and cylinder wall included;
-``contact_pairs``  (C, 2) int, the contacts (m, i): i ≥ 0 another bubble; i < 0 a
-                   wall (−1 bottom cap, −2 top cap, −3 cylinder; Morse–Witten
-                   only — soft spheres list bubble pairs m < i, their wall
-                   contacts are counted in ``contacts``);
-``wall_force``     only with a cylinder wall: the summed normal force it carries.
+- ``cap_forces``: (2,) normal force carried by the bottom and top cap (0 if
+  absent), compressive positive;
+- ``contacts``: (N,) int, contacts per bubble, caps and cylinder wall included;
+- ``contact_pairs``: (C, 2) int, the contacts (m, i): i ≥ 0 another bubble;
+  i < 0 a wall (−1 bottom cap, −2 top cap, −3 cylinder; Morse–Witten only —
+  soft spheres list bubble pairs m < i, their wall contacts are counted in
+  ``contacts``);
+- ``wall_force``: only with a cylinder wall, the summed normal force it carries.
 
 All but ``wall_force`` are ``implemented_properties``, so
 ``calc.get_property('cap_forces', atoms)`` computes them as ASE computes forces.
