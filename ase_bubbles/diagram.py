@@ -271,21 +271,32 @@ def _init_worker(parent_pid):
     """Initializer of the default pool's workers: exit with the parent; leave Ctrl-C to the parent,
     which cancels the columns not started and waits for the running ones (a second Ctrl-C ends them)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked while the parent spawned us
     exit_with_parent(parent_pid)
 
 
 @contextmanager
 def _spawned_ignore_sigint(active):
-    """Ignore SIGINT while the pool spawns its workers, so that they start with it ignored (a
-    Ctrl-C during their start-up, before :func:`_init_worker` runs, would kill them with a traceback)."""
+    """Spawn the pool's workers with SIGINT ignored, without losing a Ctrl-C meant for this process.
+
+    The workers must start with SIGINT ignored (a Ctrl-C of the process group during their
+    start-up, before :func:`_init_worker` runs, would kill them with a traceback): an ignored
+    disposition survives exec.  Here SIGINT is also *blocked* meanwhile, so that a Ctrl-C arriving
+    while the workers are spawned stays pending (Linux never discards a blocked signal, ignored or
+    not) and is delivered to this process's own handler — a KeyboardInterrupt — once it is
+    restored.  The workers inherit the mask and unblock SIGINT in :func:`_init_worker`, still
+    ignoring it.
+    """
     if not active or threading.current_thread() is not threading.main_thread():
         yield
         return
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)  # a pending Ctrl-C is raised here
 
 
 @contextmanager

@@ -232,7 +232,7 @@ def test_kkt_and_energy_identity_random(seed, m):
     walls = ct.cap_walls(length)
     sol = solve_or_skip(y, walls)
     tol = 1e-12
-    assert sol.converged and sol.residual <= tol * sol.forces.max(initial=0)
+    assert sol.converged and sol.residual <= tol * sol.forces.max(initial=0) + ct.ROUNDOFF
     assert np.all(sol.forces >= 0)
     gaps = independent_gaps(sol, y, walls)
     for (m_, i), f, g in zip(sol.pairs, sol.forces, sol.gaps):

@@ -321,8 +321,18 @@ EXAMPLE_CHECKS = {
 }
 
 
+#: Example scenes whose shortened run and check live beside the module they show.
+CHECKED_ELSEWHERE = {
+    "foam_column_gravity": "tests/test_local_structure.py::test_foam_column_scene_is_more_compact_at_the_bottom",
+}
+
+
 def test_every_example_scene_has_a_run_check():
-    assert sorted(EXAMPLE_CHECKS) == sorted(os.path.basename(p)[:-5] for p in EXAMPLES)
+    here = os.path.dirname(__file__)
+    for name, test in CHECKED_ELSEWHERE.items():
+        path, function = test.split("::")
+        assert f"def {function}(" in open(os.path.join(here, "..", path)).read(), test
+    assert sorted([*EXAMPLE_CHECKS, *CHECKED_ELSEWHERE]) == sorted(os.path.basename(p)[:-5] for p in EXAMPLES)
 
 
 @pytest.mark.parametrize("name", sorted(EXAMPLE_CHECKS))
