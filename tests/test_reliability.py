@@ -66,9 +66,12 @@ SHORT = ["diagram", "--model", "soft", "--n", "5", "--k", "0.3,0.4", "--to", "3.
 
 def _start_diagram(out, tmp_path, new_session=False, args=DIAGRAM):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    # SIGINT at its default in the child, as in a terminal: a test run started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and Python then installs no KeyboardInterrupt
     proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *args, "--out", str(out)], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
-                            start_new_session=new_session)
+                            start_new_session=new_session,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # the two workers and the resource tracker are children; wait until both workers run
     _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
     return proc
