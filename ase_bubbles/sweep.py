@@ -262,7 +262,6 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
         on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
         min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
-    step = settings.check_step(step)
     if atoms.calc is None:
         raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
     total = float(bubble_diameters(atoms).sum())
@@ -276,7 +275,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
     refine, min_step, classifier_params = settings.refine, settings.min_step, settings.classifier_params
 
-    settings.check_step(step, start, to)  # the number of steps, now that the range is known
+    step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
     check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
     lengths = sweep_lengths(start, to, step)
     attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,

@@ -67,10 +67,11 @@ def classify_atoms(atoms, params=None):
 class Transition:
     """A change of structure: ``before`` at ``bracket[0]``, ``after`` at ``bracket[1]`` (D).
 
-    ``reproduced`` is False when relaxing from the upper state never gave the
-    recorded lower label inside the bracket — the sweep step and the bisection
-    took different branches (e.g. at a symmetric pitchfork); ``after`` is then
-    the sweep's label and ``length`` the lower end of the bracket.
+    ``reproduced`` is False when relaxing from the state before the bracket does
+    not give the recorded lower label — the sweep step and the refinement took
+    different branches (e.g. at a symmetric pitchfork); ``after`` is then the
+    sweep's label and ``length`` the lower end of the bracket
+    (:func:`locate_transitions`).
     """
 
     length: float
@@ -78,56 +79,6 @@ class Transition:
     before: str
     after: str
     reproduced: bool = True
-
-
-def bisect_transition(atoms, upper_positions, upper_length, lower_length, relax_at, tol, params=None,
-                      lower_label=None):
-    """Locate the label change between ``upper_length`` (state given) and ``lower_length``.
-
-    Parameters
-    ----------
-    atoms : ase.Atoms
-        Calculator and trap attached; its positions are overwritten.
-    upper_positions, upper_length :
-        The relaxed state on the uncompressed side of the bracket (D).
-    lower_length : float
-        The other end of the bracket (D), whose label differs.
-    relax_at : callable(target_length) -> bool
-        Moves the cap of ``atoms`` to the target and relaxes; returns convergence.
-    tol : float
-        Bracket length (D) at which to stop.
-    lower_label : str, optional
-        The label recorded at ``lower_length``, reported (with
-        ``reproduced=False``) if no relaxation from the upper side gives a
-        different label.
-
-    Returns
-    -------
-    Transition
-    """
-    atoms.positions = upper_positions
-    set_cap_separation(atoms, upper_length)
-    before = classify_atoms(atoms, params).label
-    hi, hi_pos, lo = upper_length, upper_positions.copy(), lower_length
-    after = None
-    while abs(hi - lo) > tol:
-        mid = 0.5 * (hi + lo)
-        atoms.positions = hi_pos
-        set_cap_separation(atoms, hi)
-        relax_at(mid)
-        label = classify_atoms(atoms, params).label
-        if label == before:
-            hi, hi_pos = mid, atoms.positions.copy()
-        else:
-            lo, after = mid, label
-    if after is None:  # never sampled inside: the label at the lower end stands
-        atoms.positions = hi_pos
-        set_cap_separation(atoms, hi)
-        relax_at(lo)
-        after = classify_atoms(atoms, params).label
-        if after == before and lower_label is not None and lower_label != before:
-            return Transition(lo, (hi, lo), before, lower_label, reproduced=False)
-    return Transition(0.5 * (hi + lo), (hi, lo), before, after)
 
 
 def transition_arrays(transitions):

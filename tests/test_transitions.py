@@ -70,23 +70,25 @@ def test_all_transitions_of_a_plain_run_are_reproduced(soft_run):
 
 def test_a_transition_the_upper_state_never_reaches_is_flagged():
     """A recorded lower label that no relaxation from the upper state gives: reported as a branch choice."""
-    from ase_bubbles.transitions import bisect_transition
+    from ase_bubbles.transitions import locate_transitions
 
     atoms = make_system("soft", 6, 0.4, perturbation=0.0)
     upper = atoms.positions.copy()
     before = classify_atoms(atoms).label
+    contacts = atoms.calc.get_property("contacts", atoms)
 
     def relax_at(target):  # keeps the straight chain straight: the upper branch all the way down
         atoms.positions[:, 2] *= target / atoms.cell[2, 2]
         set_cap_separation(atoms, target)
         return True
 
-    found = bisect_transition(atoms, upper, 6.0, 5.9, relax_at, 0.01, lower_label="buckled")
-    assert not found.reproduced and found.before == before and found.after == "buckled"
-    assert found.length == 5.9 and found.bracket[1] == 5.9 and found.bracket[0] - 5.9 <= 0.01
-    # without the recorded label the lower end's own label stands, as before
-    plain = bisect_transition(atoms, upper, 6.0, 5.9, relax_at, 0.01)
-    assert plain.reproduced and plain.after == before
+    lower = upper * [1.0, 1.0, 5.9 / 6.0]
+    found = locate_transitions(atoms, [6.0, 5.9], [upper, lower], [before, "buckled"], [contacts, contacts],
+                               relax_at, 0.01)
+    assert len(found) == 1
+    (t,) = found
+    assert not t.reproduced and t.before == before and t.after == "buckled"
+    assert t.length == 5.9 and t.bracket[1] == 5.9 and t.bracket[0] - 5.9 <= 0.01
 
 
 def test_transition_tol_is_checked():
