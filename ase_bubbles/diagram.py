@@ -227,7 +227,9 @@ def run_column(settings, k):
                 data.update(branch_groups(tree))
                 atoms.positions = result.data["positions"][-1]
             if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
-                back = sweep(atoms, to=settings["start"], step=settings["step"], settings=sweep_settings)
+                # the way back locates its transitions (the loop's exact ends), not its bifurcations
+                back = sweep(atoms, to=settings["start"], step=settings["step"],
+                             settings=sweep_settings.replace(bifurcation_tol=None))
                 data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
                 data["hysteresis_length"] = hysteresis_lengths(data)
     except Exception as exc:
@@ -357,7 +359,8 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     cycle : bool
         Decompress each column from its most compressed state back to ``start``
         (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
-        lengths where the two labels differ (:func:`hysteresis_lengths`).
+        lengths where the two labels differ (:func:`hysteresis_lengths`).  The way
+        back locates its transitions (with ``transition_tol``) but not its bifurcations.
     branches : dict, optional
         Follow every stable branch from the bifurcations of each column
         (:func:`ase_bubbles.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;

@@ -245,7 +245,22 @@ def free_basis(atoms, jacobian=None):
     embed = np.eye(3 * len(atoms))[:, free]
     if rotation is None:
         return embed
-    return embed @ scipy.linalg.null_space(rotation[None, :])
+    return embed @ orthogonal_complement(rotation)
+
+
+def orthogonal_complement(unit):
+    """Orthonormal basis (F, F − 1) of the vectors orthogonal to the unit vector ``unit`` (F,).
+
+    The columns of the Householder reflection H = I − 2 v vᵀ / vᵀv, v = u + sign(u_k) e_k
+    (k the largest component of u), other than column k, which is ∓u: the same subspace
+    as an SVD null space, in O(F²) operations without a factorisation.
+    """
+    u = np.asarray(unit, dtype=float)
+    k = int(np.argmax(np.abs(u)))
+    v = u.copy()
+    v[k] += 1.0 if u[k] >= 0 else -1.0
+    reflection = np.eye(len(u)) - np.outer(v, v) * (2.0 / (v @ v))
+    return np.delete(reflection, k, axis=1)
 
 
 def rotation_penalty(jacobian):

@@ -266,7 +266,7 @@ def test_cycle_decompresses_each_column_and_shows_the_doublet_hysteresis(tmp_pat
                      bifurcation_tol=1e-6, cycle=True, executor=_Serial())
     data = read_diagram(str(out)).columns[0].data
     assert set(data) >= {"decompression_length", "decompression_structure", "decompression_cap_force",
-                         "decompression_bifurcation_kind", "hysteresis_length"}
+                         "decompression_transition_length", "hysteresis_length"}
     back = data["decompression_length"]
     assert back[0] == pytest.approx(6.3) and back[-1] == pytest.approx(n) and (np.diff(back) > 0).all()
     assert np.allclose(data["decompression_cap_force"][-1], 0.0, atol=1e-6)  # released at L = N

@@ -563,6 +563,34 @@ def test_compiled_path_agrees_with_the_numpy_reference(seed):
 
 
 @needs_numba
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_centre_jacobian_agrees_with_the_numpy_reference(seed):
+    """The dense contact-mode Jacobian from the compiled loops equals the numpy factors' A − Dᵀ H⁻¹ B
+    to round-off, on clusters with loaded, unloaded and wall contacts (the numpy one is checked against
+    finite differences in tests/test_mw_jacobian.py)."""
+    m = 4 + seed
+    y, length = random_cluster(seed, m)
+    walls = ct.Walls(ct.cap_walls(length))
+    rng = np.random.default_rng(seed)
+    for step in range(4):
+        sol = ct.solve_contacts(y, walls, compiled_newton=False)
+        ref = sol.centre_force_jacobian(compiled_kernel=False)
+        fast = sol.centre_force_jacobian(compiled_kernel=True)
+        assert fast.shape == (3 * m, 3 * m)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12 * max(np.abs(ref).max(), 1.0))
+        y = y + 0.03 * rng.standard_normal(y.shape)
+        y[:, 2] = np.clip(y[:, 2], 0.9, length - 0.9)
+
+
+def test_compiled_jacobian_request_without_numba_is_an_error(monkeypatch):
+    sol = ct.solve_contacts(np.array([[0.0, 0.0, 0.95]]), ct.cap_walls(1.9))
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    with pytest.raises(ValueError, match="numba"):
+        sol.centre_force_jacobian(compiled_kernel=True)
+    assert sol.centre_force_jacobian().shape == (3, 3)  # default: numpy
+
+
+@needs_numba
 def test_compiled_geometry_notices_a_changed_candidate_set():
     y, length = straight_chain(4, 0.2)
     walls = ct.Walls(ct.cap_walls(length))

@@ -123,3 +123,19 @@ def test_a_band_beyond_the_nearest_stable_modes_is_not_missed(monkeypatch, model
     atoms = straight(model, 120, 0.9)
     value, mode = stability.sparse_lowest_mode(atoms, stability.hessian(atoms, sparse=True))
     check_eigenpair(atoms, value, mode)
+
+
+@pytest.mark.parametrize("size", [2, 3, 30])
+def test_orthogonal_complement_is_an_orthonormal_basis_of_the_complement(size):
+    """Columns orthonormal, orthogonal to u, and with u they span the whole space (for u of either sign
+    in its largest component)."""
+    rng = np.random.default_rng(size)
+    for sign in (1.0, -1.0):
+        u = rng.standard_normal(size)
+        u[np.argmax(np.abs(u))] = sign * 10.0
+        u /= np.linalg.norm(u)
+        basis = stability.orthogonal_complement(u)
+        assert basis.shape == (size, size - 1)
+        assert np.allclose(basis.T @ basis, np.eye(size - 1), atol=1e-13)
+        assert np.allclose(basis.T @ u, 0.0, atol=1e-13)
+        assert np.linalg.matrix_rank(np.column_stack([basis, u])) == size

@@ -254,6 +254,59 @@ def _dense_geometry(y, a, b, keep, sel, normals_t, offsets, wmask, wm, ww, wall_
     return True, distance, direction, overlap, cos, green, k, row_abs
 
 
+def _dense_centre_jacobian(m, f, sb, so, sc, side_dir, invd, c1, c2, s1, s2, cpl_cos, gp, green, h_diag):
+    """dF/dY (3M, 3M) of the contact-mode centre forces, the contact set held fixed, for fixed walls
+    (contacts.ContactSolution.centre_force_jacobian, dense): A − Dᵀ H⁻¹ B, with the four factors
+    filled by loops over the sides and the couplings.  ``gp`` is G′(cos θ) of the couplings and
+    ``h_diag`` the diagonal −n_c s′(f_c) of H on every contact (read on the loaded ones only)."""
+    n_c = f.shape[0]
+    row_of = np.full(n_c, -1)
+    n_loaded = 0
+    for c in range(n_c):
+        if f[c] > 0.0:
+            row_of[c] = n_loaded
+            n_loaded += 1
+    a = np.zeros((3 * m, 3 * m))
+    d = np.zeros((n_loaded, 3 * m))
+    b = np.zeros((n_loaded, 3 * m))
+    for s in range(sb.shape[0]):
+        w = f[sc[s]] * invd[s]
+        i, j = sb[s], so[s]
+        for x in range(3):
+            for y in range(3):
+                value = w * ((1.0 if x == y else 0.0) - side_dir[s, x] * side_dir[s, y])
+                a[3 * i + x, 3 * j + y] -= value
+                a[3 * i + x, 3 * i + y] += value
+        r = row_of[sc[s]]
+        if r >= 0:
+            for x in range(3):
+                d[r, 3 * i + x] -= side_dir[s, x]
+                b[r, 3 * i + x] -= side_dir[s, x]
+    h = np.zeros((n_loaded, n_loaded))
+    for q in range(c1.shape[0]):
+        t1, t2 = s1[q], s2[q]
+        r1, r2 = row_of[c1[q]], row_of[c2[q]]
+        for row, other in ((r1, c2[q]), (r2, c1[q])):
+            if row < 0:
+                continue
+            w = gp[q] * f[other]
+            for x in range(3):
+                o1 = invd[t1] * (side_dir[t2, x] - cpl_cos[q] * side_dir[t1, x])  # ∂cos θ/∂Y, partner of side 1
+                o2 = invd[t2] * (side_dir[t1, x] - cpl_cos[q] * side_dir[t2, x])  # ... partner of side 2
+                b[row, 3 * so[t1] + x] += w * o1
+                b[row, 3 * so[t2] + x] += w * o2
+                b[row, 3 * sb[t1] + x] -= w * (o1 + o2)  # ... the shared bubble
+        if r1 >= 0 and r2 >= 0:
+            h[r1, r2] += green[q]
+            h[r2, r1] += green[q]
+    for c in range(n_c):
+        if row_of[c] >= 0:
+            h[row_of[c], row_of[c]] += h_diag[c]
+    if n_loaded == 0:
+        return a
+    return a - d.T @ np.linalg.solve(h, b)
+
+
 _JITTED = {}
 
 
@@ -267,6 +320,7 @@ def _jitted():
         _cholesky, _cho_solve = njit(cache=True)(_cholesky), njit(cache=True)(_cho_solve)
         _JITTED["newton"] = njit(cache=True)(_dense_newton)
         _JITTED["geometry"] = njit(cache=True)(_dense_geometry)
+        _JITTED["jacobian"] = njit(cache=True)(_dense_centre_jacobian)
     return _JITTED
 
 
@@ -278,3 +332,8 @@ def dense_newton(*args):
 def dense_geometry(*args):
     """Compiled :func:`_dense_geometry`."""
     return (_JITTED or _jitted())["geometry"](*args)
+
+
+def dense_centre_jacobian(*args):
+    """Compiled :func:`_dense_centre_jacobian`."""
+    return (_JITTED or _jitted())["jacobian"](*args)

@@ -504,7 +504,7 @@ class ContactSolution:
         t = self.geometry.topology
         return np.bincount(t.wall_index, self.forces[t.n_bb:], minlength=t.n_walls)
 
-    def centre_force_jacobian(self, sparse=False):
+    def centre_force_jacobian(self, sparse=False, compiled_kernel=None):
         """dF/dY of the contact-mode centre forces (γR per R), the contact set held fixed.
 
         Implicit differentiation of the KKT conditions on the loaded contacts A:
@@ -524,9 +524,24 @@ class ContactSolution:
         ``sparse=False``: the dense (3M, 3M) array.  ``sparse=True``: the four factors
         ∂F/∂Y|_f, D_A, B_A = D_A + f·∂K/∂Y, H_AA as a
         :class:`ase_bubbles.kernels.jacobian.SparseJacobian` (O(M) memory; H⁻¹ makes the
-        matrix itself dense).
+        matrix itself dense).  ``compiled_kernel`` (default: where numba is installed,
+        :data:`ase_bubbles.kernels.compiled.AVAILABLE`): the dense matrix for fixed walls by
+        the compiled loops of :func:`ase_bubbles.kernels.compiled.dense_centre_jacobian`
+        (the same factors; equal to round-off, tested).
         """
         g, t, f = self.geometry, self.geometry.topology, self.forces
+        use_compiled = compiled.AVAILABLE if compiled_kernel is None else bool(compiled_kernel)
+        if use_compiled and not compiled.AVAILABLE:
+            raise ValueError("compiled_kernel=True needs numba (pip install 'ase_bubbles[fast]')")
+        if use_compiled and not sparse and g.wall_turn is None:
+            loaded = f > 0
+            h_diag = np.zeros(len(f))
+            h_diag[loaded] = -t.n_sides[loaded] * mw.self_term_derivative(f[loaded])
+            s1, s2 = (np.ascontiguousarray(t.cpl_sides[:, k]) for k in (0, 1))
+            return compiled.dense_centre_jacobian(
+                t.n_bubbles, f, t.side_bubble, t.side_other, t.side_contact, np.ascontiguousarray(g.side_dir),
+                g.side_invd, t.cpl_first, t.cpl_second, s1, s2, g.cpl_cos, mw.green_cos_derivative(g.cpl_cos),
+                g.cpl_green, h_diag)
         m3, n_c = 3 * t.n_bubbles, len(f)
         side_dir, invd = g.side_dir, g.side_invd
         sb, so, sc = t.side_bubble, t.side_other, t.side_contact
