@@ -12,9 +12,10 @@ already known at that length *up to the chain's symmetries*
 (:func:`ase_bubbles.symmetry.equivalent_distance` ≤ ``same_tol``: rotation about the
 axis, mirror planes containing it, the reversal i → N − 1 − i, z → L − z) — so the
 two mirror images of a symmetric pitchfork count once.  A branch whose state becomes
-equivalent to another branch's at a later length is joined to it there (its record
-ends at the join).  Branches are followed in path order, ``width`` per parent at most,
-to ``depth`` generations (the main path is generation 0).
+equivalent to another branch's at a later length is joined to it there (its sweep
+stops at the join, ``until`` of :func:`~ase_bubbles.sweep.sweep`).  Branches are
+followed in path order, ``width`` per parent at most, to ``depth`` generations (the
+main path is generation 0).
 
 Energies: for soft spheres and for Morse–Witten with ``forces='gradient'`` the total
 energy is a Lyapunov function of the relaxation dynamics ẋ ∝ F: of two coexisting
@@ -186,8 +187,17 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
                        for br, t in known):
                     continue  # the parent's own path, or a symmetric image of a known branch
                 last = parent.depth + 1 == depth
+
+                def joined(rows, tree=tuple(tree)):
+                    """Has the branch reached a state of a known branch (then it is joined there)?"""
+                    length, here = float(rows["length"][-1]), rows["positions"][-1]
+                    return len(rows["length"]) > 1 and any(
+                        _same(atoms, here, other.data["positions"][t], length, same_tol,
+                              (float(rows["energy"][-1]), other.data["energy"][t]))
+                        for other in tree for t in [_state_at(other, length)] if t is not None)
+
                 try:
-                    result = sweep(atoms, to=to, step=step, start=start,
+                    result = sweep(atoms, to=to, step=step, start=start, until=joined,
                                    bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
                 except SweepError as exc:  # e.g. a state the model refuses: the branch is not recorded
                     warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) "

@@ -186,7 +186,7 @@ class SweepResult:
 def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
           on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
           transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
-          bifurcation_tol=None,
+          bifurcation_tol=None, until=None,
           **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
@@ -250,6 +250,11 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         (``bifurcation_*`` datasets).
     settings : ase_bubbles.settings.SweepSettings, optional
         All of the above protocol options at once.
+    until : callable, optional
+        ``until(rows)`` is called after each recorded step with the datasets recorded so
+        far (dict of lists: ``rows['length'][-1]``, ``rows['positions'][-1]``, ...); the
+        sweep ends there, before ``to``, when it returns True (the result's ``attrs['stopped_at']``
+        is that length in D; transitions and bifurcations cover the recorded steps).
     **options :
         Optimiser settings (see :func:`relax`), added to ``settings.options``.
 
@@ -433,6 +438,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             result.steps += rejected
             rejected = 0
             record(target, result, value)
+            if until is not None and until(recorder.rows):
+                attrs["stopped_at"] = float(target)
+                return
             h = min(2.0 * h, step) if here == previous else h
             length, previous = target, here
 
@@ -446,6 +454,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     try:
         for length in lengths if min_step is None else []:
             record(float(length), *attempt(float(length), 0, trend_to(float(length))))
+            if until is not None and until(recorder.rows):
+                attrs["stopped_at"] = float(length)
+                break
         if min_step is not None:
             adaptive_steps()
         if settings.transition_tol is not None:

@@ -353,3 +353,16 @@ def test_an_optimiser_step_to_non_finite_positions_is_rejected():
     result = relax(atoms, 1e-6, "fire", 20000)  # the fallback then settles the column from there
     assert result.converged
     np.testing.assert_allclose(atoms.calc.results["cap_forces"], [3 * 0.02, 0.0], rtol=1e-4)
+
+
+def test_until_ends_the_sweep_at_the_first_step_it_accepts():
+    """A sweep with ``until`` is the full sweep cut after the first recorded step for which it is True
+    (here: the first buckled step of a soft N = 6 chain), and says where it stopped."""
+    full = sweep(make_system("soft", 6, 0.4, length=6.0), to=4.5, step=0.1)
+    first = list(full.data["structure"]).index("buckled")
+    cut = sweep(make_system("soft", 6, 0.4, length=6.0), to=4.5, step=0.1,
+                until=lambda rows: rows["structure"][-1] == "buckled")
+    assert len(cut.data["length"]) == first + 1
+    assert cut.attrs["stopped_at"] == pytest.approx(full.data["length"][first])
+    np.testing.assert_array_equal(cut.data["positions"], full.data["positions"][: first + 1])
+    assert "stopped_at" not in full.attrs
