@@ -181,6 +181,12 @@ class PseudoTransient(Optimizer):
             self.stalled = True
             self.max_steps = done  # ends ASE's run loop after this step, unconverged
 
+    def log(self, gradient=None):
+        """ASE's log line; nothing without a logfile (ASE's own ``log`` evaluates the energy and the
+        clock at every step even then)."""
+        if self.logfile is not None:
+            super().log(gradient)
+
     def irun(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         self._best, self.stalled = None, False  # patience counts within one run
         return super().irun(fmax=fmax, steps=steps)
