@@ -198,6 +198,17 @@ class _Branch:
         return sorted((L for L in self.states if (L - length) * self.direction < 0),
                       key=lambda L: abs(L - length))[:2]
 
+    def _between(self, length):
+        """Linear interpolation at ``length`` between the nearest computed states on either side, or None:
+        within a bracket (the root search) a better predictor than extrapolation from one side."""
+        near = self._upstream(length)
+        down = [L for L in self.states if (L - length) * self.direction > 0]
+        if not near or not down:
+            return None
+        a, b = near[0], min(down, key=lambda L: abs(L - length))
+        w = (length - a) / (b - a)
+        return (1.0 - w) * self.states[a] + w * align(self.states[b], self.states[a], self.axis)
+
     def predict(self, length):
         near = self._upstream(length)
         x = self.states[near[0]].copy()
@@ -207,14 +218,17 @@ class _Branch:
         return x
 
     def relax(self, length):
-        """Corrected state at ``length`` (D), or None if the branch was not found there."""
-        predicted = self.predict(length)
-        if not self.correct(length, predicted):
-            return None
-        x = self.atoms.positions.copy()
-        if aligned_displacement(x, predicted, self.axis) > self.max_correction:
-            return None
-        return x
+        """Corrected state at ``length`` (D), or None if the branch was not found there.
+
+        Inside a bracket (states known on both sides) the interpolating predictor is tried
+        first, then the extrapolating one."""
+        for predicted in (self._between(length), self.predict(length)):
+            if predicted is None or not self.correct(length, predicted):
+                continue
+            x = self.atoms.positions.copy()
+            if aligned_displacement(x, predicted, self.axis) <= self.max_correction:
+                return x
+        return None
 
     def value(self, length):
         length = float(length)
