@@ -117,3 +117,21 @@ def test_bad_bifurcation_settings_are_refused_before_any_work():
         sweep(atoms, to=3.5, step=0.05, bifurcation_tol=0.0)
     with pytest.raises(ValueError, match="tol"):
         locate_bifurcations(atoms, [4.0, 3.9], np.zeros((2, 4, 3)), tol=-1)
+
+
+def test_root_search_keeps_the_branch_next_to_a_fold():
+    """MW N = 10, k/γ = 0.25: a pitchfork at L ≈ 5.389 lies 0.1 D below a fold (5.48): the root
+    search inside its bracket must stay on the branch (it starts from the interpolation between the
+    bracket's states), so it is located — λ changes sign across a bracket of ≤ 1e-6 D — and no
+    bracket of the sweep is left with a "not located" warning."""
+    atoms = make_system("mw", 10, 0.25, length=10.0, seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = sweep(atoms, to=5.3, step=0.05, bifurcation_tol=1e-6)
+    assert not [w for w in caught if "not located" in str(w.message)]
+    data = result.data
+    inside = [(b, e) for b, e in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"])
+              if 5.35 < b[0] < 5.40]
+    assert len(inside) == 1
+    (upper, lower), (above, below) = inside[0]
+    assert 0 < upper - lower <= 1e-6 * (1 + 1e-9) and above >= 0 > below
