@@ -88,6 +88,7 @@ class PseudoTransient(Optimizer):
         if not 0 < model_tol < 1:
             raise ValueError(f"model_tol must lie in (0, 1), got {model_tol!r}")
         super().__init__(atoms, **kwargs)
+        self._silent = "logfile" in kwargs and kwargs["logfile"] is None  # ASE then writes to os.devnull
         self.maxstep = self.defaults["maxstep"] if maxstep is None else float(maxstep)
         if not self.maxstep > 0:
             raise ValueError(f"maxstep (D) must be > 0, got {maxstep!r}")
@@ -182,9 +183,9 @@ class PseudoTransient(Optimizer):
             self.max_steps = done  # ends ASE's run loop after this step, unconverged
 
     def log(self, gradient=None):
-        """ASE's log line; nothing without a logfile (ASE's own ``log`` evaluates the energy and the
-        clock at every step even then)."""
-        if self.logfile is not None:
+        """ASE's log line; nothing with ``logfile=None`` (ASE's own ``log`` then evaluates the energy
+        and the clock at every step and writes the line to ``os.devnull``)."""
+        if not self._silent:
             super().log(gradient)
 
     def irun(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
