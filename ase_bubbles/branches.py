@@ -127,6 +127,8 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
         whose sweep stops with :class:`~ase_bubbles.sweep.SweepError` (a state the
         model refuses) is left out with a ``RuntimeWarning``.
     """
+    from .calculators import ModelValidityWarning
+    from .relaxation import relax_with_fallback
     from .sweep import SweepError, sweep
 
     depth = check_int("depth (branch generations)", depth, low=0)
@@ -174,14 +176,17 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
                 x[:, 2] *= start / upper_length
                 atoms.positions = x
                 set_cap_separation(atoms, start)
-                # relax at the first length only, and keep the side if it is a state not known there
-                try:
-                    probe = sweep(atoms, to=start, step=step, start=start, **sweep_options).data
-                except SweepError as exc:
+                # relax at the first length only (the sweep's relaxation, stability test included), and
+                # keep the side if it is a state not known there
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ModelValidityWarning)  # a trial state; the sweep warns
+                    outcome, _ = relax_with_fallback(atoms, branch_settings)
+                if not outcome.converged:
                     warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) not "
-                                  f"followed: {exc}", RuntimeWarning, stacklevel=2)
+                                  f"followed: its first state at L = {start:.6g} D did not converge "
+                                  f"({outcome.reason})", RuntimeWarning, stacklevel=2)
                     continue
-                first, energy = probe["positions"][0], float(probe["energy"][0])
+                first, energy = atoms.positions.copy(), float(atoms.get_potential_energy())
                 known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
                 if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
                        for br, t in known):
