@@ -26,6 +26,7 @@ from _common import machine
 from ase_bubbles.ideal import boerdijk_coxeter
 from ase_bubbles.kernels import contacts as ct
 from ase_bubbles.kernels.softspheres import soft_sphere_forces
+from ase_bubbles.stability import hessian
 from ase_bubbles.system import make_system
 from ase_bubbles.units import RADIUS
 
@@ -107,6 +108,19 @@ def rows(model, repeats):
         ("cached `get_forces` (state check, copy of the result, constraints)", atoms.get_forces),
         ("cached `get_potential_energy`", atoms.get_potential_energy),
     ]
+    if model == "mw":  # the dense force Jacobian (Newton steps, stability test) at the same state
+        from ase_bubbles.kernels import compiled
+
+        solution = calc._solution
+        pieces = [("force Jacobian `centre_force_jacobian` (dense), numpy",
+                   lambda: solution.centre_force_jacobian(compiled_kernel=False))]
+        if compiled.AVAILABLE:
+            pieces.append(("force Jacobian `centre_force_jacobian` (dense), compiled (`fast` extra)",
+                           lambda: solution.centre_force_jacobian(compiled_kernel=True)))
+    else:
+        pieces = []
+    pieces.append(("`stability.hessian` (J of the calculator + trap, as Newton and the stability test use it)",
+                   lambda: hessian(atoms)))
     table += [(name, best_per_call(fn, repeats)) for name, fn in pieces]
     return table
 
