@@ -13,7 +13,10 @@ point is located exactly:
    (``relax_at``), i.e. on the branch it belongs to.  If that state has
    λ < −``eig_tol``, λ(L) along the branch changes sign in the bracket, and its
    zero is found by :func:`scipy.optimize.brentq` on λ(L) — each trial relaxed
-   from the nearest state already computed on the upper side — to ``tol`` (D).
+   from the interpolation between the states computed on either side (or, outside
+   them, from the nearest on the upper side) — to ``tol`` (D).  If the branch is lost
+   inside that bracket (the state with λ < 0 belonged to another branch), the bracket
+   holds where the branch ends instead, and that end is bisected as in 2.
 2. If instead the branch jumps (the relaxed state lies farther than ``jump_tol``
    from the affinely stretched upper state, after the best rotation about the
    axis), the end of the branch is bisected: a trial belongs to the upper branch
@@ -372,10 +375,27 @@ def _search(atoms, correct, branch, hi, lo, recorded, tol, eig_tol, params):
                       "in the final bracket", RuntimeWarning, stacklevel=3)
         return None, False
     except _Lost as exc:
+        # the branch ends inside the bracket, before λ reaches zero on it: locate that end (a fold)
+        end = _branch_end(branch, a, exc.args[0], tol)
+        if end is not None and _jumped(atoms, correct, branch, end[0], lo, recorded, tol, eig_tol):
+            return _event(atoms, branch, *end, params, landed=(lo, recorded)), False
         warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
                       f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=3)
         return None, False
     return _event(atoms, branch, a, b, params), False
+
+
+def _branch_end(branch, found, lost, tol):
+    """Bisect between ``found`` (a length with a state of ``branch``) and ``lost`` (none) to ``tol`` (D):
+    the final bracket (last length with a state, first without) of where the branch ends, or None."""
+    while abs(found - lost) > tol:
+        middle = 0.5 * (found + lost)
+        try:
+            branch.eigenvalue(middle)
+            found = middle
+        except _Lost:
+            lost = middle
+    return (found, lost) if found in branch.states else None
 
 
 def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFAULT_EIG_TOL,

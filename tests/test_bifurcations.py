@@ -135,3 +135,22 @@ def test_root_search_keeps_the_branch_next_to_a_fold():
     assert len(inside) == 1
     (upper, lower), (above, below) = inside[0]
     assert 0 < upper - lower <= 1e-6 * (1 + 1e-9) and above >= 0 > below
+
+
+def test_a_branch_that_ends_inside_a_root_bracket_is_a_fold():
+    """MW N = 10, k/γ = 0.35: the state recorded at L = 8.25 lies 2e-4 D past a pitchfork (8.2502), on a
+    branch that ends right below it (its λ is 2e-5 γ, ~0 against 0.04 at the next step).  The first
+    continuation step lands on another state with λ < 0, and the root search between them loses the
+    branch: that bracket holds a fold of the recorded state's branch, located by bisecting where the
+    branch ends (≤ 1e-6 D), with the path leaving it (the next recorded state is far from it)."""
+    atoms = make_system("mw", 10, 0.35, length=10.0, seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = sweep(atoms, to=8.1, step=0.05, bifurcation_tol=1e-6)
+    assert not [w for w in caught if "not located" in str(w.message)]
+    data = result.data
+    folds = [(tuple(b), e) for b, e, kind in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"],
+                                                 data["bifurcation_kind"]) if kind == "fold" and 8.2 < b[1] <= 8.25]
+    assert len(folds) == 1
+    (upper, lower), (above, after) = folds[0]
+    assert 0 < upper - lower <= 1e-6 * (1 + 1e-9) and 0 <= above < 1e-3 * after
