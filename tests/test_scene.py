@@ -257,7 +257,9 @@ def check_foam_column_cylinder(runs, scene):
     r = runs[0].result
     load = r.cap_force.mean(axis=1)
     assert r.converged.all() and r.length[-1] == pytest.approx(4.5)
-    assert np.all(np.abs(load[r.length > 5.3]) < 1e-6)  # folds at zero load: nothing resists buckling
+    # folds at zero load: nothing resists buckling, so the caps carry only the relaxation's residual —
+    # the z-balance of the chain bounds it by the sum of the residual forces, N fmax
+    assert np.all(np.abs(load[r.length > 5.3]) <= scene.bubbles.n * scene.protocol.fmax)
     assert load[-1] > 1e-3  # jammed against the wall, it carries force
     wall = 0.5 * 1.8 - 0.5  # largest centre distance from the axis inside the D_c = 1.8 D cylinder
     assert r.max_radial[-1] > wall - 0.01  # a bubble at the wall (pressed into it: centre beyond by its indentation)
