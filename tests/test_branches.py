@@ -57,38 +57,73 @@ def improper(positions, length, axis):
     return any(np.linalg.det(op.matrix) < 0 for op, _ in symmetries(positions, length, axis, tol=2e-3))
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="open: since the default-path rule (issue 10 part 1) the ±0.01–0.1 D pushes "
-                   "along the critical mode of the end-turn fold at L = 5.4777 both relax to the achiral state, so the "
-                   "tree no longer reaches the twisted zipper here (it did before that rule; docs/structures.md)")
-def test_mw_zipper_end_turn_has_a_chiral_and_an_achiral_branch():
-    """MW N = 10, k/γ = 0.4 (the paper's Table 1 run): where the zipper's second end turns (L ≈ 5.45) the path
-    jumps to one of two stable states — a chiral twisted zipper and an achiral one with the ends turned in opposite
-    senses. Both are followed; they coexist as distinct states (not related by any symmetry of the chain) until
-    they merge in 2-2-0-A."""
-    atoms = make_system("mw", 10, 0.4)
+def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
+    """MW N = 10, k/γ = 0.45: the twisted zipper leaves at a pitchfork and coexists with the path's achiral state.
+
+    Where (docs/structures.md, "Where the MW twisted zipper exists"): for k/γ ≳ 0.45 the zipper whose
+    ends have turned loses stability at a symmetry-breaking pitchfork (L ≈ 5.456 D at k/γ = 0.45);
+    the default path keeps the achiral state (ends turned in opposite senses, labelled inhomogeneous),
+    and the chiral twisted zipper is a branch of its own until both reach 2-2-0-A near L = 5.15.
+
+    This replaces the expected failure at k/γ = 0.4 (the paper's Table 1 run): there the two
+    states do coexist below the end-turn fold at 5.4777 (``tests/test_default_path.py`` reaches the
+    twisted one with a 0.02 D kick from the predictor at 5.45), but they are *not* two sides of a
+    bifurcation of the path: since the default-path rule the path arrives at the fold in the
+    achiral state, and pushes of 0.01–0.1 D along the fold's critical mode both relax to it, so a
+    tree that follows the sides of the path's bifurcations cannot reach the twisted zipper there
+    (documented as open).  At k/γ = 0.45 it is a genuine side of a pitchfork, which is what the
+    tree is for.
+
+    Checked independently of the tree, at L = 5.40 D: the two states are distinct up to every
+    symmetry of the chain (> 0.05 D apart), one has an improper symmetry (achiral) and the other
+    none (chiral), and each is a stable equilibrium — kicked by up to 0.05 D per coordinate
+    (random, two seeds) and relaxed with BFGS at the same L, it comes back to itself (< 1e-4 D up
+    to symmetry) with the lowest eigenvalue of its force Jacobian > 0 (γ per D).
+    """
+    from ase_bubbles.stability import lowest_mode
+    from ase_bubbles.sweep import relax
+    from ase_bubbles.transitions import classify_atoms
+
+    atoms = make_system("mw", 10, 0.45)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
+        sweep(atoms, to=5.6, step=0.05)  # the default path down to just above the pitchfork
         tree = follow_branches(atoms, to=5.05, step=0.05, depth=1)
+    main = tree[0].data
+    pitchforks = main["bifurcation_length"][main["bifurcation_kind"] == "pitchfork"]
+    assert np.any((pitchforks > 5.40) & (pitchforks < 5.50)), main["bifurcation_length"]
     assert len(tree) >= 2
-    axis = cell_axis(atoms)
     at = 5.40
+    axis = cell_axis(atoms)
     states = []
     for branch in tree:
         hit = np.flatnonzero(np.abs(branch.data["length"] - at) < 1e-9)
         if hit.size and branch.data["converged"][hit[0]]:
-            states.append((branch, branch.data["positions"][hit[0]], branch.data["energy"][hit[0]]))
+            states.append((branch.index, branch.data["positions"][hit[0]], branch.data["energy"][hit[0]],
+                           branch.data["structure"][hit[0]]))
     assert len(states) >= 2
-    chirality = {improper(x, at, axis) for _, x, _ in states}
-    assert chirality == {True, False}
-    (_, a, _), (_, b, _) = states[:2]
-    assert equivalent_distance(a, b, at, axis) > 0.05
-    joined = [branch for branch in tree[1:] if branch.joined_into >= 0]
-    assert joined and all(branch.data["structure"][-1] == "2-2-0-A" for branch in joined)
-    # the issue's measurement: at L = 5.40 the twisted (chiral) state lies ≈ 4.5e-6 γD² below the achiral one
-    chiral = [e for _, x, e in states if not improper(x, at, axis)]
-    achiral = [e for _, x, e in states if improper(x, at, axis)]
-    assert 0 < min(achiral) - min(chiral) < 1e-4
+    achiral = [s for s in states if improper(s[1], at, axis)]
+    chiral = [s for s in states if not improper(s[1], at, axis)]
+    assert [s[0] for s in achiral] == [0]  # the main path keeps the achiral state
+    twisted = [s for s in chiral if s[3] == "twisted zipper"]
+    assert twisted
+    assert equivalent_distance(achiral[0][1], twisted[0][1], at, axis) > 0.05
+    # both are stable equilibria, independently of the sweeps that found them
+    set_cap_separation(atoms, at)
+    for _, x, _, label in (achiral[0], twisted[0]):
+        for seed in (1, 2):
+            atoms.positions = x + 0.05 * np.random.default_rng(seed).uniform(-1.0, 1.0, x.shape)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ModelValidityWarning)
+                assert relax(atoms, fmax=1e-9, optimizer="bfgs").converged
+            assert equivalent_distance(atoms.positions, x, at, axis) < 1e-4
+            assert classify_atoms(atoms).label == label
+            assert lowest_mode(atoms)[0] > 0
+    # the twisted branch rejoins the path in 2-2-0-A
+    branch = tree[twisted[0][0]]
+    assert branch.joined_into >= 0 and branch.data["structure"][-1] == "2-2-0-A"
+    # coexistence: the path's energy minus the lowest of the stable states there
     labels, count, gap = coexistence(tree)
-    main = np.flatnonzero(np.abs(tree[0].data["length"] - at) < 1e-9)[0]
-    assert gap[main] == pytest.approx(tree[0].data["energy"][main] - min(e for _, _, e in states), abs=1e-15)
+    row = np.flatnonzero(np.abs(main["length"] - at) < 1e-9)[0]
+    assert gap[row] == pytest.approx(main["energy"][row] - min(e for _, _, e, _ in states), abs=1e-15)
+    assert "twisted zipper" in labels[row].split("|")

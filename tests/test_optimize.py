@@ -42,25 +42,71 @@ def test_reaches_the_minimum_fire_reaches(model, k, length):
     assert not np.allclose(start, atoms.positions)
 
 
-@pytest.mark.xfail(reason="issue 10 part 1 (branch i10a): the coarse (fmax 1e-3) FIRE sweep now ends, through the "
-                          "default-path rules, on a state from which pure Newton needs ~10 steps (a contact opens and "
-                          "closes on the way); the starting state, not Newton, changed; open", strict=False)
 def test_converges_quadratically_with_an_exact_jacobian():
-    """Soft spheres (analytic Hessian): from 1e-3 to 1e-12 in a handful of steps, one Jacobian each.
+    """Soft spheres (analytic Hessian), N = 10, k/k_b = 0.4, L = 8.0 D, from a coarse (fmax 1e-3) FIRE state.
 
-    Quadratic convergence squares the residual per step (1e-3 → 1e-6 → 1e-12); FIRE, a
-    first-order method, needs hundreds of steps for the same nine orders of magnitude.
+    Newton's method with the exact Jacobian J = −∂F/∂x converges quadratically, and the
+    standard bound says by how much: with e_k = x_k − x* (D, 2-norm over all 3N coordinates)
+    and M a Lipschitz constant of J along the segment from x* to x_k,
+
+        |e_{k+1}| ≤ ‖J(x_k)⁻¹‖ · M/2 · |e_k|²,
+
+    from e_{k+1} = J(x_k)⁻¹ ∫₀¹ [J(x_k) − J(x* + t e_k)] e_k dt.  For soft spheres J is the
+    symmetric Hessian, so ‖J(x_k)⁻¹‖ = 1/λ_min on the free coordinates (the rotation about
+    the axis is an exact zero mode and is left out, as the Newton step leaves it out), and M is
+    estimated independently of the iteration by the secant ‖J(x_k) − J(x*)‖₂ / |e_k|
+    (no contact opens or closes on the way: J is smooth along the segment).
+
+    Why not the residual ratios e_{k+1}/e_k² of the largest force, as this test did before
+    (it is an xfail no more): the state the coarse sweep now prepares has a soft mode
+    (λ_min ≈ 5e-3 k_b), and the force residual mixes stiff and soft components whose Newton
+    constants differ by 10⁴, so its ratios are not a constant; its last value sits at the
+    round-off floor (≈ 1e-14 k_b·D in force, ≈ 1e-14/λ_min ≈ 2e-12 D in position), where no
+    ratio means anything.  The bound is checked only for steps whose error is above 1e-10 D.
+
+    The optimiser's default chord mode (J reused while it predicts the forces) is checked for
+    the "handful of steps, few Jacobians" claim; the bound is checked with a fresh Jacobian
+    at every step (``model_tol`` below the smallest relative miss), which is Newton's method.
     """
+    from ase_bubbles.stability import free_basis, hessian
+
     atoms = make_system("soft", 10, 0.4)
     sweep(atoms, to=8.0, step=0.1, fmax=1e-3, optimizer="fire")
-    residuals = []
-    opt = PseudoTransient(atoms, logfile=None, tau=1e9)
-    opt.attach(lambda: residuals.append(max_force(atoms)))
+    start = atoms.positions.copy()
+    chord = PseudoTransient(atoms, logfile=None, tau=1e9)
+    assert chord.run(fmax=1e-12, steps=50)
+    assert chord.nsteps <= 6 and chord.jacobian_evaluations <= 3
+    # Newton proper: one analytic Jacobian per step
+    atoms.positions = start
+    iterates, contacts = [], []
+    opt = PseudoTransient(atoms, logfile=None, tau=1e9, model_tol=1e-15)
+
+    def record():
+        iterates.append(atoms.positions.copy())
+        contacts.append(len(atoms.calc.results["contact_pairs"]))
+
+    opt.attach(record)
     assert opt.run(fmax=1e-12, steps=50)
-    assert opt.nsteps <= 6, residuals
-    # the last steps contract superlinearly: each ratio smaller than the one before
-    ratios = np.array(residuals[2:]) / np.array(residuals[1:-1])
-    assert ratios[-1] < 1e-2, residuals
+    assert opt.nsteps <= 6 and opt.jacobian_evaluations == opt.nsteps
+    assert len(set(contacts)) == 1  # no contact changes: J is smooth along the iteration
+    PseudoTransient(atoms, logfile=None, tau=1e9, model_tol=1e-15).run(fmax=1e-14, steps=3)  # x* to the floor
+    x_star, j_star = atoms.positions.copy(), hessian(atoms)
+    errors = [np.linalg.norm(x - x_star) for x in iterates]
+    checked = 0
+    for k in range(len(iterates) - 1):
+        if errors[k + 1] < 1e-10:  # at the round-off floor
+            break
+        atoms.positions = iterates[k]
+        jac = hessian(atoms)
+        basis = free_basis(atoms, jac)
+        lowest = np.linalg.eigvalsh(basis.T @ jac @ basis).min()
+        lipschitz = np.linalg.norm(jac - j_star, 2) / errors[k]
+        assert errors[k + 1] <= lipschitz / (2 * lowest) * errors[k] ** 2, (k, errors)
+        checked += 1
+    assert checked >= 2, errors
+    # and superlinear: each step gains more than the one before
+    ratios = np.array(errors[1:checked + 1]) / np.array(errors[:checked])
+    assert np.all(np.diff(ratios) < 0) and ratios[-1] < 1e-2, errors
 
 
 def test_follows_the_flow_off_a_saddle_instead_of_onto_it():
