@@ -252,3 +252,68 @@ def test_mw_n12_reaches_330_through_321b(tmp_path):
         leave = len(chain) - 1 - chain[::-1].index("3-2-1-B")  # the transition out of its last stretch
         widths[column.k] = data["transition_length"][enter] - data["transition_length"][leave]
     assert 0.01 < widths[0.1] < 0.05 < 0.1 - 1e-9 <= widths[0.6], widths
+
+
+@pytest.fixture(scope="module")
+def n12_before_the_route():
+    """MW N = 12 at k/γ = 0.07 and 0.1: the default path (ΔL = 0.05 D) down to L = 4.5 D, in 2-2-0-B."""
+    states = {}
+    for k in (0.07, 0.1):
+        atoms = make_system("mw", 12, k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            result = sweep(atoms, to=4.5, step=0.05)
+        assert result.structure[-1] == "2-2-0-B"
+        states[k] = (atoms, result.positions[-1].copy())
+    return states
+
+
+def _route(atoms, positions, step, tol=0.002):
+    """The sweep 4.5 → 4.05 D from ``positions`` at ΔL = ``step``, with the transitions located to ``tol``."""
+    atoms.positions = positions
+    set_cap_separation(atoms, 4.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        result = sweep(atoms, to=4.05, step=step, transition_tol=tol)
+    assert result.converged.all()
+    return result, list(zip(result.transition_from, result.transition_to))
+
+
+@pytest.mark.parametrize("k", [0.07, 0.1])
+def test_mw_n12_route_to_330_splits_between_k_008_and_009_at_both_steps(n12_before_the_route, k):
+    """Issue 10: where the N = 12 route to 3-3-0 splits, tested at ΔL = 0.05 and 0.01 D.
+
+    The route splits where the 3-2-1-B window after 2-2-0-B closes; docs/structures.md
+    ("Morse–Witten, N = 12") finds it between k/γ = 0.08 and 0.09, not at the paper's ≈ 0.3.  This
+    test takes one k/γ on either side, away from the band k/γ ≈ 0.0825–0.0875 where the sweep's
+    branch after the 2-2-0-B pitchfork at L ≈ 4.39 D (two coexisting stable states) still depends on
+    ΔL (documented there), and sweeps only the lengths of the window (4.5 → 4.05 D) from the same
+    2-2-0-B state at both ΔL:
+
+    - k/γ = 0.1 (above): both sweeps locate the window inhomogeneous → 3-2-1-B → inhomogeneous and
+      its two ends agree to within twice the bracket; at ΔL = 0.01 the window, ≈ 0.02 D wide, also
+      holds recorded relaxed 3-2-1-B steps, found by plain sampling — an independent check of the
+      coarse sweep's refinement, which has no 3-2-1-B step to start from;
+    - k/γ = 0.07 (below): neither sweep records a 3-2-1-B step or locates a 3-2-1-B window (≥ the
+      0.002 D bracket), and both leave 2-2-0-B at the same length (within twice the bracket).
+    """
+    tol = 0.002
+    atoms, positions = n12_before_the_route[k]
+    (coarse, coarse_pairs), (fine, fine_pairs) = (_route(atoms, positions, step, tol) for step in (0.05, 0.01))
+    for result, pairs in ((coarse, coarse_pairs), (fine, fine_pairs)):
+        assert pairs[0] == ("2-2-0-B", "inhomogeneous"), pairs
+    np.testing.assert_allclose(coarse.transition_length[0], fine.transition_length[0], atol=2 * tol)
+    if k > 0.085:
+        ends = []
+        for result, pairs in ((coarse, coarse_pairs), (fine, fine_pairs)):
+            enter = pairs.index(("inhomogeneous", "3-2-1-B"))
+            assert pairs[enter + 1] == ("3-2-1-B", "inhomogeneous"), pairs
+            ends.append(result.transition_length[[enter, enter + 1]])
+        np.testing.assert_allclose(ends[0], ends[1], atol=2 * tol)
+        window = fine.length[fine.structure == "3-2-1-B"]
+        assert len(window) >= 1 and ends[1][1] - tol <= window.min() <= window.max() <= ends[1][0] + tol
+        assert ends[1][0] - ends[1][1] > 5 * tol  # a window, not a glitch at the bracket's scale
+    else:
+        for result, pairs in ((coarse, coarse_pairs), (fine, fine_pairs)):
+            assert "3-2-1-B" not in set(result.structure)
+            assert all("3-2-1-B" not in pair for pair in pairs), pairs
