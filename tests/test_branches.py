@@ -60,10 +60,12 @@ def improper(positions, length, axis):
 def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
     """MW N = 10, k/γ = 0.45: the twisted zipper leaves at a pitchfork and coexists with the path's achiral state.
 
-    Where (docs/structures.md, "Where the MW twisted zipper exists"): for k/γ ≳ 0.45 the zipper whose
-    ends have turned loses stability at a symmetry-breaking pitchfork (L ≈ 5.456 D at k/γ = 0.45);
-    the default path keeps the achiral state (ends turned in opposite senses, labelled inhomogeneous),
+    Where (docs/structures.md, "Where the MW twisted zipper exists"): at k/γ = 0.45 the zipper whose
+    ends have turned loses stability at a symmetry-breaking pitchfork (L ≈ 5.456 D); the default
+    path keeps the achiral state (ends turned in opposite senses, labelled inhomogeneous, stable),
     and the chiral twisted zipper is a branch of its own until both reach 2-2-0-A near L = 5.15.
+    (At k/γ = 0.5 and 0.8 no achiral state stays stable past the pitchfork: the path itself takes
+    the twisted zipper and there is nothing to coexist with.)
 
     This replaces the expected failure at k/γ = 0.4 (the paper's Table 1 run): there the two
     states do coexist below the end-turn fold at 5.4777 (``tests/test_default_path.py`` reaches the
