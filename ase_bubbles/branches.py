@@ -6,7 +6,10 @@ bifurcation located on a branch (:mod:`ase_bubbles.bifurcations`: pitchfork, fol
 complex pair or crossing), both sides are followed: the state just above the
 bifurcation pushed by ± ``kick`` D along the critical mode (for a fold, the
 unstable direction past its end), relaxed with the sweep's stability test at the next
-length of the parent's grid, and compressed on as a sweep of its own.  A new branch
+length of the parent's grid, and compressed on as a sweep of its own.  So is every
+stable state the main path's default-path rule set aside where it chose between the
+two sides of a soft mode (:mod:`ase_bubbles.default_path`: e.g. the twisted zipper
+next to the achiral state it keeps after a fold).  A new branch
 is kept only if its first state differs from the parent's and from every branch
 already known at that length *up to the chain's symmetries*
 (:func:`ase_bubbles.symmetry.equivalent_distance` ≤ ``same_tol``: rotation about the
@@ -56,7 +59,8 @@ class Branch:
 
     ``index`` 0 is the main path; ``parent`` the index of the branch it leaves (−1 for
     the main path) at that branch's bifurcation number ``bifurcation`` (an index into the
-    parent's ``bifurcation_*`` datasets), along ``side`` (+1 or −1 times the critical mode);
+    parent's ``bifurcation_*`` datasets; −1, with ``side`` 0, for a state the default path
+    set aside), along ``side`` (+1 or −1 times the critical mode);
     ``data`` the sweep's datasets from ``start_length`` (D) on; ``joined_into`` and
     ``joined_at`` the branch and length (D) where it merged into another (−1, NaN if never).
     """
@@ -96,7 +100,8 @@ def _same(atoms, a, b, length, tol, energies=None):
 
 def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_tol=DEFAULT_SAME_TOL,
                     bifurcation_tol=1e-6, main=None, **sweep_options):
-    """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation.
+    """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation,
+    or that the default path set aside (:mod:`ase_bubbles.default_path`, the ``alternative_*`` datasets).
 
     Parameters
     ----------
@@ -157,67 +162,82 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
         if parent.depth >= depth:
             continue
         started = 0
-        data = parent.data
-        for b, (length, kind) in enumerate(zip(data.get("bifurcation_length", []), data.get("bifurcation_kind", []))):
+        for b, side, start, x in _seeds(parent.data, grid, kick):
             if started >= width:
                 break
-            below = grid[(grid - length) * np.sign(grid[-1] - grid[0]) > 1e-12]
-            if below.size == 0:
+            what = (f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode)" if b >= 0 else
+                    f"branch set aside by the default path at L = {start:.6g} D")
+            atoms.positions = x
+            set_cap_separation(atoms, start)
+            # relax at the first length only (the sweep's relaxation, stability test included), and
+            # keep the side if it is a state not known there
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ModelValidityWarning)  # a trial state; the sweep warns
+                outcome, _ = relax_with_fallback(atoms, branch_settings)
+            if not outcome.converged:
+                warnings.warn(f"{what} not followed: its first state at L = {start:.6g} D did not converge "
+                              f"({outcome.reason})", RuntimeWarning, stacklevel=2)
                 continue
-            start = float(below[0])
-            upper = np.asarray(data["bifurcation_upper_positions"][b])
-            upper_length = float(data["bifurcation_bracket"][b][0])
-            mode = np.asarray(data["bifurcation_mode"][b])
-            mode = mode / np.abs(mode).max()
-            for side in (+1, -1):
-                if started >= width:
-                    break
-                x = upper + side * kick * mode
-                x[:, 2] *= start / upper_length
-                atoms.positions = x
-                set_cap_separation(atoms, start)
-                # relax at the first length only (the sweep's relaxation, stability test included), and
-                # keep the side if it is a state not known there
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", ModelValidityWarning)  # a trial state; the sweep warns
-                    outcome, _ = relax_with_fallback(atoms, branch_settings)
-                if not outcome.converged:
-                    warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) not "
-                                  f"followed: its first state at L = {start:.6g} D did not converge "
-                                  f"({outcome.reason})", RuntimeWarning, stacklevel=2)
-                    continue
-                first, energy = atoms.positions.copy(), float(atoms.get_potential_energy())
-                known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
-                if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
-                       for br, t in known):
-                    continue  # the parent's own path, or a symmetric image of a known branch
-                last = parent.depth + 1 == depth
+            first, energy = atoms.positions.copy(), float(atoms.get_potential_energy())
+            known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
+            if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
+                   for br, t in known):
+                continue  # the parent's own path, or a symmetric image of a known branch
+            last = parent.depth + 1 == depth
 
-                def joined(rows, tree=tuple(tree)):
-                    """Has the branch reached a state of a known branch (then it is joined there)?"""
-                    length, here = float(rows["length"][-1]), rows["positions"][-1]
-                    return len(rows["length"]) > 1 and any(
-                        _same(atoms, here, other.data["positions"][t], length, same_tol,
-                              (float(rows["energy"][-1]), other.data["energy"][t]))
-                        for other in tree for t in [_state_at(other, length)] if t is not None)
+            def joined(rows, tree=tuple(tree)):
+                """Has the branch reached a state of a known branch (then it is joined there)?"""
+                length, here = float(rows["length"][-1]), rows["positions"][-1]
+                return len(rows["length"]) > 1 and any(
+                    _same(atoms, here, other.data["positions"][t], length, same_tol,
+                          (float(rows["energy"][-1]), other.data["energy"][t]))
+                    for other in tree for t in [_state_at(other, length)] if t is not None)
 
-                try:
-                    result = sweep(atoms, to=to, step=step, start=start, until=joined,
-                                   bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
-                except SweepError as exc:  # e.g. a state the model refuses: the branch is not recorded
-                    warnings.warn(f"branch from bifurcation {b} of branch {parent.index} ({side:+d} mode) "
-                                  f"abandoned: {exc}", RuntimeWarning, stacklevel=2)
-                    continue
-                child = {key: result.data[key] for key in result.data
-                         if key in BRANCH_DATASETS or key.startswith("bifurcation_")}
-                branch = Branch(len(tree), parent.index, b, side, parent.depth + 1, child)
-                _join(atoms, branch, tree, same_tol)
-                tree.append(branch)
-                todo.append(branch.index)
-                started += 1
+            try:
+                result = sweep(atoms, to=to, step=step, start=start, until=joined,
+                               bifurcation_tol=None if last else bifurcation_tol, **sweep_options)
+            except SweepError as exc:  # e.g. a state the model refuses: the branch is not recorded
+                warnings.warn(f"{what} abandoned: {exc}", RuntimeWarning, stacklevel=2)
+                continue
+            child = {key: result.data[key] for key in result.data
+                     if key in BRANCH_DATASETS or key.startswith("bifurcation_")}
+            branch = Branch(len(tree), parent.index, b, side, parent.depth + 1, child)
+            _join(atoms, branch, tree, same_tol)
+            tree.append(branch)
+            todo.append(branch.index)
+            started += 1
     atoms.positions = main.data["positions"][-1]
     set_cap_separation(atoms, float(grid[-1]))
     return tree
+
+
+def _seeds(data, grid, kick):
+    """The first states of the branches that may leave a path (its datasets ``data``), in path order:
+    ``(bifurcation index, side, L, positions)``.
+
+    From each bifurcation both sides: the state above it pushed by ± ``kick`` along the critical
+    mode, stretched affinely to the next length of ``grid`` below it; and each stable state the
+    default path set aside (``alternative_*``, bifurcation index −1, side 0) at its own length.
+    """
+    direction = np.sign(grid[-1] - grid[0])
+    seeds = []
+    for b, length in enumerate(data.get("bifurcation_length", [])):
+        below = grid[(grid - length) * direction > 1e-12]
+        if below.size == 0:
+            continue
+        start = float(below[0])
+        upper = np.asarray(data["bifurcation_upper_positions"][b])
+        upper_length = float(data["bifurcation_bracket"][b][0])
+        mode = np.asarray(data["bifurcation_mode"][b])
+        mode = mode / np.abs(mode).max()
+        for side in (+1, -1):
+            x = upper + side * kick * mode
+            x[:, 2] *= start / upper_length
+            seeds.append((b, side, start, x))
+    for length, x in zip(data.get("alternative_length", []), data.get("alternative_positions", [])):
+        seeds.append((-1, 0, float(length), np.array(x, dtype=float)))
+    # path order: by length along the path, bifurcations before a state set aside at the same length
+    return sorted(seeds, key=lambda seed: (direction * seed[2], seed[0] < 0))
 
 
 def _join(atoms, branch, tree, same_tol):

@@ -24,7 +24,10 @@ makes the choice itself, by one rule:
    :data:`ENERGY_TOL` (relative); else the + side (positive amplitude along v).
 
 Mirror images (the two sides of a buckling pitchfork) have equal |χ| and
-energy: the + side is kept, so the path is the same for every optimiser.
+energy: the + side is kept, so the path is the same for every optimiser.  The
+stable outcome not kept is recorded (the sweep's ``alternative_*`` datasets), and
+the branch tree (:func:`ase_bubbles.branches.follow_branches`) follows it when it is
+not a symmetric image of a known state.
 
 Units: lengths in D; eigenvalues in force per D; energies in k_b·D² or γD².
 """
@@ -95,7 +98,7 @@ def preferred(outcomes):
     return best
 
 
-def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
+def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK, set_aside=None):
     """Steps 2 and 3: the outcomes on both sides of the soft ``mode``; keep the preferred stable one.
 
     First a plain relaxation from the predictor.  Its side is its amplitude
@@ -121,6 +124,10 @@ def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
         left holding the kept side's entries.
     kick : float
         Displacement (D) of the bubble that moves most.
+    set_aside : list, optional
+        Receives ``(positions (N, 3), energy)`` of every converged, stable outcome that is
+        not kept (and not the kept state): the other branch at this step, for the branch
+        tree (:func:`ase_bubbles.branches.follow_branches`).
 
     Returns
     -------
@@ -161,6 +168,8 @@ def relax_both_sides(atoms, mode, relax, memo=None, kick=BRANCH_KICK):
     k = preferred([(chi, energy) for _, _, _, _, chi, energy, _ in found])
     side, result, value, positions, _, _, saved = found[k]
     result.steps += sum(other[1].steps for j, other in enumerate(found) if j != k)
+    if set_aside is not None:
+        set_aside.extend((other[3], other[5]) for j, other in enumerate(found) if j != k)
     atoms.positions = positions
     if memo is not None:
         memo.clear()

@@ -82,6 +82,8 @@ DATASET_UNITS = {
     "bifurcation_eigenvalue": "stiffness", "bifurcation_imag": "stiffness", "bifurcation_mode": "1",
     "bifurcation_from": "1", "bifurcation_to": "1", "bifurcation_symmetry": "1",
     "bifurcation_upper_positions": "D", "bifurcation_lower_positions": "D",
+    # the stable states the default path set aside (ase_bubbles.default_path)
+    "alternative_length": "D", "alternative_positions": "D", "alternative_energy": "energy",
     "parent": "1", "bifurcation": "1", "side": "1", "depth": "1", "joined_into": "1", "joined_at": "D",
     "coexisting": "1", "coexisting_count": "1", "energy_above_lowest": "energy", "hysteresis_length": "D",
 }

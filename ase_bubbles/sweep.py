@@ -159,6 +159,18 @@ def locate_transitions(atoms, recorder, tol, relax_at, params=None):
                             relax_at, tol, params)
 
 
+def alternative_arrays(alternatives, lengths, n):
+    """HDF5-ready ``alternative_length`` (A,), ``alternative_positions`` (A, N, 3), ``alternative_energy`` (A,)
+    of the states the default path set aside at recorded lengths (D; energy unit); {} if none."""
+    recorded = np.asarray(lengths, dtype=float)
+    kept = [a for a in alternatives if np.any(np.abs(recorded - a[0]) <= 1e-9)]
+    if not kept:
+        return {}
+    return {"alternative_length": np.array([a[0] for a in kept], dtype=float),
+            "alternative_positions": np.array([a[1] for a in kept], dtype=float).reshape(-1, n, 3),
+            "alternative_energy": np.array([a[2] for a in kept], dtype=float)}
+
+
 def sweep_lengths(start, to, step):
     """Cap separations from ``start`` to ``to`` (both included) in steps of ``step`` (D)."""
     count = int(np.floor(abs(to - start) / step + 1e-9))
@@ -365,9 +377,11 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             warnings.simplefilter("ignore", ModelValidityWarning)
             if branch is not None:
                 start = atoms.positions.copy()
+                aside = []
                 both = relax_both_sides(atoms, branch, lambda: relax_with_fallback(atoms, with_settings, memo),
-                                        memo)
+                                        memo, set_aside=aside)
                 if both is not None:
+                    alternatives.extend((cap_separation(atoms), x, energy) for x, energy in aside)
                     return both[:2]
                 atoms.positions = start
             return relax_with_fallback(atoms, with_settings, memo)
@@ -445,6 +459,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             length, previous = target, here
 
     warned = []  # the model-validity warning, once per sweep
+    alternatives = []  # (L, positions, energy) of the stable states the default path set aside
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -464,6 +479,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
                 locate_transitions(atoms, recorder, settings.transition_tol,
                                    lambda target: attempt(target, 0, branch_rule=False)[0].converged,
                                    classifier_params))
+        recorder.extra.update(alternative_arrays(alternatives, recorder.rows["length"], len(atoms)))
         if settings.bifurcation_tol is not None:
             recorder.extra.update(bifurcation_arrays(locate_bifurcations(
                 atoms, recorder.rows["length"], recorder.rows["positions"], tol=settings.bifurcation_tol,

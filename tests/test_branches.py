@@ -67,14 +67,8 @@ def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
     (At k/γ = 0.5 and 0.8 no achiral state stays stable past the pitchfork: the path itself takes
     the twisted zipper and there is nothing to coexist with.)
 
-    This replaces the expected failure at k/γ = 0.4 (the paper's Table 1 run): there the two
-    states do coexist below the end-turn fold at 5.4777 (``tests/test_default_path.py`` reaches the
-    twisted one with a 0.02 D kick from the predictor at 5.45), but they are *not* two sides of a
-    bifurcation of the path: since the default-path rule the path arrives at the fold in the
-    achiral state, and pushes of 0.01–0.1 D along the fold's critical mode both relax to it, so a
-    tree that follows the sides of the path's bifurcations cannot reach the twisted zipper there
-    (documented as open).  At k/γ = 0.45 it is a genuine side of a pitchfork, which is what the
-    tree is for.
+    At k/γ = 0.45 it is a genuine side of a pitchfork of the path; at k/γ = 0.4 (the next test) it
+    is the state the default path set aside below the end-turn fold.
 
     Checked independently of the tree, at L = 5.40 D: the two states are distinct up to every
     symmetry of the chain (> 0.05 D apart), one has an improper symmetry (achiral) and the other
@@ -82,10 +76,6 @@ def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
     (random, two seeds) and relaxed with BFGS at the same L, it comes back to itself (< 1e-4 D up
     to symmetry) with the lowest eigenvalue of its force Jacobian > 0 (γ per D).
     """
-    from ase_bubbles.stability import lowest_mode
-    from ase_bubbles.sweep import relax
-    from ase_bubbles.transitions import classify_atoms
-
     atoms = make_system("mw", 10, 0.45)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelValidityWarning)
@@ -94,8 +84,41 @@ def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
     main = tree[0].data
     pitchforks = main["bifurcation_length"][main["bifurcation_kind"] == "pitchfork"]
     assert np.any((pitchforks > 5.40) & (pitchforks < 5.50)), main["bifurcation_length"]
+    _assert_twisted_zipper_coexists(atoms, tree, 5.40)
+
+
+def test_mw_twisted_zipper_set_aside_at_the_end_turn_fold_is_a_branch():
+    """MW N = 10, k/γ = 0.4 (the paper's Table 1 run): below the fold where the zipper's second end
+    turns (L = 5.4777 D) two stable states coexist, the achiral one the default path keeps and the
+    twisted zipper.  They are not two sides of a bifurcation of the path (pushes of 0.01–0.1 D along
+    the fold's critical mode both relax to the achiral state), but the default path's choice between
+    the two sides of the soft mode at L = 5.45 finds the twisted zipper and sets it aside
+    (``alternative_*``); the tree follows it as a branch, which coexists with the path and rejoins it
+    in 2-2-0-A.  Checked at L = 5.40 as in the k/γ = 0.45 test (distinct up to symmetry, achiral and
+    chiral, each stable under random kicks, positive lowest eigenvalue)."""
+    atoms = make_system("mw", 10, 0.4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        sweep(atoms, to=5.6, step=0.05)
+        tree = follow_branches(atoms, to=5.05, step=0.05, depth=1)
+    main = tree[0].data
+    folds = main["bifurcation_length"][main["bifurcation_kind"] == "fold"]
+    assert np.any((folds > 5.47) & (folds < 5.48)), main["bifurcation_length"]
+    assert np.any(np.abs(main["alternative_length"] - 5.45) < 1e-9)
+    assert any(branch.bifurcation == -1 and branch.side == 0 for branch in tree[1:])
+    _assert_twisted_zipper_coexists(atoms, tree, 5.40)
+
+
+def _assert_twisted_zipper_coexists(atoms, tree, at):
+    """The path (branch 0) holds an achiral state at L = ``at`` (D) and a branch of the tree a twisted
+    zipper, distinct up to symmetry, both stable under random kicks; the twisted one rejoins the path in
+    2-2-0-A, and ``coexistence`` reports it with the right energy gap."""
+    from ase_bubbles.stability import lowest_mode
+    from ase_bubbles.sweep import relax
+    from ase_bubbles.transitions import classify_atoms
+
+    main = tree[0].data
     assert len(tree) >= 2
-    at = 5.40
     axis = cell_axis(atoms)
     states = []
     for branch in tree:
