@@ -38,7 +38,10 @@ bisected L of each change of structure; ``transition_bracket`` (T, 2), the
 final bracket (uncompressed side first); ``transition_from``, ``transition_to``
 (T,) the labels on either side; ``transition_reproduced`` (T,) bool, False where
 the bisection from the upper state never reached the recorded lower label (a
-branch choice: the length is then the bracket's lower end).
+branch choice: the length is then the bracket's lower end).  Where the default path
+set a second stable state aside (:mod:`ase_bubbles.default_path`):
+``alternative_length`` (A,), ``alternative_positions`` (A, N, 3),
+``alternative_energy`` (A,).
 
 Root attributes: ``kind``, ``model``, ``n``, ``k`` (trap constant), every
 calculator and sweep parameter, ``diameters``, ``axis``, ``units_length``,
