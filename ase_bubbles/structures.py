@@ -308,7 +308,8 @@ def _contacts_from_list(contacts, z, z_mid, n):
     """Bubble pairs (i < j) and cap contacts (N, 2) from a list of pairs, j < 0 = a cap.
 
     The cap of an entry is the one nearer to the bubble.  Returns ``caps=None``
-    if the list has no cap entries.
+    if the list has no cap entries.  The pairs come sorted lexicographically,
+    each once.
     """
     arr = np.asarray(contacts, dtype=float).reshape(-1, 2) if len(contacts) else np.zeros((0, 2))
     if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
@@ -317,16 +318,19 @@ def _contacts_from_list(contacts, z, z_mid, n):
     if np.any(arr >= n):
         raise ValueError(f"contacts: bubble index out of range for N = {n}")
     neg = arr < 0
+    cap_rows = neg.any(axis=1)
     if np.any(neg.all(axis=1)):
         raise ValueError("contacts: a pair needs at least one bubble index >= 0")
-    bub = arr[~neg.any(axis=1)]
+    bub = arr[~cap_rows]
     if np.any(bub[:, 0] == bub[:, 1]):
         raise ValueError("contacts: a bubble cannot touch itself")
-    pairs = np.unique(np.sort(bub, axis=1), axis=0).reshape(-1, 2)
-    if not neg.any():
+    # unique sorted pairs: (i, j) with 0 <= i < j < n sort lexicographically as the key i n + j
+    key = np.unique(np.minimum(bub[:, 0], bub[:, 1]) * n + np.maximum(bub[:, 0], bub[:, 1]))
+    pairs = np.column_stack([key // n, key % n]).reshape(-1, 2)
+    if not cap_rows.any():
         return pairs, None
     caps = np.zeros((n, 2), dtype=int)
-    for b in np.where(neg[:, 0], arr[:, 1], arr[:, 0])[neg.any(axis=1)]:
+    for b in np.where(neg[:, 0], arr[:, 1], arr[:, 0])[cap_rows].tolist():
         caps[b, int(z[b] > z_mid)] = 1
     return pairs, caps
 
@@ -336,35 +340,119 @@ def _layers(zs, tol):
     return np.concatenate([[0], np.cumsum(np.diff(zs) > tol)]).astype(int)
 
 
-def _fits(got, want, extra):
-    """Contact offsets ``got`` are ``want`` plus at most ``extra[d]`` more at each offset d."""
-    return all(want.get(d, 0) <= got.get(d, 0) <= want.get(d, 0) + extra.get(d, 0) for d in set(got) | set(want))
+#: Largest layer offset of any pattern: the contact histograms hold offsets −R..R.
+_REACH = max(max(offsets) for _, offsets in PATTERNS.values())
+_WIDTH = 2 * _REACH + 1
+_OFFSETS = np.arange(-_REACH, _REACH + 1)
+_TABLES = {}
 
 
-def _match(pattern, layer, sizes, nbrs, lo, hi, window, complete=True, extra=None):
+def _pattern_tables(closed_dimers):
+    """Per pattern (in :data:`PATTERNS` order): names, layer sizes, and the contacts each offset
+    −R..R needs (``low``) and may have on top (``extra``, :data:`OPTIONAL`), as (P, 2R + 1) arrays."""
+    key = bool(closed_dimers)
+    if key not in _TABLES:
+        names = list(PATTERNS)
+        low = np.zeros((len(names), _WIDTH), dtype=int)
+        extra = np.zeros((len(names), _WIDTH), dtype=int)
+        for row, name in enumerate(names):
+            for off, c in PATTERNS[name][1].items():
+                low[row, off + _REACH] = c
+            for off, c in (OPTIONAL.get(name, {}) if key else {}).items():
+                extra[row, off + _REACH] = c
+        sizes = np.array([PATTERNS[name][0] for name in names])
+        for a in (low, extra, sizes):
+            a.setflags(write=False)
+        _TABLES[key] = (names, sizes, low, extra)
+    return _TABLES[key]
+
+
+class _Histogram:
+    """Contact layer offsets of every bubble under one layering (O(N + P) arrays).
+
+    ``counts[k, d + R]``: contacts of bubble k with a bubble d layers away, |d| ≤ R;
+    the rarer contacts farther away are listed (``far_src``: the bubble,
+    ``far_layer``: its partner's layer).
+    """
+
+    def __init__(self, src, dst, layer, sizes):
+        n = len(layer)
+        self.layer, self.sizes = layer, np.asarray(sizes)
+        d = layer[dst] - layer[src]
+        near = np.abs(d) <= _REACH
+        self.counts = np.bincount(src[near] * _WIDTH + (d[near] + _REACH), minlength=n * _WIDTH).reshape(n, _WIDTH)
+        self.far_src, self.far_layer = src[~near], layer[dst[~near]]
+        self.far = np.bincount(self.far_src, minlength=n)
+        self._fits, self._off_size = {}, {}
+
+    def off_size(self, m):
+        """Prefix counts (a list, one more than the layers) of the layers whose size is not m."""
+        if m not in self._off_size:
+            self._off_size[m] = [0] + np.cumsum(self.sizes != m).tolist()
+        return self._off_size[m]
+
+    def window_mask(self, a, b):
+        """(N, 2R + 1) bool: the layer at each offset of each bubble lies in layers a..b."""
+        target = self.layer[:, None] + _OFFSETS
+        return (target >= a) & (target <= b)
+
+    def fits(self, rows, a, b, with_extra):
+        """Which bubbles have pattern rows[r] counting only contacts with layers a..b (the pattern
+        truncated to them), plus at most its optional contacts if ``with_extra``: per pattern, the
+        prefix counts over the layers (a list of len(sizes) + 1) of the bubbles that do not."""
+        key = (tuple(rows), a, b, with_extra)
+        if key not in self._fits:
+            names, _, low, extra = self._tables
+            inside = self.window_mask(a, b)
+            got = np.where(inside, self.counts, 0)[None]
+            want = np.where(inside[None], low[list(rows)][:, None, :], 0)
+            top = want + (np.where(inside[None], extra[list(rows)][:, None, :], 0) if with_extra else 0)
+            far = np.bincount(self.far_src[(self.far_layer >= a) & (self.far_layer <= b)], minlength=len(self.layer))
+            ok = np.all((got >= want) & (got <= top), axis=2) & (far == 0)[None]
+            # prefix counts over the layers of the bubbles that do not fit, one list per pattern
+            n_layers = len(self.sizes)
+            bad = np.bincount((np.arange(len(rows))[:, None] * n_layers + self.layer[None, :]).ravel(),
+                              (~ok).ravel(), len(rows) * n_layers).reshape(len(rows), n_layers)
+            self._fits[key] = np.concatenate([np.zeros((len(rows), 1)), np.cumsum(bad, axis=1)], axis=1).tolist()
+        return self._fits[key]
+
+
+def _histograms(pairs, by_rank, by_height, params):
+    """:class:`_Histogram` of the z-order (rank) and of the height layering."""
+    pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    tables = _pattern_tables(params.closed_dimers_422)
+    out = []
+    for lay, sizes in (by_rank[:2], by_height[:2]):
+        hist = _Histogram(src, dst, np.asarray(lay), sizes)
+        hist._tables = tables
+        out.append(hist)
+    return out
+
+
+def _match(pattern, hist, lo, hi, window, complete=True, extra=False):
     """Do all bubbles in layers lo..hi have ``pattern``, counting contacts inside ``window``?
 
     ``window = (a, b)``: only contacts with layers a..b count and the pattern is
     truncated to them.  Layers lo..hi must all have the pattern's size, and
     (if ``complete``) one of them must see its complete pattern inside the
     window; else the window need only span reach + 1 layers.  ``extra``:
-    optional contacts ({offset: at most}) a bubble may have on top.
+    allow the pattern's optional contacts (:data:`OPTIONAL`) on top.
+    ``hist``: the :class:`_Histogram` of the pattern's layering.
     """
     m, offsets = PATTERNS[pattern]
-    extra = extra or {}
     reach = max(offsets)
     a, b = window
-    if lo > hi or any(s != m for s in sizes[lo:hi + 1]):
+    off_size = hist.off_size(m)
+    if lo > hi or off_size[hi + 1] - off_size[lo] > 0:
         return False
     if (max(lo, a + reach) > min(hi, b - reach)) if complete else (b - a < reach):
         return False
-    for k in np.flatnonzero((layer >= lo) & (layer <= hi)):
-        want = {d: c for d, c in offsets.items() if a <= layer[k] + d <= b}
-        allowed = {d: c for d, c in extra.items() if a <= layer[k] + d <= b}
-        got = Counter(int(layer[c] - layer[k]) for c in nbrs[k] if a <= layer[c] <= b)
-        if not _fits(got, want, allowed):
-            return False
-    return True
+    names = hist._tables[0]
+    group = [i for i, name in enumerate(names) if PATTERNS[name][0] == m]
+    bad = hist.fits(group, a, b, extra)[group.index(names.index(pattern))]
+    return bad[hi + 1] - bad[lo] == 0
 
 
 def _optional(name, params):
@@ -372,7 +460,7 @@ def _optional(name, params):
     return OPTIONAL.get(name, {}) if params.closed_dimers_422 else {}
 
 
-def _find_pattern(nbrs, by_rank, by_height, params):
+def _find_pattern(hists, by_rank, by_height, params):
     """First pattern of :data:`PATTERNS` that holds, and whether the end bubbles join it.
 
     Tried in turn: (1) every bubble, truncated at the chain ends (ends join;
@@ -382,20 +470,22 @@ def _find_pattern(nbrs, by_rank, by_height, params):
     themselves, truncated at the core ends (end bubbles off the pattern that
     take contacts from their neighbours, e.g. on the axis).  The optional
     contacts (:data:`OPTIONAL`) are allowed in (2) and (3), for core bubbles.
+    ``hists``: the (rank, height) :class:`_Histogram` pair of :func:`_histograms`.
     """
     for name, (m, _) in PATTERNS.items():
         layer, sizes, bottom, top = by_rank if m == 1 else by_height
+        hist = hists[0] if m == 1 else hists[1]
         last = len(sizes) - 1
-        extra = _optional(name, params)  # core bubbles only: a closed end dimer is 'ends not in the pattern'
-        if _match(name, layer, sizes, nbrs, 0, last, (0, last), complete=False):
+        extra = bool(_optional(name, params))  # core bubbles only: a closed end dimer is 'ends not in the pattern'
+        if _match(name, hist, 0, last, (0, last), complete=False):
             return name, True, (layer, bottom, top)
         for window in ((0, last), (bottom + 1, top - 1)):
-            if _match(name, layer, sizes, nbrs, bottom + 1, top - 1, window, extra=extra):
+            if _match(name, hist, bottom + 1, top - 1, window, extra=extra):
                 return name, False, (layer, bottom, top)
     return "", None, (by_height[0], by_height[2], by_height[3])
 
 
-def environments(pairs, by_rank, by_height, params, truncate=False):
+def environments(pairs, by_rank, by_height, params, truncate=False, hists=None):
     """Notation of the first pattern of :data:`PATTERNS` whose environment each bubble has, or ''.
 
     ``pairs``: (P, 2) touching bubbles.  ``by_rank = (rank, sizes)`` and
@@ -407,43 +497,27 @@ def environments(pairs, by_rank, by_height, params, truncate=False):
     :data:`OPTIONAL`).  ``truncate``: drop the offsets that fall outside the
     chain (first to last layer), so that the end bubbles have the pattern
     truncated at the chain ends; otherwise the pattern is untruncated.
-    Vectorised over bubbles: a histogram of contact offsets per bubble, so the
-    cost is O(N + P).
+    ``hists``: the histograms of :func:`_histograms` for these arguments, if
+    already built.  Vectorised over bubbles and patterns: a histogram of
+    contact offsets per bubble, so the cost is O(N + P).
 
     Returns
     -------
     (N,) array of str
     """
-    pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    hists = _histograms(pairs, by_rank, by_height, params) if hists is None else hists
+    names, sizes, low, extra = _pattern_tables(params.closed_dimers_422)
     n = len(by_rank[0])
-    reach = max(max(offsets) for _, offsets in PATTERNS.values())
-    width = 2 * reach + 1
-    result = np.full(n, "", dtype=object)
-    histograms = {}
-    for key, (lay, sizes) in (("rank", by_rank), ("height", by_height)):
-        lay = np.asarray(lay)
-        src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        d = lay[dst] - lay[src]
-        near = np.abs(d) <= reach
-        counts = np.zeros((n, width), dtype=int)
-        np.add.at(counts, (src[near], d[near] + reach), 1)
-        far = np.bincount(src[~near], minlength=n)
-        histograms[key] = (lay, np.asarray(sizes), counts, far)
-    for name, (m, want) in PATTERNS.items():
-        lay, sizes, counts, far = histograms["rank" if m == 1 else "height"]
-        low, extra = np.zeros(width, dtype=int), np.zeros(width, dtype=int)
-        for off, c in want.items():
-            low[off + reach] = c
-        for off, c in _optional(name, params).items():
-            extra[off + reach] = c
-        low = np.broadcast_to(low, (n, width))
+    fits = np.zeros((n, len(names)), dtype=bool)
+    for hist, rows in ((hists[0], np.flatnonzero(sizes == 1)), (hists[1], np.flatnonzero(sizes > 1))):
+        counts = hist.counts[:, None, :]
+        want = low[rows][None, :, :]
         if truncate:
-            inside = (lay[:, None] + np.arange(-reach, reach + 1) >= 0) & (
-                lay[:, None] + np.arange(-reach, reach + 1) < len(sizes))
-            low = np.where(inside, low, 0)
-        fits = (sizes[lay] == m) & (far == 0) & np.all((counts >= low) & (counts <= low + extra), axis=1)
-        result[(result == "") & fits] = name
+            want = np.where(hist.window_mask(0, len(hist.sizes) - 1)[:, None, :], want, 0)
+        top = want + extra[rows][None, :, :]
+        fits[:, rows] = (np.all((counts >= want) & (counts <= top), axis=2) & (hist.far == 0)[:, None]
+                         & (hist.sizes[hist.layer][:, None] == sizes[rows][None, :]))
+    result = np.array(names + [""], dtype=object)[np.where(fits.any(axis=1), fits.argmax(axis=1), len(names))]
     return result
 
 
@@ -452,7 +526,8 @@ def _twist(u, layer, sizes, tol):
     sizes = np.asarray(sizes)
     m = int(Counter(sizes.tolist()).most_common(1)[0][0])
     p = 2 if m <= 2 else m
-    w = np.array([np.sum(u[layer == k] ** p) for k in range(len(sizes))])
+    up = u**p
+    w = np.bincount(layer, up.real, len(sizes)) + 1j * np.bincount(layer, up.imag, len(sizes))
     ok = (sizes == m) & (np.abs(w) / m > tol**p)
     good = ok[:-1] & ok[1:]
     if not good.any():
@@ -560,11 +635,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     if caps is None:
         caps = np.column_stack([z - z_lo < 0.5 + params.cap_tol, z_hi - z < 0.5 + params.cap_tol]).astype(int)
 
-    nbrs = [[] for _ in range(n)]
-    for a, b in pairs:
-        nbrs[a].append(b)
-        nbrs[b].append(a)
-    bubble_contacts = np.array([len(x) for x in nbrs], dtype=int)
+    bubble_contacts = np.bincount(pairs.ravel(), minlength=n)
 
     order = np.argsort(z, kind="stable")
     rank = np.empty(n, dtype=int)
@@ -583,18 +654,20 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     planar = planarity <= params.planarity_tol
 
     # rank (z order) contact offsets: chain, zipper and doublet bookkeeping
-    rank_pairs = {(min(rank[a], rank[b]), max(rank[a], rank[b])) for a, b in pairs}
+    rank_list = rank.tolist()
+    rank_pairs = {(min(rank_list[a], rank_list[b]), max(rank_list[a], rank_list[b])) for a, b in pairs.tolist()}
     offsets = Counter(q - p for p, q in rank_pairs)
     zip_starts = sorted(p for p, q in rank_pairs if q - p == 2)
     zipped = sorted(set(zip_starts) | {p + 2 for p in zip_starts})
     path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
 
-    environment = environments(pairs, by_rank[:2], by_height[:2], params).tolist()
+    hists = _histograms(pairs, by_rank, by_height, params)
+    environment = environments(pairs, by_rank[:2], by_height[:2], params, hists=hists).tolist()
 
     central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
     middle_contacts = int(bubble_contacts[central].max())
 
-    notation, ends, (lay, bottom, top) = _find_pattern(nbrs, by_rank, by_height, params)
+    notation, ends, (lay, bottom, top) = _find_pattern(hists, by_rank, by_height, params)
     core = (lay > bottom) & (lay < top)
     u = xy[:, 0] + 1j * xy[:, 1]
     half_twists = _half_twists(u, order[core[order]], params.straight_tol)
