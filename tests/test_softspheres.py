@@ -89,6 +89,34 @@ def test_analytic_hessian_matches_finite_differences(law):
     np.testing.assert_allclose(sparse.toarray(), numeric, atol=1e-6)
 
 
+@pytest.mark.parametrize("law", ["hooke", "hertz"])
+@pytest.mark.parametrize("walls", ["flat", "slanted", "cylinder"])
+def test_short_chain_dense_hessian_is_the_block_assembled_one(law, walls):
+    """Up to DENSE_MAX spheres the dense Hessian comes from (N, N) arrays of all pairs at once; it
+    equals the block-by-block (CSR) assembly of the touching pairs, and central differences."""
+    from ase_bubbles.kernels.softspheres import DENSE_MAX
+
+    for seed, n in ((5, 10), (6, 3), (7, DENSE_MAX)):
+        atoms = jammed_cluster(seed, n=n, law=law, polydisperse=True)
+        if walls == "slanted":
+            atoms.calc.set(caps={"bottom": {"angle": 10.0, "azimuth": 30.0}, "top": "flat"})
+        if walls == "cylinder":
+            atoms.calc.set(cylinder_diameter=1.2)
+        dense = atoms.calc.hessian(atoms)
+        assert isinstance(dense, np.ndarray) and dense.shape == (3 * n, 3 * n)
+        np.testing.assert_allclose(dense, atoms.calc.hessian(atoms, sparse=True).toarray(), rtol=0, atol=1e-13)
+        x0, h = atoms.positions.copy(), 1e-6
+        for a in (0, 4, x0.size - 1):
+            out = []
+            for sign in (1, -1):
+                x = x0.copy()
+                x.flat[a] += sign * h
+                atoms.positions = x
+                out.append(atoms.get_forces(apply_constraint=False).ravel())
+            atoms.positions = x0
+            np.testing.assert_allclose(dense[:, a], -(out[0] - out[1]) / (2 * h), atol=1e-6)
+
+
 @pytest.mark.parametrize("walls", ["flat", "slanted", "cylinder"])
 def test_sparse_hessian_is_the_dense_one_with_walls_and_glued_spheres(walls):
     """The CSR Hessian (long columns) equals the dense one entry by entry, and central

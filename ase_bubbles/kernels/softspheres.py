@@ -235,6 +235,8 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
     """
     n = len(positions)
     radii = 0.5 * diameters
+    if n <= DENSE_MAX and not sparse:
+        return _dense_hessian(positions, radii, length, k_b, k_w, law, planes)
     i, j, vec, dist = candidate_pairs(positions, 2.0 * radii.max())
     delta = radii[i] + radii[j] - dist
     keep = np.flatnonzero(delta > 0.0)
@@ -258,3 +260,35 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
         values = np.concatenate([values, overlap_curvature(d_w[on], k_w, law)[:, None, None] * direction])
     return block_matrix(first, second, values, n, sparse)
 
+
+
+def _dense_hessian(positions, radii, length, k_b, k_w, law, planes=None):
+    """:func:`soft_sphere_hessian` of a short chain, dense, from (N, N) arrays (as :func:`_dense_pairs`):
+    the pair blocks of all pairs at once, zero where spheres do not overlap; force per D."""
+    n = len(positions)
+    diff = positions[None, :, :] - positions[:, None, :]  # [a, b] = x_b − x_a, the pair vector
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff) + _identity(n))
+    reach = radii[:, None] + radii
+    reach.flat[:: n + 1] = 0.0
+    delta = reach - dist
+    on = delta > 0.0
+    overlap = np.where(on, delta, 0.0)
+    _, force = overlap_energy_force(overlap, k_b, law)
+    curvature = np.where(on, overlap_curvature(overlap, k_b, law), 0.0)
+    unit = diff / dist[:, :, None]
+    nn = unit[:, :, :, None] * unit[:, :, None, :]
+    blocks = curvature[:, :, None, None] * nn - (force / dist)[:, :, None, None] * (np.eye(3) - nn)  # (N, N, 3, 3)
+    hess = -blocks
+    diagonal = blocks.sum(axis=1)
+    if planes is not None:
+        walls = [(radii - (positions - point) @ normal, np.outer(normal, normal)) for point, normal in planes]
+    else:
+        z, zz = positions[:, 2], np.diag([0.0, 0.0, 1.0])
+        walls = [(radii - z, zz), (z + radii - length, zz)]
+    for d_w, direction in walls:
+        on_w = d_w > 0
+        if on_w.any():
+            diagonal[on_w] += overlap_curvature(d_w[on_w], k_w, law)[:, None, None] * direction
+    idx = np.arange(n)
+    hess[idx, idx] = diagonal
+    return hess.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
