@@ -155,7 +155,7 @@ def local_labels(classification, positions, axis=None, window=0):
     rank = np.empty(n, dtype=int)
     rank[c.order] = np.arange(n)
     by_rank, by_height = (rank, (1,) * n), (c.layer, c.layer_sizes)
-    environment = environments(c.pairs, by_rank, by_height, params, truncate=True)
+    environment = environments(c.pairs, by_rank, by_height, params, truncate=True, hists=c.histograms)
     twist = _zipper_twist(u, c.order, environment, params.straight_tol)
 
     label = np.where(environment == "", "inhomogeneous", environment).astype(object)

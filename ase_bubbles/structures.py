@@ -302,6 +302,9 @@ class Classification:
     closed_dimers: int
     length: float
     params: ClassifierParams = field(repr=False)
+    #: The contact-offset histograms of the two layerings (internal; reused by
+    #: :func:`ase_bubbles.local_structure.local_labels`, which looks at the same contacts).
+    histograms: Optional[tuple] = field(default=None, repr=False, compare=False)
 
 
 def _contacts_from_list(contacts, z, z_mid, n):
@@ -744,5 +747,5 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity,
         max_transverse=max_transverse, transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
         max_local_twist=max_local_twist, half_twists=half_twists, closed_dimers=closed_dimers,
-        length=float(z_hi - z_lo), params=params,
+        length=float(z_hi - z_lo), params=params, histograms=tuple(hists),
     )
