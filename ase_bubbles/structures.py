@@ -375,12 +375,15 @@ class _Histogram:
 
     ``counts[k, d + R]``: contacts of bubble k with a bubble d layers away, |d| ≤ R;
     the rarer contacts farther away are listed (``far_src``: the bubble,
-    ``far_layer``: its partner's layer).
+    ``far_layer``: its partner's layer).  ``src, dst``: both directions of every
+    touching pair; ``layer`` (N,), ``sizes``: the layering; ``tables``:
+    :func:`_pattern_tables`.  What :meth:`fits` finds is kept, for the several
+    windows :func:`_find_pattern` asks about.
     """
 
-    def __init__(self, src, dst, layer, sizes):
+    def __init__(self, src, dst, layer, sizes, tables):
         n = len(layer)
-        self.layer, self.sizes = layer, np.asarray(sizes)
+        self.layer, self.sizes, self.tables = layer, np.asarray(sizes), tables
         d = layer[dst] - layer[src]
         near = np.abs(d) <= _REACH
         self.counts = np.bincount(src[near] * _WIDTH + (d[near] + _REACH), minlength=n * _WIDTH).reshape(n, _WIDTH)
@@ -405,7 +408,7 @@ class _Histogram:
         prefix counts over the layers (a list of len(sizes) + 1) of the bubbles that do not."""
         key = (tuple(rows), a, b, with_extra)
         if key not in self._fits:
-            names, _, low, extra = self._tables
+            _, _, low, extra = self.tables
             inside = self.window_mask(a, b)
             got = np.where(inside, self.counts, 0)[None]
             want = np.where(inside[None], low[list(rows)][:, None, :], 0)
@@ -426,12 +429,7 @@ def _histograms(pairs, by_rank, by_height, params):
     src = np.concatenate([pairs[:, 0], pairs[:, 1]])
     dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
     tables = _pattern_tables(params.closed_dimers_422)
-    out = []
-    for lay, sizes in (by_rank[:2], by_height[:2]):
-        hist = _Histogram(src, dst, np.asarray(lay), sizes)
-        hist._tables = tables
-        out.append(hist)
-    return out
+    return [_Histogram(src, dst, np.asarray(lay), sizes, tables) for lay, sizes in (by_rank[:2], by_height[:2])]
 
 
 def _match(pattern, hist, lo, hi, window, complete=True, extra=False):
@@ -452,7 +450,7 @@ def _match(pattern, hist, lo, hi, window, complete=True, extra=False):
         return False
     if (max(lo, a + reach) > min(hi, b - reach)) if complete else (b - a < reach):
         return False
-    names = hist._tables[0]
+    names = hist.tables[0]
     group = [i for i, name in enumerate(names) if PATTERNS[name][0] == m]
     bad = hist.fits(group, a, b, extra)[group.index(names.index(pattern))]
     return bad[hi + 1] - bad[lo] == 0
