@@ -242,15 +242,10 @@ def free_basis(atoms, jacobian=None):
     long columns use :func:`free_coordinates` and a penalty instead.
     """
     free, rotation = free_coordinates(atoms, jacobian)
-    n3 = 3 * len(atoms)
+    embed = np.eye(3 * len(atoms))[:, free]
     if rotation is None:
-        return np.eye(n3)[:, free]
-    # scipy.linalg.null_space of the one row, without its input checks (rotation is finite)
-    _, s, vh = scipy.linalg.svd(rotation[None, :], full_matrices=True, check_finite=False)
-    complement = vh[int(np.sum(s > s.max() * np.finfo(float).eps * vh.shape[1])):].T
-    if len(free) == n3:  # nothing fixed: the embedding is the identity
-        return complement
-    return np.eye(n3)[:, free] @ complement
+        return embed
+    return embed @ scipy.linalg.null_space(rotation[None, :])
 
 
 def rotation_penalty(jacobian):
