@@ -58,7 +58,8 @@ def classify_atoms(atoms, params=None):
         radii = 0.5 * bubble_diameters(atoms)
         i, j, _, dist = candidate_pairs(atoms.positions, 2.0 * radii.max() * (1 + 1e-9))
         touching = np.column_stack([i, j])[dist <= (radii[i] + radii[j]) * (1 + 1e-9)]
-        contacts = np.unique(np.concatenate([np.asarray(contacts, dtype=int).reshape(-1, 2), touching]), axis=0)
+        # duplicates are fine: classify keeps each pair once
+        contacts = np.concatenate([np.asarray(contacts, dtype=int).reshape(-1, 2), touching])
     return classify(atoms.positions, L=cap_separation(atoms), contacts=contacts, axis=cell_axis(atoms),
                     params=params)
 
