@@ -110,7 +110,8 @@ class PseudoTransient(Optimizer):
         self._reduced = self._factor = self._last = None
 
     def _reduce(self):
-        """J on the free coordinates (:func:`ase_bubbles.stability.free_basis`) and its lowest real part."""
+        """J on the free coordinates (:func:`ase_bubbles.stability.free_basis`) and its lowest real part
+        (0 where none is negative, :func:`_lowest_for_shift`)."""
         if isinstance(self.jacobian, SparseJacobian):
             free, rotation = free_coordinates(self.atoms, self.jacobian)
             if self.jacobian.lowest is None:
@@ -119,7 +120,7 @@ class PseudoTransient(Optimizer):
         else:
             basis = free_basis(self.atoms, self.jacobian)
             reduced = basis.T @ self.jacobian @ basis
-            self._reduced = (basis, reduced, float(np.linalg.eigvals(reduced).real.min()))
+            self._reduced = (basis, reduced, _lowest_for_shift(reduced))
         self._factor = None
 
     def _factorise(self):
@@ -195,6 +196,18 @@ class PseudoTransient(Optimizer):
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         self._best, self.stalled = None, False
         return super().run(fmax=fmax, steps=steps)
+
+
+def _lowest_for_shift(matrix):
+    """The lowest real part of the eigenvalues of ``matrix``, or 0.0 when a Cholesky factorisation of
+    its symmetric part shows that it is not negative: Re λ ≥ λ_min((A + Aᵀ)/2) for every eigenvalue
+    (the numerical range), and the shift of :meth:`PseudoTransient._factorise` only needs the
+    negative part — a factorisation instead of a non-symmetric eigenvalue problem at every new J."""
+    try:
+        np.linalg.cholesky(0.5 * (matrix + matrix.T))
+        return 0.0
+    except np.linalg.LinAlgError:
+        return float(np.linalg.eigvals(matrix).real.min())
 
 
 def largest_force(forces):

@@ -254,3 +254,34 @@ def test_newton_with_the_sparse_jacobian_relaxes_a_long_chain(model):
     assert np.abs(offset).max() < 1e-6  # back on the axis
     expected = (n - length) / (n + 1) if model == "soft" else 0.5 * float(chain_force(1.0 - length / n))
     np.testing.assert_allclose(atoms.calc.results["cap_forces"], [expected, expected], rtol=1e-6)
+
+
+def test_lowest_for_shift_gives_the_negative_part_of_the_lowest_eigenvalue():
+    """min(0, result) = min(0, Re λ_min) for any real matrix: 0 when the symmetric part is positive
+    definite (then Re λ ≥ λ_min of it > 0, the numerical range), the exact value otherwise."""
+    from ase_bubbles.optimize import _lowest_for_shift
+
+    rng = np.random.default_rng(0)
+    for size in (1, 2, 5, 29):
+        for shift in (-3.0, -0.1, 0.0, 0.1, 3.0, 30.0):
+            a = rng.standard_normal((size, size)) + shift * np.eye(size)
+            exact = np.linalg.eigvals(a).real.min()
+            assert min(0.0, _lowest_for_shift(a)) == pytest.approx(min(0.0, exact), abs=1e-12)
+
+
+def test_without_a_logfile_the_optimiser_writes_no_log_and_with_one_it_does(monkeypatch):
+    """logfile=None: ASE's log (which would format a line for os.devnull) is never called; with a
+    logfile, ASE's lines are written: a header, the start and every step."""
+    import io
+
+    from ase.optimize.optimize import Optimizer
+
+    buffer = io.StringIO()
+    opt = PseudoTransient(make_system("mw", 4, 0.4, length=3.8), logfile=buffer)
+    opt.run(fmax=1e-6, steps=50)
+    assert len(buffer.getvalue().splitlines()) == opt.nsteps + 2
+    calls = []
+    monkeypatch.setattr(Optimizer, "log", lambda self, *args, **kwargs: calls.append(1))
+    silent = PseudoTransient(make_system("mw", 4, 0.4, length=3.8), logfile=None)
+    silent.run(fmax=1e-6, steps=50)
+    assert calls == [] and silent.nsteps > 0
