@@ -38,7 +38,7 @@ from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
 from .kernels.jacobian import SparseJacobian
 from .stability import (free_basis, free_coordinates, hessian, rotation_penalty, sparse_lowest_mode,
-                        stability_jacobian)
+                        stability_jacobian, total_probe)
 
 
 class PseudoTransient(Optimizer):
@@ -71,6 +71,11 @@ class PseudoTransient(Optimizer):
     patience : int
         Steps allowed without halving the largest force before the run stops
         unconverged.
+    probe : bool
+        :meth:`run` evaluates the forces after each step by the calculator's fast path
+        (:func:`ase_bubbles.stability.total_probe`: no ASE state check, ``Atoms`` copy or
+        results per step) when nothing observes the steps (no ``attach``, no trajectory);
+        the final state gets an ordinary call.  The sweep's relaxations use it.
     **kwargs :
         ``logfile``, ``trajectory``, ... of :class:`ase.optimize.optimize.Optimizer`.
     """
@@ -78,7 +83,7 @@ class PseudoTransient(Optimizer):
     defaults = {**Optimizer.defaults, "maxstep": 0.05}
 
     def __init__(self, atoms, maxstep=None, tau=1e4, tau_max=1e9, model_tol=0.5, jacobian=None,
-                 fd_step=1e-5, patience=30, **kwargs):
+                 fd_step=1e-5, patience=30, probe=False, **kwargs):
         for name, value in (("tau (D per force unit)", tau), ("tau_max (D per force unit)", tau_max),
                             ("fd_step (D)", fd_step)):
             if not value > 0:
@@ -102,6 +107,8 @@ class PseudoTransient(Optimizer):
         self.jacobian = jacobian
         self.jacobian_evaluations = 0
         self.patience = int(patience)
+        self.probe = bool(probe)
+        self.last_finite = None
         self.stalled = False
         self._best = None
         self._reduced = self._factor = self._last = None
@@ -149,6 +156,14 @@ class PseudoTransient(Optimizer):
 
     def step(self, forces=None):
         forces = self.atoms.get_forces() if forces is None else forces
+        dx = self._newton_step(forces)
+        self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
+        # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
+        self._patience(largest_force(self.atoms.get_forces()))
+
+    def _newton_step(self, forces):
+        """The displacement (3N,) of one step from the state with ``forces`` (N, 3): τ update, Jacobian
+        refresh where its linear model fails, the shifted solve and the ``maxstep`` clip."""
         largest = largest_force(forces)
         if self._best is None:
             self._best = (largest, self.nsteps)
@@ -174,14 +189,17 @@ class PseudoTransient(Optimizer):
         if longest > self.maxstep:
             dx *= self.maxstep / longest
         self._last = (largest, forces.copy(), dx)
-        self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
-        # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
-        done, new = self.nsteps + 1, largest_force(self.atoms.get_forces())
+        return dx
+
+    def _patience(self, new):
+        """Stop unconverged (``stalled``) once the largest force, ``new`` after this step, has not
+        halved in ``patience`` steps."""
+        done = self.nsteps + 1
         if new <= 0.5 * self._best[0]:
             self._best = (new, done)
         elif done - self._best[1] >= self.patience and new > getattr(self, "fmax", 0.0):
             self.stalled = True
-            self.max_steps = done  # ends ASE's run loop after this step, unconverged
+            self.max_steps = done  # ends the run loop after this step, unconverged
 
     def log(self, gradient=None):
         """ASE's log line; nothing with ``logfile=None`` (ASE's own ``log`` then evaluates the energy
@@ -195,7 +213,35 @@ class PseudoTransient(Optimizer):
 
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         self._best, self.stalled = None, False
+        if self.probe and not self.observers and self.trajectory is None:
+            return self._probe_run(fmax, steps)
         return super().run(fmax=fmax, steps=steps)
+
+    def _probe_run(self, fmax, steps):
+        """ASE's run loop (convergence: every bubble's force below ``fmax``; at most ``steps`` steps) with
+        the forces after each step from the calculator's fast path (:func:`~ase_bubbles.stability.total_probe`,
+        the same forces to round-off) instead of an ordinary ASE call; used with ``probe=True`` when
+        no observer or trajectory would see the steps.  The last state gets an ordinary call, so the
+        calculator's results and ASE's cache hold it as after :meth:`run`.  A non-finite step raises
+        ``ValueError`` (the last finite state is :attr:`last_finite`)."""
+        self.fmax = fmax
+        self.max_steps = self.nsteps + steps
+        probe = total_probe(self.atoms)
+        forces = self.atoms.get_forces()
+        self.last_finite = self.atoms.positions.copy()
+        converged = largest_force(forces) < fmax
+        while not converged and self.nsteps < self.max_steps:
+            dx = self._newton_step(forces)
+            self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
+            if not np.isfinite(self.atoms.positions).all():
+                raise ValueError("PseudoTransient: a non-finite step")
+            self.last_finite = self.atoms.positions.copy()
+            forces = probe(self.atoms.positions)[1]
+            self._patience(largest_force(forces))
+            self.nsteps += 1
+            converged = largest_force(forces) < fmax
+        self.atoms.get_forces()
+        return converged
 
 
 def _lowest_for_shift(matrix):

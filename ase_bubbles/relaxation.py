@@ -169,11 +169,17 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
         if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
+    # with nothing to observe the steps, Newton evaluates its steps by the calculator's fast path
+    fast = cls is PseudoTransient and observer is None and options.get("trajectory") is None
+    if fast:
+        extra["probe"] = True
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
     if observer is not None:
         opt.attach(observer, 1, atoms)
     last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
-    opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all() else None)
+    if not fast:  # (the fast path keeps its own: opt.last_finite)
+        opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all()
+                   else None)
     try:
         with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is caught below
             converged = bool(opt.run(fmax=fmax, steps=max_steps))
@@ -183,7 +189,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         # e.g. BFGS's curvature update divides by zero after a step that changed no force (free
         # fall): the next step is NaN, or the NaN curvature fails to diagonalise.  Reject it, so
         # that the caller's fallback starts from the last state the calculator evaluated.
-        atoms.positions = last
+        atoms.positions = opt.last_finite if fast and opt.last_finite is not None else last
         return RelaxResult(False, int(opt.nsteps), max_force(atoms),
                            f"the optimiser ({optimizer}) broke down: a non-finite step or curvature model")
     if cls is PseudoTransient and memo is not None:

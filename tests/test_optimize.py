@@ -285,3 +285,31 @@ def test_without_a_logfile_the_optimiser_writes_no_log_and_with_one_it_does(monk
     silent = PseudoTransient(make_system("mw", 4, 0.4, length=3.8), logfile=None)
     silent.run(fmax=1e-6, steps=50)
     assert calls == [] and silent.nsteps > 0
+
+
+@pytest.mark.parametrize("model", ["mw", "soft"])
+def test_probe_run_takes_the_steps_of_the_ordinary_run(model):
+    """probe=True evaluates the steps by the calculator's fast path: the same steps (count and states to
+    round-off) as ASE's loop, and the calculator left holding the final state; with an observer
+    attached the ordinary loop runs and sees every step."""
+    def start():
+        atoms = make_system(model, 8, 0.4, length=7.2, seed=3)
+        atoms.positions[:, :2] += 0.05 * np.random.default_rng(1).standard_normal((8, 2))  # off the axis
+        return atoms
+
+    def relaxed(**kwargs):
+        atoms = start()
+        opt = PseudoTransient(atoms, logfile=None, **kwargs)
+        return atoms, opt, opt.run(fmax=1e-8, steps=200)
+
+    fast_atoms, fast, fast_converged = relaxed(probe=True)
+    plain_atoms, plain, plain_converged = relaxed()
+    assert fast_converged and plain_converged and fast.nsteps == plain.nsteps > 2
+    np.testing.assert_allclose(fast_atoms.positions, plain_atoms.positions, rtol=0, atol=1e-10)
+    assert fast_atoms.calc.check_state(fast_atoms) == []  # results are those of the final state
+    np.testing.assert_allclose(fast_atoms.get_forces(), plain_atoms.get_forces(), rtol=0, atol=1e-12)
+    atoms = start()
+    opt = PseudoTransient(atoms, logfile=None, probe=True)
+    seen = []
+    opt.attach(lambda: seen.append(1))
+    assert opt.run(fmax=1e-8, steps=200) and len(seen) == opt.nsteps + 1  # the start and every step
