@@ -216,11 +216,13 @@ def _seeds(data, grid, kick):
     ``(bifurcation index, side, L, positions)``.
 
     From each bifurcation both sides: the state above it pushed by ± ``kick`` along the critical
-    mode, stretched affinely to the next length of ``grid`` below it; and each stable state the
+    mode, stretched affinely to the next length of ``grid`` below it (the + side only where the
+    mode breaks a symmetry of that state, ``bifurcation_symmetry``: the − side is its image); and each stable state the
     default path set aside (``alternative_*``, bifurcation index −1, side 0) at its own length.
     """
     direction = np.sign(grid[-1] - grid[0])
     seeds = []
+    symmetry = data.get("bifurcation_symmetry", [""] * len(data.get("bifurcation_length", [])))
     for b, length in enumerate(data.get("bifurcation_length", [])):
         below = grid[(grid - length) * direction > 1e-12]
         if below.size == 0:
@@ -230,7 +232,9 @@ def _seeds(data, grid, kick):
         upper_length = float(data["bifurcation_bracket"][b][0])
         mode = np.asarray(data["bifurcation_mode"][b])
         mode = mode / np.abs(mode).max()
-        for side in (+1, -1):
+        # at a pitchfork whose mode is odd under a symmetry of the state, the − push is the image of
+        # the + push under that symmetry, so it relaxes to the image of the + side: one side suffices
+        for side in (+1,) if str(symmetry[b]) else (+1, -1):
             x = upper + side * kick * mode
             x[:, 2] *= start / upper_length
             seeds.append((b, side, start, x))
