@@ -217,6 +217,13 @@ def run_column(settings, k):
             sweep_settings = settings["sweep"]
             result = sweep(atoms, to=settings["to"], step=settings["step"], settings=sweep_settings)
             data = keep(result.data)
+            if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
+                # the way back locates its transitions (the loop's exact ends), not its bifurcations; it
+                # runs before the branches, so that it does not depend on whether they are followed
+                back = sweep(atoms, to=settings["start"], step=settings["step"],
+                             settings=sweep_settings.replace(bifurcation_tol=None))
+                data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
+                data["hysteresis_length"] = hysteresis_lengths(data)
             if settings.get("branches"):
                 from .branches import branch_groups, follow_branches
 
@@ -225,13 +232,6 @@ def run_column(settings, k):
                                        bifurcation_tol=sweep_settings.bifurcation_tol,
                                        settings=sweep_settings.replace(bifurcation_tol=None))
                 data.update(branch_groups(tree))
-                atoms.positions = result.data["positions"][-1]
-            if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
-                # the way back locates its transitions (the loop's exact ends), not its bifurcations
-                back = sweep(atoms, to=settings["start"], step=settings["step"],
-                             settings=sweep_settings.replace(bifurcation_tol=None))
-                data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
-                data["hysteresis_length"] = hysteresis_lengths(data)
     except Exception as exc:
         partial = getattr(exc, "partial", None)
         return Column(float(k), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")

@@ -325,3 +325,19 @@ def test_many_columns_on_a_dask_local_cluster_equal_the_process_pool(tmp_path):
     here = run_column({**settings, "start": 6.0, "fmax": 1e-6, "optimizer": "auto", "seed": 0, "params": {}}, ks[2])
     _assert_same_columns(Diagram({}, [here]), Diagram({}, [dask.columns[2]]))
     _assert_same_columns(read_diagram(str(tmp_path / "pool.h5")), read_diagram(str(tmp_path / "dask.h5")))
+
+
+def test_the_decompression_does_not_depend_on_whether_branches_are_followed():
+    """MW N = 5, k/γ = 0.4: the cycle runs before the branch tree, from the compression's last state, so
+    its datasets are the same (bit for bit) with and without branches."""
+    from ase_bubbles.diagram import DECOMPRESSION, run_column
+    from ase_bubbles.settings import SweepSettings
+
+    settings = dict(model="mw", n=5, start=5.0, to=3.9, step=0.1, seed=0, params={}, cycle=True,
+                    sweep=SweepSettings(transition_tol=0.01, bifurcation_tol=1e-5))
+    plain = run_column(settings, 0.4).data
+    tree = run_column({**settings, "branches": {"depth": 1, "width": 8}}, 0.4).data
+    back = [key for key in plain if key.startswith(DECOMPRESSION)]
+    assert back and "branches" in tree
+    for key in back + ["hysteresis_length"]:
+        assert np.array_equal(plain[key], tree[key]), key
