@@ -72,6 +72,10 @@ FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton":
 #: Beyond this many coordinates (N = 200) BFGS is no fallback (a dense (3N)² inverse Hessian,
 #: O(N³) per step): :func:`fallback_chain` leaves it out, so that a long column stays O(N).
 BFGS_MAX = 600
+#: Steps without halving the largest force after which an ASE optimiser that is not the last of the
+#: fallback chain hands over to the next (:func:`relax_with_fallback`; BFGS converged in ≤ 150 steps
+#: wherever it took over from Newton in the MW N = 10 diagram, and once spent 5000 without converging).
+FALLBACK_PATIENCE = 300
 
 
 def fallback_chain(name, atoms=None):
@@ -134,7 +138,7 @@ def max_force(atoms):
 
 
 def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAULT_MAX_STEPS, memo=None,
-          observer=None, **options):
+          observer=None, patience=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
@@ -152,6 +156,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     observer : callable, optional
         Called as ``observer(atoms)`` after every optimiser step (e.g. to
         advance a progress bar).
+    patience : int, optional
+        Stop unconverged once the largest force has not halved in this many steps (ASE's
+        optimisers; 'newton' has its own ``patience``): a fallback that is not the last
+        one hands over instead of spending ``max_steps`` (:func:`relax_with_fallback`).
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -180,6 +188,18 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     if not fast:  # (the fast path keeps its own: opt.last_finite)
         opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all()
                    else None)
+    stalled = []
+    if patience is not None and cls is not PseudoTransient:
+        best = [np.inf, 0]
+
+        def watch():
+            largest = max_force(atoms)
+            if largest <= 0.5 * best[0]:
+                best[:] = [largest, opt.nsteps]
+            elif opt.nsteps - best[1] >= patience and largest > fmax:
+                stalled.append(opt.nsteps)
+                opt.max_steps = opt.nsteps  # ends ASE's run loop, unconverged
+        opt.attach(watch)
     try:
         with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is caught below
             converged = bool(opt.run(fmax=fmax, steps=max_steps))
@@ -194,7 +214,9 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
                            f"the optimiser ({optimizer}) broke down: a non-finite step or curvature model")
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
-    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), "" if converged else "fmax not reached")
+    reason = "" if converged else (f"stalled: the largest force did not halve in {patience} steps" if stalled
+                                   else "fmax not reached")
+    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), reason)
 
 
 def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
@@ -287,7 +309,7 @@ def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
-              memo=None, observer=None, **options):
+              memo=None, observer=None, patience=None, **options):
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
@@ -305,7 +327,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         (force per D; NaN if the relaxation did not converge before any test).
     """
     memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, **options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
@@ -320,12 +342,12 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         if attempt == max_kicks:
             break
         leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]), eigenvalue=value)  # sign: fixed
-        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, **options)
+        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, **options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
 
 
-def relax_once(atoms, settings, name=None, memo=None, observer=None):
+def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None):
     """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
 
     ``settings`` is a :class:`ase_bubbles.settings.SweepSettings`; its
@@ -340,8 +362,9 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None):
     try:
         if settings.stability:
             return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
-                             settings.max_kicks, memo=memo, observer=observer, **options)
-        return relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, **options), float("nan")
+                             settings.max_kicks, memo=memo, observer=observer, patience=patience, **options)
+        return (relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, **options),
+                float("nan"))
     except CalculationFailed as exc:  # e.g. an optimiser step into a geometry the contact model refuses
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
@@ -369,9 +392,13 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
     """
     saved = atoms.positions.copy()
     spent, reasons = 0, []
-    for name in fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms):
+    chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms))
+    for position, name in enumerate(chain):
         atoms.positions = saved
-        result, value = relax_once(atoms, settings, name, memo, observer)
+        # a fallback that is not the last hands over once it stalls (FALLBACK_PATIENCE steps without
+        # halving the largest force) instead of spending max_steps
+        patience = FALLBACK_PATIENCE if position < len(chain) - 1 else None
+        result, value = relax_once(atoms, settings, name, memo, observer, patience)
         result.steps += spent
         if result.converged:
             return result, value

@@ -122,3 +122,18 @@ def test_settings_check_lengths_against_the_step_and_reach_the_run_attributes():
     # explicit keywords override the settings object
     assert sweep(make_system("soft", 4, 0.4), to=3.9, step=0.1, settings=settings.replace(min_step=None),
                  fmax=1e-7, transition_tol=0.05).attrs["sweep_fmax"] == 1e-7
+
+
+def test_patience_hands_over_a_stalled_optimiser():
+    """relax(patience=p): an ASE optimiser whose largest force has not halved in p steps stops
+    unconverged and says so; without patience the same run converges (so the stop is the patience's)."""
+    def start():
+        atoms = make_system("soft", 6, 0.4, length=5.5, seed=2)
+        atoms.positions[:, :2] += 0.05 * np.random.default_rng(4).standard_normal((6, 2))
+        return atoms
+
+    free = start()
+    assert relax(free, fmax=1e-8, optimizer="fire", max_steps=20000).converged
+    impatient = start()
+    result = relax(impatient, fmax=1e-8, optimizer="fire", max_steps=20000, patience=3)
+    assert not result.converged and "did not halve in 3 steps" in result.reason and result.steps < 200
