@@ -72,8 +72,8 @@ FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton":
 #: Beyond this many coordinates (N = 200) BFGS is no fallback (a dense (3N)² inverse Hessian,
 #: O(N³) per step): :func:`fallback_chain` leaves it out, so that a long column stays O(N).
 BFGS_MAX = 600
-#: Steps without halving the largest force after which an ASE optimiser that is not the last of the
-#: fallback chain hands over to the next (:func:`relax_with_fallback`; BFGS converged in ≤ 150 steps
+#: Steps without halving the largest force after which BFGS or L-BFGS, when not the last of the
+#: fallback chain, hands over to the next (:func:`relax_with_fallback`; BFGS converged in ≤ 150 steps
 #: wherever it took over from Newton in the MW N = 10 diagram, and once spent 5000 without converging).
 FALLBACK_PATIENCE = 300
 
@@ -395,9 +395,10 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
     chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms))
     for position, name in enumerate(chain):
         atoms.positions = saved
-        # a fallback that is not the last hands over once it stalls (FALLBACK_PATIENCE steps without
-        # halving the largest force) instead of spending max_steps
-        patience = FALLBACK_PATIENCE if position < len(chain) - 1 else None
+        # a quasi-Newton fallback that is not the last hands over once it stalls (FALLBACK_PATIENCE steps
+        # without halving the largest force) instead of spending max_steps; FIRE's dynamics need not
+        # lower the force for long stretches (a column falling under gravity), so it keeps them all
+        patience = FALLBACK_PATIENCE if position < len(chain) - 1 and name in ("bfgs", "lbfgs") else None
         result, value = relax_once(atoms, settings, name, memo, observer, patience)
         result.steps += spent
         if result.converged:
