@@ -218,10 +218,11 @@ def run_column(settings, k):
             result = sweep(atoms, to=settings["to"], step=settings["step"], settings=sweep_settings)
             data = keep(result.data)
             if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
-                # the way back locates its transitions (the loop's exact ends), not its bifurcations; it
-                # runs before the branches, so that it does not depend on whether they are followed
+                # the way back records its labels on the grid (no transitions or bifurcations located:
+                # a sweep from the compressed state does that, docs/structures.md); it runs before
+                # the branches, so that it does not depend on whether they are followed
                 back = sweep(atoms, to=settings["start"], step=settings["step"],
-                             settings=sweep_settings.replace(bifurcation_tol=None))
+                             settings=sweep_settings.replace(bifurcation_tol=None, transition_tol=None))
                 data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
                 data["hysteresis_length"] = hysteresis_lengths(data)
             if settings.get("branches"):
@@ -360,7 +361,8 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         Decompress each column from its most compressed state back to ``start``
         (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
         lengths where the two labels differ (:func:`hysteresis_lengths`).  The way
-        back locates its transitions (with ``transition_tol``) but not its bifurcations.
+        back records its labels on the grid: it locates neither transitions nor
+        bifurcations (a :func:`~ase_bubbles.sweep.sweep` from the compressed state does).
     branches : dict, optional
         Follow every stable branch from the bifurcations of each column
         (:func:`ase_bubbles.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;

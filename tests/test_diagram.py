@@ -255,7 +255,8 @@ def test_cli_diagram_whose_every_column_fails_exits_3_without_a_picture(tmp_path
 def test_cycle_decompresses_each_column_and_shows_the_doublet_hysteresis(tmp_path):
     """Soft N = 8, k/k_b = 0.4: the buckling pitchfork is supercritical (no hysteresis: straightening on the way
     back at the analytic L_c of docs/theory.md), the doublet forms at a fold and survives decompression well
-    beyond where it formed (a hysteresis loop)."""
+    beyond where it formed (a hysteresis loop).  The column's decompression records labels on the grid; the
+    exact straightening is located by a decompression sweep from the column's most compressed state."""
     from ase_bubbles.diagram import diagram, hysteresis_lengths, read_diagram
 
     n, k = 8, 0.4
@@ -266,21 +267,31 @@ def test_cycle_decompresses_each_column_and_shows_the_doublet_hysteresis(tmp_pat
                      bifurcation_tol=1e-6, cycle=True, executor=_Serial())
     data = read_diagram(str(out)).columns[0].data
     assert set(data) >= {"decompression_length", "decompression_structure", "decompression_cap_force",
-                         "decompression_transition_length", "hysteresis_length"}
+                         "hysteresis_length"}
+    assert not any(key.startswith(("decompression_transition", "decompression_bifurcation")) for key in data)
     back = data["decompression_length"]
     assert back[0] == pytest.approx(6.3) and back[-1] == pytest.approx(n) and (np.diff(back) > 0).all()
     assert np.allclose(data["decompression_cap_force"][-1], 0.0, atol=1e-6)  # released at L = N
     transitions = dict(zip(zip(data["transition_from"], data["transition_to"]), data["transition_length"]))
-    returns = dict(zip(zip(data["decompression_transition_from"], data["decompression_transition_to"]),
-                       data["decompression_transition_length"]))
     assert abs(transitions["straight", "buckled"] - l_c) < 0.002
-    assert abs(returns["buckled", "straight"] - l_c) < 0.002
-    formed, lost = transitions["buckled", "doublet"], returns["doublet", "buckled"]
-    assert lost - formed > 0.1
+    labels = dict(zip(np.round(back, 9), data["decompression_structure"]))
+    # on the grid: straight again just above L_c, buckled just below (the pitchfork is reversible)
+    above, below = back[back > l_c].min(), back[back < l_c].max()
+    assert labels[round(above, 9)] == "straight" and labels[round(below, 9)] == "buckled"
+    formed = transitions["buckled", "doublet"]
+    lost = min(L for L, label in zip(back, data["decompression_structure"]) if L > formed and label == "buckled")
+    assert lost - formed > 0.1  # the doublet survives decompression well beyond where it formed
     differ = data["hysteresis_length"]
     assert len(differ) and (differ > formed - 1e-9).all() and (differ < lost + 1e-9).all()
     assert np.array_equal(differ, hysteresis_lengths(data))
     assert result.columns[0].data["bifurcation_kind"][0] == "pitchfork"
+    # the exact return: a decompression sweep with transitions from the column's most compressed state
+    atoms = make_system("soft", n, k, length=6.3)
+    atoms.positions = data["positions"][-1]
+    returns = sweep(atoms, to=float(n), step=0.05, transition_tol=0.002)
+    located = dict(zip(zip(returns.data["transition_from"], returns.data["transition_to"]),
+                       returns.data["transition_length"]))
+    assert abs(located["buckled", "straight"] - l_c) < 0.002
 
 
 class _Serial:
