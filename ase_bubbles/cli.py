@@ -488,9 +488,10 @@ def _run_diagram(args):
             print(f"{'':8}  branches: {len(column.data.get('branches', {}))}; >= 2 stable homogeneous structures at "
                   + (", ".join(both) if both else "no length"))
         if args.cycle:
-            print(f"{'':8}  decompression: " + transitions_text(
-                {key[len("decompression_"):]: value for key, value in column.data.items()
-                 if key.startswith("decompression_")}))
+            back = list(zip(column.data.get("decompression_length", ()), column.data.get("decompression_structure", ())))
+            changes = [f"{la:.2f}-{lb:.2f}: {a} -> {b}" for (la, a), (lb, b) in zip(back[:-1], back[1:]) if a != b]
+            print(f"{'':8}  decompression (label changes between grid steps, L/D): "
+                  + ("; ".join(changes) if changes else "(none)"))
             differ = column.data.get("hysteresis_length", [])
             print(f"{'':8}  labels differ at {len(differ)} lengths"
                   + (f" ({', '.join(f'{x:.3f}' for x in differ)})" if len(differ) else ""))

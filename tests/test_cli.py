@@ -64,7 +64,8 @@ def test_diagram_cycle_prints_the_decompression(tmp_path, capsys):
     assert main(["diagram", "--model", "soft", "--n", "6", "--k", "0.3", "--to", "5", "--step", "0.1", "--cycle",
                  "--workers", "1", "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert "decompression: " in printed and "buckled -> straight" in printed and "labels differ at" in printed
+    assert "decompression (label changes between grid steps" in printed and "buckled -> straight" in printed
+    assert "labels differ at" in printed
 
 
 @pytest.mark.parametrize("args, word", [
