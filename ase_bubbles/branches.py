@@ -178,20 +178,14 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
                 warnings.warn(f"{what} not followed: its first state at L = {start:.6g} D did not converge "
                               f"({outcome.reason})", RuntimeWarning, stacklevel=2)
                 continue
-            first, energy = atoms.positions.copy(), float(atoms.get_potential_energy())
-            known = [(br, _state_at(br, start)) for br in tree if _state_at(br, start) is not None]
-            if any(_same(atoms, first, br.data["positions"][t], start, same_tol, (energy, br.data["energy"][t]))
-                   for br, t in known):
+            if _known(atoms, tree, atoms.positions, float(atoms.get_potential_energy()), start, same_tol) is not None:
                 continue  # the parent's own path, or a symmetric image of a known branch
             last = parent.depth + 1 == depth
 
             def joined(rows, tree=tuple(tree)):
                 """Has the branch reached a state of a known branch (then it is joined there)?"""
-                length, here = float(rows["length"][-1]), rows["positions"][-1]
-                return len(rows["length"]) > 1 and any(
-                    _same(atoms, here, other.data["positions"][t], length, same_tol,
-                          (float(rows["energy"][-1]), other.data["energy"][t]))
-                    for other in tree for t in [_state_at(other, length)] if t is not None)
+                return len(rows["length"]) > 1 and _known(atoms, tree, rows["positions"][-1], float(rows["energy"][-1]),
+                                                          float(rows["length"][-1]), same_tol) is not None
 
             try:
                 result = sweep(atoms, to=to, step=step, start=start, until=joined,
@@ -244,24 +238,33 @@ def _seeds(data, grid, kick):
     return sorted(seeds, key=lambda seed: (direction * seed[2], seed[0] < 0))
 
 
+def _known(atoms, tree, positions, energy, length, tol):
+    """Index of the first branch of ``tree`` whose state at ``length`` (D) equals ``positions`` (energy
+    ``energy``) up to the chain's symmetries (:func:`_same`, to ``tol`` D), or None."""
+    for other in tree:
+        t = _state_at(other, length)
+        if t is not None and _same(atoms, positions, other.data["positions"][t], length, tol,
+                                   (energy, other.data["energy"][t])):
+            return other.index
+    return None
+
+
 def _join(atoms, branch, tree, same_tol):
     """Cut ``branch`` where its state becomes one of another branch's at the same length."""
     lengths = branch.data["length"]
     for s in range(1, len(lengths)):
-        for other in tree:
-            t = _state_at(other, lengths[s])
-            if t is not None and _same(atoms, branch.data["positions"][s], other.data["positions"][t], lengths[s],
-                                       same_tol, (branch.data["energy"][s], other.data["energy"][t])):
-                branch.joined_into, branch.joined_at = other.index, float(lengths[s])
-                keep = np.arange(s + 1)
-                for key, value in branch.data.items():
-                    if not key.startswith("bifurcation_") and np.ndim(value) and len(value) == len(lengths):
-                        branch.data[key] = np.asarray(value)[keep]
-                bif = np.asarray(branch.data.get("bifurcation_length", []))
-                inside = (bif - lengths[s]) * np.sign(lengths[-1] - lengths[0]) <= 0
-                for key in [k for k in branch.data if k.startswith("bifurcation_")]:
-                    branch.data[key] = np.asarray(branch.data[key])[inside]
-                return
+        other = _known(atoms, tree, branch.data["positions"][s], branch.data["energy"][s], lengths[s], same_tol)
+        if other is not None:
+            branch.joined_into, branch.joined_at = other, float(lengths[s])
+            keep = np.arange(s + 1)
+            for key, value in branch.data.items():
+                if not key.startswith("bifurcation_") and np.ndim(value) and len(value) == len(lengths):
+                    branch.data[key] = np.asarray(value)[keep]
+            bif = np.asarray(branch.data.get("bifurcation_length", []))
+            inside = (bif - lengths[s]) * np.sign(lengths[-1] - lengths[0]) <= 0
+            for key in [k for k in branch.data if k.startswith("bifurcation_")]:
+                branch.data[key] = np.asarray(branch.data[key])[inside]
+            return
 
 
 def coexistence(tree):

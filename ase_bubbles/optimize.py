@@ -237,9 +237,10 @@ class PseudoTransient(Optimizer):
                 raise ValueError("PseudoTransient: a non-finite step")
             self.last_finite = self.atoms.positions.copy()
             forces = probe(self.atoms.positions)[1]
-            self._patience(largest_force(forces))
+            largest = largest_force(forces)
+            self._patience(largest)
             self.nsteps += 1
-            converged = largest_force(forces) < fmax
+            converged = largest < fmax
         self.atoms.get_forces()
         return converged
 

@@ -119,17 +119,23 @@ def test_bad_bifurcation_settings_are_refused_before_any_work():
         locate_bifurcations(atoms, [4.0, 3.9], np.zeros((2, 4, 3)), tol=-1)
 
 
+def _sweep_with_every_bracket_located(k, to):
+    """The datasets of the MW N = 10 sweep at k/γ = ``k`` from L = 10 to ``to`` (D), ΔL = 0.05, with
+    bifurcations to 1e-6 D, asserting that no bracket warned "not located"."""
+    atoms = make_system("mw", 10, k, length=10.0, seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = sweep(atoms, to=to, step=0.05, bifurcation_tol=1e-6)
+    assert not [w for w in caught if "not located" in str(w.message)]
+    return result.data
+
+
 def test_root_search_keeps_the_branch_next_to_a_fold():
     """MW N = 10, k/γ = 0.25: a pitchfork at L ≈ 5.389 lies 0.1 D below a fold (5.48): the root
     search inside its bracket must stay on the branch (it starts from the interpolation between the
     bracket's states), so it is located — λ changes sign across a bracket of ≤ 1e-6 D — and no
     bracket of the sweep is left with a "not located" warning."""
-    atoms = make_system("mw", 10, 0.25, length=10.0, seed=0)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = sweep(atoms, to=5.3, step=0.05, bifurcation_tol=1e-6)
-    assert not [w for w in caught if "not located" in str(w.message)]
-    data = result.data
+    data = _sweep_with_every_bracket_located(0.25, to=5.3)
     inside = [(b, e) for b, e in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"])
               if 5.35 < b[0] < 5.40]
     assert len(inside) == 1
@@ -143,12 +149,7 @@ def test_a_branch_that_ends_inside_a_root_bracket_is_a_fold():
     continuation step lands on another state with λ < 0, and the root search between them loses the
     branch: that bracket holds a fold of the recorded state's branch, located by bisecting where the
     branch ends (≤ 1e-6 D), with the path leaving it (the next recorded state is far from it)."""
-    atoms = make_system("mw", 10, 0.35, length=10.0, seed=0)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = sweep(atoms, to=8.1, step=0.05, bifurcation_tol=1e-6)
-    assert not [w for w in caught if "not located" in str(w.message)]
-    data = result.data
+    data = _sweep_with_every_bracket_located(0.35, to=8.1)
     folds = [(tuple(b), e) for b, e, kind in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"],
                                                  data["bifurcation_kind"]) if kind == "fold" and 8.2 < b[1] <= 8.25]
     assert len(folds) == 1

@@ -249,17 +249,20 @@ def soft_sphere_hessian(positions, diameters, length, k_b=1.0, k_w=1.0, law="hoo
     # (a, a), (b, b) get +block, (a, b), (b, a) get −block
     first, second = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
     values = np.concatenate([blocks, blocks, -blocks, -blocks])
-    if planes is not None:
-        walls = [(radii - (positions - point) @ normal, np.outer(normal, normal)) for point, normal in planes]
-    else:
-        z, zz = positions[:, 2], np.diag([0.0, 0.0, 1.0])
-        walls = [(radii - z, zz), (z + radii - length, zz)]
-    for d_w, direction in walls:
+    for d_w, direction in _wall_overlaps(positions, radii, length, planes):
         on = np.flatnonzero(d_w > 0)
         first, second = np.concatenate([first, on]), np.concatenate([second, on])
         values = np.concatenate([values, overlap_curvature(d_w[on], k_w, law)[:, None, None] * direction])
     return block_matrix(first, second, values, n, sparse)
 
+
+def _wall_overlaps(positions, radii, length, planes=None):
+    """Per wall: ``(overlap of each sphere with it (N,), n nᵀ (3, 3))`` in D — the planes given as
+    ``(point, unit normal)``, or the flat caps z = 0 and z = ``length``; what the Hessians add."""
+    if planes is not None:
+        return [(radii - (positions - point) @ normal, np.outer(normal, normal)) for point, normal in planes]
+    z, zz = positions[:, 2], np.diag([0.0, 0.0, 1.0])
+    return [(radii - z, zz), (z + radii - length, zz)]
 
 
 def _dense_hessian(positions, radii, length, k_b, k_w, law, planes=None):
@@ -280,12 +283,7 @@ def _dense_hessian(positions, radii, length, k_b, k_w, law, planes=None):
     blocks = curvature[:, :, None, None] * nn - (force / dist)[:, :, None, None] * (np.eye(3) - nn)  # (N, N, 3, 3)
     hess = -blocks
     diagonal = blocks.sum(axis=1)
-    if planes is not None:
-        walls = [(radii - (positions - point) @ normal, np.outer(normal, normal)) for point, normal in planes]
-    else:
-        z, zz = positions[:, 2], np.diag([0.0, 0.0, 1.0])
-        walls = [(radii - z, zz), (z + radii - length, zz)]
-    for d_w, direction in walls:
+    for d_w, direction in _wall_overlaps(positions, radii, length, planes):
         on_w = d_w > 0
         if on_w.any():
             diagonal[on_w] += overlap_curvature(d_w[on_w], k_w, law)[:, None, None] * direction
