@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .structures import PATTERNS, classify, environments
+from .structures import PATTERNS, classify
 from .validation import check_int
 
 #: Every label :func:`local_labels` can give, in the classifier's order (:data:`~ase_bubbles.structures.LABELS`).
@@ -145,17 +145,13 @@ def local_labels(classification, positions, axis=None, window=0):
     window = check_int("window (bubbles)", window, low=0)
     c, params = classification, classification.params
     pos = np.asarray(positions, dtype=float)
-    n = len(pos)
     if pos.shape != (len(c.order), 3):
         raise ValueError(f"positions must be the (N, 3) array that was classified (N = {len(c.order)}), "
                          f"got shape {pos.shape}")
     axis = np.zeros(2) if axis is None else np.asarray(axis, dtype=float)
     xy = pos[:, :2] - axis
     u = xy[:, 0] + 1j * xy[:, 1]
-    rank = np.empty(n, dtype=int)
-    rank[c.order] = np.arange(n)
-    by_rank, by_height = (rank, (1,) * n), (c.layer, c.layer_sizes)
-    environment = environments(c.pairs, by_rank, by_height, params, truncate=True, hists=c.histograms)
+    environment = c.topology.truncated_environment().copy()
     twist = _zipper_twist(u, c.order, environment, params.straight_tol)
 
     label = np.where(environment == "", "inhomogeneous", environment).astype(object)

@@ -302,9 +302,9 @@ class Classification:
     closed_dimers: int
     length: float
     params: ClassifierParams = field(repr=False)
-    #: The contact-offset histograms of the two layerings (internal; reused by
+    #: What the contact graph and the layering alone decide (internal, :func:`_topology`; reused by
     #: :func:`ase_bubbles.local_structure.local_labels`, which looks at the same contacts).
-    histograms: Optional[tuple] = field(default=None, repr=False, compare=False)
+    topology: Optional["_Topology"] = field(default=None, repr=False, compare=False)
 
 
 def _contacts_from_list(contacts, z, z_mid, n):
@@ -570,6 +570,87 @@ def _runs(ranks):
     return 0 if len(ranks) == 0 else 1 + int(np.sum(np.diff(ranks) > 1))
 
 
+class _Topology:
+    """Everything :func:`classify` derives from the contacts and the layering alone, not from distances.
+
+    ``pairs`` (P, 2), ``caps`` (N, 2), ``order`` (the z order) and ``layer`` (N,)
+    decide the patterns, the environments and the bookkeeping of zippers and
+    doublets; the geometry (planarity, twists, distances from the axis) is
+    measured afresh for every state.  Read-only once built.
+    """
+
+    def __init__(self, pairs, caps, order, layer, params):
+        n = len(order)
+        pairs, layer = pairs.copy(), layer.copy()
+        rank = np.empty(n, dtype=int)
+        rank[order] = np.arange(n)
+        # Patterns of single bubbles are matched in z order (ranks), so that two
+        # consecutive bubbles at nearly equal height do not count as a layer.
+        self.by_rank, self.by_height = (rank,) + _ends(rank, caps), (layer,) + _ends(layer, caps)
+        self.params = params
+        self.bubble_contacts = np.bincount(pairs.ravel(), minlength=n)
+        # rank (z order) contact offsets: chain, zipper and doublet bookkeeping
+        rank_list = rank.tolist()
+        rank_pairs = {(min(rank_list[a], rank_list[b]), max(rank_list[a], rank_list[b])) for a, b in pairs.tolist()}
+        self.offsets = Counter(q - p for p, q in rank_pairs)
+        self.zip_starts = sorted(p for p, q in rank_pairs if q - p == 2)
+        self.zipped = sorted(set(self.zip_starts) | {p + 2 for p in self.zip_starts})
+        self.path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
+
+        self.pairs = pairs
+        self.histograms = _histograms(pairs, self.by_rank, self.by_height, params)
+        self.environment = tuple(environments(pairs, self.by_rank[:2], self.by_height[:2], params,
+                                              hists=self.histograms).tolist())
+        n_layers = len(self.by_height[1])
+        central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
+        self.middle_contacts = int(self.bubble_contacts[central].max())
+
+        self.notation, self.ends, (lay, self.bottom, self.top) = _find_pattern(
+            self.histograms, self.by_rank, self.by_height, params)
+        self.core = (lay > self.bottom) & (lay < self.top)
+        self.closed_dimers = 0
+        if self.notation == "4-2-2":
+            touching = {tuple(p) for p in pairs.tolist()}
+            self.closed_dimers = sum(tuple(int(b) for b in np.flatnonzero(lay == k)) in touching
+                                     for k in range(self.bottom + 1, self.top))
+        self.cap_bubbles = (int(caps[:, 0].sum()), int(caps[:, 1].sum()))
+        self._truncated = None
+        for a in (pairs, rank, layer, self.bubble_contacts, self.core):
+            a.setflags(write=False)
+
+    def truncated_environment(self):
+        """:func:`environments` with the patterns truncated at the chain ends (what local labels use)."""
+        if self._truncated is None:
+            self._truncated = environments(self.pairs, (self.by_rank[0], (1,) * len(self.by_rank[0])),
+                                           self.by_height[:2], self.params, truncate=True, hists=self.histograms)
+            self._truncated.setflags(write=False)
+        return self._truncated
+
+
+#: The last topologies met (:func:`_topology`): a sweep's consecutive states mostly share theirs.
+_TOPOLOGIES = {}
+_TOPOLOGIES_KEPT = 64
+
+
+def _topology(pairs, caps, order, layer, params):
+    """The :class:`_Topology` of these contacts and this layering, reused while they repeat.
+
+    Keyed by the exact integer arrays and the one threshold the patterns read
+    (``closed_dimers_422``), so a reused topology is the one a fresh build gives.
+    """
+    pairs, caps = np.ascontiguousarray(pairs, dtype=np.int64), np.ascontiguousarray(caps, dtype=np.int64)
+    order, layer = np.ascontiguousarray(order, dtype=np.int64), np.ascontiguousarray(layer, dtype=np.int64)
+    key = (len(order), pairs.tobytes(), caps.tobytes(), order.tobytes(), layer.tobytes(),
+           bool(params.closed_dimers_422))
+    top = _TOPOLOGIES.pop(key, None)
+    if top is None:
+        top = _Topology(pairs, caps, order, layer, params)
+        if len(_TOPOLOGIES) >= _TOPOLOGIES_KEPT:
+            del _TOPOLOGIES[next(iter(_TOPOLOGIES))]  # the least recently used
+    _TOPOLOGIES[key] = top
+    return top
+
+
 def classify(positions, L=None, contacts=None, axis=None, params=None):
     """Classify a line of N bubbles between caps at z = 0 and z = L.
 
@@ -636,49 +717,22 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     if caps is None:
         caps = np.column_stack([z - z_lo < 0.5 + params.cap_tol, z_hi - z < 0.5 + params.cap_tol]).astype(int)
 
-    bubble_contacts = np.bincount(pairs.ravel(), minlength=n)
-
     order = np.argsort(z, kind="stable")
-    rank = np.empty(n, dtype=int)
-    rank[order] = np.arange(n)
     layer = np.empty(n, dtype=int)
     layer[order] = _layers(z[order], params.layer_tol)
-    # Patterns of single bubbles are matched in z order (ranks), so that two
-    # consecutive bubbles at nearly equal height do not count as a layer.
-    by_rank, by_height = (rank,) + _ends(rank, caps), (layer,) + _ends(layer, caps)
-    sizes, n_layers = by_height[1], len(by_height[1])
+    top = _topology(pairs, caps, order, layer, params)
+    sizes, notation, ends = top.by_height[1], top.notation, top.ends
 
     # geometry
     planarity = float(np.linalg.svd(xy, compute_uv=False)[-1] / np.sqrt(n)) if n > 1 else 0.0
     max_transverse = float(r.max())
-    twist, max_local_twist = _twist(xy[:, 0] + 1j * xy[:, 1], layer, sizes, params.straight_tol)
-    planar = planarity <= params.planarity_tol
-
-    # rank (z order) contact offsets: chain, zipper and doublet bookkeeping
-    rank_list = rank.tolist()
-    rank_pairs = {(min(rank_list[a], rank_list[b]), max(rank_list[a], rank_list[b])) for a, b in pairs.tolist()}
-    offsets = Counter(q - p for p, q in rank_pairs)
-    zip_starts = sorted(p for p, q in rank_pairs if q - p == 2)
-    zipped = sorted(set(zip_starts) | {p + 2 for p in zip_starts})
-    path_gaps = sum((k, k + 1) not in rank_pairs for k in range(n - 1))
-
-    hists = _histograms(pairs, by_rank, by_height, params)
-    environment = environments(pairs, by_rank[:2], by_height[:2], params, hists=hists).tolist()
-
-    central = np.abs(layer - 0.5 * (n_layers - 1)) <= 0.5
-    middle_contacts = int(bubble_contacts[central].max())
-
-    notation, ends, (lay, bottom, top) = _find_pattern(hists, by_rank, by_height, params)
-    core = (lay > bottom) & (lay < top)
     u = xy[:, 0] + 1j * xy[:, 1]
-    half_twists = _half_twists(u, order[core[order]], params.straight_tol)
-    closed_dimers = 0
-    if notation == "4-2-2":
-        touching = {tuple(p) for p in pairs.tolist()}
-        closed_dimers = sum(tuple(int(b) for b in np.flatnonzero(lay == k)) in touching for k in range(bottom + 1, top))
-
+    twist, max_local_twist = _twist(u, layer, sizes, params.straight_tol)
+    planar = planarity <= params.planarity_tol
+    half_twists = _half_twists(u, order[top.core[order]], params.straight_tol)
+    offsets, zip_starts, zipped, path_gaps = top.offsets, top.zip_starts, top.zipped, top.path_gaps
+    environment, cap_bubbles, bottom, top_layer = top.environment, top.cap_bubbles, top.bottom, top.top
     homogeneous = bool(notation)
-    cap_bubbles = (int(caps[:, 0].sum()), int(caps[:, 1].sum()))
     tail = "end bubbles in the pattern" if ends else "end bubbles not part of it"
     if notation == "1-1-0":
         if max_transverse < params.straight_tol:
@@ -707,8 +761,8 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
         description = f"{_NAMES[notation]}, {cap_bubbles[0]} + {cap_bubbles[1]} bubbles on the caps, {tail}"
     elif notation:
         label, description = notation, _NAMES[notation]
-        if closed_dimers:
-            description += f", {closed_dimers} of {top - bottom - 1} core dimers closed"
+        if top.closed_dimers:
+            description += f", {top.closed_dimers} of {top_layer - bottom - 1} core dimers closed"
     else:
         label = "inhomogeneous"
         inner = [k for k in zipped if 0 < k < n - 1]
@@ -740,10 +794,11 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
 
     return Classification(
         label=label, notation=notation, homogeneous=homogeneous, description=description,
-        bubble_contacts=bubble_contacts, cap_contacts=caps.sum(axis=1), middle_contacts=middle_contacts,
-        pairs=pairs, order=order, layer=layer, layer_sizes=sizes, core=core, environment=tuple(environment),
-        ends_in_pattern=ends, cap_bubbles=cap_bubbles, n_zipped=len(zipped), planarity=planarity,
-        max_transverse=max_transverse, transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist,
-        max_local_twist=max_local_twist, half_twists=half_twists, closed_dimers=closed_dimers,
-        length=float(z_hi - z_lo), params=params, histograms=tuple(hists),
+        bubble_contacts=top.bubble_contacts.copy(), cap_contacts=caps.sum(axis=1),
+        middle_contacts=top.middle_contacts, pairs=pairs, order=order, layer=layer, layer_sizes=sizes,
+        core=top.core.copy(), environment=environment, ends_in_pattern=ends, cap_bubbles=cap_bubbles,
+        n_zipped=len(zipped), planarity=planarity, max_transverse=max_transverse,
+        transverse_rms=float(np.sqrt(np.mean(r**2))), twist=twist, max_local_twist=max_local_twist,
+        half_twists=half_twists, closed_dimers=top.closed_dimers, length=float(z_hi - z_lo), params=params,
+        topology=top,
     )

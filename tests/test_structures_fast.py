@@ -10,6 +10,7 @@ rotated, with contacts removed or added, and the states of a soft-sphere
 sweep) runs both and must agree exactly.
 """
 
+import dataclasses
 from collections import Counter
 
 import numpy as np
@@ -108,9 +109,7 @@ def checked(monkeypatch):
     monkeypatch.setattr(structures, "_histograms", hist)
     monkeypatch.setattr(structures, "_find_pattern", find)
     monkeypatch.setattr(structures, "environments", env)
-    import ase_bubbles.local_structure as local
-
-    monkeypatch.setattr(local, "environments", env)
+    monkeypatch.setattr(structures, "_topology", structures._Topology)  # every state searched afresh
     return seen
 
 
@@ -223,3 +222,57 @@ def test_layer_orientation_sums_match_a_loop():
         c = np.conj(w[:-1][good]) * w[1:][good]
         assert twist == pytest.approx(np.angle(c.sum()) / (p * m), abs=1e-12)
         assert largest == pytest.approx(np.abs(np.angle(c)).max() / (p * m), abs=1e-12)
+
+
+# ------------------------------------------------------------------ the reused topology
+def same_classification(a, b):
+    for f in dataclasses.fields(structures.Classification):
+        if f.compare:
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            assert (np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y), f.name
+
+
+def test_reused_topology_gives_what_a_fresh_search_gives(monkeypatch):
+    """classify reuses the pattern search of a repeated contact graph and layering: every field of every
+    classification (and local labels) equals the fresh search's, over many states each met twice and
+    a sweep whose consecutive states share their contacts."""
+    import warnings
+
+    from ase_bubbles.sweep import sweep
+    from ase_bubbles.system import make_system
+
+    rng = np.random.default_rng(21)
+    cases = list(states(rng))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = sweep(make_system("soft", 10, 0.3, length=10.0), to=3.0, step=0.05, fmax=1e-6)
+    cases += [(x, L, None, ClassifierParams(contact_tol=0.0)) for x, L in zip(run.positions, run.length)]
+    structures._TOPOLOGIES.clear()
+    reused = [[classify_both(x, L, contacts, params) for x, L, contacts, params in cases] for _ in range(2)]
+    assert len(structures._TOPOLOGIES) <= structures._TOPOLOGIES_KEPT
+    monkeypatch.setattr(structures, "_topology", structures._Topology)
+    fresh = [classify_both(x, L, contacts, params) for x, L, contacts, params in cases]
+    shared = sum(a.topology is b.topology for a, b in zip(reused[1][1:], reused[1][:-1]))
+    assert shared > len(run.length) // 2  # the sweep's states did reuse their neighbours' search
+    for (x, L, contacts, params), a, b, c in zip(cases, reused[0], reused[1], fresh):
+        same_classification(a, c)
+        same_classification(b, c)
+        la, lc = local_labels(a, x), local_labels(c, x)
+        for f in dataclasses.fields(la):
+            assert np.array_equal(getattr(la, f.name), getattr(lc, f.name)), f.name
+
+
+def test_a_classification_can_be_changed_without_touching_the_next():
+    pos = ideal.build("zipper", 10)
+    L = ideal.ideal_length(pos)
+    first = classify(pos, L=L)
+    labels = local_labels(first, pos).label.copy()
+    first.bubble_contacts[:] = 99
+    first.core[:] = False
+    first.layer[:] = -1
+    first.pairs[:] = 0
+    local_labels(first, pos).label[:] = "x"
+    again = classify(pos, L=L)
+    assert again.topology is first.topology  # the same search, reused
+    assert again.label == "zipper" and again.bubble_contacts.max() <= 4 and again.core.any()
+    assert np.array_equal(local_labels(again, pos).label, labels) and "zipper" in labels
