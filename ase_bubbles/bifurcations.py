@@ -55,7 +55,7 @@ from scipy.optimize import brentq
 
 from .caps import cap_separation, cell_axis, set_cap_separation
 from .chain import bubble_diameters
-from .stability import dense_affordable, free_basis, hessian, lowest_mode
+from .stability import dense_affordable, hessian, lowest_mode, reduced_jacobian
 from .symmetry import mode_parity
 from .transitions import classify_atoms
 from .validation import check_number
@@ -105,9 +105,8 @@ def critical_eigenvalue(atoms):
     if not dense_affordable(atoms):
         value, mode = lowest_mode(atoms)
         return value, 0.0, mode
-    jacobian = hessian(atoms)
-    basis = free_basis(atoms, jacobian)
-    values, vectors = scipy.linalg.eig(basis.T @ jacobian @ basis)
+    basis, matrix = reduced_jacobian(atoms, hessian(atoms))
+    values, vectors = scipy.linalg.eig(matrix)
     k = int(np.argmin(values.real))
     vector = vectors[:, k]
     vector = vector.real if np.abs(vector.real).max() >= np.abs(vector.imag).max() else vector.imag
@@ -161,9 +160,8 @@ def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf)
             for iteration in range(max_iterations):
                 if largest <= fmax:
                     return True
-                jacobian = hessian(atoms)
-                basis = free_basis(atoms, jacobian)
-                step = basis @ np.linalg.solve(basis.T @ jacobian @ basis, basis.T @ forces.ravel())
+                basis, matrix = reduced_jacobian(atoms, hessian(atoms))
+                step = basis @ np.linalg.solve(matrix, basis.T @ forces.ravel())
                 trial = atoms.positions + step.reshape(-1, 3)
                 if not np.isfinite(trial).all() or np.sqrt(((trial - x0) ** 2).sum(axis=1)).max() > max_correction:
                     return False

@@ -37,7 +37,7 @@ import scipy.linalg
 from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
 from .kernels.jacobian import SparseJacobian
-from .stability import (free_basis, free_coordinates, hessian, rotation_penalty, sparse_lowest_mode,
+from .stability import (free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
 
 
@@ -125,8 +125,7 @@ class PseudoTransient(Optimizer):
                 sparse_lowest_mode(self.atoms, self.jacobian)
             self._reduced = (free, rotation, float(self.jacobian.lowest))
         else:
-            basis = free_basis(self.atoms, self.jacobian)
-            reduced = basis.T @ self.jacobian @ basis
+            basis, reduced = reduced_jacobian(self.atoms, self.jacobian)
             self._reduced = (basis, reduced, _lowest_for_shift(reduced))
         self._factor = None
 
@@ -161,9 +160,11 @@ class PseudoTransient(Optimizer):
         # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
         self._patience(largest_force(self.atoms.get_forces()))
 
-    def _newton_step(self, forces):
+    def _newton_step(self, forces, reread=True):
         """The displacement (3N,) of one step from the state with ``forces`` (N, 3): τ update, Jacobian
-        refresh where its linear model fails, the shifted solve and the ``maxstep`` clip."""
+        refresh where its linear model fails, the shifted solve and the ``maxstep`` clip.  ``reread``:
+        after a refresh, take the forces from an ordinary call again (ASE's loop; the fast path's probe
+        forces are the same numbers)."""
         largest = largest_force(forces)
         if self._best is None:
             self._best = (largest, self.nsteps)
@@ -179,7 +180,8 @@ class PseudoTransient(Optimizer):
                 self.jacobian = hessian(self.atoms, self.fd_step, sparse=True)
             self.jacobian_evaluations += 1
             self._reduced = None
-            forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
+            if reread:
+                forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
         if self._reduced is None:
             self._reduce()
         if self._factor is None or self._factor[1] != self.tau:
@@ -231,7 +233,7 @@ class PseudoTransient(Optimizer):
         self.last_finite = self.atoms.positions.copy()
         converged = largest_force(forces) < fmax
         while not converged and self.nsteps < self.max_steps:
-            dx = self._newton_step(forces)
+            dx = self._newton_step(forces, reread=False)
             self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
             if not np.isfinite(self.atoms.positions).all():
                 raise ValueError("PseudoTransient: a non-finite step")

@@ -248,6 +248,35 @@ def free_basis(atoms, jacobian=None):
     return embed @ orthogonal_complement(rotation)
 
 
+#: The last few :func:`reduced_jacobian` results: the stability test of a relaxed state and the next
+#: Newton relaxation, which starts from the same J at the affinely compressed state (only z moves),
+#: project the same J on the same basis.
+_REDUCED = {}
+_REDUCED_KEPT = 4
+
+
+def reduced_jacobian(atoms, jacobian):
+    """``(basis, Bᵀ J B)``: the dense J (3N, 3N) projected on :func:`free_basis` B (3N, F), force per D.
+
+    Kept for the last few (J, the bubbles' x and y, the axis, the fixed bubbles) — all B depends
+    on — so a repeated projection is the one a fresh one gives.  Both arrays are read-only.
+    """
+    jacobian = np.ascontiguousarray(jacobian, dtype=float)
+    fixed = [np.asarray(c.index).tobytes() for c in atoms.constraints if isinstance(c, FixAtoms)]
+    key = (jacobian.tobytes(), np.ascontiguousarray(atoms.positions[:, :2]).tobytes(), cell_axis(atoms).tobytes(),
+           tuple(fixed))
+    found = _REDUCED.pop(key, None)
+    if found is None:
+        basis = free_basis(atoms, jacobian)
+        found = (basis, basis.T @ jacobian @ basis)
+        for a in found:
+            a.setflags(write=False)
+        if len(_REDUCED) >= _REDUCED_KEPT:
+            del _REDUCED[next(iter(_REDUCED))]  # the least recently used
+    _REDUCED[key] = found
+    return found
+
+
 def orthogonal_complement(unit):
     """Orthonormal basis (F, F − 1) of the vectors orthogonal to the unit vector ``unit`` (F,).
 
@@ -316,8 +345,7 @@ def lowest_mode(atoms, step=1e-5, guess=None, jacobian=None):
 
 def _dense_lowest_mode(atoms, jacobian, symmetric):
     """:func:`lowest_mode` with LAPACK on the dense J projected on :func:`free_basis`."""
-    basis = free_basis(atoms, jacobian)
-    matrix = basis.T @ jacobian @ basis
+    basis, matrix = reduced_jacobian(atoms, jacobian)
     if symmetric:
         values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
         return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)

@@ -214,6 +214,9 @@ class ClassifierParams:
                              f"got {self.closed_dimers_422!r}")
 
 
+_DEFAULT_PARAMS = ClassifierParams()
+
+
 @dataclass
 class Classification:
     """Result of :func:`classify`.  Per-bubble arrays are in the input order; lengths in D.
@@ -314,10 +317,12 @@ def _contacts_from_list(contacts, z, z_mid, n):
     if the list has no cap entries.  The pairs come sorted lexicographically,
     each once.
     """
-    arr = np.asarray(contacts, dtype=float).reshape(-1, 2) if len(contacts) else np.zeros((0, 2))
-    if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-        raise ValueError("contacts must be integer pairs (i, j); j < 0 means a cap")
-    arr = arr.astype(int)
+    arr = np.asarray(contacts) if len(contacts) else np.zeros((0, 2), dtype=int)
+    if arr.dtype.kind not in "iu":  # a calculator's pairs are integers already; anything else must be
+        arr = np.asarray(arr, dtype=float)
+        if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+            raise ValueError("contacts must be integer pairs (i, j); j < 0 means a cap")
+    arr = arr.reshape(-1, 2).astype(int, copy=False)
     if np.any(arr >= n):
         raise ValueError(f"contacts: bubble index out of range for N = {n}")
     neg = arr < 0
@@ -333,8 +338,8 @@ def _contacts_from_list(contacts, z, z_mid, n):
     if not cap_rows.any():
         return pairs, None
     caps = np.zeros((n, 2), dtype=int)
-    for b in np.where(neg[:, 0], arr[:, 1], arr[:, 0])[cap_rows].tolist():
-        caps[b, int(z[b] > z_mid)] = 1
+    b = np.where(neg[:, 0], arr[:, 1], arr[:, 0])[cap_rows]
+    caps[b, (z[b] > z_mid).astype(int)] = 1
     return pairs, caps
 
 
@@ -681,7 +686,7 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
     ValueError
         Positions not finite or not (N, 3), coincident centres, bad contacts.
     """
-    params = ClassifierParams() if params is None else params
+    params = _DEFAULT_PARAMS if params is None else params
     if hasattr(positions, "get_positions"):
         from .caps import cap_separation, cell_axis
 

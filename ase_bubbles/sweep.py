@@ -140,8 +140,8 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
         "local_structure": local.label, "local_notation": local.notation,
     }
     frame = atoms.copy()
-    own = atoms.get_potential_energy(apply_constraint=False)
-    frame.calc = SinglePointCalculator(frame, energy=own, free_energy=own, forces=atoms.get_forces(apply_constraint=False))
+    own = float(res["energy"])  # the calculator's own, as get_*(apply_constraint=False) give them
+    frame.calc = SinglePointCalculator(frame, energy=own, free_energy=own, forces=res["forces"].copy())
     frame.info.update(info)
     record_trap(frame)
     frame.info.update({

@@ -139,3 +139,41 @@ def test_orthogonal_complement_is_an_orthonormal_basis_of_the_complement(size):
         assert np.allclose(basis.T @ basis, np.eye(size - 1), atol=1e-13)
         assert np.allclose(basis.T @ u, 0.0, atol=1e-13)
         assert np.linalg.matrix_rank(np.column_stack([basis, u])) == size
+
+
+def test_reduced_jacobian_is_the_fresh_projection_whatever_was_kept():
+    """The kept projection Bᵀ J B equals a fresh one for the same J and basis, and is rebuilt when J,
+    the bubbles' x, y or the fixed bubbles change (each changes B or J); z alone does not change B."""
+    from ase.constraints import FixAtoms
+
+    from ase_bubbles.relaxation import relax
+
+    atoms = make_system("soft", 6, 0.4, length=5.0, seed=2)  # relaxed: a buckled chain, off the axis
+    atoms.positions[:, :2] += 0.05 * np.random.default_rng(3).standard_normal((6, 2))
+    assert relax(atoms, fmax=1e-9).converged
+    jacobian = stability.hessian(atoms)
+    assert stability.free_coordinates(atoms, jacobian)[1] is not None  # the rotation is left out
+
+    def fresh(a, j):
+        basis = stability.free_basis(a, j)
+        return basis, basis.T @ j @ basis
+
+    def check(a, j):
+        basis, matrix = stability.reduced_jacobian(a, j)
+        want_basis, want_matrix = fresh(a, j)
+        np.testing.assert_array_equal(basis, want_basis)
+        np.testing.assert_array_equal(matrix, want_matrix)
+        assert not basis.flags.writeable and not matrix.flags.writeable
+        return matrix
+
+    first = check(atoms, jacobian)
+    assert stability.reduced_jacobian(atoms, jacobian)[1] is first  # kept
+    atoms.positions[:, 2] *= 0.98  # the affine predictor: the same basis
+    assert stability.reduced_jacobian(atoms, jacobian)[1] is first
+    changed = jacobian.copy()
+    changed[0, 0] += 1.0
+    assert not np.array_equal(check(atoms, changed), first)
+    atoms.positions[2, 0] += 0.01
+    assert not np.array_equal(check(atoms, jacobian), first)
+    atoms.set_constraint([FixAtoms(indices=[0])] + list(atoms.constraints))
+    assert check(atoms, jacobian).shape[0] < first.shape[0]
