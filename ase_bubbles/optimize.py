@@ -160,11 +160,9 @@ class PseudoTransient(Optimizer):
         # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
         self._patience(largest_force(self.atoms.get_forces()))
 
-    def _newton_step(self, forces, reread=True):
+    def _newton_step(self, forces):
         """The displacement (3N,) of one step from the state with ``forces`` (N, 3): τ update, Jacobian
-        refresh where its linear model fails, the shifted solve and the ``maxstep`` clip.  ``reread``:
-        after a refresh, take the forces from an ordinary call again (ASE's loop; the fast path's probe
-        forces are the same numbers)."""
+        refresh where its linear model fails, the shifted solve and the ``maxstep`` clip."""
         largest = largest_force(forces)
         if self._best is None:
             self._best = (largest, self.nsteps)
@@ -180,8 +178,7 @@ class PseudoTransient(Optimizer):
                 self.jacobian = hessian(self.atoms, self.fd_step, sparse=True)
             self.jacobian_evaluations += 1
             self._reduced = None
-            if reread:
-                forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
+            forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
         if self._reduced is None:
             self._reduce()
         if self._factor is None or self._factor[1] != self.tau:
@@ -233,7 +230,7 @@ class PseudoTransient(Optimizer):
         self.last_finite = self.atoms.positions.copy()
         converged = largest_force(forces) < fmax
         while not converged and self.nsteps < self.max_steps:
-            dx = self._newton_step(forces, reread=False)
+            dx = self._newton_step(forces)
             self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
             if not np.isfinite(self.atoms.positions).all():
                 raise ValueError("PseudoTransient: a non-finite step")

@@ -26,8 +26,10 @@ jax-md, the compilation of the first relaxation; "warm" times exclude both
 (jax-md: the same run again once compiled).  Each cell gives the wall-clock
 time and, in brackets, the CPU time (all threads and worker processes: the
 work done, which a shared machine inflates much less than the wall time), the
-minimum of ``R`` repeats for the sweep (one run of the diagram); the load
-average is printed.
+minimum of ``R`` repeats (the two diagrams alternate, each pair's ratio is printed
+too, with the share of the machine's CPU time its hypervisor took meanwhile, the
+"steal" of /proc/stat: on a shared virtual machine the wall times move with it); the
+load average is printed.
 Sanity: the same model (jax-md's energy at ase_bubbles' relaxed states, and
 jax-md's FIRE started from them, which must stay put) and the path each
 finds (ase_bubbles' classifier applied to both; FIRE has no stability test,
@@ -199,6 +201,32 @@ def timed(fn, repeats):
     return Seconds(wall, cpu), result
 
 
+def cpu_jiffies():
+    """(steal, total) CPU ticks of the whole machine so far (/proc/stat), or None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            ticks = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return ticks[7] if len(ticks) > 7 else 0, sum(ticks[:8])
+
+
+def measured(fn):
+    """(Seconds, steal %) of one call: the share of the machine's CPU time the hypervisor took meanwhile
+    (a virtual machine's noisy neighbours; NaN where /proc/stat is missing)."""
+    before, start, start_cpu = cpu_jiffies(), time.perf_counter(), cpu_seconds()
+    fn()
+    seconds, after = Seconds(time.perf_counter() - start, cpu_seconds() - start_cpu), cpu_jiffies()
+    if before is None or after is None or after[1] == before[1]:
+        return seconds, float("nan")
+    return seconds, 100.0 * (after[0] - before[0]) / (after[1] - before[1])
+
+
+def fastest(runs):
+    """The least wall and the least CPU time of several :class:`Seconds`."""
+    return Seconds(min(r.wall for r in runs), min(r.cpu for r in runs))
+
+
 def load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -257,10 +285,13 @@ def main(quick, repeats):
     if quick:
         return
 
-    jax_cols, jax_results = timed(lambda: [jax_md_sweep(relax, energy_fn, k) for k in DIAGRAM_KS], 1)
-    ours_diag, _ = timed(ase_bubbles_diagram, 1)
+    # the diagrams alternate, so that both see the machine's slow and fast phases alike
+    pairs = [(measured(lambda: [jax_md_sweep(relax, energy_fn, k) for k in DIAGRAM_KS]), measured(ase_bubbles_diagram))
+             for _ in range(repeats)]
+    jax_cols, ours_diag = fastest([j[0] for j, _ in pairs]), fastest([o[0] for _, o in pairs])
     print()
-    print(f"Diagram, {len(DIAGRAM_KS)} columns k/k_b = 0.05:0.8:0.05, same sweeps, load after: {load()}")
+    print(f"Diagram, {len(DIAGRAM_KS)} columns k/k_b = 0.05:0.8:0.05, same sweeps, the two alternating, min of "
+          f"{repeats}, load after: {load()}")
     print()
     print("| wall time (CPU time) | ase_bubbles (diagram, process pool) | jax-md (16 sweeps, compiled once) "
           "| jax-md / ase_bubbles |")
@@ -269,7 +300,9 @@ def main(quick, repeats):
           f"| {ratio(jax_cols, ours_diag)} |")
     whole_ours, whole_jax = imp_ours + ours_diag, imp_jax + compile_s + jax_cols
     print(f"| whole (import + compile) | {whole_ours.cell(1)} | {whole_jax.cell(1)} | {ratio(whole_jax, whole_ours)} |")
-
+    print()
+    print("Each pair, whole: jax-md / ase_bubbles, wall (CPU) [host steal during jax-md, ase_bubbles]: " + "; ".join(
+        f"{ratio(imp_jax + compile_s + j, imp_ours + o)} [{js:.0f} %, {os_:.0f} %]" for (j, js), (o, os_) in pairs))
 
 if __name__ == "__main__":
     main("--quick" in sys.argv, int(sys.argv[sys.argv.index("--repeats") + 1]) if "--repeats" in sys.argv else 3)
