@@ -35,6 +35,7 @@ from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator
 from .caps import cap_separation, cell_axis
 from .gravity import Gravity
 from .kernels.jacobian import SparseJacobian
+from .recent import Recent
 from .trap import RadialConfinement, trap_of
 
 #: Up to this many coordinates an analytic Jacobian is dense and its eigenvalues come from
@@ -251,8 +252,7 @@ def free_basis(atoms, jacobian=None):
 #: The last few :func:`reduced_jacobian` results: the stability test of a relaxed state and the next
 #: Newton relaxation, which starts from the same J at the affinely compressed state (only z moves),
 #: project the same J on the same basis.
-_REDUCED = {}
-_REDUCED_KEPT = 4
+_REDUCED = Recent(4)
 
 
 def reduced_jacobian(atoms, jacobian):
@@ -265,16 +265,14 @@ def reduced_jacobian(atoms, jacobian):
     fixed = [np.asarray(c.index).tobytes() for c in atoms.constraints if isinstance(c, FixAtoms)]
     key = (jacobian.tobytes(), np.ascontiguousarray(atoms.positions[:, :2]).tobytes(), cell_axis(atoms).tobytes(),
            tuple(fixed))
-    found = _REDUCED.pop(key, None)
-    if found is None:
+
+    def project():
         basis = free_basis(atoms, jacobian)
-        found = (basis, basis.T @ jacobian @ basis)
-        for a in found:
+        matrix = basis.T @ jacobian @ basis
+        for a in (basis, matrix):
             a.setflags(write=False)
-        if len(_REDUCED) >= _REDUCED_KEPT:
-            del _REDUCED[next(iter(_REDUCED))]  # the least recently used
-    _REDUCED[key] = found
-    return found
+        return basis, matrix
+    return _REDUCED.get(key, project)
 
 
 def orthogonal_complement(unit):

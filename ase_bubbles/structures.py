@@ -135,6 +135,7 @@ from typing import Optional
 import numpy as np
 
 from .kernels.neighbours import candidate_pairs
+from .recent import Recent
 from .validation import check_no_coincident, check_number, check_positions
 
 #: Every label :func:`classify` can return.
@@ -318,7 +319,7 @@ def _contacts_from_list(contacts, z, z_mid, n):
     each once.
     """
     arr = np.asarray(contacts) if len(contacts) else np.zeros((0, 2), dtype=int)
-    if arr.dtype.kind not in "iu":  # a calculator's pairs are integers already; anything else must be
+    if arr.dtype.kind not in "iu":  # integers (a calculator's pairs) need no check; anything else must be whole
         arr = np.asarray(arr, dtype=float)
         if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
             raise ValueError("contacts must be integer pairs (i, j); j < 0 means a cap")
@@ -581,7 +582,8 @@ class _Topology:
     ``pairs`` (P, 2), ``caps`` (N, 2), ``order`` (the z order) and ``layer`` (N,)
     decide the patterns, the environments and the bookkeeping of zippers and
     doublets; the geometry (planarity, twists, distances from the axis) is
-    measured afresh for every state.  Read-only once built.
+    measured afresh for every state.  Of ``params`` only ``closed_dimers_422`` is
+    read.  Read-only once built.
     """
 
     def __init__(self, pairs, caps, order, layer, params):
@@ -633,8 +635,7 @@ class _Topology:
 
 
 #: The last topologies met (:func:`_topology`): a sweep's consecutive states mostly share theirs.
-_TOPOLOGIES = {}
-_TOPOLOGIES_KEPT = 64
+_TOPOLOGIES = Recent(64)
 
 
 def _topology(pairs, caps, order, layer, params):
@@ -647,13 +648,7 @@ def _topology(pairs, caps, order, layer, params):
     order, layer = np.ascontiguousarray(order, dtype=np.int64), np.ascontiguousarray(layer, dtype=np.int64)
     key = (len(order), pairs.tobytes(), caps.tobytes(), order.tobytes(), layer.tobytes(),
            bool(params.closed_dimers_422))
-    top = _TOPOLOGIES.pop(key, None)
-    if top is None:
-        top = _Topology(pairs, caps, order, layer, params)
-        if len(_TOPOLOGIES) >= _TOPOLOGIES_KEPT:
-            del _TOPOLOGIES[next(iter(_TOPOLOGIES))]  # the least recently used
-    _TOPOLOGIES[key] = top
-    return top
+    return _TOPOLOGIES.get(key, lambda: _Topology(pairs, caps, order, layer, params))
 
 
 def classify(positions, L=None, contacts=None, axis=None, params=None):

@@ -249,7 +249,7 @@ def test_reused_topology_gives_what_a_fresh_search_gives(monkeypatch):
     cases += [(x, L, None, ClassifierParams(contact_tol=0.0)) for x, L in zip(run.positions, run.length)]
     structures._TOPOLOGIES.clear()
     reused = [[classify_both(x, L, contacts, params) for x, L, contacts, params in cases] for _ in range(2)]
-    assert len(structures._TOPOLOGIES) <= structures._TOPOLOGIES_KEPT
+    assert len(structures._TOPOLOGIES) <= structures._TOPOLOGIES.size
     monkeypatch.setattr(structures, "_topology", structures._Topology)
     fresh = [classify_both(x, L, contacts, params) for x, L, contacts, params in cases]
     shared = sum(a.topology is b.topology for a, b in zip(reused[1][1:], reused[1][:-1]))
