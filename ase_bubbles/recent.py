@@ -9,7 +9,7 @@ a value found is the one a fresh computation gives.
 
 
 class Recent:
-    """The values of the last ``size`` keys (``size`` ≥ 1)."""
+    """The values of the last ``size`` keys (``size`` ≥ 1); a value must not be None."""
 
     def __init__(self, size):
         if int(size) != size or size < 1:
