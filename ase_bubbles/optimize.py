@@ -110,7 +110,7 @@ class PseudoTransient(Optimizer):
         self.probe = bool(probe)
         self.last_finite = None
         self.stalled = False
-        self._best = None
+        self._halving = Halving(self.patience)
         self._reduced = self._factor = self._last = None
 
     def initialize(self):
@@ -164,8 +164,8 @@ class PseudoTransient(Optimizer):
         """The displacement (3N,) of one step from the state with ``forces`` (N, 3): τ update, Jacobian
         refresh where its linear model fails, the shifted solve and the ``maxstep`` clip."""
         largest = largest_force(forces)
-        if self._best is None:
-            self._best = (largest, self.nsteps)
+        if self._halving.best is None:
+            self._halving.stalled(self.nsteps, largest)  # the run's first force: where patience starts
         if self._last is not None:
             previous, old_forces, dx = self._last
             self.tau = min(self.tau_max, self.tau * previous / max(largest, 1e-300))  # switched evolution relaxation
@@ -194,9 +194,7 @@ class PseudoTransient(Optimizer):
         """Stop unconverged (``stalled``) once the largest force, ``new`` after this step, has not
         halved in ``patience`` steps."""
         done = self.nsteps + 1
-        if new <= 0.5 * self._best[0]:
-            self._best = (new, done)
-        elif done - self._best[1] >= self.patience and new > getattr(self, "fmax", 0.0):
+        if self._halving.stalled(done, new, getattr(self, "fmax", 0.0)):
             self.stalled = True
             self.max_steps = done  # ends the run loop after this step, unconverged
 
@@ -207,11 +205,11 @@ class PseudoTransient(Optimizer):
             super().log(gradient)
 
     def irun(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        self._best, self.stalled = None, False  # patience counts within one run
+        self._halving, self.stalled = Halving(self.patience), False  # patience counts within one run
         return super().irun(fmax=fmax, steps=steps)
 
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        self._best, self.stalled = None, False
+        self._halving, self.stalled = Halving(self.patience), False
         if self.probe and not self.observers and self.trajectory is None:
             return self._probe_run(fmax, steps)
         return super().run(fmax=fmax, steps=steps)
@@ -242,6 +240,22 @@ class PseudoTransient(Optimizer):
             converged = largest < fmax
         self.atoms.get_forces()
         return converged
+
+
+class Halving:
+    """Patience with an optimiser: stalled once the largest force has not halved in ``patience`` steps."""
+
+    def __init__(self, patience):
+        self.patience = int(patience)
+        self.best = None  # (largest force, step) where the force last halved
+
+    def stalled(self, step, largest, fmax=0.0):
+        """Record the largest force (force unit) after optimiser step ``step``; True once it has not
+        halved since ``patience`` steps ago and is still above ``fmax``."""
+        if self.best is None or largest <= 0.5 * self.best[0]:
+            self.best = (largest, step)
+            return False
+        return step - self.best[1] >= self.patience and largest > fmax
 
 
 def _lowest_for_shift(matrix):

@@ -45,7 +45,7 @@ from ase.calculators.calculator import CalculationFailed
 from ase.optimize import BFGS, FIRE, LBFGS
 from scipy.optimize import brentq
 
-from .optimize import PseudoTransient, largest_force
+from .optimize import Halving, PseudoTransient, largest_force
 from .stability import (_total_forces, analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian,
                         total_probe)
 
@@ -190,13 +190,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
                    else None)
     stalled = []
     if patience is not None and cls is not PseudoTransient:
-        best = [np.inf, 0]
+        halving = Halving(patience)
 
         def watch():
-            largest = max_force(atoms)
-            if largest <= 0.5 * best[0]:
-                best[:] = [largest, opt.nsteps]
-            elif opt.nsteps - best[1] >= patience and largest > fmax:
+            if halving.stalled(opt.nsteps, max_force(atoms), fmax):
                 stalled.append(opt.nsteps)
                 opt.max_steps = opt.nsteps  # ends ASE's run loop, unconverged
         opt.attach(watch)

@@ -432,6 +432,13 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
             bar.update()
 
+    def stops_at(length):
+        """Does ``until`` end the sweep after the step just recorded at ``length`` (D)?"""
+        if until is None or not until(recorder.rows):
+            return False
+        attrs["stopped_at"] = float(length)
+        return True
+
     def adaptive_steps():
         """Steps that double while nothing changes and halve (down to ``min_step``) where it does."""
         length, h, rejected = float(lengths[0]), step, 0
@@ -452,8 +459,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             result.steps += rejected
             rejected = 0
             record(target, result, value)
-            if until is not None and until(recorder.rows):
-                attrs["stopped_at"] = float(target)
+            if stops_at(target):
                 return
             h = min(2.0 * h, step) if here == previous else h
             length, previous = target, here
@@ -469,8 +475,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     try:
         for length in lengths if min_step is None else []:
             record(float(length), *attempt(float(length), 0, trend_to(float(length))))
-            if until is not None and until(recorder.rows):
-                attrs["stopped_at"] = float(length)
+            if stops_at(float(length)):
                 break
         if min_step is not None:
             adaptive_steps()
