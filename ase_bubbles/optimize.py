@@ -33,9 +33,9 @@ Units: lengths in D, forces in the model's unit, τ in D per force unit.
 """
 
 import numpy as np
-import scipy.linalg
 from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
+from .kernels import dense
 from .kernels.jacobian import SparseJacobian
 from .stability import (free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
@@ -147,10 +147,10 @@ class PseudoTransient(Optimizer):
                 return dx
         else:
             basis = coordinates
-            lu = scipy.linalg.lu_factor(reduced + shift * np.eye(len(reduced)))
+            lu = dense.lu_factor(reduced + shift * np.eye(len(reduced)))
 
             def step(forces):
-                return basis @ scipy.linalg.lu_solve(lu, basis.T @ forces)
+                return basis @ dense.lu_solve(lu, basis.T @ forces)
         self._factor = (step, self.tau)
 
     def step(self, forces=None):
@@ -218,13 +218,18 @@ class PseudoTransient(Optimizer):
         """ASE's run loop (convergence: every bubble's force below ``fmax``; at most ``steps`` steps) with
         the forces after each step from the calculator's fast path (:func:`~ase_bubbles.stability.total_probe`,
         the same forces to round-off) instead of an ordinary ASE call; used with ``probe=True`` when
-        no observer or trajectory would see the steps.  The last state gets an ordinary call, so the
+        no observer or trajectory would see the steps (the first state too, where the calculator's probe needs
+        no ordinary call first: ``probe_ready``).  The last state gets an ordinary call, so the
         calculator's results and ASE's cache hold it as after :meth:`run`.  A non-finite step raises
         ``ValueError`` (the last finite state is :attr:`last_finite`)."""
         self.fmax = fmax
         self.max_steps = self.nsteps + steps
         probe = total_probe(self.atoms)
-        forces = self.atoms.get_forces()
+        calc = self.atoms.calc
+        if getattr(calc, "probe", None) is not None and calc.check_state(self.atoms):  # no results here yet
+            forces = probe(self.atoms.positions)[1]
+        else:
+            forces = self.atoms.get_forces()
         self.last_finite = self.atoms.positions.copy()
         converged = largest_force(forces) < fmax
         while not converged and self.nsteps < self.max_steps:

@@ -34,6 +34,7 @@ from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator
 
 from .caps import cap_separation, cell_axis
 from .gravity import Gravity
+from .kernels.dense import lowest_eigenpair
 from .kernels.jacobian import SparseJacobian
 from .recent import Recent
 from .trap import RadialConfinement, trap_of
@@ -61,7 +62,9 @@ def total_probe(atoms):
     (no state check or ``Atoms`` copy per probe), the constraints are applied
     as ASE applies them; any other calculator goes through ASE's ordinary
     calls.  The positions of ``atoms`` are restored after each probe; the cell
-    (L) and diameters are those of ``atoms`` now.  Energies and forces in the
+    (L) and diameters are those of ``atoms`` now (an ordinary calculation brings the
+    calculator to them first, unless its probe does not need one:
+    :meth:`~ase_bubbles.calculators.base.BubbleCalculator.probe_ready`).  Energies and forces in the
     model's units.
     """
     calc = atoms.calc
@@ -74,7 +77,8 @@ def total_probe(atoms):
             finally:
                 atoms.positions = saved
         return ordinary
-    calc.get_forces(atoms)  # brings the calculator's cell, diameters and walls up to date
+    if not calc.probe_ready(atoms):
+        calc.get_forces(atoms)  # brings the calculator's cell, diameters, walls (and warm start) up to date
     length, constraints = cap_separation(atoms), atoms.constraints
 
     def probe(x):
@@ -345,8 +349,8 @@ def _dense_lowest_mode(atoms, jacobian, symmetric):
     """:func:`lowest_mode` with LAPACK on the dense J projected on :func:`free_basis`."""
     basis, matrix = reduced_jacobian(atoms, jacobian)
     if symmetric:
-        values, vectors = scipy.linalg.eigh(0.5 * (matrix + matrix.T), subset_by_index=[0, 0])
-        return float(values[0]), (basis @ vectors[:, 0]).reshape(-1, 3)
+        value, vector = lowest_eigenpair(0.5 * (matrix + matrix.T))
+        return value, (basis @ vector).reshape(-1, 3)
     values, vectors = scipy.linalg.eig(matrix)
     k = int(np.argmin(values.real))
     mode = basis @ (vectors[:, k].real if np.abs(vectors[:, k].real).max() > 0 else vectors[:, k].imag)

@@ -60,6 +60,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Sequence
 from contextlib import contextmanager
 
 import h5py
@@ -332,14 +333,15 @@ class SweepRecorder:
         self.checkpoint_seconds = checkpoint_seconds
         self.rows = {key: [] for key in DATASETS}
         self.extra = {}  # further datasets (e.g. transitions), written as they are
-        self.frames = []
+        self.frames = Frames()
         self._last = time.monotonic()
 
     def __len__(self):
         return len(self.frames)
 
     def append(self, row, frame):
-        """Add one step: ``row`` maps every name of :data:`DATASETS` to a value."""
+        """Add one step: ``row`` maps every name of :data:`DATASETS` to a value; ``frame`` is an
+        ``ase.Atoms`` or a deferred one (an object whose ``build()`` returns it, built when first read)."""
         for key in DATASETS:
             self.rows[key].append(row[key])
         self.frames.append(frame)
@@ -349,7 +351,7 @@ class SweepRecorder:
     def arrays(self):
         """The recorded steps as arrays keyed by dataset name."""
         out = {key: np.asarray(self.rows[key]) for key in DATASETS}
-        n = len(self.frames[0]) if self.frames else 0
+        n = len(self.rows["positions"][0]) if self.frames else 0
         if not self.frames:
             out["positions"] = np.zeros((0, n, 3))
             out["cap_force"] = np.zeros((0, 2))
@@ -385,6 +387,35 @@ class SweepRecorder:
                 if os.path.exists(partial_path(path)):
                     os.unlink(partial_path(path))
         self._last = time.monotonic()
+
+
+class Frames(Sequence):
+    """The trajectory frames of a sweep: a read-only sequence of ``ase.Atoms``.
+
+    A frame appended as a deferred one (``build()`` returns the Atoms) is built the first time
+    it is read, and kept; reading a slice gives a list.
+    """
+
+    def __init__(self):
+        self._items = []
+
+    def append(self, frame):
+        self._items.append(frame)
+
+    def __len__(self):
+        return len(self._items)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self._items)))]
+        item = self._items[index]
+        if hasattr(item, "build"):  # a deferred frame (ase.Atoms has no build)
+            item = item.build()
+            self._items[index] = item
+        return item
+
+    def __repr__(self):
+        return f"Frames({len(self._items)} frames)"
 
 
 def partial_path(path):

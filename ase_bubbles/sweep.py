@@ -114,7 +114,8 @@ def system_attributes(atoms):
 def recorded_state(atoms, length, result, value, info, classifier_params=None):
     """The HDF5 row (:data:`ase_bubbles.storage.DATASETS`) and trajectory frame of a relaxed state.
 
-    The frame is a copy of ``atoms`` with its constraints (the trap and gravity
+    The frame (a :class:`DeferredFrame`, built into an ``ase.Atoms`` when first read) is a copy of
+    ``atoms`` with its constraints (the trap and gravity
     are read back by ASE, :mod:`ase_bubbles.plugin`) and a single-point
     calculator holding the calculator's own energy and forces, as ASE's
     optimisers write them, so that ``frame.get_forces()`` and
@@ -139,17 +140,39 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
         "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
         "local_structure": local.label, "local_notation": local.notation,
     }
-    frame = atoms.copy()
-    own = float(res["energy"])  # the calculator's own, as get_*(apply_constraint=False) give them
-    frame.calc = SinglePointCalculator(frame, energy=own, free_energy=own, forces=res["forces"].copy())
-    frame.info.update(info)
-    record_trap(frame)
-    frame.info.update({
+    step_info = {
         "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
         "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),
         "lowest_eigenvalue": value, "structure": structure.label, "notation": structure.notation,
-    })
-    return row, frame
+    }
+    own = float(res["energy"])  # the calculator's own, as get_*(apply_constraint=False) give them
+    return row, DeferredFrame(atoms.copy(), own, res["forces"].copy(), (info, step_info))
+
+
+class DeferredFrame:
+    """A recorded state's trajectory frame, built by :meth:`build` when first read.
+
+    Holds what the frame is made of — a copy of the atoms (constraints included), the
+    calculator's own energy (model's energy unit) and forces (its force unit), and the
+    ``info`` dicts in the order they are applied — so that a sweep whose frames are
+    neither written nor read (a diagram column) does not build 700 single-point
+    calculators.  A :class:`~ase_bubbles.storage.SweepRecorder` builds each once.
+    """
+
+    __slots__ = ("atoms", "energy", "forces", "infos")
+
+    def __init__(self, atoms, energy, forces, infos):
+        self.atoms, self.energy, self.forces, self.infos = atoms, energy, forces, infos
+
+    def build(self):
+        """The frame: ``atoms`` with a single-point calculator and the step's data in ``info``."""
+        frame = self.atoms
+        frame.calc = SinglePointCalculator(frame, energy=self.energy, free_energy=self.energy, forces=self.forces)
+        common, step = self.infos
+        frame.info.update(common)
+        record_trap(frame)
+        frame.info.update(step)
+        return frame
 
 
 def locate_transitions(atoms, recorder, tol, relax_at, params=None):
@@ -182,7 +205,9 @@ def sweep_lengths(start, to, step):
 
 @dataclass
 class SweepResult:
-    """What a sweep recorded, as arrays (see :mod:`ase_bubbles.storage` for the meaning)."""
+    """What a sweep recorded, as arrays (see :mod:`ase_bubbles.storage` for the meaning); ``frames``
+    the trajectory frames, a sequence of ``ase.Atoms`` (each built when first read:
+    :class:`~ase_bubbles.storage.Frames`)."""
 
     data: dict
     attrs: dict

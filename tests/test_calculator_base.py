@@ -164,3 +164,40 @@ def test_total_probe_of_another_calculator_uses_ase():
     energy, forces = total_probe(atoms)(x)
     assert energy == pytest.approx(expect.get_potential_energy())
     np.testing.assert_allclose(forces, expect.get_forces())
+
+
+def test_probe_ready_only_where_the_probe_needs_no_calculation_first():
+    """Soft spheres (a stateless probe) after the sweep's affine predictor: ready, and ``total_probe`` there
+    gives ASE's ordinary energy and forces to the bit without a calculation in between; not ready after a
+    change the probe reads from the last calculation (diameters, the axis, L with slanted caps), and never
+    for Morse–Witten, whose probe continues from its last solve."""
+    from ase_bubbles.caps import cap_separation, compress_to
+
+    atoms = helix("soft")
+    atoms.get_forces()
+    compress_to(atoms, cap_separation(atoms) - 0.01)
+    calc = atoms.calc
+    assert calc.probe_ready(atoms)
+    kept = calc.atoms.positions.copy()
+    energy, forces = total_probe(atoms)(atoms.positions)
+    assert np.array_equal(calc.atoms.positions, kept)  # no ordinary calculation happened
+    other = atoms.copy()
+    other.calc = SoftSpheres(**calc.parameters)
+    assert energy == other.get_potential_energy() and np.array_equal(forces, other.get_forces())
+
+    resized = atoms.copy()
+    resized.set_array("diameters", np.full(len(atoms), 1.05))
+    moved = atoms.copy()
+    moved.cell[0, 0] += 0.5  # the trap axis sits at the cell's xy centre
+    assert not calc.probe_ready(resized) and not calc.probe_ready(moved)
+    slanted = helix("soft")
+    slanted.calc = SoftSpheres(caps={"bottom": "flat", "top": {"angle": 5.0, "azimuth": 0.0}})
+    slanted.get_forces()
+    slanted.positions[0, 0] += 1e-3
+    assert slanted.calc.probe_ready(slanted)
+    compress_to(slanted, cap_separation(slanted) - 0.01)  # the slanted cap's plane moves with L
+    assert not slanted.calc.probe_ready(slanted)
+    mw = helix("mw")
+    mw.get_forces()
+    mw.positions[0, 0] += 1e-3
+    assert not mw.calc.probe_ready(mw)

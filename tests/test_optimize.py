@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from ase.optimize import FIRE
 
-from ase_bubbles.caps import cell_axis
+from ase_bubbles.caps import cell_axis, compress_to
 from ase_bubbles.optimize import PseudoTransient
 from ase_bubbles.stability import lowest_mode
 from ase_bubbles.sweep import max_force, resolve_optimizer, sweep
@@ -308,6 +308,13 @@ def test_probe_run_takes_the_steps_of_the_ordinary_run(model):
     np.testing.assert_allclose(fast_atoms.positions, plain_atoms.positions, rtol=0, atol=1e-10)
     assert fast_atoms.calc.check_state(fast_atoms) == []  # results are those of the final state
     np.testing.assert_allclose(fast_atoms.get_forces(), plain_atoms.get_forces(), rtol=0, atol=1e-12)
+    if model == "soft":  # from an affinely compressed relaxed state the start forces are a probe too: bit for bit
+        compress_to(fast_atoms, 7.1)
+        compress_to(plain_atoms, 7.1)
+        assert fast_atoms.calc.probe_ready(fast_atoms)
+        fast, plain = PseudoTransient(fast_atoms, logfile=None, probe=True), PseudoTransient(plain_atoms, logfile=None)
+        assert fast.run(fmax=1e-8, steps=200) and plain.run(fmax=1e-8, steps=200)
+        assert fast.nsteps == plain.nsteps > 0 and np.array_equal(fast_atoms.positions, plain_atoms.positions)
     atoms = start()
     opt = PseudoTransient(atoms, logfile=None, probe=True)
     seen = []

@@ -366,3 +366,39 @@ def test_until_ends_the_sweep_at_the_first_step_it_accepts():
     assert cut.attrs["stopped_at"] == pytest.approx(full.data["length"][first])
     np.testing.assert_array_equal(cut.data["positions"], full.data["positions"][: first + 1])
     assert "stopped_at" not in full.attrs
+
+
+def test_frames_are_built_when_first_read_and_hold_the_recorded_state(monkeypatch, tmp_path):
+    """A sweep that writes no trajectory builds no frame (a diagram column never reads them); read later,
+    after the sweep's atoms have moved on, each frame is the state recorded — positions, the totals ASE
+    gives (trap included), the step's info — built once; a trajectory file builds and holds them all."""
+    import pickle
+
+    from ase.io import read
+
+    from ase_bubbles.sweep import DeferredFrame, max_force
+
+    built = []
+    build = DeferredFrame.build
+    monkeypatch.setattr(DeferredFrame, "build", lambda self: built.append(1) or build(self))
+    atoms = make_system("soft", 5, 0.4, length=5.0)
+    result = sweep(atoms, to=4.4, step=0.1, fmax=1e-6)
+    assert built == [] and len(result.frames) == len(result.length) == 7
+    atoms.positions += 0.3
+    atoms.set_constraint()
+    last = result.frames[-1]
+    assert len(built) == 1 and result.frames[-1] is last and len(result.frames[1:3]) == 2 and len(built) == 3
+    np.testing.assert_array_equal(last.positions, result.positions[-1])
+    assert last.get_potential_energy() == pytest.approx(result.energy[-1], rel=1e-12)  # the trap via its constraint
+    assert max_force(last) < 1e-6  # total forces of a relaxed state
+    assert last.info["L"] == result.length[-1] and last.info["structure"] == result.structure[-1]
+    assert [frame.info["L"] for frame in result.frames] == list(result.length) and len(built) == 7
+    assert pickle.loads(pickle.dumps(result)).frames[0].info["L"] == result.length[0]
+
+    built.clear()
+    path = tmp_path / "run.traj"
+    written = sweep(make_system("soft", 5, 0.4, length=5.0), to=4.4, step=0.1, fmax=1e-6, traj=str(path))
+    assert len(built) == 7
+    back = read(path, ":")
+    assert [frame.info["L"] for frame in back] == list(written.length)
+    np.testing.assert_array_equal(back[-1].positions, written.positions[-1])

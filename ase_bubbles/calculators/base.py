@@ -46,6 +46,9 @@ class BubbleCalculator(Calculator):
     implemented_properties = ["energy", "free_energy", "forces", "cap_forces", "contacts", "contact_pairs"]
     #: Name under which ASE knows the calculator (``get_calculator_class``), also written to files.
     ase_name = None
+    #: Does :meth:`probe` depend only on its arguments, the parameters and the last calculation's
+    #: diameters and walls — no solver state carried from call to call (Morse–Witten's warm start is one)?
+    stateless_probe = False
 
     def _get_name(self):
         return self.ase_name or super()._get_name()
@@ -164,6 +167,20 @@ class BubbleCalculator(Calculator):
         if not math.isfinite(positions.sum()):
             check_positions(positions)  # raises, naming the bubbles
         return self.compute(positions, length, details=False)
+
+    def probe_ready(self, atoms):
+        """Does :meth:`probe` at ``atoms``' positions and cap separation give what an ordinary calculation
+        would, without one first?  Only for a :attr:`stateless_probe` whose last calculation differs from
+        ``atoms`` at most in the positions and, with flat caps, in L (``cell[2, 2]``, passed to the probe):
+        the sweep's affine predictor (:func:`ase_bubbles.caps.compress_to`)."""
+        if not self.stateless_probe or self.atoms is None:
+            return False
+        changes = self.check_state(atoms)
+        if "cell" in changes:
+            old, new = self.atoms.cell.array, atoms.cell.array
+            if not is_flat(self.parameters.get("caps")) or old.ravel()[:8].tobytes() != new.ravel()[:8].tobytes():
+                return False
+        return set(changes) <= {"positions", "cell"}
 
     def probe_forces(self, positions, length=None):
         """Forces (N, 3) of :meth:`probe` at centres ``positions`` and cap separation ``length`` (D)."""

@@ -51,6 +51,7 @@ class SoftSpheres(BubbleCalculator):
     """
 
     ase_name = "soft_spheres"
+    stateless_probe = True
     default_parameters = {"k_b": 1.0, "k_w": None, "law": "hooke", **WALL_PARAMETERS}
 
     def __init__(self, **kwargs):
