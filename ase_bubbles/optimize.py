@@ -178,7 +178,10 @@ class PseudoTransient(Optimizer):
                 self.jacobian = hessian(self.atoms, self.fd_step, sparse=True)
             self.jacobian_evaluations += 1
             self._reduced = None
-            forces = self.atoms.get_forces()  # the Jacobian's last call left other positions in the calculator
+            if not getattr(self.atoms.calc, "stateless_probe", False):
+                # the Jacobian's last call left other positions in the calculator (and moved a warm start):
+                # these forces are the ones the ordinary run loop would see; a stateless probe's already are
+                forces = self.atoms.get_forces()
         if self._reduced is None:
             self._reduce()
         if self._factor is None or self._factor[1] != self.tau:
