@@ -96,6 +96,8 @@ def _zipper_twist(u, order, environment, tol):
     """Mean rotation (rad per bubble) of the zig-zag direction about every 2-1-1 bubble (module notes, 3)."""
     v, env = u[order], environment[order]
     ok = (env == "2-1-1") & (np.abs(v) > tol)
+    if not ok.any():  # no zipper bubble off the axis: nothing turns
+        return np.zeros(len(u))
     bond = ok[:-1] & ok[1:]
     rot = np.where(bond, np.angle(np.conj(v[:-1] ** 2) * v[1:] ** 2) / 2.0, 0.0)
     # bonds (j, j+1) with both ends within two places of k: j = k-2 .. k+1, by cumulative sums

@@ -199,21 +199,31 @@ def dense_affordable(atoms):
 def free_coordinates(atoms, jacobian=None):
     """The free coordinates (index array) and the unit rotation about the tube axis on them
     (or None where it is not an exact zero mode), the sparse form of :func:`free_basis`."""
-    fixed = np.zeros(len(atoms), dtype=bool)
-    for constraint in atoms.constraints:
-        if isinstance(constraint, FixAtoms):
-            fixed[constraint.index] = True
-    free = np.flatnonzero(~np.repeat(fixed, 3))
-    offset = atoms.positions.copy()
-    offset[:, :2] -= cell_axis(atoms)
+    n = len(atoms)
+    glued = [constraint.index for constraint in atoms.constraints if isinstance(constraint, FixAtoms)]
+    fixed = np.zeros(n, dtype=bool)
+    for index in glued:
+        fixed[index] = True
+    free = np.flatnonzero(~np.repeat(fixed, 3)) if glued else _every_coordinate(3 * n)
+    offset = atoms.positions[:, :2] - cell_axis(atoms)
     offset[fixed] = 0.0
-    rotation = np.column_stack([-offset[:, 1], offset[:, 0], np.zeros(len(atoms))]).ravel()
+    rotation = np.zeros((n, 3))
+    rotation[:, 0], rotation[:, 1] = -offset[:, 1], offset[:, 0]
+    rotation = rotation.ravel()
     norm = np.linalg.norm(rotation)
     if norm < 1e-8:  # on the axis: rotation moves nothing
         return free, None
     if jacobian is not None and np.linalg.norm((jacobian @ rotation)[free]) > 1e-3 * _scale(jacobian) * norm:
         return free, None
     return free, rotation[free] / norm
+
+
+@lru_cache(maxsize=8)
+def _every_coordinate(n3):
+    """0, 1, ..., n3 − 1 (read-only): the free coordinates when no bubble is fixed."""
+    index = np.arange(n3)
+    index.setflags(write=False)
+    return index
 
 
 def _scale(jacobian):
@@ -247,7 +257,8 @@ def free_basis(atoms, jacobian=None):
     long columns use :func:`free_coordinates` and a penalty instead.
     """
     free, rotation = free_coordinates(atoms, jacobian)
-    embed = np.eye(3 * len(atoms))[:, free]
+    n3 = 3 * len(atoms)
+    embed = np.eye(n3)[:, free]
     if rotation is None:
         return embed
     return embed @ orthogonal_complement(rotation)
@@ -291,7 +302,15 @@ def orthogonal_complement(unit):
     v = u.copy()
     v[k] += 1.0 if u[k] >= 0 else -1.0
     reflection = np.eye(len(u)) - np.outer(v, v) * (2.0 / (v @ v))
-    return np.delete(reflection, k, axis=1)
+    return reflection[:, _without(len(u), k)]
+
+
+@lru_cache(maxsize=256)
+def _without(n, k):
+    """0, ..., n − 1 without k (read-only): the columns :func:`orthogonal_complement` keeps."""
+    index = np.delete(np.arange(n), k)
+    index.setflags(write=False)
+    return index
 
 
 def rotation_penalty(jacobian):

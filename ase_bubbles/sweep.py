@@ -124,8 +124,7 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
     calculator cannot evaluate the state.
     """
     try:
-        energy = float(atoms.get_potential_energy())
-        atoms.get_forces()
+        energy = float(atoms.get_potential_energy())  # a bubble calculator computes the forces with it
     except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
         raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
     res = atoms.calc.results
