@@ -324,18 +324,22 @@ def _contacts_from_list(contacts, z, z_mid, n):
         if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
             raise ValueError("contacts must be integer pairs (i, j); j < 0 means a cap")
     arr = arr.reshape(-1, 2).astype(int, copy=False)
-    if np.any(arr >= n):
+    if len(arr) and arr.max() >= n:
         raise ValueError(f"contacts: bubble index out of range for N = {n}")
     neg = arr < 0
-    cap_rows = neg.any(axis=1)
-    if np.any(neg.all(axis=1)):
+    cap_rows = neg[:, 0] | neg[:, 1]
+    if (neg[:, 0] & neg[:, 1]).any():
         raise ValueError("contacts: a pair needs at least one bubble index >= 0")
     bub = arr[~cap_rows]
-    if np.any(bub[:, 0] == bub[:, 1]):
+    first, second = bub[:, 0], bub[:, 1]
+    if (first == second).any():
         raise ValueError("contacts: a bubble cannot touch itself")
     # unique sorted pairs: (i, j) with 0 <= i < j < n sort lexicographically as the key i n + j
-    key = np.unique(np.minimum(bub[:, 0], bub[:, 1]) * n + np.maximum(bub[:, 0], bub[:, 1]))
-    pairs = np.column_stack([key // n, key % n]).reshape(-1, 2)
+    key = np.sort(np.minimum(first, second) * n + np.maximum(first, second))
+    key = np.concatenate((key[:1], key[1:][key[1:] != key[:-1]]))  # np.unique's result, without its front end
+    pairs = np.empty((len(key), 2), dtype=key.dtype)
+    np.floor_divide(key, n, out=pairs[:, 0])
+    np.remainder(key, n, out=pairs[:, 1])
     if not cap_rows.any():
         return pairs, None
     caps = np.zeros((n, 2), dtype=int)
