@@ -257,8 +257,9 @@ def free_basis(atoms, jacobian=None):
     long columns use :func:`free_coordinates` and a penalty instead.
     """
     free, rotation = free_coordinates(atoms, jacobian)
-    n3 = 3 * len(atoms)
-    embed = np.eye(n3)[:, free]
+    # the embedding even when nothing is fixed: the product's memory layout sets BLAS's summation
+    # order in BᵀJB, and the sweep's path at a pitchfork depends on that round-off
+    embed = np.eye(3 * len(atoms))[:, free]
     if rotation is None:
         return embed
     return embed @ orthogonal_complement(rotation)
