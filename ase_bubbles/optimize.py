@@ -178,9 +178,9 @@ class PseudoTransient(Optimizer):
                 self.jacobian = hessian(self.atoms, self.fd_step, sparse=True)
             self.jacobian_evaluations += 1
             self._reduced = None
-            if not getattr(self.atoms.calc, "stateless_probe", False):
-                # the Jacobian's last call left other positions in the calculator (and moved a warm start):
-                # these forces are the ones the ordinary run loop would see; a stateless probe's already are
+            if not self.atoms.calc.check_state(self.atoms):
+                # the Jacobian calculated this state (Morse–Witten: and moved its warm start): take the forces
+                # the ordinary run loop would see; otherwise the ones given are this state's already
                 forces = self.atoms.get_forces()
         if self._reduced is None:
             self._reduce()
