@@ -14,7 +14,8 @@ __version__ = "0.1.0"
 from .calculators import MorseWitten, SoftSpheres  # noqa: E402  (registers the calculators with ASE)
 from .chain import make_chain  # noqa: E402
 from .plugin import install as _install  # noqa: E402
-from .sweep import relax, sweep  # noqa: E402
+from .protocol.relaxation import relax  # noqa: E402
+from .protocol.sweep import sweep  # noqa: E402
 from .system import make_system  # noqa: E402
 from .trap import RadialConfinement  # noqa: E402
 

@@ -30,7 +30,7 @@ def compress_to(atoms, length):
     The affine map z → z L_new/L_old keeps each bubble's place between the caps,
     so a compressed chain does not start with its top bubbles pushed into the cap:
     the sweep's predictor of the next step, and the way to change L by hand
-    before :func:`ase_bubbles.sweep.relax`.  (:func:`set_cap_separation` moves
+    before :func:`ase_bubbles.protocol.sweep.relax`.  (:func:`set_cap_separation` moves
     the cap alone.)
     """
     old = cap_separation(atoms)

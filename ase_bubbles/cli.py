@@ -25,8 +25,8 @@ import numpy as np
 
 from . import __version__
 from .calculators import MODELS
-from .relaxation import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
-from .sweep import SweepError
+from .protocol.settings import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
+from .protocol.sweep import SweepError
 from .validation import check_outputs, check_seed
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
@@ -135,8 +135,8 @@ def _add_stability_option(p):
 
 
 def _settings(args, transition_tol, bifurcation_tol=None):
-    """The :class:`~ase_bubbles.settings.SweepSettings` of the parsed options (checked there)."""
-    from .settings import SweepSettings
+    """The :class:`~ase_bubbles.protocol.settings.SweepSettings` of the parsed options (checked there)."""
+    from .protocol.settings import SweepSettings
 
     return SweepSettings(fmax=args.fmax, optimizer=args.optimizer, stability_tol=args.stability_tol,
                          transition_tol=transition_tol, min_step=args.min_step, bifurcation_tol=bifurcation_tol)
@@ -370,7 +370,7 @@ def bifurcations_text(data, prefix=""):
 
 
 def branches_text(tree):
-    """One line per branch of :func:`ase_bubbles.branches.follow_branches`: origin, lengths, structures."""
+    """One line per branch of :func:`ase_bubbles.protocol.branches.follow_branches`: origin, lengths, structures."""
     lines = [f"{len(tree) - 1} branches besides the main path"]
     for branch in tree[1:]:
         parent = tree[branch.parent].data
@@ -409,7 +409,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     from .plotting import plot_sweep
     from .storage import partial_path
     from .system import make_system
-    from .sweep import sweep
+    from .protocol.sweep import sweep
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
@@ -440,7 +440,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
         print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} D (L/D: kind (before -> after)): "
               f"{bifurcations_text(result.data)}")
     if args.branches:
-        from .branches import branch_groups, follow_branches
+        from .protocol.branches import branch_groups, follow_branches
         from .storage import write_hdf5
 
         tree = follow_branches(atoms, to=args.to, step=args.step, main=result, depth=args.branch_depth,
@@ -457,7 +457,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
 
 def _run_diagram(args):
-    from .diagram import diagram, parse_range
+    from .protocol.diagram import diagram, parse_range
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
@@ -586,7 +586,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None):
-    from .diagram import DiagramError
+    from .protocol.diagram import DiagramError
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -172,7 +172,7 @@ def local_structure(positions, L=None, contacts=None, axis=None, params=None, wi
 
     Parameters are those of :func:`~ase_bubbles.structures.classify` (positions
     in D, or an ase.Atoms) and ``window`` of :func:`local_labels`.  For Atoms
-    with a calculator, use :func:`ase_bubbles.transitions.classify_atoms` and
+    with a calculator, use :func:`ase_bubbles.protocol.transitions.classify_atoms` and
     :func:`local_labels` to take the calculator's contacts, as a sweep does.
 
     Returns

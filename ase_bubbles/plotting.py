@@ -69,7 +69,7 @@ def plot_sweep(data, attrs, path):
     ----------
     data, attrs : dict
         As returned by :func:`ase_bubbles.storage.read_sweep` (or a
-        :class:`~ase_bubbles.sweep.SweepResult`'s ``data`` and ``attrs``).
+        :class:`~ase_bubbles.protocol.sweep.SweepResult`'s ``data`` and ``attrs``).
     path : str
         Output image; written atomically.
 
@@ -257,7 +257,7 @@ def plot_file(path, out):
 
     kind = file_kind(path)
     if kind == "diagram":
-        from .diagram import read_diagram
+        from .protocol.diagram import read_diagram
 
         plot_diagram(read_diagram(path), out)
         return kind
@@ -353,7 +353,7 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
 
     Parameters
     ----------
-    diag : ase_bubbles.diagram.Diagram
+    diag : ase_bubbles.protocol.diagram.Diagram
         Columns with a ``structure`` label per step.
     hard_spheres : bool
         Mark the hard-sphere lengths of Table A1 (k → 0) as diamonds at k = 0.

@@ -3,7 +3,7 @@
 What a sweep recomputes for states that repeat part of the previous one — the classifier's
 pattern search for an unchanged contact graph (:mod:`ase_bubbles.structures`), the force
 Jacobian projected on the free basis for an unchanged J and transverse positions
-(:mod:`ase_bubbles.stability`) — is kept here under a key of the exact bytes it depends on, so
+(:mod:`ase_bubbles.protocol.stability`) — is kept here under a key of the exact bytes it depends on, so
 a value found is the one a fresh computation gives.
 """
 

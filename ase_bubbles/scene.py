@@ -8,9 +8,9 @@ and gravity (:class:`~ase_bubbles.gravity.Gravity`) are ASE constraints that
 add energy and forces, glued bubbles are :class:`~ase_bubbles.pins.GluedBubbles`
 (a FixAtoms), the walls are calculator parameters (``caps``,
 ``cylinder_diameter``) whose terms are skipped when absent.
-:func:`run_scene` runs the protocol with :func:`ase_bubbles.sweep.sweep`
-(compress, expand, cycle) or :func:`ase_bubbles.relaxation.relax_with_fallback` (relax), with the
-protocol's :class:`~ase_bubbles.settings.SweepSettings`.
+:func:`run_scene` runs the protocol with :func:`ase_bubbles.protocol.sweep.sweep`
+(compress, expand, cycle) or :func:`ase_bubbles.protocol.relaxation.relax_with_fallback` (relax), with the
+protocol's :class:`~ase_bubbles.protocol.settings.SweepSettings`.
 
 TOML schema (every field optional unless marked; lengths in D, forces in the
 model's unit k_b·D or γD, angles in degrees)::
@@ -85,11 +85,11 @@ from .caps import cap_separation, cell_axis
 from .chain import bubble_diameters
 from .gravity import Gravity, check_direction
 from .pins import GluedBubbles
-from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL,
-                         relax_with_fallback)
-from .settings import SweepSettings, check_setting
+from .protocol.relaxation import relax_with_fallback
+from .protocol.settings import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, SweepSettings,
+                                check_setting)
+from .protocol.sweep import SweepResult, recorded_state, sweep, system_attributes
 from .storage import SweepRecorder
-from .sweep import SweepResult, recorded_state, sweep, system_attributes
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
 from .validation import check_choice, check_int, check_number, check_outputs
@@ -128,7 +128,7 @@ def _prefixed(where, fn, *args, **kwargs):
 
 
 def _prefixed_setting(path, name, value):
-    """:func:`ase_bubbles.settings.check_setting`, its message starting with the dotted ``path``."""
+    """:func:`ase_bubbles.protocol.settings.check_setting`, its message starting with the dotted ``path``."""
     try:
         return check_setting(name, value)
     except ValueError as exc:
@@ -355,7 +355,7 @@ class PinSpec:
 
 @dataclass
 class ProtocolSpec:
-    """What to do: relax at L, or sweep L with :func:`ase_bubbles.sweep.sweep`.
+    """What to do: relax at L, or sweep L with :func:`ase_bubbles.protocol.sweep.sweep`.
 
     Attributes
     ----------
@@ -373,7 +373,7 @@ class ProtocolSpec:
     stability : bool
         Test each relaxed state and leave saddles along their unstable mode.
     stability_tol : float
-        Relative stability tolerance (:class:`ase_bubbles.settings.SweepSettings`).
+        Relative stability tolerance (:class:`ase_bubbles.protocol.settings.SweepSettings`).
     """
 
     kind: str = "relax"
@@ -385,11 +385,11 @@ class ProtocolSpec:
     stability: bool = True
     stability_tol: float = DEFAULT_STABILITY_TOL
 
-    #: The fields that are :class:`~ase_bubbles.settings.SweepSettings` fields, checked there.
+    #: The fields that are :class:`~ase_bubbles.protocol.settings.SweepSettings` fields, checked there.
     SETTINGS = ("fmax", "optimizer", "max_steps", "stability", "stability_tol")
 
     def sweep_settings(self):
-        """The :class:`~ase_bubbles.settings.SweepSettings` of this protocol."""
+        """The :class:`~ase_bubbles.protocol.settings.SweepSettings` of this protocol."""
         return SweepSettings(**{name: getattr(self, name) for name in self.SETTINGS})
 
     def validate(self, path="protocol"):
@@ -701,7 +701,7 @@ def _paths(scene, n, leg, outdir):
 
 
 def _relax_at_rest(atoms, settings, observer=None):
-    """Relax at the current L as the sweep does per step (:func:`ase_bubbles.relaxation.relax_with_fallback`:
+    """Relax at the current L as the sweep does per step (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`:
     the optimiser, then its fallbacks in turn — a free fall under gravity stalls Newton and gives BFGS a
     zero curvature, while FIRE settles it); ``observer(atoms)`` is called after every optimiser step
     (a progress bar)."""
@@ -720,7 +720,7 @@ def _relax_bar(progress, n):
         return
     from tqdm.auto import tqdm
 
-    from .optimize import largest_force
+    from .protocol.optimize import largest_force
 
     with tqdm(desc=f"relax N={n}", unit="step", disable=None) as bar:
         def observer(atoms):

@@ -39,9 +39,11 @@ final bracket (uncompressed side first); ``transition_from``, ``transition_to``
 (T,) the labels on either side; ``transition_reproduced`` (T,) bool, False where
 the bisection from the upper state never reached the recorded lower label (a
 branch choice: the length is then the bracket's lower end).  Where the default path
-set a second stable state aside (:mod:`ase_bubbles.default_path`):
-``alternative_length`` (A,), ``alternative_positions`` (A, N, 3),
-``alternative_energy`` (A,).
+made a choice — a saddle left along its unstable mode (:mod:`ase_bubbles.protocol.default_path`):
+``decision_length`` (C,) D, ``decision_kind`` (C,) ('symmetry broken', 'side of the
+predictor', 'canonical side'), ``decision_detail`` (C,) the symmetry operations lost,
+``decision_margin`` (C,) the relative size of the quantity whose sign decided,
+``decision_eigenvalue`` (C,) the saddle's lowest eigenvalue (stiffness).
 
 Root attributes: ``kind``, ``model``, ``n``, ``k`` (trap constant), every
 calculator and sweep parameter, ``diameters``, ``axis``, ``units_length``,
@@ -81,13 +83,14 @@ DATASET_UNITS = {
     "max_radial": "D", "structure": "1", "notation": "1", "local_structure": "1", "local_notation": "1",
     "transition_length": "D", "transition_bracket": "D", "transition_from": "1", "transition_to": "1",
     "transition_reproduced": "1",
-    # bifurcations (ase_bubbles.bifurcations) and branches (ase_bubbles.branches)
+    # bifurcations (ase_bubbles.protocol.bifurcations) and branches (ase_bubbles.protocol.branches)
     "bifurcation_length": "D", "bifurcation_bracket": "D", "bifurcation_kind": "1",
     "bifurcation_eigenvalue": "stiffness", "bifurcation_imag": "stiffness", "bifurcation_mode": "1",
     "bifurcation_from": "1", "bifurcation_to": "1", "bifurcation_symmetry": "1",
     "bifurcation_upper_positions": "D", "bifurcation_lower_positions": "D",
-    # the stable states the default path set aside (ase_bubbles.default_path)
-    "alternative_length": "D", "alternative_positions": "D", "alternative_energy": "energy",
+    # the choices of the default path (ase_bubbles.protocol.default_path)
+    "decision_length": "D", "decision_kind": "1", "decision_detail": "1", "decision_margin": "1",
+    "decision_eigenvalue": "stiffness",
     "parent": "1", "bifurcation": "1", "side": "1", "depth": "1", "joined_into": "1", "joined_at": "D",
     "coexisting": "1", "coexisting_count": "1", "energy_above_lowest": "energy", "hysteresis_length": "D",
 }

@@ -40,7 +40,8 @@ def sweep_table(model, k, step, optimizers, **params):
     import warnings
 
     from ase_bubbles.calculators import ModelValidityWarning
-    from ase_bubbles.sweep import FALLBACK_OPTIMIZER, sweep
+    from ase_bubbles.protocol.sweep import sweep
+    from ase_bubbles.protocol.relaxation import FALLBACK_OPTIMIZER
     from ase_bubbles.system import make_system
 
     print("| optimiser (fallback) | wall time | relaxed steps | optimiser steps | all converged |")

@@ -36,7 +36,7 @@ import numpy as np
 from ase_bubbles.hardspheres import hard_sphere_length
 from ase_bubbles.kernels.paper_scheme import compress_paper_scheme
 from ase_bubbles.structures import classify
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 from ase_bubbles.young_laplace import mw_indentation_error
 
@@ -472,7 +472,7 @@ def full_diagram(ks, end, workers=2):
     """The N = 10 MW diagram (Figure 3): one column per k, ``workers`` processes, baseline settings."""
     import tempfile
 
-    from ase_bubbles.diagram import diagram
+    from ase_bubbles.protocol.diagram import diagram
 
     print(f"\n### The N = 10 MW diagram: {len(ks)} k/γ values, L = {START} → {end}, {workers} workers\n")
     with tempfile.TemporaryDirectory() as tmp:

@@ -15,7 +15,7 @@ import numpy as np
 
 from _common import machine
 
-from ase_bubbles.diagram import diagram, parse_range
+from ase_bubbles.protocol.diagram import diagram, parse_range
 
 
 def main():

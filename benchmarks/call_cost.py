@@ -26,7 +26,7 @@ from _common import machine
 from ase_bubbles.ideal import boerdijk_coxeter
 from ase_bubbles.kernels import contacts as ct
 from ase_bubbles.kernels.softspheres import soft_sphere_forces
-from ase_bubbles.stability import hessian
+from ase_bubbles.protocol.stability import hessian
 from ase_bubbles.system import make_system
 from ase_bubbles.units import RADIUS
 

@@ -19,7 +19,7 @@ from _common import machine
 
 import numpy as np
 
-from ase_bubbles.diagram import diagram, read_diagram
+from ase_bubbles.protocol.diagram import diagram, read_diagram
 
 
 def identical(a, b):

@@ -78,7 +78,7 @@ def start_system(k):
 
 
 def lengths():
-    from ase_bubbles.sweep import sweep_lengths
+    from ase_bubbles.protocol.sweep import sweep_lengths
 
     return sweep_lengths(START, TO, STEP)
 
@@ -145,7 +145,7 @@ def jax_md_sweep(relax, energy_fn, k):
 
 # ------------------------------------------------------------------------------------------ ase_bubbles
 def ase_bubbles_sweep(k):
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -153,7 +153,7 @@ def ase_bubbles_sweep(k):
 
 
 def ase_bubbles_diagram():
-    from ase_bubbles.diagram import diagram
+    from ase_bubbles.protocol.diagram import diagram
 
     return diagram("soft", N, DIAGRAM_KS, to=TO, step=STEP, start=START, fmax=FMAX)
 
@@ -239,7 +239,7 @@ def main(quick, repeats):
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}; load average before: {load()}")
-    imp_ours = import_seconds("import ase_bubbles.sweep, ase_bubbles.diagram", repeats)
+    imp_ours = import_seconds("import ase_bubbles.protocol.sweep, ase_bubbles.protocol.diagram", repeats)
     imp_jax = import_seconds("import jax, jax_md", repeats)
 
     relax, energy_fn = jax_md_relaxer()

@@ -21,7 +21,7 @@ from _common import machine
 
 from ase_bubbles.calculators import ModelValidityWarning
 from ase_bubbles.ideal import buckled_chain, ideal_length
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 

@@ -7,7 +7,7 @@ transverse perturbation (trap k = 0.4, flat caps: the baseline) is timed with ea
 added alone, built through :class:`ase_bubbles.scene.Scene`:
 
 * force call: ``atoms.get_forces()`` on a new geometry (calculator + constraints);
-* relaxation: 100 FIRE steps (``ase_bubbles.sweep.relax``, fixed count, fmax unreachable);
+* relaxation: 100 FIRE steps (``ase_bubbles.protocol.sweep.relax``, fixed count, fmax unreachable);
 * each term alone: the kernel function or constraint method that the effect adds.
 
 The machine is shared, so a force call is the 10th percentile of single-call times and a
@@ -30,7 +30,7 @@ from _common import machine
 
 from ase_bubbles.scene import (BubblesSpec, CapSpec, CapsSpec, ConfinementSpec, GravitySpec, PinSpec, ProtocolSpec,
                                Scene)
-from ase_bubbles.sweep import relax
+from ase_bubbles.protocol.relaxation import relax
 
 #: Rounds of interleaved timings; each reported time is the minimum over them.
 ROUNDS = 7

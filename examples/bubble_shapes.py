@@ -17,7 +17,8 @@ from ase_bubbles.calculators import ModelValidityWarning
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.shapes import chain_meshes, plot_meshes, write_obj
 from ase_bubbles.structures import classify
-from ase_bubbles.sweep import relax, sweep
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.relaxation import relax
 from ase_bubbles.system import make_system
 
 outdir = sys.argv[1] if len(sys.argv) > 1 else "out"

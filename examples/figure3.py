@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from ase_bubbles.diagram import diagram
+from ase_bubbles.protocol.diagram import diagram
 from ase_bubbles.plotting import plot_diagram
 
 

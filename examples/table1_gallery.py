@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from ase_bubbles.calculators import ModelValidityWarning  # noqa: E402
 from ase_bubbles.caps import set_cap_separation  # noqa: E402
 from ase_bubbles.shapes import bubble_mesh, chain_meshes, plot_meshes  # noqa: E402
-from ase_bubbles.sweep import sweep  # noqa: E402
+from ase_bubbles.protocol.sweep import sweep  # noqa: E402
 from ase_bubbles.system import make_system  # noqa: E402
 
 outdir = sys.argv[1] if len(sys.argv) > 1 else "out"

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from ase_bubbles.bifurcations import (KINDS, aligned_displacement, branch_corrector, critical_eigenvalue,
+from ase_bubbles.protocol.bifurcations import (KINDS, aligned_displacement, branch_corrector, critical_eigenvalue,
                                       locate_bifurcations)
 from ase_bubbles.calculators.morsewitten import ModelValidityWarning
 from ase_bubbles.caps import cell_axis, set_cap_separation
-from ase_bubbles.stability import lowest_mode
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.stability import lowest_mode
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 

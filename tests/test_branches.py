@@ -1,16 +1,16 @@
-"""Every stable branch: the tree of sweeps started at the bifurcations (ase_bubbles.branches)."""
+"""Every stable branch: the tree of sweeps started at the bifurcations (ase_bubbles.protocol.branches)."""
 
 import warnings
 
 import numpy as np
 import pytest
 
-from ase_bubbles.branches import branch_groups, coexistence, follow_branches
+from ase_bubbles.protocol.branches import branch_groups, coexistence, follow_branches
 from ase_bubbles.calculators.morsewitten import ModelValidityWarning
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.storage import read_sweep, write_hdf5
-from ase_bubbles.sweep import sweep
-from ase_bubbles.symmetry import equivalent_distance, symmetries
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.symmetry import equivalent_distance, symmetries
 from ase_bubbles.system import make_system
 
 
@@ -113,9 +113,9 @@ def _assert_twisted_zipper_coexists(atoms, tree, at):
     """The path (branch 0) holds an achiral state at L = ``at`` (D) and a branch of the tree a twisted
     zipper, distinct up to symmetry, both stable under random kicks; the twisted one rejoins the path in
     2-2-0-A, and ``coexistence`` reports it with the right energy gap."""
-    from ase_bubbles.stability import lowest_mode
-    from ase_bubbles.sweep import relax
-    from ase_bubbles.transitions import classify_atoms
+    from ase_bubbles.protocol.stability import lowest_mode
+    from ase_bubbles.protocol.relaxation import relax
+    from ase_bubbles.protocol.transitions import classify_atoms
 
     main = tree[0].data
     assert len(tree) >= 2

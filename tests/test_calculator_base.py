@@ -12,7 +12,7 @@ from ase.constraints import FixAtoms
 
 from ase_bubbles.calculators import MorseWitten, SoftSpheres
 from ase_bubbles.ideal import boerdijk_coxeter
-from ase_bubbles.stability import total_probe
+from ase_bubbles.protocol.stability import total_probe
 from ase_bubbles.system import make_system
 
 

@@ -146,7 +146,7 @@ def test_plot_refuses_what_is_not_a_sweep_or_diagram_with_one_line(tmp_path, cap
 
 
 def test_plot_detects_a_diagram_file(tmp_path, capsys):
-    from ase_bubbles.diagram import diagram
+    from ase_bubbles.protocol.diagram import diagram
 
     out = tmp_path / "d.h5"
     with cf.ThreadPoolExecutor(1) as threads:  # no spawned interpreter to start

@@ -8,14 +8,14 @@ import pytest
 from ase_bubbles import ideal
 from ase_bubbles.calculators.morsewitten import ModelValidityWarning
 from ase_bubbles.caps import set_cap_separation
-from ase_bubbles.default_path import CHIRALITY_TOL, chirality, near_bifurcation, preferred, relax_both_sides
-from ase_bubbles.relaxation import relax_with_fallback
-from ase_bubbles.settings import SweepSettings
-from ase_bubbles.stability import lowest_mode
+from ase_bubbles.protocol.default_path import CHIRALITY_TOL, chirality, near_bifurcation, preferred, relax_both_sides
+from ase_bubbles.protocol.relaxation import relax_with_fallback
+from ase_bubbles.protocol.settings import SweepSettings
+from ase_bubbles.protocol.stability import lowest_mode
 from ase_bubbles.structures import ClassifierParams
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
-from ase_bubbles.transitions import classify_atoms
+from ase_bubbles.protocol.transitions import classify_atoms
 
 
 def _rotation(angle, axis):

@@ -11,7 +11,7 @@ import scipy.linalg
 from scipy.linalg import LinAlgWarning
 
 from ase_bubbles.kernels.dense import lowest_eigenpair, lu_factor, lu_solve
-from ase_bubbles.stability import hessian, reduced_jacobian
+from ase_bubbles.protocol.stability import hessian, reduced_jacobian
 from ase_bubbles.system import make_system
 
 

@@ -6,8 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from ase_bubbles.diagram import Diagram, diagram, parse_range, read_diagram, run_column
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.diagram import Diagram, diagram, parse_range, read_diagram, run_column
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 SMALL = dict(model="soft", n=5, to=3.6, step=0.1, optimizer="lbfgs", transition_tol=0.01)
@@ -217,7 +217,7 @@ def test_a_dead_worker_is_reported_and_the_finished_columns_kept(tmp_path):
     """A process pool whose worker dies (here: a crash at once) gives DiagramError, not a traceback chain."""
     from concurrent.futures.process import BrokenProcessPool
 
-    from ase_bubbles.diagram import DiagramError
+    from ase_bubbles.protocol.diagram import DiagramError
 
     class Broken(cf.ThreadPoolExecutor):
         def submit(self, fn, *args, **kwargs):
@@ -257,7 +257,7 @@ def test_cycle_decompresses_each_column_and_shows_the_doublet_hysteresis(tmp_pat
     back at the analytic L_c of docs/theory.md), the doublet forms at a fold and survives decompression well
     beyond where it formed (a hysteresis loop).  The column's decompression records labels on the grid; the
     exact straightening is located by a decompression sweep from the column's most compressed state."""
-    from ase_bubbles.diagram import diagram, hysteresis_lengths, read_diagram
+    from ase_bubbles.protocol.diagram import diagram, hysteresis_lengths, read_diagram
 
     n, k = 8, 0.4
     lam = 2 + 2 * np.cos(np.pi / n)
@@ -341,8 +341,8 @@ def test_many_columns_on_a_dask_local_cluster_equal_the_process_pool(tmp_path):
 def test_the_decompression_does_not_depend_on_whether_branches_are_followed():
     """MW N = 5, k/γ = 0.4: the cycle runs before the branch tree, from the compression's last state, so
     its datasets are the same (bit for bit) with and without branches."""
-    from ase_bubbles.diagram import DECOMPRESSION, run_column
-    from ase_bubbles.settings import SweepSettings
+    from ase_bubbles.protocol.diagram import DECOMPRESSION, run_column
+    from ase_bubbles.protocol.settings import SweepSettings
 
     settings = dict(model="mw", n=5, start=5.0, to=3.9, step=0.1, seed=0, params={}, cycle=True,
                     sweep=SweepSettings(transition_tol=0.01, bifurcation_tol=1e-5))

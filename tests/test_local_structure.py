@@ -182,7 +182,7 @@ def test_sweep_records_local_structure_per_step_and_bubble(tmp_path):
     """(S, N) datasets in the file; a step the whole-chain classifier calls straight or a zipper
     has that local label on every bubble (straight), or on every bubble away from the end
     bubbles, which a closed zipper leaves unzipped (zipper)."""
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
     from ase_bubbles.system import make_system
 
     out = str(tmp_path / "s.h5")

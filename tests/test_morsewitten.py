@@ -11,7 +11,8 @@ from ase_bubbles.calculators import ModelValidityWarning, MorseWitten
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.chain import make_chain
 from ase_bubbles.kernels.morse_witten import EIGHT_PI, chain_force
-from ase_bubbles.sweep import relax, sweep
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.relaxation import relax
 from ase_bubbles.system import make_system
 from ase_bubbles.trap import RadialConfinement
 

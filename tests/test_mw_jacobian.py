@@ -15,7 +15,7 @@ from hypothesis import assume, given, settings, strategies as st
 from ase_bubbles import ideal
 from ase_bubbles.calculators.base import BubbleCalculator
 from ase_bubbles.kernels import contacts as ct
-from ase_bubbles.stability import hessian
+from ase_bubbles.protocol.stability import hessian
 from ase_bubbles.system import make_system
 from test_mw_contacts import random_cluster
 
@@ -113,7 +113,7 @@ def test_newtons_third_law_and_rigid_translation_in_the_plane():
 def test_calculator_jacobian_is_the_finite_difference_one():
     """MorseWitten.force_jacobian (analytic, γD/D) = forward differences through compute; the trap is added."""
     atoms = make_system("mw", 10, 0.4)
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

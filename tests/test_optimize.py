@@ -5,9 +5,10 @@ import pytest
 from ase.optimize import FIRE
 
 from ase_bubbles.caps import cell_axis, compress_to
-from ase_bubbles.optimize import PseudoTransient
-from ase_bubbles.stability import lowest_mode
-from ase_bubbles.sweep import max_force, resolve_optimizer, sweep
+from ase_bubbles.protocol.optimize import PseudoTransient
+from ase_bubbles.protocol.stability import lowest_mode
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.relaxation import max_force, resolve_optimizer
 from ase_bubbles.system import make_system
 from test_sweep import soft_buckling_length
 
@@ -68,7 +69,7 @@ def test_converges_quadratically_with_an_exact_jacobian():
     the "handful of steps, few Jacobians" claim; the bound is checked with a fresh Jacobian
     at every step (``model_tol`` below the smallest relative miss), which is Newton's method.
     """
-    from ase_bubbles.stability import free_basis, hessian
+    from ase_bubbles.protocol.stability import free_basis, hessian
 
     atoms = make_system("soft", 10, 0.4)
     sweep(atoms, to=8.0, step=0.1, fmax=1e-3, optimizer="fire")
@@ -154,7 +155,7 @@ def test_newton_and_lbfgs_follow_the_same_continuation():
     (docs/structures.md, "The default path"); the issue's optimiser-independence test of the
     default path is the MW one (``tests/test_default_path.py``), which holds.
     """
-    from ase_bubbles.settings import SweepSettings
+    from ase_bubbles.protocol.settings import SweepSettings
 
     tol = 0.002
     runs = {}
@@ -212,7 +213,7 @@ def test_a_run_without_progress_stops_unconverged():
 
 
 def test_relax_takes_auto_and_refuses_unknown_optimisers():
-    from ase_bubbles.sweep import relax
+    from ase_bubbles.protocol.relaxation import relax
 
     atoms = make_system("soft", 10, 0.4, length=9.5)
     result = relax(atoms, fmax=1e-9)  # 'auto' = newton at N = 10
@@ -226,7 +227,7 @@ def test_default_sweep_converges_where_a_stalled_newton_run_needs_rescue():
     the BFGS fallback finishes them — with FIRE as the fallback the step at L = 4.8 stayed unconverged."""
     import warnings
 
-    from ase_bubbles.sweep import FALLBACK_OPTIMIZER
+    from ase_bubbles.protocol.relaxation import FALLBACK_OPTIMIZER
 
     assert FALLBACK_OPTIMIZER["newton"] == "bfgs"
     atoms = make_system("mw", 12, 0.75)
@@ -259,7 +260,7 @@ def test_newton_with_the_sparse_jacobian_relaxes_a_long_chain(model):
 def test_lowest_for_shift_gives_the_negative_part_of_the_lowest_eigenvalue():
     """min(0, result) = min(0, Re λ_min) for any real matrix: 0 when the symmetric part is positive
     definite (then Re λ ≥ λ_min of it > 0, the numerical range), the exact value otherwise."""
-    from ase_bubbles.optimize import _lowest_for_shift
+    from ase_bubbles.protocol.optimize import _lowest_for_shift
 
     rng = np.random.default_rng(0)
     for size in (1, 2, 5, 29):

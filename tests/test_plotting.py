@@ -12,12 +12,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.colors import to_rgb  # noqa: E402
 
-from ase_bubbles.diagram import Column, Diagram  # noqa: E402
+from ase_bubbles.protocol.diagram import Column, Diagram  # noqa: E402
 from ase_bubbles.plotting import (NOT_COMPUTED_COLOUR, STRUCTURE_COLOURS, _column_intervals,  # noqa: E402
                                   diagram_figure, model_title, plot_file, sweep_figure, trap_ratio)
 from ase_bubbles.scene import load_scene, run_scene  # noqa: E402
 from ase_bubbles.storage import read_sweep  # noqa: E402
-from ase_bubbles.sweep import sweep  # noqa: E402
+from ase_bubbles.protocol.sweep import sweep  # noqa: E402
 from ase_bubbles.system import make_system  # noqa: E402
 
 
@@ -119,7 +119,7 @@ def test_plot_file_detects_sweep_state_and_diagram(soft_sweep, tmp_path):
     run_scene(load_scene(scene), outdir=str(tmp_path))
     assert plot_file(str(tmp_path / "at_rest.h5"), str(tmp_path / "state.png")) == "state"
     assert (tmp_path / "state.png").read_bytes()[:4] == b"\x89PNG"
-    from ase_bubbles.diagram import diagram
+    from ase_bubbles.protocol.diagram import diagram
 
     with cf.ThreadPoolExecutor(1) as threads:  # no spawned interpreter to start
         diagram("soft", 4, [0.3], to=3.8, step=0.1, out=str(tmp_path / "d.h5"), executor=threads, optimizer="lbfgs")

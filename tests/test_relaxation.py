@@ -7,11 +7,11 @@ import pytest
 from ase.calculators.calculator import CalculationFailed
 
 from ase_bubbles.caps import set_cap_separation
-from ase_bubbles.relaxation import (RESOLVED_LENGTH, FALLBACK_OPTIMIZER, relax, relax_with_fallback, stabilise,
+from ase_bubbles.protocol.relaxation import (RESOLVED_LENGTH, FALLBACK_OPTIMIZER, relax, relax_with_fallback, stabilise,
                                     stability_threshold, stiffness_scale)
-from ase_bubbles.settings import SweepSettings, check_setting
-from ase_bubbles.stability import hessian, lowest_mode
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.settings import SweepSettings, check_setting
+from ase_bubbles.protocol.stability import hessian, lowest_mode
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 

@@ -12,7 +12,7 @@ import time
 import h5py
 import pytest
 
-from ase_bubbles.diagram import read_diagram
+from ase_bubbles.protocol.diagram import read_diagram
 from ase_bubbles.storage import atomic_write, write_hdf5
 
 linux = pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
@@ -114,7 +114,7 @@ def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(group, tm
 
 _PARENT = """
 import multiprocessing, sys, time
-from ase_bubbles.diagram import exit_with_parent
+from ase_bubbles.protocol.diagram import exit_with_parent
 
 def child(parent_pid):
     exit_with_parent(parent_pid, poll=0.2, kernel=False)  # the portable watchdog alone

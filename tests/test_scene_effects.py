@@ -18,8 +18,8 @@ from ase_bubbles.kernels import contacts as ct
 from ase_bubbles.kernels import morse_witten as mw
 from ase_bubbles.kernels import softspheres as ks
 from ase_bubbles.pins import GluedBubbles
-from ase_bubbles.stability import hessian
-from ase_bubbles.sweep import relax
+from ase_bubbles.protocol.stability import hessian
+from ase_bubbles.protocol.relaxation import relax
 from ase_bubbles.trap import RadialConfinement
 from ase_bubbles.walls import cap_normal
 

@@ -6,7 +6,7 @@ caps in the same environment).  Its statements checked here:
 
 * Morse–Witten (MW), k/γ = 0.4: straight → buckled → doublet → zipper →
   2-2-0-A → 3-2-1 → 2-2-0-B → 4-2-2, with inhomogeneous (white) steps between,
-  on the sweep's default path (:mod:`ase_bubbles.default_path`);
+  on the sweep's default path (:mod:`ase_bubbles.protocol.default_path`);
 * MW shows no twisted zipper: the compressed zipper turns gradually, from its
   ends, into 2-2-0-A; a twist put into the zipper disappears;
 * soft spheres, k/k_b = 0.1 (Table 1's image): the zipper twists before 2-2-0-A.
@@ -30,7 +30,7 @@ artificially introduce into the zipper eventually disappears" holds here at
 L ≥ 5.5 (tested below) but not at 5.40–5.20, where a chiral twisted zipper
 (the soft-sphere one relaxed with MW) is a stable MW equilibrium, of slightly
 lower energy than the sweep's achiral state (the sweep's default path keeps the
-achiral one: :mod:`ase_bubbles.default_path`).  Runtime: about 1 min on one core.
+achiral one: :mod:`ase_bubbles.protocol.default_path`).  Runtime: about 1 min on one core.
 """
 
 import warnings
@@ -42,8 +42,9 @@ from ase_bubbles import ideal
 from ase_bubbles.calculators.morsewitten import ModelValidityWarning
 from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.structures import ClassifierParams, classify
-from ase_bubbles.sweep import stabilise, sweep
-from ase_bubbles.transitions import classify_atoms
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.relaxation import stabilise
+from ase_bubbles.protocol.transitions import classify_atoms
 from ase_bubbles.system import make_system
 
 pytestmark = pytest.mark.slow
@@ -233,9 +234,9 @@ def test_mw_n12_reaches_330_through_321b(tmp_path):
     The paper (and this project's docs before the transitions were complete) saw a direct route
     2-2-0-B → 3-3-0 at small k/γ: at k/γ = 0.1 the 3-2-1-B window is only ≈ 0.02 D wide and lies
     between two recorded steps at ΔL = 0.05, found by the transition refinement
-    (:func:`ase_bubbles.transitions.locate_transitions`).  The two columns run in parallel.
+    (:func:`ase_bubbles.protocol.transitions.locate_transitions`).  The two columns run in parallel.
     """
-    from ase_bubbles.diagram import diagram
+    from ase_bubbles.protocol.diagram import diagram
 
     result = diagram("mw", 12, [0.1, 0.6], to=3.45, step=STEP, workers=2, out=str(tmp_path / "n12.h5"),
                      transition_tol=0.002)

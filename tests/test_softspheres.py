@@ -9,8 +9,8 @@ from ase_bubbles.caps import cell_axis, set_cap_separation
 from ase_bubbles.calculators import SoftSpheres
 from ase_bubbles.chain import make_chain
 from ase_bubbles.kernels.neighbours import BRUTE_FORCE_MAX, candidate_pairs
-from ase_bubbles.stability import hessian
-from ase_bubbles.sweep import relax
+from ase_bubbles.protocol.stability import hessian
+from ase_bubbles.protocol.relaxation import relax
 from ase_bubbles.system import make_system
 from ase_bubbles.trap import RadialConfinement
 

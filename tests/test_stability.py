@@ -1,6 +1,6 @@
 """The stability test of long columns: sparse shift-invert eigenvalues against dense LAPACK.
 
-Every sparse answer (ase_bubbles.stability.sparse_lowest_mode) is compared with the dense
+Every sparse answer (ase_bubbles.protocol.stability.sparse_lowest_mode) is compared with the dense
 eigen-decomposition of the same Jacobian projected on the free coordinates without the
 rotation about the axis (stability.free_basis), for stable (relaxed, buckled) and unstable
 (straight past the buckling threshold) chains of both models, and must be an eigenpair of J.
@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 import pytest
 
-from ase_bubbles import stability
+from ase_bubbles.protocol import stability
 from ase_bubbles.kernels.jacobian import SparseJacobian
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 
@@ -146,7 +146,7 @@ def test_reduced_jacobian_is_the_fresh_projection_whatever_was_kept():
     the bubbles' x, y or the fixed bubbles change (each changes B or J); z alone does not change B."""
     from ase.constraints import FixAtoms
 
-    from ase_bubbles.relaxation import relax
+    from ase_bubbles.protocol.relaxation import relax
 
     atoms = make_system("soft", 6, 0.4, length=5.0, seed=2)  # relaxed: a buckled chain, off the axis
     atoms.positions[:, :2] += 0.05 * np.random.default_rng(3).standard_normal((6, 2))

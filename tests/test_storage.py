@@ -7,9 +7,9 @@ import h5py
 import numpy as np
 import pytest
 
-from ase_bubbles.diagram import diagram, read_diagram
+from ase_bubbles.protocol.diagram import diagram, read_diagram
 from ase_bubbles.storage import SCHEMA_VERSION, dataset_units, file_kind, read_sweep, write_group
-from ase_bubbles.sweep import sweep
+from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
 SMALL_DIAGRAM = dict(model="soft", n=4, to=3.7, step=0.1, optimizer="lbfgs", transition_tol=0.02, fmax=1e-7)

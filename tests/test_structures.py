@@ -620,7 +620,7 @@ def test_short_pair_ended_helix_is_not_homogeneous():
 
 # Relaxed soft spheres (this package's SoftSpheres + RadialConfinement, k_b = k_w = 1, Hooke):
 # frames from the middle of each structure's range in compression sweeps from a straight chain
-# (ase_bubbles.sweep, FIRE, fmax 1e-7, ΔL = 0.02 D), N = 12 except the last; centres in D to
+# (ase_bubbles.protocol.sweep, FIRE, fmax 1e-7, ΔL = 0.02 D), N = 12 except the last; centres in D to
 # 1e-4, axis at x = y = 0.  Contacts are overlaps (≤ 0.995 D), non-contacts ≥ 1.11 D apart.
 RELAXED = [  # (label, L/D, k/k_b, centres in D)
     ("straight", 11.54, 0.3, [
@@ -733,7 +733,7 @@ def test_relaxed_soft_spheres(label, L, k, flat):
         assert classify(pos, L).description.startswith(expected)
 
 
-# Relaxed N = 10 states from this package's compression sweeps (ase_bubbles.sweep, defaults, ΔL = 0.05 D,
+# Relaxed N = 10 states from this package's compression sweeps (ase_bubbles.protocol.sweep, defaults, ΔL = 0.05 D,
 # seed 0): Morse–Witten k/γ = 0.4 and soft spheres k/k_b = 0.1, centres in D to 1e-4 (axis at x = y = 0)
 # and the calculator's contacts (MW: loaded contacts, i < 0 a cap; soft: overlapping pairs, caps from z).
 # Morse–Witten contacts form at centre distances up to ~1.003 D, so distances cannot stand in for them.

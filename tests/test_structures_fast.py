@@ -171,7 +171,7 @@ def test_fast_pattern_search_matches_reference_on_many_states(checked):
 def test_fast_pattern_search_matches_reference_along_a_sweep(checked):
     import warnings
 
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
     from ase_bubbles.system import make_system
 
     with warnings.catch_warnings():
@@ -238,7 +238,7 @@ def test_reused_topology_gives_what_a_fresh_search_gives(monkeypatch):
     a sweep whose consecutive states share their contacts."""
     import warnings
 
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
     from ase_bubbles.system import make_system
 
     rng = np.random.default_rng(21)

@@ -14,7 +14,7 @@ import pytest
 
 from ase_bubbles.calculators import SoftSpheres
 from ase_bubbles.storage import DATASETS, read_sweep
-from ase_bubbles.sweep import SweepError, sweep, sweep_lengths
+from ase_bubbles.protocol.sweep import SweepError, sweep, sweep_lengths
 from ase_bubbles.system import make_system
 
 
@@ -212,7 +212,7 @@ def test_lowest_mode_leaves_out_the_rotation_about_the_axis():
     The same state has an exact zero mode (rigid rotation about the axis) that would otherwise be
     the lowest eigenvalue; the straight chain past threshold is a saddle (negative eigenvalue).
     """
-    from ase_bubbles.stability import hessian, lowest_mode
+    from ase_bubbles.protocol.stability import hessian, lowest_mode
 
     n, k = 10, 0.4
     atoms = make_system("soft", n, k, perturbation=0.0)
@@ -254,7 +254,7 @@ def test_a_stability_test_that_does_not_converge_says_so(monkeypatch):
     """ARPACK without convergence (large systems): the step is flagged, with the reason, never recorded as fine."""
     from scipy.sparse.linalg import ArpackNoConvergence
 
-    import ase_bubbles.stability as stability
+    import ase_bubbles.protocol.stability as stability
 
     def no_convergence(*args, **kwargs):
         raise ArpackNoConvergence("ARPACK error -1: No convergence", np.zeros(0), np.zeros((0, 0)))
@@ -282,7 +282,7 @@ def test_stability_ignores_glued_coordinates_and_keeps_the_broken_rotation(model
     from ase.optimize import FIRE
 
     from ase_bubbles.pins import GluedBubbles
-    from ase_bubbles.stability import free_basis, hessian, lowest_mode
+    from ase_bubbles.protocol.stability import free_basis, hessian, lowest_mode
 
     atoms = make_system(model, 6, 0.4, length=5.8, perturbation=1e-2, seed=2)
     glued = atoms.positions[:1] + [0.1, 0.0, 0.0]
@@ -312,7 +312,7 @@ def test_stability_ignores_glued_coordinates_and_keeps_the_broken_rotation(model
     ({"max_steps": 2.5}, "max_steps"),
 ])
 def test_relax_settings_checked_before_any_work(kwargs, match):
-    from ase_bubbles.sweep import relax
+    from ase_bubbles.protocol.relaxation import relax
 
     atoms = make_system("soft", 4, 0.4, length=3.5)
     calls = []
@@ -340,7 +340,7 @@ def test_misspelt_calculator_parameters_refused(model, wrong, right):
 def test_an_optimiser_step_to_non_finite_positions_is_rejected():
     """Free fall (constant forces, no curvature) makes BFGS divide by zero; relax() rejects that step."""
     from ase_bubbles.gravity import Gravity
-    from ase_bubbles.sweep import relax
+    from ase_bubbles.protocol.relaxation import relax
 
     atoms = make_system("soft", 3, 0.0, length=6.0)  # gaps: no contact, no trap
     atoms.positions[:, 2] = [1.0, 2.5, 4.0]
@@ -376,7 +376,8 @@ def test_frames_are_built_when_first_read_and_hold_the_recorded_state(monkeypatc
 
     from ase.io import read
 
-    from ase_bubbles.sweep import DeferredFrame, max_force
+    from ase_bubbles.protocol.sweep import DeferredFrame
+    from ase_bubbles.protocol.relaxation import max_force
 
     built = []
     build = DeferredFrame.build

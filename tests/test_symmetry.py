@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ase_bubbles import ideal
-from ase_bubbles.symmetry import equivalent_distance, image, mode_parity, operation, symmetries
+from ase_bubbles.protocol.symmetry import equivalent_distance, image, mode_parity, operation, symmetries
 
 
 def state(positions):

@@ -7,9 +7,10 @@ import pytest
 
 from ase_bubbles.caps import set_cap_separation
 from ase_bubbles.storage import read_sweep
-from ase_bubbles.sweep import stabilise, sweep
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.relaxation import stabilise
 from ase_bubbles.system import make_system
-from ase_bubbles.transitions import classify_atoms
+from ase_bubbles.protocol.transitions import classify_atoms
 
 from test_sweep import soft_buckling_length
 
@@ -70,7 +71,7 @@ def test_all_transitions_of_a_plain_run_are_reproduced(soft_run):
 
 def test_a_transition_the_upper_state_never_reaches_is_flagged():
     """A recorded lower label that no relaxation from the upper state gives: reported as a branch choice."""
-    from ase_bubbles.transitions import locate_transitions
+    from ase_bubbles.protocol.transitions import locate_transitions
 
     atoms = make_system("soft", 6, 0.4, perturbation=0.0)
     upper = atoms.positions.copy()

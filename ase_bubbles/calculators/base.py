@@ -31,8 +31,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation, cell_axis
-from ..kernels.jacobian import SparseJacobian
-from ..stability import forward_difference_jacobian
+from ..kernels.jacobian import SparseJacobian, forward_difference_jacobian
 from ..validation import check_parameter_names, check_positions
 from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
 
@@ -146,7 +145,7 @@ class BubbleCalculator(Calculator):
         Pure arrays in and out, for code that evaluates many nearby geometries
         of one system (Jacobian probes, line searches, eigensolver products):
         no state check, no ``Atoms`` copy, no constraints (add the trap
-        yourself, or use :func:`ase_bubbles.stability.total_probe`), nothing
+        yourself, or use :func:`ase_bubbles.protocol.stability.total_probe`), nothing
         stored in ``results``.
         It runs the same kernel with the same caches (Morse–Witten: warm start
         and candidate contacts) as an ordinary ``get_forces``, so it returns

@@ -67,7 +67,7 @@ class SparseJacobian(LinearOperator):
     ----------
     lowest : float or None
         The lowest eigenvalue (real part) on the free coordinates once found
-        (:func:`ase_bubbles.stability.lowest_mode` leaves it there), else None.
+        (:func:`ase_bubbles.protocol.stability.lowest_mode` leaves it there), else None.
     """
 
     def __init__(self, a, d=None, b=None, h=None, symmetric=False):
@@ -234,3 +234,20 @@ class SparseJacobian(LinearOperator):
             return None
         extra = matrix.shape[0] - self.shape[0]
         return int(np.count_nonzero(pivots < 0)) - extra
+
+
+def forward_difference_jacobian(forces, x0, step, f0=None):
+    """J = −∂F/∂x (n, n) by forward differences of ``forces(x)`` (positions (N, 3) → array of n values).
+
+    ``f0`` is ``forces(x0)`` if already known.
+
+    Forward, not central: half the force calls, and O(step) is ample to tell a
+    saddle (eigenvalues ~1e-3 and more) from a minimum or to steer Newton steps.
+    """
+    f0 = np.asarray(forces(x0) if f0 is None else f0).ravel()
+    jacobian = np.empty((f0.size, x0.size))
+    for a in range(x0.size):
+        x = x0.copy()
+        x.flat[a] += step
+        jacobian[:, a] = (f0 - np.asarray(forces(x)).ravel()) / step
+    return jacobian

@@ -15,7 +15,7 @@ SETTINGS = {"n": 6, "k": 0.4, "to": 4.4, "step": 0.1, "fmax": 1e-9, "optimizer":
 
 
 def run(traj=None):
-    from ase_bubbles.sweep import sweep
+    from ase_bubbles.protocol.sweep import sweep
     from ase_bubbles.system import make_system
 
     s = SETTINGS

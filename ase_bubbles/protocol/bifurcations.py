@@ -2,9 +2,9 @@
 
 Quasi-static compression is natural-parameter continuation in L.  A state stops
 being a stable equilibrium where the eigenvalue of smallest real part, λ(L), of
-the force Jacobian J = −∂F/∂x (:func:`ase_bubbles.stability.hessian`; the
+the force Jacobian J = −∂F/∂x (:func:`ase_bubbles.protocol.stability.hessian`; the
 rotation about the axis and fixed coordinates left out,
-:func:`ase_bubbles.stability.free_basis`) reaches zero (docs/theory.md,
+:func:`ase_bubbles.protocol.stability.free_basis`) reaches zero (docs/theory.md,
 "Bifurcations").  The sweep leaves such a state along its unstable mode; here the
 point is located exactly:
 
@@ -27,7 +27,7 @@ Each event is classified at the located length:
 ``'pitchfork'``
     the two sides of the final bracket are the same branch (they differ by less
     than :data:`JUMP`) and the critical mode is odd under a symmetry of the state
-    (:func:`ase_bubbles.symmetry.mode_parity` < −½; the symmetry is stored): a
+    (:func:`ase_bubbles.protocol.symmetry.mode_parity` < −½; the symmetry is stored): a
     symmetry-breaking bifurcation, the ± mode branches are images of each other
     when the state keeps that symmetry;
 ``'complex pair'``
@@ -53,12 +53,12 @@ import scipy.linalg
 from ase.calculators.calculator import CalculationFailed
 from scipy.optimize import brentq
 
-from .caps import cap_separation, cell_axis, set_cap_separation
-from .chain import bubble_diameters
+from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..chain import bubble_diameters
 from .stability import dense_affordable, hessian, lowest_mode, reduced_jacobian
 from .symmetry import mode_parity
 from .transitions import classify_atoms
-from .validation import check_number
+from ..validation import check_number
 
 #: Default accuracy of a located bifurcation (D).
 DEFAULT_TOL = 1e-6
@@ -98,9 +98,9 @@ class Bifurcation:
 def critical_eigenvalue(atoms):
     """Lowest eigenvalue of J at the current state: ``(real part, imaginary part, unit mode (N, 3))``.
 
-    Dense (:func:`~ase_bubbles.stability.hessian` on the free basis, ``eig``) where
-    :func:`~ase_bubbles.stability.dense_affordable`; beyond, the real part and mode of
-    :func:`~ase_bubbles.stability.lowest_mode` (imaginary part reported as 0).
+    Dense (:func:`~ase_bubbles.protocol.stability.hessian` on the free basis, ``eig``) where
+    :func:`~ase_bubbles.protocol.stability.dense_affordable`; beyond, the real part and mode of
+    :func:`~ase_bubbles.protocol.stability.lowest_mode` (imaginary part reported as 0).
     """
     if not dense_affordable(atoms):
         value, mode = lowest_mode(atoms)
@@ -136,9 +136,9 @@ def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf)
 
     ``correct(target, predicted)`` sets L = ``target`` (D) and the positions to
     ``predicted`` (D), then iterates x ← x + B (Bᵀ J B)⁻¹ Bᵀ F(x) with the force
-    Jacobian J (:func:`~ase_bubbles.stability.hessian`, analytic for soft spheres and
+    Jacobian J (:func:`~ase_bubbles.protocol.stability.hessian`, analytic for soft spheres and
     MW contact forces) on the free coordinates B of
-    :func:`~ase_bubbles.stability.free_basis` (fixed bubbles and the rotation about the
+    :func:`~ase_bubbles.protocol.stability.free_basis` (fixed bubbles and the rotation about the
     axis left out, so that the reduced J is regular away from a bifurcation).  This is
     the corrector of natural-parameter continuation: unlike an optimiser — the sweep's
     pseudo-transient Newton steps included, which follow the relaxation flow away from

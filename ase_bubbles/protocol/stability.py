@@ -32,12 +32,12 @@ from ase.calculators.calculator import CalculationFailed
 from ase.constraints import FixAtoms
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigs, eigsh
 
-from .caps import cap_separation, cell_axis
-from .gravity import Gravity
-from .kernels.dense import lowest_eigenpair
-from .kernels.jacobian import SparseJacobian
-from .recent import Recent
-from .trap import RadialConfinement, trap_of
+from ..caps import cap_separation, cell_axis
+from ..gravity import Gravity
+from ..kernels.dense import lowest_eigenpair
+from ..kernels.jacobian import SparseJacobian, forward_difference_jacobian
+from ..recent import Recent
+from ..trap import RadialConfinement, trap_of
 
 #: Up to this many coordinates an analytic Jacobian is dense and its eigenvalues come from
 #: LAPACK; beyond, it is sparse (:func:`sparse_lowest_mode`).
@@ -164,23 +164,6 @@ def stability_jacobian(atoms, step=1e-5):
     return hessian(atoms, step, sparse=True) if analytic_jacobian(atoms) else None
 
 
-def forward_difference_jacobian(forces, x0, step, f0=None):
-    """J = −∂F/∂x (n, n) by forward differences of ``forces(x)`` (positions (N, 3) → array of n values).
-
-    ``f0`` is ``forces(x0)`` if already known.
-
-    Forward, not central: half the force calls, and O(step) is ample to tell a
-    saddle (eigenvalues ~1e-3 and more) from a minimum or to steer Newton steps.
-    """
-    f0 = np.asarray(forces(x0) if f0 is None else f0).ravel()
-    jacobian = np.empty((f0.size, x0.size))
-    for a in range(x0.size):
-        x = x0.copy()
-        x.flat[a] += step
-        jacobian[:, a] = (f0 - np.asarray(forces(x)).ravel()) / step
-    return jacobian
-
-
 class StabilityTestFailed(CalculationFailed):
     """The lowest eigenvalue could not be found (ARPACK did not converge); an ASE CalculationFailed."""
 
@@ -251,7 +234,7 @@ def free_basis(atoms, jacobian=None):
     about the tube axis, so an off-axis configuration has an exact zero mode
     that says nothing about its stability; it is left out too, which makes the
     lowest eigenvalue informative and the Newton solve of
-    :class:`ase_bubbles.optimize.PseudoTransient` regular.  With ``jacobian``
+    :class:`ase_bubbles.protocol.optimize.PseudoTransient` regular.  With ``jacobian``
     given, the rotation (of the free bubbles) is kept if it is not a zero mode
     of it (e.g. glued off-centre bubbles break the symmetry).  Dense (small systems);
     long columns use :func:`free_coordinates` and a penalty instead.

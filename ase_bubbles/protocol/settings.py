@@ -4,26 +4,41 @@ One frozen dataclass holds every option of the quasi-static protocol that is
 not the range of L itself — the relaxation at one L (force tolerance,
 optimiser, step budget, stability test and its tolerance) and the sweep
 around it (sub-step refinement, failure policy, transition location, adaptive
-steps).  It is built, and checked, in one place: :func:`ase_bubbles.sweep.sweep`,
-:func:`ase_bubbles.diagram.diagram`, the CLI and the scenes' ``[protocol]`` all
+steps).  It is built, and checked, in one place: :func:`ase_bubbles.protocol.sweep.sweep`,
+:func:`ase_bubbles.protocol.diagram.diagram`, the CLI and the scenes' ``[protocol]`` all
 construct one and pass it on, so a bad value is refused with the same message
 (naming the parameter and its allowed range) before any work, wherever it
 comes from.
 
 Units: lengths in D, forces in k_b·D or γD; ``stability_tol`` is dimensionless
-(relative to the system's stiffness, :mod:`ase_bubbles.relaxation`).
+(relative to the system's stiffness, :mod:`ase_bubbles.protocol.relaxation`).
 """
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
-from .relaxation import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,
-                         DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES)
-from .default_path import DEFAULT_BRANCH_TOL
-from .validation import check_choice, check_int, check_number, check_sweep_size
+from ..validation import check_choice, check_int, check_number, check_sweep_size
+from .symmetry import SYMMETRY_TOL
 
+#: Optimiser names accepted by :func:`ase_bubbles.protocol.relaxation.relax` and the sweeps (the keys of
+#: :data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`, and 'auto': :func:`~ase_bubbles.protocol.relaxation.resolve_optimizer`).
+OPTIMIZER_CHOICES = ("fire", "bfgs", "lbfgs", "newton", "auto")
+#: Default optimiser: see :func:`ase_bubbles.protocol.relaxation.resolve_optimizer` and docs/accuracy_cost.md.
+DEFAULT_OPTIMIZER = "auto"
+#: Default force tolerance (force unit): well below the smallest forces of interest.
+DEFAULT_FMAX = 1e-6
+#: Default optimiser steps per relaxation attempt.
+DEFAULT_MAX_STEPS = 5000
+#: Default relative stability tolerance ε: a state is a saddle if Re λ_min < −ε s
+#: (:mod:`ase_bubbles.protocol.relaxation`).
+DEFAULT_STABILITY_TOL = 1e-6
+#: Default number of saddles a relaxation leaves before it gives up.
+DEFAULT_MAX_KICKS = 6
 #: Largest relative stability tolerance accepted: beyond, saddles with |λ| of 10 % of the stiffest
 #: coordinate's stiffness would pass as stable.
 MAX_STABILITY_TOL = 0.1
+#: Largest symmetry tolerance accepted (D): beyond, states that differ visibly from their images would
+#: be made symmetric.
+MAX_SYMMETRY_TOL = 1e-3
 
 
 def _optional_length(name, value, high=None):
@@ -54,9 +69,8 @@ def check_setting(name, value):
     if name == "stability_tol":
         return check_number("stability_tol (relative to the stiffness scale)", value, low=0.0,
                             high=MAX_STABILITY_TOL)
-    if name == "branch_tol":
-        return check_number("branch_tol (relative to the stiffness scale; 0: off)", value, low=0.0,
-                            high=MAX_STABILITY_TOL)
+    if name == "symmetry_tol":
+        return check_number("symmetry_tol (D; 0: symmetry not imposed)", value, low=0.0, high=MAX_SYMMETRY_TOL)
     if name == "max_kicks":
         return check_int("max_kicks (saddles left per relaxation)", value, low=0)
     if name == "refine":
@@ -70,7 +84,7 @@ def check_setting(name, value):
             raise ValueError(f"options (optimiser settings) must be a dict of keyword arguments, got {value!r}")
         return dict(value)
     if name == "classifier_params":
-        from .structures import ClassifierParams
+        from ..structures import ClassifierParams
 
         if value is not None and not isinstance(value, ClassifierParams):
             raise ValueError(f"classifier_params must be an ase_bubbles.structures.ClassifierParams, got {value!r}")
@@ -87,7 +101,7 @@ class SweepSettings:
     fmax : float
         Force tolerance of each relaxation (k_b·D or γD), > 0.
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser of each relaxation (:data:`ase_bubbles.relaxation.OPTIMIZERS`);
+        ASE optimiser of each relaxation (:data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`);
         'auto' is 'newton' up to N = 200, 'fire' beyond.
     max_steps : int
         Optimiser steps per relaxation attempt, ≥ 1.
@@ -96,26 +110,25 @@ class SweepSettings:
     stability_tol : float
         Relative stability tolerance ε in [0, 0.1]: a state is a saddle if its
         lowest eigenvalue (real part) is below −ε s, s the largest diagonal
-        element of the force Jacobian (:func:`ase_bubbles.relaxation.stability_threshold`).
-    branch_tol : float
-        Relative eigenvalue in [0, 0.1] below which the state a step starts from
-        counts as near a bifurcation: the step is then relaxed on both sides of
-        the soft mode and the branch is chosen by the rule of
-        :mod:`ase_bubbles.default_path` (0: off; needs ``stability``).
+        element of the force Jacobian (:func:`ase_bubbles.protocol.relaxation.stability_threshold`).
+    symmetry_tol : float
+        Tolerance (D) in [0, 1e-3] of the symmetry imposed on each relaxation: the symmetry group of
+        the state a step starts from, found to this tolerance, is kept exactly until an instability
+        breaks it (:mod:`ase_bubbles.protocol.default_path`); 0: not imposed.
     max_kicks : int
         Saddles left per relaxation before it is reported unconverged, ≥ 0.
     refine : int
         Levels of sub-step halving tried when a step does not converge, ≥ 0.
     on_failure : {'flag', 'raise'}
         A step that still does not converge is recorded unconverged with a
-        warning, or stops the sweep with :class:`ase_bubbles.sweep.SweepError`.
+        warning, or stops the sweep with :class:`ase_bubbles.protocol.sweep.SweepError`.
     transition_tol : float or None
         Locate every change of structure to this bracket (D, 0 < tol ≤ step); None: not located.
     min_step : float or None
         Adaptive stepping down to this step (D, 0 < min_step ≤ step); None: fixed steps.
     bifurcation_tol : float or None
         Locate every loss of stability to this bracket (D, 0 < tol ≤ step) by root finding on the
-        lowest eigenvalue (:mod:`ase_bubbles.bifurcations`); None: not located.
+        lowest eigenvalue (:mod:`ase_bubbles.protocol.bifurcations`); None: not located.
     classifier_params : ase_bubbles.structures.ClassifierParams or None
         Thresholds of the structure classifier (None: its defaults).
     options : dict
@@ -127,7 +140,7 @@ class SweepSettings:
     max_steps: int = DEFAULT_MAX_STEPS
     stability: bool = True
     stability_tol: float = DEFAULT_STABILITY_TOL
-    branch_tol: float = DEFAULT_BRANCH_TOL
+    symmetry_tol: float = SYMMETRY_TOL
     max_kicks: int = DEFAULT_MAX_KICKS
     refine: int = 3
     on_failure: str = "flag"
@@ -178,5 +191,5 @@ def as_settings(settings):
     if settings is None:
         return SweepSettings()
     if not isinstance(settings, SweepSettings):
-        raise ValueError(f"settings must be an ase_bubbles.settings.SweepSettings, got {settings!r}")
+        raise ValueError(f"settings must be an ase_bubbles.protocol.settings.SweepSettings, got {settings!r}")
     return settings

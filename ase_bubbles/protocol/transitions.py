@@ -33,10 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .caps import cap_separation, cell_axis, set_cap_separation
-from .chain import bubble_diameters
-from .kernels.neighbours import candidate_pairs
-from .structures import classify
+from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..chain import bubble_diameters
+from ..kernels.neighbours import candidate_pairs
+from ..structures import classify
 
 
 def calculator_contacts(atoms):

@@ -14,13 +14,13 @@ Everything a sweep, a scene or a branch search does at one L lives here:
   ``CalculationFailed`` (an optimiser step into a geometry the contact model
   refuses) turned into an unconverged result.
 
-The settings of all of this are one :class:`ase_bubbles.settings.SweepSettings`.
+The settings of all of this are one :class:`ase_bubbles.protocol.settings.SweepSettings`.
 
 Stability criterion
 -------------------
 A relaxed state is stable when the lowest real part of the eigenvalues of the
 force Jacobian J = −∂F/∂x (rotation about the axis and glued coordinates left
-out, :func:`ase_bubbles.stability.lowest_mode`) satisfies
+out, :func:`ase_bubbles.protocol.stability.lowest_mode`) satisfies
 
     Re λ_min ≥ −max(ε s, fmax / ℓ),     s = max_a J_aa,  ℓ = 10 D,
 
@@ -37,16 +37,21 @@ Units: lengths in D, forces in k_b·D or γD, eigenvalues and stiffnesses in
 force per D.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 from ase.calculators.calculator import CalculationFailed
 from ase.optimize import BFGS, FIRE, LBFGS
+from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from ..caps import cap_separation, cell_axis
+from .default_path import impose_symmetry, leave_direction
 from .optimize import Halving, PseudoTransient, largest_force
-from .stability import (_total_forces, analytic_jacobian, dense_affordable, lowest_mode, stability_jacobian,
+from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,  # noqa: F401
+                       DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES, check_setting)
+from .stability import (_total_forces, analytic_jacobian, dense_affordable, hessian, lowest_mode, stability_jacobian,
                         total_probe)
 
 #: ASE optimisers with settings for reduced units (stiffness ~1 force/D, lengths ~1 D),
@@ -92,29 +97,15 @@ def fallback_chain(name, atoms=None):
         chain = [opt for opt in chain if opt != "bfgs"] or ["fire"]
     return chain
 
-#: Optimiser names accepted by :func:`relax` and the sweeps ('auto': :func:`resolve_optimizer`).
-OPTIMIZER_CHOICES = (*OPTIMIZERS, "auto")
-#: Default optimiser: see :func:`resolve_optimizer` and docs/accuracy_cost.md.
-DEFAULT_OPTIMIZER = "auto"
-#: Default force tolerance (force unit): well below the smallest forces of interest.
-DEFAULT_FMAX = 1e-6
-#: Default optimiser steps per relaxation attempt.
-DEFAULT_MAX_STEPS = 5000
-#: Default relative stability tolerance ε: a state is a saddle if Re λ_min < −ε s (module doc).
-DEFAULT_STABILITY_TOL = 1e-6
-#: Default number of saddles :func:`stabilise` leaves before it gives up.
-DEFAULT_MAX_KICKS = 6
-
-
 def resolve_optimizer(name, atoms):
     """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
-    'newton' (:class:`ase_bubbles.optimize.PseudoTransient`) needs the force
+    'newton' (:class:`ase_bubbles.protocol.optimize.PseudoTransient`) needs the force
     Jacobian, which the stability test computes anyway: sparse at any N where it
     is analytic (soft spheres; Morse–Witten contact forces with only the trap and
     gravity as constraints), so newton is used at every size there.  A
     forward-difference Jacobian is dense up to
-    :data:`ase_bubbles.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
+    :data:`ase_bubbles.protocol.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
     would cost 3N force calls that nothing else shares, and FIRE is used.
     """
     if name != "auto":
@@ -124,12 +115,19 @@ def resolve_optimizer(name, atoms):
 
 @dataclass
 class RelaxResult:
-    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force (force unit)."""
+    """Outcome of one relaxation: converged flag, optimiser steps, largest residual force (force unit).
+
+    ``group`` is the symmetry group imposed on the final state
+    (:class:`~ase_bubbles.protocol.symmetry.Group`; None where none was), ``decisions`` the
+    choices the default path made on the way (:class:`~ase_bubbles.protocol.default_path.Decision`).
+    """
 
     converged: bool
     steps: int
     fmax: float
     reason: str = ""
+    group: object = None
+    decisions: list = field(default_factory=list)
 
 
 def max_force(atoms):
@@ -138,7 +136,7 @@ def max_force(atoms):
 
 
 def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAULT_MAX_STEPS, memo=None,
-          observer=None, patience=None, **options):
+          observer=None, patience=None, symmetry=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
@@ -146,7 +144,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     fmax : float
         Force tolerance (k_b·D or γD).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser ('newton': :class:`ase_bubbles.optimize.PseudoTransient`;
+        ASE optimiser ('newton': :class:`ase_bubbles.protocol.optimize.PseudoTransient`;
         'auto': :func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps allowed.
@@ -160,6 +158,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         Stop unconverged once the largest force has not halved in this many steps (ASE's
         optimisers; 'newton' has its own ``patience``): a fallback that is not the last
         one hands over instead of spending ``max_steps`` (:func:`relax_with_fallback`).
+    symmetry : ase_bubbles.protocol.symmetry.Group, optional
+        Imposed on every iterate: the positions are projected onto the group's symmetric states
+        after each optimiser step (:meth:`~ase_bubbles.protocol.symmetry.Group.positions`), so a
+        symmetric start stays symmetric to round-off instead of drifting.
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -168,8 +170,6 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     -------
     RelaxResult
     """
-    from .settings import check_setting  # the settings' own checks (that module imports this one)
-
     fmax, max_steps = check_setting("fmax", fmax), check_setting("max_steps", max_steps)
     check_setting("optimizer", optimizer)
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
@@ -181,7 +181,17 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     fast = cls is PseudoTransient and observer is None and options.get("trajectory") is None
     if fast:
         extra["probe"] = True
+    project = None
+    if symmetry is not None and symmetry.order > 1:
+        length, axis = cap_separation(atoms), cell_axis(atoms)
+
+        def project(x):
+            return symmetry.positions(x, length, axis)
+        if cls is PseudoTransient:
+            extra["symmetry"] = project
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
+    if project is not None and cls is not PseudoTransient:
+        opt.attach(lambda: atoms.set_positions(project(atoms.positions)))
     if observer is not None:
         opt.attach(observer, 1, atoms)
     last = atoms.positions.copy()  # the last finite state, restored if a step leaves the reals
@@ -251,6 +261,51 @@ def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
     atoms.positions = x0 + brentq(g, lo, hi, xtol=1e-6) * v
 
 
+#: Start of :func:`descend` (D, on the bubble that moves most) from a saddle along its unstable mode.
+DESCENT_START = 1e-3
+#: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 8/|λ|), at most five times
+#: as long: from :data:`DESCENT_START` the deviation would grow e⁸ ≈ 3000-fold, past any new state of the branch.
+DESCENT_FOLDINGS = 8.0
+
+
+def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
+    """Leave a saddle by the relaxation flow ẋ = F(x) from x* + δ v: the state the bubbles reach.
+
+    The overdamped dynamics (unit mobility: time in D per force unit) is integrated by
+    :func:`scipy.integrate.solve_ivp` (BDF, the force Jacobian as its Jacobian) from the saddle
+    x* (the current positions) displaced by δ = :data:`DESCENT_START` D along ``direction``, for at
+    least 8/|λ| (``eigenvalue`` λ < 0, force per D: the deviation grows e⁸-fold) and until the
+    largest force is below fmax/100 (force unit), at most 40/|λ|.  Unlike a kick to the root of the
+    force along the mode (:func:`leave_saddle`) it follows the flow however flat the landscape: a
+    saddle with |λ| of a few 1e-6 k_b/D, whose pull stays below fmax across 0.2 D, is left to the
+    stable state the flow reaches (docs/theory.md, "Stability criterion").  ``symmetry``, a
+    :class:`~ase_bubbles.protocol.symmetry.Group`, is kept along the way (the forces are averaged
+    over it).  Dense systems (:func:`~ase_bubbles.protocol.stability.dense_affordable`).
+    """
+    x0 = atoms.positions.copy()
+    probe = total_probe(atoms)
+    start = x0 + DESCENT_START * direction / np.abs(direction).max()
+    length, axis = cap_separation(atoms), cell_axis(atoms)
+
+    def forces(t, y):
+        f = probe(y.reshape(-1, 3))[1]
+        return (f if symmetry is None else symmetry.vectors(f)).ravel()
+
+    def jacobian(t, y):
+        atoms.positions = y.reshape(-1, 3)
+        return -hessian(atoms)
+
+    settle = DESCENT_FOLDINGS / abs(eigenvalue)
+
+    def settled(t, y):
+        return largest_force(forces(t, y).reshape(-1, 3)) - 1e-2 * fmax if t > settle else 1.0
+    settled.terminal = True
+    flow = solve_ivp(forces, (0.0, 5.0 * settle), start.ravel(), method="BDF", jac=jacobian, rtol=1e-6, atol=1e-9,
+                     events=settled)
+    end = flow.y[:, -1].reshape(-1, 3)
+    atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
+
+
 def stiffness_scale(atoms, jacobian=None):
     """s = max_a J_aa: the stiffness of the stiffest bubble coordinate (force per D), trap and contacts.
 
@@ -268,7 +323,7 @@ def stiffness_scale(atoms, jacobian=None):
         diagonal = jacobian.diagonal()
         scale = float(np.max(diagonal)) if np.size(diagonal) else 0.0
     else:
-        from .trap import trap_of
+        from ..trap import trap_of
 
         trap = trap_of(atoms)
         x0 = atoms.positions.copy()
@@ -306,48 +361,65 @@ def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
-              memo=None, observer=None, patience=None, **options):
+              memo=None, observer=None, patience=None, symmetry_tol=0.0, **options):
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
     stiffness scale, ``fmax`` / 10 D); see the module doc).  Each saddle is left by
-    :func:`leave_saddle` and relaxed again, at most ``max_kicks`` times.
-    ``memo`` (see :func:`relax`) receives the Jacobian of the stability test
-    (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes,
-    eigenvalue, mode (N, 3), stiffness scale), which the sweep's branch rule
-    (:mod:`ase_bubbles.default_path`) reads.  ``observer`` is passed on to :func:`relax`.
+    :func:`leave_saddle` along the direction of the default path's rule
+    (:func:`ase_bubbles.protocol.default_path.leave_direction`) and relaxed again, at most
+    ``max_kicks`` times.  With ``symmetry_tol`` > 0 (D) the symmetry group of the start
+    (:func:`ase_bubbles.protocol.default_path.branch_group`) is imposed on every relaxation,
+    and shrinks to the stabiliser of a symmetry-breaking mode where the state leaves a saddle
+    along one.  ``memo`` (see :func:`relax`) receives the Jacobian of the stability test
+    (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes, eigenvalue, mode
+    (N, 3), stiffness scale).  ``observer`` is passed on to :func:`relax`.
 
     Returns
     -------
     (RelaxResult, float)
-        The result (not converged if a saddle remains) and the lowest eigenvalue
-        (force per D; NaN if the relaxation did not converge before any test).
+        The result (not converged if a saddle remains; its ``group`` the symmetry imposed on the
+        final state and ``decisions`` the saddles left) and the lowest eigenvalue (force per D;
+        NaN if the relaxation did not converge before any test).
     """
     memo = {} if memo is None else memo
-    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, **options)
+    group = impose_symmetry(atoms, symmetry_tol)
+    predictor = atoms.positions.copy()
+    decisions = []
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
-            return RelaxResult(False, steps, result.fmax, result.reason or "fmax not reached"), value
+            return RelaxResult(False, steps, result.fmax, result.reason or "fmax not reached", group,
+                               decisions), value
         jacobian = stability_jacobian(atoms)
         value, mode = lowest_mode(atoms, jacobian=jacobian)
         memo["jacobian"] = jacobian
         scale = stiffness_scale(atoms, jacobian)
         memo["lowest"] = (atoms.positions.tobytes(), value, mode, scale)
         if value >= saddle_limit(scale, stability_tol, fmax):
-            return RelaxResult(True, steps, result.fmax), value
+            return RelaxResult(True, steps, result.fmax, "", group, decisions), value
         if attempt == max_kicks:
             break
-        leave_saddle(atoms, mode * np.sign(mode.ravel()[np.argmax(np.abs(mode))]), eigenvalue=value)  # sign: fixed
-        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, **options)
+        direction, kept, decision = leave_direction(mode, group, predictor, atoms.positions, cap_separation(atoms),
+                                                    value)
+        decisions.append(decision)
+        group = kept if group is not None else None
+        if dense_affordable(atoms):
+            descend(atoms, direction, value, fmax, group)
+        else:  # a long column: the kick (one force call per trial), not a stiff integration in 3N dimensions
+            leave_saddle(atoms, direction, eigenvalue=value)
+        predictor = atoms.positions.copy()  # the next relaxation's start: the side a saddle it finds is left on
+        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
         steps += result.steps
-    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})"), value
+    return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})", group,
+                       decisions), value
 
 
 def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None):
     """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
 
-    ``settings`` is a :class:`ase_bubbles.settings.SweepSettings`; its
+    ``settings`` is a :class:`ase_bubbles.protocol.settings.SweepSettings`; its
     optimiser ``options`` apply only to its own optimiser.  A
     ``CalculationFailed`` during the run is returned as an unconverged result
     (steps 0, residual force inf).  Returns ``(RelaxResult, lowest eigenvalue)``
@@ -359,9 +431,12 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
     try:
         if settings.stability:
             return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
-                             settings.max_kicks, memo=memo, observer=observer, patience=patience, **options)
-        return (relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, **options),
-                float("nan"))
+                             settings.max_kicks, memo=memo, observer=observer, patience=patience,
+                             symmetry_tol=settings.symmetry_tol, **options)
+        group = impose_symmetry(atoms, settings.symmetry_tol)
+        result = relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, group, **options)
+        result.group = group
+        return result, float("nan")
     except CalculationFailed as exc:  # e.g. an optimiser step into a geometry the contact model refuses
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
@@ -373,7 +448,7 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
     ----------
     atoms : ase.Atoms
         With calculator; relaxed in place (left at the last attempt's state).
-    settings : ase_bubbles.settings.SweepSettings
+    settings : ase_bubbles.protocol.settings.SweepSettings
         fmax, optimizer, max_steps, stability, stability_tol, max_kicks, options.
     memo : dict, optional
         Jacobian carried between 'newton' relaxations (see :func:`relax`).

@@ -1,6 +1,6 @@
 """An ASE optimiser that uses the force Jacobian: Newton steps globalised by pseudo-transient continuation.
 
-The force Jacobian J = −∂F/∂x (:func:`ase_bubbles.stability.hessian`) is cheap
+The force Jacobian J = −∂F/∂x (:func:`ase_bubbles.protocol.stability.hessian`) is cheap
 here: analytic for soft spheres and for Morse–Witten contact forces (implicit
 differentiation of the contact solve, about one force call), forward
 differences (3N force calls) otherwise; the sweep computes it anyway for its
@@ -24,7 +24,7 @@ recomputed otherwise.  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
 that the caller can hand the state to another optimiser (the sweep's fallback, BFGS).
-Long columns: beyond :data:`ase_bubbles.stability.DENSE_MAX` coordinates an
+Long columns: beyond :data:`ase_bubbles.protocol.stability.DENSE_MAX` coordinates an
 analytic J is sparse (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`) and
 each solve is one sparse LU (SuperLU) of the bordered matrix of J + I/τ, with the
 rotation about the axis held by a penalty instead of the projection (its zero
@@ -35,8 +35,8 @@ Units: lengths in D, forces in the model's unit, τ in D per force unit.
 import numpy as np
 from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
-from .kernels import dense
-from .kernels.jacobian import SparseJacobian
+from ..kernels import dense
+from ..kernels.jacobian import SparseJacobian
 from .stability import (free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
 
@@ -64,16 +64,20 @@ class PseudoTransient(Optimizer):
     jacobian : ndarray or SparseJacobian (3N, 3N), optional
         A Jacobian to start from (force per D), e.g. the previous step's of a
         sweep; computed at the first step if not given
-        (:func:`ase_bubbles.stability.stability_jacobian`: dense for small systems,
+        (:func:`ase_bubbles.protocol.stability.stability_jacobian`: dense for small systems,
         sparse for long columns with an analytic Jacobian).
     fd_step : float
         Forward-difference step of the Jacobian (D).
     patience : int
         Steps allowed without halving the largest force before the run stops
         unconverged.
+    symmetry : callable, optional
+        ``symmetry(positions)`` → the symmetric state nearest ``positions`` (N, 3) (D): applied after
+        every step, so that a relaxation started in a symmetric state stays in it
+        (:meth:`ase_bubbles.protocol.symmetry.Group.positions`).
     probe : bool
         :meth:`run` evaluates the forces after each step by the calculator's fast path
-        (:func:`ase_bubbles.stability.total_probe`: no ASE state check, ``Atoms`` copy or
+        (:func:`ase_bubbles.protocol.stability.total_probe`: no ASE state check, ``Atoms`` copy or
         results per step) when nothing observes the steps (no ``attach``, no trajectory);
         the final state gets an ordinary call.  The sweep's relaxations use it.
     **kwargs :
@@ -83,7 +87,7 @@ class PseudoTransient(Optimizer):
     defaults = {**Optimizer.defaults, "maxstep": 0.05}
 
     def __init__(self, atoms, maxstep=None, tau=1e4, tau_max=1e9, model_tol=0.5, jacobian=None,
-                 fd_step=1e-5, patience=30, probe=False, **kwargs):
+                 fd_step=1e-5, patience=30, probe=False, symmetry=None, **kwargs):
         for name, value in (("tau (D per force unit)", tau), ("tau_max (D per force unit)", tau_max),
                             ("fd_step (D)", fd_step)):
             if not value > 0:
@@ -108,6 +112,7 @@ class PseudoTransient(Optimizer):
         self.jacobian_evaluations = 0
         self.patience = int(patience)
         self.probe = bool(probe)
+        self.symmetry = symmetry
         self.last_finite = None
         self.stalled = False
         self._halving = Halving(self.patience)
@@ -117,7 +122,7 @@ class PseudoTransient(Optimizer):
         self._reduced = self._factor = self._last = None
 
     def _reduce(self):
-        """J on the free coordinates (:func:`ase_bubbles.stability.free_basis`) and its lowest real part
+        """J on the free coordinates (:func:`ase_bubbles.protocol.stability.free_basis`) and its lowest real part
         (0 where none is negative, :func:`_lowest_for_shift`)."""
         if isinstance(self.jacobian, SparseJacobian):
             free, rotation = free_coordinates(self.atoms, self.jacobian)
@@ -156,9 +161,14 @@ class PseudoTransient(Optimizer):
     def step(self, forces=None):
         forces = self.atoms.get_forces() if forces is None else forces
         dx = self._newton_step(forces)
-        self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
+        self.atoms.set_positions(self._moved(dx))
         # patience: ASE counts this step after the call returns; its forces are cached for ASE's own check
         self._patience(largest_force(self.atoms.get_forces()))
+
+    def _moved(self, dx):
+        """The positions after the step ``dx`` (3N,), made symmetric where a ``symmetry`` is imposed."""
+        moved = self.atoms.get_positions() + dx.reshape(-1, 3)
+        return moved if self.symmetry is None else self.symmetry(moved)
 
     def _newton_step(self, forces):
         """The displacement (3N,) of one step from the state with ``forces`` (N, 3): τ update, Jacobian
@@ -219,7 +229,7 @@ class PseudoTransient(Optimizer):
 
     def _probe_run(self, fmax, steps):
         """ASE's run loop (convergence: every bubble's force below ``fmax``; at most ``steps`` steps) with
-        the forces after each step from the calculator's fast path (:func:`~ase_bubbles.stability.total_probe`,
+        the forces after each step from the calculator's fast path (:func:`~ase_bubbles.protocol.stability.total_probe`,
         the same forces to round-off) instead of an ordinary ASE call; used with ``probe=True`` when
         no observer or trajectory would see the steps (the first state too, where the calculator's probe needs
         no ordinary call first: ``probe_ready``).  The last state gets an ordinary call, so the
@@ -237,7 +247,7 @@ class PseudoTransient(Optimizer):
         converged = largest_force(forces) < fmax
         while not converged and self.nsteps < self.max_steps:
             dx = self._newton_step(forces)
-            self.atoms.set_positions(self.atoms.get_positions() + dx.reshape(-1, 3))
+            self.atoms.set_positions(self._moved(dx))
             if not np.isfinite(self.atoms.positions).all():
                 raise ValueError("PseudoTransient: a non-finite step")
             self.last_finite = self.atoms.positions.copy()

@@ -13,7 +13,7 @@ HDF5 layout (schema version 2, the conventions of :mod:`ase_bubbles.storage`;
 docs/files.md): root attributes ``kind = 'diagram'``, ``model``, ``n``,
 ``seed``, the sweep settings as in a sweep file (``sweep_start``, ``sweep_to``,
 ``sweep_step`` and ``sweep_<name>`` for every field of the columns'
-:class:`~ase_bubbles.settings.SweepSettings`: ``sweep_fmax``,
+:class:`~ase_bubbles.protocol.settings.SweepSettings`: ``sweep_fmax``,
 ``sweep_optimizer``, ``sweep_stability_tol``, ``sweep_transition_tol``,
 ``sweep_min_step``, ...), ``param_<name>`` for the calculator parameters,
 ``ks`` (all requested k, a numeric array), the units, ``schema_version``,
@@ -24,7 +24,7 @@ column with attribute ``k`` and the datasets of a sweep, each with its
 ``transition_*`` and ``bifurcation_*`` datasets; with ``cycle``, the same
 datasets of the decompression prefixed ``decompression_`` and
 ``hysteresis_length``; with ``branches``, a subgroup ``branches/<i>`` per branch
-(:func:`ase_bubbles.branches.branch_groups`) and the main path's ``coexisting``,
+(:func:`ase_bubbles.protocol.branches.branch_groups`) and the main path's ``coexisting``,
 ``coexisting_count``, ``energy_above_lowest`` (root attributes ``cycle``,
 ``branches`` when used); one group ``failed/k=<k>`` per column that failed
 (e.g. the Morse–Witten model cannot hold the compression at a strong trap),
@@ -60,12 +60,12 @@ from dataclasses import dataclass, field
 import h5py
 import numpy as np
 
-from . import __version__
-from .calculators import MODELS
+from .. import __version__
+from ..calculators import MODELS
 from .settings import as_settings
-from .storage import SCHEMA_VERSION, atomic_write, read_group, write_group
-from .units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from .validation import MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs, check_seed
+from ..storage import SCHEMA_VERSION, atomic_write, read_group, write_group
+from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
+from ..validation import MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs, check_seed
 
 #: Schema-1 root attributes that schema 2 names ``sweep_<name>``, as in a sweep file.
 _SCHEMA1_SETTINGS = ("start", "to", "step", "fmax", "optimizer", "transition_tol", "min_step")
@@ -190,17 +190,17 @@ def run_column(settings, k):
 
     ``settings``: ``model``, ``n``, ``start``, ``to``, ``step`` (D), ``seed``,
     ``params`` (calculator parameters) and ``sweep``, the
-    :class:`~ase_bubbles.settings.SweepSettings` of the column (or, instead,
+    :class:`~ase_bubbles.protocol.settings.SweepSettings` of the column (or, instead,
     some of its fields as keys: ``fmax``, ``optimizer``, ...).
 
-    A column whose sweep fails (any ``Exception``, e.g. :class:`ase_bubbles.sweep.SweepError` where
+    A column whose sweep fails (any ``Exception``, e.g. :class:`ase_bubbles.protocol.sweep.SweepError` where
     the Morse–Witten model cannot hold the compression) is returned as a failed :class:`Column`
     with the reason and the steps recorded before the failure; it does not stop the other columns.
     """
-    from .calculators import ModelValidityWarning
+    from ..calculators import ModelValidityWarning
     from .settings import SweepSettings
     from .sweep import sweep
-    from .system import make_system
+    from ..system import make_system
 
     if "sweep" not in settings:
         names = [f.name for f in dataclasses.fields(SweepSettings)]
@@ -354,23 +354,23 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     progress : bool
         A progress bar over columns.
     transition_tol : float, optional
-        Locate transitions to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+        Locate transitions to this bracket (D); see :func:`ase_bubbles.protocol.sweep.sweep`.
     bifurcation_tol : float, optional
-        Locate the bifurcations to this bracket (D); see :func:`ase_bubbles.sweep.sweep`.
+        Locate the bifurcations to this bracket (D); see :func:`ase_bubbles.protocol.sweep.sweep`.
     cycle : bool
         Decompress each column from its most compressed state back to ``start``
         (hysteresis): ``decompression_*`` datasets and ``hysteresis_length``, the
         lengths where the two labels differ (:func:`hysteresis_lengths`).  The way
         back records its labels on the grid: it locates neither transitions nor
-        bifurcations (a :func:`~ase_bubbles.sweep.sweep` from the compressed state does).
+        bifurcations (a :func:`~ase_bubbles.protocol.sweep.sweep` from the compressed state does).
     branches : dict, optional
         Follow every stable branch from the bifurcations of each column
-        (:func:`ase_bubbles.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;
+        (:func:`ase_bubbles.protocol.branches.follow_branches`), e.g. ``{'depth': 1, 'width': 8}``;
         needs ``bifurcation_tol``.  Stored as the ``branches`` subgroup of each column,
         with ``coexisting``, ``coexisting_count`` and ``energy_above_lowest``.
     fmax, optimizer, min_step, stability_tol :
-        Sweep settings overriding those of ``settings`` (see :func:`ase_bubbles.sweep.sweep`).
-    settings : ase_bubbles.settings.SweepSettings, optional
+        Sweep settings overriding those of ``settings`` (see :func:`ase_bubbles.protocol.sweep.sweep`).
+    settings : ase_bubbles.protocol.settings.SweepSettings, optional
         The protocol options of every column (default ``SweepSettings()``).
     seed : int
         Seed of the symmetry-breaking perturbation of the straight start.

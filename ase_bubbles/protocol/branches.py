@@ -2,21 +2,18 @@
 
 A plain sweep follows one path: at a symmetric pitchfork it keeps one side, at a fold
 it lands in one of the states reachable from the end of the branch.  Here, from each
-bifurcation located on a branch (:mod:`ase_bubbles.bifurcations`: pitchfork, fold,
+bifurcation located on a branch (:mod:`ase_bubbles.protocol.bifurcations`: pitchfork, fold,
 complex pair or crossing), both sides are followed: the state just above the
 bifurcation pushed by ± ``kick`` D along the critical mode (for a fold, the
 unstable direction past its end), relaxed with the sweep's stability test at the next
-length of the parent's grid, and compressed on as a sweep of its own.  So is every
-stable state the main path's default-path rule set aside where it chose between the
-two sides of a soft mode (:mod:`ase_bubbles.default_path`: e.g. the twisted zipper
-next to the achiral state it keeps after a fold).  A new branch
+length of the parent's grid, and compressed on as a sweep of its own.  A new branch
 is kept only if its first state differs from the parent's and from every branch
 already known at that length *up to the chain's symmetries*
-(:func:`ase_bubbles.symmetry.equivalent_distance` ≤ ``same_tol``: rotation about the
+(:func:`ase_bubbles.protocol.symmetry.equivalent_distance` ≤ ``same_tol``: rotation about the
 axis, mirror planes containing it, the reversal i → N − 1 − i, z → L − z) — so the
 two mirror images of a symmetric pitchfork count once.  A branch whose state becomes
 equivalent to another branch's at a later length is joined to it there (its sweep
-stops at the join, ``until`` of :func:`~ase_bubbles.sweep.sweep`).  Branches are
+stops at the join, ``until`` of :func:`~ase_bubbles.protocol.sweep.sweep`).  Branches are
 followed in path order, ``width`` per parent at most, to ``depth`` generations (the
 main path is generation 0).
 
@@ -37,10 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .caps import cell_axis, set_cap_separation
-from .chain import bubble_diameters
+from ..caps import cell_axis, set_cap_separation
+from ..chain import bubble_diameters
 from .symmetry import equivalent_distance
-from .validation import check_int, check_number
+from ..validation import check_int, check_number
 
 #: Default push (D, on the bubble that moves most) along the critical mode from the state above a bifurcation.
 DEFAULT_KICK = 0.01
@@ -100,8 +97,7 @@ def _same(atoms, a, b, length, tol, energies=None):
 
 def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_tol=DEFAULT_SAME_TOL,
                     bifurcation_tol=1e-6, main=None, **sweep_options):
-    """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation,
-    or that the default path set aside (:mod:`ase_bubbles.default_path`, the ``alternative_*`` datasets).
+    """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation.
 
     Parameters
     ----------
@@ -123,16 +119,16 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
         The main path, if already computed with bifurcations (its ``bifurcation_*`` data);
         ``atoms`` then only provides the calculator and trap.
     **sweep_options :
-        Further settings of :func:`ase_bubbles.sweep.sweep` (``fmax``, ``optimizer``, ...).
+        Further settings of :func:`ase_bubbles.protocol.sweep.sweep` (``fmax``, ``optimizer``, ...).
 
     Returns
     -------
     list of Branch
         The main path first, then the branches in the order they were found.  A branch
-        whose sweep stops with :class:`~ase_bubbles.sweep.SweepError` (a state the
+        whose sweep stops with :class:`~ase_bubbles.protocol.sweep.SweepError` (a state the
         model refuses) is left out with a ``RuntimeWarning``.
     """
-    from .calculators import ModelValidityWarning
+    from ..calculators import ModelValidityWarning
     from .relaxation import relax_with_fallback
     from .sweep import SweepError, sweep
 
@@ -211,8 +207,7 @@ def _seeds(data, grid, kick):
 
     From each bifurcation both sides: the state above it pushed by ± ``kick`` along the critical
     mode, stretched affinely to the next length of ``grid`` below it (the + side only where the
-    mode breaks a symmetry of that state, ``bifurcation_symmetry``: the − side is its image); and each stable state the
-    default path set aside (``alternative_*``, bifurcation index −1, side 0) at its own length.
+    mode breaks a symmetry of that state, ``bifurcation_symmetry``: the − side is its image).
     """
     direction = np.sign(grid[-1] - grid[0])
     seeds = []
@@ -232,10 +227,7 @@ def _seeds(data, grid, kick):
             x = upper + side * kick * mode
             x[:, 2] *= start / upper_length
             seeds.append((b, side, start, x))
-    for length, x in zip(data.get("alternative_length", []), data.get("alternative_positions", [])):
-        seeds.append((-1, 0, float(length), np.array(x, dtype=float)))
-    # path order: by length along the path, bifurcations before a state set aside at the same length
-    return sorted(seeds, key=lambda seed: (direction * seed[2], seed[0] < 0))
+    return sorted(seeds, key=lambda seed: direction * seed[2])  # path order
 
 
 def _known(atoms, tree, positions, energy, length, tol):

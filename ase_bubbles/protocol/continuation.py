@@ -1,0 +1,118 @@
+"""Natural-parameter continuation in L: one relaxed state per cap separation, its state kept in the open.
+
+:class:`Continuation` holds what the continuation knows of the branch it is on — the
+force Jacobian the next Newton relaxation starts from and the lowest mode of the last
+relaxed state (``memo``), the Jacobians of earlier relaxed states for the bisections that
+restart from them (``known``) — and moves the chain from one cap separation to the next:
+
+* **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`);
+* **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
+  branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
+  :mod:`ase_bubbles.protocol.default_path`);
+* **arbiter**: where another optimiser than Newton changes the structure label or the contact
+  numbers, Newton's corrector from the same predictor decides (FIRE, BFGS and LBFGS can hop into
+  another basin near a fold; Newton's result is kept if it converges), so every optimiser records
+  the path Newton does;
+* **step control**: a step that does not converge is retried in 2, 4, ... sub-steps
+  (``refine`` levels, :meth:`Continuation.attempt`).
+
+The sweep (:func:`ase_bubbles.protocol.sweep.sweep`) drives it over the lengths and records each
+state; the transitions' bisection drives it between recorded states.
+
+Units: lengths in D, forces in k_b·D or γD.
+"""
+
+import warnings
+
+from ..calculators import ModelValidityWarning
+from ..caps import cap_separation, compress_to, set_cap_separation
+from .relaxation import RelaxResult, relax_with_fallback
+from .stability import dense_affordable
+from .transitions import classify_atoms
+
+#: Up to this many coordinates (N = 30) the continuation keeps the Jacobian of every relaxed state
+#: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
+KEEP_JACOBIANS_MAX = 90
+
+
+class Continuation:
+    """The corrector of a sweep at one cap separation after another (module doc).
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The chain, calculator and trap attached; moved in place from state to state.
+    settings : ase_bubbles.protocol.settings.SweepSettings
+        The relaxation and step-control settings (its optimiser already resolved from 'auto').
+
+    Attributes
+    ----------
+    memo : dict
+        ``'jacobian'``: the force Jacobian the next Newton relaxation starts from; ``'lowest'``: the
+        last stability test (positions bytes, eigenvalue, mode, stiffness scale).
+    known : dict or None
+        Positions bytes of relaxed states → their ``memo`` entries (systems up to
+        :data:`KEEP_JACOBIANS_MAX` coordinates).
+    arbiter : SweepSettings or None
+        Newton's settings where the sweep's optimiser is another one and Newton is affordable.
+    """
+
+    def __init__(self, atoms, settings):
+        self.atoms, self.settings = atoms, settings
+        self.memo = {}
+        self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
+        self.arbiter = (settings.replace(optimizer="newton", options={})
+                        if settings.optimizer != "newton" and dense_affordable(atoms) else None)
+
+    def signature(self):
+        """Structure label and contact numbers of the current state."""
+        return classify_atoms(self.atoms, self.settings.classifier_params).label, \
+            tuple(self.atoms.calc.results["contacts"])
+
+    def _corrector(self, settings):
+        """Relax at the current L (:func:`relax_with_fallback`). Trial states are not recorded, so their
+        model-validity warnings are silenced: the recorder warns about the recorded state."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            return relax_with_fallback(self.atoms, settings, self.memo)
+
+    def relax_at(self, target):
+        """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``."""
+        atoms = self.atoms
+        key = atoms.positions.tobytes()
+        if self.known is not None and key in self.known:
+            self.memo["jacobian"], self.memo["lowest"] = self.known[key]
+        arbitrate = self.arbiter is not None and target != cap_separation(atoms)
+        before = self.signature() if arbitrate else None
+        compress_to(atoms, target)
+        predictor, memo_start = atoms.positions.copy(), dict(self.memo)
+        outcome = self._corrector(self.settings)
+        if arbitrate and self.signature() != before:
+            kept, memo_kept = atoms.positions.copy(), dict(self.memo)
+            atoms.positions = predictor
+            self.memo = dict(memo_start)
+            newton = self._corrector(self.arbiter)
+            if newton[0].converged:
+                newton[0].steps += outcome[0].steps
+                outcome = newton
+            else:
+                atoms.positions, self.memo = kept, memo_kept
+        if self.known is not None and self.memo.get("jacobian") is not None:
+            self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
+        return outcome
+
+    def attempt(self, target, level=0):
+        """:meth:`relax_at` ``target``; if it does not converge, from the same state in two halves, each
+        refined likewise, down to ``settings.refine`` levels.  The result describes the state at ``target``
+        (steps and default-path decisions of every part counted)."""
+        atoms = self.atoms
+        saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
+        result, value = self.relax_at(target)
+        if result.converged or level >= self.settings.refine or saved_length == target:
+            return result, value
+        atoms.positions = saved_positions
+        set_cap_separation(atoms, saved_length)
+        first, _ = self.attempt(0.5 * (saved_length + target), level + 1)
+        second, value = self.attempt(target, level + 1)
+        return RelaxResult(second.converged, first.steps + second.steps + result.steps, second.fmax, second.reason,
+                           second.group, first.decisions + second.decisions), value

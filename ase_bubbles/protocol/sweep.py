@@ -1,0 +1,407 @@
+"""Quasi-static compression (or expansion) sweeps between the caps.
+
+The protocol of the source paper (§3.1–3.3): start from a straight chain, move
+the upper cap by ΔL, relax, record, repeat — each step starting from the
+previous relaxed configuration.  Each step is one move of the continuation
+(:class:`ase_bubbles.protocol.continuation.Continuation`: the affine predictor, the
+relaxation with its fallbacks, the stability test that leaves saddles, the Newton
+arbiter, sub-step refinement), on the default path of
+:mod:`ase_bubbles.protocol.default_path` — the branch keeps its symmetry until an
+instability breaks it, and every choice is recorded (``decision_*``).  The sweep
+records every state (:class:`StepRecorder`: an HDF5 row and a trajectory frame), with
+fixed steps or adaptive ones (:func:`adaptive_lengths`), and then locates what lies
+between them: transitions of the structure label, losses of stability
+(:func:`locate_between`).  All options are one
+:class:`ase_bubbles.protocol.settings.SweepSettings`.
+
+A step that does not reach ``fmax`` in ``max_steps`` optimiser steps (or whose
+calculation fails) is retried with the fallback optimisers, then in 2, 4, ...
+sub-steps (``refine`` levels).  If it still fails it is recorded with
+``converged = False`` and a warning (``on_failure='flag'``, the default) or the sweep
+stops with :class:`SweepError` after writing what it has (``on_failure='raise'``).
+It is never recorded as converged.  A step whose final geometry the calculator
+cannot evaluate at all (``CalculationFailed``) cannot be recorded: the sweep stops
+with :class:`SweepError`, the files holding every step before it.
+
+Units: lengths in D, forces in k_b·D or γD.
+"""
+
+import json
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from ase.calculators.calculator import CalculationFailed
+from ase.calculators.singlepoint import SinglePointCalculator
+
+from .. import __version__
+from ..calculators import ModelValidityWarning
+from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..chain import bubble_diameters
+from ..local_structure import local_labels
+from ..storage import SCHEMA_VERSION, SweepRecorder
+from ..system import model_name
+from ..trap import record_trap, trap_of
+from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
+from ..validation import check_number, check_outputs
+from .bifurcations import bifurcation_arrays, locate_bifurcations
+from .continuation import Continuation
+from .default_path import decision_arrays
+from .relaxation import resolve_optimizer
+from .settings import as_settings
+from .transitions import classify_atoms, locate_transitions, transition_arrays
+
+
+class SweepError(RuntimeError):
+    """A sweep step could not be relaxed (with ``on_failure='raise'``) or its state not evaluated.
+
+    ``partial`` (set by :func:`sweep`) is the :class:`SweepResult` of the steps recorded before it.
+    """
+
+    partial = None
+
+
+def system_attributes(atoms):
+    """Root attributes describing the system of a run (model, N, k, calculator parameters, units, versions).
+
+    Shared by every file a protocol writes (:func:`sweep`, the scenes' relaxed
+    states): ``model``, ``n``, ``k`` (k/k_b or k/γ; 0 without a trap),
+    ``param_<name>``, ``diameters`` and ``axis`` (D), ``units_*``,
+    ``schema_version``, ``package_version``.
+    """
+    trap = trap_of(atoms)
+    model = model_name(atoms.calc)
+    params = dict(atoms.calc.parameters)
+    return {
+        "model": model, "n": len(atoms), "k": 0.0 if trap is None else trap.k,
+        **{f"param_{key}": value for key, value in params.items()},
+        "diameters": bubble_diameters(atoms).tolist(),
+        "axis": cell_axis(atoms).tolist(),
+        "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT.get(model, "model unit"),
+        "units_energy": ENERGY_UNIT.get(model, "model unit"),
+        "schema_version": SCHEMA_VERSION, "package_version": __version__,
+    }
+
+
+def recorded_state(atoms, length, result, value, info, classifier_params=None):
+    """The HDF5 row (:data:`ase_bubbles.storage.DATASETS`) and trajectory frame of a relaxed state.
+
+    The frame (a :class:`DeferredFrame`, built into an ``ase.Atoms`` when first read) is a copy of
+    ``atoms`` with its constraints (the trap and gravity
+    are read back by ASE, :mod:`ase_bubbles.plugin`) and a single-point
+    calculator holding the calculator's own energy and forces, as ASE's
+    optimisers write them, so that ``frame.get_forces()`` and
+    ``frame.get_potential_energy()`` give the totals again; ``info`` plus the
+    step's data are in ``frame.info``.  Raises :class:`SweepError` if the
+    calculator cannot evaluate the state.
+    """
+    try:
+        energy = float(atoms.get_potential_energy())  # a bubble calculator computes the forces with it
+    except CalculationFailed as exc:  # no state to record: every retry ended where the model fails
+        raise SweepError(f"step at L = {length:.6g} D: no valid state to record ({exc})") from exc
+    res = atoms.calc.results
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    structure = classify_atoms(atoms, classifier_params)
+    local = local_labels(structure, atoms.positions, cell_axis(atoms))
+    row = {
+        "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
+        "cap_force": np.asarray(res["cap_forces"], dtype=float),
+        "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
+        "fmax": result.fmax, "optimizer_steps": result.steps, "lowest_eigenvalue": value,
+        "max_radial": float(radial.max()), "structure": structure.label, "notation": structure.notation,
+        "local_structure": local.label, "local_notation": local.notation,
+    }
+    step_info = {
+        "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
+        "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),
+        "lowest_eigenvalue": value, "structure": structure.label, "notation": structure.notation,
+    }
+    own = float(res["energy"])  # the calculator's own, as get_*(apply_constraint=False) give them
+    return row, DeferredFrame(atoms.copy(), own, res["forces"].copy(), (info, step_info))
+
+
+class DeferredFrame:
+    """A recorded state's trajectory frame, built by :meth:`build` when first read.
+
+    Holds what the frame is made of — a copy of the atoms (constraints included), the
+    calculator's own energy (model's energy unit) and forces (its force unit), and the
+    ``info`` dicts in the order they are applied — so that a sweep whose frames are
+    neither written nor read (a diagram column) does not build 700 single-point
+    calculators.  A :class:`~ase_bubbles.storage.SweepRecorder` builds each once.
+    """
+
+    __slots__ = ("atoms", "energy", "forces", "infos")
+
+    def __init__(self, atoms, energy, forces, infos):
+        self.atoms, self.energy, self.forces, self.infos = atoms, energy, forces, infos
+
+    def build(self):
+        """The frame: ``atoms`` with a single-point calculator and the step's data in ``info``."""
+        frame = self.atoms
+        frame.calc = SinglePointCalculator(frame, energy=self.energy, free_energy=self.energy, forces=self.forces)
+        common, step = self.infos
+        frame.info.update(common)
+        record_trap(frame)
+        frame.info.update(step)
+        return frame
+
+
+def sweep_lengths(start, to, step):
+    """Cap separations from ``start`` to ``to`` (both included) in steps of ``step`` (D)."""
+    count = int(np.floor(abs(to - start) / step + 1e-9))
+    lengths = start + np.sign(to - start) * step * np.arange(count + 1)
+    if abs(lengths[-1] - to) > 1e-9 * max(1.0, abs(to)):
+        lengths = np.append(lengths, to)
+    return lengths
+
+
+@dataclass
+class SweepResult:
+    """What a sweep recorded, as arrays (see :mod:`ase_bubbles.storage` for the meaning); ``frames``
+    the trajectory frames, a sequence of ``ase.Atoms`` (each built when first read:
+    :class:`~ase_bubbles.storage.Frames`)."""
+
+    data: dict
+    attrs: dict
+    frames: list
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["data"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+class StepRecorder:
+    """Checks, labels and stores each relaxed state of a sweep (:func:`recorded_state`), with the
+    default path's decisions of the recorded steps, the model-validity warning once, and the
+    progress bar (``bar``, a tqdm bar or None)."""
+
+    def __init__(self, atoms, settings, recorder, info, bar=None):
+        self.atoms, self.settings, self.recorder, self.info, self.bar = atoms, settings, recorder, info, bar
+        self.decisions = []
+        self.warned = False
+
+    @property
+    def rows(self):
+        return self.recorder.rows
+
+    def record(self, length, result, value):
+        """Store the relaxed state at ``length`` (D): ``result`` its RelaxResult, ``value`` its λ_min."""
+        message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+                   f"{result.fmax:.3g}, fmax {self.settings.fmax:.3g}, {result.steps} optimiser steps")
+        if not result.converged and self.settings.on_failure == "raise":
+            raise SweepError(message)
+        row, frame = recorded_state(self.atoms, length, result, value, self.info, self.settings.classifier_params)
+        if not result.converged:  # after recorded_state, which stops the sweep if there is no state at all
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
+        validity = getattr(self.atoms.calc, "validity_warning", None)
+        message = validity and validity(f"in the recorded state at L = {length:.6g} D")
+        if message and not self.warned:
+            self.warned = True
+            warnings.warn(message, ModelValidityWarning, stacklevel=3)
+        self.recorder.append(row, frame)
+        self.decisions.extend(result.decisions)
+        if self.bar is not None:
+            self.bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
+            self.bar.update()
+
+
+def fixed_steps(continuation, steps, lengths, stops):
+    """Relax and record at every length of ``lengths`` (D) in turn; ``stops(length)`` ends the sweep early."""
+    for length in map(float, lengths):
+        steps.record(length, *continuation.attempt(length))
+        if stops(length):
+            return
+
+
+def adaptive_steps(continuation, steps, start, to, step, min_step, stops):
+    """Steps that double (up to ``step``) while the structure label and the contact numbers stay the same,
+    and are undone and halved (down to ``min_step``) where they change (D); ``stops`` as :func:`fixed_steps`."""
+    atoms = continuation.atoms
+    length, h, rejected = float(start), step, 0
+    steps.record(length, *continuation.attempt(length))
+    previous = (steps.rows["structure"][-1], tuple(steps.rows["contacts"][-1]))
+    direction = np.sign(to - start)
+    while (to - length) * direction > 1e-12:
+        target = float(to if abs(to - length) <= h * (1 + 1e-9) else length + direction * h)
+        saved = atoms.positions.copy()
+        result, value = continuation.attempt(target)
+        here = continuation.signature()
+        if here != previous and h > min_step * (1 + 1e-9):
+            atoms.positions = saved
+            set_cap_separation(atoms, length)
+            h = max(0.5 * h, min_step)
+            rejected += result.steps  # charged to the next recorded step
+            continue
+        result.steps += rejected
+        rejected = 0
+        steps.record(target, result, value)
+        if stops(target):
+            return
+        h = min(2.0 * h, step) if here == previous else h
+        length, previous = target, here
+
+
+def locate_between(continuation, steps, settings):
+    """The datasets of what lies between the recorded steps: the transitions of the structure label
+    (to ``settings.transition_tol``), the losses of stability (to ``settings.bifurcation_tol``), and the
+    default path's decisions.  Leaves the chain at the last recorded state."""
+    atoms, rows, params = continuation.atoms, steps.rows, settings.classifier_params
+    extra = {}
+    if settings.transition_tol is not None:
+        extra.update(transition_arrays(locate_transitions(
+            atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"],
+            lambda target: continuation.attempt(target)[0].converged, settings.transition_tol, params)))
+    extra.update(decision_arrays(steps.decisions))
+    if settings.bifurcation_tol is not None:
+        extra.update(bifurcation_arrays(locate_bifurcations(
+            atoms, rows["length"], rows["positions"], tol=settings.bifurcation_tol, params=params), len(atoms)))
+    return extra
+
+
+def _check_range(atoms, start, to):
+    """``(start, to)`` in D, checked: 0 < start ≤ the sum of the diameters (beyond, the bubbles do not touch
+    both caps), 0 < to ≤ that sum; finite positions."""
+    if atoms.calc is None:
+        raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
+    total = float(bubble_diameters(atoms).sum())
+    start = cap_separation(atoms) if start is None else check_number(
+        "start (first cap separation in D)", start, low=0.0, low_open=True)
+    if start > total + 1e-12:
+        raise ValueError(f"start must lie in (0, {total:g}] D (the sum of the diameters), got {start:g}")
+    to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
+    if not np.all(np.isfinite(atoms.positions)):
+        raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
+    return start, to
+
+
+def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
+          on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
+          transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
+          bifurcation_tol=None, until=None, symmetry_tol=None,
+          **options):
+    """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
+
+    The protocol options are one :class:`ase_bubbles.protocol.settings.SweepSettings`
+    (``settings``, default ``SweepSettings()``); each keyword of it given here
+    (``fmax``, ``optimizer``, ...) overrides the settings' value.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The chain with its calculator and (usually) a :class:`RadialConfinement`.
+    to : float
+        Final cap separation L/D (> 0).
+    step : float
+        |ΔL| per recorded step in D (> 0).
+    start : float, optional
+        First cap separation in D (default: the current ``atoms.cell[2, 2]``).
+        Must not exceed the sum of the diameters: beyond it the bubbles do not
+        touch both caps and the chain is not held in z.
+    fmax : float
+        Force tolerance of each relaxation (force unit; default 1e-6).
+    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser of each relaxation (:data:`~ase_bubbles.protocol.relaxation.OPTIMIZERS`); 'auto' (the
+        default) is 'newton' wherever the Jacobian is analytic or small
+        (:func:`~ase_bubbles.protocol.relaxation.resolve_optimizer`).
+    max_steps : int
+        Optimiser steps per relaxation attempt (default 5000).
+    stability : bool
+        Test each relaxed state with the force Jacobian's eigenvalues and leave saddles (default True).
+    stability_tol : float
+        Relative stability tolerance (default 1e-6): a state is a saddle if its
+        lowest eigenvalue is below −stability_tol × the largest diagonal element
+        of the force Jacobian (:func:`ase_bubbles.protocol.relaxation.stability_threshold`).
+    symmetry_tol : float
+        Tolerance (D, default 1e-5) of the symmetry each relaxation keeps
+        (:mod:`ase_bubbles.protocol.default_path`); 0: symmetry not imposed.
+    refine : int
+        Levels of sub-step halving tried when a step does not converge (default 3).
+    on_failure : {'flag', 'raise'}
+        What to do with a step that still does not converge (see module doc; default 'flag').
+    h5, traj : str, optional
+        HDF5 and ASE trajectory output paths.
+    progress : bool
+        Show a tqdm progress bar.
+    checkpoint_seconds : float
+        Interval of the atomic checkpoints of the output files.
+    extra_attrs : dict, optional
+        More root attributes for the HDF5 file.
+    transition_tol : float, optional
+        If given (D, > 0), every change of structure — hidden ones inside a
+        step included, wherever the contacts change — is located to this
+        bracket length (:func:`ase_bubbles.protocol.transitions.locate_transitions`)
+        and stored, as a chain from the first step's label to the last's.
+    classifier_params : ase_bubbles.structures.ClassifierParams, optional
+        Thresholds of the structure classifier that labels every step.
+    min_step : float, optional
+        Adaptive stepping (D, 0 < min_step ≤ step): ``step`` becomes the largest
+        step; a step doubles (up to ``step``) while the structure label and the
+        contact numbers stay the same, and a step that changes them is undone
+        and halved, down to ``min_step``.  Recorded lengths are then uneven.
+    bifurcation_tol : float, optional
+        If given (D, > 0), every loss of stability between two steps is located
+        to this bracket by root finding on the lowest eigenvalue and classified
+        (:func:`ase_bubbles.protocol.bifurcations.locate_bifurcations`), and stored
+        (``bifurcation_*`` datasets).
+    settings : ase_bubbles.protocol.settings.SweepSettings, optional
+        All of the above protocol options at once.
+    until : callable, optional
+        ``until(rows)`` is called after each recorded step with the datasets recorded so
+        far (dict of lists: ``rows['length'][-1]``, ``rows['positions'][-1]``, ...); the
+        sweep ends there, before ``to``, when it returns True (the result's ``attrs['stopped_at']``
+        is that length in D; transitions and bifurcations cover the recorded steps).
+    **options :
+        Optimiser settings (see :func:`~ase_bubbles.protocol.relaxation.relax`), added to ``settings.options``.
+
+    Returns
+    -------
+    SweepResult
+    """
+    # All checks before any work.
+    settings = as_settings(settings).merged(
+        options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
+        on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
+        min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol, symmetry_tol=symmetry_tol)
+    start, to = _check_range(atoms, start, to)
+    settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
+    step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
+    check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
+    lengths = sweep_lengths(start, to, step)
+    attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
+             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
+    recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds)
+    info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
+            "diameters": attrs["diameters"], "axis": attrs["axis"]}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(lengths) if settings.min_step is None else None, unit="step",
+                   desc=f"{attrs['model']} N={len(atoms)}", disable=None)
+    continuation = Continuation(atoms, settings)
+    steps = StepRecorder(atoms, settings, recorder, info, bar)
+
+    def stops(length):
+        if until is None or not until(recorder.rows):
+            return False
+        attrs["stopped_at"] = float(length)
+        return True
+
+    try:
+        if settings.min_step is None:
+            fixed_steps(continuation, steps, lengths, stops)
+        else:
+            adaptive_steps(continuation, steps, start, to, step, settings.min_step, stops)
+        recorder.extra = locate_between(continuation, steps, settings)
+    except BaseException as exc:
+        recorder.write(complete=False)
+        if isinstance(exc, SweepError):
+            exc.partial = SweepResult(recorder.arrays(), {**attrs, "complete": False}, recorder.frames)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    recorder.write(complete=True)
+    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames)
