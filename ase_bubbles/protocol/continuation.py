@@ -9,10 +9,11 @@ restart from them (``known``) — and moves the chain from one cap separation to
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
-* **arbiter**: where another optimiser than Newton changes the structure label or the contact
-  numbers, Newton's corrector from the same predictor decides (FIRE, BFGS and LBFGS can hop into
-  another basin near a fold; Newton's result is kept if it converges), so every optimiser records
-  the path Newton does;
+* **referee**: where the corrector changes the structure label or the contact numbers (a fold
+  may lie inside the step, and an optimiser can hop into another basin than the bubbles reach),
+  the relaxation flow from the same predictor decides (:func:`ase_bubbles.protocol.relaxation.flow`,
+  until the forces have fallen a hundredfold, then the corrector again from there) — so every
+  optimiser records the path of the viscous dynamics;
 * **step control**: a step that does not converge is retried in 2, 4, ... sub-steps
   (``refine`` levels, :meth:`Continuation.attempt`).
 
@@ -24,9 +25,13 @@ Units: lengths in D, forces in k_b·D or γD.
 
 import warnings
 
+import numpy as np
+from ase.calculators.calculator import CalculationFailed
+
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
-from .relaxation import RelaxResult, relax_with_fallback
+from .default_path import branch_group
+from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
 from .stability import dense_affordable
 from .transitions import classify_atoms
 
@@ -53,28 +58,28 @@ class Continuation:
     known : dict or None
         Positions bytes of relaxed states → their ``memo`` entries (systems up to
         :data:`KEEP_JACOBIANS_MAX` coordinates).
-    arbiter : SweepSettings or None
-        Newton's settings where the sweep's optimiser is another one and Newton is affordable.
+    referee : bool
+        Whether structural events are decided by the relaxation flow (dense systems,
+        :func:`~ase_bubbles.protocol.stability.dense_affordable`; a long column keeps its corrector's result).
     """
 
     def __init__(self, atoms, settings):
         self.atoms, self.settings = atoms, settings
         self.memo = {}
         self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
-        self.arbiter = (settings.replace(optimizer="newton", options={})
-                        if settings.optimizer != "newton" and dense_affordable(atoms) else None)
+        self.referee = dense_affordable(atoms)
 
     def signature(self):
         """Structure label and contact numbers of the current state."""
         return classify_atoms(self.atoms, self.settings.classifier_params).label, \
             tuple(self.atoms.calc.results["contacts"])
 
-    def _corrector(self, settings):
+    def _corrector(self):
         """Relax at the current L (:func:`relax_with_fallback`). Trial states are not recorded, so their
         model-validity warnings are silenced: the recorder warns about the recorded state."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            return relax_with_fallback(self.atoms, settings, self.memo)
+            return relax_with_fallback(self.atoms, self.settings, self.memo)
 
     def relax_at(self, target):
         """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``."""
@@ -82,24 +87,36 @@ class Continuation:
         key = atoms.positions.tobytes()
         if self.known is not None and key in self.known:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
-        arbitrate = self.arbiter is not None and target != cap_separation(atoms)
-        before = self.signature() if arbitrate else None
+        referee = self.referee and target != cap_separation(atoms)
+        before = self.signature() if referee else None
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
-        outcome = self._corrector(self.settings)
-        if arbitrate and self.signature() != before:
-            kept, memo_kept = atoms.positions.copy(), dict(self.memo)
-            atoms.positions = predictor
-            self.memo = dict(memo_start)
-            newton = self._corrector(self.arbiter)
-            if newton[0].converged:
-                newton[0].steps += outcome[0].steps
-                outcome = newton
-            else:
-                atoms.positions, self.memo = kept, memo_kept
+        outcome = self._corrector()
+        if referee and outcome[0].converged and self.signature() != before:
+            outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:
             self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
         return outcome
+
+    def _referee(self, predictor, memo_start, outcome):
+        """The state the relaxation flow reaches from ``predictor``, corrected; ``outcome`` (the corrector's
+        own, whose state the chain is in) where the flow or its correction fails."""
+        atoms = self.atoms
+        kept, memo_kept = atoms.positions.copy(), self.memo
+        atoms.positions = predictor
+        group = branch_group(atoms, self.settings.symmetry_tol)
+        try:
+            flow(atoms, max(1e-2 * max_force(atoms), self.settings.fmax), symmetry=group, fmax=self.settings.fmax)
+        except (CalculationFailed, np.linalg.LinAlgError, ValueError):
+            atoms.positions = kept
+            return outcome
+        self.memo = dict(memo_start)
+        decided = self._corrector()
+        if not decided[0].converged:
+            atoms.positions, self.memo = kept, memo_kept
+            return outcome
+        decided[0].steps += outcome[0].steps
+        return decided
 
     def attempt(self, target, level=0):
         """:meth:`relax_at` ``target``; if it does not converge, from the same state in two halves, each

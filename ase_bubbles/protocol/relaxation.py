@@ -263,47 +263,102 @@ def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
 
 #: Start of :func:`descend` (D, on the bubble that moves most) from a saddle along its unstable mode.
 DESCENT_START = 1e-3
-#: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 8/|λ|), at most five times
-#: as long: from :data:`DESCENT_START` the deviation would grow e⁸ ≈ 3000-fold, past any new state of the branch.
+#: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 8/|λ|): from
+#: :data:`DESCENT_START` the deviation would grow e⁸ ≈ 3000-fold, past any new state of the branch.
 DESCENT_FOLDINGS = 8.0
+#: Relative accuracy of the integration of the relaxation flow (:func:`flow`).
+FLOW_RTOL = 1e-3
+#: Newton steps allowed to :func:`flow`'s polish.
+POLISH_STEPS = 50
+#: The polish after a flow converges to this fraction of the relaxation's force tolerance (1e-12 at the
+#: default fmax: the round-off floor of the forces, so that the state kept is the equilibrium itself
+#: however soft its softest mode — at a given residual force the position is uncertain by force/λ_min).
+POLISH = 1e-6
+#: Longest flow integrated (time, D per force unit; unit mobility); the flow stops earlier when settled.
+FLOW_HORIZON = 1e12
 
 
-def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
-    """Leave a saddle by the relaxation flow ẋ = F(x) from x* + δ v: the state the bubbles reach.
+def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
+    """Relax along the overdamped flow ẋ = F(x) (unit mobility: time in D per force unit), in place.
 
-    The overdamped dynamics (unit mobility: time in D per force unit) is integrated by
-    :func:`scipy.integrate.solve_ivp` (BDF, the force Jacobian as its Jacobian) from the saddle
-    x* (the current positions) displaced by δ = :data:`DESCENT_START` D along ``direction``, for at
-    least 8/|λ| (``eigenvalue`` λ < 0, force per D: the deviation grows e⁸-fold) and until the
-    largest force is below fmax/100 (force unit), at most 40/|λ|.  Unlike a kick to the root of the
-    force along the mode (:func:`leave_saddle`) it follows the flow however flat the landscape: a
-    saddle with |λ| of a few 1e-6 k_b/D, whose pull stays below fmax across 0.2 D, is left to the
-    stable state the flow reaches (docs/theory.md, "Stability criterion").  ``symmetry``, a
+    Integrated by :func:`scipy.integrate.solve_ivp` (BDF, the force Jacobian
+    :func:`~ase_bubbles.protocol.stability.hessian` as its Jacobian, relative accuracy
+    :data:`FLOW_RTOL`) from the current positions until the largest force is below ``until_force``
+    (force unit), but not before the time ``not_before``.  ``symmetry``, a
     :class:`~ase_bubbles.protocol.symmetry.Group`, is kept along the way (the forces are averaged
-    over it).  Dense systems (:func:`~ase_bubbles.protocol.stability.dense_affordable`).
+    over it).  Where two stable states are both reachable, the flow — the experiment's viscous
+    relaxation — decides which one the bubbles reach, not an optimiser's step
+    (:mod:`ase_bubbles.protocol.default_path`).  Dense systems
+    (:func:`~ase_bubbles.protocol.stability.dense_affordable`).
+
+    The integrator's adaptive steps make its end point reproducible only to about its accuracy (a
+    step accepted or rejected can go either way at round-off); given the relaxation's ``fmax``
+    (force unit), :func:`polish` then takes the end point to the equilibrium it approaches, the same
+    to round-off on every machine.  Returns the number of force calls.
     """
-    x0 = atoms.positions.copy()
     probe = total_probe(atoms)
-    start = x0 + DESCENT_START * direction / np.abs(direction).max()
     length, axis = cap_separation(atoms), cell_axis(atoms)
 
     def forces(t, y):
-        f = probe(y.reshape(-1, 3))[1]
+        try:
+            f = probe(y.reshape(-1, 3))[1]
+        except CalculationFailed:  # a trial point of the integrator the model refuses: the step is rejected
+            return np.full(y.size, np.nan)
         return (f if symmetry is None else symmetry.vectors(f)).ravel()
 
     def jacobian(t, y):
         atoms.positions = y.reshape(-1, 3)
         return -hessian(atoms)
 
-    settle = DESCENT_FOLDINGS / abs(eigenvalue)
-
     def settled(t, y):
-        return largest_force(forces(t, y).reshape(-1, 3)) - 1e-2 * fmax if t > settle else 1.0
+        return largest_force(forces(t, y).reshape(-1, 3)) - until_force if t >= not_before else 1.0
     settled.terminal = True
-    flow = solve_ivp(forces, (0.0, 5.0 * settle), start.ravel(), method="BDF", jac=jacobian, rtol=1e-6, atol=1e-9,
-                     events=settled)
-    end = flow.y[:, -1].reshape(-1, 3)
+    start = atoms.positions.ravel().copy()
+    path = solve_ivp(forces, (0.0, max(FLOW_HORIZON, 5.0 * not_before)), start, method="BDF", jac=jacobian,
+                     rtol=FLOW_RTOL, atol=FLOW_RTOL * 1e-3, events=settled)
+    end = path.y[:, -1].reshape(-1, 3)
     atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
+    if fmax is not None:
+        polish(atoms, fmax, symmetry=symmetry)
+    return int(path.nfev)
+
+
+def polish(atoms, fmax, memo=None, symmetry=None):
+    """Newton steps from a relaxed state to :data:`POLISH` × ``fmax`` (force unit): the equilibrium itself.
+
+    A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
+    small) that iterate is uncertain by fmax/λ_min, which two machines, or two optimisers, fill
+    differently.  A few more Newton steps (quadratic convergence) take it to the round-off floor
+    of the forces, so that the state kept is the same to round-off whatever the path to it.  Only
+    where Newton is the system's own optimiser (:func:`resolve_optimizer`); the state is kept as it
+    was if the steps do not lower the largest force.  Returns the steps taken.
+    """
+    if resolve_optimizer("auto", atoms) != "newton":
+        return 0
+    reached, before = atoms.positions.copy(), max_force(atoms)
+    try:
+        result = relax(atoms, POLISH * fmax, "newton", POLISH_STEPS, memo, symmetry=symmetry)
+    except (CalculationFailed, ValueError):  # numpy's LinAlgError included
+        atoms.positions = reached
+        return 0
+    if result.fmax > before:
+        atoms.positions = reached
+    return result.steps
+
+
+def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
+    """Leave a saddle by the relaxation flow from x* + δ v (:func:`flow`): the state the bubbles reach.
+
+    From the saddle x* (the current positions) displaced by δ = :data:`DESCENT_START` D along
+    ``direction``, for at least 8/|λ| (``eigenvalue`` λ < 0, force per D: the deviation grows
+    e⁸-fold) and until the largest force is below fmax/100 (force unit), then polished
+    (:func:`polish`).  Unlike a kick to the
+    root of the force along the mode (:func:`leave_saddle`) it follows the flow however flat the
+    landscape: a saddle with |λ| of a few 1e-6 force/D, whose pull stays below fmax across 0.2 D,
+    is left to the stable state the flow reaches.
+    """
+    atoms.positions = atoms.positions + DESCENT_START * direction / np.abs(direction).max()
+    flow(atoms, 1e-2 * fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
 
 
 def stiffness_scale(atoms, jacobian=None):
@@ -386,7 +441,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     group = impose_symmetry(atoms, symmetry_tol)
     predictor = atoms.positions.copy()
     decisions = []
-    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
+    result = _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options)
     steps, value = result.steps, float("nan")
     for attempt in range(max_kicks + 1):
         if not result.converged:
@@ -410,10 +465,19 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
         else:  # a long column: the kick (one force call per trial), not a stiff integration in 3N dimensions
             leave_saddle(atoms, direction, eigenvalue=value)
         predictor = atoms.positions.copy()  # the next relaxation's start: the side a saddle it finds is left on
-        result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
+        result = _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options)
         steps += result.steps
     return RelaxResult(False, steps, result.fmax, f"still a saddle (lowest eigenvalue {value:.3g})", group,
                        decisions), value
+
+
+def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options):
+    """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
+    if result.converged:
+        result.steps += polish(atoms, fmax, memo, group)
+        result.fmax = max_force(atoms)
+    return result
 
 
 def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None):
@@ -434,7 +498,8 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
                              settings.max_kicks, memo=memo, observer=observer, patience=patience,
                              symmetry_tol=settings.symmetry_tol, **options)
         group = impose_symmetry(atoms, settings.symmetry_tol)
-        result = relax(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, group, **options)
+        result = _relax_polished(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, group,
+                                 options)
         result.group = group
         return result, float("nan")
     except CalculationFailed as exc:  # e.g. an optimiser step into a geometry the contact model refuses
