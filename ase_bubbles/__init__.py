@@ -5,8 +5,10 @@ Units: lengths in bubble diameters D; forces in k_b·D (soft spheres) or γD
 or k/γ.  See :mod:`ase_bubbles.units`.
 
 ASE imports this package while it loads :mod:`ase.io` (the ``ase.ioformats``
-entry point, :mod:`ase_bubbles.plugin`): modules imported here import
-:mod:`ase.io` only inside functions.
+entry point, :mod:`ase_bubbles.plugin`) — and :mod:`ase.optimize` loads :mod:`ase.io`, so
+this can happen in the middle of ``from ase.optimize import FIRE``: modules imported here
+import neither :mod:`ase.io` nor :mod:`ase.optimize` at import time.  The protocol
+(:func:`relax`, :func:`sweep`, which need ASE's optimisers) is imported when first used.
 """
 
 __version__ = "0.1.0"
@@ -14,11 +16,23 @@ __version__ = "0.1.0"
 from .calculators import MorseWitten, SoftSpheres  # noqa: E402  (registers the calculators with ASE)
 from .chain import make_chain  # noqa: E402
 from .plugin import install as _install  # noqa: E402
-from .protocol.relaxation import relax  # noqa: E402
-from .protocol.sweep import sweep  # noqa: E402
 from .system import make_system  # noqa: E402
 from .trap import RadialConfinement  # noqa: E402
 
 _install()  # calculators by name, body forces read back from ASE files (ase_bubbles.plugin)
+
+#: Public names of the protocol layer, imported on first use (module ``__getattr__``, PEP 562).
+_LAZY = {"relax": "protocol.relaxation", "sweep": "protocol.sweep"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from importlib import import_module
+
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["MorseWitten", "SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]

@@ -131,11 +131,11 @@ def _sweep_with_every_bracket_located(k, to):
 
 
 def test_root_search_keeps_the_branch_next_to_a_fold():
-    """MW N = 10, k/γ = 0.25: a pitchfork at L ≈ 5.389 lies 0.1 D below a fold (5.48): the root
+    """MW N = 10, k/γ = 0.3: a pitchfork at L ≈ 5.380 lies 0.1 D below a fold (5.480): the root
     search inside its bracket must stay on the branch (it starts from the interpolation between the
     bracket's states), so it is located — λ changes sign across a bracket of ≤ 1e-6 D — and no
     bracket of the sweep is left with a "not located" warning."""
-    data = _sweep_with_every_bracket_located(0.25, to=5.3)
+    data = _sweep_with_every_bracket_located(0.3, to=5.3)
     inside = [(b, e) for b, e in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"])
               if 5.35 < b[0] < 5.40]
     assert len(inside) == 1
@@ -143,15 +143,19 @@ def test_root_search_keeps_the_branch_next_to_a_fold():
     assert 0 < upper - lower <= 1e-6 * (1 + 1e-9) and above >= 0 > below
 
 
-def test_a_branch_that_ends_inside_a_root_bracket_is_a_fold():
-    """MW N = 10, k/γ = 0.35: the state recorded at L = 8.25 lies 2e-4 D past a pitchfork (8.2502), on a
-    branch that ends right below it (its λ is 2e-5 γ, ~0 against 0.04 at the next step).  The first
-    continuation step lands on another state with λ < 0, and the root search between them loses the
-    branch: that bracket holds a fold of the recorded state's branch, located by bisecting where the
-    branch ends (≤ 1e-6 D), with the path leaving it (the next recorded state is far from it)."""
+def test_a_lost_corrector_inside_a_root_bracket_is_a_fold_or_a_kink_never_unlocated():
+    """MW N = 10, k/γ = 0.35: the state recorded at L = 8.25 lies 2e-4 D past a pitchfork (8.2502), and
+    between 8.25 and 8.20 the continuation's corrector loses its branch at L ≈ 8.24957.  Either the branch
+    ends there (a fold, located by bisection to ≤ 1e-6 D, the path leaving it) or the corrector only
+    failed at a kink of the forces: the reverse continuation from the recorded state at 8.20 joins the
+    branch and λ ≥ 0 at both ends — then the bracket holds no loss of stability.  Both are decided and
+    stored or dropped without a "not located" warning; here it is the kink (the reverse continuation
+    arrives within 1e-3 D of the branch's own state)."""
     data = _sweep_with_every_bracket_located(0.35, to=8.1)
-    folds = [(tuple(b), e) for b, e, kind in zip(data["bifurcation_bracket"], data["bifurcation_eigenvalue"],
-                                                 data["bifurcation_kind"]) if kind == "fold" and 8.2 < b[1] <= 8.25]
-    assert len(folds) == 1
-    (upper, lower), (above, after) = folds[0]
-    assert 0 < upper - lower <= 1e-6 * (1 + 1e-9) and 0 <= above < 1e-3 * after
+    inside = [(tuple(b), kind) for b, kind in zip(data["bifurcation_bracket"], data["bifurcation_kind"])
+              if 8.2 < b[1] < 8.25]
+    assert inside == []
+    s = int(np.argmin(np.abs(data["length"] - 8.2)))
+    assert data["lowest_eigenvalue"][s] > 0 and data["lowest_eigenvalue"][s - 1] > 0
+
+

@@ -87,28 +87,6 @@ def test_mw_twisted_zipper_is_a_branch_coexisting_with_the_achiral_zipper():
     _assert_twisted_zipper_coexists(atoms, tree, 5.40)
 
 
-def test_mw_twisted_zipper_set_aside_at_the_end_turn_fold_is_a_branch():
-    """MW N = 10, k/γ = 0.4 (the paper's Table 1 run): below the fold where the zipper's second end
-    turns (L = 5.4777 D) two stable states coexist, the achiral one the default path keeps and the
-    twisted zipper.  They are not two sides of a bifurcation of the path (pushes of 0.01–0.1 D along
-    the fold's critical mode both relax to the achiral state), but the default path's choice between
-    the two sides of the soft mode at L = 5.45 finds the twisted zipper and sets it aside
-    (``alternative_*``); the tree follows it as a branch, which coexists with the path and rejoins it
-    in 2-2-0-A.  Checked at L = 5.40 as in the k/γ = 0.45 test (distinct up to symmetry, achiral and
-    chiral, each stable under random kicks, positive lowest eigenvalue)."""
-    atoms = make_system("mw", 10, 0.4)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModelValidityWarning)
-        sweep(atoms, to=5.6, step=0.05)
-        tree = follow_branches(atoms, to=5.05, step=0.05, depth=1)
-    main = tree[0].data
-    folds = main["bifurcation_length"][main["bifurcation_kind"] == "fold"]
-    assert np.any((folds > 5.47) & (folds < 5.48)), main["bifurcation_length"]
-    assert np.any(np.abs(main["alternative_length"] - 5.45) < 1e-9)
-    assert any(branch.bifurcation == -1 and branch.side == 0 for branch in tree[1:])
-    _assert_twisted_zipper_coexists(atoms, tree, 5.40)
-
-
 def _assert_twisted_zipper_coexists(atoms, tree, at):
     """The path (branch 0) holds an achiral state at L = ``at`` (D) and a branch of the tree a twisted
     zipper, distinct up to symmetry, both stable under random kicks; the twisted one rejoins the path in

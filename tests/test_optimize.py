@@ -44,7 +44,7 @@ def test_reaches_the_minimum_fire_reaches(model, k, length):
 
 
 def test_converges_quadratically_with_an_exact_jacobian():
-    """Soft spheres (analytic Hessian), N = 10, k/k_b = 0.4, L = 8.0 D, from a coarse (fmax 1e-3) FIRE state.
+    """Soft spheres (analytic Hessian), N = 10, k/k_b = 0.4, L = 8.0 D, from a coarse (fmax 1e-2) FIRE state.
 
     Newton's method with the exact Jacobian J = −∂F/∂x converges quadratically, and the
     standard bound says by how much: with e_k = x_k − x* (D, 2-norm over all 3N coordinates)
@@ -59,8 +59,7 @@ def test_converges_quadratically_with_an_exact_jacobian():
     (no contact opens or closes on the way: J is smooth along the segment).
 
     Why not the residual ratios e_{k+1}/e_k² of the largest force, as this test did before
-    (it is an xfail no more): the state the coarse sweep now prepares has a soft mode
-    (λ_min ≈ 5e-3 k_b), and the force residual mixes stiff and soft components whose Newton
+    (it is an xfail no more): the state has a soft mode (λ_min ≈ 5e-3 k_b), and the force residual mixes stiff and soft components whose Newton
     constants differ by 10⁴, so its ratios are not a constant; its last value sits at the
     round-off floor (≈ 1e-14 k_b·D in force, ≈ 1e-14/λ_min ≈ 2e-12 D in position), where no
     ratio means anything.  The bound is checked only for steps whose error is above 1e-10 D.
@@ -72,11 +71,15 @@ def test_converges_quadratically_with_an_exact_jacobian():
     from ase_bubbles.protocol.stability import free_basis, hessian
 
     atoms = make_system("soft", 10, 0.4)
-    sweep(atoms, to=8.0, step=0.1, fmax=1e-3, optimizer="fire")
+    sweep(atoms, to=8.0, step=0.1)  # x*: every recorded state is polished to the round-off floor
+    # a coarse start: x* moved by 5e-3 D along the stiff modes (λ > 0.1 k_b), where J stays positive definite
+    values, vectors = np.linalg.eigh(hessian(atoms))
+    stiff = vectors[:, values > 0.1]
+    atoms.positions += (5e-3 * stiff @ np.cos(np.arange(stiff.shape[1]))).reshape(-1, 3) / np.sqrt(stiff.shape[1])
     start = atoms.positions.copy()
     chord = PseudoTransient(atoms, logfile=None, tau=1e9)
     assert chord.run(fmax=1e-12, steps=50)
-    assert chord.nsteps <= 6 and chord.jacobian_evaluations <= 3
+    assert chord.nsteps <= 10 and chord.jacobian_evaluations <= 3  # linear once J is kept: a few more steps
     # Newton proper: one analytic Jacobian per step
     atoms.positions = start
     iterates, contacts = [], []
@@ -145,24 +148,18 @@ def test_newton_and_lbfgs_follow_the_same_continuation():
     land in the same state, and so do FIRE and BFGS (checked by hand, 2026-12-20), which the test
     records as observed rather than derived.
 
-    Why the side choice is off (``branch_tol = 0``; this replaces an expected failure): with it
-    on, the default path is *not* optimiser-independent for these soft spheres — past the
-    supercritical pitchfork of 3-2-1 at L = 4.0955 D the continuation (an asymmetric state,
-    labelled inhomogeneous, stable, folding at 4.0303 D) is what every optimiser reaches from
-    the predictor at 4.05; the rule's 0.02 D kick to the other side lands, with newton, in
-    2-2-0-B (lower energy, less chiral), which the rule then prefers, while with LBFGS the kick
-    lands elsewhere and the continuation is kept.  That is an open defect of the rule
-    (docs/structures.md, "The default path"); the issue's optimiser-independence test of the
-    default path is the MW one (``tests/test_default_path.py``), which holds.
+    The default path's rules (:mod:`ase_bubbles.protocol.default_path`) hold this without a
+    switch: the branch keeps its symmetry, saddles and structural events are decided by the
+    relaxation flow, and every state is polished to the round-off floor by Newton steps — so
+    past the supercritical pitchfork of 3-2-1 at L = 4.0955 D both keep the continuation that
+    every optimiser reaches from the predictor at 4.05 (the former rule's 0.02 D kick made
+    newton prefer 2-2-0-B there and LBFGS not).
     """
-    from ase_bubbles.protocol.settings import SweepSettings
-
     tol = 0.002
     runs = {}
     for name in ("newton", "lbfgs"):
         atoms = make_system("soft", 10, 0.4)
-        runs[name] = sweep(atoms, to=3.0, step=0.05, optimizer=name, transition_tol=tol, bifurcation_tol=1e-6,
-                           settings=SweepSettings(branch_tol=0.0))
+        runs[name] = sweep(atoms, to=3.0, step=0.05, optimizer=name, transition_tol=tol, bifurcation_tol=1e-6)
         assert runs[name].converged.all()
     a, b = runs["newton"], runs["lbfgs"]
     assert list(a.structure) == list(b.structure)

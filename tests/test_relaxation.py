@@ -98,7 +98,7 @@ def test_relax_with_fallback_turns_a_failed_calculation_into_an_unconverged_resu
     ("fmax", 0.0, "fmax"), ("fmax", float("nan"), "fmax"), ("optimizer", "sgd", "optimizer"),
     ("max_steps", 0, "max_steps"), ("max_steps", 2.5, "max_steps"), ("stability", 1, "stability"),
     ("stability_tol", -1e-6, "stability_tol"), ("stability_tol", 0.5, "stability_tol"),
-    ("branch_tol", -1.0, "branch_tol"), ("refine", -1, "refine"), ("on_failure", "ignore", "on_failure"),
+    ("symmetry_tol", -1.0, "symmetry_tol"), ("symmetry_tol", 0.5, "symmetry_tol"), ("refine", -1, "refine"), ("on_failure", "ignore", "on_failure"),
     ("transition_tol", 0.0, "transition_tol"), ("min_step", -0.1, "min_step"), ("options", [1], "options")])
 def test_settings_refuse_bad_values_naming_the_parameter(name, value, word):
     with pytest.raises(ValueError, match=word):
@@ -118,7 +118,7 @@ def test_settings_check_lengths_against_the_step_and_reach_the_run_attributes():
         sweep(make_system("soft", 4, 0.4), to=3.8, step=0.1, stability_tol=2.0)
     result = sweep(make_system("soft", 4, 0.4), to=3.8, step=0.1, settings=settings.replace(transition_tol=None,
                                                                                              min_step=None))
-    assert result.attrs["sweep_stability_tol"] == 1e-5 and result.attrs["sweep_branch_tol"] == settings.branch_tol
+    assert result.attrs["sweep_stability_tol"] == 1e-5 and result.attrs["sweep_symmetry_tol"] == settings.symmetry_tol
     # explicit keywords override the settings object
     assert sweep(make_system("soft", 4, 0.4), to=3.9, step=0.1, settings=settings.replace(min_step=None),
                  fmax=1e-7, transition_tol=0.05).attrs["sweep_fmax"] == 1e-7

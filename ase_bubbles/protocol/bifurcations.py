@@ -377,10 +377,21 @@ def _search(atoms, correct, branch, hi, lo, recorded, tol, eig_tol, params):
         end = _branch_end(branch, a, exc.args[0], tol)
         if end is not None and _jumped(atoms, correct, branch, end[0], lo, recorded, tol, eig_tol):
             return _event(atoms, branch, *end, params, landed=(lo, recorded)), False
+        if end is not None and _stable(atoms, recorded, lo, eig_tol):
+            # the reverse continuation joins the recorded state to the branch: the corrector only failed at
+            # a kink of the forces (a contact opening or closing), and λ ≥ 0 at both ends of the branch
+            return None, False
         warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
                       f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=3)
         return None, False
     return _event(atoms, branch, a, b, params), False
+
+
+def _stable(atoms, positions, length, eig_tol):
+    """Is the state ``positions`` at ``length`` (D) stable (λ ≥ −``eig_tol``, force per D)?"""
+    atoms.positions = positions
+    set_cap_separation(atoms, length)
+    return critical_eigenvalue(atoms)[0] >= -eig_tol
 
 
 def _branch_end(branch, found, lost, tol):

@@ -141,13 +141,11 @@ def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_t
         main = sweep(atoms, to=to, step=step, bifurcation_tol=bifurcation_tol, **sweep_options)
     elif "bifurcation_length" not in main.data:
         raise ValueError("main must be a sweep run with bifurcation_tol (it has no bifurcation_* datasets)")
-    # a branch follows its push: the default path's choice between the two sides of a soft mode
-    # (settings.branch_tol) is off in the branches' own sweeps; a branch records its labels on the
-    # grid (BRANCH_DATASETS), so its sweeps do not locate transitions
+    # a branch records its labels on the grid (BRANCH_DATASETS), so its sweeps do not locate transitions
     from .settings import as_settings
 
     sweep_options = dict(sweep_options)
-    branch_settings = as_settings(sweep_options.pop("settings", None)).replace(branch_tol=0.0, bifurcation_tol=None,
+    branch_settings = as_settings(sweep_options.pop("settings", None)).replace(bifurcation_tol=None,
                                                                                transition_tol=None)
     sweep_options["settings"] = branch_settings
     grid = np.asarray(main.data["length"], dtype=float)

@@ -70,9 +70,13 @@ class Continuation:
         self.referee = dense_affordable(atoms)
 
     def signature(self):
-        """Structure label and contact numbers of the current state."""
-        return classify_atoms(self.atoms, self.settings.classifier_params).label, \
-            tuple(self.atoms.calc.results["contacts"])
+        """Structure label and contact numbers of the current state (None where the calculator cannot
+        evaluate it: a state at the model's limit, left by a step that failed)."""
+        try:
+            return classify_atoms(self.atoms, self.settings.classifier_params).label, \
+                tuple(self.atoms.calc.results["contacts"])
+        except CalculationFailed:
+            return None
 
     def _corrector(self):
         """Relax at the current L (:func:`relax_with_fallback`). Trial states are not recorded, so their
@@ -92,7 +96,7 @@ class Continuation:
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
         outcome = self._corrector()
-        if referee and outcome[0].converged and self.signature() != before:
+        if referee and before is not None and outcome[0].converged and self.signature() != before:
             outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:
             self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
