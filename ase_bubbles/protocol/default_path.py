@@ -41,8 +41,9 @@ import numpy as np
 
 from ..caps import cell_axis
 from ..chain import bubble_diameters
+from ..gravity import Gravity
 from ..trap import RadialConfinement
-from ..walls import is_flat
+from ..walls import cap_planes, is_flat
 from .symmetry import SYMMETRY_TOL, TIE, canonical_mode, group_of, trivial_group
 
 #: Kinds of :class:`Decision`.
@@ -71,14 +72,19 @@ class Decision:
 def symmetric_system(atoms):
     """Does the system's energy have the chain's symmetries (so that they may be imposed)?
 
-    True for the trap about the cell's axis acting on every bubble (or no trap), flat caps and
-    at most a cylinder coaxial with it — the scene of the paper; False with any other
-    constraint (gravity, glued bubbles, a partial trap) or slanted caps.
+    True for the trap about the cell's axis acting on every bubble (or no trap), flat caps (or
+    caps slanted by 0°) and at most a cylinder coaxial with it — the scene of the paper — and
+    gravity of strength 0; False with any other constraint (gravity, glued bubbles, a partial
+    trap) or caps slanted by a nonzero angle.
     """
-    params = getattr(atoms.calc, "parameters", {})
-    if params.get("caps") is not None and not is_flat(params.get("caps")):
-        return False
+    caps = getattr(atoms.calc, "parameters", {}).get("caps")
+    if not is_flat(caps):
+        normals, ends = cap_planes(caps, 1.0, (0.0, 0.0))[0][:, 1], cap_planes(caps, 1.0, (0.0, 0.0))[1]
+        if list(ends) != [0, 1] or not np.array_equal(normals, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]):
+            return False
     for constraint in atoms.constraints:
+        if isinstance(constraint, Gravity) and constraint.g == 0:
+            continue
         if not isinstance(constraint, RadialConfinement) or constraint.indices is not None:
             return False
         if constraint.axis is not None and np.abs(np.asarray(constraint.axis) - cell_axis(atoms)).max() > 0:
