@@ -351,14 +351,14 @@ def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
 
     From the saddle x* (the current positions) displaced by δ = :data:`DESCENT_START` D along
     ``direction``, for at least 8/|λ| (``eigenvalue`` λ < 0, force per D: the deviation grows
-    e⁸-fold) and until the largest force is below fmax/100 (force unit), then polished
+    e⁸-fold) and until the largest force is below fmax (force unit), then polished
     (:func:`polish`).  Unlike a kick to the
     root of the force along the mode (:func:`leave_saddle`) it follows the flow however flat the
     landscape: a saddle with |λ| of a few 1e-6 force/D, whose pull stays below fmax across 0.2 D,
     is left to the stable state the flow reaches.
     """
     atoms.positions = atoms.positions + DESCENT_START * direction / np.abs(direction).max()
-    flow(atoms, 1e-2 * fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
+    flow(atoms, fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
 
 
 def stiffness_scale(atoms, jacobian=None):
