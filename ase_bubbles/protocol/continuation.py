@@ -30,11 +30,13 @@ from ase.calculators.calculator import CalculationFailed
 
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
-from .default_path import branch_group
+from .default_path import Decision, branch_group
 from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
 from .stability import dense_affordable
 from .transitions import classify_atoms
 
+#: States whose centres differ by less than this (D) are one state (the referee's record).
+SAME_STATE = 1e-6
 #: Up to this many coordinates (N = 30) the continuation keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
 KEEP_JACOBIANS_MAX = 90
@@ -85,13 +87,14 @@ class Continuation:
             warnings.simplefilter("ignore", ModelValidityWarning)
             return relax_with_fallback(self.atoms, self.settings, self.memo)
 
-    def relax_at(self, target):
-        """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``."""
+    def relax_at(self, target, referee=True):
+        """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
+        ``referee``: False to keep the corrector's state even at a structural event."""
         atoms = self.atoms
         key = atoms.positions.tobytes()
         if self.known is not None and key in self.known:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
-        referee = self.referee and target != cap_separation(atoms)
+        referee = referee and self.referee and target != cap_separation(atoms)
         before = self.signature() if referee else None
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
@@ -104,7 +107,9 @@ class Continuation:
 
     def _referee(self, predictor, memo_start, outcome):
         """The state the relaxation flow reaches from ``predictor``, corrected; ``outcome`` (the corrector's
-        own, whose state the chain is in) where the flow or its correction fails."""
+        own, whose state the chain is in) where the flow or its correction fails.  Where the flow's state
+        differs from the corrector's (by more than :data:`SAME_STATE` D), the result carries the
+        ``'decided by the flow'`` :class:`~ase_bubbles.protocol.default_path.Decision`."""
         atoms = self.atoms
         kept, memo_kept = atoms.positions.copy(), self.memo
         atoms.positions = predictor
@@ -120,20 +125,24 @@ class Continuation:
             atoms.positions, self.memo = kept, memo_kept
             return outcome
         decided[0].steps += outcome[0].steps
+        moved = float(np.abs(atoms.positions - kept).max())
+        if moved > SAME_STATE:
+            decided[0].decisions.append(Decision(cap_separation(atoms), "decided by the flow",
+                                                 f"{moved:.3g} D from the corrector's state", 1.0, decided[1]))
         return decided
 
-    def attempt(self, target, level=0):
+    def attempt(self, target, level=0, referee=True):
         """:meth:`relax_at` ``target``; if it does not converge, from the same state in two halves, each
         refined likewise, down to ``settings.refine`` levels.  The result describes the state at ``target``
         (steps and default-path decisions of every part counted)."""
         atoms = self.atoms
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = self.relax_at(target)
+        result, value = self.relax_at(target, referee)
         if result.converged or level >= self.settings.refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
         set_cap_separation(atoms, saved_length)
-        first, _ = self.attempt(0.5 * (saved_length + target), level + 1)
-        second, value = self.attempt(target, level + 1)
+        first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee)
+        second, value = self.attempt(target, level + 1, referee)
         return RelaxResult(second.converged, first.steps + second.steps + result.steps, second.fmax, second.reason,
                            second.group, first.decisions + second.decisions), value

@@ -47,7 +47,7 @@ from ..walls import cap_planes, is_flat
 from .symmetry import SYMMETRY_TOL, TIE, canonical_mode, group_of, trivial_group
 
 #: Kinds of :class:`Decision`.
-DECISION_KINDS = ("symmetry broken", "side of the predictor", "canonical side")
+DECISION_KINDS = ("symmetry broken", "side of the predictor", "canonical side", "decided by the flow")
 
 
 @dataclass
@@ -57,7 +57,10 @@ class Decision:
     ``kind``: 'symmetry broken' (a saddle left along a mode that breaks ``detail``, the names of the
     operations lost; the image taken is the canonical one), 'side of the predictor' (an unstable
     mode even under the state's symmetry, left on the predictor's side), 'canonical side' (the same,
-    with the predictor on the saddle's stable manifold: the canonical +v).  ``margin``: the size,
+    with the predictor on the saddle's stable manifold: the canonical +v), 'decided by the flow' (a
+    structural event inside the step where the relaxation flow from the predictor reached another state
+    than the corrector, ``detail`` how far; :class:`ase_bubbles.protocol.continuation.Continuation`).
+    ``margin``: the size,
     relative to its scale, of the quantity whose sign decided (1 at best; below
     :data:`~ase_bubbles.protocol.symmetry.TIE` a tie); ``eigenvalue`` the saddle's Re λ_min (force per D).
     """

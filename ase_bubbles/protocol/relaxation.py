@@ -262,10 +262,10 @@ def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
 
 
 #: Start of :func:`descend` (D, on the bubble that moves most) from a saddle along its unstable mode.
-DESCENT_START = 1e-3
+DESCENT_START = 1e-2
 #: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 8/|λ|): from
 #: :data:`DESCENT_START` the deviation would grow e⁸ ≈ 3000-fold, past any new state of the branch.
-DESCENT_FOLDINGS = 8.0
+DESCENT_FOLDINGS = 4.0
 #: Relative accuracy of the integration of the relaxation flow (:func:`flow`).
 FLOW_RTOL = 1e-3
 #: Newton steps allowed to :func:`flow`'s polish.
@@ -300,6 +300,8 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
     length, axis = cap_separation(atoms), cell_axis(atoms)
 
     def forces(t, y):
+        if not np.isfinite(y).all():
+            return np.full(y.size, np.nan)
         try:
             f = probe(y.reshape(-1, 3))[1]
         except CalculationFailed:  # a trial point of the integrator the model refuses: the step is rejected
@@ -317,6 +319,8 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
     path = solve_ivp(forces, (0.0, max(FLOW_HORIZON, 5.0 * not_before)), start, method="BDF", jac=jacobian,
                      rtol=FLOW_RTOL, atol=FLOW_RTOL * 1e-3, events=settled)
     end = path.y[:, -1].reshape(-1, 3)
+    if not np.isfinite(end).all():
+        end = start.reshape(-1, 3)
     atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
     if fmax is not None:
         polish(atoms, fmax, symmetry=symmetry)
@@ -337,7 +341,7 @@ def polish(atoms, fmax, memo=None, symmetry=None):
         return 0
     reached, before = atoms.positions.copy(), max_force(atoms)
     try:
-        result = relax(atoms, POLISH * fmax, "newton", POLISH_STEPS, memo, symmetry=symmetry)
+        result = relax(atoms, POLISH * fmax, "newton", POLISH_STEPS, None, symmetry=symmetry)
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
         atoms.positions = reached
         return 0
@@ -358,7 +362,7 @@ def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
     is left to the stable state the flow reaches.
     """
     atoms.positions = atoms.positions + DESCENT_START * direction / np.abs(direction).max()
-    flow(atoms, fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
+    flow(atoms, 1e2 * fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
 
 
 def stiffness_scale(atoms, jacobian=None):

@@ -250,9 +250,19 @@ def locate_between(continuation, steps, settings):
     atoms, rows, params = continuation.atoms, steps.rows, settings.classifier_params
     extra = {}
     if settings.transition_tol is not None:
+        # the bisection's relaxations are refereed by the flow only inside the steps the flow decided: where
+        # the corrector and the flow agreed on a step, they agree between its ends
+        lengths = np.asarray(rows["length"], dtype=float)
+        flow_decided = [d.length for d in steps.decisions if d.kind == "decided by the flow"]
+        brackets = [(min(lengths[s - 1], lengths[s]), max(lengths[s - 1], lengths[s]))
+                    for s in range(1, len(lengths)) if np.any(np.abs(lengths[s] - np.array(flow_decided)) < 1e-12)]
+
+        def relax_at(target):
+            referee = any(lo - 1e-12 <= target <= hi + 1e-12 for lo, hi in brackets)
+            return continuation.attempt(target, referee=referee)[0].converged
         extra.update(transition_arrays(locate_transitions(
-            atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"],
-            lambda target: continuation.attempt(target)[0].converged, settings.transition_tol, params)))
+            atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"], relax_at,
+            settings.transition_tol, params)))
     extra.update(decision_arrays(steps.decisions))
     if settings.bifurcation_tol is not None:
         extra.update(bifurcation_arrays(locate_bifurcations(
