@@ -43,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 from ase.calculators.calculator import CalculationFailed
 from ase.optimize import BFGS, FIRE, LBFGS
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF
 from scipy.optimize import brentq
 
 from ..caps import cap_separation, cell_axis
@@ -281,10 +281,10 @@ FLOW_HORIZON = 1e12
 def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
     """Relax along the overdamped flow ẋ = F(x) (unit mobility: time in D per force unit), in place.
 
-    Integrated by :func:`scipy.integrate.solve_ivp` (BDF, the force Jacobian
+    Integrated by SciPy's variable-order BDF (:class:`scipy.integrate.BDF`, the force Jacobian
     :func:`~ase_bubbles.protocol.stability.hessian` as its Jacobian, relative accuracy
-    :data:`FLOW_RTOL`) from the current positions until the largest force is below ``until_force``
-    (force unit), but not before the time ``not_before``.  ``symmetry``, a
+    :data:`FLOW_RTOL`) from the current positions until, after a step, the largest force is below
+    ``until_force`` (force unit), but not before the time ``not_before``.  ``symmetry``, a
     :class:`~ase_bubbles.protocol.symmetry.Group`, is kept along the way (the forces are averaged
     over it).  Where two stable states are both reachable, the flow — the experiment's viscous
     relaxation — decides which one the bubbles reach, not an optimiser's step
@@ -312,13 +312,14 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
         atoms.positions = y.reshape(-1, 3)
         return -hessian(atoms)
 
-    def settled(t, y):
-        return largest_force(forces(t, y).reshape(-1, 3)) - until_force if t >= not_before else 1.0
-    settled.terminal = True
     start = atoms.positions.ravel().copy()
-    path = solve_ivp(forces, (0.0, max(FLOW_HORIZON, 5.0 * not_before)), start, method="BDF", jac=jacobian,
-                     rtol=FLOW_RTOL, atol=FLOW_RTOL * 1e-3, events=settled)
-    end = path.y[:, -1].reshape(-1, 3)
+    path = BDF(forces, 0.0, start, max(FLOW_HORIZON, 5.0 * not_before), jac=jacobian, rtol=FLOW_RTOL,
+               atol=FLOW_RTOL * 1e-3)
+    while path.status == "running":
+        path.step()
+        if path.t >= not_before and largest_force(forces(path.t, path.y).reshape(-1, 3)) < until_force:
+            break
+    end = path.y.reshape(-1, 3)
     if not np.isfinite(end).all():
         end = start.reshape(-1, 3)
     atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
@@ -340,6 +341,8 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     if resolve_optimizer("auto", atoms) != "newton":
         return 0
     reached, before = atoms.positions.copy(), max_force(atoms)
+    if before <= POLISH * fmax:
+        return 0
     try:
         result = relax(atoms, POLISH * fmax, "newton", POLISH_STEPS, None, symmetry=symmetry)
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
