@@ -394,6 +394,29 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     KeyboardInterrupt
         After saving every column finished before or during the shutdown wait.
     """
+    workers = None if workers is None else check_int("workers", workers, low=1)
+    ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
+                                   fmax=fmax, optimizer=optimizer, transition_tol=transition_tol, min_step=min_step,
+                                   stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
+    run = DiagramRun(out, attrs, *_resumed(out, attrs, overwrite))
+    todo = [k for k in ks if round(float(k), 12) not in run.done]
+    run.attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(run.done) | set(run.failed))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
+                   disable=None)
+    try:
+        run.compute(settings, todo, executor, workers, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    return run.result(ks)
+
+
+def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params, **given):
+    """Every argument of :func:`diagram` checked before any work: ``(ks, column settings, root attributes)``."""
     check_choice("model", model, tuple(MODELS))
     n = check_int("n (number of bubbles)", n, low=1)
     ks = np.atleast_1d(np.asarray(ks, dtype=float))
@@ -402,9 +425,7 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     check_count("ks (number of columns)", ks.size, MAX_COLUMNS, "use a coarser k grid")
     start = float(n) if start is None else check_number("start (D)", start, low=0.0, high=float(n), low_open=True)
     to = check_number("to (D)", to, low=0.0, high=start, low_open=True)
-    sweep_settings = as_settings(settings).merged(fmax=fmax, optimizer=optimizer, transition_tol=transition_tol,
-                                                  min_step=min_step, stability_tol=stability_tol,
-                                                  bifurcation_tol=bifurcation_tol)
+    sweep_settings = as_settings(settings).merged(**given)
     step = sweep_settings.check_step(step, start, to)
     if branches is not None:
         if sweep_settings.bifurcation_tol is None:
@@ -416,8 +437,6 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
                     "width": check_int("branches width", branches.get("width", 8), low=1)}
     if not isinstance(cycle, (bool, np.bool_)):
         raise ValueError(f"cycle must be True or False, got {cycle!r}")
-    if workers is not None:
-        workers = check_int("workers", workers, low=1)
     seed = check_seed("seed", seed)
     MODELS[model](**params)  # parameter errors (misspelt names included) now, not in a worker
     settings = {"model": model, "n": n, "start": start, "to": to, "step": step, "seed": seed,
@@ -430,94 +449,107 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
              **{f"param_{key}": value for key, value in params.items()},
              "units_length": LENGTH_UNIT, "units_force": FORCE_UNIT[model], "units_energy": ENERGY_UNIT[model],
              "schema_version": SCHEMA_VERSION, "package_version": __version__}
+    return ks, settings, attrs
 
-    done, failed = {}, {}
-    replacing = False
-    if out is not None:
-        check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
-    if out is not None and os.path.exists(out):
-        try:
-            old = read_diagram(out)
-        except (OSError, ValueError, KeyError) as exc:
-            if not overwrite:
-                raise ValueError(f"{out} exists and is not a diagram file ({exc}); choose another output "
-                                 "file, or overwrite=True (--overwrite) to replace it") from None
-            old, replacing = None, True
-        if old is not None:
-            differ = [key for key in attrs if key not in ("package_version",)
-                      and not _same_value(old.attrs.get(key), attrs[key])]
-            if differ and not overwrite:
-                raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): choose "
-                                 "another output file, or overwrite=True (--overwrite) to replace it")
-            if differ:
-                replacing = True
-            else:
-                done = {round(c.k, 12): c for c in old.columns}
-                failed = {round(c.k, 12): c for c in old.failed}  # kept on record until computed again
-    todo = [k for k in ks if round(float(k), 12) not in done]
-    attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(done) | set(failed))
 
-    def save(complete):
-        if out is not None:
-            write_diagram(out, {**attrs, "complete": complete, "failed_ks": sorted(failed)},
-                          sorted(done.values(), key=lambda c: c.k), sorted(failed.values(), key=lambda c: c.k))
+def _resumed(out, attrs, overwrite):
+    """What an existing ``out`` contributes: ``(done, failed, replacing)`` — the finished and failed columns
+    of the same diagram (by k), and whether ``out`` is to be replaced (another diagram or file, with
+    ``overwrite``); a ValueError for another file without ``overwrite``."""
+    if out is None:
+        return {}, {}, False
+    check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
+    if not os.path.exists(out):
+        return {}, {}, False
+    try:
+        old = read_diagram(out)
+    except (OSError, ValueError, KeyError) as exc:
+        if not overwrite:
+            raise ValueError(f"{out} exists and is not a diagram file ({exc}); choose another output "
+                             "file, or overwrite=True (--overwrite) to replace it") from None
+        return {}, {}, True
+    differ = [key for key in attrs
+              if key not in ("package_version",) and not _same_value(old.attrs.get(key), attrs[key])]
+    if differ and not overwrite:
+        raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): choose "
+                         "another output file, or overwrite=True (--overwrite) to replace it")
+    if differ:
+        return {}, {}, True
+    # failed columns are kept on record until computed again
+    return {round(c.k, 12): c for c in old.columns}, {round(c.k, 12): c for c in old.failed}, False
 
-    def take(future):
-        """Store a finished future's column (done or failed); False if it holds no column."""
+
+class DiagramRun:
+    """The state of one :func:`diagram` run: the columns ``done`` and ``failed`` (by k, rounded to 1e-12),
+    the root ``attrs``, the output ``out`` and whether it is still to be ``replacing`` an old file (it is
+    written only once a column is finished then)."""
+
+    def __init__(self, out, attrs, done, failed, replacing):
+        self.out, self.attrs, self.done, self.failed, self.replacing = out, attrs, done, failed, replacing
+
+    def save(self, complete):
+        """Write every column so far (atomically, :func:`write_diagram`)."""
+        if self.out is not None:
+            write_diagram(self.out, {**self.attrs, "complete": complete, "failed_ks": sorted(self.failed)},
+                          sorted(self.done.values(), key=lambda c: c.k),
+                          sorted(self.failed.values(), key=lambda c: c.k))
+
+    def take(self, future, k):
+        """Store a finished future's column at ``k`` (done or failed); False if it holds no column."""
         exc = future.exception()
         if isinstance(exc, (KeyboardInterrupt, SystemExit, BrokenProcessPool, cf.CancelledError)):
             return False
-        column = Column(futures[future], {}, f"{type(exc).__name__}: {exc}") if exc is not None \
-            else future.result()
+        column = Column(k, {}, f"{type(exc).__name__}: {exc}") if exc is not None else future.result()
         key = round(column.k, 12)
-        (failed if column.failed else done)[key] = column
-        (done if column.failed else failed).pop(key, None)
+        (self.failed if column.failed else self.done)[key] = column
+        (self.done if column.failed else self.failed).pop(key, None)
         return True
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
-                   disable=None)
-    futures, taken = {}, set()
-    try:
-        if not replacing:
-            save(complete=False)  # the file exists, with its settings, from the start
+    def compute(self, settings, todo, executor, workers, bar=None):
+        """Run the columns ``todo`` (:func:`run_column` with ``settings``) and save each as it finishes; on
+        an interruption, save what finished meanwhile too, then re-raise."""
+        if not self.replacing:
+            self.save(complete=False)  # the file exists, with its settings, from the start
         if todo:
             with (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
                 with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
                     futures = {pool.submit(run_column, settings, float(k)): float(k) for k in todo}
+                taken = set()
                 try:
                     for future in cf.as_completed(futures):
-                        exc = future.exception()
-                        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                            raise exc
-                        if isinstance(exc, BrokenProcessPool):
-                            raise DiagramError(
-                                "a diagram worker process died (killed, out of memory, or a script that calls "
-                                "diagram() without an `if __name__ == \"__main__\":` guard, which every spawned "
-                                f"worker imports again): {exc}") from exc
+                        _raise_for_workers(future.exception())
                         taken.add(future)
-                        take(future)
-                        replacing = False
-                        save(complete=False)
+                        self.take(future, futures[future])
+                        self.replacing = False
+                        self.save(complete=False)
                         if bar is not None:
                             bar.update()
                 except BaseException:
                     _shut_down(futures)  # the columns that finish meanwhile are saved too
-                    late = [take(f) for f in futures if f not in taken and f.done() and not f.cancelled()]
-                    if any(late) or not replacing:
-                        save(complete=False)
+                    late = [self.take(f, futures[f]) for f in futures
+                            if f not in taken and f.done() and not f.cancelled()]
+                    if any(late) or not self.replacing:
+                        self.save(complete=False)
                     raise
-        save(complete=not failed)
-    finally:
-        if bar is not None:
-            bar.close()
-    wanted = {round(float(k), 12) for k in ks}
-    return Diagram({**attrs, "complete": not failed, "failed_ks": sorted(failed)},
-                   sorted((c for key, c in done.items() if key in wanted), key=lambda c: c.k),
-                   sorted((c for key, c in failed.items() if key in wanted), key=lambda c: c.k))
+        self.save(complete=not self.failed)
+
+    def result(self, ks):
+        """The :class:`Diagram` of the columns of ``ks``."""
+        wanted = {round(float(k), 12) for k in ks}
+        return Diagram({**self.attrs, "complete": not self.failed, "failed_ks": sorted(self.failed)},
+                       sorted((c for key, c in self.done.items() if key in wanted), key=lambda c: c.k),
+                       sorted((c for key, c in self.failed.items() if key in wanted), key=lambda c: c.k))
+
+
+def _raise_for_workers(exc):
+    """Re-raise an interruption of the workers; a dead worker process as :class:`DiagramError`."""
+    if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        raise exc
+    if isinstance(exc, BrokenProcessPool):
+        raise DiagramError(
+            "a diagram worker process died (killed, out of memory, or a script that calls "
+            "diagram() without an `if __name__ == \"__main__\":` guard, which every spawned "
+            f"worker imports again): {exc}") from exc
 
 
 def _shut_down(futures):

@@ -207,17 +207,25 @@ class StepRecorder:
             self.bar.update()
 
 
-def fixed_steps(continuation, steps, lengths, stops):
-    """Relax and record at every length of ``lengths`` (D) in turn; ``stops(length)`` ends the sweep early."""
+def stops(until, rows):
+    """Does ``until(rows)`` (the sweep's stopping rule, or None) end the sweep after the step just recorded?"""
+    return until is not None and bool(until(rows))
+
+
+def fixed_steps(continuation, steps, lengths, until=None):
+    """Relax and record at every length of ``lengths`` (D) in turn; returns the length (D) where ``until``
+    ended the sweep early, or None."""
     for length in map(float, lengths):
         steps.record(length, *continuation.attempt(length))
-        if stops(length):
-            return
+        if stops(until, steps.rows):
+            return length
+    return None
 
 
-def adaptive_steps(continuation, steps, start, to, step, min_step, stops):
+def adaptive_steps(continuation, steps, start, to, step, min_step, until=None):
     """Steps that double (up to ``step``) while the structure label and the contact numbers stay the same,
-    and are undone and halved (down to ``min_step``) where they change (D); ``stops`` as :func:`fixed_steps`."""
+    and are undone and halved (down to ``min_step``) where they change (D); ``until`` and the return value
+    as :func:`fixed_steps`."""
     atoms = continuation.atoms
     length, h, rejected = float(start), step, 0
     steps.record(length, *continuation.attempt(length))
@@ -237,10 +245,11 @@ def adaptive_steps(continuation, steps, start, to, step, min_step, stops):
         result.steps += rejected
         rejected = 0
         steps.record(target, result, value)
-        if stops(target):
-            return
+        if stops(until, steps.rows):
+            return target
         h = min(2.0 * h, step) if here == previous else h
         length, previous = target, here
+    return None
 
 
 def locate_between(continuation, steps, settings):
@@ -392,18 +401,13 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
                    desc=f"{attrs['model']} N={len(atoms)}", disable=None)
     continuation = Continuation(atoms, settings)
     steps = StepRecorder(atoms, settings, recorder, info, bar)
-
-    def stops(length):
-        if until is None or not until(recorder.rows):
-            return False
-        attrs["stopped_at"] = float(length)
-        return True
-
     try:
         if settings.min_step is None:
-            fixed_steps(continuation, steps, lengths, stops)
+            stopped = fixed_steps(continuation, steps, lengths, until)
         else:
-            adaptive_steps(continuation, steps, start, to, step, settings.min_step, stops)
+            stopped = adaptive_steps(continuation, steps, start, to, step, settings.min_step, until)
+        if stopped is not None:
+            attrs["stopped_at"] = float(stopped)
         recorder.extra = locate_between(continuation, steps, settings)
     except BaseException as exc:
         recorder.write(complete=False)
