@@ -35,6 +35,22 @@ def test_ase_io_loads_the_package_cleanly_and_registers_the_calculators():
     assert out.split() == ["MorseWitten", "SoftSpheres", "True"]
 
 
+def test_importing_ase_optimize_first_loads_the_plugin_and_reads_sweep_files(tmp_path):
+    """The README's "by hand" order (``from ase.optimize import FIRE`` before any ase_bubbles import):
+    ase.optimize loads ase.io, which loads the plugin in the middle of ase.optimize's own import; the
+    package's import must not need ase.optimize then (the protocol is imported on first use), so no
+    "Failed to register external IO format" warning, and ase.io reads a sweep file."""
+    out = run_python(
+        "import warnings\n"
+        "warnings.simplefilter('error')\n"
+        "from ase.optimize import FIRE\n"
+        "import ase.io\n"
+        "from ase_bubbles import make_system, sweep\n"
+        f"sweep(make_system('soft', 3, 0.4), to=2.9, step=0.05, h5={str(tmp_path / 'r.h5')!r})\n"
+        f"print(len(ase.io.read({str(tmp_path / 'r.h5')!r}, ':')))\n")
+    assert out.split() == ["3"]
+
+
 def test_ase_info_lists_the_calculators():
     ase_cli = shutil.which("ase", path=os.path.dirname(sys.executable))
     if ase_cli is None:
