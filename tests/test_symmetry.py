@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ase_bubbles import ideal
-from ase_bubbles.protocol.symmetry import equivalent_distance, image, mode_parity, operation, symmetries
+from ase_bubbles.protocol.symmetry import equivalent_distance, group_of, image, mode_parity, operation, symmetries
 
 
 def state(positions):
@@ -63,3 +63,44 @@ def test_image_permutes_and_rotates_a_field():
         x[:, 2] -= 0.5 * length
         # the state itself, as a field of offsets, is invariant
         assert np.allclose(image(op, perm, x), x, atol=1e-9)
+
+
+@pytest.mark.parametrize("build, order", [(lambda: ideal.straight_chain(6), 16), (lambda: ideal.zipper(10), 4),
+                                          (lambda: ideal.triangular_330(12), 12),
+                                          (lambda: ideal.boerdijk_coxeter(10), 2)])
+def test_group_of_a_state_is_a_group_whose_average_projects_onto_its_symmetric_states(build, order):
+    """The closure of the symmetries found: every product of two elements is an element (the on-axis chain's
+    group is the square's eight xy operations times the reversal); the group average P is a projector
+    (P² = P) whose image is invariant under every element, and it leaves the symmetric state itself alone."""
+    pos, length = state(build())
+    group = group_of(pos, length, (0.0, 0.0))
+    assert group.order == order and group.contains(group)
+    for m1, p1 in zip(group.matrices, group.perms):
+        for m2, p2 in zip(group.matrices, group.perms):
+            assert any(np.array_equal(p2[p1], p) and np.allclose(m2 @ m1, m, atol=1e-9)
+                       for m, p in zip(group.matrices, group.perms))
+    noisy = pos + 1e-3 * np.random.default_rng(0).standard_normal(pos.shape)
+    once = group.positions(noisy, length, (0.0, 0.0))
+    assert np.abs(group.positions(once, length, (0.0, 0.0)) - once).max() < 1e-14
+    centred = once - [0.0, 0.0, 0.5 * length]
+    for g in group.images(centred):
+        assert np.abs(g - centred).max() < 1e-14
+    assert np.abs(group.positions(pos, length, (0.0, 0.0)) - pos).max() < 1e-14
+
+
+def test_a_state_without_symmetry_has_the_trivial_group_and_a_stabiliser_is_a_subgroup():
+    """A generic state: the identity alone.  The zipper's stabiliser of a mode odd under its plane's mirror
+    and even under the half turn + reversal keeps exactly the elements that leave the mode unchanged."""
+    pos, length = state(ideal.zipper(10))
+    generic = pos + 0.05 * np.random.default_rng(1).standard_normal(pos.shape)
+    assert group_of(generic, length, (0.0, 0.0)).order == 1
+    group = group_of(pos, length, (0.0, 0.0))
+    mirror = next(i for i, name in enumerate(group.names) if name.startswith("mirror") and "reversal" not in name)
+    field = np.random.default_rng(2).standard_normal(pos.shape)
+    odd = 0.5 * (field - group.images(field)[mirror])  # odd under that mirror
+    half_turn = next(i for i, name in enumerate(group.names) if name == "rotation 180° + reversal")
+    odd = 0.5 * (odd + group.images(odd)[half_turn])  # and even under the half turn + reversal
+    kept = group.stabiliser(odd)
+    assert kept.contains(kept) and group.contains(kept)
+    assert set(kept.names) == {"identity", "rotation 180° + reversal"}
+    assert np.allclose(group.overlaps(odd)[mirror], -1.0)
