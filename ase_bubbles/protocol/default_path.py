@@ -13,7 +13,9 @@ start moved by 1e-10 D (docs/structures.md, "The default path"):
    therefore stays symmetric to round-off — it cannot drift off by the slow growth of
    round-off along a soft mode — and is followed while it exists, stable or not; only where
    the system has the chain's symmetry (:func:`symmetric_system`: the trap and flat caps,
-   perhaps a coaxial cylinder; no gravity, no glued bubbles, no slanted caps).
+   perhaps a coaxial cylinder; no gravity, no glued bubbles, no slanted caps) and the dense
+   Jacobian is affordable (N ≤ 50 with an analytic Jacobian: a long column keeps its
+   corrector's path, and saddles there are left by a kick).
 2. **Symmetry breaks only at an instability, along a canonical mode.**  Where the relaxed
    state is a saddle (Re λ_min below the stability threshold), its unstable mode v is
    replaced by its canonical representative (:func:`ase_bubbles.protocol.symmetry.canonical_mode`:
@@ -44,6 +46,7 @@ from ..chain import bubble_diameters
 from ..gravity import Gravity
 from ..trap import RadialConfinement
 from ..walls import cap_planes, is_flat
+from .stability import dense_affordable
 from .symmetry import SYMMETRY_TOL, TIE, canonical_mode, group_of, trivial_group
 
 #: Kinds of :class:`Decision`.
@@ -99,10 +102,12 @@ def branch_group(atoms, tol=SYMMETRY_TOL):
     """The symmetry group imposed on a relaxation that starts at the current state, or None.
 
     :func:`~ase_bubbles.protocol.symmetry.group_of` the current positions at ``tol`` (D) where
-    :func:`symmetric_system`; None where ``tol`` is 0 (symmetry not imposed) or the system lacks
-    the symmetry.
+    :func:`symmetric_system`; None where ``tol`` is 0 (symmetry not imposed), the system lacks
+    the symmetry, or it is a long column beyond the dense Jacobian
+    (:func:`~ase_bubbles.protocol.stability.dense_affordable`; the group search matches bubbles by
+    an O(N³) assignment, and long columns keep the corrector's own path).
     """
-    if not tol or not symmetric_system(atoms):
+    if not tol or not dense_affordable(atoms) or not symmetric_system(atoms):
         return None
     return group_of(atoms.positions, float(atoms.cell[2, 2]), cell_axis(atoms), tol, bubble_diameters(atoms))
 

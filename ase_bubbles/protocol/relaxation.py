@@ -263,12 +263,13 @@ def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
 
 #: Start of :func:`descend` (D, on the bubble that moves most) from a saddle along its unstable mode.
 DESCENT_START = 1e-2
-#: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 8/|λ|): from
-#: :data:`DESCENT_START` the deviation would grow e⁸ ≈ 3000-fold, past any new state of the branch.
+#: :func:`descend` runs for at least this many e-foldings of the unstable mode (t ≥ 4/|λ|): from
+#: :data:`DESCENT_START` the deviation would grow e⁴ ≈ 55-fold, to half a diameter, past the new state
+#: of any branch the saddle is on.
 DESCENT_FOLDINGS = 4.0
 #: Relative accuracy of the integration of the relaxation flow (:func:`flow`).
 FLOW_RTOL = 1e-3
-#: Newton steps allowed to :func:`flow`'s polish.
+#: Newton steps allowed to a :func:`polish`.
 POLISH_STEPS = 50
 #: The polish after a flow converges to this fraction of the relaxation's force tolerance (1e-12 at the
 #: default fmax: the round-off floor of the forces, so that the state kept is the equilibrium itself
@@ -357,12 +358,12 @@ def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
     """Leave a saddle by the relaxation flow from x* + δ v (:func:`flow`): the state the bubbles reach.
 
     From the saddle x* (the current positions) displaced by δ = :data:`DESCENT_START` D along
-    ``direction``, for at least 8/|λ| (``eigenvalue`` λ < 0, force per D: the deviation grows
-    e⁸-fold) and until the largest force is below fmax (force unit), then polished
-    (:func:`polish`).  Unlike a kick to the
-    root of the force along the mode (:func:`leave_saddle`) it follows the flow however flat the
-    landscape: a saddle with |λ| of a few 1e-6 force/D, whose pull stays below fmax across 0.2 D,
-    is left to the stable state the flow reaches.
+    ``direction``, for at least :data:`DESCENT_FOLDINGS`/|λ| (``eigenvalue`` λ < 0, force per D)
+    and until the largest force is below 100 fmax (force unit, well inside the new state's basin),
+    then polished to the equilibrium (:func:`polish`).  Unlike a kick to the root of the force
+    along the mode (:func:`leave_saddle`) it follows the flow however flat the landscape: a saddle
+    with |λ| of a few 1e-6 force/D, whose pull stays below fmax across 0.2 D, is left to the
+    stable state the flow reaches.
     """
     atoms.positions = atoms.positions + DESCENT_START * direction / np.abs(direction).max()
     flow(atoms, 1e2 * fmax, DESCENT_FOLDINGS / abs(eigenvalue), symmetry, fmax)
