@@ -336,10 +336,11 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     small) that iterate is uncertain by fmax/λ_min, which two machines, or two optimisers, fill
     differently.  A few more Newton steps (quadratic convergence) take it to the round-off floor
     of the forces, so that the state kept is the same to round-off whatever the path to it.  Only
-    where Newton is the system's own optimiser (:func:`resolve_optimizer`); the state is kept as it
-    was if the steps do not lower the largest force.  Returns the steps taken.
+    where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
+    long columns keep their corrector's state, as they keep its path); the state is kept as it was
+    if the steps do not lower the largest force.  Returns the steps taken.
     """
-    if resolve_optimizer("auto", atoms) != "newton":
+    if not dense_affordable(atoms):
         return 0
     reached, before = atoms.positions.copy(), max_force(atoms)
     if before <= POLISH * fmax:
