@@ -47,7 +47,17 @@ class BodyForce(FixConstraint):
 
     def selected(self, array):
         """Rows of a per-bubble ``array`` that feel the force."""
-        return array if self.indices is None else array[self.indices]
+        if self.indices is None:
+            return array
+        self.check_indices(len(array))
+        return array[self.indices]
+
+    def check_indices(self, n):
+        """Raise ``ValueError`` naming the force and the bubbles if ``indices`` does not fit ``n`` bubbles."""
+        if self.indices is not None and self.indices.size and (self.indices.max() >= n or self.indices.min() < -n):
+            bad = self.indices[(self.indices >= n) | (self.indices < -n)].tolist()
+            raise ValueError(f"{type(self).__name__} indices {bad} out of range for {n} bubbles "
+                             f"(allowed: 0 to {n - 1})")
 
     def add(self, forces, values, columns=slice(None)):
         """Add per-selected-bubble ``values`` to ``forces[:, columns]``."""

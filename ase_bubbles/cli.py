@@ -118,9 +118,27 @@ def _add_branch_options(p):
     p.add_argument("--branches", action="store_true",
                    help="follow every stable branch from the bifurcations (implies --bifurcations); "
                         "stored as the HDF5 group 'branches'")
-    p.add_argument("--branch-depth", type=_count_or_zero, default=1, help="generations of branches (default %(default)s)")
-    p.add_argument("--branch-width", type=_count, default=8,
-                   help="branches followed from one parent at most (default %(default)s)")
+    p.add_argument("--branch-depth", type=_count_or_zero, default=None,
+                   help=f"generations of branches, with --branches (default {BRANCH_DEFAULTS['depth']})")
+    p.add_argument("--branch-width", type=_count, default=None,
+                   help=f"branches followed from one parent at most, with --branches (default {BRANCH_DEFAULTS['width']})")
+
+
+#: Defaults of --branch-depth and --branch-width.
+BRANCH_DEFAULTS = {"depth": 1, "width": 8}
+
+
+def _branch_settings(parser, args):
+    """Refuse --branch-depth/--branch-width without --branches (they would be ignored); fill in their defaults."""
+    if not hasattr(args, "branches"):
+        return
+    given = [name for name in ("depth", "width") if getattr(args, f"branch_{name}") is not None]
+    if given and not args.branches:
+        parser.error(f"{', '.join(f'--branch-{name}' for name in given)} needs --branches (the branch tree is "
+                     "followed only with it)")
+    for name, value in BRANCH_DEFAULTS.items():
+        if getattr(args, f"branch_{name}") is None:
+            setattr(args, f"branch_{name}", value)
 
 
 def _add_optimizer_option(p):
@@ -590,6 +608,7 @@ def main(argv=None):
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    _branch_settings(parser, args)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
     try:

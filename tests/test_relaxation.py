@@ -110,7 +110,7 @@ def test_settings_refuse_bad_values_naming_the_parameter(name, value, word):
 def test_settings_check_lengths_against_the_step_and_reach_the_run_attributes():
     settings = SweepSettings(transition_tol=0.01, min_step=0.02, stability_tol=1e-5)
     assert settings.check_step(0.05) == 0.05
-    with pytest.raises(ValueError, match=r"transition_tol \(D\) must lie in \(0, 0.005\]"):
+    with pytest.raises(ValueError, match=r"transition_tol \(D\) must lie in \[1e-10, 0.005\]"):
         settings.check_step(0.005)
     with pytest.raises(ValueError, match="unknown sweep setting 'eig_tol'"):
         check_setting("eig_tol", 1e-4)

@@ -175,3 +175,71 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path):
             f.write("in progress")
         write_hdf5(str(path), {"length": [1.0]}, {})  # another write of the same file meanwhile
         assert os.path.exists(tmp)
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: _soft_sweep(maxstp=0.1), ["maxstp", "newton", "maxstep"]),
+    (lambda: _soft_sweep(checkpoint_seconds=-1), ["checkpoint_seconds", "(0, inf)"]),
+    (lambda: _soft_sweep(checkpoint_seconds=float("nan")), ["checkpoint_seconds"]),
+    (lambda: _soft_sweep(until="x"), ["until", "callable"]),
+    (lambda: _soft_sweep(fmax=1e-300), ["fmax", "1e-14"]),
+    (lambda: _soft_sweep(transition_tol=1e-300), ["transition_tol", "1e-10"]),
+    (lambda: _soft_sweep(trap_indices=[99]), ["RadialConfinement", "[99]", "4 bubbles"]),
+], ids=["optimiser-option", "checkpoint-negative", "checkpoint-nan", "until", "fmax-floor", "transition-tol-floor",
+        "trap-indices"])
+def test_silently_accepted_or_late_failing_inputs_are_refused_before_any_work(call, words, monkeypatch):
+    """Issue 20 ("silently ignored or accepted"): each refused with a ValueError naming the parameter and the
+    allowed range or names, before the first relaxation (which would fail the test here)."""
+    from ase_bubbles.protocol import continuation
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("a relaxation ran before the input was checked")
+    monkeypatch.setattr(continuation.Continuation, "attempt", no_work)
+    with pytest.raises(ValueError) as info:
+        call()
+    assert all(word in str(info.value) for word in words), str(info.value)
+
+
+def _soft_sweep(trap_indices=None, **options):
+    from ase_bubbles import RadialConfinement, make_system, sweep
+
+    atoms = make_system("soft", 4, 0.4)
+    if trap_indices is not None:
+        atoms.set_constraint(RadialConfinement(0.4, indices=trap_indices))
+    return sweep(atoms, to=3.5, step=0.1, **options)
+
+
+def test_a_trap_on_missing_bubbles_names_them_in_get_forces_too():
+    from ase_bubbles import RadialConfinement, make_system
+
+    atoms = make_system("soft", 4, 0.4)
+    atoms.set_constraint(RadialConfinement(0.4, indices=[1, 99]))
+    with pytest.raises(ValueError, match=r"RadialConfinement indices \[99\] out of range for 4 bubbles"):
+        atoms.get_forces()
+
+
+def test_relax_names_the_optimiser_options_it_takes():
+    from ase_bubbles import make_system, relax
+
+    with pytest.raises(ValueError, match="'maxstp' not taken by the 'bfgs' optimiser.*alpha"):
+        relax(make_system("soft", 4, 0.4), optimizer="bfgs", maxstp=0.1)
+
+
+def test_read_diagram_of_a_text_file_names_the_file(tmp_path):
+    from ase_bubbles.protocol.diagram import read_diagram
+
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a diagram")
+    with pytest.raises(ValueError, match="notes.txt is not an HDF5 file"):
+        read_diagram(str(notes))
+
+
+@pytest.mark.parametrize("flag", ["--branch-depth", "--branch-width"])
+def test_branch_options_without_branches_are_refused(flag, tmp_path, capsys):
+    from ase_bubbles.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["sweep", "--model", "soft", "--n", "4", "--k", "0.4", "--to", "3.5", "--step", "0.1", "--no-progress",
+              flag, "2", "--out", str(tmp_path / "s.h5")])
+    assert info.value.code == 2 and f"{flag} needs --branches" in capsys.readouterr().err
+    assert not (tmp_path / "s.h5").exists()

@@ -154,8 +154,15 @@ def column_name(k):
 
 
 def read_diagram(path):
-    """Read a diagram HDF5 file into a :class:`Diagram`; ``ValueError`` if it holds no diagram."""
-    with h5py.File(path, "r") as h5:
+    """Read a diagram HDF5 file into a :class:`Diagram`; ``ValueError`` naming ``path`` if it is no HDF5
+    file or holds no diagram."""
+    try:
+        h5file = h5py.File(path, "r")
+    except OSError as exc:
+        if not os.path.isfile(path):
+            raise
+        raise ValueError(f"{path} is not an HDF5 file (a stability diagram file was expected): {exc}") from None
+    with h5file as h5:
         _, attrs = read_group(h5)
         if attrs.get("schema") == "diagram-1":  # schema 1: the settings without the sweep_ prefix
             attrs = {f"sweep_{key}" if key in _SCHEMA1_SETTINGS else key: value

@@ -50,7 +50,7 @@ from ..caps import cap_separation, cell_axis
 from .default_path import impose_symmetry, leave_direction
 from .optimize import Halving, PseudoTransient, largest_force
 from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,  # noqa: F401
-                       DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES, check_setting)
+                       DEFAULT_STABILITY_TOL, MIN_FMAX, OPTIMIZER_CHOICES, check_options, check_setting)
 from .stability import (_total_forces, analytic_jacobian, dense_affordable, hessian, lowest_mode, stability_jacobian,
                         total_probe)
 
@@ -172,6 +172,8 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     """
     fmax, max_steps = check_setting("fmax", fmax), check_setting("max_steps", max_steps)
     check_setting("optimizer", optimizer)
+    if options:
+        check_options(resolve_optimizer(optimizer, atoms), options)
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
@@ -343,10 +345,11 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     if not dense_affordable(atoms):
         return 0
     reached, before = atoms.positions.copy(), max_force(atoms)
-    if before <= POLISH * fmax:
+    target = max(POLISH * fmax, MIN_FMAX)
+    if before <= target:
         return 0
     try:
-        result = relax(atoms, POLISH * fmax, "newton", POLISH_STEPS, None, symmetry=symmetry)
+        result = relax(atoms, target, "newton", POLISH_STEPS, None, symmetry=symmetry)
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
         atoms.positions = reached
         return 0

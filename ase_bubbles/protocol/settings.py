@@ -41,8 +41,20 @@ MAX_STABILITY_TOL = 0.1
 MAX_SYMMETRY_TOL = 1e-3
 
 
+#: Smallest force tolerance accepted (force unit): the round-off floor of the forces (≈ 100 machine
+#: epsilons of a unit force) — a relaxation cannot reach a tolerance below it and would run for ever.
+MIN_FMAX = 1e-14
+#: Smallest length tolerance accepted (D) for transitions, bifurcations and adaptive steps: ~1e4 machine
+#: epsilons of a chain of tens of D; a bisection below it never ends.
+MIN_LENGTH_TOL = 1e-10
+
+
 def _optional_length(name, value, high=None):
-    return None if value is None else check_number(f"{name} (D)", value, low=0.0, high=high, low_open=True)
+    if value is None:
+        return None
+    if high is None:  # on construction; the floor is checked with the step (check_step), after the step itself
+        return check_number(f"{name} (D)", value, low=0.0, low_open=True)
+    return check_number(f"{name} (D)", value, low=MIN_LENGTH_TOL, high=high)
 
 
 def _boolean(name, value):
@@ -59,7 +71,7 @@ def check_setting(name, value):
     checked by :meth:`SweepSettings.check_step`.
     """
     if name == "fmax":
-        return check_number("fmax (force tolerance, k_b*D or gamma*D)", value, low=0.0, low_open=True)
+        return check_number("fmax (force tolerance, k_b*D or gamma*D)", value, low=MIN_FMAX)
     if name == "optimizer":
         return check_choice("optimizer", value, OPTIMIZER_CHOICES)
     if name == "max_steps":
@@ -82,7 +94,7 @@ def check_setting(name, value):
     if name == "options":
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
             raise ValueError(f"options (optimiser settings) must be a dict of keyword arguments, got {value!r}")
-        return dict(value)
+        return dict(value)  # the names are checked against the optimiser: check_options
     if name == "classifier_params":
         from ..structures import ClassifierParams
 
@@ -99,7 +111,7 @@ class SweepSettings:
     Attributes
     ----------
     fmax : float
-        Force tolerance of each relaxation (k_b·D or γD), > 0.
+        Force tolerance of each relaxation (k_b·D or γD), ≥ :data:`MIN_FMAX` = 1e-14.
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`);
         'auto' is 'newton' up to N = 200, 'fire' beyond.
@@ -184,6 +196,32 @@ class SweepSettings:
         """HDF5-ready root attributes ``<prefix><name>`` (None kept as None; classifier and options left out)."""
         return {f"{prefix}{key}": value for key, value in asdict(self).items()
                 if key not in ("classifier_params", "options")}
+
+
+def optimizer_options(name):
+    """The keyword arguments the optimiser ``name`` ('fire', 'bfgs', 'lbfgs', 'newton') takes, besides the
+    atoms: its own and those of ASE's ``Optimizer`` (``logfile``, ``trajectory``, ...)."""
+    import inspect
+
+    from ase.optimize.optimize import Optimizer
+
+    from .relaxation import OPTIMIZERS
+
+    names = set()
+    for cls in OPTIMIZERS[name][0].__mro__:
+        if issubclass(cls, Optimizer) and "__init__" in vars(cls):
+            names |= {p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "atoms", "kwargs")}
+    return sorted(names)
+
+
+def check_options(name, options):
+    """Refuse optimiser ``options`` that the optimiser ``name`` does not take, naming them and the allowed ones."""
+    allowed = optimizer_options(name)
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"optimiser option(s) {', '.join(map(repr, unknown))} not taken by the {name!r} optimiser "
+                         f"(allowed: {', '.join(allowed)})")
+    return options
 
 
 def as_settings(settings):

@@ -48,7 +48,7 @@ from .bifurcations import bifurcation_arrays, locate_bifurcations
 from .continuation import Continuation
 from .default_path import decision_arrays
 from .relaxation import resolve_optimizer
-from .settings import as_settings
+from .settings import as_settings, check_options
 from .transitions import classify_atoms, locate_transitions, transition_arrays
 
 
@@ -292,6 +292,9 @@ def _check_range(atoms, start, to):
     to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
+    for constraint in atoms.constraints:
+        if hasattr(constraint, "check_indices"):
+            constraint.check_indices(len(atoms))
     return start, to
 
 
@@ -385,7 +388,11 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol, symmetry_tol=symmetry_tol)
     start, to = _check_range(atoms, start, to)
     settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
+    check_options(settings.optimizer, settings.options)
     step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
+    checkpoint_seconds = check_number("checkpoint_seconds (s)", checkpoint_seconds, low=0.0, low_open=True)
+    if until is not None and not callable(until):
+        raise ValueError(f"until must be None or a callable until(rows) -> bool, got {until!r}")
     check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
     lengths = sweep_lengths(start, to, step)
     attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
