@@ -137,3 +137,12 @@ def test_patience_hands_over_a_stalled_optimiser():
     impatient = start()
     result = relax(impatient, fmax=1e-8, optimizer="fire", max_steps=20000, patience=3)
     assert not result.converged and "did not halve in 3 steps" in result.reason and result.steps < 200
+
+
+def test_the_settings_know_every_optimiser_and_no_other():
+    """The settings list the optimiser names without importing the optimisers (the import-order fix); they
+    must be the keys of the optimisers' table, and 'auto'."""
+    from ase_bubbles.protocol.relaxation import OPTIMIZERS
+    from ase_bubbles.protocol.settings import OPTIMIZER_CHOICES
+
+    assert set(OPTIMIZER_CHOICES) == set(OPTIMIZERS) | {"auto"}

@@ -49,8 +49,8 @@ from scipy.optimize import brentq
 from ..caps import cap_separation, cell_axis
 from .default_path import impose_symmetry, leave_direction
 from .optimize import Halving, PseudoTransient, largest_force
-from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER,  # noqa: F401
-                       DEFAULT_STABILITY_TOL, MIN_FMAX, OPTIMIZER_CHOICES, check_options, check_setting)
+from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL,
+                       MIN_FMAX, check_options, check_setting)
 from .stability import (_total_forces, analytic_jacobian, dense_affordable, hessian, lowest_mode, stability_jacobian,
                         total_probe)
 
