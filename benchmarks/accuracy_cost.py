@@ -387,12 +387,13 @@ def profile(end):
     total = st.total_tt
     parts = [
         ("whole sweep (profiled)", ("sweep.py", "sweep")),
-        ("ASE optimiser runs (relax, force calls included)", ("sweep.py", "relax")),
+        ("ASE optimiser runs (relax, force calls included)", ("relaxation.py", "relax")),
         ("force Jacobians (stability.hessian: analytic for MW contact forces)", ("stability.py", "hessian")),
         ("Newton steps (PseudoTransient.step, its Jacobians included)", ("optimize.py", "step")),
         ("stability check (lowest_mode: eig of the Jacobian)", ("stability.py", "lowest_mode")),
-        ("leaving saddles (root search along the mode)", ("sweep.py", "_leave_saddle")),
-        ("transition bisection", ("sweep.py", "locate_transitions")),
+        ("leaving saddles (the relaxation flow from the saddle)", ("relaxation.py", "descend")),
+        ("structural events refereed by the flow", ("continuation.py", "_referee")),
+        ("transition bisection", ("transitions.py", "locate_transitions")),
         ("structure classification", ("structures.py", "classify")),
         ("calculator compute() (kernel + wrapper)", ("morsewitten.py", "compute")),
         ("kernel: solve_contacts", ("contacts.py", "solve_contacts")),
@@ -408,7 +409,7 @@ def profile(end):
     kernel = cum.get(("contacts.py", "solve_contacts"), 0.0)
     calc = cum.get(("morsewitten.py", "compute"), 0.0)
     getf = cum.get(("atoms.py", "get_forces"), 0.0)
-    opt = cum.get(("sweep.py", "relax"), 0.0)
+    opt = cum.get(("relaxation.py", "relax"), 0.0)
     print(f"\nDerived: ASE overhead per force call (get_forces − compute) ≈ {getf - calc:.2f} s in total; "
           f"wrapper around the kernel (compute − solve_contacts) ≈ {calc - kernel:.2f} s.")
     st2 = pstats.Stats(prof, stream=(buf := io.StringIO()))

@@ -4,8 +4,8 @@ The protocol of the source paper (§3.1–3.3): start from a straight chain, mov
 the upper cap by ΔL, relax, record, repeat — each step starting from the
 previous relaxed configuration.  Each step is one move of the continuation
 (:class:`ase_bubbles.protocol.continuation.Continuation`: the affine predictor, the
-relaxation with its fallbacks, the stability test that leaves saddles, the Newton
-arbiter, sub-step refinement), on the default path of
+relaxation with its fallbacks, the stability test that leaves saddles, the flow
+referee, sub-step refinement), on the default path of
 :mod:`ase_bubbles.protocol.default_path` — the branch keeps its symmetry until an
 instability breaks it, and every choice is recorded (``decision_*``).  The sweep
 records every state (:class:`StepRecorder`: an HDF5 row and a trajectory frame), with
