@@ -24,8 +24,9 @@ import numpy as np
 from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 
-from .storage import atomic_write, read_sweep
+from .storage import atomic_write, output_lock, read_sweep
 from .trap import RadialConfinement, record_trap
+from .validation import check_outputs
 
 #: Per-frame ``info`` keys taken from the sweep's datasets (the extxyz comment line).
 FRAME_KEYS = ("structure", "notation", "converged", "fmax", "optimizer_steps",
@@ -103,8 +104,11 @@ def extxyz_frame(atoms):
     return frame
 
 
-def write_extxyz(path, frames):
+def write_extxyz(path, frames, overwrite=False):
     """Write ``frames`` (from :func:`sweep_frames`) to the extended-XYZ file ``path`` atomically.
+
+    An existing ``path`` is refused (``ValueError``) unless ``overwrite``; the output is locked
+    while it is written (:func:`ase_bubbles.storage.output_lock`).
 
     Per particle: ``species``, ``pos`` (D), ``radius`` (D, what OVITO draws),
     ``diameters``, ``contacts``; per frame (comment line): ``L``, ``structure``,
@@ -112,7 +116,8 @@ def write_extxyz(path, frames):
     """
     from ase.io import write
 
-    with atomic_write(path) as tmp:
+    check_outputs({"path": path}, overwrite=overwrite)
+    with output_lock(path), atomic_write(path) as tmp:
         write(tmp, [extxyz_frame(atoms) for atoms in frames], format="extxyz")
 
 

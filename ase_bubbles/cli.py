@@ -11,7 +11,9 @@ converge (flagged in the files); 2 refused before any work (bad input, an
 output that exists without ``--overwrite``, clashing or unwritable outputs) or
 stopped at a model limit (the partial file kept, ``complete = False``); 3 a
 diagram with failed columns (stored with their reason; run it again to retry
-them); 130 interrupted (Ctrl-C).
+them); 4 an output could not be written (a full disk, a file size limit: the
+message names the file, the cause and what the files on disk hold); 130
+interrupted (Ctrl-C).
 """
 
 import argparse
@@ -25,13 +27,15 @@ import numpy as np
 
 from . import __version__
 from .calculators import MODELS
+from .protocol.branches import BRANCH_DEFAULTS
 from .protocol.settings import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
 from .protocol.sweep import SweepError
 from .validation import check_outputs, check_seed
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
 EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
-              3: "diagram: some columns failed", 130: "interrupted"}
+              3: "diagram: some columns failed", 4: "an output could not be written (full disk, file size limit)",
+              130: "interrupted"}
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -122,10 +126,6 @@ def _add_branch_options(p):
                    help=f"generations of branches, with --branches (default {BRANCH_DEFAULTS['depth']})")
     p.add_argument("--branch-width", type=_count, default=None,
                    help=f"branches followed from one parent at most, with --branches (default {BRANCH_DEFAULTS['width']})")
-
-
-#: Defaults of --branch-depth and --branch-width.
-BRANCH_DEFAULTS = {"depth": 1, "width": 8}
 
 
 def _branch_settings(parser, args):
@@ -322,6 +322,7 @@ def build_parser():
                                    "(structure over L/D and k). Any other file is named and refused (exit 2).")
     p.add_argument("file", help="sweep, scene or diagram HDF5 file")
     p.add_argument("--out", required=True, help="image output (PNG; the format follows the extension)")
+    _add_overwrite_option(p)
 
     p = sub.add_parser("export", help="write a sweep HDF5 file for other viewers (OVITO ...)",
                        description="Write every recorded state of a sweep HDF5 file as extended XYZ: per "
@@ -330,6 +331,7 @@ def build_parser():
     p.add_argument("file", help="sweep HDF5 file")
     p.add_argument("--format", choices=("extxyz",), default="extxyz", help="output format")
     p.add_argument("--out", default=None, help="output file (default: FILE with the format's extension)")
+    _add_overwrite_option(p)
 
     p = sub.add_parser("view", help="open a trajectory or sweep file in ase gui, side-on, bubbles at true size",
                        description="Run ase gui on FILE (.traj, a sweep .h5, any file ASE reads) with the "
@@ -424,7 +426,6 @@ def _check_start(args):
 
 
 def _run_sweep(args, out, traj, plot, overwrite=None):
-    from .plotting import plot_sweep
     from .storage import partial_path
     from .system import make_system
     from .protocol.sweep import sweep
@@ -442,15 +443,14 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     tol = None if args.no_transitions else (
         min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
     bifurcation_tol = DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None
+    branches = {"depth": args.branch_depth, "width": args.branch_width} if args.branches else None
     try:
         result = sweep(atoms, to=args.to, step=args.step, settings=_settings(args, tol, bifurcation_tol), h5=out,
-                       traj=traj, progress=not args.no_progress)
+                       traj=traj, plot=plot, branches=branches, overwrite=overwrite, progress=not args.no_progress)
     except SweepError as exc:
         files = [partial_path(p) if p in existed else p for p in (out, traj) if p]
         raise ValueError(_model_limit(exc, args, [p for p in files if os.path.exists(p)])) from exc
     elapsed = time.perf_counter() - t0
-    if plot:
-        plot_sweep(result.data, result.attrs, plot)
     print(summary_table(result.data))
     if tol is not None:
         print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")
@@ -458,16 +458,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
         print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} D (L/D: kind (before -> after)): "
               f"{bifurcations_text(result.data)}")
     if args.branches:
-        from .protocol.branches import branch_groups, follow_branches
-        from .storage import write_hdf5
-
-        tree = follow_branches(atoms, to=args.to, step=args.step, main=result, depth=args.branch_depth,
-                               width=args.branch_width, bifurcation_tol=DEFAULT_BIFURCATION_TOL,
-                               settings=_settings(args, None))
-        if out:
-            write_hdf5(out, {**result.data, **branch_groups(tree)},
-                       {**result.attrs, "branch_depth": args.branch_depth, "branch_width": args.branch_width})
-        print(branches_text(tree))
+        print(branches_text(result.tree))
     ok = int(result.converged.sum())
     print(f"{len(result.length)} steps ({ok} converged) in {elapsed:.1f} s; wrote "
           + ", ".join(p for p in (out, traj, plot) if p))
@@ -542,14 +533,22 @@ def _run_scene(args):
     return 0 if bad == 0 else 1
 
 
+def _check_output_of(args, out, images=()):
+    """``--out`` of a command that reads ``args.file``: not the input, and not replaced without ``--overwrite``."""
+    if os.path.exists(args.file) and os.path.exists(out) and os.path.samefile(out, args.file):
+        raise ValueError(f"--out {out} is the input file {args.file}: give another output file")
+    check_outputs({"--out": out}, overwrite=args.overwrite, images=images)
+
+
 def _run_export(args):
     from .aseio import sweep_frames, write_extxyz
+    from .storage import output_lock
 
     out = args.out or os.path.splitext(args.file)[0] + "." + args.format
-    if os.path.abspath(out) == os.path.abspath(args.file):
-        raise ValueError(f"--out {out} is the input file")
-    frames = sweep_frames(args.file)
-    write_extxyz(out, frames)
+    _check_output_of(args, out)
+    with output_lock(out):
+        frames = sweep_frames(args.file)
+        write_extxyz(out, frames, overwrite=args.overwrite)
     print(f"wrote {out}: {len(frames)} frames (per particle: radius, contacts; per frame: L, structure, "
           "cap_force_bottom, cap_force_top, energy, trap)")
     return 0
@@ -605,6 +604,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv=None):
     from .protocol.diagram import DiagramError
+    from .storage import OutputError
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -624,7 +624,8 @@ def main(argv=None):
         if args.command == "plot":
             from .plotting import plot_file
 
-            kind = plot_file(args.file, args.out)
+            _check_output_of(args, args.out, images=("--out",))
+            kind = plot_file(args.file, args.out, overwrite=args.overwrite)
             print(f"wrote {args.out} ({kind} picture of {args.file})")
             return 0
         if args.command == "diagram":
@@ -636,6 +637,9 @@ def main(argv=None):
             base = os.path.join(args.outdir, "demo")
             return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
         return _run_sweep(args, args.out, args.traj, args.plot)
+    except OutputError as exc:  # a write failed (full disk, size limit): the message says what is on disk
+        print(f"ase-bubbles: error: {exc}", file=sys.stderr)
+        return 4
     except (ValueError, OSError, SweepError) as exc:  # SweepError here: a scene's sweep at a model limit
         print(f"ase-bubbles: error: {exc}", file=sys.stderr)
         return 2

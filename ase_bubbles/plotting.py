@@ -9,6 +9,7 @@ import os
 import numpy as np
 
 from .storage import atomic_write
+from .validation import check_outputs
 
 #: Names of the models in titles; soft spheres carry their overlap law.
 MODEL_TITLES = {"mw": "Morse–Witten", "soft": "Soft spheres"}
@@ -235,8 +236,11 @@ def plot_state(positions, diameters, length, path, axis=(0.0, 0.0), title=None, 
     return path
 
 
-def plot_file(path, out):
+def plot_file(path, out, overwrite=False):
     """Plot an ase_bubbles file of any kind (:func:`ase_bubbles.storage.file_kind`) to ``out``.
+
+    ``out`` must not be ``path``, and an existing ``out`` is replaced only with ``overwrite``
+    (both refused before drawing); it is locked while drawn (:func:`ase_bubbles.storage.output_lock`).
 
     A sweep with several steps gives :func:`plot_sweep`; a single relaxed state
     (a scene's ``relax`` output) gives :func:`plot_state`; a diagram gives
@@ -252,10 +256,20 @@ def plot_file(path, out):
     ValueError
         Saying what the file is, when it is not a sweep or diagram with data.
     """
-    from .storage import file_kind, read_sweep
+    from .storage import file_kind, output_lock
+
+    if os.path.exists(path) and os.path.exists(out) and os.path.samefile(path, out):
+        raise ValueError(f"out {out} is the input file {path}: give another picture file")
+    check_outputs({"out": out}, overwrite=overwrite, images=("out",))
+    kind = file_kind(path)
+    with output_lock(out):
+        return _plot_kind(path, kind, out)
+
+
+def _plot_kind(path, kind, out):
+    from .storage import read_sweep
     from .walls import cap_planes, is_flat
 
-    kind = file_kind(path)
     if kind == "diagram":
         from .protocol.diagram import read_diagram
 

@@ -89,7 +89,7 @@ from .protocol.relaxation import relax_with_fallback
 from .protocol.settings import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, SweepSettings,
                                 check_setting)
 from .protocol.sweep import SweepResult, recorded_state, sweep, system_attributes
-from .storage import SweepRecorder
+from .storage import SweepRecorder, output_lock
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
 from .validation import check_choice, check_int, check_number, check_outputs
@@ -731,13 +731,15 @@ def _relax_bar(progress, n):
         yield observer
 
 
-def _record_state(atoms, result, value, attrs, paths):
-    """Write one relaxed state in the sweep's formats (HDF5 schema of :mod:`ase_bubbles.storage`)."""
+def _record_state(atoms, result, value, attrs, paths, pictures=()):
+    """Write one relaxed state in the sweep's formats (HDF5 schema of :mod:`ase_bubbles.storage`),
+    and its ``pictures`` (``(path, draw)``, see :class:`~ase_bubbles.storage.SweepRecorder`)."""
     info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(attrs["parameters"]),
             "diameters": attrs["diameters"], "axis": attrs["axis"], "scene": json.dumps(attrs["scene"])}
     row, frame = recorded_state(atoms, cap_separation(atoms), result, value, info)
     recorder = SweepRecorder(paths["h5"], paths["traj"],
-                             {k: v for k, v in attrs.items() if k != "parameters"}, checkpoint_seconds=math.inf)
+                             {k: v for k, v in attrs.items() if k != "parameters"}, checkpoint_seconds=math.inf,
+                             pictures=pictures)
     recorder.append(row, frame)
     recorder.write(complete=True)
     return SweepResult(recorder.arrays(), {**recorder.attrs, "complete": True}, recorder.frames)
@@ -786,25 +788,38 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
                    for key, path in _paths(scene, n, leg, outdir).items()},
                   overwrite=overwrite, images=[f"outputs.{key} (N = {n}, {leg})" for key in ("plot", "local")
                                                for n in scene.bubbles.sizes() for leg in names])
-    for n in scene.bubbles.sizes():
-        atoms = scene.build(n)
-        for leg, to in _legs(p, cap_separation(atoms)):
-            paths = _paths(scene, n, leg, outdir)
-            if leg == "relax":
-                with _relax_bar(progress, n) as observer:
-                    relaxed = _relax_at_rest(atoms, settings, observer)
-                result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths)
-            else:
-                result = sweep(atoms, to=to, step=p.step, settings=settings, h5=paths["h5"], traj=paths["traj"],
-                               progress=progress, extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
-            if paths["plot"]:
-                plot_result(result, atoms, paths["plot"])
-            if paths["local"]:
-                from .plotting import plot_local_structure
-
-                plot_local_structure(result.data, result.attrs, paths["local"])
-            runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
+    outputs = [path for n in scene.bubbles.sizes() for leg in names for path in _paths(scene, n, leg, outdir).values()]
+    with output_lock(*outputs):
+        for n in scene.bubbles.sizes():
+            atoms = scene.build(n)
+            for leg, to in _legs(p, cap_separation(atoms)):
+                paths = _paths(scene, n, leg, outdir)
+                pictures = _pictures(paths, atoms)
+                if leg == "relax":
+                    with _relax_bar(progress, n) as observer:
+                        relaxed = _relax_at_rest(atoms, settings, observer)
+                    result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths, pictures)
+                else:
+                    result = sweep(atoms, to=to, step=p.step, settings=settings, h5=paths["h5"], traj=paths["traj"],
+                                   pictures=pictures, overwrite=True, progress=progress,
+                                   extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
+                runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
     return runs
+
+
+def _pictures(paths, atoms):
+    """The pictures of one leg, ``(path, draw(data, attrs, path))``, drawn before its HDF5 file is
+    marked complete: :func:`plot_result` and the local structure
+    (:func:`ase_bubbles.plotting.plot_local_structure`)."""
+    def draw(data, attrs, path):
+        plot_result(SweepResult(data, attrs, []), atoms, path)
+
+    def local(data, attrs, path):
+        from .plotting import plot_local_structure
+
+        plot_local_structure(data, attrs, path)
+
+    return [(paths["plot"], draw), (paths["local"], local)]
 
 
 def plot_result(result, atoms, path):

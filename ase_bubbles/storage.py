@@ -58,8 +58,10 @@ The trajectory frames keep their constraints (ASE reads the trap back through
 forces, and carry the trap's parameters and the step's data in ``atoms.info``.
 """
 
+import itertools
 import json
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -135,26 +137,185 @@ def remove_stale_temporaries(path):
             pass  # alive (another user's process): not ours to remove
 
 
+class OutputError(OSError):
+    """An output file could not be written (a full disk, a file size limit, a folder that went away).
+
+    ``path`` is the user's file (never the hidden temporary), ``cause`` the system's reason
+    (``'No space left on device'``, ``'File too large'``, ...).  The file that was at ``path``
+    before is left as it was.
+    """
+
+    def __init__(self, path, cause, errno=None):
+        super().__init__(errno, f"cannot write {path}: {cause}")
+        self.path, self.cause = os.fspath(path), cause
+
+    def __str__(self):
+        return self.strerror
+
+
+def _cause(exc):
+    """The system's reason of a failed write, in words (``exc.strerror`` where there is one)."""
+    return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+
+
 @contextmanager
 def atomic_write(path):
     """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
 
-    The temporary's name carries this process's id, so that the next write of ``path`` deletes
-    one left behind by a killed writer (:func:`remove_stale_temporaries`).
+    The temporary is flushed to disk (``os.fsync``) before the rename, so that a crash never
+    leaves a renamed but empty file.  Its name carries this process's id, so that the next
+    write of ``path`` deletes one left behind by a killed writer (:func:`remove_stale_temporaries`).
+
+    Raises
+    ------
+    OutputError
+        If the temporary cannot be made, written or renamed (an ``OSError`` inside the block
+        included): the message names ``path`` and the cause, not the temporary; the temporary
+        is removed and the old ``path`` kept.
     """
     folder = os.path.dirname(os.path.abspath(path))
     remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path, os.getpid()), suffix=".tmp", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path, os.getpid()), suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OutputError(path, _cause(exc), exc.errno) from None
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it a normal file's mode
     try:
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it a normal file's mode
         yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(path, _cause(exc), exc.errno) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+class OutputLockedError(ValueError):
+    """Another run is writing the same output file (its advisory lock is held)."""
+
+
+_HELD = {}  # real path of an output -> [lock file descriptor, depth] held by this process
+
+
+def lock_path(path):
+    """``run.h5`` → ``.run.h5.lock``: the lock file beside an output (there while a run writes it)."""
+    return os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.lock")
+
+
+def _holder(fd):
+    """The process named in a lock file (``pid command``), or ``'unknown'``."""
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 4096).decode(errors="replace").strip()
+    except OSError:
+        text = ""
+    return text or "unknown"
+
+
+def _acquire(real, path):
+    import fcntl
+
+    lock = lock_path(real)
+    umask = os.umask(0)
+    os.umask(umask)
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666 & ~umask)
+        except OSError as exc:
+            raise OutputError(path, f"cannot make its lock file {lock} ({_cause(exc)})", exc.errno) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            os.close(fd)
+            raise OutputLockedError(
+                f"{path} is being written by another run (process {holder}): wait for it to end or choose "
+                "another output file") from None
+        try:  # the last holder may have removed the lock file between our open and our lock
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    command = " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv))
+    os.write(fd, f"{os.getpid()} {command}"[:4000].encode())
+    return fd
+
+
+def _release(path, fd):
+    try:
+        os.unlink(lock_path(path))  # while still holding the lock: see the inode check in _acquire
+    except OSError:
+        pass
+    os.close(fd)
+
+
+@contextmanager
+def output_lock(*paths):
+    """Hold an advisory lock (``fcntl.flock``) on each output in ``paths`` (None skipped) while the block runs.
+
+    A second run that wants to write one of them refuses at once with
+    :class:`OutputLockedError`, naming the file and the process that holds it, instead of
+    both running and the last rename winning.  The lock is the file :func:`lock_path`
+    beside the output, removed at the end; the kernel drops the lock of a killed process,
+    so a stale lock file never blocks.  Re-entrant within a process.  On systems without
+    ``fcntl`` (Windows) nothing is locked.
+    """
+    taken = []
+    try:
+        for shown in paths:
+            path = os.path.realpath(shown) if shown else None
+            if path is None or path in taken:
+                continue
+            if path in _HELD:
+                _HELD[path][1] += 1
+            elif os.name == "posix":
+                _HELD[path] = [_acquire(path, os.fspath(shown)), 1]
+            else:
+                continue
+            taken.append(path)
+        yield
+    finally:
+        for path in reversed(taken):
+            held = _HELD[path]
+            held[1] -= 1
+            if held[1] == 0:
+                del _HELD[path]
+                _release(path, held[0])
+
+
+_IMAGES = itertools.count()
+
+
+@contextmanager
+def hdf5_output(path):
+    """Yield a new, empty ``h5py.File`` that is written to ``path`` atomically on success.
+
+    The file is built in memory (HDF5's ``core`` driver without a backing store) and its
+    image written with Python's own I/O (:func:`atomic_write`): a full disk or a file size
+    limit then raises one :class:`OutputError` instead of failing inside the HDF5 library
+    (which printed a traceback per open object and crashed the interpreter at exit).
+    """
+    name = f"ase_bubbles-{os.getpid()}-{next(_IMAGES)}.h5"
+    with h5py.File(name, "w", driver="core", backing_store=False) as h5:
+        yield h5
+        h5.flush()
+        image = h5.id.get_file_image()
+    with atomic_write(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(image)
 
 
 def dataset_units(name, model):
@@ -243,10 +404,9 @@ def _read_nested(item):
 
 
 def write_hdf5(path, data, attrs):
-    """Write the arrays ``data`` and ``attrs`` to ``path`` atomically."""
-    with atomic_write(path) as tmp:
-        with h5py.File(tmp, "w") as h5:
-            write_group(h5, data, attrs)
+    """Write the arrays ``data`` and ``attrs`` to ``path`` atomically (:func:`hdf5_output`)."""
+    with hdf5_output(path) as h5:
+        write_group(h5, data, attrs)
 
 
 def read_sweep(path):
@@ -321,6 +481,9 @@ class SweepRecorder:
         Root attributes of the HDF5 file (model, parameters, units, ...).
     checkpoint_seconds : float
         Rewrite the files at most this often while running (and always at the end).
+    pictures : sequence of (str, callable)
+        Pictures of the finished sweep, ``draw(data, attrs, path)``: drawn by the final
+        write, after the trajectory and before the HDF5 file is marked complete.
 
     An output file that exists when the recorder is made is replaced only by the
     complete record (``write(complete=True)``): until then the checkpoints go to
@@ -329,14 +492,18 @@ class SweepRecorder:
     writes nothing there.
     """
 
-    def __init__(self, h5_path=None, traj_path=None, attrs=None, checkpoint_seconds=10.0):
+    def __init__(self, h5_path=None, traj_path=None, attrs=None, checkpoint_seconds=10.0, pictures=()):
         self.h5_path, self.traj_path = h5_path, traj_path
+        self.pictures = [(path, draw) for path, draw in pictures if path]
         self.protected = {path for path in (h5_path, traj_path) if path and os.path.exists(path)}
+        self.existing = {path for path, _ in self.pictures if os.path.exists(path)} | self.protected
         self.attrs = {"kind": "sweep", **(attrs or {})}
         self.checkpoint_seconds = checkpoint_seconds
         self.rows = {key: [] for key in DATASETS}
         self.extra = {}  # further datasets (e.g. transitions), written as they are
         self.frames = Frames()
+        self.saved = {}  # path -> (steps, complete) of its last successful write
+        self.failed = False  # a write failed: nothing more is tried
         self._last = time.monotonic()
 
     def __len__(self):
@@ -374,22 +541,59 @@ class SweepRecorder:
         return partial_path(path) if self.frames else None
 
     def write(self, complete):
-        """Write both files now (atomically); ``complete`` marks a finished sweep."""
-        h5_path, traj_path = self.target(self.h5_path, complete), self.target(self.traj_path, complete)
-        if h5_path:
-            write_hdf5(h5_path, self.arrays(), {**self.attrs, "complete": bool(complete)})
-        if traj_path:
-            from ase.io.trajectory import Trajectory  # not at import: ASE imports this package from ase.io
+        """Write both files now (atomically); ``complete`` marks a finished sweep.
 
-            with atomic_write(traj_path) as tmp:
-                with Trajectory(tmp, "w") as traj:
-                    for frame in self.frames:
-                        traj.write(frame)
+        The trajectory (and, when complete, the pictures) are written first: an HDF5 file
+        never says ``complete`` while a companion is missing.  A write that fails raises :class:`OutputError` saying what
+        the files on disk hold (:meth:`on_disk`).
+        """
+        h5_path, traj_path = self.target(self.h5_path, complete), self.target(self.traj_path, complete)
+        attrs = {**self.attrs, "complete": bool(complete)}
+        writes = [(traj_path, self._write_trajectory)]
+        if complete:
+            writes += [(path, lambda p, draw=draw: draw(self.arrays(), attrs, p)) for path, draw in self.pictures]
+        writes.append((h5_path, lambda p: write_hdf5(p, self.arrays(), attrs)))
+        for path, write in writes:
+            if not path:
+                continue
+            try:
+                write(path)
+            except OutputError as exc:
+                self.failed = True
+                raise OutputError(exc.path, f"{exc.cause}; the run stopped after {len(self)} steps "
+                                            f"({self.on_disk()})", exc.errno) from None
+            self.saved[path] = (len(self), bool(complete))
         if complete:
             for path in self.protected:
                 if os.path.exists(partial_path(path)):
                     os.unlink(partial_path(path))
         self._last = time.monotonic()
+
+    def _write_trajectory(self, path):
+        from ase.io.trajectory import Trajectory  # not at import: ASE imports this package from ase.io
+
+        with atomic_write(path) as tmp:
+            with Trajectory(tmp, "w") as traj:
+                for frame in self.frames:
+                    traj.write(frame)
+
+    def on_disk(self):
+        """What the output files hold now, in words: the last checkpoint of each, or the old file kept."""
+        parts = []
+        for path in (self.h5_path, self.traj_path, *(p for p, _ in self.pictures)):
+            if not path:
+                continue
+            written = [(p, self.saved[p]) for p in (path, partial_path(path)) if p in self.saved]
+            if written and path not in (self.h5_path, self.traj_path):
+                parts.append(f"{path} drawn")
+            elif written:
+                where, (steps, complete) = written[-1]
+                parts.append(f"{where} holds {steps} steps" + ("" if complete else ", complete = False"))
+            if path in self.existing and not any(where == path for where, _ in written):
+                parts.append(f"the old {path} kept")
+            elif not written:
+                parts.append(f"{path} not written")
+        return "; ".join(parts)
 
 
 class Frames(Sequence):

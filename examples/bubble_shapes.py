@@ -26,7 +26,7 @@ os.makedirs(outdir, exist_ok=True)
 atoms = make_system("mw", 12, 0.75)
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", ModelValidityWarning)
-    result = sweep(atoms, to=3.35, step=0.05, progress=True, h5=os.path.join(outdir, "n12_k0.75.h5"))
+    result = sweep(atoms, to=3.35, step=0.05, progress=True, h5=os.path.join(outdir, "n12_k0.75.h5"), overwrite=True)
 
 import matplotlib  # noqa: E402
 

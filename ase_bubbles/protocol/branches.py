@@ -283,6 +283,36 @@ def coexistence(tree):
     return np.array(labels, dtype=object), np.array(count, dtype=int), np.array(gap, dtype=float)
 
 
+#: Branch generations and branches per parent followed by default (``branches={}``).
+BRANCH_DEFAULTS = {"depth": 1, "width": 8}
+
+
+def check_branches(branches, settings):
+    """``branches`` — None or a dict with ``depth`` (≥ 0) and ``width`` (≥ 1) — checked before any
+    work against the sweep ``settings`` (the branches start at the bifurcations, so
+    ``bifurcation_tol`` must be set); returns the complete dict or None."""
+    if branches is None:
+        return None
+    if not isinstance(branches, dict):
+        raise ValueError(f"branches must be None or a dict with 'depth' and 'width', got {branches!r}")
+    if settings.bifurcation_tol is None:
+        raise ValueError("branches needs bifurcation_tol (the branches start at the located bifurcations)")
+    unknown = set(branches) - set(BRANCH_DEFAULTS)
+    if unknown:
+        raise ValueError(f"branches takes 'depth' and 'width', got {sorted(unknown)}")
+    branches = {**BRANCH_DEFAULTS, **branches}
+    return {"depth": check_int("branches depth", branches["depth"], low=0),
+            "width": check_int("branches width", branches["width"], low=1)}
+
+
+def branch_tree(atoms, main, to, step, branches, settings):
+    """The tree of :func:`follow_branches` from a computed main path ``main`` (a SweepResult with
+    bifurcations), with ``branches`` (:func:`check_branches`) and the main path's sweep
+    ``settings``; lengths in D."""
+    return follow_branches(atoms, to=to, step=step, main=main, depth=branches["depth"], width=branches["width"],
+                           bifurcation_tol=settings.bifurcation_tol, settings=settings.replace(bifurcation_tol=None))
+
+
 def branch_groups(tree):
     """The branches (all but the main path) as nested dicts for :func:`ase_bubbles.storage.write_group`.
 

@@ -63,7 +63,7 @@ import numpy as np
 from .. import __version__
 from ..calculators import MODELS
 from .settings import as_settings
-from ..storage import SCHEMA_VERSION, atomic_write, read_group, write_group
+from ..storage import SCHEMA_VERSION, hdf5_output, read_group, write_group
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from ..validation import MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs, check_seed
 
@@ -179,8 +179,8 @@ def read_diagram(path):
 
 def write_diagram(path, attrs, columns, failed=()):
     """Write ``attrs``, the finished ``columns`` and the ``failed`` ones (lists of :class:`Column`)
-    to ``path`` atomically."""
-    with atomic_write(path) as tmp, h5py.File(tmp, "w") as h5:
+    to ``path`` atomically (:func:`ase_bubbles.storage.hdf5_output`)."""
+    with hdf5_output(path) as h5:
         write_group(h5, {}, attrs)
         for name, items in (("columns", columns), ("failed", failed)):
             if name == "columns" or items:

@@ -39,12 +39,13 @@ from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from ..local_structure import local_labels
-from ..storage import SCHEMA_VERSION, SweepRecorder
+from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock
 from ..system import model_name
 from ..trap import record_trap, trap_of
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from ..validation import check_number, check_outputs
 from .bifurcations import bifurcation_arrays, locate_bifurcations
+from .branches import branch_groups, branch_tree, check_branches
 from .continuation import Continuation
 from .default_path import decision_arrays
 from .relaxation import resolve_optimizer
@@ -164,6 +165,7 @@ class SweepResult:
     data: dict
     attrs: dict
     frames: list
+    tree: list = None  #: with ``branches``: the :class:`~ase_bubbles.protocol.branches.Branch` list
 
     def __getattr__(self, name):
         try:
@@ -301,8 +303,8 @@ def _check_range(atoms, start, to):
 def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
           on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
           transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
-          bifurcation_tol=None, until=None, symmetry_tol=None,
-          **options):
+          bifurcation_tol=None, until=None, symmetry_tol=None, branches=None, plot=None, pictures=(),
+          overwrite=False, **options):
     """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
 
     The protocol options are one :class:`ase_bubbles.protocol.settings.SweepSettings`
@@ -344,6 +346,22 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         What to do with a step that still does not converge (see module doc; default 'flag').
     h5, traj : str, optional
         HDF5 and ASE trajectory output paths.
+    branches : dict, optional
+        Follow every branch that leaves the path at a located bifurcation
+        (:func:`ase_bubbles.protocol.branches.follow_branches`), ``{'depth': 1, 'width': 8}``
+        (the defaults); needs ``bifurcation_tol``.  The tree is stored as the ``branches``
+        group (and ``coexisting``, ``coexisting_count``, ``energy_above_lowest``) and returned
+        as the result's ``tree``; the file says ``complete`` only once the tree is in it.
+    plot : str, optional
+        Picture of the finished sweep (:func:`ase_bubbles.plotting.plot_sweep`; .png, .pdf, .svg, ...).
+    pictures : sequence of (str, callable), optional
+        Further pictures ``(path, draw)``, drawn as ``draw(data, attrs, path)``.  Every picture
+        is drawn after the trajectory and before the HDF5 file is marked ``complete``.
+    overwrite : bool
+        Replace output files that exist (default False: refused before any work).  An existing
+        file is replaced only by the finished run; until then the checkpoints go to
+        ``NAME.partial.h5`` beside it.  Every output is locked while the sweep runs
+        (:func:`ase_bubbles.storage.output_lock`): a second run writing one of them refuses.
     progress : bool
         Show a tqdm progress bar.
     checkpoint_seconds : float
@@ -393,11 +411,32 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     checkpoint_seconds = check_number("checkpoint_seconds (s)", checkpoint_seconds, low=0.0, low_open=True)
     if until is not None and not callable(until):
         raise ValueError(f"until must be None or a callable until(rows) -> bool, got {until!r}")
-    check_outputs({"h5": h5, "traj": traj}, overwrite=True)  # not one file, and their folders writable
+    branches = check_branches(branches, settings)
+    named = {"plot": (plot, _draw_sweep), **{f"pictures[{i}]": tuple(p) for i, p in enumerate(pictures)}}
+    check_outputs({"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}, overwrite=overwrite,
+                  images=list(named))
+    pictures = [(path, draw) for path, draw in named.values() if path]
+    with output_lock(h5, traj, *(p for p, _ in pictures)):
+        return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, extra_attrs, until,
+                    progress, branches)
+
+
+def _draw_sweep(data, attrs, path):
+    from ..plotting import plot_sweep  # not at import: matplotlib only when a picture is asked for
+
+    plot_sweep(data, attrs, path)
+
+
+def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, extra_attrs, until, progress,
+         branches):
+    """The checked sweep of :func:`sweep`: continuation, records, checkpoints, the final write."""
     lengths = sweep_lengths(start, to, step)
-    attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
-             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
-    recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds)
+    tree_attrs = {} if branches is None else {"branch_depth": branches["depth"], "branch_width": branches["width"]}
+    recorder = SweepRecorder(h5, traj, {**system_attributes(atoms), **settings.attributes(), "sweep_step": step,
+                                        "sweep_start": start, "sweep_to": to,
+                                        "optimizer_options": dict(settings.options), **tree_attrs,
+                                        **(extra_attrs or {})}, checkpoint_seconds, pictures)
+    attrs = recorder.attrs
     info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
             "diameters": attrs["diameters"], "axis": attrs["axis"]}
     bar = None
@@ -416,8 +455,15 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         if stopped is not None:
             attrs["stopped_at"] = float(stopped)
         recorder.extra = locate_between(continuation, steps, settings)
+        tree = None
+        if branches is not None:
+            recorder.write(complete=False)  # the main path on disk before the tree is followed
+            tree = branch_tree(atoms, SweepResult(recorder.arrays(), dict(attrs), recorder.frames), to, step,
+                               branches, settings)
+            recorder.extra.update(branch_groups(tree))
     except BaseException as exc:
-        recorder.write(complete=False)
+        if not recorder.failed:  # after a failed write, the files stay as the error says
+            recorder.write(complete=False)
         if isinstance(exc, SweepError):
             exc.partial = SweepResult(recorder.arrays(), {**attrs, "complete": False}, recorder.frames)
         raise
@@ -425,4 +471,4 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         if bar is not None:
             bar.close()
     recorder.write(complete=True)
-    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames)
+    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames, tree)
