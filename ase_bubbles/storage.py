@@ -8,8 +8,10 @@ layout is in docs/files.md):
 - calculator parameters as ``param_<name>``, sweep settings as ``sweep_<name>``;
 - every dataset carries a ``units`` attribute (:data:`DATASET_UNITS`: ``'D'``,
   the model's force or energy unit, ``'1'`` for counts, flags and labels);
-- numeric lists (``axis``, ``diameters``, ``ks``) are numeric attribute
-  arrays; only None, dicts and mixed lists are JSON text.
+- numeric lists (``axis``) are numeric attribute arrays; only None, dicts and
+  mixed lists are JSON text; the arrays over bubbles or columns
+  (:data:`ARRAY_ATTRIBUTES`: ``diameters``, ``ks``, ``failed_ks``) are root
+  datasets (schema 3), read back as attributes by :func:`read_group`.
 
 Sweep datasets (S recorded steps, N bubbles; lengths in D, forces and energies
 in the model's unit — k_b·D, k_b·D² or γD, γD²):
@@ -46,7 +48,7 @@ predictor', 'canonical side'), ``decision_detail`` (C,) the symmetry operations 
 ``decision_eigenvalue`` (C,) the saddle's lowest eigenvalue (stiffness).
 
 Root attributes: ``kind``, ``model``, ``n``, ``k`` (trap constant), every
-calculator and sweep parameter, ``diameters``, ``axis``, ``units_length``,
+calculator and sweep parameter, ``diameters`` (a dataset, see above), ``axis``, ``units_length``,
 ``units_force``, ``units_energy``, ``schema_version``, ``package_version``,
 ``complete`` (False while a sweep runs or after it was interrupted: the file
 then holds every step finished so far).
@@ -74,7 +76,13 @@ from .units import ENERGY_UNIT, FORCE_UNIT
 
 #: Version of the HDF5 layout of sweep and diagram files.  2: ``kind`` attribute, ``units``
 #: on every dataset, numeric ``axis``/``diameters``; diagrams use the sweeps' attribute names.
-SCHEMA_VERSION = 2
+#: 3: the per-bubble and per-column arrays of :data:`ARRAY_ATTRIBUTES` are datasets (HDF5 limits
+#: an attribute to 64 KiB: N ≈ 8 200 bubbles), files in HDF5's 1.8 format (large attributes allowed).
+SCHEMA_VERSION = 3
+
+#: Root values that are arrays over the bubbles or the columns (unit): stored as datasets, read back
+#: as attributes by :func:`read_group` (files before schema 3 hold them as attributes).
+ARRAY_ATTRIBUTES = {"diameters": "D", "ks": "1", "failed_ks": "1"}
 
 #: Units of every dataset name, written as its ``units`` attribute.  ``'force'``,
 #: ``'energy'`` and ``'stiffness'`` stand for the model's unit (:func:`dataset_units`).
@@ -309,7 +317,7 @@ def hdf5_output(path):
     (which printed a traceback per open object and crashed the interpreter at exit).
     """
     name = f"ase_bubbles-{os.getpid()}-{next(_IMAGES)}.h5"
-    with h5py.File(name, "w", driver="core", backing_store=False) as h5:
+    with h5py.File(name, "w", driver="core", backing_store=False, libver=("v108", "latest")) as h5:
         yield h5
         h5.flush()
         image = h5.id.get_file_image()
@@ -362,6 +370,9 @@ def write_group(group, data, attrs, model=None):
     """
     model = attrs.get("model") if model is None else model
     for key, value in attrs.items():
+        if key in ARRAY_ATTRIBUTES and not isinstance(value, str) and np.ndim(value) == 1:
+            group.create_dataset(key, data=np.asarray(value, dtype=float)).attrs["units"] = ARRAY_ATTRIBUTES[key]
+            continue
         group.attrs[key] = _attr(value)
     for key, value in data.items():
         if isinstance(value, dict):
@@ -378,13 +389,14 @@ def read_group(group, nested=()):
 
     Subgroups named in ``nested`` are read too, as dicts of their datasets (recursively).
     """
-    data = {}
+    data, attrs = {}, {}
     for key, item in group.items():
-        if isinstance(item, h5py.Dataset):
+        if isinstance(item, h5py.Dataset) and key in ARRAY_ATTRIBUTES:
+            attrs[key] = item[()]
+        elif isinstance(item, h5py.Dataset):
             data[key] = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
         elif key in nested:
             data[key] = {name: _read_nested(sub) for name, sub in item.items()}
-    attrs = {}
     for key, value in group.attrs.items():
         if isinstance(value, bytes):
             value = value.decode()

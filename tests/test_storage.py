@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from ase_bubbles.protocol.diagram import diagram, read_diagram
-from ase_bubbles.storage import SCHEMA_VERSION, dataset_units, file_kind, read_sweep, write_group
+from ase_bubbles.storage import (DATASETS, SCHEMA_VERSION, SweepRecorder, dataset_units, file_kind, read_sweep,
+                                 write_group)
 from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -37,7 +38,7 @@ def test_every_sweep_dataset_carries_its_unit(sweep_files, model, force, energy,
                 "structure": "1", "notation": "1", "transition_from": "1", "transition_to": "1",
                 "transition_reproduced": "1"}
     with h5py.File(sweep_files[model]) as h5:
-        assert h5.attrs["kind"] == "sweep" and h5.attrs["schema_version"] == 2 == SCHEMA_VERSION
+        assert h5.attrs["kind"] == "sweep" and h5.attrs["schema_version"] == 3 == SCHEMA_VERSION
         assert set(expected) <= set(h5)  # the transitions were located, so every kind of dataset is there
         for name, item in h5.items():
             assert "units" in item.attrs, name
@@ -45,16 +46,19 @@ def test_every_sweep_dataset_carries_its_unit(sweep_files, model, force, energy,
             assert h5[name].attrs["units"] == unit, name
 
 
-def test_axis_and_diameters_are_numeric_arrays(sweep_files):
+def test_axis_is_a_numeric_attribute_and_diameters_a_dataset(sweep_files):
     atoms = sweep_files["soft_atoms"]
     with h5py.File(sweep_files["soft"]) as h5:
-        axis, diameters = h5.attrs["axis"], h5.attrs["diameters"]
-        assert axis.dtype.kind == "f" and diameters.dtype.kind == "f"
+        axis, diameters = h5.attrs["axis"], h5["diameters"][()]
+        assert axis.dtype.kind == "f" and diameters.dtype.kind == "f" and "diameters" not in h5.attrs
+        assert h5["diameters"].attrs["units"] == "D"
     # the axis is the centre of the cell's xy face, where make_chain puts the chain
     np.testing.assert_allclose(axis, [atoms.cell[0, 0] / 2, atoms.cell[1, 1] / 2])
     np.testing.assert_allclose(diameters, np.ones(5))
-    _, attrs = read_sweep(sweep_files["soft"])
+    data, attrs = read_sweep(sweep_files["soft"])
     np.testing.assert_allclose(attrs["axis"], axis)
+    np.testing.assert_allclose(attrs["diameters"], diameters)  # read back where schema 2 kept it
+    assert "diameters" not in data
     assert isinstance(attrs["optimizer_options"], dict)  # dicts stay JSON text, read back as dicts
 
 
@@ -69,7 +73,7 @@ def test_diagram_uses_the_sweep_attribute_names_and_units(tmp_path):
         assert attrs["sweep_fmax"] == 1e-7 and attrs["sweep_step"] == 0.1 and attrs["sweep_to"] == 3.7
         assert attrs["sweep_optimizer"] == "lbfgs" and attrs["sweep_transition_tol"] == 0.02
         assert attrs["units_force"] == "k_b*D"
-        np.testing.assert_allclose(attrs["ks"], [0.2, 0.5])
+        np.testing.assert_allclose(h5["ks"][()], [0.2, 0.5])
         for column in h5["columns"].values():
             assert column["length"].attrs["units"] == "D" and column["cap_force"].attrs["units"] == "k_b*D"
             assert all("units" in item.attrs for item in column.values())
@@ -162,3 +166,40 @@ def test_file_kind_names_a_trajectory_and_a_missing_file(tmp_path):
         file_kind(str(tmp_path / "missing.h5"))
     with pytest.raises(ValueError, match="folder"):
         file_kind(str(tmp_path))
+
+
+def test_a_schema_2_sweep_with_diameters_as_an_attribute_is_still_read(tmp_path):
+    path = str(tmp_path / "old.h5")
+    with h5py.File(path, "w") as h5:  # schema 2: diameters a root attribute
+        h5.attrs.update({"kind": "sweep", "schema_version": 2, "model": "soft", "n": 2, "k": 0.1,
+                         "diameters": np.array([1.0, 0.8]), "axis": np.array([1.5, 1.5])})
+        h5["length"] = [1.8]
+        h5["positions"] = np.array([[[1.5, 1.5, 0.5], [1.5, 1.5, 1.4]]])
+    data, attrs = read_sweep(path)
+    np.testing.assert_allclose(attrs["diameters"], [1.0, 0.8])
+    assert file_kind(path) == "sweep"
+
+
+def test_ten_thousand_bubbles_and_ten_thousand_columns_fit_in_a_file(tmp_path):
+    # HDF5 limits an attribute to 64 KiB: 10 000 diameters (80 kB) broke the write before schema 3
+    from ase_bubbles.protocol.diagram import Column, write_diagram
+
+    n = 10_000
+    recorder = SweepRecorder(str(tmp_path / "big.h5"), None, {"model": "soft", "n": n,
+                                                             "diameters": np.linspace(0.9, 1.1, n)})
+    row = {key: 0.0 for key in DATASETS}
+    row.update(positions=np.zeros((n, 3)), cap_force=np.zeros(2), contacts=np.zeros(n, int), converged=True,
+               structure="inhomogeneous", notation="", local_structure=[""] * n, local_notation=[""] * n)
+    recorder.append(row, None)
+    recorder.write(complete=True)
+    data, attrs = read_sweep(str(tmp_path / "big.h5"))
+    assert data["positions"].shape == (1, n, 3) and attrs["complete"]
+    np.testing.assert_allclose(attrs["diameters"], np.linspace(0.9, 1.1, n))
+    # a diagram's per-column metadata: 10 000 requested and failed trap ratios
+    ks = np.linspace(0.0, 1.0, 10_000)
+    columns = [Column(float(k), {"length": np.array([3.0])}) for k in ks[:3]]
+    write_diagram(str(tmp_path / "d.h5"), {"kind": "diagram", "model": "soft", "ks": ks.tolist(),
+                                           "failed_ks": ks[3:].tolist()}, columns)
+    stored = read_diagram(str(tmp_path / "d.h5"))
+    np.testing.assert_allclose(stored.attrs["ks"], ks)
+    assert len(stored.attrs["failed_ks"]) == 9_997 and len(stored.columns) == 3
