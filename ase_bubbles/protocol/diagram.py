@@ -63,7 +63,7 @@ import numpy as np
 from .. import __version__
 from ..calculators import MODELS
 from .settings import as_settings
-from ..storage import SCHEMA_VERSION, hdf5_output, read_group, write_group
+from ..storage import SCHEMA_VERSION, OutputError, hdf5_output, output_lock, read_group, write_group
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from ..validation import MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs, check_seed
 
@@ -405,21 +405,22 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
                                    fmax=fmax, optimizer=optimizer, transition_tol=transition_tol, min_step=min_step,
                                    stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
-    run = DiagramRun(out, attrs, *_resumed(out, attrs, overwrite))
-    todo = [k for k in ks if round(float(k), 12) not in run.done]
-    run.attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(run.done) | set(run.failed))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    with output_lock(out):  # a second run writing ``out`` refuses at once
+        run = DiagramRun(out, attrs, *_resumed(out, attrs, overwrite))
+        todo = [k for k in ks if round(float(k), 12) not in run.done]
+        run.attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(run.done) | set(run.failed))
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
-                   disable=None)
-    try:
-        run.compute(settings, todo, executor, workers, bar)
-    finally:
-        if bar is not None:
-            bar.close()
-    return run.result(ks)
+            bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
+                       disable=None)
+        try:
+            run.compute(settings, todo, executor, workers, bar)
+        finally:
+            if bar is not None:
+                bar.close()
+        return run.result(ks)
 
 
 def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params, **given):
@@ -493,13 +494,28 @@ class DiagramRun:
 
     def __init__(self, out, attrs, done, failed, replacing):
         self.out, self.attrs, self.done, self.failed, self.replacing = out, attrs, done, failed, replacing
+        self.saved = None if replacing else len(done)  # columns in ``out`` at its last write
+        self.write_failed = False
 
     def save(self, complete):
-        """Write every column so far (atomically, :func:`write_diagram`)."""
-        if self.out is not None:
+        """Write every column so far (atomically, :func:`write_diagram`).
+
+        A write that fails (a full disk, a file size limit) raises :class:`~ase_bubbles.storage.OutputError`
+        saying what ``out`` holds: the columns of the last write, resumable.
+        """
+        if self.out is None or self.write_failed:
+            return
+        try:
             write_diagram(self.out, {**self.attrs, "complete": complete, "failed_ks": sorted(self.failed)},
                           sorted(self.done.values(), key=lambda c: c.k),
                           sorted(self.failed.values(), key=lambda c: c.k))
+        except OutputError as exc:
+            self.write_failed = True
+            kept = ("the old file kept, nothing of this run in it" if self.saved is None else
+                    f"it holds the {self.saved} columns of its last write, complete = False: make room and run "
+                    "the same command again to resume")
+            raise OutputError(exc.path, f"{exc.cause}; {kept}", exc.errno) from None
+        self.saved = len(self.done)
 
     def take(self, future, k):
         """Store a finished future's column at ``k`` (done or failed); False if it holds no column."""
