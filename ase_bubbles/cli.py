@@ -451,6 +451,8 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
         files = [partial_path(p) if p in existed else p for p in (out, traj) if p]
         raise ValueError(_model_limit(exc, args, [p for p in files if os.path.exists(p)])) from exc
     elapsed = time.perf_counter() - t0
+    if result.resumed:
+        print(f"{out}: the main path ({len(result.length)} steps) of the interrupted run read; its branch tree built")
     print(summary_table(result.data))
     if tol is not None:
         print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")

@@ -409,6 +409,16 @@ def read_group(group, nested=()):
     return data, attrs
 
 
+def same_value(a, b):
+    """Equality of two attribute values as written and as read back (numeric arrays and lists included)."""
+    if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
+        try:
+            return np.array_equal(np.asarray(a), np.asarray(b))
+        except (TypeError, ValueError):
+            return False
+    return a == b
+
+
 def _read_nested(item):
     if isinstance(item, h5py.Dataset):
         return item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
@@ -520,6 +530,17 @@ class SweepRecorder:
 
     def __len__(self):
         return len(self.frames)
+
+    def load(self, data, frames):
+        """Take the steps of a stored record — ``data`` as read (:func:`read_sweep`), its trajectory
+        ``frames`` (or none) — to complete it: its files are then this run's to replace."""
+        for key in DATASETS:
+            self.rows[key] = list(data[key])
+        self.extra = {key: value for key, value in data.items() if key not in DATASETS}
+        for s in range(len(data["length"])):
+            self.frames.append(frames[s] if frames else None)
+        self.protected -= {self.h5_path, self.traj_path}
+        self.existing -= {self.h5_path, self.traj_path}
 
     def append(self, row, frame):
         """Add one step: ``row`` maps every name of :data:`DATASETS` to a value; ``frame`` is an

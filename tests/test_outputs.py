@@ -9,11 +9,14 @@ import os
 import signal
 import subprocess
 import sys
+import warnings
 
 import h5py
 import numpy as np
 import pytest
 
+from ase_bubbles.calculators import ModelValidityWarning
+from ase_bubbles.caps import cap_separation
 from ase_bubbles.cli import main
 from ase_bubbles.protocol.diagram import read_diagram
 from ase_bubbles.protocol.sweep import sweep
@@ -234,28 +237,85 @@ def test_an_output_that_is_the_input_is_named_before_any_work(command, sweep_fil
     assert read_sweep(sweep_file)[1]["complete"]  # untouched
 
 
-def test_a_branch_tree_interrupted_after_the_main_path_leaves_an_incomplete_file(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def above_the_pitchfork():
+    """MW N = 10, k/γ = 0.45 on the default path at L = 5.6 D, just above a pitchfork whose branch is
+    a state of its own (tests/test_branches.py): ``(L, positions)``."""
+    atoms = make_system("mw", 10, 0.45)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        sweep(atoms, to=5.6, step=0.05)
+    return cap_separation(atoms), atoms.positions.copy()
+
+
+def _tree_sweep(out, traj, start, **kwargs):
+    atoms = make_system("mw", 10, 0.45, length=start[0])
+    atoms.positions = start[1]
+    kwargs = {"branches": {}, **kwargs}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelValidityWarning)
+        return sweep(atoms, to=5.05, step=0.05, bifurcation_tol=1e-6, h5=out, traj=traj, **kwargs)
+
+
+def _assert_same_record(a, b, where=""):
+    """Two stored records equal: labels, counts and flags exactly, numbers to round-off (the resumed tree
+    starts from a fresh calculator, the uninterrupted one from the main path's last state)."""
+    assert sorted(a) == sorted(b), where
+    for key in a:
+        if isinstance(a[key], dict):
+            _assert_same_record(a[key], b[key], f"{where}/{key}")
+        elif np.asarray(a[key]).dtype.kind == "f":
+            np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-10, err_msg=f"{where}/{key}")
+        else:
+            assert np.array_equal(a[key], b[key]), f"{where}/{key}"
+
+
+def test_an_interrupted_branch_tree_is_incomplete_and_the_same_command_builds_it(above_the_pitchfork, tmp_path,
+                                                                                 monkeypatch):
     import ase_bubbles.protocol.sweep as sweep_module
 
-    out = str(tmp_path / "tree.h5")
+    out, traj = str(tmp_path / "tree.h5"), str(tmp_path / "tree.traj")
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(sweep_module, "branch_tree", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        sweep(make_system("soft", 4, 0.4), to=3.5, step=0.1, bifurcation_tol=1e-6, branches={}, h5=out)
+        _tree_sweep(out, traj, above_the_pitchfork)
     data, attrs = read_sweep(out)
-    assert not attrs["complete"] and "branches" not in data and len(data["length"]) == 6
-    assert attrs["kind"] == "sweep" and attrs["branch_depth"] == 1
+    assert not attrs["complete"] and "branches" not in data and len(data["length"]) == 12
+    assert attrs["kind"] == "sweep" and attrs["branch_depth"] == 1 and attrs["main_path_complete"]
     monkeypatch.undo()
-    result = sweep(make_system("soft", 4, 0.4), to=3.5, step=0.1, bifurcation_tol=1e-6, branches={}, h5=out,
-                   overwrite=True)
+    # the same call again: no --overwrite needed, the main path is read, the tree built from it
+    resumed = _tree_sweep(out, traj, above_the_pitchfork)
+    assert resumed.resumed and len(resumed.frames) == 12 and len(resumed.tree) == 2
     data, attrs = read_sweep(out)
     assert attrs["complete"] and attrs["kind"] == "sweep" and "coexisting_count" in data
-    assert len(data.get("branches", {})) == len(result.tree) - 1
+    assert len(data.get("branches", {})) == len(resumed.tree) - 1
     with h5py.File(out) as h5:
         assert h5.attrs["kind"] == "sweep" and h5.attrs["branch_width"] == 8
+    # ... and equals an uninterrupted run's file
+    whole = _tree_sweep(str(tmp_path / "whole.h5"), str(tmp_path / "whole.traj"), above_the_pitchfork)
+    assert not whole.resumed
+    _assert_same_record(read_sweep(str(tmp_path / "whole.h5"))[0], data)
+    # a complete file is not resumed: it is replaced only with overwrite
+    with pytest.raises(ValueError, match="exists"):
+        _tree_sweep(out, traj, above_the_pitchfork)
+    # nor is an interrupted one of other settings
+    monkeypatch.setattr(sweep_module, "branch_tree", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _tree_sweep(out, traj, above_the_pitchfork, overwrite=True)
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="exists"):
+        _tree_sweep(out, traj, above_the_pitchfork, branches={"width": 2})
+
+
+def test_the_cli_branch_tree_file_has_its_kind(tmp_path, capsys):
+    out = str(tmp_path / "t.h5")
+    assert main([*SW, "--branches", "--out", out]) == 0
+    assert "branch" in capsys.readouterr().out
+    with h5py.File(out) as h5:
+        assert h5.attrs["kind"] == "sweep" and h5.attrs["complete"] and "branches" in h5
 
 
 def test_sweep_branches_needs_the_bifurcations(tmp_path):

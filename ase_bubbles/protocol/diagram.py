@@ -63,7 +63,8 @@ import numpy as np
 from .. import __version__
 from ..calculators import MODELS
 from .settings import as_settings
-from ..storage import SCHEMA_VERSION, OutputError, hdf5_output, output_lock, read_group, write_group
+from ..storage import (SCHEMA_VERSION, OutputError, hdf5_output, output_lock, read_group, same_value,
+                       write_group)
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
 from ..validation import MAX_COLUMNS, check_choice, check_count, check_int, check_number, check_outputs, check_seed
 
@@ -477,7 +478,7 @@ def _resumed(out, attrs, overwrite):
                              "file, or overwrite=True (--overwrite) to replace it") from None
         return {}, {}, True
     differ = [key for key in attrs
-              if key not in ("package_version",) and not _same_value(old.attrs.get(key), attrs[key])]
+              if key not in ("package_version",) and not same_value(old.attrs.get(key), attrs[key])]
     if differ and not overwrite:
         raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): choose "
                          "another output file, or overwrite=True (--overwrite) to replace it")
@@ -587,16 +588,6 @@ def _shut_down(futures):
         cf.wait(futures)
     except KeyboardInterrupt:
         pass
-
-
-def _same_value(a, b):
-    """Equality of two attribute values, numeric arrays and lists included."""
-    if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
-        try:
-            return np.array_equal(np.asarray(a), np.asarray(b))
-        except (TypeError, ValueError):
-            return False
-    return a == b
 
 
 @contextmanager

@@ -27,6 +27,7 @@ Units: lengths in D, forces in k_b·D or γD.
 """
 
 import json
+import os
 import warnings
 from dataclasses import dataclass
 
@@ -39,7 +40,7 @@ from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from ..local_structure import local_labels
-from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock
+from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock, same_value
 from ..system import model_name
 from ..trap import record_trap, trap_of
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
@@ -166,6 +167,7 @@ class SweepResult:
     attrs: dict
     frames: list
     tree: list = None  #: with ``branches``: the :class:`~ase_bubbles.protocol.branches.Branch` list
+    resumed: bool = False  #: the main path was read from an interrupted run's file (``branches``)
 
     def __getattr__(self, name):
         try:
@@ -413,12 +415,44 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         raise ValueError(f"until must be None or a callable until(rows) -> bool, got {until!r}")
     branches = check_branches(branches, settings)
     named = {"plot": (plot, _draw_sweep), **{f"pictures[{i}]": tuple(p) for i, p in enumerate(pictures)}}
-    check_outputs({"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}, overwrite=overwrite,
-                  images=list(named))
     pictures = [(path, draw) for path, draw in named.values() if path]
+    attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
+             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
+    if branches is not None:
+        attrs.update(branch_depth=branches["depth"], branch_width=branches["width"])
     with output_lock(h5, traj, *(p for p, _ in pictures)):
-        return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, extra_attrs, until,
-                    progress, branches)
+        main = _stored_main_path(h5, traj, attrs) if branches is not None else None
+        outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
+        check_outputs(outputs, overwrite=True, images=list(named))  # clashes, folders, suffixes
+        check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
+                      overwrite=overwrite)
+        return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until,
+                    progress, branches, main)
+
+
+def _stored_main_path(h5, traj, attrs):
+    """The finished main path of an interrupted ``sweep(branches=...)`` in ``h5`` — ``(data, frames)`` —
+    if that file holds this very sweep (every setting in ``attrs`` the same) without its tree; else None."""
+    from ..storage import read_sweep
+
+    if not h5 or not os.path.exists(h5) or (traj and not os.path.exists(traj)):
+        return None
+    try:
+        data, stored = read_sweep(h5)
+    except (OSError, ValueError, KeyError):
+        return None
+    same = all(same_value(stored.get(key), value) for key, value in attrs.items() if key != "package_version")
+    if not (same and stored.get("main_path_complete") and not stored.get("complete")):
+        return None
+    if traj:
+        from ase.io import read
+
+        frames = read(traj, ":")
+    else:
+        from ..aseio import sweep_frames
+
+        frames = sweep_frames(h5)
+    return (data, frames) if len(frames) == len(data["length"]) else None
 
 
 def _draw_sweep(data, attrs, path):
@@ -427,15 +461,17 @@ def _draw_sweep(data, attrs, path):
     plot_sweep(data, attrs, path)
 
 
-def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, extra_attrs, until, progress,
-         branches):
-    """The checked sweep of :func:`sweep`: continuation, records, checkpoints, the final write."""
+def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until, progress,
+         branches, main=None):
+    """The checked sweep of :func:`sweep`: continuation, records, checkpoints, the final write.
+
+    ``main``: the stored main path ``(data, frames)`` of an interrupted run with ``branches``
+    (:func:`_stored_main_path`): the tree is built from it, nothing else is computed.
+    """
     lengths = sweep_lengths(start, to, step)
-    tree_attrs = {} if branches is None else {"branch_depth": branches["depth"], "branch_width": branches["width"]}
-    recorder = SweepRecorder(h5, traj, {**system_attributes(atoms), **settings.attributes(), "sweep_step": step,
-                                        "sweep_start": start, "sweep_to": to,
-                                        "optimizer_options": dict(settings.options), **tree_attrs,
-                                        **(extra_attrs or {})}, checkpoint_seconds, pictures)
+    recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds, pictures)
+    if main is not None:
+        recorder.load(*main)
     attrs = recorder.attrs
     info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
             "diameters": attrs["diameters"], "axis": attrs["axis"]}
@@ -448,15 +484,19 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
     continuation = Continuation(atoms, settings)
     steps = StepRecorder(atoms, settings, recorder, info, bar)
     try:
-        if settings.min_step is None:
+        if main is None and settings.min_step is None:
             stopped = fixed_steps(continuation, steps, lengths, until)
-        else:
+        elif main is None:
             stopped = adaptive_steps(continuation, steps, start, to, step, settings.min_step, until)
+        else:
+            stopped = attrs.get("stopped_at")
         if stopped is not None:
             attrs["stopped_at"] = float(stopped)
-        recorder.extra = locate_between(continuation, steps, settings)
+        if main is None:
+            recorder.extra = locate_between(continuation, steps, settings)
         tree = None
         if branches is not None:
+            attrs["main_path_complete"] = True
             recorder.write(complete=False)  # the main path on disk before the tree is followed
             tree = branch_tree(atoms, SweepResult(recorder.arrays(), dict(attrs), recorder.frames), to, step,
                                branches, settings)
@@ -471,4 +511,4 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
         if bar is not None:
             bar.close()
     recorder.write(complete=True)
-    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames, tree)
+    return SweepResult(recorder.arrays(), {**attrs, "complete": True}, recorder.frames, tree, main is not None)
