@@ -406,6 +406,8 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
                                    fmax=fmax, optimizer=optimizer, transition_tol=transition_tol, min_step=min_step,
                                    stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
+    if out is not None:
+        check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
     with output_lock(out):  # a second run writing ``out`` refuses at once
         run = DiagramRun(out, attrs, *_resumed(out, attrs, overwrite))
         todo = [k for k in ks if round(float(k), 12) not in run.done]
@@ -465,10 +467,7 @@ def _resumed(out, attrs, overwrite):
     """What an existing ``out`` contributes: ``(done, failed, replacing)`` — the finished and failed columns
     of the same diagram (by k), and whether ``out`` is to be replaced (another diagram or file, with
     ``overwrite``); a ValueError for another file without ``overwrite``."""
-    if out is None:
-        return {}, {}, False
-    check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
-    if not os.path.exists(out):
+    if out is None or not os.path.exists(out):
         return {}, {}, False
     try:
         old = read_diagram(out)
