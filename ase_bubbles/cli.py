@@ -214,12 +214,19 @@ def _add_lab_options(p, rpm_help="trap from the experiment instead of --k: rotat
     g.add_argument("--stiffness", type=_positive, default=None, help="soft-sphere pair stiffness k_b, N/m")
 
 
+#: The options of the :mod:`ase_bubbles.lab` inputs, by parameter name: how its messages name them here.
+LAB_OPTIONS = {"rpm": "--rpm", "liquid_density": "--liquid-density", "particle_density": "--density",
+               "diameter": "--diameter", "volume": "--volume", "surface_tension": "--surface-tension",
+               "stiffness": "--stiffness", "length": "--length", "ratio": "--ratio"}
+
+
 def _lab_inputs(args):
-    """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line."""
+    """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line (and ``names``)."""
     if args.density is None or (args.diameter is None and args.volume is None):
         raise ValueError("the experiment needs --density (g/cm^3) and --diameter (mm) or --volume (mm^3)")
     return dict(liquid_density=args.liquid_density, particle_density=args.density, diameter=args.diameter,
-                volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness)
+                volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness,
+                names=LAB_OPTIONS)
 
 
 def _trap_ratio(args, default=None):
@@ -581,8 +588,12 @@ def _run_lab(args):
     unit = "gamma" if args.model == "mw" else "k_b"
     if (args.rpm is None) == (args.ratio is None):
         raise ValueError("give one of --rpm (to get the ratio) and --ratio (to get the rpm)")
-    rpm = args.rpm if args.ratio is None else lab.rotation_rate(args.model, args.ratio, **inputs)
-    ratio = lab.trap_ratio(args.model, rpm, **inputs)
+    if args.length is not None:
+        lab.check_input("length", args.length, LAB_OPTIONS)
+    if args.ratio is None:
+        rpm, ratio = args.rpm, lab.trap_ratio(args.model, args.rpm, **inputs)
+    else:
+        rpm, ratio = lab.rotation_rate(args.model, args.ratio, **inputs), args.ratio
     d, v = lab.particle_size(args.diameter, args.volume)
     print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, "
           f"delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")

@@ -350,3 +350,27 @@ def test_existing_plot_and_traj_refused_without_overwrite(tmp_path, capsys):
 def test_help_lists_the_exit_status():
     proc = run("--help")
     assert proc.returncode == 0 and "exit status" in proc.stdout and "3 diagram" in proc.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rpm", "1e6", "--diameter", "3", "--surface-tension", "35"], ["k/γ = 4.42e+06", "--rpm 1e+06 given"]),
+    (["--rpm", "300", "--diameter", "3000", "--surface-tension", "35"], ["--diameter 3000 looks given in µm"]),
+    (["--rpm", "300", "--diameter", "3", "--surface-tension", "0.035"],
+     ["--surface-tension 0.035 looks given in N/m, not mN/m"]),
+])
+def test_lab_warns_in_one_line_naming_the_option_that_looks_off(args, words, capsys):
+    assert main(["lab", "--density", "0.0012", *args]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ase-bubbles: warning: k/γ = "), err
+    assert all(word in err[0] for word in words), err[0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--rpm", "1e300"], "--rpm (rotation rate, rpm) must lie in [0, 1e+07], got 1e+300"),
+    (["--ratio", "1e300"], "--ratio (k/γ; at most 1e+07 rpm for these inputs) must lie in [0, 4.41529e+08]"),
+    (["--rpm", "300", "--length", "1e300"], "--length (mm) must lie in (0, 1e+06], got 1e+300"),
+])
+def test_lab_refuses_overflowing_inputs_naming_the_option(args, message, capsys):
+    assert main(["lab", "--density", "0.0012", "--diameter", "3", "--surface-tension", "35", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {message}"), err

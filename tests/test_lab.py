@@ -69,3 +69,45 @@ def test_volume_gives_the_volume_equivalent_diameter():
 def test_bad_input_names_the_parameter(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"rpm": 1e6}, ["k/γ = 4.42e+06", "[0.001, 1]", "15 to 476 rpm", "rpm 1e+06 given"]),
+    ({"diameter": 3000.0}, ["diameter 3000 looks given in µm, not mm", "(3 mm gives k/γ = 0.397)"]),
+    ({"surface_tension": 0.035}, ["surface_tension 0.035 looks given in N/m, not mN/m",
+                                  "(35 mN/m gives k/γ = 0.397)"]),
+    ({"diameter": 0.003}, ["k/γ = 3.97e-10", "hard-sphere limit", "diameter 0.003 looks given in m, not mm"]),
+], ids=["rpm", "diameter-in-um", "surface-tension-in-N/m", "diameter-in-m"])
+def test_a_ratio_outside_the_papers_range_warns_naming_the_unit_slip(change, words):
+    """Issue 20: k/γ 1000× (or 10⁹×) off passed without a word; the slip is named only where it is one."""
+    inputs = {**BUBBLES, "surface_tension": 35.0, **change}
+    with pytest.warns(lab.TrapRatioWarning) as record:
+        lab.trap_ratio("mw", **inputs)
+    assert len(record) == 1
+    text = str(record[0].message)
+    assert all(word in text for word in words), text
+    if "rpm" in change:
+        assert "unit slip" not in text   # 3 mm and 35 mN/m are typical: nothing to blame but the rpm
+
+
+def test_a_ratio_inside_the_range_does_not_warn(recwarn):
+    lab.trap_ratio("mw", **BUBBLES, surface_tension=35.0)
+    lab.rotation_rate("mw", 0.4, **{k: v for k, v in BUBBLES.items() if k != "rpm"}, surface_tension=35.0)
+    assert not [w for w in recwarn if issubclass(w.category, lab.TrapRatioWarning)]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: lab.trap_ratio("mw", 1e300, 0.998, 0.0012, diameter=3.0, surface_tension=35.0),
+     r"rpm \(rotation rate, rpm\) must lie in \[0, 1e\+07\], got 1e\+300"),
+    (lambda: lab.trap_ratio("mw", 300, 0.998, 0.0012, diameter=1e200, surface_tension=35.0),
+     r"diameter \(mm\) must lie in \[1e-06, 10000\]"),
+    (lambda: lab.trap_ratio("mw", 300, 0.998, 0.0012, diameter=3.0, surface_tension=1e-300),
+     r"surface_tension \(mN/m\) must lie in \[0.001, 10000\]"),
+    (lambda: lab.rotation_rate("mw", 1e300, 0.998, 0.0012, diameter=3.0, surface_tension=35.0),
+     r"ratio \(k/γ; at most 1e\+07 rpm for these inputs\) must lie in \[0, 4.4\d+e\+08\]"),
+    (lambda: lab.length_in_diameters(1e308, diameter=1e-6), r"length \(mm\) must lie in \(0, 1e\+06\]"),
+], ids=["rpm", "diameter", "surface-tension", "ratio", "length"])
+def test_overflowing_inputs_are_refused_naming_the_parameter_and_range(call, match):
+    """Issue 20: `trap_ratio('mw', 1e300, …)` raised OverflowError; every input has a finite range now."""
+    with pytest.raises(ValueError, match=match):
+        call()
