@@ -7,14 +7,30 @@ is: a small serialisable constraint that adds to the forces and to the
 potential energy.  Morse–Witten bubbles are not deformed by it at the order
 of the model (∫G cos θ dΩ = 0): it enters through the force balance only.
 
-Units: g is a force per bubble in the model's force unit (k_b·D or γD);
-positions in D.
+Units: g is a force per bubble in the model's force unit (k_b·D or γD),
+0 ≤ g ≤ :data:`MAX_G` = 1; positions in D.
 """
 
 import numpy as np
 
 from .bodyforce import BodyForce
 from .validation import check_number
+
+
+#: Largest gravity force per bubble (k_b·D or γD).  One unit overlaps two soft spheres by a whole
+#: diameter (f = k_b δ) and is half the largest contact force a Morse–Witten bubble holds at all
+#: (8π e^{−11/6} γR ≈ 2.0 γD, docs/theory.md: Validity): a bubble under more is no bubble of these models.
+MAX_G = 1.0
+
+
+def check_g(name, g):
+    """g as a float: a finite force per bubble in [0, :data:`MAX_G`] (k_b·D or γD), or ``ValueError`` naming ``name``."""
+    value = check_number(f"{name} (force per bubble, k_b*D or gamma*D)", g, low=0.0)
+    if value > MAX_G:
+        raise ValueError(f"{name} (force per bubble, k_b*D or gamma*D) must lie in [0, {MAX_G:g}], got {value:g}: "
+                         "one unit already overlaps two soft spheres by a whole diameter and is half the largest "
+                         "contact force a Morse-Witten bubble holds (2.0 gamma*D)")
+    return value
 
 
 def check_direction(name, direction):
@@ -31,7 +47,9 @@ class Gravity(BodyForce):
     Parameters
     ----------
     g : float
-        Force per bubble (≥ 0) in the model's force unit (k_b·D or γD).
+        Force per bubble in the model's force unit (k_b·D or γD), in [0, :data:`MAX_G`] = [0, 1]:
+        one unit overlaps two soft spheres by a whole diameter and is half the largest contact force
+        of a Morse–Witten bubble.
     direction : (3,) sequence of float
         Unit vector ĝ of the force (default −z: a column resting on the bottom cap).
     indices : sequence of int, optional
@@ -40,7 +58,7 @@ class Gravity(BodyForce):
 
     def __init__(self, g, direction=(0.0, 0.0, -1.0), indices=None):
         super().__init__(indices)
-        self.g = check_number("g (force per bubble)", g, low=0.0)
+        self.g = check_g("g", g)
         self.direction = check_direction("direction", direction)
 
     def parameters(self):

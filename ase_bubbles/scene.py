@@ -29,7 +29,7 @@ model's unit k_b·D or γD, angles in degrees)::
 
     [confinement]
     trap = 0.4                    # k/k_b or k/γ; absent: no trap
-    cylinder_diameter = 2.039     # D_c/D of a coaxial hard cylinder; absent: no wall
+    cylinder_diameter = 2.039     # D_c/D of a coaxial hard cylinder, > the largest diameter; absent: no wall
 
     [caps]
     length = 10.0                 # initial L/D (default: the sum of the diameters)
@@ -39,7 +39,7 @@ model's unit k_b·D or γD, angles in degrees)::
     azimuth = 0.0                 # direction it leans towards (degrees from x)
 
     [gravity]                     # absent: no gravity
-    g = 0.01                      # force per bubble (k_b·D or γD)
+    g = 0.01                      # force per bubble (k_b·D or γD), at most 1
     direction = [0.0, 0.0, -1.0]  # unit vector (default −z)
 
     [[pins]]                      # one table per glued bubble
@@ -83,7 +83,7 @@ from .calculators import MODELS
 from .calculators.base import WALL_PARAMETERS
 from .caps import cap_separation, cell_axis
 from .chain import bubble_diameters
-from .gravity import Gravity, check_direction
+from .gravity import Gravity, check_direction, check_g
 from .pins import GluedBubbles
 from .protocol.relaxation import relax_with_fallback
 from .protocol.settings import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, SweepSettings,
@@ -93,7 +93,7 @@ from .storage import SweepRecorder
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
 from .validation import check_choice, check_int, check_number, check_outputs
-from .walls import MAX_CAP_ANGLE
+from .walls import MAX_CAP_ANGLE, check_cylinder_diameter
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -218,7 +218,8 @@ class ConfinementSpec:
     trap : float, optional
         Trap ratio k/k_b (soft) or k/γ (MW), ≥ 0: energy ½ k r_⊥² per bubble.  None: no trap.
     cylinder_diameter : float, optional
-        Diameter D_c (in D) of a hard cylinder coaxial with the trap axis.  None: no wall.
+        Diameter D_c (in D) of a hard cylinder coaxial with the trap axis, wider than the largest
+        bubble (D_c > 1 for bubbles of diameter 1; checked by the scene).  None: no wall.
     """
 
     trap: float = None
@@ -304,7 +305,8 @@ class GravitySpec:
     Attributes
     ----------
     g : float
-        Force per bubble (≥ 0) in the model's force unit (k_b·D or γD).
+        Force per bubble in the model's force unit (k_b·D or γD), in [0, 1]
+        (:data:`ase_bubbles.gravity.MAX_G`).
     direction : list of 3 float
         Unit vector ĝ (default [0, 0, −1]: a column resting on the bottom cap).
     """
@@ -313,7 +315,7 @@ class GravitySpec:
     direction: list = field(default_factory=lambda: [0.0, 0.0, -1.0])
 
     def validate(self, path="gravity"):
-        self.g = _check(f"{path}.g", check_number, f"{path}.g (force per bubble)", self.g, low=0.0)
+        self.g = _check(f"{path}.g", check_g, f"{path}.g", self.g)
         self.direction = _check(f"{path}.direction", check_direction, f"{path}.direction",
                                 self.direction).tolist()
 
@@ -464,6 +466,9 @@ class Scene:
         self.bubbles.validate()
         sizes = self.bubbles.sizes()
         self.confinement.validate()
+        largest = max(self.bubbles.diameters) if self.bubbles.diameters else 1.0
+        _check("confinement.cylinder_diameter", check_cylinder_diameter, self.confinement.cylinder_diameter,
+               largest=largest, name="confinement.cylinder_diameter")
         self.caps.validate()
         if self.gravity is not None:
             self.gravity.validate()

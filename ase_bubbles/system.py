@@ -41,7 +41,8 @@ def make_system(model, n, k, length=None, perturbation=DEFAULT_PERTURBATION, see
     diameters : sequence of float, optional
         Bubble diameters in D (soft spheres only).
     **params :
-        Calculator parameters (e.g. ``k_b``, ``law`` for soft spheres).
+        Calculator parameters (e.g. ``k_b``, ``law`` for soft spheres; ``cylinder_diameter``
+        in D must exceed the largest bubble diameter).
 
     The trap is also recorded in ``atoms.info['trap']``
     (:func:`ase_bubbles.trap.record_trap`), which extxyz keeps.
@@ -51,6 +52,7 @@ def make_system(model, n, k, length=None, perturbation=DEFAULT_PERTURBATION, see
     calc = MODELS[model](**params)
     atoms = make_chain(n, length=length, diameters=diameters, perturbation=perturbation, seed=seed)
     atoms.calc = calc
+    calc.cylinder(atoms)  # a cylinder_diameter not wider than the largest bubble: refused before any work
     unit = calc.parameters.get("k_b", calc.parameters.get("gamma", 1.0))
     atoms.set_constraint(RadialConfinement(k * unit, axis=cell_axis(atoms)))
     record_trap(atoms)  # also in info, for formats that keep no constraint (extxyz)

@@ -15,7 +15,7 @@ the trap axis.  Calculators take both as JSON-serialisable parameters::
     caps = None                                   # flat at both ends (the default)
     caps = {'bottom': {'angle': 10, 'azimuth': 0},   # degrees
             'top': 'flat'}                         # or 'none' (absent)
-    cylinder_diameter = None | D_c                 # in D
+    cylinder_diameter = None | D_c                 # in D, wider than the largest bubble
 
 Units: lengths in D, angles in degrees.
 """
@@ -64,11 +64,18 @@ def check_caps(caps):
     return {end: _cap_spec(end, caps.get(end)) for end in CAP_ENDS}
 
 
-def check_cylinder_diameter(diameter):
-    """Validate ``cylinder_diameter`` (D_c in D, > 0, or None for no wall)."""
+def check_cylinder_diameter(diameter, largest=None, name="cylinder_diameter"):
+    """Validate ``cylinder_diameter``: D_c in D, or None for no wall.
+
+    The cylinder must be wider than the largest bubble, D_c > ``largest`` (its
+    diameter in D; > 0 while the bubbles are not known): a narrower one would
+    squeeze every bubble from all sides, and a chain it holds stays straight.
+    Raises ``ValueError`` naming ``name`` and the allowed range.
+    """
     if diameter is None:
         return None
-    return check_number("cylinder_diameter (D_c in D)", diameter, low=0.0, low_open=True)
+    what = "D_c in D" if largest is None else "D_c in D, wider than the largest bubble"
+    return check_number(f"{name} ({what})", diameter, low=0.0 if largest is None else float(largest), low_open=True)
 
 
 @lru_cache(maxsize=64)

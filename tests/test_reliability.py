@@ -185,8 +185,11 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path):
     (lambda: _soft_sweep(fmax=1e-300), ["fmax", "1e-14"]),
     (lambda: _soft_sweep(transition_tol=1e-300), ["transition_tol", "1e-10"]),
     (lambda: _soft_sweep(trap_indices=[99]), ["RadialConfinement", "[99]", "4 bubbles"]),
+    (lambda: _soft_sweep(cylinder_diameter=0.5),
+     ["cylinder_diameter (D_c in D, wider than the largest bubble) must lie in (1, inf), got 0.5"]),
+    (lambda: _soft_sweep(gravity=1e300), ["g (force per bubble, k_b*D or gamma*D) must lie in [0, 1], got 1e+300"]),
 ], ids=["optimiser-option", "checkpoint-negative", "checkpoint-nan", "until", "fmax-floor", "transition-tol-floor",
-        "trap-indices"])
+        "trap-indices", "cylinder-narrower-than-a-bubble", "gravity-beyond-the-models"])
 def test_silently_accepted_or_late_failing_inputs_are_refused_before_any_work(call, words, monkeypatch):
     """Issue 20 ("silently ignored or accepted"): each refused with a ValueError naming the parameter and the
     allowed range or names, before the first relaxation (which would fail the test here)."""
@@ -200,13 +203,28 @@ def test_silently_accepted_or_late_failing_inputs_are_refused_before_any_work(ca
     assert all(word in str(info.value) for word in words), str(info.value)
 
 
-def _soft_sweep(trap_indices=None, **options):
+def _soft_sweep(trap_indices=None, cylinder_diameter=None, gravity=None, **options):
     from ase_bubbles import RadialConfinement, make_system, sweep
+    from ase_bubbles.gravity import Gravity
 
-    atoms = make_system("soft", 4, 0.4)
+    atoms = make_system("soft", 4, 0.4, cylinder_diameter=cylinder_diameter)
     if trap_indices is not None:
         atoms.set_constraint(RadialConfinement(0.4, indices=trap_indices))
+    if gravity is not None:
+        atoms.set_constraint([*atoms.constraints, Gravity(gravity)])
     return sweep(atoms, to=3.5, step=0.1, **options)
+
+
+def test_a_calculator_refuses_a_cylinder_narrower_than_its_largest_bubble():
+    """The wall lives in the calculator: set on a chain by hand, it is refused at the first calculation."""
+    from ase_bubbles import make_chain
+    from ase_bubbles.calculators import MorseWitten, SoftSpheres
+
+    for calc in (SoftSpheres(cylinder_diameter=1.5), MorseWitten(cylinder_diameter=1.0)):
+        atoms = make_chain(3, diameters=[1.0, 2.0, 1.0] if isinstance(calc, SoftSpheres) else None)
+        atoms.calc = calc
+        with pytest.raises(ValueError, match=r"cylinder_diameter .* must lie in \((2|1), inf\)"):
+            atoms.get_forces()
 
 
 def test_a_trap_on_missing_bubbles_names_them_in_get_forces_too():

@@ -166,6 +166,13 @@ BAD = [
     ('[bubbles]\nn = 5\n[bubbles.parameters]\ncaps = "none"\n', "set walls in [caps]", 4),
     ('[bubbles]\nn = 5\n[gravity]\ng = 0.1\ndirection = [0, 0, 2]\n', "gravity.direction must be a unit", 5),
     ('[bubbles]\nn = 5\nmodel = "mw"\ndiameters = [1, 1, 1, 1, 1]\n', "bubbles.diameters", 4),
+    # issue 20: a cylinder narrower than a bubble ran six "straight" steps; g = 1e300 never ended
+    ('[bubbles]\nn = 6\n[confinement]\ncylinder_diameter = 0.5\n',
+     "confinement.cylinder_diameter (D_c in D, wider than the largest bubble) must lie in (1, inf), got 0.5", 4),
+    ('[bubbles]\nn = 3\ndiameters = [1, 2, 1]\n[confinement]\ncylinder_diameter = 1.5\n',
+     "confinement.cylinder_diameter (D_c in D, wider than the largest bubble) must lie in (2, inf), got 1.5", 5),
+    ('[bubbles]\nn = 5\n[gravity]\ng = 1e300\n',
+     "gravity.g (force per bubble, k_b*D or gamma*D) must lie in [0, 1], got 1e+300: one unit already overlaps", 4),
     ('[bubbles\nn = 5\n', "1:9: invalid TOML", None),
     ('[confinement]\ntrap = 0.4\n', "bubbles.n is required", None),
 ]

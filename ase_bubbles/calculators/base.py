@@ -17,8 +17,8 @@ All but ``wall_force`` are ``implemented_properties``, so
 
 Walls (:mod:`ase_bubbles.walls`): the parameters ``caps`` (None: flat caps at
 z = 0 and z = L = ``atoms.cell[2, 2]``; or slanted/absent ends) and
-``cylinder_diameter`` (None: no cylinder; D_c in D, coaxial with the trap axis
-at the centre of the cell's xy face).  Absent walls cost nothing.
+``cylinder_diameter`` (None: no cylinder; D_c in D, wider than the largest
+bubble, coaxial with the trap axis at the centre of the cell's xy face).  Absent walls cost nothing.
 
 These extra keys are not stored by ASE's file formats (the sweep records them
 itself); the calculator's name (``soft_spheres``, ``morse_witten``: its ASE
@@ -31,6 +31,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..caps import cap_separation, cell_axis
+from ..chain import bubble_diameters
 from ..kernels.jacobian import SparseJacobian, forward_difference_jacobian
 from ..validation import check_parameter_names, check_positions
 from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
@@ -83,9 +84,15 @@ class BubbleCalculator(Calculator):
         return cap_planes(caps, cap_separation(atoms), cell_axis(atoms))
 
     def cylinder(self, atoms):
-        """``(axis (2,), D_c)`` in D of the cylinder wall around ``atoms``' axis, or None."""
+        """``(axis (2,), D_c)`` in D of the cylinder wall around ``atoms``' axis, or None.
+
+        Raises ``ValueError`` if the cylinder is not wider than the largest bubble of ``atoms``.
+        """
         diameter = self.parameters.get("cylinder_diameter")
-        return None if diameter is None else (cell_axis(atoms), float(diameter))
+        if diameter is None:
+            return None
+        check_cylinder_diameter(diameter, largest=bubble_diameters(atoms).max())
+        return cell_axis(atoms), float(diameter)
 
     @staticmethod
     def cap_loads(loads, ends):

@@ -82,7 +82,9 @@ class MorseWitten(BubbleCalculator):
         the contact solve: its contact direction is its normal, its geometry
         x = h/R − 1 with h the centre-to-plane distance.
     cylinder_diameter : float or None
-        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis;
+        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis, wider
+        than the largest bubble (a narrower one is refused: by ``make_system``
+        before any work, else at the first calculation);
         None: no wall.  For each bubble the wall is its tangent plane at the
         bubble's azimuth (contact direction radial, h = D_c/2 − r_perp), in the
         same exact solve (:func:`ase_bubbles.kernels.contacts.cylinder_walls`).

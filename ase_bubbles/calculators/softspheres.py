@@ -44,7 +44,9 @@ class SoftSpheres(BubbleCalculator):
         α about the point where the axis meets the cell's cap, the inward normal
         leaning towards φ (:mod:`ase_bubbles.walls`).
     cylinder_diameter : float or None
-        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis;
+        Diameter D_c (D) of a hard cylinder wall coaxial with the trap axis, wider
+        than the largest bubble (a narrower one is refused: by ``make_system``
+        before any work, else at the first calculation);
         None: no wall (and no wall search).
 
     Units: lengths in D, forces in k_b·D, energies in k_b·D² (Hooke).
