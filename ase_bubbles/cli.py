@@ -296,8 +296,9 @@ def build_parser():
     p.add_argument("--from", dest="start", type=_positive, default=None, help="first L/D (default N)")
     p.add_argument("--to", type=_positive, required=True, help="last L/D")
     p.add_argument("--step", type=_positive, required=True, help="|Delta L| per recorded step, in D")
-    p.add_argument("--transition-tol", type=_positive, default=DEFAULT_TRANSITION_TOL,
-                   help="locate each change of structure to this bracket, in D (default %(default)g)")
+    p.add_argument("--transition-tol", type=_positive, default=None,
+                   help="locate each change of structure to this bracket, in D (default 0.002, or --step "
+                        "if smaller)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
     _add_optimizer_option(p)
     _add_stability_option(p)
@@ -423,6 +424,35 @@ def _model_limit(exc, args, files):
     return f"{cause}: {where}; {kept} ({steps} steps)"
 
 
+def _transition_tol(args):
+    """The bracket of the located transitions: --transition-tol, else 0.002 D or --step if smaller; None with
+    --no-transitions."""
+    if getattr(args, "no_transitions", False):
+        return None
+    return min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol
+
+
+def _bifurcation_tol(args):
+    """The bracket of the located bifurcations (``--bifurcations``, ``--branches``), else None."""
+    return DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None
+
+
+def _check_brackets(args):
+    """The brackets the options set, against ``--step``, named as options (the settings refuse them as
+    ``transition_tol``, ``min_step``, ``bifurcation_tol``: no such options)."""
+    from .protocol.settings import MIN_LENGTH_TOL
+
+    tol = _bifurcation_tol(args)
+    if tol is not None and args.step < tol:
+        flag = "--branches" if args.branches else "--bifurcations"
+        raise ValueError(f"--step {args.step:g} is below the bifurcation bracket {tol:g} D that {flag} uses; "
+                         f"use --step >= {tol:g}")
+    for option, value in (("--transition-tol", args.transition_tol), ("--min-step", args.min_step)):
+        if value is not None and not MIN_LENGTH_TOL <= value <= args.step:
+            raise ValueError(f"{option} {value:g} must lie in [{MIN_LENGTH_TOL:g}, {args.step:g}] D "
+                             f"(at least the round-off floor, at most --step {args.step:g})")
+
+
 def _check_start(args):
     """``--from`` no larger than the chain's length N (D): the bubbles must touch both caps."""
     if args.start is not None and args.start > args.n:
@@ -439,6 +469,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
     _check_start(args)
+    _check_brackets(args)
     overwrite = args.overwrite if overwrite is None else overwrite
     check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
@@ -446,9 +477,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
     atoms = make_system(args.model, args.n, k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
-    tol = None if args.no_transitions else (
-        min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
-    bifurcation_tol = DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None
+    tol, bifurcation_tol = _transition_tol(args), _bifurcation_tol(args)
     try:
         result = sweep(atoms, to=args.to, step=args.step, settings=_settings(args, tol, bifurcation_tol), h5=out,
                        traj=traj, progress=not args.no_progress)
@@ -487,14 +516,14 @@ def _run_diagram(args):
 
     ks = parse_range(args.k)
     _check_start(args)
+    _check_brackets(args)
     check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, seed=args.seed,
-                     settings=_settings(args, args.transition_tol,
-                                        DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None),
+                     settings=_settings(args, _transition_tol(args), _bifurcation_tol(args)),
                      cycle=args.cycle,
                      branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
                      overwrite=args.overwrite, **params)

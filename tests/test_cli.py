@@ -84,7 +84,7 @@ def test_diagram_cycle_prints_the_decompression(tmp_path, capsys):
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.01",
       "--no-transitions", "--out", "x.h5"], "--no-transitions"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.5", "--out", "x.h5"],
-     "transition_tol"),
+     "--transition-tol 0.5 must lie in [1e-10, 0.1] D"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--seed", "-1", "--out", "x.h5"], "--seed"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "1e-13", "--out", "x.h5"], "number of steps"),
     (["diagram", "--n", "10", "--k", "0:1e6:1e-6", "--to", "3", "--step", "0.1", "--out", "x.h5"], "number of columns"),
@@ -374,3 +374,37 @@ def test_lab_refuses_overflowing_inputs_naming_the_option(args, message, capsys)
     assert main(["lab", "--density", "0.0012", "--diameter", "3", "--surface-tension", "35", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {message}"), err
+
+
+SW = ["sweep", "--model", "soft", "--n", "4", "--k", "0.4", "--to", "3.5", "--step", "0.1", "--no-progress"]
+DG = ["diagram", "--model", "soft", "--n", "3", "--k", "0.2,0.3", "--to", "2.8", "--step", "0.1", "--no-progress",
+      "--workers", "1"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (SW + ["--bifurcations", "--step", "1e-7", "--to", "3.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --bifurcations uses; use --step >= 1e-06"),
+    (SW + ["--branches", "--step", "1e-7", "--to", "3.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --branches uses; use --step >= 1e-06"),
+    (DG + ["--bifurcations", "--step", "1e-7", "--to", "2.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --bifurcations uses"),
+    (SW + ["--transition-tol", "1e-300"], "--transition-tol 1e-300 must lie in [1e-10, 0.1] D"),
+    (DG + ["--min-step", "0.2"], "--min-step 0.2 must lie in [1e-10, 0.1] D"),
+], ids=["sweep-bifurcations", "sweep-branches", "diagram-bifurcations", "transition-tol", "min-step"])
+def test_brackets_against_the_step_name_the_options(args, message, tmp_path, capsys):
+    """Issue 20: `SW --bifurcations --step 1e-7` said `bifurcation_tol (D) must lie in (0, 1e-07]`: no such option."""
+    assert main(args + ["--out", str(tmp_path / "x.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {message}"), err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_diagram_transition_bracket_defaults_to_the_step_if_smaller(tmp_path):
+    """A diagram with --step below the default bracket 0.002 D ran into `transition_tol` before: as a sweep,
+    the bracket is the step then."""
+    from ase_bubbles.cli import _transition_tol, build_parser
+
+    args = build_parser().parse_args(DG + ["--step", "0.001", "--out", "x.h5"])
+    assert _transition_tol(args) == 0.001
+    args = build_parser().parse_args(DG + ["--out", "x.h5"])
+    assert _transition_tol(args) == 0.002
