@@ -24,7 +24,7 @@ import numpy as np
 from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 
-from .storage import atomic_write, read_sweep
+from .storage import atomic_write, file_kind, read_sweep
 from .trap import RadialConfinement, record_trap
 
 #: Per-frame ``info`` keys taken from the sweep's datasets (the extxyz comment line).
@@ -45,14 +45,18 @@ def _parameters(attrs):
 def sweep_frames(path):
     """The recorded states of the sweep HDF5 file ``path`` as a list of :class:`ase.Atoms`.
 
-    Raises ``ValueError`` naming the file if it is not a sweep file (e.g. a
-    diagram file, which holds one sweep per trap ratio).
+    Raises ``ValueError`` naming the file and what it is if it is not a sweep
+    file (:func:`ase_bubbles.storage.file_kind`: empty, a text file, an ASE
+    trajectory, another program's HDF5 file, a diagram file, which holds one
+    sweep per trap ratio), ``FileNotFoundError`` if it does not exist.
     """
+    if file_kind(os.fspath(path)) != "sweep":
+        raise ValueError(f"{path} is a diagram file, not a sweep file (a diagram holds one sweep per column: "
+                         "use ase-bubbles plot)")
     data, attrs = read_sweep(path)
     missing = [key for key in ("length", "positions") if key not in data]
     if missing or "model" not in attrs:
-        raise ValueError(f"{path} is not an ase_bubbles sweep file (no {', '.join(missing) or 'model'}; "
-                         "a diagram file holds one sweep per column: use ase-bubbles plot)")
+        raise ValueError(f"{path} is not an ase_bubbles sweep file (no {', '.join(missing) or 'model'})")
     axis = np.asarray(attrs.get("axis", (1.5, 1.5)), dtype=float)
     diameters = np.asarray(attrs.get("diameters", np.ones(data["positions"].shape[1])), dtype=float)
     parameters = _parameters(attrs)

@@ -49,7 +49,8 @@ def test_a_file_that_is_no_sweep_is_named(tmp_path):
     path = tmp_path / "other.h5"
     with h5py.File(path, "w") as f:
         f.create_dataset("columns", data=np.arange(3))
-    with pytest.raises(ValueError, match="other.h5 is not an ase_bubbles sweep file"):
+    with pytest.raises(ValueError, match="other.h5 is an HDF5 file but not an ase_bubbles sweep or diagram "
+                                         r"\(no 'kind' attribute; it holds: columns\)"):
         sweep_frames(str(path))
 
 

@@ -408,3 +408,23 @@ def test_diagram_transition_bracket_defaults_to_the_step_if_smaller(tmp_path):
     assert _transition_tol(args) == 0.001
     args = build_parser().parse_args(DG + ["--out", "x.h5"])
     assert _transition_tol(args) == 0.002
+
+
+def test_export_names_the_file_and_what_it_is(tmp_path, capsys):
+    """Issue 20: `export notes.txt`/`zero.h5`/`sweep.traj` said "file signature not found" (h5py's words)."""
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    (tmp_path / "zero.h5").write_bytes(b"")
+    write(tmp_path / "sweep.traj", make_chain(3))
+    expected = {"notes.txt": "notes.txt is not an HDF5 file, not a sweep or diagram file (9 bytes)",
+                "zero.h5": "zero.h5 is empty (0 bytes), not a sweep or diagram file",
+                "sweep.traj": "sweep.traj is an ASE trajectory (open it with ase gui), not a sweep or diagram file"}
+    for name, message in expected.items():
+        path = tmp_path / name
+        assert main(["export", str(path), "--out", str(tmp_path / "x.extxyz")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {tmp_path / message}"), err
+    assert not (tmp_path / "x.extxyz").exists()
