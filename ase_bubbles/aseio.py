@@ -122,6 +122,30 @@ def write_extxyz(path, frames):
 
 #: ``ase gui --rotations`` that shows the chain side-on, z (the tube axis) running left to right.
 SIDE_VIEW = "90y"
+def check_rotations(name, rotations):
+    """``rotations`` if ase gui takes it (``ase.utils.rotate``: comma-separated angles in degrees, each with
+    its axis, e.g. ``90y`` or ``-90x,30z``; '' for none), else ``ValueError`` naming ``name``."""
+    from ase.utils import rotate
+
+    try:
+        ok = isinstance(rotations, str) and np.isfinite(rotate(rotations)).all()
+    except (ValueError, IndexError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} {rotations!r} is not an ase gui rotation: give comma-separated angles in degrees, "
+                         "each followed by its axis x, y or z (e.g. 90y or -90x,30z)")
+    return rotations
+
+
+def check_display():
+    """Raise ``ValueError`` where ase gui cannot open its window: on X11 systems (POSIX but not macOS)
+    without ``$DISPLAY``, where Tk fails after ASE's usage text."""
+    if os.name == "posix" and sys.platform != "darwin" and not os.environ.get("DISPLAY"):
+        raise ValueError("view needs a display for the ase gui window and $DISPLAY is not set: run it in a desktop "
+                         "session (or ssh -X), print the command with --dry-run, or write extxyz for other viewers "
+                         "with ase-bubbles export")
+
+
 #: Diameters (D) closer than this are drawn as one size (one element) in ase gui.
 SIZE_DECIMALS = 3
 
@@ -144,19 +168,20 @@ def gui_command(path, workdir, rotations=SIDE_VIEW):
     ``gui.ini``; for polydisperse frames a copy of the file with one element
     per diameter (rounded to :data:`SIZE_DECIMALS` decimals, at most 118 sizes)
     and a config giving each element its radius are written into ``workdir``.
-    Returns the command as a list of arguments.
+    ``rotations`` is ase gui's (:func:`check_rotations`).  Returns the command as a list of arguments.
     """
     from importlib import resources
 
     from ase.data import chemical_symbols
     from ase.io import read, write
 
+    check_rotations("rotations", rotations)
     try:
         first = read(path, 0)
     except Exception as exc:  # ASE raises many kinds (UnknownFileTypeError, StopIteration, ...)
         raise ValueError(f"{path}: ASE cannot read it ({type(exc).__name__}: {exc})") from exc
     sizes = np.unique(np.round(frame_diameters(first), SIZE_DECIMALS))
-    base = [sys.executable, "-m", "ase", "gui", "--rotations", rotations]
+    base = [sys.executable, "-m", "ase", "gui", f"--rotations={rotations}"]  # '=': '-90x' is no option
     if len(sizes) == 1 and sizes[0] == 1.0:
         return base + ["--configfile", str(resources.files("ase_bubbles") / "data" / "gui.ini"), str(path)]
     if len(sizes) > len(chemical_symbols) - 1:

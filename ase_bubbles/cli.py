@@ -27,7 +27,7 @@ from . import __version__
 from .calculators import MODELS
 from .protocol.settings import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
 from .protocol.sweep import SweepError
-from .validation import check_outputs, check_seed
+from .validation import check_outputs, check_seed, make_folder
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
 EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
@@ -346,7 +346,8 @@ def build_parser():
                                    "and as the model's energy unit.")
     p.add_argument("file", help="file to view")
     p.add_argument("--rotations", default=None,
-                   help="ase gui --rotations (default 90y: the tube axis z from left to right)")
+                   help="ase gui --rotations: comma-separated angles in degrees with their axis, e.g. 90y or "
+                        "--rotations=-90x,30z (default 90y: the tube axis z from left to right)")
     p.add_argument("--dry-run", action="store_true", help="print the ase gui command instead of running it")
 
     p = sub.add_parser("lab", help="convert experiment units (rpm, g/cm^3, mm, mN/m) to k/gamma or k/k_b",
@@ -562,6 +563,8 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
+    if args.outdir is not None:
+        make_folder("--outdir", args.outdir)
     t0 = time.perf_counter()
     runs = run_scene(scene, outdir=args.outdir, progress=not args.no_progress, overwrite=args.overwrite)
     elapsed = time.perf_counter() - t0
@@ -596,12 +599,15 @@ def _run_view(args):
     import subprocess
     import tempfile
 
-    from .aseio import SIDE_VIEW, gui_command
+    from .aseio import SIDE_VIEW, check_display, check_rotations, gui_command
 
+    rotations = SIDE_VIEW if args.rotations is None else check_rotations("--rotations", args.rotations)
     if not os.path.exists(args.file):
         raise ValueError(f"{args.file}: no such file")
+    if not args.dry_run:
+        check_display()
     with tempfile.TemporaryDirectory(prefix="ase-bubbles-view-") as workdir:
-        command = gui_command(args.file, workdir, rotations=args.rotations or SIDE_VIEW)
+        command = gui_command(args.file, workdir, rotations=rotations)
         if args.dry_run:
             print(shlex.join(command))
             return 0
@@ -672,7 +678,7 @@ def main(argv=None):
         if args.command == "run":
             return _run_scene(args)
         if args.command == "demo":
-            os.makedirs(args.outdir, exist_ok=True)
+            make_folder("--outdir", args.outdir)
             base = os.path.join(args.outdir, "demo")
             return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
         return _run_sweep(args, args.out, args.traj, args.plot)

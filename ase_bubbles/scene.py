@@ -92,7 +92,7 @@ from .protocol.sweep import SweepResult, recorded_state, sweep, system_attribute
 from .storage import SweepRecorder
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
-from .validation import check_choice, check_int, check_number, check_outputs
+from .validation import check_choice, check_int, check_number, check_outputs, make_folder
 from .walls import MAX_CAP_ANGLE, check_cylinder_diameter
 
 if sys.version_info >= (3, 11):
@@ -768,7 +768,8 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
     ----------
     scene : Scene
     outdir : str, optional
-        Folder for the scene's relative output paths (created; default: the working directory).
+        Folder for the scene's relative output paths (created; default: the working directory);
+        a path that is a file is refused before any work.
     progress : bool
         tqdm progress bar of the sweeps.
     overwrite : bool
@@ -785,7 +786,7 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
     settings = p.sweep_settings()
     runs = []
     if outdir is not None:
-        os.makedirs(outdir, exist_ok=True)
+        make_folder("outdir", outdir)
     names = [leg for leg, _ in _legs(p, None)]
     check_outputs({f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in names
                    for key, path in _paths(scene, n, leg, outdir).items()},

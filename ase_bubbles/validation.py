@@ -112,6 +112,21 @@ def check_relax_settings(fmax, max_steps):
             check_int("max_steps (optimiser steps)", max_steps, low=1))
 
 
+def make_folder(name, path):
+    """Create the output folder ``path`` (and its parents) unless it exists; return it.
+
+    Raises ``ValueError`` naming the option ``name`` if ``path`` is a file, or if
+    the folder cannot be created (the reason, e.g. permission denied).
+    """
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{name} {path} is a file, not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{name} {path}: cannot create the folder ({exc.strerror})") from None
+    return path
+
+
 #: File suffixes matplotlib writes (``Figure.savefig`` decides the format from them).
 IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp",
                   ".pgf")

@@ -2,6 +2,7 @@
 
 import concurrent.futures as cf
 import json
+import os
 import subprocess
 import sys
 
@@ -273,7 +274,7 @@ def test_view_builds_the_ase_gui_command(tmp_path, capsys):
     assert main(["view", str(traj), "--dry-run"]) == 0
     command = shlex.split(capsys.readouterr().out)
     assert command[:4] == [sys.executable, "-m", "ase", "gui"]
-    assert command[command.index("--rotations") + 1] == "90y"               # side-on: z left to right
+    assert "--rotations=90y" in command                                     # side-on: z left to right
     config = command[command.index("--configfile") + 1]
     assert config.endswith("gui.ini") and "covalent_radii = {'X': 0.5}" in open(config).read()
     assert command[-1] == str(traj)
@@ -428,3 +429,56 @@ def test_export_names_the_file_and_what_it_is(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {tmp_path / message}"), err
     assert not (tmp_path / "x.extxyz").exists()
+
+
+@pytest.mark.parametrize("rotations", ["garbage", "90", "x", "90q", "90y,", "infx"])
+def test_view_rotations_are_checked_naming_the_option(rotations, tmp_path, capsys):
+    """Issue 20: `view --rotations garbage` said "substring not found" (ase.utils.rotate's index())."""
+    (tmp_path / "r.traj").write_bytes(b"")
+    assert main(["view", str(tmp_path / "r.traj"), f"--rotations={rotations}", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --rotations {rotations!r} is not an ase gui rotation: give comma-separated "
+                   "angles in degrees, each followed by its axis x, y or z (e.g. 90y or -90x,30z)"], err
+
+
+def test_view_takes_negative_and_several_rotations(tmp_path, capsys):
+    import shlex
+
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    write(tmp_path / "r.traj", make_chain(3))
+    assert main(["view", str(tmp_path / "r.traj"), "--rotations=-90x,30z", "--dry-run"]) == 0
+    assert "--rotations=-90x,30z" in shlex.split(capsys.readouterr().out)   # '=': ase gui's parser takes it
+
+
+@pytest.mark.skipif(os.name != "posix" or sys.platform == "darwin", reason="X11 systems only")
+def test_view_without_a_display_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
+    """Issue 20: without $DISPLAY ase gui printed its usage text and a TclError."""
+    import subprocess as sp
+
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    write(tmp_path / "r.traj", make_chain(3))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setattr(sp, "run", lambda *a, **k: pytest.fail("ase gui was started"))
+    assert main(["view", str(tmp_path / "r.traj")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ase-bubbles: error: view needs a display for the ase gui window "
+                                               "and $DISPLAY is not set"), err
+
+
+def test_demo_outdir_that_is_a_file_is_named(tmp_path, capsys):
+    """Issue 20: `demo --outdir notes.txt` said `[Errno 17] File exists`."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    assert main(["demo", "--outdir", str(notes), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"]
+    assert main(["demo", "--outdir", str(notes / "sub"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: --outdir {notes / 'sub'}: cannot create the "
+                                               "folder ("), err   # (Not a directory) on Linux
+    assert notes.read_text() == "my notes\n"

@@ -406,3 +406,14 @@ def test_scene_at_a_model_limit_is_one_line_exit_2(tmp_path, capsys):
     assert err[-1].startswith("ase-bubbles: error:") and "Morse-Witten" in err[-1]
     data, attrs = read_sweep(tmp_path / "limit.h5")
     assert not attrs["complete"] and len(data["length"]) > 0
+
+
+def test_an_outdir_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL + '[outputs]\nh5 = "{name}.h5"\n')
+    assert main(["run", str(scene), "--outdir", str(notes), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"]
+    with pytest.raises(ValueError, match=r"^outdir .*notes.txt is a file, not a folder$"):
+        run_scene(load_scene(scene), outdir=str(notes))
