@@ -11,6 +11,8 @@ Units: g is a force per bubble in the model's force unit (k_b·D or γD),
 0 ≤ g ≤ :data:`MAX_G` = 1; positions in D.
 """
 
+import numbers
+
 import numpy as np
 
 from .bodyforce import BodyForce
@@ -24,13 +26,15 @@ MAX_G = 1.0
 
 
 def check_g(name, g):
-    """g as a float: a finite force per bubble in [0, :data:`MAX_G`] (k_b·D or γD), or ``ValueError`` naming ``name``."""
-    value = check_number(f"{name} (force per bubble, k_b*D or gamma*D)", g, low=0.0)
-    if value > MAX_G:
-        raise ValueError(f"{name} (force per bubble, k_b*D or gamma*D) must lie in [0, {MAX_G:g}], got {value:g}: "
-                         "one unit already overlaps two soft spheres by a whole diameter and is half the largest "
-                         "contact force a Morse-Witten bubble holds (2.0 gamma*D)")
-    return value
+    """g as a float: a finite force per bubble in [0, :data:`MAX_G`] (k_b·D or γD), or ``ValueError``
+    naming ``name``."""
+    try:
+        return check_number(f"{name} (force per bubble, k_b*D or gamma*D)", g, low=0.0, high=MAX_G)
+    except ValueError as exc:
+        if isinstance(g, bool) or not isinstance(g, numbers.Real):
+            raise
+        raise ValueError(f"{exc}: one unit already overlaps two soft spheres by a whole diameter and is half the "
+                         "largest contact force a Morse-Witten bubble holds (2.0 gamma*D)") from None
 
 
 def check_direction(name, direction):

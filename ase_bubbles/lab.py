@@ -157,7 +157,8 @@ def _rpm_for(ratio, unit, delta, v):
 
 
 def _ratio(model, rpm, inputs, names):
-    """k/γ or k/k_b of the keyword arguments ``inputs`` of :func:`trap_ratio` at ``rpm``, checked, without a warning."""
+    """k/γ or k/k_b of the keyword arguments ``inputs`` of :func:`trap_ratio` at ``rpm``, checked, without a
+    warning."""
     unit = _stiffness(model, inputs["surface_tension"], inputs["stiffness"], names)
     return trap_constant(rpm, inputs["liquid_density"], inputs["particle_density"], inputs["diameter"],
                          inputs["volume"], names) / unit

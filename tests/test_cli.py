@@ -476,7 +476,8 @@ def test_demo_outdir_that_is_a_file_is_named(tmp_path, capsys):
     notes = tmp_path / "notes.txt"
     notes.write_text("my notes\n")
     assert main(["demo", "--outdir", str(notes), "--no-progress"]) == 2
-    assert capsys.readouterr().err.strip().splitlines() == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"], err
     assert main(["demo", "--outdir", str(notes / "sub"), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: --outdir {notes / 'sub'}: cannot create the "

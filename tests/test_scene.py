@@ -414,6 +414,7 @@ def test_an_outdir_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text(SMALL + '[outputs]\nh5 = "{name}.h5"\n')
     assert main(["run", str(scene), "--outdir", str(notes), "--no-progress"]) == 2
-    assert capsys.readouterr().err.strip().splitlines() == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"], err
     with pytest.raises(ValueError, match=r"^outdir .*notes.txt is a file, not a folder$"):
         run_scene(load_scene(scene), outdir=str(notes))
