@@ -30,7 +30,7 @@ from .calculators import MODELS
 from .protocol.branches import BRANCH_DEFAULTS
 from .protocol.settings import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
 from .protocol.sweep import SweepError
-from .validation import check_outputs, check_seed
+from .validation import check_outputs, check_seed, make_folder
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
 EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
@@ -214,12 +214,19 @@ def _add_lab_options(p, rpm_help="trap from the experiment instead of --k: rotat
     g.add_argument("--stiffness", type=_positive, default=None, help="soft-sphere pair stiffness k_b, N/m")
 
 
+#: The options of the :mod:`ase_bubbles.lab` inputs, by parameter name: how its messages name them here.
+LAB_OPTIONS = {"rpm": "--rpm", "liquid_density": "--liquid-density", "particle_density": "--density",
+               "diameter": "--diameter", "volume": "--volume", "surface_tension": "--surface-tension",
+               "stiffness": "--stiffness", "length": "--length", "ratio": "--ratio"}
+
+
 def _lab_inputs(args):
-    """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line."""
+    """The keyword arguments of :func:`ase_bubbles.lab.trap_ratio` given on the command line (and ``names``)."""
     if args.density is None or (args.diameter is None and args.volume is None):
         raise ValueError("the experiment needs --density (g/cm^3) and --diameter (mm) or --volume (mm^3)")
     return dict(liquid_density=args.liquid_density, particle_density=args.density, diameter=args.diameter,
-                volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness)
+                volume=args.volume, surface_tension=args.surface_tension, stiffness=args.stiffness,
+                names=LAB_OPTIONS)
 
 
 def _trap_ratio(args, default=None):
@@ -289,8 +296,9 @@ def build_parser():
     p.add_argument("--from", dest="start", type=_positive, default=None, help="first L/D (default N)")
     p.add_argument("--to", type=_positive, required=True, help="last L/D")
     p.add_argument("--step", type=_positive, required=True, help="|Delta L| per recorded step, in D")
-    p.add_argument("--transition-tol", type=_positive, default=DEFAULT_TRANSITION_TOL,
-                   help="locate each change of structure to this bracket, in D (default %(default)g)")
+    p.add_argument("--transition-tol", type=_positive, default=None,
+                   help="locate each change of structure to this bracket, in D (default 0.002, or --step "
+                        "if smaller)")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX, help="force tolerance (default %(default)g)")
     _add_optimizer_option(p)
     _add_stability_option(p)
@@ -340,7 +348,8 @@ def build_parser():
                                    "and as the model's energy unit.")
     p.add_argument("file", help="file to view")
     p.add_argument("--rotations", default=None,
-                   help="ase gui --rotations (default 90y: the tube axis z from left to right)")
+                   help="ase gui --rotations: comma-separated angles in degrees with their axis, e.g. 90y or "
+                        "--rotations=-90x,30z (default 90y: the tube axis z from left to right)")
     p.add_argument("--dry-run", action="store_true", help="print the ase gui command instead of running it")
 
     p = sub.add_parser("lab", help="convert experiment units (rpm, g/cm^3, mm, mN/m) to k/gamma or k/k_b",
@@ -418,6 +427,35 @@ def _model_limit(exc, args, files):
     return f"{cause}: {where}; {kept} ({steps} steps)"
 
 
+def _transition_tol(args):
+    """The bracket of the located transitions: --transition-tol, else 0.002 D or --step if smaller; None with
+    --no-transitions."""
+    if getattr(args, "no_transitions", False):
+        return None
+    return min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol
+
+
+def _bifurcation_tol(args):
+    """The bracket of the located bifurcations (``--bifurcations``, ``--branches``), else None."""
+    return DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None
+
+
+def _check_brackets(args):
+    """The brackets the options set, against ``--step``, named as options (the settings refuse them as
+    ``transition_tol``, ``min_step``, ``bifurcation_tol``: no such options)."""
+    from .protocol.settings import MIN_LENGTH_TOL
+
+    tol = _bifurcation_tol(args)
+    if tol is not None and args.step < tol:
+        flag = "--branches" if args.branches else "--bifurcations"
+        raise ValueError(f"--step {args.step:g} is below the bifurcation bracket {tol:g} D that {flag} uses; "
+                         f"use --step >= {tol:g}")
+    for option, value in (("--transition-tol", args.transition_tol), ("--min-step", args.min_step)):
+        if value is not None and not MIN_LENGTH_TOL <= value <= args.step:
+            raise ValueError(f"{option} {value:g} must lie in [{MIN_LENGTH_TOL:g}, {args.step:g}] D "
+                             f"(at least the round-off floor, at most --step {args.step:g})")
+
+
 def _check_start(args):
     """``--from`` no larger than the chain's length N (D): the bubbles must touch both caps."""
     if args.start is not None and args.start > args.n:
@@ -433,6 +471,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
     _check_start(args)
+    _check_brackets(args)
     overwrite = args.overwrite if overwrite is None else overwrite
     check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
@@ -440,9 +479,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
     atoms = make_system(args.model, args.n, k, length=args.start, seed=args.seed, **params)
     t0 = time.perf_counter()
-    tol = None if args.no_transitions else (
-        min(DEFAULT_TRANSITION_TOL, args.step) if args.transition_tol is None else args.transition_tol)
-    bifurcation_tol = DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None
+    tol, bifurcation_tol = _transition_tol(args), _bifurcation_tol(args)
     branches = {"depth": args.branch_depth, "width": args.branch_width} if args.branches else None
     try:
         result = sweep(atoms, to=args.to, step=args.step, settings=_settings(args, tol, bifurcation_tol), h5=out,
@@ -473,14 +510,14 @@ def _run_diagram(args):
 
     ks = parse_range(args.k)
     _check_start(args)
+    _check_brackets(args)
     check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
     result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                      workers=args.workers, progress=not args.no_progress, seed=args.seed,
-                     settings=_settings(args, args.transition_tol,
-                                        DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None),
+                     settings=_settings(args, _transition_tol(args), _bifurcation_tol(args)),
                      cycle=args.cycle,
                      branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
                      overwrite=args.overwrite, **params)
@@ -519,6 +556,8 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
+    if args.outdir is not None:
+        make_folder("--outdir", args.outdir)
     t0 = time.perf_counter()
     runs = run_scene(scene, outdir=args.outdir, progress=not args.no_progress, overwrite=args.overwrite)
     elapsed = time.perf_counter() - t0
@@ -561,12 +600,15 @@ def _run_view(args):
     import subprocess
     import tempfile
 
-    from .aseio import SIDE_VIEW, gui_command
+    from .aseio import SIDE_VIEW, check_display, check_rotations, gui_command
 
+    rotations = SIDE_VIEW if args.rotations is None else check_rotations("--rotations", args.rotations)
     if not os.path.exists(args.file):
         raise ValueError(f"{args.file}: no such file")
+    if not args.dry_run:
+        check_display()
     with tempfile.TemporaryDirectory(prefix="ase-bubbles-view-") as workdir:
-        command = gui_command(args.file, workdir, rotations=args.rotations or SIDE_VIEW)
+        command = gui_command(args.file, workdir, rotations=rotations)
         if args.dry_run:
             print(shlex.join(command))
             return 0
@@ -582,8 +624,12 @@ def _run_lab(args):
     unit = "gamma" if args.model == "mw" else "k_b"
     if (args.rpm is None) == (args.ratio is None):
         raise ValueError("give one of --rpm (to get the ratio) and --ratio (to get the rpm)")
-    rpm = args.rpm if args.ratio is None else lab.rotation_rate(args.model, args.ratio, **inputs)
-    ratio = lab.trap_ratio(args.model, rpm, **inputs)
+    if args.length is not None:
+        lab.check_input("length", args.length, LAB_OPTIONS)
+    if args.ratio is None:
+        rpm, ratio = args.rpm, lab.trap_ratio(args.model, args.rpm, **inputs)
+    else:
+        rpm, ratio = lab.rotation_rate(args.model, args.ratio, **inputs), args.ratio
     d, v = lab.particle_size(args.diameter, args.volume)
     print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, "
           f"delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")
@@ -635,7 +681,7 @@ def main(argv=None):
         if args.command == "run":
             return _run_scene(args)
         if args.command == "demo":
-            os.makedirs(args.outdir, exist_ok=True)
+            make_folder("--outdir", args.outdir)
             base = os.path.join(args.outdir, "demo")
             return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
         return _run_sweep(args, args.out, args.traj, args.plot)

@@ -2,6 +2,7 @@
 
 import concurrent.futures as cf
 import json
+import os
 import subprocess
 import sys
 
@@ -84,7 +85,7 @@ def test_diagram_cycle_prints_the_decompression(tmp_path, capsys):
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.01",
       "--no-transitions", "--out", "x.h5"], "--no-transitions"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--transition-tol", "0.5", "--out", "x.h5"],
-     "transition_tol"),
+     "--transition-tol 0.5 must lie in [1e-10, 0.1] D"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--seed", "-1", "--out", "x.h5"], "--seed"),
     (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "1e-13", "--out", "x.h5"], "number of steps"),
     (["diagram", "--n", "10", "--k", "0:1e6:1e-6", "--to", "3", "--step", "0.1", "--out", "x.h5"], "number of columns"),
@@ -273,7 +274,7 @@ def test_view_builds_the_ase_gui_command(tmp_path, capsys):
     assert main(["view", str(traj), "--dry-run"]) == 0
     command = shlex.split(capsys.readouterr().out)
     assert command[:4] == [sys.executable, "-m", "ase", "gui"]
-    assert command[command.index("--rotations") + 1] == "90y"               # side-on: z left to right
+    assert "--rotations=90y" in command                                     # side-on: z left to right
     config = command[command.index("--configfile") + 1]
     assert config.endswith("gui.ini") and "covalent_radii = {'X': 0.5}" in open(config).read()
     assert command[-1] == str(traj)
@@ -350,3 +351,135 @@ def test_existing_plot_and_traj_refused_without_overwrite(tmp_path, capsys):
 def test_help_lists_the_exit_status():
     proc = run("--help")
     assert proc.returncode == 0 and "exit status" in proc.stdout and "3 diagram" in proc.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rpm", "1e6", "--diameter", "3", "--surface-tension", "35"], ["k/γ = 4.42e+06", "--rpm 1e+06 given"]),
+    (["--rpm", "300", "--diameter", "3000", "--surface-tension", "35"], ["--diameter 3000 looks given in µm"]),
+    (["--rpm", "300", "--diameter", "3", "--surface-tension", "0.035"],
+     ["--surface-tension 0.035 looks given in N/m, not mN/m"]),
+])
+def test_lab_warns_in_one_line_naming_the_option_that_looks_off(args, words, capsys):
+    assert main(["lab", "--density", "0.0012", *args]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ase-bubbles: warning: k/γ = "), err
+    assert all(word in err[0] for word in words), err[0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--rpm", "1e300"], "--rpm (rotation rate, rpm) must lie in [0, 1e+07], got 1e+300"),
+    (["--ratio", "1e300"], "--ratio (k/γ; at most 1e+07 rpm for these inputs) must lie in [0, 4.41529e+08]"),
+    (["--rpm", "300", "--length", "1e300"], "--length (mm) must lie in (0, 1e+06], got 1e+300"),
+])
+def test_lab_refuses_overflowing_inputs_naming_the_option(args, message, capsys):
+    assert main(["lab", "--density", "0.0012", "--diameter", "3", "--surface-tension", "35", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {message}"), err
+
+
+SW = ["sweep", "--model", "soft", "--n", "4", "--k", "0.4", "--to", "3.5", "--step", "0.1", "--no-progress"]
+DG = ["diagram", "--model", "soft", "--n", "3", "--k", "0.2,0.3", "--to", "2.8", "--step", "0.1", "--no-progress",
+      "--workers", "1"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (SW + ["--bifurcations", "--step", "1e-7", "--to", "3.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --bifurcations uses; use --step >= 1e-06"),
+    (SW + ["--branches", "--step", "1e-7", "--to", "3.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --branches uses; use --step >= 1e-06"),
+    (DG + ["--bifurcations", "--step", "1e-7", "--to", "2.99999"],
+     "--step 1e-07 is below the bifurcation bracket 1e-06 D that --bifurcations uses"),
+    (SW + ["--transition-tol", "1e-300"], "--transition-tol 1e-300 must lie in [1e-10, 0.1] D"),
+    (DG + ["--min-step", "0.2"], "--min-step 0.2 must lie in [1e-10, 0.1] D"),
+], ids=["sweep-bifurcations", "sweep-branches", "diagram-bifurcations", "transition-tol", "min-step"])
+def test_brackets_against_the_step_name_the_options(args, message, tmp_path, capsys):
+    """Issue 20: `SW --bifurcations --step 1e-7` said `bifurcation_tol (D) must lie in (0, 1e-07]`: no such option."""
+    assert main(args + ["--out", str(tmp_path / "x.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {message}"), err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_diagram_transition_bracket_defaults_to_the_step_if_smaller(tmp_path):
+    """A diagram with --step below the default bracket 0.002 D ran into `transition_tol` before: as a sweep,
+    the bracket is the step then."""
+    from ase_bubbles.cli import _transition_tol, build_parser
+
+    args = build_parser().parse_args(DG + ["--step", "0.001", "--out", "x.h5"])
+    assert _transition_tol(args) == 0.001
+    args = build_parser().parse_args(DG + ["--out", "x.h5"])
+    assert _transition_tol(args) == 0.002
+
+
+def test_export_names_the_file_and_what_it_is(tmp_path, capsys):
+    """Issue 20: `export notes.txt`/`zero.h5`/`sweep.traj` said "file signature not found" (h5py's words)."""
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    (tmp_path / "zero.h5").write_bytes(b"")
+    write(tmp_path / "sweep.traj", make_chain(3))
+    expected = {"notes.txt": "notes.txt is not an HDF5 file, not a sweep or diagram file (9 bytes)",
+                "zero.h5": "zero.h5 is empty (0 bytes), not a sweep or diagram file",
+                "sweep.traj": "sweep.traj is an ASE trajectory (open it with ase gui), not a sweep or diagram file"}
+    for name, message in expected.items():
+        path = tmp_path / name
+        assert main(["export", str(path), "--out", str(tmp_path / "x.extxyz")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: {tmp_path / message}"), err
+    assert not (tmp_path / "x.extxyz").exists()
+
+
+@pytest.mark.parametrize("rotations", ["garbage", "90", "x", "90q", "90y,", "infx"])
+def test_view_rotations_are_checked_naming_the_option(rotations, tmp_path, capsys):
+    """Issue 20: `view --rotations garbage` said "substring not found" (ase.utils.rotate's index())."""
+    (tmp_path / "r.traj").write_bytes(b"")
+    assert main(["view", str(tmp_path / "r.traj"), f"--rotations={rotations}", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --rotations {rotations!r} is not an ase gui rotation: give comma-separated "
+                   "angles in degrees, each followed by its axis x, y or z (e.g. 90y or -90x,30z)"], err
+
+
+def test_view_takes_negative_and_several_rotations(tmp_path, capsys):
+    import shlex
+
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    write(tmp_path / "r.traj", make_chain(3))
+    assert main(["view", str(tmp_path / "r.traj"), "--rotations=-90x,30z", "--dry-run"]) == 0
+    assert "--rotations=-90x,30z" in shlex.split(capsys.readouterr().out)   # '=': ase gui's parser takes it
+
+
+@pytest.mark.skipif(os.name != "posix" or sys.platform == "darwin", reason="X11 systems only")
+def test_view_without_a_display_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
+    """Issue 20: without $DISPLAY ase gui printed its usage text and a TclError."""
+    import subprocess as sp
+
+    from ase.io import write
+
+    from ase_bubbles import make_chain
+
+    write(tmp_path / "r.traj", make_chain(3))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setattr(sp, "run", lambda *a, **k: pytest.fail("ase gui was started"))
+    assert main(["view", str(tmp_path / "r.traj")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ase-bubbles: error: view needs a display for the ase gui window "
+                                               "and $DISPLAY is not set"), err
+
+
+def test_demo_outdir_that_is_a_file_is_named(tmp_path, capsys):
+    """Issue 20: `demo --outdir notes.txt` said `[Errno 17] File exists`."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    assert main(["demo", "--outdir", str(notes), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"], err
+    assert main(["demo", "--outdir", str(notes / "sub"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: --outdir {notes / 'sub'}: cannot create the "
+                                               "folder ("), err   # (Not a directory) on Linux
+    assert notes.read_text() == "my notes\n"

@@ -166,6 +166,13 @@ BAD = [
     ('[bubbles]\nn = 5\n[bubbles.parameters]\ncaps = "none"\n', "set walls in [caps]", 4),
     ('[bubbles]\nn = 5\n[gravity]\ng = 0.1\ndirection = [0, 0, 2]\n', "gravity.direction must be a unit", 5),
     ('[bubbles]\nn = 5\nmodel = "mw"\ndiameters = [1, 1, 1, 1, 1]\n', "bubbles.diameters", 4),
+    # issue 20: a cylinder narrower than a bubble ran six "straight" steps; g = 1e300 never ended
+    ('[bubbles]\nn = 6\n[confinement]\ncylinder_diameter = 0.5\n',
+     "confinement.cylinder_diameter (D_c in D, wider than the largest bubble) must lie in (1, inf), got 0.5", 4),
+    ('[bubbles]\nn = 3\ndiameters = [1, 2, 1]\n[confinement]\ncylinder_diameter = 1.5\n',
+     "confinement.cylinder_diameter (D_c in D, wider than the largest bubble) must lie in (2, inf), got 1.5", 5),
+    ('[bubbles]\nn = 5\n[gravity]\ng = 1e300\n',
+     "gravity.g (force per bubble, k_b*D or gamma*D) must lie in [0, 1], got 1e+300: one unit already overlaps", 4),
     ('[bubbles\nn = 5\n', "1:9: invalid TOML", None),
     ('[confinement]\ntrap = 0.4\n', "bubbles.n is required", None),
 ]
@@ -399,3 +406,15 @@ def test_scene_at_a_model_limit_is_one_line_exit_2(tmp_path, capsys):
     assert err[-1].startswith("ase-bubbles: error:") and "Morse-Witten" in err[-1]
     data, attrs = read_sweep(tmp_path / "limit.h5")
     assert not attrs["complete"] and len(data["length"]) > 0
+
+
+def test_an_outdir_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL + '[outputs]\nh5 = "{name}.h5"\n')
+    assert main(["run", str(scene), "--outdir", str(notes), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"], err
+    with pytest.raises(ValueError, match=r"^outdir .*notes.txt is a file, not a folder$"):
+        run_scene(load_scene(scene), outdir=str(notes))
