@@ -261,3 +261,42 @@ def test_branch_options_without_branches_are_refused(flag, tmp_path, capsys):
               flag, "2", "--out", str(tmp_path / "s.h5")])
     assert info.value.code == 2 and f"{flag} needs --branches" in capsys.readouterr().err
     assert not (tmp_path / "s.h5").exists()
+
+
+@pytest.mark.skipif(os.name != "posix", reason="needs a pseudo-terminal")
+def test_a_hundred_thousand_bubbles_show_progress_before_the_first_step(tmp_path):
+    """N = 100 000 (a scene; 6 s a step): the progress bar is drawn on the terminal before the first
+    step is done — 0/5 — not only once the work is over.  The run is killed after that line."""
+    import fcntl
+    import pty
+    import select
+    import struct
+    import termios
+
+    scene = tmp_path / "big.toml"
+    scene.write_text('name = "big"\n[bubbles]\nn = 100000\nmodel = "soft"\n[confinement]\ntrap = 0.4\n'
+                     '[protocol]\nkind = "compress"\nto = 99999.8\nstep = 0.05\n[outputs]\nh5 = "{name}.h5"\n')
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: a terminal 120 columns wide, as a user's
+        os.chdir(tmp_path)
+        os.environ.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        os.execv(sys.executable, [sys.executable, "-m", "ase_bubbles.cli", "run", str(scene)])
+    fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+    seen = b""
+    try:
+        deadline = time.monotonic() + 120
+        while b"step/s" not in seen and b"/5 [" not in seen and time.monotonic() < deadline:
+            ready, _, _ = select.select([fd], [], [], 1.0)
+            if ready:
+                try:
+                    seen += os.read(fd, 4096)
+                except OSError:
+                    break
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(fd)
+    first = seen.replace(b"\r", b"\n").decode(errors="replace").strip().splitlines()
+    bars = [line for line in first if "/5 [" in line]
+    assert bars, seen
+    assert "0/5 [" in bars[0] and "soft N=100000" in bars[0]
