@@ -473,7 +473,9 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     _check_start(args)
     _check_brackets(args)
     overwrite = args.overwrite if overwrite is None else overwrite
-    check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
+    # with --branches an interrupted run's file is resumed: sweep() tells it from a file to keep
+    check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite or args.branches,
+                  images=("--plot",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
     params = _calculator_parameters(args)
     k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])

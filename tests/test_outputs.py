@@ -310,12 +310,25 @@ def test_an_interrupted_branch_tree_is_incomplete_and_the_same_command_builds_it
         _tree_sweep(out, traj, above_the_pitchfork, branches={"width": 2})
 
 
-def test_the_cli_branch_tree_file_has_its_kind(tmp_path, capsys):
+def test_the_cli_resumes_an_interrupted_branch_tree_and_its_file_has_its_kind(tmp_path, capsys, monkeypatch):
+    import ase_bubbles.protocol.sweep as sweep_module
+
     out = str(tmp_path / "t.h5")
-    assert main([*SW, "--branches", "--out", out]) == 0
-    assert "branch" in capsys.readouterr().out
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_module, "branch_tree", interrupted)
+    assert main([*SW, "--branches", "--out", out]) == 130
+    assert not read_sweep(out)[1]["complete"]
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert main([*SW, "--branches", "--out", out]) == 0  # the same command, no --overwrite
+    assert "the main path (6 steps) of the interrupted run read" in capsys.readouterr().out
     with h5py.File(out) as h5:
-        assert h5.attrs["kind"] == "sweep" and h5.attrs["complete"] and "branches" in h5
+        assert h5.attrs["kind"] == "sweep" and h5.attrs["complete"] and "coexisting_count" in h5
+    assert main([*SW, "--branches", "--out", out]) == 2  # complete now: kept without --overwrite
+    assert "exists" in capsys.readouterr().err
 
 
 def test_sweep_branches_needs_the_bifurcations(tmp_path):
