@@ -11,7 +11,8 @@ converge (flagged in the files); 2 refused before any work (bad input, an
 output that exists without ``--overwrite``, clashing or unwritable outputs) or
 stopped at a model limit (the partial file kept, ``complete = False``); 3 a
 diagram with failed columns (stored with their reason; run it again to retry
-them); 130 interrupted (Ctrl-C).
+them); 130 interrupted (Ctrl-C); 143 a diagram terminated by SIGTERM (the finished
+columns saved).
 """
 
 import argparse
@@ -31,7 +32,7 @@ from .validation import check_outputs, check_seed
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
 EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
-              3: "diagram: some columns failed", 130: "interrupted"}
+              3: "diagram: some columns failed", 130: "interrupted", 143: "diagram: terminated (SIGTERM)"}
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -475,7 +476,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
 
 def _run_diagram(args):
-    from .protocol.diagram import diagram, parse_range
+    from .protocol.diagram import Terminated, diagram, parse_range
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
@@ -484,13 +485,18 @@ def _run_diagram(args):
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
-    result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
-                     workers=args.workers, progress=not args.no_progress, seed=args.seed,
-                     settings=_settings(args, args.transition_tol,
-                                        DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None),
-                     cycle=args.cycle,
-                     branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
-                     overwrite=args.overwrite, **params)
+    try:
+        result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
+                         workers=args.workers, progress=not args.no_progress, seed=args.seed,
+                         settings=_settings(args, args.transition_tol,
+                                            DEFAULT_BIFURCATION_TOL if args.bifurcations or args.branches else None),
+                         cycle=args.cycle,
+                         branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
+                         overwrite=args.overwrite, **params)
+    except Terminated as stop:  # SIGTERM: the workers stopped, the finished columns saved
+        print(f"ase-bubbles: terminated (SIGTERM); {args.out} holds every finished column: run the same "
+              "command again to resume", file=sys.stderr)
+        return stop.code
     elapsed = time.perf_counter() - t0
     if args.plot and result.columns:  # nothing to draw if every column failed
         plot_diagram(result, args.plot)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ase_bubbles.protocol.diagram import Diagram, diagram, parse_range, read_diagram, run_column
+from ase_bubbles.protocol.settings import SweepSettings
 from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -55,7 +56,7 @@ def test_resume_skips_finished_columns(tmp_path):
         result = diagram(ks=[0.3, 0.6], out=out, executor=second, **SMALL)
     assert second.submitted == [0.6]
     assert result.ks.tolist() == [0.3, 0.6]
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(ValueError, match="made with --step 0.1"):
         diagram(ks=[0.3], out=out, **{**SMALL, "step": 0.2})
 
 
@@ -187,7 +188,7 @@ def test_other_settings_replaced_only_with_overwrite(tmp_path):
     out = str(tmp_path / "d.h5")
     with CountingExecutor() as pool:
         diagram(ks=[0.3], out=out, executor=pool, **SMALL)
-    with pytest.raises(ValueError, match="other settings.*sweep_step"):
+    with pytest.raises(ValueError, match=r"made with --step 0.1 \(this run: --step 0.2\)"):
         diagram(ks=[0.3], out=out, **{**SMALL, "step": 0.2})
     with CountingExecutor() as pool:
         diagram(ks=[0.3], out=out, executor=pool, overwrite=True, **{**SMALL, "step": 0.2})
@@ -352,3 +353,185 @@ def test_the_decompression_does_not_depend_on_whether_branches_are_followed():
     assert back and "branches" in tree
     for key in back + ["hysteresis_length"]:
         assert np.array_equal(plain[key], tree[key]), key
+
+
+#: The issue's DG: soft N = 3, L 3 -> 2.8 D, three steps per column (fast, in this process).
+TINY = dict(model="soft", n=3, to=2.8, step=0.1)
+
+
+@pytest.mark.parametrize("made, given, words", [
+    ({"cycle": True}, {}, "made with --cycle (this run: no --cycle): give --cycle to resume it"),
+    ({}, {"cycle": True}, "made with no --cycle (this run: --cycle): leave out --cycle to resume it"),
+    ({"branches": {"depth": 1, "width": 8}, "bifurcation_tol": 1e-6}, {},
+     "made with --branches --branch-depth 1 --branch-width 8 (this run: no --branches): give --branches "
+     "--branch-depth 1 --branch-width 8 to resume it"),
+    ({"branches": {"depth": 1, "width": 8}, "bifurcation_tol": 1e-6},
+     {"branches": {"depth": 2, "width": 8}, "bifurcation_tol": 1e-6}, "--branch-depth 1 --branch-width 8 (this run: "
+     "--branches --branch-depth 2 --branch-width 8)"),
+    ({"bifurcation_tol": 1e-6}, {}, "made with --bifurcations (bifurcation_tol 1e-06) (this run: no --bifurcations)"),
+    ({"law": "hertz"}, {}, "made with --law hertz (this run: no --law): give --law hertz to resume it"),
+    ({}, {"step": 0.05}, "made with --step 0.1 (this run: --step 0.05): give --step 0.1 to resume it"),
+    ({}, {"settings": SweepSettings(max_kicks=2)}, "made with max_kicks=6 (this run: max_kicks=2)"),
+], ids=["cycle-left-off", "cycle-added", "branches-left-off", "branch-depth", "bifurcations-left-off",
+        "law-left-off", "step", "python-only-setting"])
+def test_a_resume_with_other_settings_is_refused_naming_the_options(made, given, words, tmp_path):
+    """Issue 20 ("Resume"): every stored setting is compared, those the file has and this run lacks too
+    (a resume that left --cycle off computed new columns without decompression and dropped the attribute)."""
+    out = tmp_path / "cyc.h5"
+    diagram(ks=[0.2, 0.3], out=str(out), executor=_Serial(), **TINY, **made)
+    before = out.read_bytes()
+    with CountingExecutor() as pool, pytest.raises(ValueError) as info:
+        diagram(ks=[0.2, 0.3, 0.4], out=str(out), executor=pool, **{**TINY, **given})
+    assert f"{out} holds a diagram " in str(info.value) and words in str(info.value), str(info.value)
+    assert "or --overwrite (overwrite=True) to replace it" in str(info.value)
+    assert pool.submitted == [] and out.read_bytes() == before
+
+
+def _damage(path, how):
+    """Damage the column k=0.3 of the diagram file ``path`` by hand (with h5py, as a user might)."""
+    with h5py.File(path, "a") as h5:
+        column = h5["columns/k=0.3"]
+
+        def replace(name, value):
+            del column[name]
+            column[name] = value
+
+        if how == "positions-deleted":
+            del column["positions"]
+        elif how == "length-cut":
+            replace("length", column["length"][:2])
+        elif how == "structure-integers":
+            replace("structure", np.arange(len(column["length"])))
+        elif how == "k-changed":
+            column.attrs["k"] = 0.35
+        elif how == "k-deleted":
+            del column.attrs["k"]
+        elif how == "positions-shape":
+            replace("positions", column["positions"][:, :2])
+        elif how == "every-row-cut":  # consistent, but the sweep stops short of --to
+            for name in ("length", "structure", "notation", "cap_force", "contacts", "converged", "energy",
+                         "positions", "local_structure", "local_notation"):
+                replace(name, column[name][:2])
+
+
+@pytest.mark.parametrize("how, words", [
+    ("positions-deleted", "no positions dataset"),
+    ("length-cut", "length has 2 rows but cap_force, contacts, converged, energy and 5 more have 3; "
+                   "length runs from 3 to 2.9 D, not from 3 to 2.8 D"),
+    ("structure-integers", "structure holds int64 values, not text labels"),
+    ("k-changed", "its k attribute is 0.35, not the 0.3 of its name"),
+    ("k-deleted", "no k attribute"),
+    ("positions-shape", "positions has shape (3, 2, 3), not (3, 3, 3)"),
+    ("every-row-cut", "length runs from 3 to 2.9 D, not from 3 to 2.8 D"),
+])
+def test_a_damaged_column_is_computed_again_with_a_warning_naming_it(how, words, tmp_path):
+    """Issue 20 ("Resume"): a hand-damaged column was resumed as if intact and the file said complete.
+    Now the resume names the file, the column and what is wrong, computes that column again (equal to an
+    undamaged run's: the whole file byte for byte) and only then marks the file complete."""
+    from ase_bubbles.protocol.diagram import DamagedColumnWarning
+
+    whole, damaged = tmp_path / "whole.h5", tmp_path / "damaged.h5"
+    diagram(ks=[0.2, 0.3], out=str(whole), executor=_Serial(), **TINY)
+    damaged.write_bytes(whole.read_bytes())
+    _damage(damaged, how)
+    with CountingExecutor() as pool, pytest.warns(DamagedColumnWarning) as caught:
+        result = diagram(ks=[0.2, 0.3], out=str(damaged), executor=pool, **TINY)
+    [message] = [str(w.message) for w in caught if w.category is DamagedColumnWarning]
+    assert message == f"{damaged}: column k=0.3 is damaged ({words}); computing it again"
+    assert pool.submitted == [0.3] and result.ks.tolist() == [0.2, 0.3]
+    assert read_diagram(str(damaged)).attrs["complete"]
+    assert damaged.read_bytes() == whole.read_bytes()
+
+
+class _Interrupted(cf.ThreadPoolExecutor):
+    """Every column ends with a KeyboardInterrupt before it runs."""
+
+    def submit(self, fn, *args, **kwargs):
+        future = cf.Future()
+        future.set_exception(KeyboardInterrupt())
+        return future
+
+
+def test_a_damaged_column_not_computed_again_leaves_the_file_incomplete(tmp_path):
+    """An interrupted resume drops the damaged column (out of the file, still among its ks) and marks the
+    file incomplete; the next resume computes it.  A damaged column is computed again even where the resume
+    does not name its k (an intact one would be kept)."""
+    from ase_bubbles.protocol.diagram import DamagedColumnWarning
+
+    whole, damaged = tmp_path / "whole.h5", tmp_path / "damaged.h5"
+    diagram(ks=[0.2, 0.3], out=str(whole), executor=_Serial(), **TINY)
+    damaged.write_bytes(whole.read_bytes())
+    _damage(damaged, "positions-deleted")
+    with pytest.warns(DamagedColumnWarning), pytest.raises(KeyboardInterrupt), _Interrupted(1) as pool:
+        diagram(ks=[0.2, 0.3], out=str(damaged), executor=pool, **TINY)
+    stored = read_diagram(str(damaged))
+    assert not stored.attrs["complete"] and stored.ks.tolist() == [0.2] and stored.attrs["ks"].tolist() == [0.2, 0.3]
+    with CountingExecutor() as pool:
+        diagram(ks=[0.2, 0.3], out=str(damaged), executor=pool, **TINY)
+    assert pool.submitted == [0.3] and damaged.read_bytes() == whole.read_bytes()
+    _damage(damaged, "k-changed")
+    with CountingExecutor() as pool, pytest.warns(DamagedColumnWarning, match="column k=0.3 is damaged"):
+        result = diagram(ks=[0.2], out=str(damaged), executor=pool, **TINY)
+    assert pool.submitted == [0.3] and result.ks.tolist() == [0.2]
+    assert damaged.read_bytes() == whole.read_bytes()
+
+
+def _add_branch(path, k, damage=False):
+    """Give column ``k`` of ``path`` a branch laid out as :func:`branch_groups` writes one (the main path's
+    datasets and the branch scalars); with ``damage``, positions of one bubble too few."""
+    from ase_bubbles.protocol.branches import BRANCH_DATASETS
+    from ase_bubbles.storage import write_group
+
+    with h5py.File(path, "a") as h5:
+        column = h5[f"columns/k={k:g}"]
+        branch = {name: column[name][()] for name in BRANCH_DATASETS if name in column}
+        branch.update({name: column[name][()] for name in column if name.startswith("bifurcation_")})
+        if damage:
+            branch["positions"] = branch["positions"][:, 1:]
+        scalars = {"parent": 0, "bifurcation": 0, "side": 1, "depth": 1, "joined_into": -1, "joined_at": np.nan}
+        write_group(column["branches"].create_group("1"), {**branch, **scalars}, {}, model="soft")
+
+
+def test_intact_files_of_every_layout_resume_without_a_warning(tmp_path):
+    """What :func:`column_datasets` requires is what :func:`run_column` writes, with and without
+    transitions, bifurcations, the decompression and branches; a branch tree is checked too."""
+    import warnings
+
+    from ase_bubbles.protocol.diagram import DamagedColumnWarning, column_datasets
+
+    layouts = {"plain": dict(transition_tol=None),
+               "all": dict(transition_tol=0.01, bifurcation_tol=1e-6, cycle=True,
+                           branches={"depth": 1, "width": 8})}
+    for name, options in layouts.items():
+        out = tmp_path / f"{name}.h5"
+        diagram(ks=[0.2, 0.3], out=str(out), executor=_Serial(), **TINY, **options)
+        stored = read_diagram(str(out))
+        for column in stored.columns:
+            assert sorted(column.data) == sorted(column_datasets(stored.attrs)), name
+        if name == "all":
+            _add_branch(out, 0.3)
+        with CountingExecutor() as pool, warnings.catch_warnings():
+            warnings.simplefilter("error", DamagedColumnWarning)
+            diagram(ks=[0.2, 0.3], out=str(out), executor=pool, **TINY, **options)
+        assert pool.submitted == [] and read_diagram(str(out)).attrs["complete"]
+    _add_branch(tmp_path / "all.h5", 0.2, damage=True)
+    with CountingExecutor() as pool, pytest.warns(DamagedColumnWarning, match=r"column k=0.2 is damaged "
+                                                  r"\(branches/1/positions has shape \(3, 2, 3\), not \(3, 3, 3\)\)"):
+        diagram(ks=[0.2, 0.3], out=str(tmp_path / "all.h5"), executor=pool, **TINY, **layouts["all"])
+    assert pool.submitted == [0.2]
+
+
+def test_cli_names_a_damaged_column_in_one_warning_line(tmp_path, capsys):
+    from ase_bubbles.cli import main
+
+    out = tmp_path / "d.h5"
+    args = ["diagram", "--model", "soft", "--n", "3", "--k", "0.2,0.3", "--to", "2.8", "--step", "0.1",
+            "--no-progress", "--workers", "1", "--out", str(out)]
+    assert main(args) == 0
+    _damage(out, "structure-integers")
+    capsys.readouterr()
+    assert main(args) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ase-bubbles: warning: {out}: column k=0.3 is damaged (structure holds int64 values, not "
+                   "text labels); computing it again"]
+    assert read_diagram(str(out)).attrs["complete"]

@@ -76,7 +76,7 @@ def test_diagram_uses_the_sweep_attribute_names_and_units(tmp_path):
     # resuming with the same settings works on the new names (numeric ks compared as arrays)
     result = diagram(ks=[0.2, 0.5], out=out, **SMALL_DIAGRAM)  # nothing left to compute
     assert result.ks.tolist() == [0.2, 0.5]
-    with pytest.raises(ValueError, match="sweep_step"):
+    with pytest.raises(ValueError, match="--step 0.1 \\(this run: --step 0.05\\)"):
         diagram(ks=[0.2], out=out, workers=1, **{**SMALL_DIAGRAM, "step": 0.05})
 
 

@@ -31,7 +31,11 @@ datasets of the decompression prefixed ``decompression_`` and
 with attributes ``k`` and ``reason`` and the datasets of the steps it recorded
 before the failure.  Each column succeeds or fails on its own; ``complete`` is
 True only when every requested column finished, and a resume recomputes the
-failed ones.  Files of schema 1 (attributes ``schema``, ``fmax``, ...) are
+failed ones.  A resume needs every stored setting to equal the run's (a flag the
+file has and the run lacks included) and checks every stored column
+(:func:`column_datasets`, rows, shapes, kinds, k): a damaged one is computed
+again, with a :class:`DamagedColumnWarning` naming it (docs/files.md, "Resuming
+a diagram").  Files of schema 1 (attributes ``schema``, ``fmax``, ...) are
 still read.
 
 Parallel workers exit by themselves within about a second when the process
@@ -47,6 +51,7 @@ import concurrent.futures as cf
 import ctypes
 import dataclasses
 import multiprocessing
+import numbers
 import os
 import signal
 import sys
@@ -156,6 +161,18 @@ def column_name(k):
 def read_diagram(path):
     """Read a diagram HDF5 file into a :class:`Diagram`; ``ValueError`` naming ``path`` if it is no HDF5
     file or holds no diagram."""
+    with _open_diagram(path) as (h5, attrs):
+        columns = [Column(float(g.attrs["k"]), read_group(g, nested=("branches",))[0])
+                   for g in h5.get("columns", {}).values()]
+        failed = [Column(float(g.attrs["k"]), read_group(g)[0], str(g.attrs["reason"]))
+                  for g in h5.get("failed", {}).values()]
+    return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k))
+
+
+@contextmanager
+def _open_diagram(path):
+    """The open diagram file ``path`` and its root attributes (schema 1 renamed as in schema 2);
+    ``ValueError`` naming ``path`` if it is no HDF5 file or holds no diagram."""
     try:
         h5file = h5py.File(path, "r")
     except OSError as exc:
@@ -170,11 +187,7 @@ def read_diagram(path):
             attrs.update(kind="diagram", schema_version=1)
         if attrs.get("kind") != "diagram":
             raise ValueError(f"{path} is not a stability diagram file (kind {attrs.get('kind')!r})")
-        columns = [Column(float(g.attrs["k"]), read_group(g, nested=("branches",))[0])
-                   for g in h5.get("columns", {}).values()]
-        failed = [Column(float(g.attrs["k"]), read_group(g)[0], str(g.attrs["reason"]))
-                  for g in h5.get("failed", {}).values()]
-    return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k))
+        yield h5, attrs
 
 
 def write_diagram(path, attrs, columns, failed=()):
@@ -351,9 +364,11 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     to, step, start :
         Sweep from ``start`` (default N, just touching) to ``to`` in steps of ``step`` (D).
     out : str, optional
-        HDF5 file.  If it holds a diagram with the same settings, its finished
-        columns are kept and skipped and its failed ones computed again; any
-        other existing file is an error unless ``overwrite``.
+        HDF5 file.  If it holds a diagram with the same settings (every stored
+        one: a file made with ``cycle`` or ``branches`` needs them given), its
+        intact finished columns are kept and skipped, its failed and damaged
+        ones computed again (a :class:`DamagedColumnWarning` names each damaged
+        one); any other existing file is an error unless ``overwrite``.
     executor : concurrent.futures.Executor or dask.distributed.Client, optional
         Where the columns run (default: a process pool of ``workers`` processes,
         ``os.cpu_count()`` by default; a script using it needs the
@@ -400,19 +415,26 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         columns are saved first.
     KeyboardInterrupt
         After saving every column finished before or during the shutdown wait.
+    Terminated
+        On SIGTERM, with the default pool: the unfinished columns stopped, the finished ones
+        saved; a :class:`SystemExit` with code 143 (:func:`_sigterm_stops`).
     """
     workers = None if workers is None else check_int("workers", workers, low=1)
     ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
                                    fmax=fmax, optimizer=optimizer, transition_tol=transition_tol, min_step=min_step,
                                    stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
-    run = DiagramRun(out, attrs, *_resumed(out, attrs, overwrite))
-    todo = [k for k in ks if round(float(k), 12) not in run.done]
-    run.attrs["ks"] = sorted({round(float(k), 12) for k in ks} | set(run.done) | set(run.failed))
+    done, failed, replacing, damaged = _resumed(out, attrs, overwrite)
+    run = DiagramRun(out, attrs, done, failed, replacing)
+    requested = {round(float(k), 12) for k in ks}
+    again = sorted(damaged - requested)  # damaged columns of the file that this run does not name
+    todo = [float(k) for k in ks if round(float(k), 12) not in run.done] + again
+    run.attrs["ks"] = sorted(requested | set(run.done) | set(run.failed) | damaged)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(ks), initial=len(ks) - len(todo), unit="column", desc=f"{model} N={n} diagram",
+        total = len(ks) + len(again)
+        bar = tqdm(total=total, initial=total - len(todo), unit="column", desc=f"{model} N={n} diagram",
                    disable=None)
     try:
         run.compute(settings, todo, executor, workers, bar)
@@ -459,31 +481,215 @@ def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, par
     return ks, settings, attrs
 
 
+#: Root attributes that record the run, not its settings: not compared on a resume.
+_RUN_RECORD = ("ks", "complete", "failed_ks", "package_version")
+#: The option of ``ase-bubbles diagram`` that gives each stored setting (named in messages).
+_OPTIONS = {"model": "--model", "n": "--n", "seed": "--seed", "sweep_start": "--from", "sweep_to": "--to",
+            "sweep_step": "--step", "sweep_fmax": "--fmax", "sweep_optimizer": "--optimizer",
+            "sweep_stability_tol": "--stability-tol", "sweep_transition_tol": "--transition-tol",
+            "sweep_min_step": "--min-step", "param_law": "--law", "param_forces": "--forces"}
+
+
+class DamagedColumnWarning(UserWarning):
+    """A column of a diagram file being resumed is damaged (a dataset missing, cut short, of the wrong
+    kind, or a k that does not match its name): it is computed again."""
+
+
 def _resumed(out, attrs, overwrite):
-    """What an existing ``out`` contributes: ``(done, failed, replacing)`` — the finished and failed columns
-    of the same diagram (by k), and whether ``out`` is to be replaced (another diagram or file, with
-    ``overwrite``); a ValueError for another file without ``overwrite``."""
+    """What an existing ``out`` contributes: ``(done, failed, replacing, damaged)`` — the intact finished and
+    failed columns of the same diagram (by k), whether ``out`` is to be replaced (another diagram or file,
+    with ``overwrite``), and the ks of its damaged columns (each named in a :class:`DamagedColumnWarning`),
+    to be computed again.  A ValueError for another file, or a diagram made with other settings (every
+    stored setting is compared, flags included: a resume never mixes settings), without ``overwrite``."""
     if out is None:
-        return {}, {}, False
+        return {}, {}, False, set()
     check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
     if not os.path.exists(out):
-        return {}, {}, False
+        return {}, {}, False, set()
     try:
-        old = read_diagram(out)
+        with _open_diagram(out) as (_, old):
+            pass
     except (OSError, ValueError, KeyError) as exc:
         if not overwrite:
             raise ValueError(f"{out} exists and is not a diagram file ({exc}); choose another output "
                              "file, or overwrite=True (--overwrite) to replace it") from None
-        return {}, {}, True
-    differ = [key for key in attrs
-              if key not in ("package_version",) and not _same_value(old.attrs.get(key), attrs[key])]
+        return {}, {}, True, set()
+    differ = [key for key in sorted(set(attrs) | set(old))
+              if key not in _RUN_RECORD and not _same_value(old.get(key), attrs.get(key))]
     if differ and not overwrite:
-        raise ValueError(f"{out} holds a diagram with other settings ({', '.join(differ)}): choose "
-                         "another output file, or overwrite=True (--overwrite) to replace it")
+        implied = {"model": "units_", "branches": "sweep_bifurcation_tol"}  # the units, --bifurcations follow
+        differ = [key for key in differ if not any(key.startswith(implied[k]) for k in implied if k in differ)]
+        made = [_setting_text(key, old.get(key)) for key in differ]
+        given = ", ".join(_setting_text(key, attrs.get(key)) for key in differ)
+        gives = [text for text in made if not text.startswith("no ")]
+        leaves = [text.removeprefix("no ") for text in made if text.startswith("no ")]
+        fix = " and ".join(([f"give {', '.join(gives)}"] if gives else [])
+                           + ([f"leave out {', '.join(leaves)}"] if leaves else []))
+        raise ValueError(f"{out} holds a diagram made with {', '.join(made)} (this run: {given}): {fix} to "
+                         "resume it, choose another output file, or --overwrite (overwrite=True) to replace it")
     if differ:
-        return {}, {}, True
+        return {}, {}, True, set()
+    done, failed, damaged = {}, {}, set()
+    with _open_diagram(out) as (h5, _):
+        for kind in ("columns", "failed"):
+            for name, group in h5.get(kind, {}).items():
+                k, problems = _column_problems(name, group, attrs if kind == "columns" else None, old.get("ks"))
+                if problems:
+                    fate = "computing it again" if k is not None else "left out (no requested k has its name)"
+                    what = "column" if kind == "columns" else "failed column"
+                    warnings.warn(f"{out}: {what} {name} is damaged ({'; '.join(problems)}); {fate}",
+                                  DamagedColumnWarning, stacklevel=3)
+                    if k is not None:
+                        damaged.add(k)
+                elif kind == "columns":
+                    done[k] = Column(k, read_group(group, nested=("branches",))[0])
+                else:
+                    failed[k] = Column(k, read_group(group)[0], str(group.attrs["reason"]))
     # failed columns are kept on record until computed again
-    return {round(c.k, 12): c for c in old.columns}, {round(c.k, 12): c for c in old.failed}, False
+    return done, {k: c for k, c in failed.items() if k not in done}, False, damaged - set(done)
+
+
+def _setting_text(key, value):
+    """The stored setting ``key = value`` as the option that gives it (``--step 0.1``, ``no --cycle``)."""
+    if key == "cycle":
+        return "--cycle" if value else "no --cycle"
+    if key == "branches":
+        if not isinstance(value, dict):
+            return "no --branches"
+        return f"--branches --branch-depth {value.get('depth')} --branch-width {value.get('width')}"
+    if key == "sweep_bifurcation_tol":
+        return "no --bifurcations" if value is None else f"--bifurcations (bifurcation_tol {value:g})"
+    text = f"{value:g}" if isinstance(value, (float, np.floating)) else str(value)
+    if key not in _OPTIONS:
+        return f"{key.removeprefix('sweep_').removeprefix('param_')}={text}"
+    return f"no {_OPTIONS[key]}" if value is None else f"{_OPTIONS[key]} {text}"
+
+
+#: Datasets of a column that hold text labels (HDF5 strings); every other one holds numbers.
+TEXT_DATASETS = ("structure", "notation", "local_structure", "local_notation", "transition_from", "transition_to",
+                 "bifurcation_kind", "bifurcation_from", "bifurcation_to", "bifurcation_symmetry", "coexisting")
+#: The shape of one row of a dataset ("N": the number of bubbles); one not listed has one value per row.
+_ROW_SHAPE = {"positions": ("N", 3), "contacts": ("N",), "local_structure": ("N",), "local_notation": ("N",),
+              "cap_force": (2,), "transition_bracket": (2,), "bifurcation_bracket": (2,),
+              "bifurcation_eigenvalue": (2,), "bifurcation_mode": ("N", 3),
+              "bifurcation_upper_positions": ("N", 3), "bifurcation_lower_positions": ("N", 3)}
+#: The scalars of a branch (:func:`ase_bubbles.protocol.branches.branch_groups`).
+_BRANCH_SCALARS = ("parent", "bifurcation", "side", "depth", "joined_into", "joined_at")
+
+
+def column_datasets(attrs):
+    """The datasets every finished column of a diagram with the root attributes ``attrs`` holds: what
+    :func:`run_column` stores with those settings (a dataset of its own, or ``branches``, a group)."""
+    sweep = [key for key in COLUMN_DATASETS if not key.startswith(("transition_", "bifurcation_"))]
+    names = list(sweep)
+    for family, setting in (("transition_", "sweep_transition_tol"), ("bifurcation_", "sweep_bifurcation_tol")):
+        if attrs.get(setting) is not None:
+            names += [key for key in COLUMN_DATASETS if key.startswith(family)]
+    if attrs.get("cycle"):  # the way back locates neither transitions nor bifurcations
+        names += [DECOMPRESSION + key for key in sweep] + ["hysteresis_length"]
+    if attrs.get("branches"):
+        names += ["branches", "coexisting", "coexisting_count", "energy_above_lowest"]
+    return names
+
+
+def _column_problems(name, group, attrs, ks):
+    """``(k, problems)`` of the stored column ``group`` named ``name``: k (rounded to 1e-12) the requested
+    ratio of the file's ``ks`` whose name it has (else its own attribute ``k`` if that matches the
+    name, else None), and what is wrong with it, a list of phrases (empty: intact).
+
+    With ``attrs`` (the diagram's root attributes; None for a failed column, whose datasets stop at the
+    failure) its layout is checked too: the datasets of :func:`column_datasets`, text labels stored as text
+    and numbers as numbers, every dataset with as many rows as the ``length`` of its sweep (or of its
+    transitions, bifurcations or decompression), ``positions`` (S, N, 3) and the other per-bubble shapes, and
+    the lengths running from ``sweep_start`` to ``sweep_to`` (the decompression back).
+    """
+    problems = []
+    own = group.attrs.get("k")
+    try:
+        own = float(own)
+    except (TypeError, ValueError):
+        problems.append("no k attribute" if own is None else f"its k attribute {own!r} is not a number")
+        own = None
+    requested = {column_name(float(k)): round(float(k), 12)
+                 for k in np.atleast_1d(ks if ks is not None else []) if isinstance(k, numbers.Real)}
+    k = requested.get(name, round(own, 12) if own is not None and column_name(own) == name else None)
+    if own is not None and column_name(own) != name:
+        problems.append(f"its k attribute is {own:.10g}, not the {name[2:]} of its name")
+    if attrs is None:
+        if "reason" not in group.attrs:
+            problems.append("no reason attribute")
+        return k, problems
+    problems += _layout_problems(group, int(attrs["n"]), column_datasets(attrs))
+    for prefix, first, last in (("", attrs["sweep_start"], attrs["sweep_to"]),
+                                (DECOMPRESSION, attrs["sweep_to"], attrs["sweep_start"])):
+        lengths = group.get(prefix + "length")
+        if not (isinstance(lengths, h5py.Dataset) and lengths.ndim == 1 and lengths.dtype.kind == "f"):
+            continue
+        lengths = lengths[()]
+        if lengths.size == 0:
+            problems.append(f"{prefix}length holds no step")
+        elif not (abs(lengths[0] - first) < 1e-9 and abs(lengths[-1] - last) < 1e-9):
+            problems.append(f"{prefix}length runs from {lengths[0]:g} to {lengths[-1]:g} D, "
+                            f"not from {first:g} to {last:g} D")
+    return k, problems
+
+
+def _layout_problems(group, n, required, where=""):
+    """What is wrong with the datasets of a column's ``group`` (or of one of its branches, ``where`` their
+    path): the ``required`` ones missing, text and numbers swapped, rows or row shapes (:data:`_ROW_SHAPE`,
+    N = ``n``) that do not match."""
+    problems = [f"no {where}{name} dataset" for name in required if name not in group]
+    rows = {}  # the dataset giving the rows -> {name: rows} of those that differ
+    for name, item in group.items():
+        if isinstance(item, h5py.Group):
+            if name == "branches" and not where:
+                for index, branch in item.items():
+                    if isinstance(branch, h5py.Group):
+                        problems += _layout_problems(branch, n, ("length",), f"branches/{index}/")
+                    else:
+                        problems.append(f"branches/{index} is not a group")
+            continue
+        if name == "branches" and not where:
+            problems.append("branches is not a group")
+            continue
+        base = name.removeprefix(DECOMPRESSION)
+        text = h5py.check_string_dtype(item.dtype) is not None
+        if base in TEXT_DATASETS and not text:
+            problems.append(f"{where}{name} holds {item.dtype} values, not text labels")
+        elif base not in TEXT_DATASETS and (text or item.dtype.kind not in "biuf"):
+            problems.append(f"{where}{name} holds {'text' if text else item.dtype}, not numbers")
+        rows_of = _rows_of(name)
+        if rows_of is None:
+            continue
+        if item.ndim == 0:
+            problems.append(f"{where}{name} is a single value, not one per step")
+            continue
+        row = tuple(n if size == "N" else size for size in _ROW_SHAPE.get(base, ()))
+        if item.shape[1:] != row:
+            problems.append(f"{where}{name} has shape {item.shape}, not "
+                            f"({', '.join(str(size) for size in (item.shape[0], *row))})")
+        reference = group.get(rows_of)
+        if isinstance(reference, h5py.Dataset) and reference.ndim == 1 and item.shape[0] != len(reference):
+            rows.setdefault(rows_of, {})[name] = item.shape[0]
+    for rows_of, others in rows.items():
+        names = sorted(others)
+        listed = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
+        counts = "/".join(str(count) for count in sorted(set(others.values())))
+        problems.append(f"{where}{rows_of} has {len(group[rows_of])} rows but {listed} "
+                        f"{'has' if len(names) == 1 else 'have'} {counts}")
+    return problems
+
+
+def _rows_of(name):
+    """The dataset whose length is the number of rows of ``name`` (the ``length`` of its sweep, of its
+    transitions or of its bifurcations); None for one without rows (a branch's scalars, the hysteresis lengths)."""
+    if name in _BRANCH_SCALARS or name == "hysteresis_length":
+        return None
+    prefix = DECOMPRESSION if name.startswith(DECOMPRESSION) else ""
+    for family in ("transition_", "bifurcation_"):
+        if name[len(prefix):].startswith(family):
+            return prefix + family + "length"
+    return prefix + "length"
 
 
 class DiagramRun:
@@ -513,30 +719,49 @@ class DiagramRun:
         return True
 
     def compute(self, settings, todo, executor, workers, bar=None):
-        """Run the columns ``todo`` (:func:`run_column` with ``settings``) and save each as it finishes; on
-        an interruption, save what finished meanwhile too, then re-raise."""
+        """Run the columns ``todo`` (:func:`run_column` with ``settings``) and save them as they finish; on
+        an interruption, save what finished meanwhile too, then re-raise.
+
+        A process pool is given one column per worker at a time, the next as soon as one finishes: more
+        would wait in its call queue, where they count as running and can no longer be cancelled (a
+        Ctrl-C would compute them all).  With the default pool, a SIGTERM stops the run at once
+        (:func:`_sigterm_stops`)."""
         if not self.replacing:
             self.save(complete=False)  # the file exists, with its settings, from the start
         if todo:
-            with (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
-                with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
-                    futures = {pool.submit(run_column, settings, float(k)): float(k) for k in todo}
-                taken = set()
+            with _sigterm_stops(executor is None), \
+                    (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
+                waiting, futures, running = list(todo), {}, set()
+                limit = pool._max_workers if isinstance(pool, cf.ProcessPoolExecutor) else len(todo)
+
+                def feed():
+                    with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
+                        while waiting and len(running) < limit:
+                            future = pool.submit(run_column, settings, waiting[0])
+                            futures[future] = waiting.pop(0)
+                            running.add(future)
+
                 try:
-                    for future in cf.as_completed(futures):
-                        _raise_for_workers(future.exception())
-                        taken.add(future)
-                        self.take(future, futures[future])
+                    feed()
+                    while running:
+                        finished = sorted(cf.wait(running, return_when=cf.FIRST_COMPLETED)[0], key=futures.get)
+                        for future in finished:
+                            _raise_for_workers(future.exception())
+                        running.difference_update(finished)
+                        feed()  # the next columns start before these are saved
+                        for future in finished:
+                            self.take(future, futures[future])
                         self.replacing = False
                         self.save(complete=False)
                         if bar is not None:
-                            bar.update()
-                except BaseException:
-                    _shut_down(futures)  # the columns that finish meanwhile are saved too
-                    late = [self.take(f, futures[f]) for f in futures
-                            if f not in taken and f.done() and not f.cancelled()]
+                            bar.update(len(finished))
+                except BaseException as exc:
+                    stop = _shut_down(running, wait=not isinstance(exc, Terminated))
+                    late = [self.take(f, futures[f]) for f in running if f.done() and not f.cancelled()]
                     if any(late) or not self.replacing:
                         self.save(complete=False)
+                    if stop is not None:
+                        raise stop from exc
                     raise
         self.save(complete=not self.failed)
 
@@ -559,18 +784,55 @@ def _raise_for_workers(exc):
             f"worker imports again): {exc}") from exc
 
 
-def _shut_down(futures):
-    """Cancel the columns not started and wait for the running ones (a second interrupt stops the wait)."""
-    for future in futures:
+def _shut_down(running, wait=True):
+    """Cancel the columns ``running`` that have not started; with ``wait``, say how many are left and wait
+    for them (a second Ctrl-C stops the wait).  Returns the :class:`Terminated` that stopped the wait, if one did."""
+    for future in running:
         future.cancel()
-    running = [future for future in futures if not future.done()]
-    if running:
-        print(f"diagram: stopping; waiting for the {len(running)} running columns to finish and be saved "
-              "(Ctrl-C again to stop them now)", file=sys.stderr, flush=True)
+    left = [future for future in running if not future.done()]
+    if not (wait and left):
+        return None
+    print(f"diagram: stopping; waiting for the {len(left)} running column{'s' if len(left) != 1 else ''} to "
+          "finish and be saved (Ctrl-C again to stop them now)", file=sys.stderr, flush=True)
     try:
-        cf.wait(futures)
+        cf.wait(left)
     except KeyboardInterrupt:
         pass
+    except Terminated as exc:
+        return exc
+    return None
+
+
+class Terminated(SystemExit):
+    """A SIGTERM while a diagram runs on the default process pool (:func:`_sigterm_stops`): the
+    columns not finished are stopped at once (a resume computes them), the finished ones are saved,
+    the pool is closed; uncaught, it ends the program with exit status 143 (128 + SIGTERM)."""
+
+    def __init__(self):
+        super().__init__(128 + signal.SIGTERM)
+
+
+@contextmanager
+def _sigterm_stops(active):
+    """While the default process pool runs, turn SIGTERM (a ``kill``, a batch system's stop) into
+    :class:`Terminated`, so that the finished columns are saved and the workers and the pool are shut
+    down by this process (no "leaked semaphore" warning of the resource tracker).  Only in the main
+    thread, and only where SIGTERM still has its default action (a program's own handler is kept).
+    Further SIGTERMs are ignored while that clean-up runs; SIGKILL still ends it at once."""
+    if not active or threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def stop(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _same_value(a, b):
