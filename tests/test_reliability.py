@@ -88,8 +88,18 @@ def test_workers_exit_when_the_parent_is_killed(sig, tmp_path):
     proc.wait(timeout=30)
     _wait_for(lambda: not any(_alive(pid) for pid in helpers), 20, f"the orphans {helpers} to exit")
     # nobody holds the caller's output pipes any more: reading them ends
-    proc.stdout.read(), proc.stderr.read()
+    _, err = proc.stdout.read(), proc.stderr.read()
     proc.stdout.close(), proc.stderr.close()
+    if sig == signal.SIGKILL:  # a shell shows 137 (128 + 9); nothing of the parent ran
+        assert proc.returncode == -signal.SIGKILL
+    else:  # SIGTERM: the workers stopped, the pool closed by the parent, the finished columns saved
+        assert proc.returncode == 143, err
+        assert err.strip().splitlines() == [
+            f"ase-bubbles: terminated (SIGTERM); {tmp_path / 'd.h5'} holds every finished column: run the same "
+            "command again to resume"]  # no "leaked semaphore objects" warning of the resource tracker, no traceback
+        stored = read_diagram(str(tmp_path / "d.h5"))
+        assert not stored.attrs["complete"] and all(c.data["converged"].all() for c in stored.columns)
+        assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
 
 
 @linux
@@ -110,6 +120,32 @@ def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(group, tm
     assert not stored.attrs["complete"]
     assert all(c.data["converged"].all() for c in stored.columns)
     assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
+
+
+#: Eight short columns on two workers.
+MANY = [*SHORT[:6], "0.3:1.0:0.1", *SHORT[7:]]
+
+
+@linux
+@pytest.mark.parametrize("group", [False, True], ids=["parent", "process-group"])
+def test_sigint_cancels_the_columns_not_started_and_waits_for_the_running_ones_only(group, tmp_path):
+    """Issue 20 ("Ctrl-C"): with two workers a Ctrl-C "waited for the 5 running columns" and computed five:
+    the process pool had moved three more into its call queue, where they count as running and can no
+    longer be cancelled.  The pool now holds one column per worker: two run, the other six are cancelled."""
+    out = tmp_path / "d.h5"
+    proc = _start_diagram(out, tmp_path, new_session=group, args=MANY)
+    time.sleep(0.5)  # the workers start up (> 1 s): two columns are given to them, none has finished
+    assert read_diagram(str(out)).columns == []
+    if group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "waiting for the 2 running columns to finish" in err and "Traceback" not in err
+    stored = read_diagram(str(out))
+    assert len(stored.columns) == 2 and not stored.attrs["complete"]  # at most `workers` after the signal
+    assert all(c.data["converged"].all() for c in stored.columns)
 
 
 _PARENT = """
