@@ -148,6 +148,49 @@ def test_sigint_cancels_the_columns_not_started_and_waits_for_the_running_ones_o
     assert all(c.data["converged"].all() for c in stored.columns)
 
 
+_SCRIPT = """
+import sys
+from ase_bubbles.protocol.diagram import diagram
+
+if __name__ == "__main__":
+    diagram("soft", 5, [0.3, 0.4, 0.5, 0.6], to=3.6, step=0.1, optimizer="lbfgs", transition_tol=0.01, workers=2,
+            out=sys.argv[1])
+"""
+
+
+@linux
+@pytest.mark.parametrize("how", ["cli-process-group", "python-script"])
+def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
+    """SIGTERM of the whole process group (`timeout`, systemd, Slurm send it so) and of a script calling
+    diagram(): exit status 143, the finished columns saved, the pool closed by the parent (no leaked
+    semaphores reported by the resource tracker), no traceback, no process left."""
+    out = tmp_path / "d.h5"
+    if how == "python-script":
+        script = tmp_path / "run.py"
+        script.write_text(_SCRIPT)
+        proc = subprocess.Popen([sys.executable, str(script), str(out)], cwd=tmp_path, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
+    else:
+        proc = _start_diagram(out, tmp_path, new_session=True, args=MANY)
+    time.sleep(0.5)
+    helpers = _children(proc.pid)
+    if how == "python-script":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "leaked" not in err and "Traceback" not in err
+    if how == "cli-process-group":
+        assert err.startswith("ase-bubbles: terminated (SIGTERM)")
+    else:
+        assert err == ""
+    _wait_for(lambda: not any(_alive(pid) for pid in helpers), 20, f"the helpers {helpers} to exit")
+    stored = read_diagram(str(out))
+    assert not stored.attrs["complete"] and all(c.data["converged"].all() for c in stored.columns)
+
+
 _PARENT = """
 import multiprocessing, sys, time
 from ase_bubbles.protocol.diagram import exit_with_parent
