@@ -406,6 +406,10 @@ def _damage(path, how):
             column.attrs["k"] = 0.35
         elif how == "k-deleted":
             del column.attrs["k"]
+        elif how == "energy-unreadable":  # its values in an external file that is not there
+            shape = column["energy"].shape
+            del column["energy"]
+            column.create_dataset("energy", shape, float, external=[(str(path) + ".missing", 0, 8 * shape[0])])
         elif how == "positions-shape":
             replace("positions", column["positions"][:, :2])
         elif how == "every-row-cut":  # consistent, but the sweep stops short of --to
@@ -422,6 +426,7 @@ def _damage(path, how):
     ("k-changed", "its k attribute is 0.35, not the 0.3 of its name"),
     ("k-deleted", "no k attribute"),
     ("positions-shape", "positions has shape (3, 2, 3), not (3, 3, 3)"),
+    ("energy-unreadable", "it cannot be read: "),
     ("every-row-cut", "length runs from 3 to 2.9 D, not from 3 to 2.8 D"),
 ])
 def test_a_damaged_column_is_computed_again_with_a_warning_naming_it(how, words, tmp_path):
@@ -437,7 +442,10 @@ def test_a_damaged_column_is_computed_again_with_a_warning_naming_it(how, words,
     with CountingExecutor() as pool, pytest.warns(DamagedColumnWarning) as caught:
         result = diagram(ks=[0.2, 0.3], out=str(damaged), executor=pool, **TINY)
     [message] = [str(w.message) for w in caught if w.category is DamagedColumnWarning]
-    assert message == f"{damaged}: column k=0.3 is damaged ({words}); computing it again"
+    head, tail = f"{damaged}: column k=0.3 is damaged (", "); computing it again"
+    assert message.startswith(head + words) and message.endswith(tail), message
+    if how != "energy-unreadable":  # that one ends with HDF5's own words
+        assert message == head + words + tail
     assert pool.submitted == [0.3] and result.ks.tolist() == [0.2, 0.3]
     assert read_diagram(str(damaged)).attrs["complete"]
     assert damaged.read_bytes() == whole.read_bytes()

@@ -530,10 +530,16 @@ def _resumed(out, attrs, overwrite):
     if differ:
         return {}, {}, True, set()
     done, failed, damaged = {}, {}, set()
+    requested = {column_name(float(k)): round(float(k), 12)  # the file's ks by column name
+                 for k in np.atleast_1d(old.get("ks", [])) if isinstance(k, numbers.Real)}
     with _open_diagram(out) as (h5, _):
         for kind in ("columns", "failed"):
             for name, group in h5.get(kind, {}).items():
-                k, problems = _column_problems(name, group, attrs if kind == "columns" else None, old.get("ks"))
+                try:
+                    k, problems = _column_problems(name, group, attrs if kind == "columns" else None, requested)
+                    data = None if problems else read_group(group, nested=("branches",) if kind == "columns" else ())[0]
+                except (OSError, ValueError, KeyError) as exc:  # HDF5 cannot read a part of it
+                    k, problems = requested.get(name), [f"it cannot be read: {' '.join(str(exc).split())}"]
                 if problems:
                     fate = "computing it again" if k is not None else "left out (no requested k has its name)"
                     what = "column" if kind == "columns" else "failed column"
@@ -542,9 +548,9 @@ def _resumed(out, attrs, overwrite):
                     if k is not None:
                         damaged.add(k)
                 elif kind == "columns":
-                    done[k] = Column(k, read_group(group, nested=("branches",))[0])
+                    done[k] = Column(k, data)
                 else:
-                    failed[k] = Column(k, read_group(group)[0], str(group.attrs["reason"]))
+                    failed[k] = Column(k, data, str(group.attrs["reason"]))
     # failed columns are kept on record until computed again
     return done, {k: c for k, c in failed.items() if k not in done}, False, damaged - set(done)
 
@@ -592,10 +598,11 @@ def column_datasets(attrs):
     return names
 
 
-def _column_problems(name, group, attrs, ks):
+def _column_problems(name, group, attrs, requested):
     """``(k, problems)`` of the stored column ``group`` named ``name``: k (rounded to 1e-12) the requested
-    ratio of the file's ``ks`` whose name it has (else its own attribute ``k`` if that matches the
-    name, else None), and what is wrong with it, a list of phrases (empty: intact).
+    ratio whose name it has (``requested``: column name → k, from the file's ``ks``; else its own
+    attribute ``k`` if that matches the name, else None), and what is wrong with it, a list of phrases
+    (empty: intact).
 
     With ``attrs`` (the diagram's root attributes; None for a failed column, whose datasets stop at the
     failure) its layout is checked too: the datasets of :func:`column_datasets`, text labels stored as text
@@ -610,8 +617,6 @@ def _column_problems(name, group, attrs, ks):
     except (TypeError, ValueError):
         problems.append("no k attribute" if own is None else f"its k attribute {own!r} is not a number")
         own = None
-    requested = {column_name(float(k)): round(float(k), 12)
-                 for k in np.atleast_1d(ks if ks is not None else []) if isinstance(k, numbers.Real)}
     k = requested.get(name, round(own, 12) if own is not None and column_name(own) == name else None)
     if own is not None and column_name(own) != name:
         problems.append(f"its k attribute is {own:.10g}, not the {name[2:]} of its name")
@@ -737,7 +742,10 @@ class DiagramRun:
                 def feed():
                     with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
                         while waiting and len(running) < limit:
-                            future = pool.submit(run_column, settings, waiting[0])
+                            try:
+                                future = pool.submit(run_column, settings, waiting[0])
+                            except BrokenProcessPool as exc:  # a worker died since the last column
+                                _raise_for_workers(exc)
                             futures[future] = waiting.pop(0)
                             running.add(future)
 
@@ -747,11 +755,11 @@ class DiagramRun:
                         finished = sorted(cf.wait(running, return_when=cf.FIRST_COMPLETED)[0], key=futures.get)
                         for future in finished:
                             _raise_for_workers(future.exception())
-                        running.difference_update(finished)
-                        feed()  # the next columns start before these are saved
                         for future in finished:
+                            running.discard(future)
                             self.take(future, futures[future])
-                        self.replacing = False
+                            self.replacing = False
+                        feed()  # the next columns start before these are saved
                         self.save(complete=False)
                         if bar is not None:
                             bar.update(len(finished))
