@@ -142,7 +142,7 @@ def test_sigint_cancels_the_columns_not_started_and_waits_for_the_running_ones_o
         proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
-    assert "waiting for the 2 running columns to finish" in err and "Traceback" not in err
+    assert "waiting for the 2 running columns to finish" in err and "Traceback" not in err and "leaked" not in err
     stored = read_diagram(str(out))
     assert len(stored.columns) == 2 and not stored.attrs["complete"]  # at most `workers` after the signal
     assert all(c.data["converged"].all() for c in stored.columns)
