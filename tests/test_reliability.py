@@ -131,21 +131,37 @@ MANY = [*SHORT[:6], "0.3:1.0:0.1", *SHORT[7:]]
 def test_sigint_cancels_the_columns_not_started_and_waits_for_the_running_ones_only(group, tmp_path):
     """Issue 20 ("Ctrl-C"): with two workers a Ctrl-C "waited for the 5 running columns" and computed five:
     the process pool had moved three more into its call queue, where they count as running and can no
-    longer be cancelled.  The pool now holds one column per worker: two run, the other six are cancelled."""
+    longer be cancelled.  The pool now holds one column per worker: two run, the others are cancelled.
+    The workers are stopped (SIGSTOP) while the signal is sent, so that no column can finish in between:
+    the count does not depend on timing."""
     out = tmp_path / "d.h5"
     proc = _start_diagram(out, tmp_path, new_session=group, args=MANY)
-    time.sleep(0.5)  # the workers start up (> 1 s): two columns are given to them, none has finished
-    assert read_diagram(str(out)).columns == []
+    time.sleep(0.5)
+    workers = [pid for pid in _children(proc.pid) if "resource_tracker" not in _command(pid)]
+    assert len(workers) == 2
+    for pid in workers:
+        os.kill(pid, signal.SIGSTOP)
+    time.sleep(1.0)  # the parent saves any column whose result was sent before the stop
+    before = len(read_diagram(str(out)).columns)
+    assert before <= 6  # columns are left to cancel
     if group:
         os.killpg(proc.pid, signal.SIGINT)
     else:
         proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    for pid in workers:
+        os.kill(pid, signal.SIGCONT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert "waiting for the 2 running columns to finish" in err and "Traceback" not in err and "leaked" not in err
     stored = read_diagram(str(out))
-    assert len(stored.columns) == 2 and not stored.attrs["complete"]  # at most `workers` after the signal
+    assert len(stored.columns) == before + 2 and not stored.attrs["complete"]  # `workers` after the signal
     assert all(c.data["converged"].all() for c in stored.columns)
+
+
+def _command(pid):
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode()
 
 
 _SCRIPT = """
@@ -153,8 +169,7 @@ import sys
 from ase_bubbles.protocol.diagram import diagram
 
 if __name__ == "__main__":
-    diagram("soft", 5, [0.3, 0.4, 0.5, 0.6], to=3.6, step=0.1, optimizer="lbfgs", transition_tol=0.01, workers=2,
-            out=sys.argv[1])
+    diagram("mw", 10, [0.3, 0.4], to=3, step=0.05, workers=2, out=sys.argv[1])  # as DIAGRAM
 """
 
 
@@ -172,8 +187,8 @@ def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
                                 stderr=subprocess.PIPE, text=True)
         _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
     else:
-        proc = _start_diagram(out, tmp_path, new_session=True, args=MANY)
-    time.sleep(0.5)
+        proc = _start_diagram(out, tmp_path, new_session=True)
+    time.sleep(0.5)  # the workers start up: no column finishes for seconds (not waited for by a SIGTERM)
     helpers = _children(proc.pid)
     if how == "python-script":
         proc.send_signal(signal.SIGTERM)
