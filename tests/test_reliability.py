@@ -174,11 +174,12 @@ if __name__ == "__main__":
 
 
 @linux
-@pytest.mark.parametrize("how", ["cli-process-group", "python-script"])
+@pytest.mark.parametrize("how", ["cli-process-group", "cli-during-spawn", "python-script"])
 def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
-    """SIGTERM of the whole process group (`timeout`, systemd, Slurm send it so) and of a script calling
-    diagram(): exit status 143, the finished columns saved, the pool closed by the parent (no leaked
-    semaphores reported by the resource tracker), no traceback, no process left."""
+    """SIGTERM of the whole process group (`timeout`, systemd, Slurm send it so), of the parent as soon as
+    its first worker exists (the second may be being spawned), and of a script calling diagram(): exit
+    status 143, the finished columns saved, the pool closed by the parent (no leaked semaphores reported by
+    the resource tracker), no traceback, no process left."""
     out = tmp_path / "d.h5"
     if how == "python-script":
         script = tmp_path / "run.py"
@@ -186,18 +187,23 @@ def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
         proc = subprocess.Popen([sys.executable, str(script), str(out)], cwd=tmp_path, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
+    elif how == "cli-during-spawn":
+        proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *DIAGRAM, "--out", str(out)],
+                                cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _wait_for(lambda: len(_children(proc.pid)) >= 2, 60, "the resource tracker and a worker")
     else:
         proc = _start_diagram(out, tmp_path, new_session=True)
-    time.sleep(0.5)  # the workers start up: no column finishes for seconds (not waited for by a SIGTERM)
+    if how != "cli-during-spawn":
+        time.sleep(0.5)  # the workers start up: no column finishes for seconds (not waited for by a SIGTERM)
     helpers = _children(proc.pid)
-    if how == "python-script":
-        proc.send_signal(signal.SIGTERM)
-    else:
+    if how == "cli-process-group":
         os.killpg(proc.pid, signal.SIGTERM)
+    else:
+        proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     assert "leaked" not in err and "Traceback" not in err
-    if how == "cli-process-group":
+    if how.startswith("cli"):
         assert err.startswith("ase-bubbles: terminated (SIGTERM)")
     else:
         assert err == ""

@@ -294,7 +294,7 @@ def _init_worker(parent_pid):
     """Initializer of the default pool's workers: exit with the parent; leave Ctrl-C to the parent,
     which cancels the columns not started and waits for the running ones (a second Ctrl-C ends them)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked while the parent spawned us
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # blocked while the parent spawned us
     exit_with_parent(parent_pid)
 
 
@@ -308,12 +308,13 @@ def _spawned_ignore_sigint(active):
     while the workers are spawned stays pending (Linux never discards a blocked signal, ignored or
     not) and is delivered to this process's own handler — a KeyboardInterrupt — once it is
     restored.  The workers inherit the mask and unblock SIGINT in :func:`_init_worker`, still
-    ignoring it.
+    ignoring it.  SIGTERM is blocked too (not ignored): one arriving in the middle of a spawn is
+    raised (:func:`_sigterm_stops`) once the worker is started and known to the pool, which then ends it.
     """
     if not active or threading.current_thread() is not threading.main_thread():
         yield
         return
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
