@@ -519,7 +519,8 @@ def _resumed(out, attrs, overwrite):
               if key not in _RUN_RECORD and not _same_value(old.get(key), attrs.get(key))]
     if differ and not overwrite:
         implied = {"model": "units_", "branches": "sweep_bifurcation_tol"}  # the units, --bifurcations follow
-        differ = [key for key in differ if not any(key.startswith(implied[k]) for k in implied if k in differ)]
+        differ = [key for key in differ
+                  if not any(key.startswith(follows) for cause, follows in implied.items() if cause in differ)]
         made = [_setting_text(key, old.get(key)) for key in differ]
         given = ", ".join(_setting_text(key, attrs.get(key)) for key in differ)
         gives = [text for text in made if not text.startswith("no ")]
@@ -538,7 +539,8 @@ def _resumed(out, attrs, overwrite):
             for name, group in h5.get(kind, {}).items():
                 try:
                     k, problems = _column_problems(name, group, attrs if kind == "columns" else None, requested)
-                    data = None if problems else read_group(group, nested=("branches",) if kind == "columns" else ())[0]
+                    nested = ("branches",) if kind == "columns" else ()
+                    data = None if problems else read_group(group, nested=nested)[0]
                 except (OSError, ValueError, KeyError) as exc:  # HDF5 cannot read a part of it
                     k, problems = requested.get(name), [f"it cannot be read: {' '.join(str(exc).split())}"]
                 if problems:
