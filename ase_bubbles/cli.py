@@ -13,7 +13,8 @@ stopped at a model limit (the partial file kept, ``complete = False``); 3 a
 diagram with failed columns (stored with their reason; run it again to retry
 them); 4 an output could not be written (a full disk, a file size limit: the
 message names the file, the cause and what the files on disk hold); 130
-interrupted (Ctrl-C).
+interrupted (Ctrl-C); 143 a diagram terminated by SIGTERM (the finished
+columns saved).
 """
 
 import argparse
@@ -35,7 +36,7 @@ from .validation import check_outputs, check_seed, make_folder
 #: Exit status of ``ase-bubbles`` (see the module doc).
 EXIT_CODES = {0: "done", 1: "done, some steps did not converge", 2: "refused (bad input) or stopped at a model limit",
               3: "diagram: some columns failed", 4: "an output could not be written (full disk, file size limit)",
-              130: "interrupted"}
+              130: "interrupted", 143: "diagram: terminated (SIGTERM)"}
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -507,7 +508,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
 
 def _run_diagram(args):
-    from .protocol.diagram import diagram, parse_range
+    from .protocol.diagram import Terminated, diagram, parse_range
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)
@@ -517,12 +518,17 @@ def _run_diagram(args):
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
-    result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
-                     workers=args.workers, progress=not args.no_progress, seed=args.seed,
-                     settings=_settings(args, _transition_tol(args), _bifurcation_tol(args)),
-                     cycle=args.cycle,
-                     branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
-                     overwrite=args.overwrite, **params)
+    try:
+        result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
+                         workers=args.workers, progress=not args.no_progress, seed=args.seed,
+                         settings=_settings(args, _transition_tol(args), _bifurcation_tol(args)),
+                         cycle=args.cycle,
+                         branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
+                         overwrite=args.overwrite, **params)
+    except Terminated as stop:  # SIGTERM: the workers stopped, the finished columns saved
+        print(f"ase-bubbles: terminated (SIGTERM); {args.out} holds every finished column: run the same "
+              "command again to resume", file=sys.stderr)
+        return stop.code
     elapsed = time.perf_counter() - t0
     if args.plot and result.columns:  # nothing to draw if every column failed
         plot_diagram(result, args.plot)

@@ -88,8 +88,18 @@ def test_workers_exit_when_the_parent_is_killed(sig, tmp_path):
     proc.wait(timeout=30)
     _wait_for(lambda: not any(_alive(pid) for pid in helpers), 20, f"the orphans {helpers} to exit")
     # nobody holds the caller's output pipes any more: reading them ends
-    proc.stdout.read(), proc.stderr.read()
+    _, err = proc.stdout.read(), proc.stderr.read()
     proc.stdout.close(), proc.stderr.close()
+    if sig == signal.SIGKILL:  # a shell shows 137 (128 + 9); nothing of the parent ran
+        assert proc.returncode == -signal.SIGKILL
+    else:  # SIGTERM: the workers stopped, the pool closed by the parent, the finished columns saved
+        assert proc.returncode == 143, err
+        assert err.strip().splitlines() == [
+            f"ase-bubbles: terminated (SIGTERM); {tmp_path / 'd.h5'} holds every finished column: run the same "
+            "command again to resume"]  # no "leaked semaphore objects" warning of the resource tracker, no traceback
+        stored = read_diagram(str(tmp_path / "d.h5"))
+        assert not stored.attrs["complete"] and all(c.data["converged"].all() for c in stored.columns)
+        assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
 
 
 @linux
@@ -110,6 +120,96 @@ def test_sigint_saves_the_columns_that_finish_during_the_shutdown_wait(group, tm
     assert not stored.attrs["complete"]
     assert all(c.data["converged"].all() for c in stored.columns)
     assert not [name for name in os.listdir(tmp_path) if name.endswith(".tmp")]
+
+
+#: Eight short columns on two workers.
+MANY = [*SHORT[:6], "0.3:1.0:0.1", *SHORT[7:]]
+
+
+@linux
+@pytest.mark.parametrize("group", [False, True], ids=["parent", "process-group"])
+def test_sigint_cancels_the_columns_not_started_and_waits_for_the_running_ones_only(group, tmp_path):
+    """Issue 20 ("Ctrl-C"): with two workers a Ctrl-C "waited for the 5 running columns" and computed five:
+    the process pool had moved three more into its call queue, where they count as running and can no
+    longer be cancelled.  The pool now holds one column per worker: two run, the others are cancelled.
+    The workers are stopped (SIGSTOP) while the signal is sent, so that no column can finish in between:
+    the count does not depend on timing."""
+    out = tmp_path / "d.h5"
+    proc = _start_diagram(out, tmp_path, new_session=group, args=MANY)
+    time.sleep(0.5)
+    workers = [pid for pid in _children(proc.pid) if "resource_tracker" not in _command(pid)]
+    assert len(workers) == 2
+    for pid in workers:
+        os.kill(pid, signal.SIGSTOP)
+    time.sleep(1.0)  # the parent saves any column whose result was sent before the stop
+    before = len(read_diagram(str(out)).columns)
+    assert before <= 6  # columns are left to cancel
+    if group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    for pid in workers:
+        os.kill(pid, signal.SIGCONT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "waiting for the 2 running columns to finish" in err and "Traceback" not in err and "leaked" not in err
+    stored = read_diagram(str(out))
+    assert len(stored.columns) == before + 2 and not stored.attrs["complete"]  # `workers` after the signal
+    assert all(c.data["converged"].all() for c in stored.columns)
+
+
+def _command(pid):
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode()
+
+
+_SCRIPT = """
+import sys
+from ase_bubbles.protocol.diagram import diagram
+
+if __name__ == "__main__":
+    diagram("mw", 10, [0.3, 0.4], to=3, step=0.05, workers=2, out=sys.argv[1])  # as DIAGRAM
+"""
+
+
+@linux
+@pytest.mark.parametrize("how", ["cli-process-group", "cli-during-spawn", "python-script"])
+def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
+    """SIGTERM of the whole process group (`timeout`, systemd, Slurm send it so), of the parent as soon as
+    its first worker exists (the second may be being spawned), and of a script calling diagram(): exit
+    status 143, the finished columns saved, the pool closed by the parent (no leaked semaphores reported by
+    the resource tracker), no traceback, no process left."""
+    out = tmp_path / "d.h5"
+    if how == "python-script":
+        script = tmp_path / "run.py"
+        script.write_text(_SCRIPT)
+        proc = subprocess.Popen([sys.executable, str(script), str(out)], cwd=tmp_path, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        _wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the worker processes")
+    elif how == "cli-during-spawn":
+        proc = subprocess.Popen([sys.executable, "-m", "ase_bubbles.cli", *DIAGRAM, "--out", str(out)],
+                                cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _wait_for(lambda: len(_children(proc.pid)) >= 2, 60, "the resource tracker and a worker")
+    else:
+        proc = _start_diagram(out, tmp_path, new_session=True)
+    if how != "cli-during-spawn":
+        time.sleep(0.5)  # the workers start up: no column finishes for seconds (not waited for by a SIGTERM)
+    helpers = _children(proc.pid)
+    if how == "cli-process-group":
+        os.killpg(proc.pid, signal.SIGTERM)
+    else:
+        proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "leaked" not in err and "Traceback" not in err
+    if how.startswith("cli"):
+        assert err.startswith("ase-bubbles: terminated (SIGTERM)")
+    else:
+        assert err == ""
+    _wait_for(lambda: not any(_alive(pid) for pid in helpers), 20, f"the helpers {helpers} to exit")
+    stored = read_diagram(str(out))
+    assert not stored.attrs["complete"] and all(c.data["converged"].all() for c in stored.columns)
 
 
 _PARENT = """
