@@ -479,7 +479,7 @@ def file_kind(path):
                 rows = h5["length"].shape[0] if "length" in h5 else 0
                 if rows == 0:
                     raise ValueError(f"{path} is a sweep with no recorded step (complete = "
-                                     f"{bool(attrs.get('complete', False))}): nothing to plot")
+                                     f"{bool(attrs.get('complete', False))}): nothing to plot or export")
             elif kind == "diagram":
                 if len(h5.get("columns", {})) == 0:
                     raise ValueError(f"{path} is a diagram with no finished column: nothing to plot")
