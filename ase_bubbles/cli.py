@@ -508,7 +508,8 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
 
 def _run_diagram(args):
-    from .protocol.diagram import Terminated, diagram, parse_range
+    from .protocol.diagram import diagram, parse_range
+    from .protocol.workers import Terminated
     from .plotting import plot_diagram
 
     ks = parse_range(args.k)

@@ -214,7 +214,7 @@ def test_sigterm_stops_the_diagram_cleanly(how, tmp_path):
 
 _PARENT = """
 import multiprocessing, sys, time
-from ase_bubbles.protocol.diagram import exit_with_parent
+from ase_bubbles.protocol.workers import exit_with_parent
 
 def child(parent_pid):
     exit_with_parent(parent_pid, poll=0.2, kernel=False)  # the portable watchdog alone

@@ -16,7 +16,7 @@ command line:
   :mod:`~ase_bubbles.protocol.bifurcations`, :mod:`~ase_bubbles.protocol.branches` — the recorded
   sweep and what is located between its steps;
 * :mod:`~ase_bubbles.protocol.settings` and :mod:`~ase_bubbles.protocol.diagram` — the options, and
-  many sweeps in parallel.
+  many sweeps in parallel, on the process pools of :mod:`~ase_bubbles.protocol.workers`.
 
 The public names (``relax``, ``sweep``) are importable from :mod:`ase_bubbles`.
 """

@@ -9,7 +9,7 @@ uses a process per core; a ``dask.distributed`` client works too, through its
 killed at any moment and started again skips the finished columns and loses
 nothing.
 
-HDF5 layout (schema version 2, the conventions of :mod:`ase_bubbles.storage`;
+HDF5 layout (schema version 3, the conventions of :mod:`ase_bubbles.storage`;
 docs/files.md): root attributes ``kind = 'diagram'``, ``model``, ``n``,
 ``seed``, the sweep settings as in a sweep file (``sweep_start``, ``sweep_to``,
 ``sweep_step`` and ``sweep_<name>`` for every field of the columns'
@@ -39,7 +39,7 @@ a diagram").  Files of schema 1 (attributes ``schema``, ``fmax``, ...) are
 still read.
 
 Parallel workers exit by themselves within about a second when the process
-that started them dies (:func:`exit_with_parent`).  With the default process
+that started them dies (:func:`ase_bubbles.protocol.workers.exit_with_parent`).  With the default process
 pool (the ``spawn`` start method) a *script* that calls :func:`diagram` must
 do so under ``if __name__ == "__main__":`` — every worker imports the script
 again — otherwise :class:`DiagramError` says so.
@@ -48,15 +48,9 @@ Units: lengths in D; k as the ratio k/γ (Morse–Witten) or k/k_b (soft spheres
 """
 
 import concurrent.futures as cf
-import ctypes
 import dataclasses
-import multiprocessing
 import numbers
 import os
-import signal
-import sys
-import threading
-import time
 import warnings
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -69,6 +63,7 @@ from .. import __version__
 from ..calculators import MODELS
 from .settings import as_settings
 from .branches import branch_groups, branch_tree, check_branches
+from .workers import Terminated, as_executor, default_executor, shut_down, sigterm_stops, spawned_ignore_sigint
 from ..storage import (SCHEMA_VERSION, OutputError, hdf5_output, output_lock, read_group, same_value,
                        write_group)
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
@@ -257,96 +252,6 @@ def run_column(settings, k):
     return Column(float(k), data)
 
 
-#: Seconds between two checks of a worker's watchdog that its parent is alive.
-WATCHDOG_SECONDS = 0.5
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def exit_with_parent(parent_pid, poll=WATCHDOG_SECONDS, kernel=True):
-    """Make this (worker) process end when the process ``parent_pid`` dies: a pool initializer.
-
-    Two guards, because a worker blocked on its task queue would otherwise wait forever for a
-    parent killed by SIGKILL or SIGTERM (holding its memory and the caller's output pipes):
-    on Linux the kernel sends SIGTERM on the parent's death (``prctl(PR_SET_PDEATHSIG)``), and
-    everywhere a daemon thread polls ``os.getppid()`` every ``poll`` seconds and calls
-    ``os._exit`` once the worker has been re-parented.  ``kernel=False`` leaves out the first
-    (to test the second alone).
-    """
-    if kernel and sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-        except (OSError, AttributeError):
-            pass  # no prctl: the watchdog thread alone
-    if os.getppid() != parent_pid:  # the parent died before the guard was set
-        os._exit(1)
-
-    def watch():
-        while os.getppid() == parent_pid:
-            time.sleep(poll)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="ase-bubbles-parent-watchdog", daemon=True).start()
-
-
-def _init_worker(parent_pid):
-    """Initializer of the default pool's workers: exit with the parent; leave Ctrl-C to the parent,
-    which cancels the columns not started and waits for the running ones (a second Ctrl-C ends them)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # blocked while the parent spawned us
-    exit_with_parent(parent_pid)
-
-
-@contextmanager
-def _spawned_ignore_sigint(active):
-    """Spawn the pool's workers with SIGINT ignored, without losing a Ctrl-C meant for this process.
-
-    The workers must start with SIGINT ignored (a Ctrl-C of the process group during their
-    start-up, before :func:`_init_worker` runs, would kill them with a traceback): an ignored
-    disposition survives exec.  Here SIGINT is also *blocked* meanwhile, so that a Ctrl-C arriving
-    while the workers are spawned stays pending (Linux never discards a blocked signal, ignored or
-    not) and is delivered to this process's own handler — a KeyboardInterrupt — once it is
-    restored.  The workers inherit the mask and unblock SIGINT in :func:`_init_worker`, still
-    ignoring it.  SIGTERM is blocked too (not ignored): one arriving in the middle of a spawn is
-    raised (:func:`_sigterm_stops`) once the worker is started and known to the pool, which then ends it.
-    """
-    if not active or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)  # a pending Ctrl-C is raised here
-
-
-@contextmanager
-def _default_executor(workers):
-    """A process pool of fresh interpreters, one BLAS thread each (tiny matrices, 2 cores),
-    whose workers exit when this process dies (:func:`exit_with_parent`)."""
-    saved = {var: os.environ.get(var) for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    for var, value in saved.items():
-        if value is None:
-            os.environ[var] = "1"
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_init_worker, initargs=(os.getpid(),))
-    try:
-        yield pool
-    except BaseException:
-        # the running columns were waited for (or a second Ctrl-C stopped the wait): end the workers now
-        for process in list(getattr(pool, "_processes", {}).values()):
-            process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    else:
-        pool.shutdown(wait=True)
-    finally:
-        for var, value in saved.items():
-            if value is None:
-                os.environ.pop(var, None)
-
-
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
             transition_tol=None, fmax=None, optimizer=None, seed=0, min_step=None, stability_tol=None,
             settings=None, bifurcation_tol=None, cycle=False, branches=None, overwrite=False, **params):
@@ -416,7 +321,7 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
         After saving every column finished before or during the shutdown wait.
     Terminated
         On SIGTERM, with the default pool: the unfinished columns stopped, the finished ones
-        saved; a :class:`SystemExit` with code 143 (:func:`_sigterm_stops`).
+        saved; a :class:`SystemExit` with code 143 (:func:`sigterm_stops`).
     """
     workers = None if workers is None else check_int("workers", workers, low=1)
     ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
@@ -739,17 +644,17 @@ class DiagramRun:
         A process pool is given one column per worker at a time, the next as soon as one finishes: more
         would wait in its call queue, where they count as running and can no longer be cancelled (a
         Ctrl-C would compute them all).  With the default pool, a SIGTERM stops the run at once
-        (:func:`_sigterm_stops`)."""
+        (:func:`sigterm_stops`)."""
         if not self.replacing:
             self.save(complete=False)  # the file exists, with its settings, from the start
         if todo:
-            with _sigterm_stops(executor is None), \
-                    (_default_executor(workers) if executor is None else _as_executor(executor)) as pool:
+            with sigterm_stops(executor is None), \
+                    (default_executor(workers) if executor is None else as_executor(executor)) as pool:
                 waiting, futures, running = list(todo), {}, set()
                 limit = pool._max_workers if isinstance(pool, cf.ProcessPoolExecutor) else len(todo)
 
                 def feed():
-                    with _spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
+                    with spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
                         while waiting and len(running) < limit:
                             try:
                                 future = pool.submit(run_column, settings, waiting[0])
@@ -774,7 +679,7 @@ class DiagramRun:
                             bar.update(len(finished))
                 except BaseException as exc:
                     # a failed write cannot save what the wait would bring: stop at once, as on SIGTERM
-                    stop = _shut_down(running, wait=not isinstance(exc, (Terminated, OutputError)))
+                    stop = shut_down(running, wait=not isinstance(exc, (Terminated, OutputError)))
                     late = [self.take(f, futures[f]) for f in running if f.done() and not f.cancelled()]
                     if any(late) or not self.replacing:
                         self.save(complete=False)
@@ -800,60 +705,3 @@ def _raise_for_workers(exc):
             "a diagram worker process died (killed, out of memory, or a script that calls "
             "diagram() without an `if __name__ == \"__main__\":` guard, which every spawned "
             f"worker imports again): {exc}") from exc
-
-
-def _shut_down(running, wait=True):
-    """Cancel the columns ``running`` that have not started; with ``wait``, say how many are left and wait
-    for them (a second Ctrl-C stops the wait).  Returns the :class:`Terminated` that stopped the wait, if one did."""
-    for future in running:
-        future.cancel()
-    left = [future for future in running if not future.done()]
-    if not (wait and left):
-        return None
-    print(f"diagram: stopping; waiting for the {len(left)} running column{'s' if len(left) != 1 else ''} to "
-          "finish and be saved (Ctrl-C again to stop them now)", file=sys.stderr, flush=True)
-    try:
-        cf.wait(left)
-    except KeyboardInterrupt:
-        pass
-    except Terminated as exc:
-        return exc
-    return None
-
-
-class Terminated(SystemExit):
-    """A SIGTERM while a diagram runs on the default process pool (:func:`_sigterm_stops`): the
-    columns not finished are stopped at once (a resume computes them), the finished ones are saved,
-    the pool is closed; uncaught, it ends the program with exit status 143 (128 + SIGTERM)."""
-
-    def __init__(self):
-        super().__init__(128 + signal.SIGTERM)
-
-
-@contextmanager
-def _sigterm_stops(active):
-    """While the default process pool runs, turn SIGTERM (a ``kill``, a batch system's stop) into
-    :class:`Terminated`, so that the finished columns are saved and the workers and the pool are shut
-    down by this process (no "leaked semaphore" warning of the resource tracker).  Only in the main
-    thread, and only where SIGTERM still has its default action (a program's own handler is kept).
-    Further SIGTERMs are ignored while that clean-up runs; SIGKILL still ends it at once."""
-    if not active or threading.current_thread() is not threading.main_thread() \
-            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
-        yield
-        return
-
-    def stop(signum, frame):
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise Terminated()
-
-    signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-@contextmanager
-def _as_executor(executor):
-    """Yield a concurrent.futures executor: a dask client's own adapter, or the executor itself."""
-    yield executor.get_executor() if hasattr(executor, "get_executor") else executor
