@@ -7,6 +7,12 @@ axis, the trap as a :class:`~ase_bubbles.trap.RadialConfinement`, a
 single-point calculator holding the calculator's energy (the trap's is added back by the
 constraint, as for frames ASE writes), and the step's data in
 ``info`` (``L``, ``structure``, ``notation``, ``cap_force``, ``converged``, ...).
+
+One energy convention in every file (docs/files.md, "Energies in files"): a frame's calculator
+(single-point) holds the *calculator's* energy and forces, trap excluded — what ASE's optimisers
+and ``ase.io.write`` store — and the trap, attached as a constraint or restored from
+``info['trap']`` (:func:`restore`), adds its share, so that ``get_potential_energy()`` is the
+sweep file's total.
 ASE reads the file through the package's ``ase.ioformats`` entry point
 (``ase.io.read('run.h5', ':')``, ``ase gui run.h5``; format name
 ``ase-bubbles``), and :func:`write_extxyz` writes the frames for OVITO and other
@@ -24,8 +30,9 @@ import numpy as np
 from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 
+from .chain import bubble_diameters, restore_diameters
 from .storage import atomic_write, file_kind, output_lock, read_sweep
-from .trap import RadialConfinement, record_trap
+from .trap import RadialConfinement, record_trap, restore_trap
 from .validation import check_outputs
 
 #: Per-frame ``info`` keys taken from the sweep's datasets (the extxyz comment line).
@@ -36,6 +43,19 @@ FRAME_KEYS = ("structure", "notation", "converged", "fmax", "optimizer_steps",
 def _plain(value):
     """A Python value of an HDF5 attribute (numpy scalars and arrays as int, float, bool, list)."""
     return value.tolist() if isinstance(value, (np.generic, np.ndarray)) else value
+
+
+def without_empty_text(info):
+    """``info`` without its empty-text values (in place; returned).
+
+    ASE's extxyz writer (3.23 to 3.30) writes an empty text as a bare ``key=``, which its reader
+    takes as the *next* pair's text (``notation= energy=0.59`` reads back as notation
+    ``'energy=0.59'`` and no energy): a frame leaves such a key out instead (read it with
+    ``info.get(key, '')``).
+    """
+    for key in [key for key, value in info.items() if isinstance(value, str) and value == ""]:
+        del info[key]
+    return info
 
 
 def _parameters(attrs):
@@ -74,6 +94,7 @@ def sweep_frames(path):
         for key in FRAME_KEYS:
             if key in data:
                 atoms.info[key] = _plain(data[key][s])
+        without_empty_text(atoms.info)
         for key in ("cap_force", "contacts"):
             if key in data:
                 atoms.info[key] = np.asarray(data[key][s]).tolist()
@@ -91,21 +112,65 @@ def read_ase_bubbles(filename, index=slice(None)):
 
 
 def extxyz_frame(atoms):
-    """A copy of ``atoms`` ready for extxyz: per-particle ``radius`` (D), scalar cap forces in ``info``."""
+    """A copy of ``atoms`` ready for extxyz: per-particle ``radius`` and ``diameters`` (D), scalar cap
+    forces in ``info``, the trap's record in ``info['trap']``, the calculator's energy and forces.
+
+    The energy and forces are what ``ase.io.write`` stores for the same atoms: the calculator's,
+    trap excluded; :func:`restore` after reading attaches the trap, which adds its share.
+    """
     frame = atoms.copy()
     record_trap(frame)  # extxyz keeps info, not constraints
     frame.set_constraint()
-    frame.new_array("radius", 0.5 * np.asarray(atoms.arrays.get("diameters", np.ones(len(atoms))), dtype=float))
+    diameters = np.array(bubble_diameters(atoms), dtype=float)
+    if "diameters" not in frame.arrays:  # a .traj frame: the record in info
+        frame.new_array("diameters", diameters)
+    frame.new_array("radius", 0.5 * diameters)
     if "cap_force" in atoms.info:
         bottom, top = atoms.info["cap_force"]
         frame.info.update({"cap_force_bottom": float(bottom), "cap_force_top": float(top)})
         del frame.info["cap_force"]
     if "contacts" in frame.info:
         frame.new_array("contacts", np.asarray(frame.info.pop("contacts"), dtype=int))
-    if atoms.calc is not None:  # extxyz stores the calculator's results: make them the totals
-        energy = atoms.get_potential_energy()
-        frame.calc = SinglePointCalculator(frame, energy=energy, free_energy=energy)
+    if atoms.calc is not None:  # the calculator's share, as ase.io.write stores it (the trap is in info)
+        results = {key: value for key, value in atoms.calc.results.items()
+                   if key in ("energy", "free_energy", "forces")}
+        frame.calc = SinglePointCalculator(frame, **results)
+    without_empty_text(frame.info)
     return frame
+
+
+def restore(atoms):
+    """Attach what a file format dropped and ``info`` kept: the trap (:func:`ase_bubbles.trap.restore_trap`,
+    from ``info['trap']``) and the per-atom diameters (:func:`ase_bubbles.chain.restore_diameters`, from
+    ``info['diameters']`` or a database row's ``info['data']``).  Returns ``atoms``.
+
+    After it, ``atoms.get_potential_energy()`` of a frame read from extxyz (the export's or
+    ``ase.io.write``'s) is the total, trap included, in the model's energy unit.
+    """
+    restore_trap(atoms)
+    restore_diameters(atoms)
+    return atoms
+
+
+def stored_calculator(atoms):
+    """A new calculator rebuilt from what a frame stores about its own: the name and parameters ASE
+    keeps with a .traj frame's results (``atoms.calc.name``, ``atoms.calc.parameters``), else the
+    sweep's record ``info['model']`` and ``info['parameters']`` (JSON; sweep trajectories, sweep
+    files, their extxyz export).  Returns None if the frame records no bubble calculator.
+    """
+    from ase.calculators.calculator import get_calculator_class
+
+    from .calculators import CALCULATORS, MODELS
+
+    calc = atoms.calc
+    name = getattr(calc, "name", None)
+    params = getattr(calc, "parameters", None) or {}
+    if name in CALCULATORS and params:
+        return get_calculator_class(name)(**dict(params))
+    model, stored = atoms.info.get("model"), atoms.info.get("parameters")
+    if model in MODELS and stored is not None:
+        return MODELS[model](**(json.loads(stored) if isinstance(stored, str) else dict(stored)))
+    return None
 
 
 def write_extxyz(path, frames, overwrite=False):
@@ -155,16 +220,6 @@ def check_display():
 SIZE_DECIMALS = 3
 
 
-def frame_diameters(atoms):
-    """Diameters in D of a frame: ``arrays['diameters']``, else ``info['diameters']`` (.traj keeps only
-    ``info``), else all 1."""
-    if "diameters" in atoms.arrays:
-        return np.asarray(atoms.arrays["diameters"], dtype=float)
-    if "diameters" in atoms.info:
-        return np.asarray(atoms.info["diameters"], dtype=float)
-    return np.ones(len(atoms))
-
-
 def gui_command(path, workdir, rotations=SIDE_VIEW):
     """The ``ase gui`` command that shows the file ``path`` side-on with bubbles at their true size.
 
@@ -185,7 +240,7 @@ def gui_command(path, workdir, rotations=SIDE_VIEW):
         first = read(path, 0)
     except Exception as exc:  # ASE raises many kinds (UnknownFileTypeError, StopIteration, ...)
         raise ValueError(f"{path}: ASE cannot read it ({type(exc).__name__}: {exc})") from exc
-    sizes = np.unique(np.round(frame_diameters(first), SIZE_DECIMALS))
+    sizes = np.unique(np.round(bubble_diameters(first), SIZE_DECIMALS))
     base = [sys.executable, "-m", "ase", "gui", f"--rotations={rotations}"]  # '=': '-90x' is no option
     if len(sizes) == 1 and sizes[0] == 1.0:
         return base + ["--configfile", str(resources.files("ase_bubbles") / "data" / "gui.ini"), str(path)]
@@ -195,7 +250,7 @@ def gui_command(path, workdir, rotations=SIDE_VIEW):
     symbols = chemical_symbols[1:len(sizes) + 1]
     frames = read(path, ":")
     for atoms in frames:
-        index = np.searchsorted(sizes, np.round(frame_diameters(atoms), SIZE_DECIMALS))
+        index = np.searchsorted(sizes, np.round(bubble_diameters(atoms), SIZE_DECIMALS))
         atoms.set_chemical_symbols([symbols[i] for i in index])
     copy = os.path.join(workdir, "sizes_" + os.path.splitext(os.path.basename(path))[0] + ".traj")
     write(copy, frames)

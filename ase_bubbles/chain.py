@@ -64,14 +64,64 @@ def make_chain(n, length=None, diameters=None, perturbation=0.0, seed=None, widt
     atoms = Atoms([symbol] * n, positions=positions,
                   cell=np.diag([width, width, length]), pbc=False)
     atoms.new_array("diameters", diameters)
+    record_diameters(atoms)
     return atoms
 
 
+#: ``atoms.info`` key of the diameters' record (a list, D), kept by formats that drop per-atom arrays (.traj).
+INFO_KEY = "diameters"
+
+
 def bubble_diameters(atoms):
-    """Diameters in D from ``atoms.arrays['diameters']`` (default 1 for every bubble)."""
+    """Diameters in D of the bubbles of ``atoms`` (N,).
+
+    ``atoms.arrays['diameters']`` if present; else the record ``atoms.info['diameters']``
+    (:func:`record_diameters`: what a .traj keeps, which drops per-atom arrays) if there is one;
+    else 1 for every bubble.  Raises ``ValueError`` for diameters that are not finite and > 0, and
+    for a record whose length is not the number of bubbles (atoms sliced after it was written).
+    """
     d = atoms.arrays.get("diameters")
+    source = "atoms.arrays['diameters']"
+    if d is None and INFO_KEY in atoms.info:
+        d, source = np.asarray(atoms.info[INFO_KEY], dtype=float), f"atoms.info[{INFO_KEY!r}]"
+        if d.shape != (len(atoms),):
+            raise ValueError(f"{source} holds {d.size} diameters for {len(atoms)} bubbles (the atoms were sliced "
+                             "after it was recorded): set atoms.arrays['diameters'] or call record_diameters")
     if d is None:
         return np.ones(len(atoms))
     if not (np.isfinite(d).all() and (d > 0).all()):
-        raise ValueError("atoms.arrays['diameters'] must be finite numbers > 0 (D)")
+        raise ValueError(f"{source} must be finite numbers > 0 (D)")
     return d
+
+
+def record_diameters(atoms):
+    """Copy ``atoms.arrays['diameters']`` (D) into ``atoms.info['diameters']`` (a list).
+
+    Equal bubbles of diameter 1 need no record (the default): a stale one is removed.  Atoms
+    without the per-atom array keep their record as it is.  ASE's .traj keeps ``info`` but no
+    per-atom array of a package, so the record carries a polydisperse chain's sizes through it
+    (docs/files.md); :func:`bubble_diameters` reads it, :func:`restore_diameters` turns it back
+    into the per-atom array.  Call it again after reordering or slicing the atoms.
+    """
+    d = atoms.arrays.get("diameters")
+    if d is None:
+        return
+    if np.all(d == 1.0):
+        atoms.info.pop(INFO_KEY, None)
+    else:
+        atoms.info[INFO_KEY] = np.asarray(d, dtype=float).tolist()
+
+
+def restore_diameters(atoms):
+    """Set ``atoms.arrays['diameters']`` (D) from the record (``info['diameters']``, or a database row's
+    ``info['data']['diameters']``) if the atoms have no per-atom diameters; return them (N,).
+
+    Raises ``ValueError`` (:func:`bubble_diameters`) for a record that does not fit the atoms.
+    """
+    if "diameters" not in atoms.arrays:
+        data = atoms.info.get("data")
+        if INFO_KEY not in atoms.info and isinstance(data, dict) and INFO_KEY in data:
+            atoms.info[INFO_KEY] = np.asarray(data[INFO_KEY], dtype=float).tolist()
+        if INFO_KEY in atoms.info:
+            atoms.new_array("diameters", np.array(bubble_diameters(atoms), dtype=float))
+    return bubble_diameters(atoms)

@@ -590,8 +590,8 @@ def _run_export(args):
     with output_lock(out):
         frames = sweep_frames(args.file)
         write_extxyz(out, frames, overwrite=args.overwrite)
-    print(f"wrote {out}: {len(frames)} frames (per particle: radius, contacts; per frame: L, structure, "
-          "cap_force_bottom, cap_force_top, energy, trap)")
+    print(f"wrote {out}: {len(frames)} frames (per particle: radius, diameters, contacts; per frame: L, structure, "
+          "cap_force_bottom, cap_force_top, energy (the calculator's: ase_bubbles.aseio.restore adds the trap's), trap)")
     return 0
 
 

@@ -13,14 +13,22 @@ points of every installed package whenever :mod:`ase.io` (and so ``ase gui``,
 - ``ase.constraints.dict2constraint`` is wrapped so that the record a body force
   (:class:`~ase_bubbles.trap.RadialConfinement`, :class:`~ase_bubbles.gravity.Gravity`)
   writes into its constraint dict is rebuilt; every other dict goes to ASE's own
-  function unchanged (:mod:`ase_bubbles.bodyforce` describes the record).
+  function unchanged (:mod:`ase_bubbles.bodyforce` describes the record);
+- ``ase.db.row.AtomsRow.constrained_forces`` (what a row's ``fmax`` is computed from) is wrapped
+  so that a row read without its positions — ``ase db`` lists rows from the columns it shows, and
+  the trap's force depends on the positions — gives NaN forces (fmax ``nan``: not known from the
+  columns read) instead of the trap taken about bubbles all at the origin; a full row
+  (``db.get(id=...)``) gives ASE's own answer, the trap included (:func:`row_constrained_forces`).
 
 ``import ase_bubbles`` runs :func:`install` too.  The ``ase.plugins`` entry
 point (:data:`__ase_plugins__`) lists the calculators in ``ase info --plugins``
 (ASE's experimental plugin system of 3.29+, ``ase._4.plugins``).
 """
 
+import sys
+
 import ase.constraints
+import numpy as np
 from ase.utils.plugins import ExternalIOFormat
 
 from .bodyforce import RECORD_KEY, REGISTRY
@@ -42,8 +50,27 @@ def dict2constraint(dct):
 _ase_dict2constraint = ase.constraints.dict2constraint
 
 
+def row_constrained_forces(row):
+    """``AtomsRow.constrained_forces`` (force unit) that needs the positions only where they were read.
+
+    A row with a position-dependent body force (the trap) and no ``positions`` column read
+    (``ase db FILE`` and ``ase db FILE -c id,energy,fmax`` read only the columns they show) gets
+    NaN forces: its true fmax cannot be computed from what was read.  Every other row: ASE's own
+    property (the calculator's stored forces plus every constraint's ``adjust_forces``).
+    """
+    from .trap import RadialConfinement
+
+    if row._constrained_forces is None and row.get("positions") is None and row.get("forces") is not None \
+            and any(isinstance(c, RadialConfinement) for c in row.constraints):
+        row._constrained_forces = np.full(np.shape(row.forces), np.nan)
+    return _ase_constrained_forces(row)
+
+
+_ase_constrained_forces = None
+
+
 def install():
-    """Register the calculators and let ASE read the body forces back (idempotent)."""
+    """Register the calculators, let ASE read the body forces back, guard database rows (idempotent)."""
     global _ase_dict2constraint
     from . import gravity, trap  # noqa: F401  (fill the body-force registry)
     from .calculators import register
@@ -53,6 +80,41 @@ def install():
     if current is not dict2constraint:
         _ase_dict2constraint = current
         ase.constraints.dict2constraint = dict2constraint
+    if not _guard_rows():
+        # ase.db.row is being imported (it imports ase.io, which loads this package): guard its rows
+        # at the first import after it is complete — a database backend, imported by ase.db.connect
+        # before any row exists.
+        if not any(isinstance(finder, _RowGuard) for finder in sys.meta_path):
+            sys.meta_path.insert(0, _RowGuard())
+
+
+def _guard_rows():
+    """Wrap ``AtomsRow.constrained_forces`` if ``ase.db.row`` can be imported whole; False while it is
+    being imported (circular: ase.db.row imports ase.io, which loads this package)."""
+    global _ase_constrained_forces
+    module = sys.modules.get("ase.db.row")
+    if module is None:
+        import ase.db.row as module  # 2 ms
+    row_class = getattr(module, "AtomsRow", None)
+    if row_class is None or not hasattr(module, "row2dct"):  # the module's last definition
+        return False
+    prop = row_class.constrained_forces
+    if prop.fget is not row_constrained_forces:
+        _ase_constrained_forces = prop.fget
+        row_class.constrained_forces = property(row_constrained_forces, doc=prop.__doc__)
+    return True
+
+
+class _RowGuard:
+    """A finder that finds nothing: on the first import after ``ase.db.row`` is complete it wraps
+    the rows (:func:`_guard_rows`) and removes itself."""
+
+    def find_spec(self, name, path=None, target=None):
+        module = sys.modules.get("ase.db.row")
+        if module is not None and hasattr(module, "row2dct"):
+            sys.meta_path[:] = [finder for finder in sys.meta_path if finder is not self]
+            _guard_rows()
+        return None
 
 
 def _plugins():

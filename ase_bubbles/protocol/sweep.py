@@ -38,6 +38,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 from .. import __version__
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..aseio import without_empty_text
 from ..chain import bubble_diameters
 from ..local_structure import local_labels
 from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock, same_value
@@ -145,6 +146,7 @@ class DeferredFrame:
         frame.info.update(common)
         record_trap(frame)
         frame.info.update(step)
+        without_empty_text(frame.info)  # ASE's extxyz cannot write an empty text (ase_bubbles.aseio)
         return frame
 
 
