@@ -222,5 +222,22 @@ def bubble_contacts(atoms, m):
 
 
 def chain_meshes(atoms, resolution=2000):
-    """Meshes [(vertices (V, 3) in D, faces)] of every bubble of a Morse–Witten calculation."""
+    """Meshes [(vertices (V, 3) in D, faces)] of every bubble of a Morse–Witten calculation.
+
+    ``atoms`` with a :class:`~ase_bubbles.calculators.MorseWitten` calculator, or a frame read from a
+    file (a sweep's .traj or HDF5 file, an ``ase.io.write`` .traj, their extxyz) whose single-point
+    calculator or ``info`` names the calculator and its parameters: a copy of the frame then gets
+    the calculator rebuilt (:func:`ase_bubbles.aseio.stored_calculator`), the frame is left as it is.
+    ``resolution``: vertices per bubble.
+    """
+    if not hasattr(atoms.calc, "contact_geometry"):
+        from .aseio import stored_calculator
+
+        calc = stored_calculator(atoms)
+        if calc is None or not hasattr(calc, "contact_geometry"):
+            raise ValueError("bubble shapes need a MorseWitten calculator on atoms, or a frame that records one "
+                             "(calculator name morse_witten and its parameters, or info['model'] = 'mw' and "
+                             f"info['parameters']); this one records {getattr(atoms.calc, 'name', None)!r}")
+        atoms = atoms.copy()
+        atoms.calc = calc
     return [bubble_mesh(atoms.positions[m], *bubble_contacts(atoms, m), resolution) for m in range(len(atoms))]

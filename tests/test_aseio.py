@@ -106,3 +106,81 @@ def test_mw_sweep_frames_rebuild_their_calculator(tmp_path):
         assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-9, abs=1e-14)
     write_extxyz(str(tmp_path / "m.extxyz"), sweep_frames(str(tmp_path / "m.h5")))
     assert len(ase.io.read(str(tmp_path / "m.extxyz"), ":")) == len(frames)
+
+
+def test_both_extxyz_routes_store_the_calculators_energy_and_restore_the_total(soft_run, tmp_path):
+    """`ase-bubbles export` and `ase.io.write` of the sweep's trajectory write the same extxyz: the
+    calculator's energy (the stored total minus ½ k Σ r⊥², computed here by hand), the trap's
+    record; `restore` then gives the sweep file's total again.  Empty texts (the notation of an
+    unnamed structure) are left out, so that ASE's reader does not take the next key as their text."""
+    from ase_bubbles.aseio import restore, write_extxyz
+
+    data, attrs = read_sweep(soft_run / "r.h5")
+    write_extxyz(str(tmp_path / "export.extxyz"), sweep_frames(str(soft_run / "r.h5")))
+    ase.io.write(str(tmp_path / "written.extxyz"), ase.io.read(str(soft_run / "r.traj"), ":"))
+    assert "" in set(data["notation"])                           # a step with no notation is among them
+    for route in ("export", "written"):
+        frames = ase.io.read(str(tmp_path / f"{route}.extxyz"), ":")
+        assert len(frames) == len(data["length"])
+        for s, frame in enumerate(frames):
+            offsets = data["positions"][s][:, :2] - np.asarray(attrs["axis"])
+            trap_energy = 0.5 * attrs["k"] * float(np.sum(offsets ** 2))
+            assert frame.calc.results["energy"] == pytest.approx(data["energy"][s] - trap_energy, rel=1e-7,
+                                                                 abs=1e-12), (route, s)
+            assert frame.info["converged"] is True and frame.info["structure"] == data["structure"][s]
+            assert frame.info.get("notation", "") == data["notation"][s], (route, s)
+            restore(frame)
+            assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-7, abs=1e-12), (route, s)
+
+
+def test_ase_db_lists_the_trap_rows_with_a_true_fmax_or_none(soft_run, tmp_path):
+    """`ase db` reads only the columns it shows: without the positions the trap's force is not known,
+    and the row says nan (not the trap about bubbles all at the origin); a full row gives the relaxed
+    state's fmax, and a query uses the value stored when the row was written."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import ase.db
+
+    data, _ = read_sweep(soft_run / "r.h5")
+    path = tmp_path / "rt.db"
+    with ase.db.connect(str(path)) as db:
+        for frame in ase.io.read(str(soft_run / "r.traj"), ":"):
+            db.write(frame, L=frame.info["L"])
+    with ase.db.connect(str(path)) as db:
+        fmax = [db.get(id=i + 1).fmax for i in range(len(data["length"]))]
+    np.testing.assert_allclose(fmax, data["fmax"], rtol=1e-6, atol=1e-12)   # the sweep's own residuals
+    assert max(fmax) < 1e-6
+    ase_cli = shutil.which("ase", path=os.path.dirname(sys.executable))
+    if ase_cli is None:
+        pytest.skip("no ase command beside this interpreter")
+    for columns in ([], ["-c", "id,energy,fmax,L"]):
+        proc = subprocess.run([ase_cli, "db", str(path), "--limit", "0", *columns], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        header, *rows = [line.split("|") for line in proc.stdout.splitlines() if "|" in line]
+        column = [cell.strip() for cell in header].index("fmax")
+        assert len(rows) == len(fmax) and {row[column].strip() for row in rows} == {"nan"}, proc.stdout
+    proc = subprocess.run([ase_cli, "db", str(path), "fmax<1e-6", "--count"], capture_output=True, text=True)
+    assert proc.stdout.split()[0] == str(len(fmax)), proc.stdout + proc.stderr
+
+
+def test_a_polydisperse_trajectory_frame_gives_the_calculator_its_diameters(tmp_path):
+    """.traj keeps no per-atom array of a package but keeps info: the diameters' record rides there,
+    the calculator reads it, `restore` makes it the per-atom array again."""
+    from ase_bubbles.aseio import restore
+    from ase_bubbles.calculators import SoftSpheres
+
+    atoms = make_system("soft", 4, 0.3, length=3.5, perturbation=0.05, diameters=[1.0, 1.3, 0.8, 1.1])
+    energy = atoms.get_potential_energy()
+    ase.io.write(str(tmp_path / "p.traj"), atoms)
+    back = ase.io.read(str(tmp_path / "p.traj"))
+    assert "diameters" not in back.arrays
+    back.calc = SoftSpheres()
+    assert back.get_potential_energy() == pytest.approx(energy, rel=1e-12)   # read from the record
+    np.testing.assert_array_equal(restore(back).arrays["diameters"], [1.0, 1.3, 0.8, 1.1])
+    sliced = ase.io.read(str(tmp_path / "p.traj"))[1:]        # the record no longer fits: said, not guessed
+    sliced.calc = SoftSpheres()
+    with pytest.raises(ValueError, match=r"atoms.info\['diameters'\] holds 4 diameters for 3 bubbles"):
+        sliced.get_potential_energy()

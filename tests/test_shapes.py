@@ -110,3 +110,34 @@ def test_shapes_picture_shows_the_caps_a_scale_bar_and_L(tmp_path):
     plt.close(ax.figure)
     plot_meshes(meshes, str(tmp_path / "m.png"), length=3.0)
     assert (tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_chain_meshes_of_file_frames_rebuild_the_recorded_calculator(tmp_path):
+    """A frame of a sweep's .traj or HDF5 file, and of ase.io.write's .traj, carries the calculator's name
+    and parameters: its meshes are those of the live calculation at the same positions (non-default
+    gamma and forces, so that defaults would show)."""
+    import ase.io
+
+    from ase_bubbles import make_system, sweep
+    from ase_bubbles.calculators import MorseWitten
+
+    atoms = make_system("mw", 3, 0.4, gamma=1.5, forces="gradient")
+    sweep(atoms, to=2.8, step=0.1, h5=str(tmp_path / "m.h5"), traj=str(tmp_path / "m.traj"), progress=False,
+          transition_tol=None)
+    ase.io.write(str(tmp_path / "w.traj"), atoms)
+    live = atoms.copy()
+    live.calc = MorseWitten(gamma=1.5, forces="gradient")
+    expected = chain_meshes(live, resolution=500)
+    for name in ("m.traj", "m.h5", "w.traj"):
+        frame = ase.io.read(str(tmp_path / name), -1)
+        before = frame.calc
+        meshes = chain_meshes(frame, resolution=500)
+        assert frame.calc is before                              # the frame itself is left as it was
+        for (v, f), (v0, f0) in zip(meshes, expected):
+            np.testing.assert_array_equal(f, f0)
+            np.testing.assert_allclose(v, v0, rtol=0, atol=1e-12, err_msg=name)
+    frame = ase.io.read(str(tmp_path / "m.traj"), -1)
+    del frame.info["model"]
+    frame.calc = None
+    with pytest.raises(ValueError, match="need a MorseWitten calculator on atoms, or a frame that records one"):
+        chain_meshes(frame)
