@@ -406,9 +406,13 @@ def branches_text(tree):
         labels = list(branch.data["structure"])
         sequence = [lab for i, lab in enumerate(labels) if i == 0 or lab != labels[i - 1]]
         joined = (f", joins branch {branch.joined_into} at {branch.joined_at:.3f}" if branch.joined_into >= 0 else "")
-        lines.append(f"  branch {branch.index}: from branch {branch.parent}'s "
-                     f"{parent['bifurcation_kind'][branch.bifurcation]} at "
-                     f"{parent['bifurcation_length'][branch.bifurcation]:.6f} ({'+' if branch.side > 0 else '-'}mode), "
+        if branch.bifurcation < 0:  # a state the default path set aside (Branch: bifurcation -1, side 0)
+            origin = f"set aside by branch {branch.parent}'s default path at L = {branch.start_length:.6f}"
+        else:
+            origin = (f"from branch {branch.parent}'s {parent['bifurcation_kind'][branch.bifurcation]} at "
+                      f"{parent['bifurcation_length'][branch.bifurcation]:.6f} "
+                      f"({'+' if branch.side > 0 else '-'}mode)")
+        lines.append(f"  branch {branch.index}: {origin}, "
                      f"L {branch.data['length'][0]:.3f} -> {branch.data['length'][-1]:.3f}: "
                      + " -> ".join(sequence) + joined)
     return "\n".join(lines)

@@ -245,6 +245,8 @@ def test_warnings_are_one_line_naming_L(tmp_path):
 def test_export_extxyz_reads_back_with_true_sizes(tmp_path):
     import ase.io
 
+    from ase_bubbles.aseio import restore
+
     out = tmp_path / "r.h5"
     assert main(["sweep", "--model", "soft", "--n", "5", "--k", "0.3", "--to", "4.6", "--step", "0.1",
                  "--no-transitions", "--out", str(out), "--no-progress"]) == 0
@@ -258,8 +260,9 @@ def test_export_extxyz_reads_back_with_true_sizes(tmp_path):
         assert frame.info["structure"] == data["structure"][s]
         assert frame.info["cap_force_bottom"] == pytest.approx(data["cap_force"][s, 0], rel=1e-9, abs=1e-15)
         assert frame.info["cap_force_top"] == pytest.approx(data["cap_force"][s, 1], rel=1e-9, abs=1e-15)
-        assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-9, abs=1e-15)
         np.testing.assert_allclose(frame.positions, data["positions"][s], atol=1e-8)
+        restore(frame)                                   # the file holds the calculator's share; + the trap's
+        assert frame.get_potential_energy() == pytest.approx(data["energy"][s], rel=1e-7, abs=1e-12)
         assert json.loads(frame.info["trap"])["kwargs"]["k"] == pytest.approx(0.3)
     assert main(["export", str(out), "--out", str(out)]) == 2                  # never over its input
 
@@ -483,3 +486,21 @@ def test_demo_outdir_that_is_a_file_is_named(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith(f"ase-bubbles: error: --outdir {notes / 'sub'}: cannot create the "
                                                "folder ("), err   # (Not a directory) on Linux
     assert notes.read_text() == "my notes\n"
+
+
+def test_branches_text_says_what_a_set_aside_branch_is():
+    """A branch whose stored bifurcation index is -1 (a state the default path set aside) is not
+    described by the parent's last bifurcation (what index -1 of its list is)."""
+    from ase_bubbles.cli import branches_text
+    from ase_bubbles.protocol.branches import Branch
+
+    main_path = {"length": np.array([6.0, 5.5, 5.0]), "structure": np.array(["zipper"] * 3, dtype=object),
+                 "bifurcation_kind": np.array(["pitchfork", "fold"], dtype=object),
+                 "bifurcation_length": np.array([5.75, 5.147807])}
+    tree = [Branch(0, -1, -1, 0, 0, main_path),
+            Branch(1, 0, 0, +1, 1, {"length": np.array([5.5, 5.0]), "structure": np.array(["doublet", "zipper"])}),
+            Branch(2, 0, -1, 0, 1, {"length": np.array([5.0]), "structure": np.array(["2-2-0-A"])})]
+    lines = branches_text(tree).splitlines()
+    assert lines[0] == "2 branches besides the main path"
+    assert lines[1] == "  branch 1: from branch 0's pitchfork at 5.750000 (+mode), L 5.500 -> 5.000: doublet -> zipper"
+    assert lines[2] == "  branch 2: set aside by branch 0's default path at L = 5.000000, L 5.000 -> 5.000: 2-2-0-A"
