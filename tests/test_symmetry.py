@@ -104,3 +104,30 @@ def test_a_state_without_symmetry_has_the_trivial_group_and_a_stabiliser_is_a_su
     assert kept.contains(kept) and group.contains(kept)
     assert set(kept.names) == {"identity", "rotation 180° + reversal"}
     assert np.allclose(group.overlaps(odd)[mirror], -1.0)
+
+
+@pytest.mark.parametrize("azimuth", [0.0, 0.3, np.pi / 2, 2.0])
+@pytest.mark.parametrize("n, expected", [(10, "rotation 180°, reversal"), (9, "rotation 180°, rotation 180° + reversal")])
+def test_the_zig_zag_buckling_has_one_name_whatever_its_azimuth(n, expected, azimuth):
+    """v_i = (−1)^i ê(α) on the straight chain: v → −v under the half turn; under the reversal
+    i → N − 1 − i, v_i → (−1)^(N−1) v_i, odd for even N and even for odd N (then the half turn with the
+    reversal is odd).  No mirror is named: whether the mirror listed as the axis's representative
+    is odd depends on α, which a degenerate pair leaves to round-off."""
+    from ase_bubbles.protocol.symmetry import broken_symmetry
+
+    pos, length = state(ideal.straight_chain(n))
+    mode = np.zeros_like(pos)
+    mode[:, 0], mode[:, 1] = np.cos(azimuth), np.sin(azimuth)
+    mode *= ((-1.0) ** np.arange(n))[:, None]
+    assert broken_symmetry(mode, pos, length, (0.0, 0.0)) == expected
+    axial = np.zeros_like(pos)
+    axial[:, 2] = np.linspace(-1, 1, n) ** 3                  # even under every operation: breaks none
+    assert broken_symmetry(axial, pos, length, (0.0, 0.0)) == ""
+
+
+def test_operation_names_are_canonical():
+    assert operation("rotation", 0.0, True).name == "reversal"
+    assert operation("rotation", -1e-13).name == "rotation 0°"             # not 360° from round-off
+    assert operation("mirror", np.radians(210.0)).name == "mirror at 30°"  # the same line as 30°
+    assert operation("mirror", np.radians(-60.0), True).name == "mirror at 120° + reversal"
+    assert operation("rotation", np.radians(-90.0)).name == "rotation 270°"

@@ -56,8 +56,7 @@ def operation(kind, angle, reversal=False):
     matrix[:2, :2] = _planar(kind, angle if kind == "rotation" else 2 * angle)
     if reversal:
         matrix[2, 2] = -1.0
-    name = f"{kind} {'' if kind == 'rotation' else 'at '}{np.degrees(angle) % 360:.4g}°"
-    return Operation(matrix, name + (" + reversal" if reversal else ""))
+    return Operation(matrix, _name(matrix))
 
 
 def _offsets(positions, length, axis):
@@ -308,14 +307,49 @@ def _find(group, matrix, perm):
 
 
 def _name(matrix):
-    """The name of an operation from its matrix, as :func:`operation` gives it."""
+    """The one name of an operation, from its matrix: 'rotation θ°' (θ in [0, 360)), 'mirror at φ°' (the
+    mirror line at φ in [0, 180) from x), with ' + reversal'; the reversal alone is 'reversal'.
+    Angles are rounded to 10⁻⁶ degrees first, so that round-off never names 0° as 360°."""
     xy = matrix[:2, :2]
-    angle = float(np.arctan2(xy[1, 0], xy[0, 0]))
+    angle = round(float(np.degrees(np.arctan2(xy[1, 0], xy[0, 0]))), 6)
+    reversal = matrix[2, 2] < 0
     if np.linalg.det(xy) > 0:
-        name = f"rotation {np.degrees(angle) % 360:.4g}°"
+        if reversal and angle % 360 == 0:
+            return "reversal"
+        name = f"rotation {angle % 360:.4g}°"
     else:
-        name = f"mirror at {np.degrees(0.5 * angle) % 360:.4g}°"
-    return name + (" + reversal" if matrix[2, 2] < 0 else "")
+        name = f"mirror at {round(0.5 * angle, 6) % 180:.4g}°"
+    return name + (" + reversal" if reversal else "")
+
+
+def _canonical_order(op):
+    """Sort key of operations for names listed together: without the reversal first, rotations before
+    mirrors, by angle."""
+    xy = op.matrix[:2, :2]
+    angle = round(float(np.degrees(np.arctan2(xy[1, 0], xy[0, 0]))), 6) % 360
+    return (bool(op.matrix[2, 2] < 0), bool(np.linalg.det(xy) < 0), angle)
+
+
+def broken_symmetry(mode, positions, length, axis, tol=1e-4, diameters=None, odd=-0.5):
+    """The canonical name of what a mode breaks: every symmetry operation of the state under which the
+    mode is odd (⟨g v, v⟩/⟨v, v⟩ < ``odd``), in a fixed order (:func:`_canonical_order`), joined by ', ';
+    '' if none.
+
+    A mode odd under several operations (the straight chain's zig-zag buckling of even N is odd under
+    the rotation by 180° and under the reversal) gets all their names, so that the name never depends
+    on which of two equal overlaps round-off made the smaller.  For a state on the axis, invariant
+    under every rotation, the mirrors are left out: whether a transverse mode is odd under the mirror
+    that :func:`symmetries` lists as the representative depends on the mode's azimuth, which the
+    degenerate pair leaves to round-off.  Lengths in D.
+    """
+    v = np.asarray(mode, dtype=float).reshape(-1, 3)
+    norm = float(np.vdot(v, v))
+    x = _offsets(positions, length, axis)
+    on_axis = np.hypot(x[:, 0], x[:, 1]).max() < tol  # every rotation: a transverse mode has any azimuth,
+    found = [op for op, perm in symmetries(positions, length, axis, tol, diameters)  # so no mirror is named
+             if not (on_axis and np.linalg.det(op.matrix[:2, :2]) < 0)
+             and float(np.vdot(image(op, perm, v), v)) / norm < odd]
+    return ", ".join(op.name for op in sorted(found, key=_canonical_order))
 
 
 def _closure(n, generators):
