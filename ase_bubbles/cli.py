@@ -477,7 +477,8 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     _check_start(args)
     _check_brackets(args)
     overwrite = args.overwrite if overwrite is None else overwrite
-    check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",))
+    check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite, images=("--plot",),
+                  hdf5=("--out",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
     params = _calculator_parameters(args)
     k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
@@ -515,7 +516,8 @@ def _run_diagram(args):
     ks = parse_range(args.k)
     _check_start(args)
     _check_brackets(args)
-    check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
+    check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",),  # clash, folders
+                  hdf5=("--out",))
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()

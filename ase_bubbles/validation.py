@@ -132,7 +132,11 @@ IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg
                   ".pgf")
 
 
-def check_outputs(paths, overwrite=False, images=()):
+#: Suffixes of the files an HDF5 output must not be named like: pictures, ASE's and other text formats.
+NOT_HDF5_SUFFIXES = IMAGE_SUFFIXES + (".traj", ".extxyz", ".xyz", ".json", ".db", ".csv", ".txt", ".toml", ".obj")
+
+
+def check_outputs(paths, overwrite=False, images=(), hdf5=()):
     """Check output files before any work; raise ``ValueError`` naming the option.
 
     Parameters
@@ -143,6 +147,9 @@ def check_outputs(paths, overwrite=False, images=()):
         Allow existing files to be replaced.
     images : sequence of str
         The option names whose files are pictures (suffix in :data:`IMAGE_SUFFIXES`).
+    hdf5 : sequence of str
+        The option names whose files are HDF5 (a suffix of another format, :data:`NOT_HDF5_SUFFIXES`,
+        is refused: ``--out x.png`` would be an HDF5 file named as a picture).
 
     Refused: two options naming the same file; an existing file without
     ``overwrite``; a folder that does not exist or cannot be written; a
@@ -159,6 +166,9 @@ def check_outputs(paths, overwrite=False, images=()):
         seen[real] = name
         if name in images and os.path.splitext(path)[1].lower() not in IMAGE_SUFFIXES:
             raise ValueError(f"{name} {path!r}: a picture needs one of the suffixes {', '.join(IMAGE_SUFFIXES)}")
+        if name in hdf5 and os.path.splitext(path)[1].lower() in NOT_HDF5_SUFFIXES:
+            raise ValueError(f"{name} {path!r} would be an HDF5 file named as a {os.path.splitext(path)[1]} file: "
+                             "give it the suffix .h5")
         if os.path.isdir(path):
             raise ValueError(f"{name} {path!r} is a folder: give a file name")
         folder = os.path.dirname(os.path.abspath(path))

@@ -99,6 +99,10 @@ def test_diagram_cycle_prints_the_decompression(tmp_path, capsys):
       "/proc/self/x.png"], "cannot write"),
     (["diagram", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.h5", "--plot", "x.h5"],
      "--out and --plot name the same file"),
+    (["sweep", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.png"],
+     "--out 'x.png' would be an HDF5 file named as a .png file: give it the suffix .h5"),
+    (["diagram", "--n", "10", "--k", "0.4", "--to", "3", "--step", "0.1", "--out", "x.traj"],
+     "--out 'x.traj' would be an HDF5 file named as a .traj file"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, word, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "ase_bubbles.cli", *args], capture_output=True, text=True,
@@ -106,7 +110,7 @@ def test_bad_arguments_exit_2_with_one_line(args, word, tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0]
-    assert not (tmp_path / "x.h5").exists()
+    assert not (tmp_path / "x.h5").exists() and not (tmp_path / "x.png").exists()
 
 
 def test_help_names_units():

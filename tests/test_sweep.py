@@ -403,3 +403,11 @@ def test_frames_are_built_when_first_read_and_hold_the_recorded_state(monkeypatc
     back = read(path, ":")
     assert [frame.info["L"] for frame in back] == list(written.length)
     np.testing.assert_array_equal(back[-1].positions, written.positions[-1])
+
+
+def test_an_hdf5_output_named_as_another_format_is_refused_before_any_work(tmp_path):
+    from ase_bubbles import make_system, sweep
+
+    with pytest.raises(ValueError, match=r"h5 '.*x.png' would be an HDF5 file named as a .png file"):
+        sweep(make_system("soft", 3, 0.4), to=2.9, step=0.05, h5=str(tmp_path / "x.png"), progress=False)
+    assert not (tmp_path / "x.png").exists()

@@ -425,7 +425,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     with output_lock(h5, traj, *(p for p, _ in pictures)):
         main = _stored_main_path(h5, traj, attrs) if branches is not None else None
         outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
-        check_outputs(outputs, overwrite=True, images=list(named))  # clashes, folders, suffixes
+        check_outputs(outputs, overwrite=True, images=list(named), hdf5=("h5",))  # clashes, folders, suffixes
         check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
                       overwrite=overwrite)
         return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until,
