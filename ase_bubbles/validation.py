@@ -179,5 +179,6 @@ def check_outputs(paths, overwrite=False, images=(), hdf5=()):
         except OSError as exc:
             raise ValueError(f"{name} {path!r}: cannot write in the folder {folder!r} ({exc.strerror})") from None
         if os.path.exists(path) and not overwrite:
-            raise ValueError(f"{name} {path!r} exists: choose another file or pass --overwrite "
-                             "(overwrite=True) to replace it")
+            how = "pass --overwrite" if name.startswith("--") else \
+                "pass overwrite=True (on the command line: --overwrite)"
+            raise ValueError(f"{name} {path!r} exists: choose another file or {how} to replace it")

@@ -52,3 +52,31 @@ def test_relative_links_reach_files_and_headings(page):
         assert destination.exists(), f"{page.name}: link to missing {target}"
         if anchor and destination.suffix == ".md":
             assert anchor in anchors(destination), f"{page.name}: no heading #{anchor} in {destination.name}"
+
+
+def test_the_readme_command_line_block_runs_in_order_on_a_fresh_machine():
+    """Each command of README's "Command line" block writes files no earlier command wrote (an existing
+    output is refused without --overwrite), and reads only files an earlier command wrote: the parse
+    of each command's output and input options, with the CLI's own argument parser."""
+    import shlex
+
+    from ase_bubbles.cli import build_parser
+
+    readme = (DOCS.parent / "README.md").read_text()
+    block = re.search(r"## Command line\n\n```bash\n(.*?)```", readme, re.S).group(1)
+    commands = [shlex.split(line.split("#")[0]) for line in block.replace("\\\n", " ").splitlines()
+                if line.strip().startswith("ase-bubbles")]
+    parser = build_parser()
+    written = set()
+    for words in commands:
+        if words[1] in ("--version", "--help"):
+            continue
+        args = parser.parse_args(words[1:])
+        outputs = [getattr(args, name, None) for name in ("out", "traj", "plot")]
+        if args.command == "export":
+            outputs = [args.out or args.file.rsplit(".", 1)[0] + "." + args.format]
+        if args.command in ("plot", "export", "view"):
+            assert args.file in written, f"{' '.join(words)}: reads {args.file}, which no earlier command wrote"
+        for path in filter(None, outputs):
+            assert path not in written, f"{' '.join(words)}: {path} was written by an earlier command"
+            written.add(path)

@@ -411,3 +411,16 @@ def test_an_hdf5_output_named_as_another_format_is_refused_before_any_work(tmp_p
     with pytest.raises(ValueError, match=r"h5 '.*x.png' would be an HDF5 file named as a .png file"):
         sweep(make_system("soft", 3, 0.4), to=2.9, step=0.05, h5=str(tmp_path / "x.png"), progress=False)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_an_existing_output_is_refused_in_the_callers_words(tmp_path):
+    """Python callers are told overwrite=True, the command line --overwrite (test_cli), not both mixed."""
+    from ase_bubbles.validation import check_outputs
+
+    (tmp_path / "r.h5").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"h5 '.*r.h5' exists: choose another file or pass overwrite=True "
+                                         r"\(on the command line: --overwrite\) to replace it"):
+        sweep(make_system("soft", 3, 0.4), to=2.9, step=0.05, h5=str(tmp_path / "r.h5"), progress=False)
+    with pytest.raises(ValueError, match=r"^--out '.*r.h5' exists: choose another file or pass --overwrite to "
+                                         r"replace it$"):
+        check_outputs({"--out": str(tmp_path / "r.h5")})
