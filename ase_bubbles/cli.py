@@ -562,6 +562,9 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
+    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local")):
+        print(f"warning: {args.scene} has no [outputs]: the scene runs and writes nothing (add e.g. [outputs] "
+              'h5 = "{name}.h5"; docs/scenes.md)', file=sys.stderr)
     if args.outdir is not None:
         make_folder("--outdir", args.outdir)
     t0 = time.perf_counter()

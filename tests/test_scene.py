@@ -418,3 +418,18 @@ def test_an_outdir_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
     assert err == [f"ase-bubbles: error: --outdir {notes} is a file, not a folder"], err
     with pytest.raises(ValueError, match=r"^outdir .*notes.txt is a file, not a folder$"):
         run_scene(load_scene(scene), outdir=str(notes))
+
+
+
+def test_a_scene_file_with_no_outputs_is_run_with_a_warning_that_it_writes_nothing(tmp_path, capsys):
+    bare = Scene(name="b", bubbles=BubblesSpec(n=3), confinement=ConfinementSpec(trap=0.4),
+                 protocol=ProtocolSpec(kind="compress", to=2.9, step=0.05))
+    path = _write(tmp_path, bare)
+    assert main(["run", path, "--outdir", str(tmp_path / "out"), "--no-progress"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"warning: {path} has no [outputs]: the scene runs and writes nothing (add e.g. [outputs] "
+                   'h5 = "{name}.h5"; docs/scenes.md)']
+    assert os.listdir(tmp_path / "out") == []
+    bare.outputs = OutputsSpec(h5="{name}.h5")                # a scene that writes something: no warning
+    assert main(["run", _write(tmp_path, bare), "--outdir", str(tmp_path / "out"), "--no-progress"]) == 0
+    assert "warning" not in capsys.readouterr().err and os.listdir(tmp_path / "out") == ["b.h5"]
