@@ -407,9 +407,13 @@ def branches_text(tree):
         labels = list(branch.data["structure"])
         sequence = [lab for i, lab in enumerate(labels) if i == 0 or lab != labels[i - 1]]
         joined = (f", joins branch {branch.joined_into} at {branch.joined_at:.3f}" if branch.joined_into >= 0 else "")
-        lines.append(f"  branch {branch.index}: from branch {branch.parent}'s "
-                     f"{parent['bifurcation_kind'][branch.bifurcation]} at "
-                     f"{parent['bifurcation_length'][branch.bifurcation]:.6f} ({'+' if branch.side > 0 else '-'}mode), "
+        if branch.bifurcation < 0:  # a state the default path set aside (Branch: bifurcation -1, side 0)
+            origin = f"set aside by branch {branch.parent}'s default path at L = {branch.start_length:.6f}"
+        else:
+            origin = (f"from branch {branch.parent}'s {parent['bifurcation_kind'][branch.bifurcation]} at "
+                      f"{parent['bifurcation_length'][branch.bifurcation]:.6f} "
+                      f"({'+' if branch.side > 0 else '-'}mode)")
+        lines.append(f"  branch {branch.index}: {origin}, "
                      f"L {branch.data['length'][0]:.3f} -> {branch.data['length'][-1]:.3f}: "
                      + " -> ".join(sequence) + joined)
     return "\n".join(lines)
@@ -476,7 +480,7 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     overwrite = args.overwrite if overwrite is None else overwrite
     # with --branches an interrupted run's file is resumed: sweep() tells it from a file to keep
     check_outputs({"--out": out, "--traj": traj, "--plot": plot}, overwrite=overwrite or args.branches,
-                  images=("--plot",))
+                  images=("--plot",), hdf5=("--out",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
     params = _calculator_parameters(args)
     k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
@@ -515,7 +519,8 @@ def _run_diagram(args):
     ks = parse_range(args.k)
     _check_start(args)
     _check_brackets(args)
-    check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
+    check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",),  # clash, folders
+                  hdf5=("--out",))
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
@@ -565,6 +570,9 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
+    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local")):
+        print(f"warning: {args.scene} has no [outputs]: the scene runs and writes nothing (add e.g. [outputs] "
+              'h5 = "{name}.h5"; docs/scenes.md)', file=sys.stderr)
     if args.outdir is not None:
         make_folder("--outdir", args.outdir)
     t0 = time.perf_counter()
@@ -599,8 +607,8 @@ def _run_export(args):
     with output_lock(out):
         frames = sweep_frames(args.file)
         write_extxyz(out, frames, overwrite=args.overwrite)
-    print(f"wrote {out}: {len(frames)} frames (per particle: radius, contacts; per frame: L, structure, "
-          "cap_force_bottom, cap_force_top, energy, trap)")
+    print(f"wrote {out}: {len(frames)} frames (per particle: radius, diameters, contacts; per frame: L, structure, "
+          "cap_force_bottom, cap_force_top, energy (the calculator's: ase_bubbles.aseio.restore adds the trap's), trap)")
     return 0
 
 

@@ -38,6 +38,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 from .. import __version__
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..aseio import without_empty_text
 from ..chain import bubble_diameters
 from ..local_structure import local_labels
 from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock, same_value
@@ -145,6 +146,7 @@ class DeferredFrame:
         frame.info.update(common)
         record_trap(frame)
         frame.info.update(step)
+        without_empty_text(frame.info)  # ASE's extxyz cannot write an empty text (ase_bubbles.aseio)
         return frame
 
 
@@ -421,7 +423,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     if branches is not None:
         attrs.update(branch_depth=branches["depth"], branch_width=branches["width"])
     outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
-    check_outputs(outputs, overwrite=True, images=list(named))  # clashes, folders, suffixes
+    check_outputs(outputs, overwrite=True, images=list(named), hdf5=("h5",))  # clashes, folders, suffixes
     with output_lock(h5, traj, *(p for p, _ in pictures)):
         main = _stored_main_path(h5, traj, attrs) if branches is not None else None
         check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
