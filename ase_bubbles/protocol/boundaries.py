@@ -1,0 +1,979 @@
+"""Boundaries of a stability diagram as curves in (L, k): two-parameter continuation of folds and pitchforks.
+
+A column of a diagram locates where a state loses stability at one trap strength k
+(:mod:`ase_bubbles.protocol.bifurcations`).  Here that point is followed through the
+(L, k) plane by pseudo-arclength continuation of the augmented (Moore–Spence) system
+
+    F(x; L, k) = 0,      J(x; L, k) v = 0,      ⟨w0, w⟩ = 1,
+
+F the total forces (calculator, caps, trap −k r_⊥), J = −∂F/∂x their Jacobian
+(:func:`ase_bubbles.protocol.stability.hessian`), x the centres (D), v the critical mode
+(docs/theory.md, "Boundaries as curves").  The unknowns are reduced by the state's
+symmetry (:class:`ase_bubbles.protocol.symmetry.Group` G of the starting state and the
+stabiliser H ⊂ G of its critical mode):
+
+* x = c(L) + S a, S an orthonormal basis of Fix(G) (the displacements every g ∈ G leaves
+  unchanged), c(L) the point (axis, L/2) of every bubble, about which G acts;
+* v = T w, T an orthonormal basis of Fix(H) ∩ Fix(G)^⊥ for a pitchfork (the mode is odd
+  under some g ∈ G) and T = S for a fold (the mode is even under G);
+* the rotation about the axis, where it lies in either space, is removed from it.
+
+J commutes with G (equivariance), so it maps each of these spaces into itself; in them
+the kernel of J is simple at a generic fold or pitchfork and the augmented system is
+regular — in the full space a pitchfork's symmetric branch has a zero eigenvalue that
+is no fold of it, and the system would be singular.
+
+Derivatives (the residual itself is always exact: forces and the analytic J):
+
+* ∂F/∂k = −u r_⊥ (the trap per unit ratio k, u = k_b or γ: analytic);
+* ∂F/∂L at fixed x: central difference of the forces in L with step :data:`LENGTH_STEP`
+  (the caps enter F piecewise smoothly; the O(h²) truncation error is ~1e-10 relative);
+* ∂(J v)/∂x = d/dε J(x + ε v) by the symmetry of second derivatives of F, one central
+  difference of the analytic J along v (step :data:`MODE_STEP` D: truncation ~1e-8,
+  the J's own round-off ~1e-10/1e-4 = 1e-6 relative); ∂J/∂L likewise (step
+  :data:`LENGTH_STEP`), ∂J/∂k = u diag(1, 1, 0) analytic.
+
+These enter only the Newton matrix: its errors slow the corrector, never move the curve.
+
+Structure: the pure numerics of the continuation (:class:`StepControl`, :class:`ArcState`,
+:func:`unit_tangent`, :func:`correct`, :func:`solve_fixed`) act on any ``problem`` with
+``residual(y)`` and ``jacobian(y)``; :class:`AugmentedSystem` is the physics;
+:func:`continue_boundary` and :func:`boundary_curves` are the drivers.  A curve stops
+(:class:`EndPoint`) where Newton fails, where its kind changes (another eigenvalue of J
+crosses zero: a fold and a pitchfork meet, or two pitchforks; the fold's quadratic
+coefficient vanishes: a cusp) or at the requested k range.
+
+Units: lengths in D, k the ratio k/k_b or k/γ, forces in k_b·D or γD, eigenvalues in
+force per D.
+"""
+
+import warnings
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg
+from ase.calculators.calculator import CalculationFailed
+from ase.constraints import FixAtoms
+from scipy.optimize import brentq
+
+from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..chain import bubble_diameters
+from ..trap import trap_of
+from ..validation import check_int, check_number
+from .stability import analytic_jacobian, dense_affordable, hessian, reduced_jacobian
+from .symmetry import group_of, mode_parity
+
+#: Central-difference step (D) of ∂F/∂L and ∂J/∂L at fixed centres.
+LENGTH_STEP = 1e-5
+#: Central-difference step (D) of d/dε J(x + ε v), the derivative of J v in x.
+MODE_STEP = 1e-4
+#: Newton on the augmented system has converged when its step is below this (D, and relative for w).
+NEWTON_XTOL = 1e-11
+#: ... and its residual below this times the force scale of J (force; the analytic J's round-off).
+NEWTON_FTOL = 1e-9
+#: Weight of the state and mode coordinates in the arclength (per coordinate, over their number):
+#: ds is mostly a distance in the (L, k) plane, L in D and k as the ratio.
+STATE_WEIGHT = 0.1
+#: Events (end points, contact switches) are located to this arclength.
+EVENT_TOL = 1e-9
+#: An eigenvalue other than the critical one counts as crossing zero where its real part changes sign
+#: beyond this fraction of J's size (the critical one is zero to ~1e-12 of it on the curve).
+EIGEN_TOL = 1e-9
+KINDS = ("pitchfork", "fold")
+
+
+class BoundaryError(RuntimeError):
+    """A boundary cannot be started (no regular augmented system, the start does not converge)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Pure numerics: pseudo-arclength continuation of G(y) = 0, G: R^(n+1) -> R^n, with explicit state.
+# --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StepControl:
+    """Step length of the continuation: ``ds`` (arclength), its bounds, and the Newton iterations aimed at.
+
+    After a converged corrector the step is scaled by (target/iterations), at most ``growth`` and
+    at least ½ (the BifurcationKit/AUTO rule that keeps the Newton iterations per point about
+    constant); after a failure it is halved; below ``ds_min`` the continuation stops.
+    """
+
+    ds: float = 0.02
+    ds_min: float = 1e-6
+    ds_max: float = 0.05
+    target_iterations: int = 3
+    max_iterations: int = 10
+    growth: float = 1.6
+
+    def succeeded(self, iterations):
+        factor = min(self.growth, max(0.5, self.target_iterations / max(iterations, 1)))
+        return replace(self, ds=float(min(self.ds_max, max(self.ds_min, self.ds * factor))))
+
+    def failed(self):
+        """The halved step, or None below ``ds_min``."""
+        ds = 0.5 * self.ds
+        return None if ds < self.ds_min else replace(self, ds=ds)
+
+
+@dataclass(frozen=True)
+class ArcState:
+    """One accepted point of the continuation: ``y`` (n+1,), its unit ``tangent`` (in the weighted norm),
+    the step control to use next, and the problem's ``monitor`` at y (test functions)."""
+
+    y: np.ndarray
+    tangent: np.ndarray
+    control: StepControl
+    monitor: object = None
+    iterations: int = 0
+
+
+def unit_tangent(jacobian, previous, weight):
+    """The tangent t of the solution curve: G_y t = 0, ⟨previous, t⟩_W = 1, normalised in the W-norm.
+
+    Solved as the bordered square system [G_y; previousᵀ W] t = [0; 1] (scipy.linalg.solve);
+    its orientation follows ``previous``.
+    """
+    matrix = np.vstack([jacobian, (previous * weight)[None, :]])
+    rhs = np.zeros(matrix.shape[0])
+    rhs[-1] = 1.0
+    t = scipy.linalg.solve(matrix, rhs)
+    return t / np.sqrt(t @ (weight * t))
+
+
+def correct(problem, predicted, tangent, weight, anchor, ds, max_iterations, max_move):
+    """Newton's method on [G(y); ⟨tangent, y − anchor⟩_W − ds] = 0 from ``predicted``.
+
+    Returns ``(y, iterations)``, or ``(None, reason)`` if it does not converge in ``max_iterations``
+    (step ≤ :data:`NEWTON_XTOL` and residual ≤ ``problem.ftol``), the step grows (no contraction),
+    y moves farther than ``max_move`` (weighted norm) from the predictor, or the model fails.
+    """
+    y = np.array(predicted, dtype=float)
+    previous = np.inf
+    for iteration in range(1, max_iterations + 1):
+        try:
+            g, gy = problem.linearise(y)
+        except (CalculationFailed, np.linalg.LinAlgError, ValueError) as exc:
+            return None, f"model failed ({exc})"
+        rhs = np.append(g, tangent @ (weight * (y - anchor)) - ds)
+        matrix = np.vstack([gy, (tangent * weight)[None, :]])
+        try:
+            step = scipy.linalg.solve(matrix, -rhs)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            return None, f"singular Newton matrix ({exc})"
+        y = y + step
+        size = float(np.abs(step).max())
+        if not np.isfinite(y).all():
+            return None, "non-finite Newton step"
+        if np.sqrt((y - predicted) @ (weight * (y - predicted))) > max_move:
+            return None, "the corrector left the curve"
+        if size <= NEWTON_XTOL * max(1.0, float(np.abs(y).max())):
+            try:
+                if np.abs(problem.residual(y)).max() <= problem.ftol:
+                    return y, iteration
+            except CalculationFailed as exc:
+                return None, f"model failed ({exc})"
+        if iteration > 2 and size > 0.5 * previous:
+            return None, "Newton does not contract"
+        previous = size
+    return None, f"no convergence in {max_iterations} Newton iterations"
+
+
+def solve_fixed(problem, guess, index, value, max_iterations=12):
+    """Newton on G(y) = 0 with the coordinate ``index`` of y held at ``value``: y, or None if it fails.
+
+    The square system of a natural-parameter solve (e.g. the curve at a given k).
+    """
+    y = np.array(guess, dtype=float)
+    y[index] = value
+    keep = np.arange(len(y)) != index
+    previous = np.inf
+    for _ in range(max_iterations):
+        try:
+            g, gy = problem.linearise(y)
+            step = scipy.linalg.solve(gy[:, keep], -g)
+        except (CalculationFailed, np.linalg.LinAlgError, ValueError):
+            return None
+        y[keep] += step
+        size = float(np.abs(step).max())
+        if not np.isfinite(y).all():
+            return None
+        if size <= NEWTON_XTOL * max(1.0, float(np.abs(y).max())):
+            try:
+                return y if np.abs(problem.residual(y)).max() <= problem.ftol else None
+            except CalculationFailed:
+                return None
+        if size > 0.5 * previous and previous < 1e-3:
+            return None
+        previous = size
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# The physics: the symmetry-reduced augmented system of a fold or pitchfork.
+# --------------------------------------------------------------------------------------------------
+
+def _projector(group, n, subgroup=None):
+    """The orthogonal projector (3N, 3N) onto the displacement fields even under every element."""
+    g = group if subgroup is None else subgroup
+    p = np.zeros((3 * n, 3 * n))
+    for matrix, perm in zip(g.matrices, g.perms):
+        # (g v)[perm[i]] = R v[i]: the block (perm[i], i) of g's matrix is R
+        for i in range(n):
+            p[3 * perm[i]:3 * perm[i] + 3, 3 * i:3 * i + 3] += matrix
+    return p / g.order
+
+
+def _basis(projector, remove=None):
+    """Orthonormal basis of the range of a projector, with the unit vector ``remove`` projected out."""
+    if remove is not None:
+        projector = projector - np.outer(remove, remove @ projector)
+    basis = scipy.linalg.orth(projector, rcond=1e-8)
+    return basis
+
+
+def _symmetrised_mode(group, mode):
+    """The critical mode with the largest stabiliser in the span of its orbit.
+
+    A degenerate critical pair (the x and y zig-zags of a straight chain) is an eigenspace, not a
+    vector, and any direction in it is critical; for the augmented system to be regular the mode is
+    made even under as many elements as possible: v → (v + g v)/|v + g v| whenever that enlarges
+    the stabiliser (for the straight chain, the mirror through the mode's plane).
+    """
+    v = np.asarray(mode, dtype=float)
+    v = v / np.linalg.norm(v)
+    best = group.stabiliser(v)
+    improved = True
+    while improved:
+        improved = False
+        for image in group.images(v):
+            u = v + image
+            size = np.linalg.norm(u)
+            if size < 0.5:
+                continue
+            candidate = u / size
+            stab = group.stabiliser(candidate)
+            if stab.order > best.order:
+                v, best, improved = candidate, stab, True
+                break
+    return v, best
+
+
+@dataclass
+class Monitor:
+    """Test functions at a point of a curve.
+
+    ``second`` the real part of the eigenvalue of J (free coordinates) with the smallest real part
+    once the critical one (the nearest to zero) is left out, ``second_imag`` its imaginary part,
+    ``second_even`` whether its mode is even under the state's group; ``quadratic`` the fold's
+    normal-form coefficient ψᵀ F_xx[v, v] on Fix(G) (0 for a pitchfork, whose coefficient vanishes
+    by symmetry); ``contacts`` the loaded contact pairs; ``label`` the structure of the state.
+    """
+
+    second: float
+    second_imag: float
+    second_even: bool
+    quadratic: float
+    contacts: tuple
+    label: str = ""
+    second_mode: np.ndarray = field(default=None, repr=False)
+
+
+class AugmentedSystem:
+    """F(x; L, k) = 0, J v = 0, ⟨w0, w⟩ = 1 on the symmetry-reduced coordinates (module docstring).
+
+    Unknowns y = (a (m), w (p), L, k): x = c(L) + S a, v = T w.  Equations (m + p + 1):
+    Sᵀ F(x) (force), Tᵀ J(x) T w (force per D), ⟨w0, w⟩ − 1.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With the model's calculator (analytic J: soft spheres, MW contact forces) and a
+        :class:`~ase_bubbles.trap.RadialConfinement`; positions, L and the trap's k are overwritten.
+    positions : array (N, 3)
+        A state at or near the fold or pitchfork (D).
+    mode : array (N, 3)
+        Its critical mode.
+    length, k : float
+        L (D) and the trap ratio of that state.
+    """
+
+    def __init__(self, atoms, positions, mode, length, k):
+        if not analytic_jacobian(atoms) or not dense_affordable(atoms):
+            raise ValueError("boundaries need an analytic, dense force Jacobian: soft spheres or Morse–Witten "
+                             f"contact forces, 3N <= 150 (N = {len(atoms)} given)")
+        if any(isinstance(c, FixAtoms) for c in atoms.constraints):
+            raise ValueError("boundaries: fixed bubbles (FixAtoms) are not supported")
+        trap = trap_of(atoms)
+        if trap is None or trap.indices is not None:
+            raise ValueError("boundaries need a radial trap acting on every bubble (make_system)")
+        self.atoms, self.trap = atoms, trap
+        self.n = len(atoms)
+        params = atoms.calc.parameters
+        self.unit = float(params.get("k_b", params.get("gamma", 1.0)))
+        self.axis = cell_axis(atoms)
+        self.diameters = bubble_diameters(atoms)
+        length = float(length)
+        x = np.asarray(positions, dtype=float)
+        group = group_of(x, length, self.axis, diameters=self.diameters)
+        v, stabiliser = _symmetrised_mode(group, mode)
+        self.group, self.stabiliser = group, stabiliser
+        self.kind = "fold" if stabiliser.order == group.order else "pitchfork"
+        p_g = _projector(group, self.n)
+        rotation = np.zeros((self.n, 3))
+        offset = x[:, :2] - self.axis
+        rotation[:, 0], rotation[:, 1] = -offset[:, 1], offset[:, 0]
+        rotation = rotation.ravel()
+        rotation = None if np.linalg.norm(rotation) < 1e-8 else rotation / np.linalg.norm(rotation)
+        self.S = _basis(p_g, rotation)
+        self.T = self.S if self.kind == "fold" else _basis(_projector(group, self.n, stabiliser) - p_g, rotation)
+        self.m, self.p = self.S.shape[1], self.T.shape[1]
+        if self.p == 0:
+            raise BoundaryError("the critical mode has no component outside the rotation about the axis")
+        w = self.T.T @ v.ravel()
+        if np.linalg.norm(w) < 0.5:
+            raise BoundaryError(f"the critical mode lies outside its symmetry subspace (|T^T v| = "
+                                f"{np.linalg.norm(w):.3g}): not a simple {self.kind}")
+        self.w0 = w / (w @ w)
+        scale = np.abs(np.linalg.eigvals(self._reduced(self._jacobian(x, length, k)))).max()
+        self.scale = float(scale)
+        self.ftol = NEWTON_FTOL * max(self.scale, 1.0)
+        self.broken = tuple(name for name in group.names if name not in stabiliser.names)
+        orbit = group.images(v).reshape(group.order, -1)
+        singular = np.linalg.svd(orbit, compute_uv=False)
+        self.degeneracy = int(np.count_nonzero(singular > 1e-6 * singular[0]))
+        self._cache = {}
+
+    # -- state and parameters -------------------------------------------------------------------
+    @property
+    def size(self):
+        return self.m + self.p + 2
+
+    def centre(self, length):
+        c = np.empty((self.n, 3))
+        c[:, :2] = self.axis
+        c[:, 2] = 0.5 * length
+        return c
+
+    def pack(self, positions, mode, length, k):
+        """y from a state (N, 3), a mode (N, 3), L (D) and k: the projections on S and T."""
+        a = self.S.T @ (np.asarray(positions, dtype=float) - self.centre(length)).ravel()
+        w = self.T.T @ np.asarray(mode, dtype=float).ravel()
+        return np.concatenate([a, w / (self.w0 @ w), [length, k]])
+
+    def unpack(self, y):
+        """(positions (N, 3), mode (N, 3), L, k) of y."""
+        a, w = y[:self.m], y[self.m:self.m + self.p]
+        length, k = float(y[-2]), float(y[-1])
+        x = self.centre(length) + (self.S @ a).reshape(-1, 3)
+        return x, (self.T @ w).reshape(-1, 3), length, k
+
+    def _set(self, x, length, k):
+        check_number("L (cap separation on a boundary, D)", length, low=0.0, low_open=True)
+        check_number("k (trap ratio on a boundary)", k, low=0.0)
+        set_cap_separation(self.atoms, length)
+        self.trap.k = k * self.unit
+        self.atoms.positions = x
+
+    def _forces(self, x, length, k):
+        self._set(x, length, k)
+        return self.atoms.get_forces().ravel()
+
+    def _jacobian(self, x, length, k):
+        self._set(x, length, k)
+        return np.array(hessian(self.atoms))
+
+    def _reduced(self, jacobian):
+        return reduced_jacobian(self.atoms, jacobian)[1]
+
+    # -- the problem ----------------------------------------------------------------------------
+    def residual(self, y):
+        x, v, length, k = self.unpack(y)
+        forces = self._forces(x, length, k)
+        jv = self._jacobian(x, length, k) @ v.ravel()
+        return np.concatenate([self.S.T @ forces, self.T.T @ jv, [self.w0 @ y[self.m:self.m + self.p] - 1.0]])
+
+    def linearise(self, y):
+        """(G(y), G_y(y)): the residual and its Jacobian (m + p + 1, m + p + 2)."""
+        key = y.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        x, v, length, k = self.unpack(y)
+        vv = v.ravel()
+        dz = np.zeros((self.n, 3))
+        dz[:, 2] = 0.5  # dx/dL at fixed a: the centre c(L) moves with L/2
+        dz = dz.ravel()
+        forces = self._forces(x, length, k)
+        jac = self._jacobian(x, length, k)
+        h = LENGTH_STEP
+        f_l = (self._forces(x, length + h, k) - self._forces(x, length - h, k)) / (2 * h)
+        j_l = (self._jacobian(x, length + h, k) - self._jacobian(x, length - h, k)) / (2 * h)
+        e = MODE_STEP / max(np.linalg.norm(vv), 1e-300)
+        dv = (e * vv).reshape(-1, 3)
+        kmat = (self._jacobian(x + dv, length, k) - self._jacobian(x - dv, length, k)) / (2 * e)  # d/dε J(x+εv)
+        f_k = np.zeros((self.n, 3))
+        f_k[:, :2] = -self.unit * (x[:, :2] - self.axis)
+        j_k = np.zeros((self.n, 3))
+        j_k[:, :2] = self.unit
+        m, p = self.m, self.p
+        g = np.concatenate([self.S.T @ forces, self.T.T @ (jac @ vv), [self.w0 @ y[m:m + p] - 1.0]])
+        gy = np.zeros((m + p + 1, m + p + 2))
+        gy[:m, :m] = -self.S.T @ jac @ self.S
+        gy[:m, -2] = self.S.T @ (f_l - jac @ dz)
+        gy[:m, -1] = self.S.T @ f_k.ravel()
+        gy[m:m + p, :m] = self.T.T @ kmat @ self.S
+        gy[m:m + p, m:m + p] = self.T.T @ jac @ self.T
+        gy[m:m + p, -2] = self.T.T @ (j_l @ vv + kmat @ dz)
+        gy[m:m + p, -1] = self.T.T @ (j_k.ravel() * vv)
+        gy[-1, m:m + p] = self.w0
+        self._cache = {key: (g, gy)}
+        self._last = (jac, kmat)
+        return g, gy
+
+    def weight(self):
+        """Weights of the arclength's inner product: the state and mode coordinates share
+        :data:`STATE_WEIGHT`, L (D) and k (ratio) weigh 1 each."""
+        w = np.full(self.size, STATE_WEIGHT / (self.m + self.p))
+        w[-2:] = 1.0
+        return w
+
+    def monitor(self, y, params=None):
+        """The :class:`Monitor` at y (a converged point)."""
+        from .transitions import calculator_contacts, classify_atoms
+
+        self.linearise(y)
+        jac, kmat = self._last
+        x, v, length, k = self.unpack(y)
+        self._set(x, length, k)
+        basis, matrix = reduced_jacobian(self.atoms, jac)
+        values, vectors = scipy.linalg.eig(matrix)
+        # the critical eigenvalue and its images under the group (a degenerate pair such as the straight
+        # chain's x and y zig-zags is one critical eigenspace): the `degeneracy` eigenvalues nearest zero
+        rest = np.argsort(np.abs(values))[self.degeneracy:]
+        second = rest[int(np.argmin(values[rest].real))]
+        mode2 = basis @ vectors[:, second]
+        mode2 = (mode2.real if np.abs(mode2.real).max() >= np.abs(mode2.imag).max() else mode2.imag).reshape(-1, 3)
+        even = bool(np.all(self.group.overlaps(mode2) > 0.5))
+        quadratic = 0.0
+        if self.kind == "fold":
+            reduced = self.S.T @ jac @ self.S
+            _, _, vt = np.linalg.svd(reduced.T)
+            psi = vt[-1]
+            w = self.S.T @ v.ravel()
+            psi = psi if psi @ w >= 0 else -psi
+            quadratic = float(psi @ (self.S.T @ (kmat @ v.ravel())))
+        self.atoms.get_forces()
+        pairs = calculator_contacts(self.atoms)
+        contacts = () if pairs is None else tuple(sorted(map(tuple, np.asarray(pairs, dtype=int).reshape(-1, 2))))
+        try:
+            label = classify_atoms(self.atoms, params).label
+        except Exception:  # the label is information, never a reason to stop a curve
+            label = ""
+        return Monitor(float(values[second].real), float(abs(values[second].imag)), even, quadratic, contacts, label,
+                       mode2 / np.linalg.norm(mode2))
+
+
+# --------------------------------------------------------------------------------------------------
+# Curves and their end points.
+# --------------------------------------------------------------------------------------------------
+
+@dataclass
+class EndPoint:
+    """Where a curve stops or changes: ``name``, (``length`` D, ``k``), and what was found there.
+
+    Names: 'k range' (the requested k bound), 'newton failed' (``detail`` says why), 'model failed',
+    'cusp' (a fold's quadratic coefficient vanishes), '<kind> meets fold' / '<kind> meets pitchfork' /
+    '<kind> meets complex pair' (a second eigenvalue of J reaches zero: a codimension-2 point where
+    the curve's kind changes), 'max points'; 'contact switch' marks a change of the contact set
+    along the curve (MW: a kink of the curve, not an end).
+    """
+
+    name: str
+    length: float
+    k: float
+    detail: str = ""
+    state: np.ndarray = field(default=None, repr=False)
+    mode: np.ndarray = field(default=None, repr=False)  # the second critical mode at a codimension-2 point
+
+
+@dataclass
+class BoundaryCurve:
+    """A boundary in (L, k): ``kind`` ('fold' or 'pitchfork'), the points in order of arclength.
+
+    ``lengths`` (M,) in D and ``ks`` (M,) the trap ratios; ``states`` (M, N, 3) the critical states,
+    ``modes`` (M, N, 3) their unit critical modes; ``second`` (M,) the next eigenvalue (a stability
+    boundary where > 0); ``labels`` the critical state's structure per point; ``before``/``after``
+    the structures on either side (from the column it started on); ``broken`` the symmetry the
+    mode breaks (pitchfork); ``ends`` the two ends (low arclength first), ``events`` the contact
+    switches; ``start`` (L, k) of the column's bifurcation it was started from.
+    """
+
+    kind: str
+    lengths: np.ndarray
+    ks: np.ndarray
+    states: np.ndarray
+    modes: np.ndarray
+    second: np.ndarray
+    labels: list
+    ends: list
+    events: list = field(default_factory=list)
+    before: str = ""
+    after: str = ""
+    broken: tuple = ()
+    start: tuple = (np.nan, np.nan)
+    system: object = field(default=None, repr=False)
+    ys: np.ndarray = field(default=None, repr=False)
+
+    def at(self, k):
+        """L (D) of the curve at trap ratio ``k``: every crossing, solved exactly (Newton at fixed k
+        from the interpolation of the two points around it).  Raises ``ValueError`` if ``k`` lies
+        outside the curve, :class:`BoundaryError` if Newton fails there."""
+        k = check_number("k (trap ratio)", k, low=float(self.ks.min()), high=float(self.ks.max()))
+        found = []
+        for i in range(len(self.ks) - 1):
+            a, b = self.ks[i], self.ks[i + 1]
+            if not (min(a, b) <= k <= max(a, b)) or a == b:
+                continue
+            t = (k - a) / (b - a)
+            guess = (1 - t) * self.ys[i] + t * self.ys[i + 1]
+            y = solve_fixed(self.system, guess, self.system.size - 1, k)
+            if y is None:
+                raise BoundaryError(f"Newton at fixed k = {k:g} did not converge on the {self.kind} curve")
+            if not any(abs(y[-2] - L) < 1e-9 for L in found):
+                found.append(float(y[-2]))
+        return np.array(found)
+
+    def rows(self):
+        """One dict per point (CSV rows): kind, L, k, second eigenvalue, label, before, after."""
+        return [{"kind": self.kind, "L": float(L), "k": float(k), "second_eigenvalue": float(s), "label": lab,
+                 "before": self.before, "after": self.after} for L, k, s, lab in
+                zip(self.lengths, self.ks, self.second, self.labels)]
+
+
+def _locate(problem, state, weight, control, function, ds_hi):
+    """Root s ∈ (0, ds_hi) of ``function(y(s))`` along the step from ``state`` (brentq on s), or of a
+    boolean change (bisection) if ``function`` returns bools: y at the root."""
+    cache = {}
+
+    def point(s):
+        if s not in cache:
+            y, _ = correct(problem, state.y + s * state.tangent, state.tangent, weight, state.y, s,
+                           control.max_iterations, max(4 * s, 1e-6))
+            if y is None:
+                raise BoundaryError(f"the corrector failed at s = {s:g} while locating an event")
+            cache[s] = y
+        return cache[s]
+
+    f0 = function(state.y)
+    if isinstance(f0, (bool, np.bool_)):
+        lo, hi = 0.0, ds_hi
+        while hi - lo > EVENT_TOL * 1e3:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if function(point(mid)) == f0 else (lo, mid)
+        return point(hi)
+    root = brentq(lambda s: function(state.y) if s == 0 else function(point(s)), 0.0, ds_hi, xtol=EVENT_TOL)
+    return point(root) if root > 0 else state.y
+
+
+def _second_test(problem, params):
+    def test(y):
+        return problem.monitor(y, params).second / problem.scale
+    return test
+
+
+def trace(problem, y0, direction, k_range, control=None, max_points=2000, params=None):
+    """Pseudo-arclength continuation of ``problem`` from the point ``y0`` with k increasing
+    (``direction`` +1) or decreasing (−1), to the first end.
+
+    Returns ``(points [y, ...], monitors, end EndPoint, events [EndPoint, ...])``, the points
+    starting with ``y0``.  The loop's state is an :class:`ArcState` (point, tangent, step control,
+    monitor): predictor y + ds t, corrector :func:`correct`, step control
+    :meth:`StepControl.succeeded` / :meth:`StepControl.failed`.
+    """
+    control = StepControl() if control is None else control
+    weight = problem.weight()
+    k_lo, k_hi = k_range
+    _, gy = problem.linearise(y0)
+    guess = np.zeros(problem.size)
+    guess[-1] = direction
+    tangent = unit_tangent(gy, guess, weight)
+    if tangent[-1] * direction < 0:
+        tangent = -tangent
+    state = ArcState(np.array(y0, dtype=float), tangent, control, problem.monitor(y0, params))
+    points, monitors, events = [state.y], [state.monitor], []
+    start_second = state.monitor.second
+    while len(points) < max_points:
+        ctl = state.control
+        y, info = correct(problem, state.y + ctl.ds * state.tangent, state.tangent, weight, state.y, ctl.ds,
+                          ctl.max_iterations, max(0.5 * ctl.ds, 1e-6))
+        if y is None:
+            ctl = ctl.failed()
+            if ctl is None:
+                x = problem.unpack(state.y)
+                return points, monitors, EndPoint("newton failed", x[2], x[3], info), events
+            state = replace(state, control=ctl)
+            continue
+        # the k range: the end point solved exactly at the bound
+        bound = k_hi if y[-1] > k_hi else (k_lo if y[-1] < k_lo else None)
+        if bound is not None:
+            t = (bound - state.y[-1]) / (y[-1] - state.y[-1])
+            end = solve_fixed(problem, state.y + t * (y - state.y), problem.size - 1, bound)
+            if end is None:
+                return points, monitors, EndPoint("newton failed", *problem.unpack(state.y)[2:],
+                                                  f"no point at the k bound {bound:g}"), events
+            points.append(end)
+            monitors.append(problem.monitor(end, params))
+            return points, monitors, EndPoint("k range", float(end[-2]), float(end[-1])), events
+        try:
+            mon = problem.monitor(y, params)
+        except CalculationFailed as exc:
+            return points, monitors, EndPoint("model failed", *problem.unpack(state.y)[2:], str(exc)), events
+        # a second eigenvalue crossing zero: the curve's kind changes there
+        if np.sign(mon.second) != np.sign(state.monitor.second) and \
+                max(abs(mon.second), abs(state.monitor.second)) > EIGEN_TOL * problem.scale:
+            at = _locate(problem, state, weight, ctl, _second_test(problem, params), ctl.ds)
+            here = problem.monitor(at, params)
+            other = "complex pair" if mon.second_imag > 1e-9 * problem.scale else (
+                "fold" if mon.second_even else "pitchfork")
+            points.append(at)
+            monitors.append(here)
+            detail = (f"second eigenvalue {start_second:.3g} at the start"
+                      f" -> 0 here (mode {'even' if mon.second_even else 'odd'} under the state's symmetry)")
+            return points, monitors, EndPoint(f"{problem.kind} meets {other}", float(at[-2]), float(at[-1]),
+                                              detail, problem.unpack(at)[0], here.second_mode), events
+        if problem.kind == "fold" and np.sign(mon.quadratic) != np.sign(state.monitor.quadratic):
+            at = _locate(problem, state, weight, ctl, lambda z: problem.monitor(z, params).quadratic, ctl.ds)
+            points.append(at)
+            monitors.append(problem.monitor(at, params))
+            return points, monitors, EndPoint("cusp", float(at[-2]), float(at[-1]),
+                                              "the fold's quadratic coefficient vanishes"), events
+        if mon.contacts != state.monitor.contacts:
+            before = state.monitor.contacts
+            at = _locate(problem, state, weight, ctl, lambda z: problem.monitor(z, params).contacts == before, ctl.ds)
+            gained = sorted(set(problem.monitor(at, params).contacts) - set(before))
+            lost = sorted(set(before) - set(problem.monitor(at, params).contacts))
+            events.append(EndPoint("contact switch", float(at[-2]), float(at[-1]),
+                                   f"gained {gained}, lost {lost}"))
+        _, gy = problem.linearise(y)
+        tangent = unit_tangent(gy, state.tangent, weight)
+        state = ArcState(y, tangent, ctl.succeeded(info), mon, info)
+        points.append(y)
+        monitors.append(mon)
+    x = problem.unpack(state.y)
+    return points, monitors, EndPoint("max points", x[2], x[3]), events
+
+
+def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, max_points=2000, params=None,
+                      before="", after=""):
+    """Trace the fold or pitchfork through a state in both directions of k, within ``k_range``.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The system (:func:`ase_bubbles.system.make_system`); its positions, L and k are overwritten.
+    positions, mode : array (N, 3)
+        A state at (or within the corrector's reach of) the bifurcation and its critical mode.
+    length, k : float
+        Its L (D) and trap ratio; k is held fixed while the start is solved.
+    k_range : (float, float)
+        The curve stops at these trap ratios (k_min < k_max, k_min ≤ k ≤ k_max).
+
+    Returns
+    -------
+    BoundaryCurve
+
+    Raises
+    ------
+    BoundaryError
+        If the augmented system at the start has no solution near the given state.
+    """
+    k = check_number("k (trap ratio of the start)", k, low=0.0)
+    length = check_number("length (L of the start, D)", length, low=0.0, low_open=True)
+    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
+    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
+    if not k_lo <= k <= k_hi:
+        raise ValueError(f"k of the start must lie in k_range [{k_lo:g}, {k_hi:g}], got {k:g}")
+    check_int("max_points", max_points, low=2)
+    system = AugmentedSystem(atoms, positions, mode, length, k)
+    x = system.group.positions(positions, length, system.axis)
+    y0 = solve_fixed(system, system.pack(x, mode, length, k), system.size - 1, k)
+    if y0 is None:
+        raise BoundaryError(f"the {system.kind} near L = {length:.9g} D, k = {k:g} did not converge "
+                            "(augmented system at fixed k)")
+    halves = []
+    for direction in (-1, 1):
+        if (direction < 0 and k <= k_lo) or (direction > 0 and k >= k_hi):
+            x0 = system.unpack(y0)
+            halves.append(([y0], [system.monitor(y0, params)], EndPoint("k range", x0[2], x0[3]), []))
+            continue
+        halves.append(trace(system, y0, direction, (k_lo, k_hi), control, max_points, params))
+    (down, mdown, end_down, ev_down), (up, mup, end_up, ev_up) = halves
+    ys = np.array(down[::-1] + up[1:])
+    monitors = mdown[::-1] + mup[1:]
+    unpacked = [system.unpack(y) for y in ys]
+    states = np.array([u[0] for u in unpacked])
+    modes = np.array([u[1] / np.linalg.norm(u[1]) for u in unpacked])
+    return BoundaryCurve(system.kind, ys[:, -2].copy(), ys[:, -1].copy(), states, modes,
+                         np.array([m.second for m in monitors]), [m.label for m in monitors], [end_down, end_up],
+                         ev_down[::-1] + ev_up, before, after, system.broken, (float(y0[-2]), float(y0[-1])),
+                         system, ys)
+
+
+# --------------------------------------------------------------------------------------------------
+# Drivers: the boundaries of a diagram, storage, export.
+# --------------------------------------------------------------------------------------------------
+
+#: A column's bifurcation lies on a curve already traced if the curve passes within this (D) of it.
+SAME_CURVE = 1e-5
+#: At most this many curves per diagram (restarts at codimension-2 points included).
+MAX_CURVES = 64
+
+
+def _system_of(attrs, k, length):
+    from ..system import make_system
+
+    params = {key[len("param_"):]: value for key, value in attrs.items() if key.startswith("param_")}
+    return make_system(str(attrs["model"]), int(attrs["n"]), k, length=length, seed=int(attrs.get("seed", 0)),
+                       **params)
+
+
+def column_start(atoms, column, index, tol=1e-6):
+    """The state at bifurcation ``index`` of a diagram ``column``: ``(Bifurcation, located L)``.
+
+    A column stores the recorded steps and the bifurcations' brackets and modes, not the states at
+    the brackets: the bracket is located again between the two recorded steps around it
+    (:func:`ase_bubbles.protocol.bifurcations.locate_bifurcations`, to ``tol`` D), and the event
+    nearest the stored length is returned.  :class:`BoundaryError` if it is not found again within
+    :data:`SAME_CURVE` of the stored length.
+    """
+    from .bifurcations import locate_bifurcations
+
+    data = column.data
+    lengths, positions = np.asarray(data["length"], dtype=float), np.asarray(data["positions"], dtype=float)
+    upper, lower = (float(v) for v in data["bifurcation_bracket"][index])
+    stored = float(data["bifurcation_length"][index])
+    s = next((i for i in range(1, len(lengths)) if lengths[i - 1] >= upper - 1e-12 and lengths[i] <= lower + 1e-12),
+             None)
+    if s is None:
+        raise BoundaryError(f"column k = {column.k:g}: no recorded steps around the bifurcation at L = {stored:.9g} D")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        events = locate_bifurcations(atoms, lengths[s - 1:s + 1], positions[s - 1:s + 1], tol=tol)
+    near = [e for e in events if abs(e.length - stored) <= SAME_CURVE]
+    if not near:
+        raise BoundaryError(f"column k = {column.k:g}: the bifurcation at L = {stored:.9g} D was not located again "
+                            f"between the recorded steps {lengths[s - 1]:.6g} and {lengths[s]:.6g} D")
+    return min(near, key=lambda e: abs(e.length - stored))
+
+
+def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=2000, restart=True):
+    """Every fold and pitchfork of a diagram as a curve in (L, k).
+
+    Each column's bifurcations of ``kinds`` are taken in order of k; one that lies on a curve
+    already traced (the curve, solved at the column's k, within :data:`SAME_CURVE` D of it) is
+    only recorded as a match, any other starts a new curve (:func:`continue_boundary`, both
+    directions of k).  With ``restart``, a curve that ends where a second eigenvalue reaches zero
+    (a fold meeting a pitchfork, two pitchforks) starts a curve of the new critical mode there.
+
+    Parameters
+    ----------
+    source : Diagram or str
+        A diagram (:func:`ase_bubbles.protocol.diagram.read_diagram`) or its HDF5 file, computed
+        with bifurcations (``bifurcation_tol``).
+    k_range : (float, float), optional
+        Trap ratios where the curves stop (default: the diagram's first and last column).
+    kinds : tuple of str
+        Of 'pitchfork', 'fold'.
+    control : StepControl, optional
+        Step control of the continuation.
+
+    Returns
+    -------
+    list of BoundaryCurve
+        Each with ``matches``: the (k, located L, curve L) of the columns' bifurcations it passes
+        through.
+    """
+    from .diagram import Diagram, read_diagram
+
+    diagram = source if isinstance(source, Diagram) else read_diagram(source)
+    attrs = diagram.attrs
+    kinds = tuple(kinds)
+    bad = [kind for kind in kinds if kind not in KINDS]
+    if bad:
+        raise ValueError(f"kinds must be among {KINDS}, got {bad}")
+    if attrs.get("sweep_bifurcation_tol") is None:
+        raise ValueError("boundary_curves: the diagram has no bifurcations (compute it with bifurcation_tol, "
+                         "`ase-bubbles diagram --bifurcations`)")
+    if not diagram.columns:
+        raise ValueError("boundary_curves: the diagram has no finished column")
+    ks = diagram.ks
+    if k_range is None:
+        k_range = (float(ks.min()), float(ks.max()))
+    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
+    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
+    curves = []
+    for column in diagram.columns:
+        if not k_lo <= column.k <= k_hi:
+            continue
+        data = column.data
+        for index, kind in enumerate(np.asarray(data.get("bifurcation_kind", []), dtype=str)):
+            if kind not in kinds:
+                continue
+            stored = float(data["bifurcation_length"][index])
+            if _match(curves, kind, column.k, stored):
+                continue
+            if len(curves) >= MAX_CURVES:
+                warnings.warn(f"boundary_curves: more than {MAX_CURVES} curves; the rest not traced", RuntimeWarning,
+                              stacklevel=2)
+                return curves
+            atoms = _system_of(attrs, column.k, stored)
+            try:
+                event = column_start(atoms, column, index)
+                curve = continue_boundary(atoms, event.upper, event.mode, event.bracket[0], column.k, (k_lo, k_hi),
+                                          control, max_points, before=str(data["bifurcation_from"][index]),
+                                          after=str(data["bifurcation_to"][index]))
+            except (BoundaryError, CalculationFailed, ValueError) as exc:
+                warnings.warn(f"boundary from the {kind} at L = {stored:.9g} D, k = {column.k:g} not traced: {exc}",
+                              RuntimeWarning, stacklevel=2)
+                continue
+            curve.matches = []
+            curves.append(curve)
+            if not _match(curves, kind, column.k, stored):
+                warnings.warn(f"the {kind} curve started at L = {stored:.9g} D, k = {column.k:g} does not pass "
+                              f"through it to {SAME_CURVE:g} D", RuntimeWarning, stacklevel=2)
+            if restart:
+                _restart(curves, atoms, (k_lo, k_hi), control, max_points)
+    return curves
+
+
+def _match(curves, kind, k, length):
+    """Record and return True if one of ``curves`` of ``kind`` passes through (k, length) to SAME_CURVE."""
+    for curve in curves:
+        if curve.kind != kind or not curve.ks.min() <= k <= curve.ks.max():
+            continue
+        try:
+            found = curve.at(k)
+        except BoundaryError:
+            continue
+        if found.size and np.abs(found - length).min() <= SAME_CURVE:
+            curve.matches.append((float(k), float(length), float(found[np.argmin(np.abs(found - length))])))
+            return True
+    return False
+
+
+def _restart(curves, atoms, k_range, control, max_points):
+    """Start the curve of the new critical mode at each codimension-2 end not yet restarted."""
+    queue = [curves[-1]]
+    while queue and len(curves) < MAX_CURVES:
+        curve = queue.pop()
+        for end in curve.ends:
+            if end.mode is None or getattr(end, "restarted", False):
+                continue
+            end.restarted = True
+            try:
+                new = continue_boundary(atoms, end.state, end.mode, end.length, end.k, k_range, control, max_points)
+            except (BoundaryError, CalculationFailed, ValueError) as exc:
+                end.detail += f"; no curve restarted ({exc})"
+                continue
+            if any(c.kind == new.kind and _same(c, new) for c in curves):
+                continue
+            new.matches = []
+            for other in new.ends:  # the end this curve starts from is the codimension-2 point: not restarted
+                if abs(other.length - end.length) < SAME_CURVE and abs(other.k - end.k) < SAME_CURVE:
+                    other.restarted = True
+            curves.append(new)
+            queue.append(new)
+
+
+def _same(a, b):
+    """Do curves a and b coincide (b's middle point lies on a)?"""
+    i = len(b.ks) // 2
+    k = float(b.ks[i])
+    if not a.ks.min() <= k <= a.ks.max():
+        return False
+    try:
+        found = a.at(k)
+    except BoundaryError:
+        return False
+    return bool(found.size) and float(np.abs(found - b.lengths[i]).min()) <= SAME_CURVE
+
+
+def boundary_arrays(curves):
+    """HDF5-ready datasets of a list of curves (docs/files.md, ``boundary_*``): the points of all
+    curves concatenated (``boundary_length`` D, ``boundary_k``, ``boundary_curve`` the curve index,
+    ``boundary_second`` force/D, ``boundary_label``), one row per curve (``boundary_kind``,
+    ``boundary_from``, ``boundary_to``, ``boundary_symmetry``, ``boundary_start`` (L, k)), one per end
+    point (``boundary_end_curve``, ``boundary_end_name``, ``boundary_end_length``, ``boundary_end_k``,
+    ``boundary_end_detail``) and per contact switch (``boundary_switch_*``)."""
+    def rows(items, index):
+        return [(index, e) for e in items]
+    ends = [x for i, c in enumerate(curves) for x in rows(c.ends, i)]
+    switches = [x for i, c in enumerate(curves) for x in rows(c.events, i)]
+    out = {
+        "boundary_length": np.concatenate([c.lengths for c in curves]) if curves else np.zeros(0),
+        "boundary_k": np.concatenate([c.ks for c in curves]) if curves else np.zeros(0),
+        "boundary_curve": np.concatenate([np.full(len(c.ks), i) for i, c in enumerate(curves)]).astype(int)
+        if curves else np.zeros(0, dtype=int),
+        "boundary_second": np.concatenate([c.second for c in curves]) if curves else np.zeros(0),
+        "boundary_label": np.array([lab for c in curves for lab in c.labels], dtype=object),
+        "boundary_kind": np.array([c.kind for c in curves], dtype=object),
+        "boundary_from": np.array([c.before for c in curves], dtype=object),
+        "boundary_to": np.array([c.after for c in curves], dtype=object),
+        "boundary_symmetry": np.array(["; ".join(c.broken) for c in curves], dtype=object),
+        "boundary_start": np.array([c.start for c in curves], dtype=float).reshape(-1, 2),
+    }
+    for prefix, items in (("boundary_end_", ends), ("boundary_switch_", switches)):
+        out.update({
+            prefix + "curve": np.array([i for i, _ in items], dtype=int),
+            prefix + "name": np.array([e.name for _, e in items], dtype=object),
+            prefix + "length": np.array([e.length for _, e in items], dtype=float),
+            prefix + "k": np.array([e.k for _, e in items], dtype=float),
+            prefix + "detail": np.array([e.detail for _, e in items], dtype=object),
+        })
+    return out
+
+
+def write_boundaries(path, curves):
+    """Store the curves in the diagram file ``path`` as its ``boundaries`` group (replaced if present),
+    written atomically with the rest of the file (:func:`ase_bubbles.storage.hdf5_output`)."""
+    import h5py
+
+    from ..storage import hdf5_output, read_group, write_group
+
+    with h5py.File(path, "r") as h5:
+        model = str(h5.attrs["model"])
+    # rewrite the whole file: copy every object but an old boundaries group, then add the new one
+    with h5py.File(path, "r") as src, hdf5_output(path) as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        for name in src:
+            if name != "boundaries":
+                src.copy(name, dst)
+        group = dst.create_group("boundaries")
+        write_group(group, boundary_arrays(curves), {"count": len(curves)}, model=model)
+
+
+def read_boundaries(path):
+    """The ``boundary_*`` datasets of a diagram file (empty dict if it has none)."""
+    import h5py
+
+    from ..storage import read_group
+
+    with h5py.File(path, "r") as h5:
+        if "boundaries" not in h5:
+            return {}
+        return read_group(h5["boundaries"])[0]
+
+
+def write_csv(path, data):
+    """The points of ``boundary_arrays`` (or :func:`read_boundaries`) as a CSV table: curve, kind, L (D),
+    k, second eigenvalue (force/D), label, from, to."""
+    import csv
+
+    with open(path, "w", newline="") as handle:
+        out = csv.writer(handle)
+        out.writerow(["curve", "kind", "L_D", "k", "second_eigenvalue", "label", "from", "to"])
+        for i, L, k, s, lab in zip(data["boundary_curve"], data["boundary_length"], data["boundary_k"],
+                                   data["boundary_second"], data["boundary_label"]):
+            out.writerow([int(i), data["boundary_kind"][i], repr(float(L)), repr(float(k)), repr(float(s)), lab,
+                          data["boundary_from"][i], data["boundary_to"][i]])
