@@ -1,0 +1,154 @@
+"""Boundaries as curves in (L, k): ase_bubbles.protocol.boundaries.
+
+Checked against the analytic soft-sphere buckling threshold (derived here, not read from the
+code), against single-column sweeps at trap ratios off the curve's points, and for
+independence of round-off.  Units: lengths in D, k the ratio k/k_b or k/γ.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from ase_bubbles.protocol.boundaries import (BoundaryError, StepControl, boundary_arrays, continue_boundary,
+                                             write_csv)
+from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.system import make_system
+
+
+def buckling_length(n, k, k_b=1.0, k_w=1.0):
+    """Soft spheres (Hooke, unit diameter): the straight chain under contact force F has transverse
+    Hessian k I − (F/d) Λ, d = 1 − F/k_b the centre distance and Λ the path-graph Laplacian of
+    largest eigenvalue 2 + 2 cos(π/n); it loses definiteness at k = (F/d) Λ_max, i.e.
+    F = k / (Λ_max + k/k_b); the chain's length is n − F (n − 1)/k_b − 2 F/k_w."""
+    lam = 2.0 + 2.0 * np.cos(np.pi / n)
+    force = k / (lam + k / k_b)
+    return n - force * (n - 1) / k_b - 2.0 * force / k_w
+
+
+def located(model, n, k, start, to, step=0.05):
+    """A single-column sweep with bifurcations located to 1e-6 D: (lengths, kinds, states, modes, brackets)."""
+    atoms = make_system(model, n, k, length=start)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = sweep(atoms, to=to, step=step, bifurcation_tol=1e-6)
+    return atoms, result
+
+
+@pytest.fixture(scope="module")
+def soft_curve():
+    atoms, result = located("soft", 5, 0.3, 4.8, 4.3)
+    assert list(result.bifurcation_kind) == ["pitchfork"]
+    curve = continue_boundary(atoms, result.bifurcation_upper_positions[0], result.bifurcation_mode[0],
+                              result.bifurcation_bracket[0][0], 0.3, (0.01, 2.0))
+    return atoms, result, curve
+
+
+def test_soft_buckling_curve_is_the_analytic_threshold(soft_curve):
+    _, result, curve = soft_curve
+    assert curve.kind == "pitchfork"
+    assert [e.name for e in curve.ends] == ["k range", "k range"]
+    assert curve.ks.min() == pytest.approx(0.01, abs=1e-14) and curve.ks.max() == pytest.approx(2.0, abs=1e-14)
+    assert len(curve.ks) > 20
+    assert np.abs(curve.lengths - buckling_length(5, curve.ks)).max() < 1e-8
+    for k in (0.01, 0.0173, 0.5, 1.37, 2.0):  # between the points too
+        assert curve.at(k)[0] == pytest.approx(buckling_length(5, k), abs=1e-8)
+    # the curve passes through the column's located pitchfork to its 1e-6 D bracket
+    assert abs(curve.at(0.3)[0] - result.bifurcation_length[0]) < 1e-6
+    # the critical mode is the zig-zag under a half-sine, (−1)^i sin(π (i + ½)/N), in one transverse plane
+    i = np.arange(5)
+    zigzag = (-1.0) ** i * np.sin(np.pi * (i + 0.5) / 5)
+    mode = curve.modes[len(curve.ks) // 2]
+    transverse = mode[:, :2]
+    direction = transverse[np.argmax(np.abs(transverse).sum(axis=1))]
+    amplitude = transverse @ (direction / np.linalg.norm(direction))
+    assert abs(abs(amplitude @ zigzag) / np.linalg.norm(zigzag) - 1) < 1e-8
+    # a stability boundary: every other eigenvalue positive along it
+    assert curve.second.min() > 0 or np.abs(curve.second).min() < 1e-12  # the y zig-zag is the degenerate partner
+
+
+def test_round_off_does_not_move_the_curve(soft_curve):
+    atoms, result, curve = soft_curve
+    start = result.bifurcation_upper_positions[0] + 1e-10 * np.random.default_rng(1).standard_normal((5, 3))
+    again = continue_boundary(atoms, start, result.bifurcation_mode[0], result.bifurcation_bracket[0][0], 0.3,
+                              (0.01, 2.0))
+    for k in (0.02, 0.3, 1.1):
+        assert abs(again.at(k)[0] - curve.at(k)[0]) < 1e-12
+
+
+def test_soft_between_columns():
+    """A curve started at k = 0.3 against single-column sweeps at trap ratios not on any grid."""
+    atoms, result = located("soft", 4, 0.3, 3.9, 3.5)
+    curve = continue_boundary(atoms, result.bifurcation_upper_positions[0], result.bifurcation_mode[0],
+                              result.bifurcation_bracket[0][0], 0.3, (0.1, 0.9))
+    for k in (0.137, 0.6183):
+        _, other = located("soft", 4, k, 3.95, 3.1)
+        assert abs(curve.at(k)[0] - other.bifurcation_length[0]) < 1e-5
+
+
+@pytest.fixture(scope="module")
+def mw_column():
+    return located("mw", 6, 0.4, 5.7, 4.65)
+
+
+def test_mw_pitchfork_and_fold_between_columns(mw_column):
+    atoms, result = mw_column
+    assert list(result.bifurcation_kind) == ["pitchfork", "fold"]
+    curves = [continue_boundary(atoms, result.bifurcation_upper_positions[i], result.bifurcation_mode[i],
+                                result.bifurcation_bracket[i][0], 0.4, (0.25, 0.55)) for i in range(2)]
+    assert [c.kind for c in curves] == ["pitchfork", "fold"]
+    for curve, L in zip(curves, result.bifurcation_length):
+        assert [e.name for e in curve.ends] == ["k range", "k range"]
+        assert abs(curve.at(0.4)[0] - L) < 1e-6  # through the starting column's located bifurcation
+        assert (curve.second > 0).all()  # a stability boundary: the critical eigenvalue is the only zero
+    for k in (0.2871, 0.5093):
+        _, other = located("mw", 6, k, 5.8, 4.6)
+        kinds = list(other.bifurcation_kind)
+        assert kinds[:2] == ["pitchfork", "fold"]
+        for curve, L in zip(curves, other.bifurcation_length[:2]):
+            assert abs(curve.at(k)[0] - L) < 1e-5
+
+
+def test_mw_straight_threshold_is_the_straight_chain_zero():
+    """Independent of the sweep: the MW pitchfork curve's state is the evenly spaced straight chain (an
+    equilibrium by symmetry) whose lowest transverse eigenvalue vanishes there."""
+    from ase_bubbles.caps import set_cap_separation
+    from ase_bubbles.protocol.bifurcations import critical_eigenvalue
+
+    atoms, result = located("mw", 6, 0.4, 5.7, 5.5)
+    curve = continue_boundary(atoms, result.bifurcation_upper_positions[0], result.bifurcation_mode[0],
+                              result.bifurcation_bracket[0][0], 0.4, (0.35, 0.45))
+    for k in (0.36, 0.44):
+        L = curve.at(k)[0]
+        probe = make_system("mw", 6, k, length=L, perturbation=0.0)
+        values = []
+        for length in (L + 1e-6, L - 1e-6):
+            set_cap_separation(probe, length)
+            probe.positions[:, 2] = length * (np.arange(6) + 0.5) / 6
+            values.append(critical_eigenvalue(probe)[0])
+        assert values[0] > 0 > values[1]
+
+
+def test_start_errors():
+    atoms = make_system("soft", 4, 0.3)
+    x, mode = atoms.positions.copy(), np.zeros((4, 3))
+    with pytest.raises(ValueError, match="k_range"):
+        continue_boundary(atoms, x, mode, 3.8, 0.3, (0.5, 0.1))
+    with pytest.raises(ValueError, match="k of the start"):
+        continue_boundary(atoms, x, mode, 3.8, 0.3, (0.4, 0.9))
+    mode[:, 0] = (-1.0) ** np.arange(4)
+    with pytest.raises(BoundaryError, match="did not converge"):
+        continue_boundary(atoms, x, mode, 3.99, 0.3, (0.1, 0.9), control=StepControl())
+
+
+def test_arrays_and_csv(soft_curve, tmp_path):
+    _, _, curve = soft_curve
+    data = boundary_arrays([curve])
+    assert data["boundary_length"].shape == data["boundary_k"].shape == (len(curve.ks),)
+    assert list(data["boundary_end_name"]) == ["k range", "k range"]
+    path = tmp_path / "b.csv"
+    write_csv(path, data)
+    rows = path.read_text().splitlines()
+    assert rows[0].startswith("curve,kind,L_D,k") and len(rows) == len(curve.ks) + 1
+    L, k = (float(v) for v in rows[1].split(",")[2:4])
+    assert L == pytest.approx(buckling_length(5, k), abs=1e-8)
