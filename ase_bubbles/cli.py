@@ -309,6 +309,11 @@ def build_parser():
     _add_branch_options(p)
     p.add_argument("--cycle", action="store_true",
                    help="decompress each column from its most compressed state back to --from (hysteresis)")
+    p.add_argument("--boundaries", action="store_true",
+                   help="continue every fold and pitchfork of the columns in (L, k) as a curve (needs "
+                        "--bifurcations); stored in --out as the group 'boundaries' (boundary_* datasets) and "
+                        "drawn over --plot")
+    p.add_argument("--boundaries-csv", default=None, help="with --boundaries: also write the curves' points as CSV")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the symmetry-breaking perturbation")
     _add_model_options(p)
@@ -517,6 +522,12 @@ def _run_diagram(args):
     _check_brackets(args)
     check_outputs({"--out": args.out, "--plot": args.plot}, overwrite=True, images=("--plot",))  # clash, folders
     check_outputs({"--plot": args.plot}, overwrite=args.overwrite)  # --out: diagram() resumes or refuses
+    if args.boundaries and not (args.bifurcations or args.branches):
+        raise ValueError("--boundaries needs --bifurcations: the curves start from the columns' located "
+                         "folds and pitchforks")
+    if args.boundaries_csv and not args.boundaries:
+        raise ValueError("--boundaries-csv needs --boundaries")
+    check_outputs({"--boundaries-csv": args.boundaries_csv}, overwrite=args.overwrite)
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
     try:
@@ -531,8 +542,23 @@ def _run_diagram(args):
               "command again to resume", file=sys.stderr)
         return stop.code
     elapsed = time.perf_counter() - t0
+    curves = None
+    if args.boundaries and result.columns:
+        from .protocol.boundaries import boundary_arrays, boundary_curves, write_boundaries, write_csv
+
+        t1 = time.process_time()
+        found = boundary_curves(result)
+        write_boundaries(args.out, found)
+        curves = boundary_arrays(found)
+        if args.boundaries_csv:
+            write_csv(args.boundaries_csv, curves)
+        print(f"{len(found)} boundary curves in {time.process_time() - t1:.1f} s CPU:")
+        for curve in found:
+            ends = "; ".join(f"{e.name} at L = {e.length:.6f}, k = {e.k:.6g}" for e in curve.ends)
+            print(f"  {curve.kind} ({curve.before} -> {curve.after}), {len(curve.ks)} points, "
+                  f"k {curve.ks.min():.4g}-{curve.ks.max():.4g}: {ends}")
     if args.plot and result.columns:  # nothing to draw if every column failed
-        plot_diagram(result, args.plot)
+        plot_diagram(result, args.plot, boundaries=curves)
     print(f"{'k':>8}  transitions (L/D: before -> after)")
     for column in result.columns:
         print(f"{column.k:8.4g}  " + transitions_text(column.data))

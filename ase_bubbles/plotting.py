@@ -343,7 +343,7 @@ def _column_intervals(data, prefix=""):
     return [(edges[i], edges[i + 1], labels[i]) for i in range(len(labels))]
 
 
-def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
+def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.5, boundaries=None):
     """Write :func:`diagram_figure` (the paper's Figure 3) to ``path``, atomically.
 
     Parameters are those of :func:`diagram_figure`; ``path`` is the output
@@ -354,11 +354,11 @@ def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.
     str
         ``path``.
     """
-    _save(diagram_figure(diag, hard_spheres, overlay, overlay_k_scale), path, dpi=130)
+    _save(diagram_figure(diag, hard_spheres, overlay, overlay_k_scale, boundaries), path, dpi=130)
     return path
 
 
-def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
+def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, boundaries=None):
     """The paper's Figure 3: structure against L/D (x) and the trap ratio (y).
 
     Where no column was computed (a requested k not finished, lengths outside
@@ -375,6 +375,10 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
         A second diagram (e.g. soft spheres) whose transitions are drawn as black
         lines, its k multiplied by ``overlay_k_scale`` (0.5 maps k/k_b to k/γ with the
         paper's k_b = γ/2).
+    boundaries : dict, optional
+        The ``boundary_*`` datasets (:func:`ase_bubbles.protocol.boundaries.boundary_arrays` or
+        :func:`~ase_bubbles.protocol.boundaries.read_boundaries`): each curve drawn as a line in
+        (L, k) over the sampled columns (pitchforks solid, folds dashed), its end points as crosses.
 
     Returns
     -------
@@ -453,6 +457,17 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     if cycled:
         handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
                                   label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))
+    if boundaries and len(boundaries.get("boundary_kind", ())):
+        for i, kind in enumerate(boundaries["boundary_kind"]):
+            mine = np.asarray(boundaries["boundary_curve"]) == i
+            ax.plot(np.asarray(boundaries["boundary_length"])[mine], np.asarray(boundaries["boundary_k"])[mine],
+                    color="k", lw=1.0, ls="-" if kind == "pitchfork" else "--", zorder=5)
+        ends = [j for j, name in enumerate(boundaries["boundary_end_name"]) if name != "k range"]
+        ax.plot(np.asarray(boundaries["boundary_end_length"])[ends], np.asarray(boundaries["boundary_end_k"])[ends],
+                "kx", ms=6, zorder=6)
+        handles += [plt.Line2D([], [], color="k", lw=1.0, label="pitchfork curve"),
+                    plt.Line2D([], [], color="k", lw=1.0, ls="--", label="fold curve"),
+                    plt.Line2D([], [], color="k", marker="x", ls="", label="curve end (codim. 2, Newton)")]
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
     return fig
 

@@ -152,3 +152,30 @@ def test_arrays_and_csv(soft_curve, tmp_path):
     assert rows[0].startswith("curve,kind,L_D,k") and len(rows) == len(curve.ks) + 1
     L, k = (float(v) for v in rows[1].split(",")[2:4])
     assert L == pytest.approx(buckling_length(5, k), abs=1e-8)
+
+
+def test_cli_diagram_boundaries(tmp_path, capsys):
+    """`ase-bubbles diagram --bifurcations --boundaries`: the curves in the file, the CSV, the plot; the
+    soft buckling curve between the two columns is the analytic one."""
+    from ase_bubbles.cli import main
+    from ase_bubbles.protocol.boundaries import read_boundaries
+    from ase_bubbles.protocol.diagram import read_diagram
+
+    out, csv, png = tmp_path / "d.h5", tmp_path / "b.csv", tmp_path / "d.png"
+    assert main(["diagram", "--model", "soft", "--n", "4", "--k", "0.2,0.45", "--from", "3.9", "--to", "3.3",
+                 "--step", "0.05", "--bifurcations", "--boundaries", "--boundaries-csv", str(csv),
+                 "--out", str(out), "--plot", str(png), "--workers", "1", "--no-progress"]) == 0
+    assert "boundary curves" in capsys.readouterr().out
+    data = read_boundaries(out)
+    assert list(data["boundary_kind"]) == ["pitchfork"]
+    assert np.abs(data["boundary_length"] - buckling_length(4, data["boundary_k"])).max() < 1e-8
+    assert data["boundary_k"].min() == pytest.approx(0.2) and data["boundary_k"].max() == pytest.approx(0.45)
+    assert len(read_diagram(out).columns) == 2  # the diagram itself is intact
+    assert csv.read_text().count("\n") == len(data["boundary_k"]) + 1 and png.stat().st_size > 0
+
+
+def test_cli_boundaries_need_bifurcations(tmp_path):
+    from ase_bubbles.cli import main
+
+    assert main(["diagram", "--model", "soft", "--n", "4", "--k", "0.2", "--to", "3.3", "--step", "0.05",
+                 "--boundaries", "--out", str(tmp_path / "d.h5"), "--no-progress"]) != 0
