@@ -851,6 +851,8 @@ def _match(curves, kind, k, length):
     for curve in curves:
         if curve.kind != kind or not curve.ks.min() <= k <= curve.ks.max():
             continue
+        if not _near(curve, k, length):
+            continue
         try:
             found = curve.at(k)
         except BoundaryError:
@@ -858,6 +860,22 @@ def _match(curves, kind, k, length):
         if found.size and np.abs(found - length).min() <= SAME_CURVE:
             curve.matches.append((float(k), float(length), float(found[np.argmin(np.abs(found - length))])))
             return True
+    return False
+
+
+#: A point farther than this (D) from the chords of a curve's points is not tested exactly (curves are
+#: traced with steps ≤ 0.05 in (L, k), whose chords lie within ~1e-3 D of the curve).
+NEAR = 0.02
+
+
+def _near(curve, k, length):
+    """Is (k, length) within :data:`NEAR` of the polyline of the curve's points at this k?"""
+    for i in range(len(curve.ks) - 1):
+        a, b = curve.ks[i], curve.ks[i + 1]
+        if a != b and min(a, b) <= k <= max(a, b):
+            t = (k - a) / (b - a)
+            if abs((1 - t) * curve.lengths[i] + t * curve.lengths[i + 1] - length) <= NEAR:
+                return True
     return False
 
 
@@ -889,7 +907,7 @@ def _same(a, b):
     """Do curves a and b coincide (b's middle point lies on a)?"""
     i = len(b.ks) // 2
     k = float(b.ks[i])
-    if not a.ks.min() <= k <= a.ks.max():
+    if not a.ks.min() <= k <= a.ks.max() or not _near(a, k, float(b.lengths[i])):
         return False
     try:
         found = a.at(k)
