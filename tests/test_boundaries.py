@@ -172,6 +172,15 @@ def test_cli_diagram_boundaries(tmp_path, capsys):
     assert data["boundary_k"].min() == pytest.approx(0.2) and data["boundary_k"].max() == pytest.approx(0.45)
     assert len(read_diagram(out).columns) == 2  # the diagram itself is intact
     assert csv.read_text().count("\n") == len(data["boundary_k"]) + 1 and png.stat().st_size > 0
+    # the same diagram again without --boundaries: nothing to compute, the file (its curves) untouched
+    before = out.read_bytes()
+    assert main(["diagram", "--model", "soft", "--n", "4", "--k", "0.2,0.45", "--from", "3.9", "--to", "3.3",
+                 "--step", "0.05", "--bifurcations", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert out.read_bytes() == before and "boundary_k" in read_boundaries(out)
+    # a column more: the curves were traced from the old columns, so they go (docs/files.md)
+    assert main(["diagram", "--model", "soft", "--n", "4", "--k", "0.2,0.3,0.45", "--from", "3.9", "--to", "3.3",
+                 "--step", "0.05", "--bifurcations", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert read_boundaries(out) == {} and len(read_diagram(out).columns) == 3
 
 
 def test_cli_boundaries_need_bifurcations(tmp_path):

@@ -956,12 +956,12 @@ def write_boundaries(path, curves):
     written atomically with the rest of the file (:func:`ase_bubbles.storage.hdf5_output`)."""
     import h5py
 
-    from ..storage import hdf5_output, read_group, write_group
+    from ..storage import hdf5_output, output_lock, write_group
 
     with h5py.File(path, "r") as h5:
         model = str(h5.attrs["model"])
     # rewrite the whole file: copy every object but an old boundaries group, then add the new one
-    with h5py.File(path, "r") as src, hdf5_output(path) as dst:
+    with output_lock(path), h5py.File(path, "r") as src, hdf5_output(path) as dst:
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         for name in src:
@@ -985,10 +985,12 @@ def read_boundaries(path):
 
 def write_csv(path, data):
     """The points of ``boundary_arrays`` (or :func:`read_boundaries`) as a CSV table: curve, kind, L (D),
-    k, second eigenvalue (force/D), label, from, to."""
+    k, second eigenvalue (force/D), label, from, to; written atomically, the file locked meanwhile."""
     import csv
 
-    with open(path, "w", newline="") as handle:
+    from ..storage import atomic_write, output_lock
+
+    with output_lock(path), atomic_write(path) as tmp, open(tmp, "w", newline="") as handle:
         out = csv.writer(handle)
         out.writerow(["curve", "kind", "L_D", "k", "second_eigenvalue", "label", "from", "to"])
         for i, L, k, s, lab in zip(data["boundary_curve"], data["boundary_length"], data["boundary_k"],

@@ -344,11 +344,21 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
             bar = tqdm(total=total, initial=total - len(todo), unit="column", desc=f"{model} N={n} diagram",
                        disable=None)
         try:
-            run.compute(settings, todo, executor, workers, bar)
+            if todo or replacing or failed or not _stored_complete(out):
+                run.compute(settings, todo, executor, workers, bar)
+            # else nothing to compute or to write: the file stays as it is (its boundaries included)
         finally:
             if bar is not None:
                 bar.close()
         return run.result(ks)
+
+
+def _stored_complete(out):
+    """Whether the diagram file ``out`` (if any) says it is complete."""
+    if out is None or not os.path.exists(out):
+        return False
+    with h5py.File(out, "r") as h5:
+        return bool(h5.attrs.get("complete", False))
 
 
 def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params, **given):
