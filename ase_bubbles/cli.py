@@ -276,7 +276,8 @@ def build_parser():
     _add_sweep_options(p, required=True)
     p.add_argument("--out", required=True, help="HDF5 output file")
     p.add_argument("--traj", help="ASE trajectory output (open with ase gui)")
-    p.add_argument("--plot", help="PNG of cap force and contacts vs L")
+    p.add_argument("--plot", help="PNG of cap force, structure and contacts vs L; with --branches the "
+                                  "bifurcation diagram of the tree")
     _add_overwrite_option(p)
 
     p = sub.add_parser("demo", help="the main job on defaults: N=10 Morse-Witten bubbles, k/gamma=0.4, L 10 -> 3",
@@ -327,7 +328,7 @@ def build_parser():
 
     p = sub.add_parser("plot", help="plot a sweep, scene or diagram HDF5 file (the kind is detected)",
                        description="Picture of an ase_bubbles HDF5 file: a sweep (cap force, structure, "
-                                   "contacts vs L), a scene's single relaxed state (side views) or a diagram "
+                                   "contacts vs L), a sweep --branches tree (its bifurcation diagram), a scene's single relaxed state (side views) or a diagram "
                                    "(structure over L/D and k). Any other file is named and refused (exit 2).")
     p.add_argument("file", help="sweep, scene or diagram HDF5 file")
     p.add_argument("--out", required=True, help="image output (PNG; the format follows the extension)")

@@ -125,12 +125,24 @@ def sweep_figure(data, attrs):
     ax_f.set_ylabel(f"cap force [{pretty_unit(attrs.get('units_force', 'model unit'))}]")
     ax_f.set_title(model_title(attrs))
 
-    # the structure of every step, as bands between the midpoints (or the located transitions)
-    seen = []
-    for high, low, label in _column_intervals(data):
+    lengths = data.get("bifurcation_length", [])
+    if len(lengths):  # on the cap force of the path, between the recorded steps around each
+        order = np.argsort(length)
+        y = np.interp(lengths, length[order], cap_force.mean(axis=1)[order])
+        for kind in _mark_bifurcations(ax_f, lengths, data["bifurcation_kind"], y):
+            ax_f.plot([], [], **_bifurcation_style(kind), label=f"{kind} (located bifurcation)")
+
+    # the structure of every step, as bands between the midpoints (or the located transitions);
+    # located windows narrower than a step also as diamonds, which stay visible at any width
+    seen, windows = [], []
+    for high, low, label, window in _column_intervals(data):
         ax_s.axvspan(min(high, low), max(high, low), color=STRUCTURE_COLOURS.get(label, "#ffffff"), lw=0)
+        if window:
+            windows.append((0.5 * (high + low), label))
         if label not in seen:
             seen.append(label)
+    for x, label in windows:
+        ax_s.plot([x], [0.5], ls="", **_window_style(label), gid="window")
     ax_s.set_yticks([])
     ax_s.set_ylabel("structure", rotation=0, ha="right", va="center")
     notations = dict(zip(data["structure"], data["notation"]))
@@ -169,10 +181,166 @@ def sweep_figure(data, attrs):
         ax_f.plot([], [], color="crimson", lw=0.8, ls="--", label="located transition")
     if not reproduced.all():
         ax_f.plot([], [], color="crimson", lw=0.8, ls=":", label="transition not reproduced\n(branch choice)")
-    ax_f.add_artist(ax_f.legend(fontsize=8, loc="best"))
+    handles, texts = ax_f.get_legend_handles_labels()
+    if windows:  # one entry, a diamond in the colour of each such state
+        handles.append(tuple(plt.Line2D([], [], ls="", **_window_style(lab))
+                             for lab in dict.fromkeys(label for _, label in windows)))
+        texts.append("located state narrower than\na step (◆ in the strip)")
+    ax_f.add_artist(ax_f.legend(handles, texts, fontsize=8, loc="best", handler_map=_tuple_handler()))
     ax_f.legend(**structure_legend)  # the main legend: constrained layout makes room for it
     high, low = edges[-1], edges[0]
     ax_c.set_xlim(high, low) if length[0] >= length[-1] else ax_c.set_xlim(low, high)
+    return fig
+
+
+def plot_run(data, attrs, path):
+    """The picture of a finished sweep: :func:`plot_tree` if it followed branches (``data['branches']``),
+    else :func:`plot_sweep`.  Returns the kind drawn, ``'branch tree'`` or ``'sweep'``."""
+    if "branches" in data:
+        plot_tree(data, attrs, path)
+        return "branch tree"
+    plot_sweep(data, attrs, path)
+    return "sweep"
+
+
+def plot_tree(data, attrs, path):
+    """Write :func:`tree_figure` of a ``sweep --branches`` file to ``path`` (format from the extension).
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    _save(tree_figure(data, attrs), path, dpi=120)
+    return path
+
+
+def tree_branches(data):
+    """The main path and the branches of a branch tree's datasets, main path first, as ``(index, datasets)``.
+
+    ``data`` is a sweep file's datasets with a ``branches`` group
+    (:func:`ase_bubbles.protocol.branches.branch_groups`); the main path gets ``parent`` −1 and
+    ``joined_into`` −1 like a branch that leaves nothing and joins nothing.
+    """
+    main = {**{key: value for key, value in data.items() if key != "branches"}, "parent": -1, "bifurcation": -1,
+            "joined_into": -1, "joined_at": float("nan")}
+    groups = sorted(data.get("branches", {}).items(), key=lambda item: int(item[0]))
+    return [(0, main)] + [(int(index), group) for index, group in groups]
+
+
+def _on_main(main, lengths, values):
+    """``values`` (one per length) minus the main path's energy at the same recorded length (NaN elsewhere)."""
+    grid, energy = np.asarray(main["length"], dtype=float), np.asarray(main["energy"], dtype=float)
+    out = np.full(len(lengths), np.nan)
+    for i, length in enumerate(lengths):
+        hit = np.flatnonzero(np.abs(grid - length) <= 1e-9)
+        if hit.size:
+            out[i] = values[i] - energy[hit[0]]
+    return out
+
+
+def tree_figure(data, attrs):
+    """The bifurcation diagram of a branch tree: cap force and energy relative to the main path against L/D.
+
+    Every branch of the tree (:func:`tree_branches`) is a line of its own through its
+    stable (converged) states, the main path thick and black; each located
+    bifurcation is a marker shaped by its kind (:data:`BIFURCATION_MARKERS`) on the
+    branch that loses stability there (at the located L, between the recorded steps
+    around it; at a fold, at the last state before it); a fold ends the line and an
+    arrow goes from it to the state the path jumps to (its next recorded step); a
+    dotted line goes from the bifurcation a branch leaves to its first state.  The
+    energy panel is E − E_main at the main path's lengths (0 on the main path; with
+    the paper's contact forces only a difference of stored energies,
+    :mod:`ase_bubbles.protocol.branches`).
+
+    Parameters
+    ----------
+    data, attrs : dict
+        A sweep file's datasets and attributes with a ``branches`` group
+        (:func:`ase_bubbles.storage.read_sweep`; or a SweepResult's ``data``, ``attrs``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Axes: cap force, energy − main path's.  Artists carry a ``gid``: ``'branch <i>'``
+        (lines), ``'bifurcation: <kind>'``, ``'jump'`` (arrows), ``'origin'`` (dotted).
+    """
+    plt = _pyplot()
+
+    tree = tree_branches(data)
+    main = tree[0][1]
+    if len(main["length"]) == 0:
+        raise ValueError("the sweep has no recorded step: nothing to plot")
+    fig, (ax_f, ax_e) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, constrained_layout=True,
+                                     gridspec_kw={"height_ratios": [3, 2]})
+    colours = plt.get_cmap("tab10")
+    points = {}  # (branch, bifurcation) -> (L, cap force, relative energy) where it is marked
+    handles, kinds, jumps = [], [], False
+    for index, branch in tree:
+        length = np.asarray(branch["length"], dtype=float)
+        ok = np.asarray(branch["converged"]).astype(bool)
+        force = np.where(ok, np.asarray(branch["cap_force"], dtype=float).mean(axis=1), np.nan)
+        energy = np.where(ok, _on_main(main, length, np.asarray(branch["energy"], dtype=float)), np.nan)
+        style = ({"color": "k", "lw": 2.4, "zorder": 3} if index == 0 else
+                 {"color": colours((index - 1) % 10), "lw": 1.3, "zorder": 4})
+        # the located bifurcations of this branch, and where a fold cuts its line
+        cuts, marks = [], []
+        for b, (at, kind) in enumerate(zip(branch.get("bifurcation_length", []), branch.get("bifurcation_kind", []))):
+            after = np.flatnonzero((length - at) * np.sign(length[-1] - length[0]) > 0)
+            s = int(after[0]) if after.size else len(length)
+            if s == 0:
+                continue
+            if kind == "fold" or s == len(length):
+                y = (force[s - 1], energy[s - 1])
+            else:  # the branch goes on through it: between the recorded steps around it
+                w = (at - length[s - 1]) / (length[s] - length[s - 1])
+                y = tuple(v[s - 1] + w * (v[s] - v[s - 1]) for v in (force, energy))
+            points[(index, b)] = (at, *y)
+            marks.append((at, str(kind), y))
+            if kind == "fold" and s < len(length):
+                cuts.append(s)
+                for ax, v, yv in ((ax_f, force, y[0]), (ax_e, energy, y[1])):
+                    ax.annotate("", xy=(length[s], v[s]), xytext=(at, yv), gid="jump", zorder=6,
+                                arrowprops={"arrowstyle": "->", "color": "crimson", "lw": 1.1, "shrinkA": 3,
+                                            "shrinkB": 2})
+                jumps = True
+        for a, b in zip([0, *cuts], [*cuts, len(length)]):
+            for ax, v in ((ax_f, force), (ax_e, energy)):
+                ax.plot(length[a:b], v[a:b], marker=".", ms=3, gid=f"branch {index}", **style)
+        for ax, k in ((ax_f, 1), (ax_e, 2)):
+            for kind in _mark_bifurcations(ax, [m[0] for m in marks], [m[1] for m in marks], [m[2][k - 1] for m in marks]):
+                if kind not in kinds:
+                    kinds.append(kind)
+        origin = points.get((int(branch["parent"]), int(branch["bifurcation"])))
+        if origin is not None:
+            for ax, v, y in ((ax_f, force, origin[1]), (ax_e, energy, origin[2])):
+                ax.plot([origin[0], length[0]], [y, v[0]], ls=":", lw=1.0, color=style["color"], gid="origin")
+        labels = list(branch["structure"])
+        sequence = " → ".join(lab for i, lab in enumerate(labels) if i == 0 or lab != labels[i - 1])
+        if index == 0:
+            text = "main path"
+        else:
+            text = f"branch {index}: {sequence}"
+            if int(branch["joined_into"]) >= 0:
+                text += f"\n  (joins {'the main path' if int(branch['joined_into']) == 0 else 'branch %d' % int(branch['joined_into'])} at {float(branch['joined_at']):.3f})"
+        handles.append(plt.Line2D([], [], **{**style, "lw": min(style["lw"], 2.0)}, label=text))
+    handles += [plt.Line2D([], [], **_bifurcation_style(kind), label=kind) for kind in kinds]
+    if jumps:
+        handles.append(plt.Line2D([], [], color="crimson", lw=1.1, marker=">", ms=5, markevery=[-1],
+                                  label="jump past a fold"))
+    if len(tree) > 1:
+        handles.append(plt.Line2D([], [], color="0.3", lw=1.0, ls=":", label="branch leaves\nthe bifurcation"))
+    unit = pretty_unit(attrs.get("units_force", "model unit"))
+    energy_unit = pretty_unit(attrs.get("units_energy", unit.replace("·D", "·D²")))
+    ax_f.set_ylabel(f"cap force [{unit}]")
+    ax_e.set_ylabel(f"E − E(main path) [{energy_unit}]")
+    ax_e.axhline(0.0, color="0.8", lw=0.8, zorder=0)
+    ax_e.set_xlabel("L / D")
+    ax_f.set_title(f"{model_title(attrs)} — bifurcation diagram ({len(tree) - 1} "
+                   f"branch{'' if len(tree) == 2 else 'es'} besides the main path)")
+    ax_f.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    grid = np.asarray(main["length"], dtype=float)
+    ax_e.set_xlim(grid[0], grid[-1])  # compression from left to right, as in the sweep picture
     return fig
 
 
@@ -242,14 +410,15 @@ def plot_file(path, out, overwrite=False):
     ``out`` must not be ``path``, and an existing ``out`` is replaced only with ``overwrite``
     (both refused before drawing); it is locked while drawn (:func:`ase_bubbles.storage.output_lock`).
 
-    A sweep with several steps gives :func:`plot_sweep`; a single relaxed state
+    A sweep with several steps gives :func:`plot_sweep`, or :func:`plot_tree` if it followed
+    branches (``sweep --branches``); a single relaxed state
     (a scene's ``relax`` output) gives :func:`plot_state`; a diagram gives
     :func:`plot_diagram`.
 
     Returns
     -------
     str
-        The kind of file that was plotted: ``'sweep'``, ``'state'`` or ``'diagram'``.
+        The kind of picture drawn: ``'sweep'``, ``'branch tree'``, ``'state'`` or ``'diagram'``.
 
     Raises
     ------
@@ -277,8 +446,7 @@ def _plot_kind(path, kind, out):
         return kind
     data, attrs = read_sweep(path)
     if len(data["length"]) > 1:
-        plot_sweep(data, attrs, out)
-        return "sweep"
+        return plot_run(data, attrs, out)
     planes, caps = None, attrs.get("param_caps")
     axis = np.asarray(attrs.get("axis", (0.0, 0.0)), dtype=float)
     if caps is not None and not is_flat(caps):  # slanted or absent caps, from the calculator's parameter
@@ -314,33 +482,87 @@ _HARD_SPHERE_LABEL = {"doublet": "doublet", "zipper_end_corrected": "zipper", "z
                       "4-2-2": "4-2-2"}
 
 
+#: Marker of each kind of located bifurcation (:data:`ase_bubbles.protocol.bifurcations.KINDS`).
+BIFURCATION_MARKERS = {"pitchfork": "o", "fold": "v", "complex pair": "s", "crossing": "^"}
+
+
+def _bifurcation_style(kind):
+    """Marker style of a bifurcation of ``kind`` (an unknown kind from another version: a cross)."""
+    return {"ls": "", "marker": BIFURCATION_MARKERS.get(str(kind), "X"), "mfc": "w", "mec": "k", "mew": 1.0,
+            "ms": 6, "color": "k"}
+
+
+def _mark_bifurcations(ax, lengths, kinds, y):
+    """A marker per located bifurcation at ``(lengths, y)``, shaped by kind (artists' gid
+    ``'bifurcation: <kind>'``); returns the kinds drawn, in :data:`BIFURCATION_MARKERS` order."""
+    lengths, kinds, y = np.asarray(lengths, dtype=float), np.asarray(kinds).astype(str), np.asarray(y, dtype=float)
+    drawn = []
+    for kind in [*BIFURCATION_MARKERS, *sorted(set(kinds) - set(BIFURCATION_MARKERS))]:
+        hit = kinds == kind
+        if hit.any():
+            ax.plot(lengths[hit], y[hit], **_bifurcation_style(kind), zorder=5, gid=f"bifurcation: {kind}")
+            drawn.append(kind)
+    return drawn
+
+
+def _window_style(label):
+    """A diamond in the colour of structure ``label``: a located state narrower than a step."""
+    return {"marker": "D", "ms": 7, "color": STRUCTURE_COLOURS.get(label, "#ffffff"), "mec": "k", "mew": 0.8}
+
+
+def _tuple_handler():
+    """Legend ``handler_map`` that draws a tuple of handles side by side (one entry, several colours)."""
+    from matplotlib.legend_handler import HandlerTuple
+
+    return {tuple: HandlerTuple(ndivide=None, pad=0.0)}
+
+
+
+
 def _column_intervals(data, prefix=""):
-    """(L_first, L_last, label) pieces of one sweep or column, in recorded order.
+    """(L_first, L_last, label, window) pieces of one sweep or column, in recorded order.
 
     ``prefix`` selects another sweep of the column (``'decompression_'``).
 
     Cut halfway between recorded steps, or at the bisected transition where
     one was located between them; the first and last pieces reach half a step
-    beyond the first and last recorded L.  Works for compression and expansion
-    and for uneven (adaptive) steps.
+    beyond the first and last recorded L.  Where several transitions were located
+    between two recorded steps (``transition_from``/``transition_to`` chain from one
+    step's label to the next's), the states between them are pieces of their own
+    with ``window`` True: located windows narrower than a step, which no recorded
+    step samples.  Works for compression and expansion and for uneven (adaptive) steps.
     """
     length, labels = np.asarray(data[prefix + "length"], dtype=float), list(data[prefix + "structure"])
     if len(length) == 0:
         return []
-    cuts = 0.5 * (length[1:] + length[:-1])
+    cuts = list(0.5 * (length[1:] + length[:-1]))  # a (first, last) pair where a window lies between
     tl = np.asarray(data.get(prefix + "transition_length", []), dtype=float)
     tb = np.asarray(data.get(prefix + "transition_bracket", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
+    after = list(data.get(prefix + "transition_to", []))
+    windows = {}  # step index -> [(start, end, label)] between step i and i + 1
     for i in range(len(cuts)):
-        if labels[i] == labels[i + 1] or not len(tl):
+        if not len(tl):
             continue
         lo, hi = sorted((length[i], length[i + 1]))
-        inside = (tb.min(axis=1) >= lo - 1e-12) & (tb.max(axis=1) <= hi + 1e-12)
-        if inside.any():
-            cuts[i] = tl[np.flatnonzero(inside)[0]]
+        inside = np.flatnonzero((tb.min(axis=1) >= lo - 1e-12) & (tb.max(axis=1) <= hi + 1e-12))
+        inside = inside[np.argsort((tl[inside] - length[i]) * np.sign(length[i + 1] - length[i]))]  # path order
+        if labels[i] == labels[i + 1] and (len(inside) < 2 or len(after) != len(tl)):
+            continue
+        if len(inside):
+            cuts[i] = tl[inside[0]]
+        if len(inside) >= 2 and len(after) == len(tl):
+            windows[i] = [(tl[a], tl[b], str(after[a])) for a, b in zip(inside[:-1], inside[1:])]
+            cuts[i] = (cuts[i], tl[inside[-1]])
     first = 0.5 * (length[0] - length[1]) if len(length) > 1 else 0.025
     last = 0.5 * (length[-1] - length[-2]) if len(length) > 1 else -0.025
-    edges = np.concatenate([[length[0] + first], cuts, [length[-1] + last]])
-    return [(edges[i], edges[i + 1], labels[i]) for i in range(len(labels))]
+    pieces, start = [], length[0] + first
+    for i, label in enumerate(labels):
+        cut = cuts[i] if i < len(cuts) else length[-1] + last
+        end, resume = cut if isinstance(cut, tuple) else (cut, cut)
+        pieces.append((start, end, label, False))
+        pieces += [(a, b, lab, True) for a, b, lab in windows.get(i, [])]
+        start = resume
+    return pieces
 
 
 def plot_diagram(diag, path, hard_spheres=True, overlay=None, overlay_k_scale=0.5):

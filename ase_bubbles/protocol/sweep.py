@@ -357,7 +357,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         group (and ``coexisting``, ``coexisting_count``, ``energy_above_lowest``) and returned
         as the result's ``tree``; the file says ``complete`` only once the tree is in it.
     plot : str, optional
-        Picture of the finished sweep (:func:`ase_bubbles.plotting.plot_sweep`; .png, .pdf, .svg, ...).
+        Picture of the finished sweep (:func:`ase_bubbles.plotting.plot_run`: the sweep picture, or with
+        ``branches`` the bifurcation diagram of the tree; .png, .pdf, .svg, ...).
     pictures : sequence of (str, callable), optional
         Further pictures ``(path, draw)``, drawn as ``draw(data, attrs, path)``.  Every picture
         is drawn after the trajectory and before the HDF5 file is marked ``complete``.
@@ -458,9 +459,9 @@ def _stored_main_path(h5, traj, attrs):
 
 
 def _draw_sweep(data, attrs, path):
-    from ..plotting import plot_sweep  # not at import: matplotlib only when a picture is asked for
+    from ..plotting import plot_run  # not at import: matplotlib only when a picture is asked for
 
-    plot_sweep(data, attrs, path)
+    plot_run(data, attrs, path)  # a branch tree's bifurcation diagram, or the sweep picture
 
 
 def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until, progress,
