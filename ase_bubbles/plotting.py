@@ -584,8 +584,11 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     """The paper's Figure 3: structure against L/D (x) and the trap ratio (y).
 
     Where no column was computed (a requested k not finished, lengths outside
-    a column) the picture is hatched grey ("not computed"); the structure
-    'inhomogeneous' is white.
+    a column) the picture is hatched grey, listed as "not computed" only if some of
+    it shows; the structure 'inhomogeneous' is white.  The located bifurcations of
+    each column are marked by kind (:data:`BIFURCATION_MARKERS`; in the compression's
+    half of the strip with ``cycle``), located states narrower than a step as diamonds
+    in their structure's colour.
 
     Parameters
     ----------
@@ -617,7 +620,7 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     ax.set_facecolor(NOT_COMPUTED_COLOUR)
     ax.add_patch(Rectangle((0, 0), 1, 1, transform=ax.transAxes, facecolor=NOT_COMPUTED_COLOUR,
                            edgecolor="0.55", hatch="///", lw=0, zorder=0))
-    seen = {}
+    seen, windows, kinds = {}, {}, {}
     cycled = coexisting = False
     for column in diag.columns:
         notations = dict(zip(column.data["structure"], column.data["notation"]))
@@ -627,10 +630,19 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
         for prefix, bottom, height in (("", -dk / 2, dk / 2 if back else dk), ("decompression_", 0.0, dk / 2)):
             if prefix and not back:
                 continue
-            for a, b, label in _column_intervals(column.data, prefix):
+            for a, b, label, window in _column_intervals(column.data, prefix):
                 ax.add_patch(Rectangle((min(a, b), column.k + bottom), abs(b - a), height,
                                        facecolor=STRUCTURE_COLOURS[label], edgecolor="none", zorder=1))
                 seen.setdefault(label, notations.get(label, ""))
+                if window:  # located, narrower than a step: a diamond stays visible
+                    ax.plot([0.5 * (a + b)], [column.k + bottom + height / 2], ls="",
+                            **{**_window_style(label), "ms": 5}, zorder=4, gid="window")
+                    windows.setdefault(label)
+        # the located bifurcations of the compression, in its half of the strip
+        at = np.asarray(column.data.get("bifurcation_length", []), dtype=float)
+        for kind in _mark_bifurcations(ax, at, column.data.get("bifurcation_kind", []),
+                                       np.full(len(at), column.k - (dk / 4 if back else 0.0))):
+            kinds.setdefault(kind)
         count = np.asarray(column.data.get("coexisting_count", []))
         if count.size:
             coexisting |= bool((count >= 2).any())
@@ -647,17 +659,22 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
             for x in column.data.get("transition_length", []):
                 ax.plot([x, x], [y - dk / 2, y + dk / 2], color="k", lw=1.5)
     n = int(diag.attrs["n"])
-    edges = np.array([[a, b] for c in diag.columns for prefix in ("", "decompression_")
-                      if prefix + "length" in c.data for a, b, _ in _column_intervals(c.data, prefix)])
+    spans = [(c.k, [(min(a, b), max(a, b)) for a, b, _, _ in _column_intervals(c.data, prefix)])
+             for c in diag.columns for prefix in ("", "decompression_") if prefix + "length" in c.data]
+    edges = np.array([piece for _, pieces in spans for piece in pieces])
     low, high = edges.min(), edges.max()
+    diamonds = []
     if hard_spheres:
         for structure in STRUCTURES:
             if applicable(structure, n) and low <= hard_sphere_length(structure, n) <= high:
                 colour = STRUCTURE_COLOURS[_HARD_SPHERE_LABEL[structure]]
                 ax.plot(hard_sphere_length(structure, n), 0.0, "D", color=colour, mec="k", ms=7, clip_on=False,
-                        zorder=3)
+                        zorder=3, gid=f"hard spheres: {structure}")
+                if _HARD_SPHERE_LABEL[structure] not in diamonds:
+                    diamonds.append(_HARD_SPHERE_LABEL[structure])
     ax.set_xlim(high, low)
     ax.set_ylim(min(0.0, ks.min() - dk / 2), ks.max() + dk / 2)
+    hatched = _uncovered(spans, dk, ax.get_ylim(), (low, high))
     unit = "k/γ" if diag.attrs.get("model") == "mw" else "k/k_b"
     ax.set_xlabel("L / D")
     ax.set_ylabel(unit)
@@ -665,18 +682,51 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5):
     order = [label for label in STRUCTURE_COLOURS if label in seen]
     handles = [Patch(facecolor=STRUCTURE_COLOURS[lab], edgecolor="k", lw=0.5,
                      label=f"{lab} ({seen[lab]})" if seen[lab] else lab) for lab in order]
-    handles.append(Patch(facecolor=NOT_COMPUTED_COLOUR, edgecolor="0.55", hatch="///", lw=0.5,
-                         label="not computed"))
-    if hard_spheres:
-        handles.append(plt.Line2D([], [], marker="D", ls="", color="w", mec="k", label="hard spheres (Table A1)"))
+    if hatched:
+        handles.append(Patch(facecolor=NOT_COMPUTED_COLOUR, edgecolor="0.55", hatch="///", lw=0.5,
+                             label="not computed"))
+    if diamonds:  # one entry, a diamond in the colour of each structure marked
+        handles.append(tuple(plt.Line2D([], [], marker="D", ls="", color=STRUCTURE_COLOURS[lab], mec="k")
+                             for lab in diamonds))
+        labels_of = {len(handles) - 1: "hard spheres, k → 0 (Table A1):\n" + ", ".join(diamonds)}
+    else:
+        labels_of = {}
+    if windows:
+        handles.append(tuple(plt.Line2D([], [], ls="", **{**_window_style(lab), "ms": 5}) for lab in windows))
+        labels_of[len(handles) - 1] = "located state narrower\nthan a step"
+    handles += [plt.Line2D([], [], **{**_bifurcation_style(kind), "ms": 5}, label=f"{kind} (located bifurcation)")
+                for kind in kinds]
     if coexisting:
         handles.append(Patch(facecolor="w", edgecolor="k", hatch="...", lw=0.5,
                              label="≥ 2 stable homogeneous structures\n(colour: the plain path's)"))
     if cycled:
         handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
                                   label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))
-    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+    texts = [labels_of[i] if i in labels_of else h.get_label() for i, h in enumerate(handles)]
+    ax.legend(handles, texts, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False,
+              handler_map=_tuple_handler())
     return fig
+
+
+def _uncovered(spans, dk, ylim, xlim):
+    """Does any of the diagram's visible area show its hatched background?
+
+    ``spans``: per drawn strip, ``(k, [(L_low, L_high), ...])`` — compression and decompression
+    of a column each fill their half of the strip k ± dk/2.  True where a strip leaves part of
+    ``xlim`` bare, or the strips leave part of ``ylim`` (k) bare (a requested k not computed, k
+    below the first strip).
+    """
+    tol = 1e-9 * max(1.0, abs(xlim[1]))
+    for _, pieces in spans:
+        if min(a for a, _ in pieces) > xlim[0] + tol or max(b for _, b in pieces) < xlim[1] - tol:
+            return True
+    rows = sorted({k for k, _ in spans})
+    reach = ylim[0]
+    for k in rows:
+        if k - dk / 2 > reach + 1e-9 * dk:
+            return True
+        reach = max(reach, k + dk / 2)
+    return reach < ylim[1] - 1e-9 * dk
 
 
 #: Colour of each local label (:data:`ase_bubbles.local_structure.LOCAL_LABELS`): the diagram's colours,
