@@ -9,6 +9,18 @@ entry point, :mod:`ase_bubbles.plugin`) — and :mod:`ase.optimize` loads :mod:`
 this can happen in the middle of ``from ase.optimize import FIRE``: modules imported here
 import neither :mod:`ase.io` nor :mod:`ase.optimize` at import time.  The protocol
 (:func:`relax`, :func:`sweep`, which need ASE's optimisers) is imported when first used.
+
+Public names (``__all__``), each documented on the page of the module that defines it:
+
+* :class:`~ase_bubbles.calculators.morsewitten.MorseWitten`,
+  :class:`~ase_bubbles.calculators.softspheres.SoftSpheres` — the calculators;
+* :class:`~ase_bubbles.trap.RadialConfinement` — the trap, an ASE constraint;
+* :func:`~ase_bubbles.chain.make_chain`, :func:`~ase_bubbles.system.make_system` — building a chain;
+* :func:`~ase_bubbles.protocol.relaxation.relax` — one relaxation at one L;
+* :func:`~ase_bubbles.protocol.sweep.sweep` — a compression sweep; it returns a
+  :class:`~ase_bubbles.protocol.sweep.SweepResult` and raises
+  :class:`~ase_bubbles.protocol.sweep.SweepError` at a model limit; its grid is
+  :func:`~ase_bubbles.protocol.sweep.sweep_lengths`.
 """
 
 __version__ = "0.1.0"

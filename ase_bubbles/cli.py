@@ -260,6 +260,7 @@ def _calculator_parameters(args):
 
 
 def build_parser():
+    """The ``ase-bubbles`` argument parser: one subcommand per job (module doc); bad arguments exit 2."""
     parser = _Parser(
         prog="ase-bubbles",
         description="Compress a line of bubbles or soft spheres held on the axis of a spinning tube "
@@ -669,6 +670,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None):
+    """Run ``ase-bubbles`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status (:data:`EXIT_CODES`)."""
     from .protocol.diagram import DiagramError
     from .storage import OutputError
 

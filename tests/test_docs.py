@@ -80,3 +80,38 @@ def test_the_readme_command_line_block_runs_in_order_on_a_fresh_machine():
         for path in filter(None, outputs):
             assert path not in written, f"{' '.join(words)}: {path} was written by an earlier command"
             written.add(path)
+
+
+def _public_definitions():
+    """Every public class and function of every module of the package, as (module, name, object)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import ase_bubbles
+
+    for info in pkgutil.walk_packages(ase_bubbles.__path__, "ase_bubbles."):
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if not name.startswith("_") and (inspect.isfunction(obj) or inspect.isclass(obj)) \
+                    and getattr(obj, "__module__", None) == info.name:
+                yield info.name, name, obj
+
+
+def test_every_public_name_has_an_api_page():
+    """The API reference (docs/api.md: autosummary, recursive, one page per module) documents a class or
+    function of a module only if it has a docstring (autodoc leaves undocumented members out); the
+    package's re-exports (``ase_bubbles.__all__``, e.g. the function ``sweep`` beside the module
+    ``ase_bubbles.protocol.sweep``) are named in the package docstring with a reference to the module
+    that defines them, so ``SweepResult``, ``SweepError`` and ``sweep_lengths`` are reached from there."""
+    import ase_bubbles
+
+    undocumented = [f"{module}.{name}" for module, name, obj in _public_definitions() if not (obj.__doc__ or "").strip()]
+    assert not undocumented, "give these a docstring (or a leading underscore): " + ", ".join(undocumented)
+    for name in ase_bubbles.__all__:
+        if name == "__version__":
+            continue
+        obj = getattr(ase_bubbles, name)
+        assert f"`~{obj.__module__}.{name}`" in ase_bubbles.__doc__, name
+    for name in ("SweepResult", "SweepError", "sweep_lengths"):
+        assert f"ase_bubbles.protocol.sweep.{name}`" in ase_bubbles.__doc__

@@ -152,6 +152,7 @@ class Diagram:
 
 
 def column_name(k):
+    """The HDF5 group of the column at trap ratio ``k`` (k/γ or k/k_b): ``'k=<k>'``, 10 significant digits."""
     return f"k={k:.10g}"
 
 
