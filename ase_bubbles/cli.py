@@ -572,7 +572,7 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
-    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local")):
+    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local", "gallery")):
         print(f"warning: {args.scene} has no [outputs]: the scene runs and writes nothing (add e.g. [outputs] "
               'h5 = "{name}.h5"; docs/scenes.md)', file=sys.stderr)
     if args.outdir is not None:
@@ -588,7 +588,9 @@ def _run_scene(args):
         print(f"{scene.name} N={run.n} {run.leg}: {len(data['length'])} steps ({ok} converged), "
               f"L {data['length'][0]:.4g} -> {data['length'][-1]:.4g} D, last structure {data['structure'][-1]}, "
               f"cap forces {np.round(data['cap_force'][-1], 6).tolist()}")
-    files = [f for run in runs for f in run.files]
+    from .scene import gallery_path
+
+    files = [f for run in runs for f in run.files] + [f for f in [gallery_path(scene, args.outdir)] if f]
     print(f"{len(runs)} runs in {elapsed:.1f} s" + ("; wrote " + ", ".join(files) if files else ""))
     return 0 if bad == 0 else 1
 

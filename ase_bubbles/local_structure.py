@@ -186,3 +186,32 @@ def local_structure(positions, L=None, contacts=None, axis=None, params=None, wi
         axis = cell_axis(positions) if axis is None else axis
         positions = positions.get_positions()
     return c, local_labels(c, positions, axis=axis, window=window)
+
+
+def chain_name(structure, labels):
+    """A name for a whole relaxed chain: its classifier label, or, for one the classifier calls
+    'inhomogeneous', what its bubbles' local labels (:func:`local_labels`) make of it.
+
+    A chain of doublet ends around a stretch of zipper bubbles (the paper's Figure 1 chains, whose
+    ends keep them from being a homogeneous zipper) is a 'zipper' ('twisted zipper' if most of
+    the stretch is twisted) when two or more bubbles are locally zipper, a 'partial zipper' when
+    one is; any other inhomogeneous chain stays 'inhomogeneous'.
+
+    Parameters
+    ----------
+    structure : str
+        The whole chain's label (:func:`ase_bubbles.structures.classify`).
+    labels : sequence of str
+        The local label of every bubble (a sweep file's ``local_structure`` row).
+
+    Returns
+    -------
+    str
+    """
+    if str(structure) != "inhomogeneous":
+        return str(structure)
+    counts = Counter(str(label) for label in labels)
+    stretch = counts["zipper"] + counts["twisted zipper"]
+    if stretch >= 2:
+        return "twisted zipper" if counts["twisted zipper"] > counts["zipper"] else "zipper"
+    return "partial zipper" if stretch == 1 else "inhomogeneous"

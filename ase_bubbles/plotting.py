@@ -404,6 +404,64 @@ def plot_state(positions, diameters, length, path, axis=(0.0, 0.0), title=None, 
     return path
 
 
+def gallery_figure(states, title=None):
+    """Side views of several relaxed chains in one figure, one row each, as the paper's Figure 1
+    shows its photographs: the tube axis z horizontal, caps as vertical bars at z = 0 and L.
+
+    Each chain is seen across the tube along the direction that shows its zig-zag face-on (the
+    horizontal offset from the axis is the one of largest spread, the principal direction of the
+    centres' x, y about the axis), so a planar chain is seen in its plane.  Flat caps.
+
+    Parameters
+    ----------
+    states : sequence of dict
+        One per row, top to bottom: ``positions`` (N, 3) and ``diameters`` (N,) in D, ``length``
+        (L, D), ``axis`` (2,) in D, and ``label`` (the name written beside it).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per state (its circles' gid ``'bubble'``), titled on the left with N and on the
+        right with the label.
+    """
+    plt = _pyplot()
+    from matplotlib.patches import Circle
+
+    if not len(states):
+        raise ValueError("no state to draw")
+    longest = max(float(s["length"]) for s in states)
+    fig, axes = plt.subplots(len(states), 1, figsize=(9, 0.9 * len(states) + 0.8), squeeze=False,
+                             constrained_layout=True)
+    for ax, state in zip(axes[:, 0], states):
+        pos = np.asarray(state["positions"], dtype=float)
+        off = pos[:, :2] - np.asarray(state.get("axis", (0.0, 0.0)), dtype=float)[:2]
+        # the principal direction of the offsets: the zig-zag seen face-on
+        direction = np.linalg.eigh(off.T @ off)[1][:, -1] if np.abs(off).max() > 0 else np.array([1.0, 0.0])
+        u = off @ direction
+        for z, y, d in zip(pos[:, 2], u, np.asarray(state["diameters"], dtype=float)):
+            ax.add_patch(Circle((z, y), 0.5 * d, facecolor="#f4c27a", edgecolor="k", lw=0.7, gid="bubble"))
+        for z in (0.0, float(state["length"])):
+            ax.axvline(z, color="k", lw=3)
+        ax.set(xlim=(-0.4, longest + 0.4), ylim=(-1.1, 1.1), aspect="equal", xticks=[], yticks=[])
+        for side in ax.spines.values():
+            side.set_visible(False)
+        ax.set_title(f"N = {len(pos)}", loc="left", fontsize=9, pad=2)
+        ax.set_title(str(state["label"]), loc="right", fontsize=9, pad=2)
+    axes[-1, 0].set_xticks(np.arange(0, int(longest) + 1, 2))
+    axes[-1, 0].set_xlabel("z / D (along the tube)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_gallery(states, path, title=None):
+    """Write :func:`gallery_figure` of ``states`` to ``path`` (format from the extension), atomically;
+    returns ``path``."""
+    _save(gallery_figure(states, title), path, dpi=120)
+    return path
+
+
 def plot_file(path, out, overwrite=False):
     """Plot an ase_bubbles file of any kind (:func:`ase_bubbles.storage.file_kind`) to ``out``.
 

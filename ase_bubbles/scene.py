@@ -409,15 +409,23 @@ class ProtocolSpec:
 
 @dataclass
 class OutputsSpec:
-    """Output paths (HDF5, ASE trajectory, PNG, local-structure PNG); ``{name}`` and ``{n}`` are filled in."""
+    """Output paths (HDF5, ASE trajectory, PNG, local-structure PNG); ``{name}`` and ``{n}`` are filled in.
+
+    ``gallery`` is one picture for the whole scene (``{name}`` only): the side views of the final
+    state of every N, named (:func:`final_states`, :func:`ase_bubbles.plotting.gallery_figure`).
+    """
 
     h5: str = None
     traj: str = None
     plot: str = None
     local: str = None
+    gallery: str = None
 
     def validate(self, path="outputs", several=False):
-        for key in ("h5", "traj", "plot", "local"):
+        if self.gallery is not None and "{n}" in str(self.gallery):
+            raise SceneError(f"{path}.gallery is one picture of every N: it takes {{name}}, not {{n}}",
+                             f"{path}.gallery")
+        for key in ("h5", "traj", "plot", "local", "gallery"):
             value = getattr(self, key)
             if value is None:
                 continue
@@ -428,7 +436,7 @@ class OutputsSpec:
             except (KeyError, IndexError, ValueError) as exc:
                 raise SceneError(f"{path}.{key}: only {{name}} and {{n}} may be filled in ({exc})",
                                  f"{path}.{key}") from None
-            if several and "{n}" not in value:
+            if several and "{n}" not in value and key != "gallery":
                 raise SceneError(f"{path}.{key} must contain {{n}}: bubbles.n lists several sizes", f"{path}.{key}")
 
 
@@ -705,6 +713,36 @@ def _paths(scene, n, leg, outdir):
     return out
 
 
+def gallery_path(scene, outdir=None):
+    """The scene's ``outputs.gallery`` with ``{name}`` filled in (under ``outdir`` if relative), or None."""
+    value = scene.outputs.gallery
+    if value is None:
+        return None
+    value = value.format(name=scene.name)
+    return value if outdir is None or os.path.isabs(value) else os.path.join(outdir, value)
+
+
+def final_states(runs):
+    """The last recorded state of each N of a scene's ``runs`` (:func:`run_scene`; a cycle's last leg),
+    for :func:`ase_bubbles.plotting.gallery_figure`: positions, diameters, L, axis (D) and a label —
+    the chain's name (:func:`ase_bubbles.local_structure.chain_name`: a zipper between doublet ends,
+    which the classifier calls inhomogeneous, is named a zipper) and its number of spheres with four
+    contacts or more (caps included)."""
+    from .local_structure import chain_name
+
+    last = {run.n: run for run in runs}
+    states = []
+    for n, run in sorted(last.items()):
+        data, attrs = run.result.data, run.result.attrs
+        local = data["local_structure"][-1]
+        four = int((np.asarray(data["contacts"][-1]) >= 4).sum())
+        name = chain_name(data["structure"][-1], local)
+        states.append({"positions": data["positions"][-1], "diameters": attrs["diameters"],
+                       "length": float(data["length"][-1]), "axis": attrs["axis"], "name": name,
+                       "label": name + (f" ({four} sphere{'s' if four > 1 else ''} with four contacts)" if four else "")})
+    return states
+
+
 def _relax_at_rest(atoms, settings, observer=None):
     """Relax at the current L as the sweep does per step (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`:
     the optimiser, then its fallbacks in turn — a free fall under gravity stalls Newton and gives BFGS a
@@ -790,13 +828,17 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
     if outdir is not None:
         make_folder("outdir", outdir)
     names = [leg for leg, _ in _legs(p, None)]
-    check_outputs({f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in names
-                   for key, path in _paths(scene, n, leg, outdir).items()},
+    gallery = gallery_path(scene, outdir)
+    check_outputs({**{f"outputs.{key} (N = {n}, {leg})": path for n in scene.bubbles.sizes() for leg in names
+                      for key, path in _paths(scene, n, leg, outdir).items()}, "outputs.gallery": gallery},
                   overwrite=overwrite, images=[f"outputs.{key} (N = {n}, {leg})" for key in ("plot", "local")
-                                               for n in scene.bubbles.sizes() for leg in names])
+                                               for n in scene.bubbles.sizes() for leg in names] + ["outputs.gallery"])
     outputs = [path for n in scene.bubbles.sizes() for leg in names for path in _paths(scene, n, leg, outdir).values()]
-    with output_lock(*outputs):
-        for n in scene.bubbles.sizes():
+    sizes = list(scene.bubbles.sizes())
+    with output_lock(*outputs, gallery), _chain_bar(progress and len(sizes) > 1, scene.name, len(sizes)) as chains:
+        for count, n in enumerate(sizes, 1):
+            if chains is not None:
+                chains.set_description(f"scene {scene.name}: chain {count} of {len(sizes)} (N = {n})")
             atoms = scene.build(n)
             for leg, to in _legs(p, cap_separation(atoms)):
                 paths = _paths(scene, n, leg, outdir)
@@ -810,7 +852,25 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
                                    pictures=pictures, overwrite=True, progress=progress,
                                    extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
                 runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
+            if chains is not None:
+                chains.update()
+        if gallery is not None:
+            from .plotting import plot_gallery
+
+            plot_gallery(final_states(runs), gallery, title=f"scene '{scene.name}': the final state of every N")
     return runs
+
+
+@contextmanager
+def _chain_bar(show, name, total):
+    """A tqdm bar over the chains of a scene with several sizes ('chain k of K'), or None."""
+    if not show:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, desc=f"scene {name}", unit="chain", disable=None) as bar:
+        yield bar
 
 
 def _pictures(paths, atoms):

@@ -258,6 +258,24 @@ def check_lathe(runs, scene):
         # far below the ~0.1 D of a twist
         lowest = by_n[n].result.lowest_eigenvalue[-1]
         assert _planarity(positions, axis) < 4 * scene.protocol.fmax / lowest, n
+    # the gallery: one row per N, its spheres, named by what the contacts show
+    from ase_bubbles.plotting import gallery_figure
+    from ase_bubbles.scene import final_states
+
+    states = final_states(runs)
+    names = {n: state["name"] for n, state in zip(sorted(by_n), states)}
+    assert names[14] == "buckled" and names[15] == "doublet"
+    assert names[17] == ("partial zipper" if (final[17][1] >= 4).sum() == 1 else "zipper")
+    fig = gallery_figure(states)
+    for ax, n in zip(fig.axes, sorted(by_n)):
+        circles = [p for p in ax.patches if p.get_gid() == "bubble"]
+        assert len(circles) == n and ax.get_title(loc="left") == f"N = {n}"
+        assert ax.get_title(loc="right").startswith(names[n])
+        # seen across the tube: the circles' centres are the spheres' z and their offsets in one plane
+        np.testing.assert_allclose(sorted(c.center[0] for c in circles), sorted(by_n[n].result.positions[-1][:, 2]))
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 def check_foam_column_cylinder(runs, scene):
@@ -358,6 +376,10 @@ def test_example_scene_runs_and_shows_what_it_says(name, tmp_path):
     check(runs, scene)
     for run in runs:
         assert all(os.path.exists(f) for f in run.files)
+    if scene.outputs.gallery:
+        from ase_bubbles.scene import gallery_path
+
+        assert open(gallery_path(scene, str(tmp_path)), "rb").read(4) == b"\x89PNG"
 
 
 def test_scene_outputs_checked_before_any_work(tmp_path):
