@@ -756,8 +756,10 @@ def _relax_at_rest(atoms, settings, observer=None):
 
 
 @contextmanager
-def _relax_bar(progress, n):
-    """A tqdm bar over optimiser steps showing the largest force, as an observer (None without progress)."""
+def _relax_bar(progress, n, settings):
+    """A tqdm bar over optimiser steps, as an observer (None without progress): the total is the
+    optimiser's ``settings.max_steps`` (a fallback optimiser counts on), the postfix the largest force
+    against its target ``settings.fmax``."""
     if not progress:
         yield None
         return
@@ -765,11 +767,11 @@ def _relax_bar(progress, n):
 
     from .protocol.optimize import largest_force
 
-    with tqdm(desc=f"relax N={n}", unit="step", disable=None) as bar:
+    with tqdm(desc=f"relax N={n}", total=settings.max_steps, unit="step", disable=None) as bar:
         def observer(atoms):
             bar.update()
-            if bar.n % 100 == 0:
-                bar.set_postfix(fmax=f"{largest_force(atoms.get_forces()):.2e}")
+            if bar.n % 100 == 1:
+                bar.set_postfix_str(f"max force {largest_force(atoms.get_forces()):.2e} -> fmax {settings.fmax:.1e}")
 
         yield observer
 
@@ -844,7 +846,7 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
                 paths = _paths(scene, n, leg, outdir)
                 pictures = _pictures(paths, atoms)
                 if leg == "relax":
-                    with _relax_bar(progress, n) as observer:
+                    with _relax_bar(progress, n, settings) as observer:
                         relaxed = _relax_at_rest(atoms, settings, observer)
                     result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths, pictures)
                 else:

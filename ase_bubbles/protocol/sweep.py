@@ -258,6 +258,13 @@ def adaptive_steps(continuation, steps, start, to, step, min_step, until=None):
     return None
 
 
+def show_phase(bar, phase):
+    """Say on the sweep's progress bar (a tqdm bar, or None) what it does after its recorded steps
+    (``'locating transitions'``, ...): the bar's count is final, the phase replaces its postfix."""
+    if bar is not None:
+        bar.set_postfix_str(phase, refresh=True)
+
+
 def locate_between(continuation, steps, settings):
     """The datasets of what lies between the recorded steps: the transitions of the structure label
     (to ``settings.transition_tol``), the losses of stability (to ``settings.bifurcation_tol``), and the
@@ -265,6 +272,7 @@ def locate_between(continuation, steps, settings):
     atoms, rows, params = continuation.atoms, steps.rows, settings.classifier_params
     extra = {}
     if settings.transition_tol is not None:
+        show_phase(steps.bar, f"locating the transitions to {settings.transition_tol:g} D")
         # the bisection's relaxations are refereed by the flow only inside the steps the flow decided: where
         # the corrector and the flow agreed on a step, they agree between its ends
         lengths = np.asarray(rows["length"], dtype=float)
@@ -280,6 +288,7 @@ def locate_between(continuation, steps, settings):
             settings.transition_tol, params)))
     extra.update(decision_arrays(steps.decisions))
     if settings.bifurcation_tol is not None:
+        show_phase(steps.bar, f"locating the bifurcations to {settings.bifurcation_tol:g} D")
         extra.update(bifurcation_arrays(locate_bifurcations(
             atoms, rows["length"], rows["positions"], tol=settings.bifurcation_tol, params=params), len(atoms)))
     return extra
@@ -501,6 +510,7 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
         if branches is not None:
             attrs["main_path_complete"] = True
             recorder.write(complete=False)  # the main path on disk before the tree is followed
+            show_phase(bar, f"following the branches (depth {branches['depth']}, width {branches['width']})")
             tree = branch_tree(atoms, SweepResult(recorder.arrays(), dict(attrs), recorder.frames), to, step,
                                branches, settings)
             recorder.extra.update(branch_groups(tree))
