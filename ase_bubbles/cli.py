@@ -671,6 +671,35 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"ase-bubbles: warning: {text}", file=sys.stderr if file is None else file)
 
 
+def _run_command(args):
+    """Run the parsed command ``args``; returns its exit status (:func:`main` turns errors into statuses)."""
+    if args.command == "export":
+        return _run_export(args)
+    if args.command == "view":
+        return _run_view(args)
+    if args.command == "lab":
+        return _run_lab(args)
+    if args.command == "gui-config":
+        print(resources.files("ase_bubbles") / "data" / "gui.ini")
+        return 0
+    if args.command == "plot":
+        from .plotting import plot_file
+
+        _check_output_of(args, args.out, images=("--out",))
+        kind = plot_file(args.file, args.out, overwrite=args.overwrite)
+        print(f"wrote {args.out} ({kind} picture of {args.file})")
+        return 0
+    if args.command == "diagram":
+        return _run_diagram(args)
+    if args.command == "run":
+        return _run_scene(args)
+    if args.command == "demo":
+        make_folder("--outdir", args.outdir)
+        base = os.path.join(args.outdir, "demo")
+        return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
+    return _run_sweep(args, args.out, args.traj, args.plot)
+
+
 def main(argv=None):
     """Run ``ase-bubbles`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status (:data:`EXIT_CODES`)."""
     from .protocol.diagram import DiagramError
@@ -681,32 +710,11 @@ def main(argv=None):
     _branch_settings(parser, args)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
-    try:
-        if args.command == "export":
-            return _run_export(args)
-        if args.command == "view":
-            return _run_view(args)
-        if args.command == "lab":
-            return _run_lab(args)
-        if args.command == "gui-config":
-            print(resources.files("ase_bubbles") / "data" / "gui.ini")
-            return 0
-        if args.command == "plot":
-            from .plotting import plot_file
+    from .threads import blas_threads
 
-            _check_output_of(args, args.out, images=("--out",))
-            kind = plot_file(args.file, args.out, overwrite=args.overwrite)
-            print(f"wrote {args.out} ({kind} picture of {args.file})")
-            return 0
-        if args.command == "diagram":
-            return _run_diagram(args)
-        if args.command == "run":
-            return _run_scene(args)
-        if args.command == "demo":
-            make_folder("--outdir", args.outdir)
-            base = os.path.join(args.outdir, "demo")
-            return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
-        return _run_sweep(args, args.out, args.traj, args.plot)
+    try:
+        with blas_threads():  # one BLAS thread for the small dense algebra, unless the user chose
+            return _run_command(args)
     except OutputError as exc:  # a write failed (full disk, size limit): the message says what is on disk
         print(f"ase-bubbles: error: {exc}", file=sys.stderr)
         return 4

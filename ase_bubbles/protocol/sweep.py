@@ -434,7 +434,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         attrs.update(branch_depth=branches["depth"], branch_width=branches["width"])
     outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
     check_outputs(outputs, overwrite=True, images=list(named), hdf5=("h5",))  # clashes, folders, suffixes
-    with output_lock(h5, traj, *(p for p, _ in pictures)):
+    from ..threads import blas_threads
+
+    with output_lock(h5, traj, *(p for p, _ in pictures)), blas_threads():  # BLAS: ase_bubbles.threads
         main = _stored_main_path(h5, traj, attrs) if branches is not None else None
         check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
                       overwrite=overwrite)
