@@ -62,6 +62,7 @@ model's unit k_b·D or γD, angles in degrees)::
     traj = "{name}.traj"
     plot = "{name}.png"
     local = "{name}-local.png"    # local structure against height (and L): plotting.plot_local_structure
+    gallery = "{name}-gallery.png"  # one picture: the final state of every N, named (final_states)
 
 A cycle compresses to ``to`` and expands back, writing each leg with
 ``-compress`` / ``-expand`` before the file extension.  Errors name the dotted
