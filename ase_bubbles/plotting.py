@@ -308,7 +308,8 @@ def tree_figure(data, attrs):
             for ax, v in ((ax_f, force), (ax_e, energy)):
                 ax.plot(length[a:b], v[a:b], marker=".", ms=3, gid=f"branch {index}", **style)
         for ax, k in ((ax_f, 1), (ax_e, 2)):
-            for kind in _mark_bifurcations(ax, [m[0] for m in marks], [m[1] for m in marks], [m[2][k - 1] for m in marks]):
+            drawn = _mark_bifurcations(ax, [m[0] for m in marks], [m[1] for m in marks], [m[2][k - 1] for m in marks])
+            for kind in drawn:
                 if kind not in kinds:
                     kinds.append(kind)
         origin = points.get((int(branch["parent"]), int(branch["bifurcation"])))
@@ -321,8 +322,10 @@ def tree_figure(data, attrs):
             text = "main path"
         else:
             text = f"branch {index}: {sequence}"
-            if int(branch["joined_into"]) >= 0:
-                text += f"\n  (joins {'the main path' if int(branch['joined_into']) == 0 else 'branch %d' % int(branch['joined_into'])} at {float(branch['joined_at']):.3f})"
+            into = int(branch["joined_into"])
+            if into >= 0:
+                text += (f"\n  (joins {'the main path' if into == 0 else f'branch {into}'} "
+                         f"at {float(branch['joined_at']):.3f})")
         handles.append(plt.Line2D([], [], **{**style, "lw": min(style["lw"], 2.0)}, label=text))
     handles += [plt.Line2D([], [], **_bifurcation_style(kind), label=kind) for kind in kinds]
     if jumps:

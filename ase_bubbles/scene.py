@@ -738,9 +738,10 @@ def final_states(runs):
         local = data["local_structure"][-1]
         four = int((np.asarray(data["contacts"][-1]) >= 4).sum())
         name = chain_name(data["structure"][-1], local)
+        count = f" ({four} sphere{'s' if four > 1 else ''} with four contacts)" if four else ""
         states.append({"positions": data["positions"][-1], "diameters": attrs["diameters"],
                        "length": float(data["length"][-1]), "axis": attrs["axis"], "name": name,
-                       "label": name + (f" ({four} sphere{'s' if four > 1 else ''} with four contacts)" if four else "")})
+                       "label": name + count})
     return states
 
 
