@@ -260,6 +260,7 @@ def _calculator_parameters(args):
 
 
 def build_parser():
+    """The ``ase-bubbles`` argument parser: one subcommand per job (module doc); bad arguments exit 2."""
     parser = _Parser(
         prog="ase-bubbles",
         description="Compress a line of bubbles or soft spheres held on the axis of a spinning tube "
@@ -276,7 +277,8 @@ def build_parser():
     _add_sweep_options(p, required=True)
     p.add_argument("--out", required=True, help="HDF5 output file")
     p.add_argument("--traj", help="ASE trajectory output (open with ase gui)")
-    p.add_argument("--plot", help="PNG of cap force and contacts vs L")
+    p.add_argument("--plot", help="PNG of cap force, structure and contacts vs L; with --branches the "
+                                  "bifurcation diagram of the tree")
     _add_overwrite_option(p)
 
     p = sub.add_parser("demo", help="the main job on defaults: N=10 Morse-Witten bubbles, k/gamma=0.4, L 10 -> 3",
@@ -332,7 +334,7 @@ def build_parser():
 
     p = sub.add_parser("plot", help="plot a sweep, scene or diagram HDF5 file (the kind is detected)",
                        description="Picture of an ase_bubbles HDF5 file: a sweep (cap force, structure, "
-                                   "contacts vs L), a scene's single relaxed state (side views) or a diagram "
+                                   "contacts vs L), a sweep --branches tree (its bifurcation diagram), a scene's single relaxed state (side views) or a diagram "
                                    "(structure over L/D and k). Any other file is named and refused (exit 2).")
     p.add_argument("file", help="sweep, scene or diagram HDF5 file")
     p.add_argument("--out", required=True, help="image output (PNG; the format follows the extension)")
@@ -596,7 +598,7 @@ def _run_scene(args):
     from .scene import load_scene, run_scene
 
     scene = load_scene(args.scene)
-    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local")):
+    if not any(getattr(scene.outputs, key) for key in ("h5", "traj", "plot", "local", "gallery")):
         print(f"warning: {args.scene} has no [outputs]: the scene runs and writes nothing (add e.g. [outputs] "
               'h5 = "{name}.h5"; docs/scenes.md)', file=sys.stderr)
     if args.outdir is not None:
@@ -612,7 +614,9 @@ def _run_scene(args):
         print(f"{scene.name} N={run.n} {run.leg}: {len(data['length'])} steps ({ok} converged), "
               f"L {data['length'][0]:.4g} -> {data['length'][-1]:.4g} D, last structure {data['structure'][-1]}, "
               f"cap forces {np.round(data['cap_force'][-1], 6).tolist()}")
-    files = [f for run in runs for f in run.files]
+    from .scene import gallery_path
+
+    files = [f for run in runs for f in run.files] + [f for f in [gallery_path(scene, args.outdir)] if f]
     print(f"{len(runs)} runs in {elapsed:.1f} s" + ("; wrote " + ", ".join(files) if files else ""))
     return 0 if bad == 0 else 1
 
@@ -693,7 +697,37 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"ase-bubbles: warning: {text}", file=sys.stderr if file is None else file)
 
 
+def _run_command(args):
+    """Run the parsed command ``args``; returns its exit status (:func:`main` turns errors into statuses)."""
+    if args.command == "export":
+        return _run_export(args)
+    if args.command == "view":
+        return _run_view(args)
+    if args.command == "lab":
+        return _run_lab(args)
+    if args.command == "gui-config":
+        print(resources.files("ase_bubbles") / "data" / "gui.ini")
+        return 0
+    if args.command == "plot":
+        from .plotting import plot_file
+
+        _check_output_of(args, args.out, images=("--out",))
+        kind = plot_file(args.file, args.out, overwrite=args.overwrite)
+        print(f"wrote {args.out} ({kind} picture of {args.file})")
+        return 0
+    if args.command == "diagram":
+        return _run_diagram(args)
+    if args.command == "run":
+        return _run_scene(args)
+    if args.command == "demo":
+        make_folder("--outdir", args.outdir)
+        base = os.path.join(args.outdir, "demo")
+        return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
+    return _run_sweep(args, args.out, args.traj, args.plot)
+
+
 def main(argv=None):
+    """Run ``ase-bubbles`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status (:data:`EXIT_CODES`)."""
     from .protocol.diagram import DiagramError
     from .storage import OutputError
 
@@ -702,32 +736,11 @@ def main(argv=None):
     _branch_settings(parser, args)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
-    try:
-        if args.command == "export":
-            return _run_export(args)
-        if args.command == "view":
-            return _run_view(args)
-        if args.command == "lab":
-            return _run_lab(args)
-        if args.command == "gui-config":
-            print(resources.files("ase_bubbles") / "data" / "gui.ini")
-            return 0
-        if args.command == "plot":
-            from .plotting import plot_file
+    from .threads import blas_threads
 
-            _check_output_of(args, args.out, images=("--out",))
-            kind = plot_file(args.file, args.out, overwrite=args.overwrite)
-            print(f"wrote {args.out} ({kind} picture of {args.file})")
-            return 0
-        if args.command == "diagram":
-            return _run_diagram(args)
-        if args.command == "run":
-            return _run_scene(args)
-        if args.command == "demo":
-            make_folder("--outdir", args.outdir)
-            base = os.path.join(args.outdir, "demo")
-            return _run_sweep(args, base + ".h5", base + ".traj", base + ".png", overwrite=True)
-        return _run_sweep(args, args.out, args.traj, args.plot)
+    try:
+        with blas_threads():  # one BLAS thread for the small dense algebra, unless the user chose
+            return _run_command(args)
     except OutputError as exc:  # a write failed (full disk, size limit): the message says what is on disk
         print(f"ase-bubbles: error: {exc}", file=sys.stderr)
         return 4

@@ -258,6 +258,13 @@ def adaptive_steps(continuation, steps, start, to, step, min_step, until=None):
     return None
 
 
+def show_phase(bar, phase):
+    """Say on the sweep's progress bar (a tqdm bar, or None) what it does after its recorded steps
+    (``'locating transitions'``, ...): the bar's count is final, the phase replaces its postfix."""
+    if bar is not None:
+        bar.set_postfix_str(phase, refresh=True)
+
+
 def locate_between(continuation, steps, settings):
     """The datasets of what lies between the recorded steps: the transitions of the structure label
     (to ``settings.transition_tol``), the losses of stability (to ``settings.bifurcation_tol``), and the
@@ -265,6 +272,7 @@ def locate_between(continuation, steps, settings):
     atoms, rows, params = continuation.atoms, steps.rows, settings.classifier_params
     extra = {}
     if settings.transition_tol is not None:
+        show_phase(steps.bar, f"locating the transitions to {settings.transition_tol:g} D")
         # the bisection's relaxations are refereed by the flow only inside the steps the flow decided: where
         # the corrector and the flow agreed on a step, they agree between its ends
         lengths = np.asarray(rows["length"], dtype=float)
@@ -280,6 +288,7 @@ def locate_between(continuation, steps, settings):
             settings.transition_tol, params)))
     extra.update(decision_arrays(steps.decisions))
     if settings.bifurcation_tol is not None:
+        show_phase(steps.bar, f"locating the bifurcations to {settings.bifurcation_tol:g} D")
         extra.update(bifurcation_arrays(locate_bifurcations(
             atoms, rows["length"], rows["positions"], tol=settings.bifurcation_tol, params=params), len(atoms)))
     return extra
@@ -357,7 +366,8 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         group (and ``coexisting``, ``coexisting_count``, ``energy_above_lowest``) and returned
         as the result's ``tree``; the file says ``complete`` only once the tree is in it.
     plot : str, optional
-        Picture of the finished sweep (:func:`ase_bubbles.plotting.plot_sweep`; .png, .pdf, .svg, ...).
+        Picture of the finished sweep (:func:`ase_bubbles.plotting.plot_run`: the sweep picture, or with
+        ``branches`` the bifurcation diagram of the tree; .png, .pdf, .svg, ...).
     pictures : sequence of (str, callable), optional
         Further pictures ``(path, draw)``, drawn as ``draw(data, attrs, path)``.  Every picture
         is drawn after the trajectory and before the HDF5 file is marked ``complete``.
@@ -424,7 +434,9 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
         attrs.update(branch_depth=branches["depth"], branch_width=branches["width"])
     outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
     check_outputs(outputs, overwrite=True, images=list(named), hdf5=("h5",))  # clashes, folders, suffixes
-    with output_lock(h5, traj, *(p for p, _ in pictures)):
+    from ..threads import blas_threads
+
+    with output_lock(h5, traj, *(p for p, _ in pictures)), blas_threads():  # BLAS: ase_bubbles.threads
         main = _stored_main_path(h5, traj, attrs) if branches is not None else None
         check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
                       overwrite=overwrite)
@@ -458,9 +470,9 @@ def _stored_main_path(h5, traj, attrs):
 
 
 def _draw_sweep(data, attrs, path):
-    from ..plotting import plot_sweep  # not at import: matplotlib only when a picture is asked for
+    from ..plotting import plot_run  # not at import: matplotlib only when a picture is asked for
 
-    plot_sweep(data, attrs, path)
+    plot_run(data, attrs, path)  # a branch tree's bifurcation diagram, or the sweep picture
 
 
 def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until, progress,
@@ -500,6 +512,7 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
         if branches is not None:
             attrs["main_path_complete"] = True
             recorder.write(complete=False)  # the main path on disk before the tree is followed
+            show_phase(bar, f"following the branches (depth {branches['depth']}, width {branches['width']})")
             tree = branch_tree(atoms, SweepResult(recorder.arrays(), dict(attrs), recorder.frames), to, step,
                                branches, settings)
             recorder.extra.update(branch_groups(tree))
