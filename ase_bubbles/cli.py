@@ -665,6 +665,8 @@ def _run_view(args):
 
 
 def _run_lab(args):
+    """``ase-bubbles lab``: what the experiment defines — the trap constant k (N/m), L/D — always; the
+    ratio k/γ or k/k_b (and the force unit) when the model's stiffness is given."""
     from . import lab
 
     inputs = _lab_inputs(args)
@@ -673,21 +675,29 @@ def _run_lab(args):
         raise ValueError("give one of --rpm (to get the ratio) and --ratio (to get the rpm)")
     if args.length is not None:
         lab.check_input("length", args.length, LAB_OPTIONS)
-    if args.ratio is None:
-        rpm, ratio = args.rpm, lab.trap_ratio(args.model, args.rpm, **inputs)
-    else:
-        rpm, ratio = lab.rotation_rate(args.model, args.ratio, **inputs), args.ratio
+    stiffness = args.surface_tension if args.model == "mw" else (args.stiffness or args.surface_tension)
+    need = "--surface-tension (mN/m)" if args.model == "mw" else "--stiffness (N/m) or --surface-tension (mN/m)"
+    if stiffness is None and args.ratio is not None:
+        raise ValueError(f"--ratio needs {need}: the rpm of a ratio k/{unit} depends on {unit}")
+    rpm = args.rpm if args.ratio is None else lab.rotation_rate(args.model, args.ratio, **inputs)
+    # every input checked (named as options) before anything is printed
+    k = lab.trap_constant(rpm, args.liquid_density, args.density, args.diameter, args.volume, names=LAB_OPTIONS)
+    if stiffness is not None:
+        ratio = args.ratio if args.ratio is not None else lab.trap_ratio(args.model, rpm, **inputs)
     d, v = lab.particle_size(args.diameter, args.volume)
-    print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, "
-          f"delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")
+    print(f"D = {d / lab.MM:.4g} mm, V = {v / lab.MM ** 3:.4g} mm^3, liquid {args.liquid_density:g} g/cm^3"
+          + (" (water at 20 °C, the default of --liquid-density)" if args.liquid_density == 0.998 else "")
+          + f", delta rho = {lab.density_difference(args.liquid_density, args.density):.4g} kg/m^3")
     print(f"omega = {lab.angular_frequency(rpm):.5g} rad/s ({rpm:.5g} rpm)")
-    k = lab.trap_constant(rpm, args.liquid_density, args.density, args.diameter, args.volume)
     print(f"k = delta rho V omega^2 = {k:.5g} N/m")
+    if args.length is not None:
+        print(f"L = {args.length:g} mm = {lab.length_in_diameters(args.length, args.diameter, args.volume):.5g} D")
+    if stiffness is None:  # hard beads: no surface tension; the ratio needs the model's stiffness
+        print(f"k/{unit}: give {need} for the ratio the model takes")
+        return 0
     print(f"k/{unit} = {ratio:.5g}    (ase-bubbles ... --model {args.model} --k {ratio:.5g})")
     force = lab.force_unit(args.model, args.diameter, args.volume, args.surface_tension, args.stiffness)
     print(f"force unit {unit}*D = {force:.5g} N")
-    if args.length is not None:
-        print(f"L = {args.length:g} mm = {lab.length_in_diameters(args.length, args.diameter, args.volume):.5g} D")
     return 0
 
 

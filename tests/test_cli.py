@@ -508,3 +508,17 @@ def test_branches_text_says_what_a_set_aside_branch_is():
     assert lines[0] == "2 branches besides the main path"
     assert lines[1] == "  branch 1: from branch 0's pitchfork at 5.750000 (+mode), L 5.500 -> 5.000: doublet -> zipper"
     assert lines[2] == "  branch 2: set aside by branch 0's default path at L = 5.000000, L 5.000 -> 5.000: 2-2-0-A"
+
+
+def test_lab_prints_what_the_experiment_defines_without_a_stiffness(capsys):
+    """The paper's lathe (hard polypropylene beads: no surface tension): k in N/m and L/D, computed here
+    from k = Δρ V ω² with V = πD³/6, and the ratio asked for only with the model's stiffness."""
+    import math
+
+    assert main(["lab", "--rpm", "1800", "--density", "0.9", "--diameter", "3", "--length", "40.7"]) == 0
+    out = capsys.readouterr().out
+    k = (998.0 - 900.0) * math.pi / 6 * 3e-3 ** 3 * (2 * math.pi * 1800 / 60) ** 2
+    assert f"k = delta rho V omega^2 = {k:.5g} N/m" in out and f"= {40.7 / 3:.5g} D" in out
+    assert "water" in out and "give --surface-tension (mN/m)" in out and "k/gamma =" not in out
+    assert main(["lab", "--ratio", "0.4", "--density", "0", "--diameter", "3"]) == 2
+    assert "--ratio needs --surface-tension" in capsys.readouterr().err
