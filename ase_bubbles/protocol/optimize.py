@@ -37,7 +37,7 @@ from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
 from ..kernels import dense
 from ..kernels.jacobian import SparseJacobian
-from .stability import (free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
+from .stability import (free_basis, free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
 
 
@@ -291,3 +291,144 @@ def _lowest_for_shift(matrix):
 def largest_force(forces):
     """Largest force (N, 3) on any bubble (force unit): ASE's fmax criterion."""
     return float(np.sqrt((forces ** 2).sum(axis=1).max()))
+
+
+class TrustRegion(Optimizer):
+    """Newton's method on the energy, globalised by a trust region: SciPy's ``trust-exact``.
+
+    For systems whose forces are the gradient of their energy E (soft spheres; Morse–Witten
+    with ``forces='gradient'``) with an analytic Hessian H = −∂F/∂x
+    (:func:`ase_bubbles.protocol.stability.hessian`).  Each iteration minimises the model
+
+        m(p) = E − F·p + ½ pᵀ H p   subject to   |p| ≤ Δ
+
+    exactly (Moré & Sorensen; :func:`scipy.optimize.minimize`, ``method='trust-exact'``) and
+    accepts the step where the energy falls by at least a fraction of what the model predicts;
+    Δ grows after good steps and shrinks after bad ones.  Unlike a pseudo-time shift set by the
+    softest or most unstable mode (:class:`PseudoTransient`), Δ is set by how far the quadratic
+    model holds, which in near-hard states (contact stiffness k_b ≫ trap k: a spectrum spanning
+    four to six decades) is the distance over which contacts stay put; a step that would close
+    or open a contact the model does not see raises the energy and is refused instead of taken.
+    Near the solution the Newton step lies inside Δ and the convergence is quadratic.
+
+    The coordinates are those of :func:`~ase_bubbles.protocol.stability.free_basis` at the start
+    (glued bubbles and the rotation about the axis left out) and, with ``symmetry`` given, only
+    the symmetric ones: x = x₀ + B y with B (3N, F) orthonormal, so every iterate is symmetric
+    and the trust region is the same ball in D in any basis.  A trial state the calculator
+    refuses (``CalculationFailed``, e.g. a Morse–Witten overlap beyond the model) counts as
+    infinite energy and is rejected.  Convergence: every bubble's force below ``fmax`` (ASE's
+    criterion); a run that ends otherwise (``steps`` reached, or the trust region shrunk to
+    round-off) is unconverged with :attr:`message` saying why.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With a calculator whose forces are the gradient of its energy, and the constraints
+        (trap, gravity) that :func:`~ase_bubbles.protocol.stability.total_probe` applies.
+    maxstep : float
+        First trust radius Δ₀ (D, |p| over all coordinates).
+    max_radius : float
+        Largest trust radius (D).
+    symmetry : callable, optional
+        ``symmetry(positions)`` → the symmetric state nearest ``positions`` (N, 3) (D), an affine
+        projection (:meth:`ase_bubbles.protocol.symmetry.Group.positions`): its linear part spans
+        the coordinates searched.
+    jacobian : ignored
+        Taken for the interface of :class:`PseudoTransient` (the Hessian is recomputed at every
+        accepted iterate); :attr:`jacobian` holds the last one (force per D).
+    **kwargs :
+        ``logfile``, ``trajectory``, ... of :class:`ase.optimize.optimize.Optimizer`.
+
+    Units: lengths in D, forces in the model's force unit, energies in its energy unit.
+    """
+
+    defaults = {**Optimizer.defaults, "maxstep": 0.05}
+
+    def __init__(self, atoms, maxstep=None, max_radius=1.0, symmetry=None, jacobian=None, **kwargs):
+        super().__init__(atoms, **kwargs)
+        self.maxstep = self.defaults["maxstep"] if maxstep is None else float(maxstep)
+        self.max_radius = float(max_radius)
+        if not 0 < self.maxstep <= self.max_radius:
+            raise ValueError(f"maxstep (D) must lie in (0, max_radius = {self.max_radius:g}], got {maxstep!r}")
+        self.symmetry = symmetry
+        self.jacobian = None
+        self.message = ""
+
+    def step(self, forces=None):
+        raise NotImplementedError("TrustRegion runs SciPy's trust-exact as a whole: use run()")
+
+    def _basis(self):
+        """B (3N, F): orthonormal free (and, with ``symmetry``, symmetric) displacements."""
+        atoms = self.atoms
+        self.jacobian = hessian(atoms)
+        basis = free_basis(atoms, self.jacobian)
+        if self.symmetry is None:
+            return basis
+        x0 = atoms.positions
+        centre = self.symmetry(x0)
+        n3 = x0.size
+        linear = np.empty((n3, n3))
+        for column in range(n3):  # the linear part of the affine projection, column by column
+            unit = np.zeros(n3)
+            unit[column] = 1.0
+            linear[:, column] = (self.symmetry(x0 + unit.reshape(x0.shape)) - centre).ravel()
+        projected = basis.T @ linear @ basis
+        values, vectors = np.linalg.eigh(0.5 * (projected + projected.T))
+        return basis @ vectors[:, values > 0.5]
+
+    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
+        from scipy.optimize import minimize
+        from ase.calculators.calculator import CalculationFailed
+
+        self.fmax = fmax
+        atoms = self.atoms
+        x0 = atoms.positions.ravel().copy()
+        basis = self._basis()
+        probe = total_probe(atoms)
+        cache = {}
+
+        def evaluate(y):
+            key = y.tobytes()
+            if key not in cache:
+                cache.clear()
+                try:
+                    energy, forces = probe((x0 + basis @ y).reshape(-1, 3))
+                except CalculationFailed:
+                    energy, forces = np.inf, None
+                if not np.isfinite(energy) or forces is None or not np.isfinite(forces).all():
+                    energy, forces = np.inf, None
+                cache[key] = (energy, forces)
+            return cache[key]
+
+        def gradient(y):
+            forces = evaluate(y)[1]
+            return np.full(basis.shape[1], np.nan) if forces is None else -(basis.T @ forces.ravel())
+
+        def curvature(y):
+            atoms.positions = (x0 + basis @ y).reshape(-1, 3)
+            self.jacobian = hessian(atoms)
+            reduced = basis.T @ self.jacobian @ basis
+            return 0.5 * (reduced + reduced.T)
+
+        done = {"converged": largest_force(evaluate(np.zeros(basis.shape[1]))[1]) < fmax}
+
+        def watch(intermediate_result):
+            self.nsteps += 1
+            atoms.positions = (x0 + basis @ intermediate_result.x).reshape(-1, 3)
+            self.call_observers()
+            forces = evaluate(intermediate_result.x)[1]
+            if forces is not None and largest_force(forces) < fmax:
+                done["converged"] = True
+                raise StopIteration
+
+        y = np.zeros(basis.shape[1])
+        if not done["converged"] and basis.shape[1]:
+            with np.errstate(invalid="ignore", over="ignore"):
+                result = minimize(lambda v: evaluate(v)[0], y, jac=gradient, hess=curvature, method="trust-exact",
+                                  callback=watch, options={"gtol": 0.0, "maxiter": int(steps),
+                                                           "initial_trust_radius": self.maxstep,
+                                                           "max_trust_radius": self.max_radius})
+            y = result.x
+            self.message = "" if done["converged"] else f"trust-exact: {result.message}"
+        atoms.positions = (x0 + basis @ y).reshape(-1, 3)
+        return bool(done["converged"]) and largest_force(atoms.get_forces()) < fmax

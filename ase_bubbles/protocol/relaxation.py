@@ -48,7 +48,7 @@ from scipy.optimize import brentq
 
 from ..caps import cap_separation, cell_axis
 from .default_path import impose_symmetry, leave_direction
-from .optimize import Halving, PseudoTransient, largest_force
+from .optimize import Halving, PseudoTransient, TrustRegion, largest_force
 from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL,
                        MIN_FMAX, check_options, check_setting)
 from .stability import (_total_forces, analytic_jacobian, dense_affordable, hessian, lowest_mode, stability_jacobian,
@@ -61,6 +61,7 @@ OPTIMIZERS = {
     "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
     "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
     "newton": (PseudoTransient, {"maxstep": 0.05}),
+    "trust": (TrustRegion, {"maxstep": 0.05}),
 }
 
 #: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
@@ -71,7 +72,7 @@ OPTIMIZERS = {
 #: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
 #: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
 #: in all).
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs", "trust": "newton"}
 
 
 #: Beyond this many coordinates (N = 200) BFGS is no fallback (a dense (3N)² inverse Hessian,
@@ -84,7 +85,7 @@ FALLBACK_PATIENCE = 300
 
 
 def fallback_chain(name, atoms=None):
-    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: newton → bfgs → fire.
+    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: (trust →) newton → bfgs → fire.
 
     The third try matters under gravity: a free fall stalls Newton and gives BFGS a zero
     curvature, while FIRE settles it.  With ``atoms`` beyond :data:`BFGS_MAX` coordinates
@@ -98,18 +99,24 @@ def fallback_chain(name, atoms=None):
     return chain
 
 def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
+    """The optimiser ``'auto'`` stands for: 'trust' or 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
-    'newton' (:class:`ase_bubbles.protocol.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes anyway: sparse at any N where it
-    is analytic (soft spheres; Morse–Witten contact forces with only the trap and
-    gravity as constraints), so newton is used at every size there.  A
+    'trust' (:class:`ase_bubbles.protocol.optimize.TrustRegion`, Newton on the energy in a trust
+    region) where the forces are the gradient of an energy with an analytic Hessian (a calculator
+    with ``hessian``: soft spheres) and the dense Hessian is affordable
+    (:func:`~ase_bubbles.protocol.stability.dense_affordable`, N ≤ 50).  Elsewhere 'newton'
+    (:class:`ase_bubbles.protocol.optimize.PseudoTransient`), which needs the force Jacobian but no
+    energy (Morse–Witten contact forces are not a gradient), and which the stability test
+    computes anyway: sparse at any N where it is analytic (soft spheres; Morse–Witten contact
+    forces with only the trap and gravity as constraints), so newton is used at every size there.  A
     forward-difference Jacobian is dense up to
     :data:`ase_bubbles.protocol.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
     would cost 3N force calls that nothing else shares, and FIRE is used.
     """
     if name != "auto":
         return name
+    if hasattr(atoms.calc, "hessian") and dense_affordable(atoms):
+        return "trust"
     return "newton" if dense_affordable(atoms) or analytic_jacobian(atoms) else "fire"
 
 
@@ -143,8 +150,9 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     ----------
     fmax : float
         Force tolerance (k_b·D or γD).
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser ('newton': :class:`ase_bubbles.protocol.optimize.PseudoTransient`;
+    optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser ('trust': :class:`ase_bubbles.protocol.optimize.TrustRegion`;
+        'newton': :class:`ase_bubbles.protocol.optimize.PseudoTransient`;
         'auto': :func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps allowed.
@@ -176,6 +184,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         check_options(resolve_optimizer(optimizer, atoms), options)
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
+    newton = cls in (PseudoTransient, TrustRegion)
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
         if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
@@ -189,10 +198,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
 
         def project(x):
             return symmetry.positions(x, length, axis)
-        if cls is PseudoTransient:
+        if newton:
             extra["symmetry"] = project
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    if project is not None and cls is not PseudoTransient:
+    if project is not None and not newton:
         opt.attach(lambda: atoms.set_positions(project(atoms.positions)))
     if observer is not None:
         opt.attach(observer, 1, atoms)
@@ -201,7 +210,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all()
                    else None)
     stalled = []
-    if patience is not None and cls is not PseudoTransient:
+    if patience is not None and not newton:
         halving = Halving(patience)
 
         def watch():
@@ -224,7 +233,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
     reason = "" if converged else (f"stalled: the largest force did not halve in {patience} steps" if stalled
-                                   else "fmax not reached")
+                                   else getattr(opt, "message", "") or "fmax not reached")
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), reason)
 
 

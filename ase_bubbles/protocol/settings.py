@@ -21,7 +21,7 @@ from .symmetry import SYMMETRY_TOL
 
 #: Optimiser names accepted by :func:`ase_bubbles.protocol.relaxation.relax` and the sweeps (the keys of
 #: :data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`, and 'auto': :func:`~ase_bubbles.protocol.relaxation.resolve_optimizer`).
-OPTIMIZER_CHOICES = ("fire", "bfgs", "lbfgs", "newton", "auto")
+OPTIMIZER_CHOICES = ("fire", "bfgs", "lbfgs", "newton", "trust", "auto")
 #: Default optimiser: see :func:`ase_bubbles.protocol.relaxation.resolve_optimizer` and docs/accuracy_cost.md.
 DEFAULT_OPTIMIZER = "auto"
 #: Default force tolerance (force unit): well below the smallest forces of interest.
