@@ -5,7 +5,10 @@ force Jacobian the next Newton relaxation starts from and the lowest mode of the
 relaxed state (``memo``), the Jacobians of earlier relaxed states for the bisections that
 restart from them (``known``) — and moves the chain from one cap separation to the next:
 
-* **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`);
+* **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`) — what
+  the default path's rules see (the symmetry group is found there, saddles are left on its side, the
+  referee's flow starts there) — and, as the corrector's start, the branch tangent
+  (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known;
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
@@ -32,11 +35,16 @@ from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
 from .default_path import Decision, branch_group
 from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
-from .stability import dense_affordable
+from .stability import dense_affordable, reduced_jacobian, total_probe
 from .transitions import classify_atoms
 
 #: States whose centres differ by less than this (D) are one state (the referee's record).
 SAME_STATE = 1e-6
+#: Cap displacement (D) of the central difference ∂F/∂L in :meth:`Continuation.tangent_start`.
+TANGENT_DELTA = 1e-6
+#: Largest move of any bubble (D) that :meth:`Continuation.tangent_start` predicts for one step; a larger
+#: one (a fold, where dx/dL diverges) is no prediction, and the affine predictor is used.
+TANGENT_MAX = 0.25
 #: Up to this many coordinates (N = 30) the continuation keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
 KEEP_JACOBIANS_MAX = 90
@@ -80,12 +88,56 @@ class Continuation:
         except CalculationFailed:
             return None
 
-    def _corrector(self):
-        """Relax at the current L (:func:`relax_with_fallback`). Trial states are not recorded, so their
-        model-validity warnings are silenced: the recorder warns about the recorded state."""
+    def _corrector(self, start=None):
+        """Relax at the current L (:func:`relax_with_fallback`) from ``start`` (None: the current positions,
+        the predictor). Trial states are not recorded, so their model-validity warnings are silenced: the
+        recorder warns about the recorded state."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            return relax_with_fallback(self.atoms, self.settings, self.memo)
+            return relax_with_fallback(self.atoms, self.settings, self.memo, start=start)
+
+    def tangent_start(self, target):
+        """The branch tangent's guess of the state at ``target`` (D), x + ΔL dx/dL, or None.
+
+        At the relaxed state x(L), F(x, L) = 0; along the branch F(x + dx, L + dL) = 0, so to first order
+
+            J dx/dL = ∂F/∂L,    J = −∂F/∂x,
+
+        solved with the state's own Jacobian (the stability test's, in ``memo``: dense systems only,
+        :func:`~ase_bubbles.protocol.stability.dense_affordable`) on the free coordinates
+        (:func:`~ase_bubbles.protocol.stability.reduced_jacobian`, rotation about the axis left out);
+        ∂F/∂L (force per D) by a central difference in the cap position, δ = :data:`TANGENT_DELTA` D,
+        the positions held.  The affine predictor keeps each bubble's place between the caps; the
+        tangent also moves the chain as the branch does (a buckle deepening, a zipper sliding), so
+        the corrector starts nearer.  None (the affine predictor is used) where the Jacobian is not
+        this state's, is singular, or the tangent moves a bubble by more than :data:`TANGENT_MAX` D
+        (near a fold, where dx/dL diverges).  Units: lengths in D.
+        """
+        atoms, memo = self.atoms, self.memo
+        jacobian, lowest = memo.get("jacobian"), memo.get("lowest")
+        if (not isinstance(jacobian, np.ndarray) or lowest is None or lowest[0] != atoms.positions.tobytes()
+                or not dense_affordable(atoms)):
+            return None
+        length, x = cap_separation(atoms), atoms.positions.copy()
+        try:
+            sides = []
+            for side in (length + TANGENT_DELTA, length - TANGENT_DELTA):
+                set_cap_separation(atoms, side)
+                sides.append(total_probe(atoms)(x)[1].ravel())
+        except CalculationFailed:
+            return None
+        finally:
+            set_cap_separation(atoms, length)
+            atoms.positions = x
+        basis, reduced = reduced_jacobian(atoms, jacobian)
+        try:
+            rate = basis @ np.linalg.solve(reduced, basis.T @ ((sides[0] - sides[1]) / (2 * TANGENT_DELTA)))
+        except np.linalg.LinAlgError:
+            return None
+        move = (target - length) * rate.reshape(-1, 3)
+        if not np.isfinite(move).all() or np.sqrt((move ** 2).sum(axis=1).max()) > TANGENT_MAX:
+            return None
+        return x + move
 
     def relax_at(self, target, referee=True):
         """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
@@ -96,9 +148,10 @@ class Continuation:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
         referee = referee and self.referee and target != cap_separation(atoms)
         before = self.signature() if referee else None
+        start = self.tangent_start(target) if target != cap_separation(atoms) else None
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
-        outcome = self._corrector()
+        outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
             outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:

@@ -346,7 +346,12 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
     small) that iterate is uncertain by fmax/λ_min, which two machines, or two optimisers, fill
     differently.  A few more Newton steps (quadratic convergence) take it to the round-off floor
-    of the forces, so that the state kept is the same to round-off whatever the path to it.  Only
+    of the forces, so that the state kept is the same to round-off whatever the path to it.  The
+    steps are the trust region's where the forces are the gradient of an energy with an analytic
+    Hessian (:func:`resolve_optimizer` gives 'trust': in near-hard states fmax/λ_min reaches 0.1 D,
+    farther than the quadratic model holds), finished by :class:`~ase_bubbles.protocol.optimize.PseudoTransient`
+    where the energy's round-off stops it (its changes, |F|²/λ, fall below the energy's last digit
+    before the forces reach the target); 'newton' (PseudoTransient) alone elsewhere.  Only
     where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
     long columns keep their corrector's state, as they keep its path); the state is kept as it was
     if the steps do not lower the largest force.  Returns the steps taken.
@@ -357,14 +362,19 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     target = max(POLISH * fmax, MIN_FMAX)
     if before <= target:
         return 0
+    steps = 0
     try:
-        result = relax(atoms, target, "newton", POLISH_STEPS, None, symmetry=symmetry)
+        for name in ("trust", "newton") if resolve_optimizer("auto", atoms) == "trust" else ("newton",):
+            result = relax(atoms, target, name, POLISH_STEPS, None, symmetry=symmetry)
+            steps += result.steps
+            if result.converged:
+                break
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
         atoms.positions = reached
-        return 0
+        return steps
     if result.fmax > before:
         atoms.positions = reached
-    return result.steps
+    return steps
 
 
 def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
@@ -437,7 +447,7 @@ def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
-              memo=None, observer=None, patience=None, symmetry_tol=0.0, **options):
+              memo=None, observer=None, patience=None, symmetry_tol=0.0, start=None, **options):
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
@@ -451,6 +461,13 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes, eigenvalue, mode
     (N, 3), stiffness scale).  ``observer`` is passed on to :func:`relax`.
 
+    The current positions are the step's predictor: the symmetry group is found there, and a
+    saddle is left on its side (:func:`~ase_bubbles.protocol.default_path.leave_direction`).
+    ``start`` (N, 3) (D), if given, is where the first relaxation starts instead (projected onto
+    the predictor's group): a better guess of the same state, e.g. the branch tangent's
+    (:meth:`ase_bubbles.protocol.continuation.Continuation.tangent_start`), which changes where
+    the optimiser starts and not what the default path's rules see.
+
     Returns
     -------
     (RelaxResult, float)
@@ -461,6 +478,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     memo = {} if memo is None else memo
     group = impose_symmetry(atoms, symmetry_tol)
     predictor = atoms.positions.copy()
+    _start_at(atoms, start, group)
     decisions = []
     result = _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options)
     steps, value = result.steps, float("nan")
@@ -492,6 +510,12 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
                        decisions), value
 
 
+def _start_at(atoms, start, group):
+    """Move ``atoms`` to ``start`` (N, 3) (D; None: stay), made symmetric under ``group`` (None: none imposed)."""
+    if start is not None:
+        atoms.positions = start if group is None else group.positions(start, cap_separation(atoms), cell_axis(atoms))
+
+
 def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options):
     """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
     result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
@@ -501,14 +525,15 @@ def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience,
     return result
 
 
-def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None):
+def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None, start=None):
     """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
 
     ``settings`` is a :class:`ase_bubbles.protocol.settings.SweepSettings`; its
     optimiser ``options`` apply only to its own optimiser.  A
     ``CalculationFailed`` during the run is returned as an unconverged result
     (steps 0, residual force inf).  Returns ``(RelaxResult, lowest eigenvalue)``
-    (NaN without the stability test).
+    (NaN without the stability test).  ``start``: where the relaxation starts, the current positions
+    being the predictor (:func:`stabilise`).
     """
     first = resolve_optimizer(settings.optimizer, atoms)
     name = first if name is None else name
@@ -517,8 +542,9 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
         if settings.stability:
             return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
                              settings.max_kicks, memo=memo, observer=observer, patience=patience,
-                             symmetry_tol=settings.symmetry_tol, **options)
+                             symmetry_tol=settings.symmetry_tol, start=start, **options)
         group = impose_symmetry(atoms, settings.symmetry_tol)
+        _start_at(atoms, start, group)
         result = _relax_polished(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, group,
                                  options)
         result.group = group
@@ -527,7 +553,7 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
 
-def relax_with_fallback(atoms, settings, memo=None, observer=None):
+def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None):
     """Relax at the current L: the settings' optimiser, then its fallbacks (:func:`fallback_chain`) from the same start.
 
     Parameters
@@ -540,6 +566,8 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
         Jacobian carried between 'newton' relaxations (see :func:`relax`).
     observer : callable, optional
         Called as ``observer(atoms)`` after every optimiser step (see :func:`relax`).
+    start : ndarray (N, 3), optional
+        Where each attempt starts (D); the current positions stay the predictor (:func:`stabilise`).
 
     Returns
     -------
@@ -557,7 +585,7 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
         # without halving the largest force) instead of spending max_steps; FIRE's dynamics need not
         # lower the force for long stretches (a column falling under gravity), so it keeps them all
         patience = FALLBACK_PATIENCE if position < len(chain) - 1 and name in ("bfgs", "lbfgs") else None
-        result, value = relax_once(atoms, settings, name, memo, observer, patience)
+        result, value = relax_once(atoms, settings, name, memo, observer, patience, start)
         result.steps += spent
         if result.converged:
             return result, value
