@@ -176,14 +176,16 @@ def test_newton_and_lbfgs_follow_the_same_continuation():
 
 
 def test_auto_is_newton_for_dense_or_analytic_jacobians_and_fire_beyond():
-    assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "newton"
+    # the trust region on the energy where it exists with a dense analytic Hessian (soft spheres, N <= 50)
+    assert resolve_optimizer("auto", make_system("soft", 10, 0.4)) == "trust"
+    assert resolve_optimizer("auto", make_system("mw", 10, 0.4)) == "newton"  # contact forces: no energy gradient
     assert resolve_optimizer("auto", make_system("soft", 201, 0.4)) == "newton"  # sparse analytic Hessian
     assert resolve_optimizer("auto", make_system("mw", 201, 0.4)) == "newton"  # sparse analytic Jacobian
     # exact-gradient MW forces have no analytic Jacobian: 3N force calls per Jacobian beyond FD_DENSE_MAX
     assert resolve_optimizer("auto", make_system("mw", 201, 0.4, forces="gradient")) == "fire"
     assert resolve_optimizer("bfgs", make_system("soft", 10, 0.4)) == "bfgs"
     atoms = make_system("soft", 4, 0.4)
-    assert sweep(atoms, to=3.9, step=0.05).attrs["sweep_optimizer"] == "newton"
+    assert sweep(atoms, to=3.9, step=0.05).attrs["sweep_optimizer"] == "trust"
 
 
 @pytest.mark.parametrize("kwargs,match", [

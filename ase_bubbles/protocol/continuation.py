@@ -8,7 +8,9 @@ restart from them (``known``) — and moves the chain from one cap separation to
 * **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`) — what
   the default path's rules see (the symmetry group is found there, saddles are left on its side, the
   referee's flow starts there) — and, as the corrector's start, the branch tangent
-  (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known;
+  (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known; where the
+  corrector from the tangent changes the structure label or the contact numbers, it is run again
+  from the affine predictor, so that every structural event is refereed as before;
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
@@ -34,6 +36,7 @@ from ase.calculators.calculator import CalculationFailed
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
 from .default_path import Decision, branch_group
+from .optimize import largest_force
 from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
 from .stability import dense_affordable, reduced_jacobian, total_probe
 from .transitions import classify_atoms
@@ -111,7 +114,8 @@ class Continuation:
         tangent also moves the chain as the branch does (a buckle deepening, a zipper sliding), so
         the corrector starts nearer.  None (the affine predictor is used) where the Jacobian is not
         this state's, is singular, or the tangent moves a bubble by more than :data:`TANGENT_MAX` D
-        (near a fold, where dx/dL diverges).  Units: lengths in D.
+        (near a fold, where dx/dL diverges); :meth:`relax_at` also keeps the affine predictor where
+        the tangent's start has the larger largest force.  Units: lengths in D.
         """
         atoms, memo = self.atoms, self.memo
         jacobian, lowest = memo.get("jacobian"), memo.get("lowest")
@@ -139,6 +143,18 @@ class Continuation:
             return None
         return x + move
 
+    def _better_start(self, start):
+        """``start`` if its largest force is below that of the predictor (the current positions), else None
+        (a tangent that overshoots, as near a fold, is no better guess than the affine predictor)."""
+        if start is None:
+            return None
+        probe = total_probe(self.atoms)
+        try:
+            here, there = probe(self.atoms.positions)[1], probe(start)[1]
+        except CalculationFailed:
+            return None
+        return start if largest_force(there) < largest_force(here) else None
+
     def relax_at(self, target, referee=True):
         """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
         ``referee``: False to keep the corrector's state even at a structural event."""
@@ -151,9 +167,18 @@ class Continuation:
         start = self.tangent_start(target) if target != cap_separation(atoms) else None
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
+        start = self._better_start(start)
         outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
-            outcome = self._referee(predictor, memo_start, outcome)
+            if start is not None:
+                # a structural event: the default path's corrector starts at the predictor (the state it
+                # reaches is what the referee's decision compares with), so it is run from there
+                spent = outcome[0].steps
+                atoms.positions, self.memo = predictor, dict(memo_start)
+                outcome = self._corrector()
+                outcome[0].steps += spent
+            if outcome[0].converged and self.signature() != before:
+                outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:
             self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
         return outcome

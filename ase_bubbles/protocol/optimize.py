@@ -16,11 +16,15 @@ last ones are Newton steps, which converge quadratically: a relaxation that
 takes FIRE a hundred steps takes a few here.  Where J has unstable modes
 (eigenvalue with negative real part, −λ) 1/τ is kept above 2λ: along such a
 mode the step then grows the deviation as the flow does, instead of jumping
-to the saddle as plain Newton would.
+to the saddle as plain Newton would.  λ is that of the displacements the run can
+make: with a ``symmetry`` imposed, J is reduced to the symmetric ones (an unstable
+mode that breaks the symmetry, the projection removes anyway, sets no shift).
 
 J is kept from step to step (the chord method: one force call per step) while
 it predicts the forces after a step, F − J Δx, to within ``model_tol`` |F|, and
-recomputed otherwise.  Newton's method can cycle where the forces are not
+while it has no unstable mode; recomputed otherwise (an unstable J's shift 2λ damps
+every step it serves, so it must be the current state's, not that of a transient
+iterate long left behind).  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
 that the caller can hand the state to another optimiser (the sweep's fallback, BFGS).
@@ -74,7 +78,8 @@ class PseudoTransient(Optimizer):
     symmetry : callable, optional
         ``symmetry(positions)`` → the symmetric state nearest ``positions`` (N, 3) (D): applied after
         every step, so that a relaxation started in a symmetric state stays in it
-        (:meth:`ase_bubbles.protocol.symmetry.Group.positions`).
+        (:meth:`ase_bubbles.protocol.symmetry.Group.positions`); dense Jacobians are reduced to
+        the symmetric displacements (:func:`symmetric_basis`).
     probe : bool
         :meth:`run` evaluates the forces after each step by the calculator's fast path
         (:func:`ase_bubbles.protocol.stability.total_probe`: no ASE state check, ``Atoms`` copy or
@@ -116,7 +121,7 @@ class PseudoTransient(Optimizer):
         self.last_finite = None
         self.stalled = False
         self._halving = Halving(self.patience)
-        self._reduced = self._factor = self._last = None
+        self._reduced = self._factor = self._last = self._projection = None
 
     def initialize(self):
         self._reduced = self._factor = self._last = None
@@ -131,6 +136,11 @@ class PseudoTransient(Optimizer):
             self._reduced = (free, rotation, float(self.jacobian.lowest))
         else:
             basis, reduced = reduced_jacobian(self.atoms, self.jacobian)
+            if self.symmetry is not None:  # the symmetric displacements only: the iterates stay symmetric
+                if self._projection is None:
+                    self._projection = projection_matrix(self.symmetry, self.atoms.positions)
+                basis = symmetric_basis(basis, self._projection)
+                reduced = basis.T @ self.jacobian @ basis
             self._reduced = (basis, reduced, _lowest_for_shift(reduced))
         self._factor = None
 
@@ -182,6 +192,9 @@ class PseudoTransient(Optimizer):
             miss = (old_forces - forces).ravel() - self.jacobian @ dx  # −ΔF against the model's J Δx
             if np.linalg.norm(miss) > self.model_tol * np.linalg.norm(old_forces):
                 self.jacobian = None  # the model no longer describes the forces: recompute it
+            elif self._reduced is not None and self._reduced[2] < 0:
+                # an unstable J sets the shift (2|λ|) of every step it serves: it must be this state's
+                self.jacobian = None
         if self.jacobian is None:
             self.jacobian = stability_jacobian(self.atoms, self.fd_step)
             if self.jacobian is None:  # a long column without an analytic Jacobian
@@ -258,6 +271,31 @@ class PseudoTransient(Optimizer):
             converged = largest < fmax
         self.atoms.get_forces()
         return converged
+
+
+def projection_matrix(symmetry, positions):
+    """The linear part P (3N, 3N) of an affine symmetry projection ``symmetry`` (positions (N, 3) →
+    the nearest symmetric state, D), column by column at ``positions``: P v = s(x + v) − s(x)."""
+    x = np.asarray(positions, dtype=float)
+    centre = symmetry(x)
+    n3 = x.size
+    matrix = np.empty((n3, n3))
+    for column in range(n3):
+        unit = np.zeros(n3)
+        unit[column] = 1.0
+        matrix[:, column] = (symmetry(x + unit.reshape(x.shape)) - centre).ravel()
+    return matrix
+
+
+def symmetric_basis(basis, projection):
+    """Orthonormal basis of the displacements in span(``basis``) (3N, F) that ``projection`` (3N, 3N, a
+    group average: an orthogonal projector that maps the span to itself) keeps: the eigenvectors of
+    Bᵀ P B with eigenvalue 1.  ``basis`` itself where ``projection`` is None."""
+    if projection is None:
+        return basis
+    projected = basis.T @ projection @ basis
+    values, vectors = np.linalg.eigh(0.5 * (projected + projected.T))
+    return basis @ vectors[:, values > 0.5]
 
 
 class Halving:
@@ -361,20 +399,8 @@ class TrustRegion(Optimizer):
         """B (3N, F): orthonormal free (and, with ``symmetry``, symmetric) displacements."""
         atoms = self.atoms
         self.jacobian = hessian(atoms)
-        basis = free_basis(atoms, self.jacobian)
-        if self.symmetry is None:
-            return basis
-        x0 = atoms.positions
-        centre = self.symmetry(x0)
-        n3 = x0.size
-        linear = np.empty((n3, n3))
-        for column in range(n3):  # the linear part of the affine projection, column by column
-            unit = np.zeros(n3)
-            unit[column] = 1.0
-            linear[:, column] = (self.symmetry(x0 + unit.reshape(x0.shape)) - centre).ravel()
-        projected = basis.T @ linear @ basis
-        values, vectors = np.linalg.eigh(0.5 * (projected + projected.T))
-        return basis @ vectors[:, values > 0.5]
+        projection = None if self.symmetry is None else projection_matrix(self.symmetry, atoms.positions)
+        return symmetric_basis(free_basis(atoms, self.jacobian), projection)
 
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         from scipy.optimize import minimize
