@@ -69,6 +69,41 @@ def run_case(model, n, k, fmax, step=0.1):
             [str(s) for s in result.structure])
 
 
+def large_strains(models=("soft", "mw"), sizes=(10, 50), strains=(0.1, 0.2, 0.3), k=0.4, fmax=1e-8):
+    """``relax()`` after one affine compression by ``strains`` of a straight or buckled chain (issue 22):
+    the default optimiser against ASE's BFGS and FIRE (steps, converged)."""
+    from ase.calculators.calculator import CalculationFailed
+
+    from ase_bubbles import make_system
+    from ase_bubbles.caps import compress_to
+    from ase_bubbles.protocol.relaxation import relax, resolve_optimizer
+
+    print("| model | N | start | strain | default (steps, converged) | BFGS | FIRE |")
+    print("|---|---:|---|---:|---|---|---|")
+    for model in models:
+        for n in sizes:
+            for start in ("straight", "buckled"):
+                for strain in strains:
+                    cells = []
+                    for name in ("auto", "bfgs", "fire"):
+                        atoms = make_system(model, n, k)
+                        if start == "buckled":  # a zig-zag relaxed at L = 0.95 N: the chain buckled in a plane
+                            compress_to(atoms, 0.95 * n)
+                            atoms.positions[:, 0] += 0.2 * (-1.0) ** np.arange(n)
+                            relax(atoms, fmax=fmax)
+                        compress_to(atoms, (1.0 - strain) * atoms.cell[2, 2])
+                        used = resolve_optimizer(name, atoms)
+                        with warnings.catch_warnings():
+                            warnings.simplefilter("ignore")
+                            try:
+                                result = relax(atoms, fmax=fmax, optimizer=name, max_steps=2000)
+                            except CalculationFailed:
+                                cells.append("start refused by the model")
+                                continue
+                        cells.append(f"{result.steps}, {result.converged}" + (f" ({used})" if name == "auto" else ""))
+                    print(f"| {model} | {n} | {start} | {strain:.0%} | " + " | ".join(cells) + " |", flush=True)
+
+
 def lathe():
     """The lathe scene (examples/scenes/lathe.toml) relaxed as ``ase-bubbles run`` does, no files written."""
     import pathlib
@@ -102,6 +137,7 @@ def main(argv=None):
     parser.add_argument("--fmax", type=float, default=1e-7, help="force tolerance (default 1e-7, the lathe's)")
     parser.add_argument("--lathe", action="store_true", help="also the lathe scene, N = 14 ... 23")
     parser.add_argument("--no-cases", action="store_true", help="skip the eight sweeps")
+    parser.add_argument("--strains", action="store_true", help="also relax() after 10-30 %% compressions")
     args = parser.parse_args(argv)
     print(machine())
     print(f"fmax = {args.fmax:g}, L = N -> 0.7 N, step 0.1 D\n")
@@ -114,6 +150,8 @@ def main(argv=None):
             steps, fallbacks, converged, cpu, _ = run_case(model, n, k, args.fmax)
             print(f"| {name} | {len(steps)} | {np.median(steps):g} | {np.percentile(steps, 90):.0f} | {steps.max()} "
                   f"| {fallbacks} | {converged} | {cpu:.1f} |", flush=True)
+    if args.strains:
+        large_strains()
     if args.lathe:
         lathe()
     return 0
