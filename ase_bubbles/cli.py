@@ -143,7 +143,7 @@ def _branch_settings(parser, args):
 
 def _add_optimizer_option(p):
     p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default=DEFAULT_OPTIMIZER,
-                   help="ASE optimiser (default auto: newton, sparse at any N; fire only for a large N without an analytic Jacobian)")
+                   help="ASE optimiser (default auto: trust for soft spheres up to N = 50, newton elsewhere, sparse at any N; fire only for a large N without an analytic Jacobian)")
 
 
 def _add_stability_option(p):

@@ -52,7 +52,7 @@ model's unit k_b·D or γD, angles in degrees)::
     to = 3.0                      # final L/D (compress, expand; cycle: the turning point)
     step = 0.05                   # |ΔL| per recorded step (D)
     fmax = 1e-6                   # force tolerance (force unit)
-    optimizer = "auto"            # 'auto' | 'newton' | 'fire' | 'bfgs' | 'lbfgs'
+    optimizer = "auto"            # 'auto' | 'trust' | 'newton' | 'fire' | 'bfgs' | 'lbfgs'
     max_steps = 5000
     stability = true              # leave saddles along unstable modes
     stability_tol = 1e-6          # saddle: lowest eigenvalue < -tol x largest diagonal of the Jacobian
@@ -369,7 +369,7 @@ class ProtocolSpec:
         |ΔL| per recorded step in D.
     fmax : float
         Force tolerance in the model's force unit (k_b·D or γD).
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+    optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
     max_steps : int
         Optimiser steps per relaxation.
     stability : bool

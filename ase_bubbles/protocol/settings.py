@@ -112,9 +112,10 @@ class SweepSettings:
     ----------
     fmax : float
         Force tolerance of each relaxation (k_b·D or γD), ≥ :data:`MIN_FMAX` = 1e-14.
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+    optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`);
-        'auto' is 'newton' up to N = 200, 'fire' beyond.
+        'auto' is :func:`ase_bubbles.protocol.relaxation.resolve_optimizer`: 'trust' for soft spheres
+        up to N = 50, 'newton' elsewhere where the Jacobian is analytic or N ≤ 200, 'fire' beyond.
     max_steps : int
         Optimiser steps per relaxation attempt, ≥ 1.
     stability : bool
