@@ -10,7 +10,8 @@ restart from them (``known``) — and moves the chain from one cap separation to
   referee's flow starts there) — and, as the corrector's start, the branch tangent
   (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known; where the
   corrector from the tangent changes the structure label or the contact numbers, it is run again
-  from the affine predictor, so that every structural event is refereed as before;
+  from the affine predictor (by pseudo-transient Newton where the step's corrector is the trust region,
+  :attr:`Continuation.event_settings`), so that every structural event is refereed as before;
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
@@ -74,6 +75,11 @@ class Continuation:
     referee : bool
         Whether structural events are decided by the relaxation flow (dense systems,
         :func:`~ase_bubbles.protocol.stability.dense_affordable`; a long column keeps its corrector's result).
+    event_settings : SweepSettings or None
+        The settings of the corrections at a structural event (from the affine predictor, and after the
+        referee's flow): 'newton' (:class:`~ase_bubbles.protocol.optimize.PseudoTransient`, whose first steps
+        are implicit-Euler steps of the relaxation flow) where the sweep's optimiser is 'trust', whose steps
+        jump to lower energy wherever the quadratic model allows; None: the sweep's own.
     """
 
     def __init__(self, atoms, settings):
@@ -81,6 +87,8 @@ class Continuation:
         self.memo = {}
         self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
         self.referee = dense_affordable(atoms)
+        # structural events are corrected by pseudo-transient Newton where the step's corrector is the trust region
+        self.event_settings = settings.replace(optimizer="newton") if settings.optimizer == "trust" else None
 
     def signature(self):
         """Structure label and contact numbers of the current state (None where the calculator cannot
@@ -91,13 +99,13 @@ class Continuation:
         except CalculationFailed:
             return None
 
-    def _corrector(self, start=None):
+    def _corrector(self, start=None, settings=None):
         """Relax at the current L (:func:`relax_with_fallback`) from ``start`` (None: the current positions,
-        the predictor). Trial states are not recorded, so their model-validity warnings are silenced: the
-        recorder warns about the recorded state."""
+        the predictor), with ``settings`` (default the continuation's). Trial states are not recorded, so
+        their model-validity warnings are silenced: the recorder warns about the recorded state."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            return relax_with_fallback(self.atoms, self.settings, self.memo, start=start)
+            return relax_with_fallback(self.atoms, settings or self.settings, self.memo, start=start)
 
     def tangent_start(self, target):
         """The branch tangent's guess of the state at ``target`` (D), x + ΔL dx/dL, or None.
@@ -155,27 +163,29 @@ class Continuation:
             return None
         return start if largest_force(there) < largest_force(here) else None
 
-    def relax_at(self, target, referee=True):
+    def relax_at(self, target, referee=True, tangent=True):
         """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
-        ``referee``: False to keep the corrector's state even at a structural event."""
+        ``referee``: False to keep the corrector's state even at a structural event.  ``tangent``: False to
+        start the corrector at the affine predictor (:meth:`tangent_start` not tried)."""
         atoms = self.atoms
         key = atoms.positions.tobytes()
         if self.known is not None and key in self.known:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
         referee = referee and self.referee and target != cap_separation(atoms)
         before = self.signature() if referee else None
-        start = self.tangent_start(target) if target != cap_separation(atoms) else None
+        start = self.tangent_start(target) if tangent and target != cap_separation(atoms) else None
         compress_to(atoms, target)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
         start = self._better_start(start)
         outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
-            if start is not None:
-                # a structural event: the default path's corrector starts at the predictor (the state it
-                # reaches is what the referee's decision compares with), so it is run from there
+            if start is not None or self.event_settings is not None:
+                # a structural event: the default path's corrector (pseudo-transient Newton, whose first steps
+                # follow the relaxation flow) starts at the predictor, and the state it reaches is what the
+                # referee's decision compares with, so it is run from there
                 spent = outcome[0].steps
                 atoms.positions, self.memo = predictor, dict(memo_start)
-                outcome = self._corrector()
+                outcome = self._corrector(settings=self.event_settings)
                 outcome[0].steps += spent
             if outcome[0].converged and self.signature() != before:
                 outcome = self._referee(predictor, memo_start, outcome)
@@ -198,7 +208,9 @@ class Continuation:
             atoms.positions = kept
             return outcome
         self.memo = dict(memo_start)
-        decided = self._corrector()
+        # the flow stops in its slow phase, where two basins may meet: it is finished by pseudo-transient Newton
+        # steps (implicit-Euler steps of the same flow), not by a trust region's jumps to lower energy
+        decided = self._corrector(settings=self.event_settings)
         if not decided[0].converged:
             atoms.positions, self.memo = kept, memo_kept
             return outcome
@@ -209,18 +221,19 @@ class Continuation:
                                                  f"{moved:.3g} D from the corrector's state", 1.0, decided[1]))
         return decided
 
-    def attempt(self, target, level=0, referee=True):
+    def attempt(self, target, level=0, referee=True, tangent=True):
         """:meth:`relax_at` ``target``; if it does not converge, from the same state in two halves, each
         refined likewise, down to ``settings.refine`` levels.  The result describes the state at ``target``
-        (steps and default-path decisions of every part counted)."""
+        (steps and default-path decisions of every part counted); ``referee`` and ``tangent`` as for
+        :meth:`relax_at`."""
         atoms = self.atoms
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = self.relax_at(target, referee)
+        result, value = self.relax_at(target, referee, tangent)
         if result.converged or level >= self.settings.refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
         set_cap_separation(atoms, saved_length)
-        first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee)
-        second, value = self.attempt(target, level + 1, referee)
+        first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee, tangent)
+        second, value = self.attempt(target, level + 1, referee, tangent)
         return RelaxResult(second.converged, first.steps + second.steps + result.steps, second.fmax, second.reason,
                            second.group, first.decisions + second.decisions), value

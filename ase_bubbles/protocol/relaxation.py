@@ -336,11 +336,11 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
         end = start.reshape(-1, 3)
     atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
     if fmax is not None:
-        polish(atoms, fmax, symmetry=symmetry)
+        polish(atoms, fmax, symmetry=symmetry, flow_end=True)
     return int(path.nfev)
 
 
-def polish(atoms, fmax, memo=None, symmetry=None):
+def polish(atoms, fmax, memo=None, symmetry=None, flow_end=False):
     """Newton steps from a relaxed state to :data:`POLISH` × ``fmax`` (force unit): the equilibrium itself.
 
     A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
@@ -351,7 +351,9 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     Hessian (:func:`resolve_optimizer` gives 'trust': in near-hard states fmax/λ_min reaches 0.1 D,
     farther than the quadratic model holds), finished by :class:`~ase_bubbles.protocol.optimize.PseudoTransient`
     where the energy's round-off stops it (its changes, |F|²/λ, fall below the energy's last digit
-    before the forces reach the target); 'newton' (PseudoTransient) alone elsewhere.  Only
+    before the forces reach the target); 'newton' (PseudoTransient) alone elsewhere, and with
+    ``flow_end`` (the end point of :func:`flow`, not yet converged: its first steps, implicit-Euler
+    steps of the same flow, carry it on to the state the flow reaches).  Only
     where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
     long columns keep their corrector's state, as they keep its path); the state is kept as it was
     if the steps do not lower the largest force.  Returns the steps taken.
@@ -364,7 +366,8 @@ def polish(atoms, fmax, memo=None, symmetry=None):
         return 0
     steps = 0
     try:
-        for name in ("trust", "newton") if resolve_optimizer("auto", atoms) == "trust" else ("newton",):
+        trust = not flow_end and resolve_optimizer("auto", atoms) == "trust"
+        for name in ("trust", "newton") if trust else ("newton",):
             result = relax(atoms, target, name, POLISH_STEPS, None, symmetry=symmetry)
             steps += result.steps
             if result.converged:

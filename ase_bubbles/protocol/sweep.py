@@ -272,7 +272,9 @@ def locate_between(continuation, steps, settings):
 
         def relax_at(target):
             referee = any(lo - 1e-12 <= target <= hi + 1e-12 for lo, hi in brackets)
-            return continuation.attempt(target, referee=referee)[0].converged
+            # from the affine predictor: the trials between two recorded states decide as the path's own rules
+            # do, not by how far a branch tangent carries a state towards its fold
+            return continuation.attempt(target, referee=referee, tangent=False)[0].converged
         extra.update(transition_arrays(locate_transitions(
             atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"], relax_at,
             settings.transition_tol, params)))
