@@ -11,7 +11,7 @@ restart from them (``known``) — and moves the chain from one cap separation to
   (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known; where the
   corrector from the tangent changes the structure label or the contact numbers, it is run again
   from the affine predictor (by pseudo-transient Newton where the step's corrector is the trust region,
-  :attr:`Continuation.event_settings`), so that every structural event is refereed as before;
+  :attr:`Continuation.event_chain`), so that every structural event is refereed as before;
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
@@ -38,7 +38,7 @@ from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
 from .default_path import Decision, branch_group
 from .optimize import largest_force
-from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
+from .relaxation import RelaxResult, fallback_chain, flow, max_force, relax_with_fallback
 from .stability import dense_affordable, reduced_jacobian, total_probe
 from .transitions import classify_atoms
 
@@ -75,11 +75,12 @@ class Continuation:
     referee : bool
         Whether structural events are decided by the relaxation flow (dense systems,
         :func:`~ase_bubbles.protocol.stability.dense_affordable`; a long column keeps its corrector's result).
-    event_settings : SweepSettings or None
-        The settings of the corrections at a structural event (from the affine predictor, and after the
-        referee's flow): 'newton' (:class:`~ase_bubbles.protocol.optimize.PseudoTransient`, whose first steps
-        are implicit-Euler steps of the relaxation flow) where the sweep's optimiser is 'trust', whose steps
-        jump to lower energy wherever the quadratic model allows; None: the sweep's own.
+    event_chain : list of str or None
+        The optimisers of the corrections at a structural event (from the affine predictor, and after the
+        referee's flow) where the sweep's optimiser is 'trust', whose steps jump to lower energy wherever the
+        quadratic model allows: 'newton' first (:class:`~ase_bubbles.protocol.optimize.PseudoTransient`, whose
+        first steps are implicit-Euler steps of the relaxation flow), then the trust region, then newton's
+        own fallbacks; None: the sweep's own chain.
     """
 
     def __init__(self, atoms, settings):
@@ -88,7 +89,9 @@ class Continuation:
         self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
         self.referee = dense_affordable(atoms)
         # structural events are corrected by pseudo-transient Newton where the step's corrector is the trust region
-        self.event_settings = settings.replace(optimizer="newton") if settings.optimizer == "trust" else None
+        self.event_chain = None
+        if settings.optimizer == "trust":
+            self.event_chain = ["newton", "trust"] + [name for name in fallback_chain("newton", atoms) if name != "newton"]
 
     def signature(self):
         """Structure label and contact numbers of the current state (None where the calculator cannot
@@ -99,13 +102,14 @@ class Continuation:
         except CalculationFailed:
             return None
 
-    def _corrector(self, start=None, settings=None):
+    def _corrector(self, start=None, event=False):
         """Relax at the current L (:func:`relax_with_fallback`) from ``start`` (None: the current positions,
-        the predictor), with ``settings`` (default the continuation's). Trial states are not recorded, so
-        their model-validity warnings are silenced: the recorder warns about the recorded state."""
+        the predictor); ``event``: with :attr:`event_chain`. Trial states are not recorded, so their
+        model-validity warnings are silenced: the recorder warns about the recorded state."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            return relax_with_fallback(self.atoms, settings or self.settings, self.memo, start=start)
+            return relax_with_fallback(self.atoms, self.settings, self.memo, start=start,
+                                       chain=self.event_chain if event else None)
 
     def tangent_start(self, target):
         """The branch tangent's guess of the state at ``target`` (D), x + ΔL dx/dL, or None.
@@ -179,13 +183,13 @@ class Continuation:
         start = self._better_start(start)
         outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
-            if start is not None or self.event_settings is not None:
+            if start is not None or self.event_chain is not None:
                 # a structural event: the default path's corrector (pseudo-transient Newton, whose first steps
                 # follow the relaxation flow) starts at the predictor, and the state it reaches is what the
                 # referee's decision compares with, so it is run from there
                 spent = outcome[0].steps
                 atoms.positions, self.memo = predictor, dict(memo_start)
-                outcome = self._corrector(settings=self.event_settings)
+                outcome = self._corrector(event=True)
                 outcome[0].steps += spent
             if outcome[0].converged and self.signature() != before:
                 outcome = self._referee(predictor, memo_start, outcome)
@@ -210,7 +214,7 @@ class Continuation:
         self.memo = dict(memo_start)
         # the flow stops in its slow phase, where two basins may meet: it is finished by pseudo-transient Newton
         # steps (implicit-Euler steps of the same flow), not by a trust region's jumps to lower energy
-        decided = self._corrector(settings=self.event_settings)
+        decided = self._corrector(event=True)
         if not decided[0].converged:
             atoms.positions, self.memo = kept, memo_kept
             return outcome

@@ -556,7 +556,7 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
 
-def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None):
+def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None, chain=None):
     """Relax at the current L: the settings' optimiser, then its fallbacks (:func:`fallback_chain`) from the same start.
 
     Parameters
@@ -571,6 +571,8 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None):
         Called as ``observer(atoms)`` after every optimiser step (see :func:`relax`).
     start : ndarray (N, 3), optional
         Where each attempt starts (D); the current positions stay the predictor (:func:`stabilise`).
+    chain : sequence of str, optional
+        The optimisers tried in turn (default: :func:`fallback_chain` of the settings' optimiser).
 
     Returns
     -------
@@ -581,7 +583,7 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None):
     """
     saved = atoms.positions.copy()
     spent, reasons = 0, []
-    chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms))
+    chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms) if chain is None else chain)
     for position, name in enumerate(chain):
         atoms.positions = saved
         # a quasi-Newton fallback that is not the last hands over once it stalls (FALLBACK_PATIENCE steps
