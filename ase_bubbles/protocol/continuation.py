@@ -177,10 +177,12 @@ class Continuation:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
         referee = referee and self.referee and target != cap_separation(atoms)
         before = self.signature() if referee else None
-        start = self.tangent_start(target) if tangent and target != cap_separation(atoms) else None
-        compress_to(atoms, target)
+        with warnings.catch_warnings():  # trial states, as in the corrector: the recorder warns
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            start = self.tangent_start(target) if tangent and target != cap_separation(atoms) else None
+            compress_to(atoms, target)
+            start = self._better_start(start)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
-        start = self._better_start(start)
         outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
             if start is not None or self.event_chain is not None:
