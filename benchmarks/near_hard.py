@@ -70,11 +70,12 @@ def run_case(model, n, k, fmax, step=0.1):
 
 
 def large_strains(models=("soft", "mw"), sizes=(10, 50), strains=(0.1, 0.2, 0.3), k=0.4, fmax=1e-8):
-    """``relax()`` after one affine compression by ``strains`` of a straight or buckled chain (issue 22):
-    the default optimiser against ASE's BFGS and FIRE (steps, converged)."""
+    """``relax()`` after one affine compression by ``strains`` of a straight chain (L = N) or of the chain
+    swept to 0.9 N (buckled; the sweep with the default settings) (issue 22): the default optimiser
+    against ASE's BFGS and FIRE (steps, converged; at most 2000 steps)."""
     from ase.calculators.calculator import CalculationFailed
 
-    from ase_bubbles import make_system
+    from ase_bubbles import make_system, sweep
     from ase_bubbles.caps import compress_to
     from ase_bubbles.protocol.relaxation import relax, resolve_optimizer
 
@@ -87,10 +88,10 @@ def large_strains(models=("soft", "mw"), sizes=(10, 50), strains=(0.1, 0.2, 0.3)
                     cells = []
                     for name in ("auto", "bfgs", "fire"):
                         atoms = make_system(model, n, k)
-                        if start == "buckled":  # a zig-zag relaxed at L = 0.95 N: the chain buckled in a plane
-                            compress_to(atoms, 0.95 * n)
-                            atoms.positions[:, 0] += 0.2 * (-1.0) ** np.arange(n)
-                            relax(atoms, fmax=fmax)
+                        if start == "buckled":  # the chain swept to L = 0.9 N: buckled in a plane
+                            with warnings.catch_warnings():
+                                warnings.simplefilter("ignore")
+                                sweep(atoms, to=0.9 * n, step=0.1)
                         compress_to(atoms, (1.0 - strain) * atoms.cell[2, 2])
                         used = resolve_optimizer(name, atoms)
                         with warnings.catch_warnings():
@@ -98,7 +99,7 @@ def large_strains(models=("soft", "mw"), sizes=(10, 50), strains=(0.1, 0.2, 0.3)
                             try:
                                 result = relax(atoms, fmax=fmax, optimizer=name, max_steps=2000)
                             except CalculationFailed:
-                                cells.append("start refused by the model")
+                                cells.append("a step the model refuses (CalculationFailed)")
                                 continue
                         cells.append(f"{result.steps}, {result.converged}" + (f" ({used})" if name == "auto" else ""))
                     print(f"| {model} | {n} | {start} | {strain:.0%} | " + " | ".join(cells) + " |", flush=True)

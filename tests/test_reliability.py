@@ -178,7 +178,7 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path):
 
 
 @pytest.mark.parametrize("call, words", [
-    (lambda: _soft_sweep(maxstp=0.1), ["maxstp", "newton", "maxstep"]),
+    (lambda: _soft_sweep(maxstp=0.1), ["maxstp", "trust", "maxstep"]),
     (lambda: _soft_sweep(checkpoint_seconds=-1), ["checkpoint_seconds", "(0, inf)"]),
     (lambda: _soft_sweep(checkpoint_seconds=float("nan")), ["checkpoint_seconds"]),
     (lambda: _soft_sweep(until="x"), ["until", "callable"]),

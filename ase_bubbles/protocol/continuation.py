@@ -160,10 +160,10 @@ class Continuation:
         (a tangent that overshoots, as near a fold, is no better guess than the affine predictor)."""
         if start is None:
             return None
-        probe = total_probe(self.atoms)
         try:
+            probe = total_probe(self.atoms)
             here, there = probe(self.atoms.positions)[1], probe(start)[1]
-        except CalculationFailed:
+        except CalculationFailed:  # the corrector meets it at the predictor, as before
             return None
         return start if largest_force(there) < largest_force(here) else None
 

@@ -436,6 +436,8 @@ class TrustRegion(Optimizer):
             reduced = basis.T @ self.jacobian @ basis
             return 0.5 * (reduced + reduced.T)
 
+        # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
+        cache[np.zeros(basis.shape[1]).tobytes()] = probe(atoms.positions)
         done = {"converged": largest_force(evaluate(np.zeros(basis.shape[1]))[1]) < fmax}
 
         def watch(intermediate_result):
