@@ -74,6 +74,11 @@ def test_symmetry_is_kept_and_an_unconverged_run_says_so():
     np.testing.assert_allclose(project(atoms.positions), atoms.positions, atol=1e-12)
 
 
+def test_contact_forces_without_an_energy_are_refused():
+    with pytest.raises(ValueError, match="gradient of the energy"):
+        TrustRegion(make_system("mw", 4, 0.4), logfile=None)
+
+
 def test_relax_auto_is_the_trust_region_for_soft_spheres():
     atoms = _near_hard_state()
     result = relax(atoms, fmax=1e-8)

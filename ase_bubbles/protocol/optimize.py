@@ -383,6 +383,9 @@ class TrustRegion(Optimizer):
     defaults = {**Optimizer.defaults, "maxstep": 0.05}
 
     def __init__(self, atoms, maxstep=None, max_radius=1.0, symmetry=None, jacobian=None, **kwargs):
+        if getattr(atoms.calc, "parameters", {}).get("forces") == "contact":
+            raise ValueError("TrustRegion needs forces that are the gradient of the energy: Morse-Witten contact "
+                             "forces are not (use optimizer='newton', or forces='gradient')")
         super().__init__(atoms, **kwargs)
         self.maxstep = self.defaults["maxstep"] if maxstep is None else float(maxstep)
         self.max_radius = float(max_radius)
