@@ -91,7 +91,8 @@ class Continuation:
         # structural events are corrected by pseudo-transient Newton where the step's corrector is the trust region
         self.event_chain = None
         if settings.optimizer == "trust":
-            self.event_chain = ["newton", "trust"] + [name for name in fallback_chain("newton", atoms) if name != "newton"]
+            self.event_chain = ["newton", "trust"] + [name for name in fallback_chain("newton", atoms)
+                                                      if name != "newton"]
 
     def signature(self):
         """Structure label and contact numbers of the current state (None where the calculator cannot
