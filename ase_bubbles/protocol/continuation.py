@@ -5,7 +5,13 @@ force Jacobian the next Newton relaxation starts from and the lowest mode of the
 relaxed state (``memo``), the Jacobians of earlier relaxed states for the bisections that
 restart from them (``known``) — and moves the chain from one cap separation to the next:
 
-* **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`);
+* **predictor**: the previous state stretched affinely in z (:func:`ase_bubbles.caps.compress_to`) — what
+  the default path's rules see (the symmetry group is found there, saddles are left on its side, the
+  referee's flow starts there) — and, as the corrector's start, the branch tangent
+  (:meth:`Continuation.tangent_start`) where the last relaxed state's Jacobian is known; where the
+  corrector from the tangent changes the structure label or the contact numbers, it is run again
+  from the affine predictor (by pseudo-transient Newton where the step's corrector is the trust region,
+  :attr:`Continuation.event_chain`), so that every structural event is refereed as before;
 * **corrector**: a relaxation with the sweep's optimiser and its fallbacks, saddles left and the
   branch's symmetry kept by the default path's rules (:func:`ase_bubbles.protocol.relaxation.relax_with_fallback`,
   :mod:`ase_bubbles.protocol.default_path`);
@@ -31,12 +37,18 @@ from ase.calculators.calculator import CalculationFailed
 from ..calculators import ModelValidityWarning
 from ..caps import cap_separation, compress_to, set_cap_separation
 from .default_path import Decision, branch_group
-from .relaxation import RelaxResult, flow, max_force, relax_with_fallback
-from .stability import dense_affordable
+from .optimize import largest_force
+from .relaxation import RelaxResult, fallback_chain, flow, max_force, relax_with_fallback
+from .stability import dense_affordable, reduced_jacobian, total_probe
 from .transitions import classify_atoms
 
 #: States whose centres differ by less than this (D) are one state (the referee's record).
 SAME_STATE = 1e-6
+#: Cap displacement (D) of the central difference ∂F/∂L in :meth:`Continuation.tangent_start`.
+TANGENT_DELTA = 1e-6
+#: Largest move of any bubble (D) that :meth:`Continuation.tangent_start` predicts for one step; a larger
+#: one (a fold, where dx/dL diverges) is no prediction, and the affine predictor is used.
+TANGENT_MAX = 0.25
 #: Up to this many coordinates (N = 30) the continuation keeps the Jacobian of every relaxed state
 #: (≤ 65 kB each) for the bisection trials that restart from them; beyond, only the latest.
 KEEP_JACOBIANS_MAX = 90
@@ -63,6 +75,12 @@ class Continuation:
     referee : bool
         Whether structural events are decided by the relaxation flow (dense systems,
         :func:`~ase_bubbles.protocol.stability.dense_affordable`; a long column keeps its corrector's result).
+    event_chain : list of str or None
+        The optimisers of the corrections at a structural event (from the affine predictor, and after the
+        referee's flow) where the sweep's optimiser is 'trust', whose steps jump to lower energy wherever the
+        quadratic model allows: 'newton' first (:class:`~ase_bubbles.protocol.optimize.PseudoTransient`, whose
+        first steps are implicit-Euler steps of the relaxation flow), then the trust region, then newton's
+        own fallbacks; None: the sweep's own chain.
     """
 
     def __init__(self, atoms, settings):
@@ -70,6 +88,11 @@ class Continuation:
         self.memo = {}
         self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
         self.referee = dense_affordable(atoms)
+        # structural events are corrected by pseudo-transient Newton where the step's corrector is the trust region
+        self.event_chain = None
+        if settings.optimizer == "trust":
+            self.event_chain = ["newton", "trust"] + [name for name in fallback_chain("newton", atoms)
+                                                      if name != "newton"]
 
     def signature(self):
         """Structure label and contact numbers of the current state (None where the calculator cannot
@@ -80,27 +103,99 @@ class Continuation:
         except CalculationFailed:
             return None
 
-    def _corrector(self):
-        """Relax at the current L (:func:`relax_with_fallback`). Trial states are not recorded, so their
+    def _corrector(self, start=None, event=False):
+        """Relax at the current L (:func:`relax_with_fallback`) from ``start`` (None: the current positions,
+        the predictor); ``event``: with :attr:`event_chain`. Trial states are not recorded, so their
         model-validity warnings are silenced: the recorder warns about the recorded state."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelValidityWarning)
-            return relax_with_fallback(self.atoms, self.settings, self.memo)
+            return relax_with_fallback(self.atoms, self.settings, self.memo, start=start,
+                                       chain=self.event_chain if event else None)
 
-    def relax_at(self, target, referee=True):
+    def tangent_start(self, target):
+        """The branch tangent's guess of the state at ``target`` (D), x + ΔL dx/dL, or None.
+
+        At the relaxed state x(L), F(x, L) = 0; along the branch F(x + dx, L + dL) = 0, so to first order
+
+            J dx/dL = ∂F/∂L,    J = −∂F/∂x,
+
+        solved with the state's own Jacobian (the stability test's, in ``memo``: dense systems only,
+        :func:`~ase_bubbles.protocol.stability.dense_affordable`) on the free coordinates
+        (:func:`~ase_bubbles.protocol.stability.reduced_jacobian`, rotation about the axis left out);
+        ∂F/∂L (force per D) by a central difference in the cap position, δ = :data:`TANGENT_DELTA` D,
+        the positions held.  The affine predictor keeps each bubble's place between the caps; the
+        tangent also moves the chain as the branch does (a buckle deepening, a zipper sliding), so
+        the corrector starts nearer.  None (the affine predictor is used) where the Jacobian is not
+        this state's, is singular, or the tangent moves a bubble by more than :data:`TANGENT_MAX` D
+        (near a fold, where dx/dL diverges); :meth:`relax_at` also keeps the affine predictor where
+        the tangent's start has the larger largest force.  Units: lengths in D.
+        """
+        atoms, memo = self.atoms, self.memo
+        jacobian, lowest = memo.get("jacobian"), memo.get("lowest")
+        if (not isinstance(jacobian, np.ndarray) or lowest is None or lowest[0] != atoms.positions.tobytes()
+                or not dense_affordable(atoms)):
+            return None
+        length, x = cap_separation(atoms), atoms.positions.copy()
+        try:
+            sides = []
+            for side in (length + TANGENT_DELTA, length - TANGENT_DELTA):
+                set_cap_separation(atoms, side)
+                sides.append(total_probe(atoms)(x)[1].ravel())
+        except CalculationFailed:
+            return None
+        finally:
+            set_cap_separation(atoms, length)
+            atoms.positions = x
+        basis, reduced = reduced_jacobian(atoms, jacobian)
+        try:
+            rate = basis @ np.linalg.solve(reduced, basis.T @ ((sides[0] - sides[1]) / (2 * TANGENT_DELTA)))
+        except np.linalg.LinAlgError:
+            return None
+        move = (target - length) * rate.reshape(-1, 3)
+        if not np.isfinite(move).all() or np.sqrt((move ** 2).sum(axis=1).max()) > TANGENT_MAX:
+            return None
+        return x + move
+
+    def _better_start(self, start):
+        """``start`` if its largest force is below that of the predictor (the current positions), else None
+        (a tangent that overshoots, as near a fold, is no better guess than the affine predictor)."""
+        if start is None:
+            return None
+        try:
+            probe = total_probe(self.atoms)
+            here, there = probe(self.atoms.positions)[1], probe(start)[1]
+        except CalculationFailed:  # the corrector meets it at the predictor, as before
+            return None
+        return start if largest_force(there) < largest_force(here) else None
+
+    def relax_at(self, target, referee=True, tangent=True):
         """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
-        ``referee``: False to keep the corrector's state even at a structural event."""
+        ``referee``: False to keep the corrector's state even at a structural event.  ``tangent``: False to
+        start the corrector at the affine predictor (:meth:`tangent_start` not tried)."""
         atoms = self.atoms
         key = atoms.positions.tobytes()
         if self.known is not None and key in self.known:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
         referee = referee and self.referee and target != cap_separation(atoms)
         before = self.signature() if referee else None
-        compress_to(atoms, target)
+        with warnings.catch_warnings():  # trial states, as in the corrector: the recorder warns
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            start = self.tangent_start(target) if tangent and target != cap_separation(atoms) else None
+            compress_to(atoms, target)
+            start = self._better_start(start)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
-        outcome = self._corrector()
+        outcome = self._corrector(start)
         if referee and before is not None and outcome[0].converged and self.signature() != before:
-            outcome = self._referee(predictor, memo_start, outcome)
+            if start is not None or self.event_chain is not None:
+                # a structural event: the default path's corrector (pseudo-transient Newton, whose first steps
+                # follow the relaxation flow) starts at the predictor, and the state it reaches is what the
+                # referee's decision compares with, so it is run from there
+                spent = outcome[0].steps
+                atoms.positions, self.memo = predictor, dict(memo_start)
+                outcome = self._corrector(event=True)
+                outcome[0].steps += spent
+            if outcome[0].converged and self.signature() != before:
+                outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:
             self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
         return outcome
@@ -120,7 +215,9 @@ class Continuation:
             atoms.positions = kept
             return outcome
         self.memo = dict(memo_start)
-        decided = self._corrector()
+        # the flow stops in its slow phase, where two basins may meet: it is finished by pseudo-transient Newton
+        # steps (implicit-Euler steps of the same flow), not by a trust region's jumps to lower energy
+        decided = self._corrector(event=True)
         if not decided[0].converged:
             atoms.positions, self.memo = kept, memo_kept
             return outcome
@@ -131,18 +228,19 @@ class Continuation:
                                                  f"{moved:.3g} D from the corrector's state", 1.0, decided[1]))
         return decided
 
-    def attempt(self, target, level=0, referee=True):
+    def attempt(self, target, level=0, referee=True, tangent=True):
         """:meth:`relax_at` ``target``; if it does not converge, from the same state in two halves, each
         refined likewise, down to ``settings.refine`` levels.  The result describes the state at ``target``
-        (steps and default-path decisions of every part counted)."""
+        (steps and default-path decisions of every part counted); ``referee`` and ``tangent`` as for
+        :meth:`relax_at`."""
         atoms = self.atoms
         saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
-        result, value = self.relax_at(target, referee)
+        result, value = self.relax_at(target, referee, tangent)
         if result.converged or level >= self.settings.refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
         set_cap_separation(atoms, saved_length)
-        first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee)
-        second, value = self.attempt(target, level + 1, referee)
+        first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee, tangent)
+        second, value = self.attempt(target, level + 1, referee, tangent)
         return RelaxResult(second.converged, first.steps + second.steps + result.steps, second.fmax, second.reason,
                            second.group, first.decisions + second.decisions), value

@@ -16,11 +16,15 @@ last ones are Newton steps, which converge quadratically: a relaxation that
 takes FIRE a hundred steps takes a few here.  Where J has unstable modes
 (eigenvalue with negative real part, −λ) 1/τ is kept above 2λ: along such a
 mode the step then grows the deviation as the flow does, instead of jumping
-to the saddle as plain Newton would.
+to the saddle as plain Newton would.  λ is that of the displacements the run can
+make: with a ``symmetry`` imposed, J is reduced to the symmetric ones (an unstable
+mode that breaks the symmetry, the projection removes anyway, sets no shift).
 
 J is kept from step to step (the chord method: one force call per step) while
 it predicts the forces after a step, F − J Δx, to within ``model_tol`` |F|, and
-recomputed otherwise.  Newton's method can cycle where the forces are not
+while it has no unstable mode; recomputed otherwise (an unstable J's shift 2λ damps
+every step it serves, so it must be the current state's, not that of a transient
+iterate long left behind).  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
 that the caller can hand the state to another optimiser (the sweep's fallback, BFGS).
@@ -37,7 +41,7 @@ from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
 from ..kernels import dense
 from ..kernels.jacobian import SparseJacobian
-from .stability import (free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
+from .stability import (free_basis, free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
 
 
@@ -74,7 +78,8 @@ class PseudoTransient(Optimizer):
     symmetry : callable, optional
         ``symmetry(positions)`` → the symmetric state nearest ``positions`` (N, 3) (D): applied after
         every step, so that a relaxation started in a symmetric state stays in it
-        (:meth:`ase_bubbles.protocol.symmetry.Group.positions`).
+        (:meth:`ase_bubbles.protocol.symmetry.Group.positions`); dense Jacobians are reduced to
+        the symmetric displacements (:func:`symmetric_basis`).
     probe : bool
         :meth:`run` evaluates the forces after each step by the calculator's fast path
         (:func:`ase_bubbles.protocol.stability.total_probe`: no ASE state check, ``Atoms`` copy or
@@ -116,7 +121,7 @@ class PseudoTransient(Optimizer):
         self.last_finite = None
         self.stalled = False
         self._halving = Halving(self.patience)
-        self._reduced = self._factor = self._last = None
+        self._reduced = self._factor = self._last = self._projection = None
 
     def initialize(self):
         self._reduced = self._factor = self._last = None
@@ -131,6 +136,11 @@ class PseudoTransient(Optimizer):
             self._reduced = (free, rotation, float(self.jacobian.lowest))
         else:
             basis, reduced = reduced_jacobian(self.atoms, self.jacobian)
+            if self.symmetry is not None:  # the symmetric displacements only: the iterates stay symmetric
+                if self._projection is None:
+                    self._projection = projection_matrix(self.symmetry, self.atoms.positions)
+                basis = symmetric_basis(basis, self._projection)
+                reduced = basis.T @ self.jacobian @ basis
             self._reduced = (basis, reduced, _lowest_for_shift(reduced))
         self._factor = None
 
@@ -182,6 +192,9 @@ class PseudoTransient(Optimizer):
             miss = (old_forces - forces).ravel() - self.jacobian @ dx  # −ΔF against the model's J Δx
             if np.linalg.norm(miss) > self.model_tol * np.linalg.norm(old_forces):
                 self.jacobian = None  # the model no longer describes the forces: recompute it
+            elif self._reduced is not None and self._reduced[2] < 0:
+                # an unstable J sets the shift (2|λ|) of every step it serves: it must be this state's
+                self.jacobian = None
         if self.jacobian is None:
             self.jacobian = stability_jacobian(self.atoms, self.fd_step)
             if self.jacobian is None:  # a long column without an analytic Jacobian
@@ -260,6 +273,31 @@ class PseudoTransient(Optimizer):
         return converged
 
 
+def projection_matrix(symmetry, positions):
+    """The linear part P (3N, 3N) of an affine symmetry projection ``symmetry`` (positions (N, 3) →
+    the nearest symmetric state, D), column by column at ``positions``: P v = s(x + v) − s(x)."""
+    x = np.asarray(positions, dtype=float)
+    centre = symmetry(x)
+    n3 = x.size
+    matrix = np.empty((n3, n3))
+    for column in range(n3):
+        unit = np.zeros(n3)
+        unit[column] = 1.0
+        matrix[:, column] = (symmetry(x + unit.reshape(x.shape)) - centre).ravel()
+    return matrix
+
+
+def symmetric_basis(basis, projection):
+    """Orthonormal basis of the displacements in span(``basis``) (3N, F) that ``projection`` (3N, 3N, a
+    group average: an orthogonal projector that maps the span to itself) keeps: the eigenvectors of
+    Bᵀ P B with eigenvalue 1.  ``basis`` itself where ``projection`` is None."""
+    if projection is None:
+        return basis
+    projected = basis.T @ projection @ basis
+    values, vectors = np.linalg.eigh(0.5 * (projected + projected.T))
+    return basis @ vectors[:, values > 0.5]
+
+
 class Halving:
     """Patience with an optimiser: stalled once the largest force has not halved in ``patience`` steps."""
 
@@ -291,3 +329,137 @@ def _lowest_for_shift(matrix):
 def largest_force(forces):
     """Largest force (N, 3) on any bubble (force unit): ASE's fmax criterion."""
     return float(np.sqrt((forces ** 2).sum(axis=1).max()))
+
+
+class TrustRegion(Optimizer):
+    """Newton's method on the energy, globalised by a trust region: SciPy's ``trust-exact``.
+
+    For systems whose forces are the gradient of their energy E (soft spheres; Morse–Witten
+    with ``forces='gradient'``) with an analytic Hessian H = −∂F/∂x
+    (:func:`ase_bubbles.protocol.stability.hessian`).  Each iteration minimises the model
+
+        m(p) = E − F·p + ½ pᵀ H p   subject to   |p| ≤ Δ
+
+    exactly (Moré & Sorensen; :func:`scipy.optimize.minimize`, ``method='trust-exact'``) and
+    accepts the step where the energy falls by at least a fraction of what the model predicts;
+    Δ grows after good steps and shrinks after bad ones.  Unlike a pseudo-time shift set by the
+    softest or most unstable mode (:class:`PseudoTransient`), Δ is set by how far the quadratic
+    model holds, which in near-hard states (contact stiffness k_b ≫ trap k: a spectrum spanning
+    four to six decades) is the distance over which contacts stay put; a step that would close
+    or open a contact the model does not see raises the energy and is refused instead of taken.
+    Near the solution the Newton step lies inside Δ and the convergence is quadratic.
+
+    The coordinates are those of :func:`~ase_bubbles.protocol.stability.free_basis` at the start
+    (glued bubbles and the rotation about the axis left out) and, with ``symmetry`` given, only
+    the symmetric ones: x = x₀ + B y with B (3N, F) orthonormal, so every iterate is symmetric
+    and the trust region is the same ball in D in any basis.  A trial state the calculator
+    refuses (``CalculationFailed``, e.g. a Morse–Witten overlap beyond the model) counts as
+    infinite energy and is rejected.  Convergence: every bubble's force below ``fmax`` (ASE's
+    criterion); a run that ends otherwise (``steps`` reached, or the trust region shrunk to
+    round-off) is unconverged with :attr:`message` saying why.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With a calculator whose forces are the gradient of its energy, and the constraints
+        (trap, gravity) that :func:`~ase_bubbles.protocol.stability.total_probe` applies.
+    maxstep : float
+        First trust radius Δ₀ (D, |p| over all coordinates).
+    max_radius : float
+        Largest trust radius (D).
+    symmetry : callable, optional
+        ``symmetry(positions)`` → the symmetric state nearest ``positions`` (N, 3) (D), an affine
+        projection (:meth:`ase_bubbles.protocol.symmetry.Group.positions`): its linear part spans
+        the coordinates searched.
+    jacobian : ignored
+        Taken for the interface of :class:`PseudoTransient` (the Hessian is recomputed at every
+        accepted iterate); :attr:`jacobian` holds the last one (force per D).
+    **kwargs :
+        ``logfile``, ``trajectory``, ... of :class:`ase.optimize.optimize.Optimizer`.
+
+    Units: lengths in D, forces in the model's force unit, energies in its energy unit.
+    """
+
+    defaults = {**Optimizer.defaults, "maxstep": 0.05}
+
+    def __init__(self, atoms, maxstep=None, max_radius=1.0, symmetry=None, jacobian=None, **kwargs):
+        if getattr(atoms.calc, "parameters", {}).get("forces") == "contact":
+            raise ValueError("TrustRegion needs forces that are the gradient of the energy: Morse-Witten contact "
+                             "forces are not (use optimizer='newton', or forces='gradient')")
+        super().__init__(atoms, **kwargs)
+        self.maxstep = self.defaults["maxstep"] if maxstep is None else float(maxstep)
+        self.max_radius = float(max_radius)
+        if not 0 < self.maxstep <= self.max_radius:
+            raise ValueError(f"maxstep (D) must lie in (0, max_radius = {self.max_radius:g}], got {maxstep!r}")
+        self.symmetry = symmetry
+        self.jacobian = None
+        self.message = ""
+
+    def step(self, forces=None):
+        raise NotImplementedError("TrustRegion runs SciPy's trust-exact as a whole: use run()")
+
+    def _basis(self):
+        """B (3N, F): orthonormal free (and, with ``symmetry``, symmetric) displacements."""
+        atoms = self.atoms
+        self.jacobian = hessian(atoms)
+        projection = None if self.symmetry is None else projection_matrix(self.symmetry, atoms.positions)
+        return symmetric_basis(free_basis(atoms, self.jacobian), projection)
+
+    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
+        from scipy.optimize import minimize
+        from ase.calculators.calculator import CalculationFailed
+
+        self.fmax = fmax
+        atoms = self.atoms
+        x0 = atoms.positions.ravel().copy()
+        basis = self._basis()
+        probe = total_probe(atoms)
+        cache = {}
+
+        def evaluate(y):
+            key = y.tobytes()
+            if key not in cache:
+                cache.clear()
+                try:
+                    energy, forces = probe((x0 + basis @ y).reshape(-1, 3))
+                except CalculationFailed:
+                    energy, forces = np.inf, None
+                if not np.isfinite(energy) or forces is None or not np.isfinite(forces).all():
+                    energy, forces = np.inf, None
+                cache[key] = (energy, forces)
+            return cache[key]
+
+        def gradient(y):
+            forces = evaluate(y)[1]
+            return np.full(basis.shape[1], np.nan) if forces is None else -(basis.T @ forces.ravel())
+
+        def curvature(y):
+            atoms.positions = (x0 + basis @ y).reshape(-1, 3)
+            self.jacobian = hessian(atoms)
+            reduced = basis.T @ self.jacobian @ basis
+            return 0.5 * (reduced + reduced.T)
+
+        # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
+        cache[np.zeros(basis.shape[1]).tobytes()] = probe(atoms.positions)
+        done = {"converged": largest_force(evaluate(np.zeros(basis.shape[1]))[1]) < fmax}
+
+        def watch(intermediate_result):
+            self.nsteps += 1
+            atoms.positions = (x0 + basis @ intermediate_result.x).reshape(-1, 3)
+            self.call_observers()
+            forces = evaluate(intermediate_result.x)[1]
+            if forces is not None and largest_force(forces) < fmax:
+                done["converged"] = True
+                raise StopIteration
+
+        y = np.zeros(basis.shape[1])
+        if not done["converged"] and basis.shape[1]:
+            with np.errstate(invalid="ignore", over="ignore"):
+                result = minimize(lambda v: evaluate(v)[0], y, jac=gradient, hess=curvature, method="trust-exact",
+                                  callback=watch, options={"gtol": 0.0, "maxiter": int(steps),
+                                                           "initial_trust_radius": self.maxstep,
+                                                           "max_trust_radius": self.max_radius})
+            y = result.x
+            self.message = "" if done["converged"] else f"trust-exact: {result.message}"
+        atoms.positions = (x0 + basis @ y).reshape(-1, 3)
+        return bool(done["converged"]) and largest_force(atoms.get_forces()) < fmax

@@ -48,7 +48,7 @@ from scipy.optimize import brentq
 
 from ..caps import cap_separation, cell_axis
 from .default_path import impose_symmetry, leave_direction
-from .optimize import Halving, PseudoTransient, largest_force
+from .optimize import Halving, PseudoTransient, TrustRegion, largest_force
 from .settings import (DEFAULT_FMAX, DEFAULT_MAX_KICKS, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL,
                        MIN_FMAX, check_options, check_setting)
 from .stability import (_total_forces, analytic_jacobian, dense_affordable, hessian, lowest_mode, stability_jacobian,
@@ -61,6 +61,7 @@ OPTIMIZERS = {
     "bfgs": (BFGS, {"alpha": 1.0, "maxstep": 0.05}),
     "lbfgs": (LBFGS, {"alpha": 1.0, "maxstep": 0.05, "memory": 20}),
     "newton": (PseudoTransient, {"maxstep": 0.05}),
+    "trust": (TrustRegion, {"maxstep": 0.05}),
 }
 
 #: Optimiser tried when the chosen one fails on a step.  FIRE needs no curvature
@@ -71,7 +72,7 @@ OPTIMIZERS = {
 #: k/γ = 0.75, L 12 → 3.35 — with FIRE as newton's fallback one step stays
 #: unconverged after 20 689 optimiser steps, with BFGS all converge, 1596 steps
 #: in all).
-FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs"}
+FALLBACK_OPTIMIZER = {"fire": "bfgs", "bfgs": "fire", "lbfgs": "fire", "newton": "bfgs", "trust": "newton"}
 
 
 #: Beyond this many coordinates (N = 200) BFGS is no fallback (a dense (3N)² inverse Hessian,
@@ -84,7 +85,7 @@ FALLBACK_PATIENCE = 300
 
 
 def fallback_chain(name, atoms=None):
-    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: newton → bfgs → fire.
+    """``name`` and its fallbacks in turn (:data:`FALLBACK_OPTIMIZER`), each once: (trust →) newton → bfgs → fire.
 
     The third try matters under gravity: a free fall stalls Newton and gives BFGS a zero
     curvature, while FIRE settles it.  With ``atoms`` beyond :data:`BFGS_MAX` coordinates
@@ -98,18 +99,24 @@ def fallback_chain(name, atoms=None):
     return chain
 
 def resolve_optimizer(name, atoms):
-    """The optimiser ``'auto'`` stands for: 'newton' wherever the force Jacobian is cheap, else 'fire'.
+    """The optimiser ``'auto'`` stands for: 'trust' or 'newton' wherever the force Jacobian is cheap, else 'fire'.
 
-    'newton' (:class:`ase_bubbles.protocol.optimize.PseudoTransient`) needs the force
-    Jacobian, which the stability test computes anyway: sparse at any N where it
-    is analytic (soft spheres; Morse–Witten contact forces with only the trap and
-    gravity as constraints), so newton is used at every size there.  A
+    'trust' (:class:`ase_bubbles.protocol.optimize.TrustRegion`, Newton on the energy in a trust
+    region) where the forces are the gradient of an energy with an analytic Hessian (a calculator
+    with ``hessian``: soft spheres) and the dense Hessian is affordable
+    (:func:`~ase_bubbles.protocol.stability.dense_affordable`, N ≤ 50).  Elsewhere 'newton'
+    (:class:`ase_bubbles.protocol.optimize.PseudoTransient`), which needs the force Jacobian but no
+    energy (Morse–Witten contact forces are not a gradient), and which the stability test
+    computes anyway: sparse at any N where it is analytic (soft spheres; Morse–Witten contact
+    forces with only the trap and gravity as constraints), so newton is used at every size there.  A
     forward-difference Jacobian is dense up to
     :data:`ase_bubbles.protocol.stability.FD_DENSE_MAX` coordinates (N = 200); beyond, it
     would cost 3N force calls that nothing else shares, and FIRE is used.
     """
     if name != "auto":
         return name
+    if hasattr(atoms.calc, "hessian") and dense_affordable(atoms):
+        return "trust"
     return "newton" if dense_affordable(atoms) or analytic_jacobian(atoms) else "fire"
 
 
@@ -143,8 +150,9 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     ----------
     fmax : float
         Force tolerance (k_b·D or γD).
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
-        ASE optimiser ('newton': :class:`ase_bubbles.protocol.optimize.PseudoTransient`;
+    optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
+        ASE optimiser ('trust': :class:`ase_bubbles.protocol.optimize.TrustRegion`;
+        'newton': :class:`ase_bubbles.protocol.optimize.PseudoTransient`;
         'auto': :func:`resolve_optimizer`).
     max_steps : int
         Optimiser steps allowed.
@@ -176,6 +184,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         check_options(resolve_optimizer(optimizer, atoms), options)
     cls, defaults = OPTIMIZERS[resolve_optimizer(optimizer, atoms)]
     extra = {}
+    newton = cls in (PseudoTransient, TrustRegion)
     if cls is PseudoTransient and memo is not None and memo.get("jacobian") is not None:
         if getattr(memo["jacobian"], "shape", None) == (atoms.positions.size,) * 2:
             extra["jacobian"] = memo["jacobian"]
@@ -189,10 +198,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
 
         def project(x):
             return symmetry.positions(x, length, axis)
-        if cls is PseudoTransient:
+        if newton:
             extra["symmetry"] = project
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
-    if project is not None and cls is not PseudoTransient:
+    if project is not None and not newton:
         opt.attach(lambda: atoms.set_positions(project(atoms.positions)))
     if observer is not None:
         opt.attach(observer, 1, atoms)
@@ -201,7 +210,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         opt.attach(lambda: last.__setitem__(Ellipsis, atoms.positions) if np.isfinite(atoms.positions).all()
                    else None)
     stalled = []
-    if patience is not None and cls is not PseudoTransient:
+    if patience is not None and not newton:
         halving = Halving(patience)
 
         def watch():
@@ -224,7 +233,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
     if cls is PseudoTransient and memo is not None:
         memo["jacobian"] = opt.jacobian
     reason = "" if converged else (f"stalled: the largest force did not halve in {patience} steps" if stalled
-                                   else "fmax not reached")
+                                   else getattr(opt, "message", "") or "fmax not reached")
     return RelaxResult(converged, int(opt.nsteps), max_force(atoms), reason)
 
 
@@ -327,17 +336,24 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
         end = start.reshape(-1, 3)
     atoms.positions = end if symmetry is None else symmetry.positions(end, length, axis)
     if fmax is not None:
-        polish(atoms, fmax, symmetry=symmetry)
+        polish(atoms, fmax, symmetry=symmetry, flow_end=True)
     return int(path.nfev)
 
 
-def polish(atoms, fmax, memo=None, symmetry=None):
+def polish(atoms, fmax, memo=None, symmetry=None, flow_end=False):
     """Newton steps from a relaxed state to :data:`POLISH` × ``fmax`` (force unit): the equilibrium itself.
 
     A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
     small) that iterate is uncertain by fmax/λ_min, which two machines, or two optimisers, fill
     differently.  A few more Newton steps (quadratic convergence) take it to the round-off floor
-    of the forces, so that the state kept is the same to round-off whatever the path to it.  Only
+    of the forces, so that the state kept is the same to round-off whatever the path to it.  The
+    steps are the trust region's where the forces are the gradient of an energy with an analytic
+    Hessian (:func:`resolve_optimizer` gives 'trust': in near-hard states fmax/λ_min reaches 0.1 D,
+    farther than the quadratic model holds), finished by :class:`~ase_bubbles.protocol.optimize.PseudoTransient`
+    where the energy's round-off stops it (its changes, |F|²/λ, fall below the energy's last digit
+    before the forces reach the target); 'newton' (PseudoTransient) alone elsewhere, and with
+    ``flow_end`` (the end point of :func:`flow`, not yet converged: its first steps, implicit-Euler
+    steps of the same flow, carry it on to the state the flow reaches).  Only
     where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
     long columns keep their corrector's state, as they keep its path); the state is kept as it was
     if the steps do not lower the largest force.  Returns the steps taken.
@@ -348,14 +364,20 @@ def polish(atoms, fmax, memo=None, symmetry=None):
     target = max(POLISH * fmax, MIN_FMAX)
     if before <= target:
         return 0
+    steps = 0
     try:
-        result = relax(atoms, target, "newton", POLISH_STEPS, None, symmetry=symmetry)
+        trust = not flow_end and resolve_optimizer("auto", atoms) == "trust"
+        for name in ("trust", "newton") if trust else ("newton",):
+            result = relax(atoms, target, name, POLISH_STEPS, None, symmetry=symmetry)
+            steps += result.steps
+            if result.converged:
+                break
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
         atoms.positions = reached
-        return 0
+        return steps
     if result.fmax > before:
         atoms.positions = reached
-    return result.steps
+    return steps
 
 
 def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
@@ -428,7 +450,7 @@ def saddle_limit(scale, stability_tol=DEFAULT_STABILITY_TOL, fmax=0.0):
 
 
 def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY_TOL, max_kicks=DEFAULT_MAX_KICKS,
-              memo=None, observer=None, patience=None, symmetry_tol=0.0, **options):
+              memo=None, observer=None, patience=None, symmetry_tol=0.0, start=None, **options):
     """Relax, then leave saddles along their unstable mode until the state is stable.
 
     Stable: Re λ_min ≥ :func:`stability_threshold` (−max(``stability_tol`` × the
@@ -442,6 +464,13 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     (``'jacobian'``) and the final state's ``'lowest'`` = (positions bytes, eigenvalue, mode
     (N, 3), stiffness scale).  ``observer`` is passed on to :func:`relax`.
 
+    The current positions are the step's predictor: the symmetry group is found there, and a
+    saddle is left on its side (:func:`~ase_bubbles.protocol.default_path.leave_direction`).
+    ``start`` (N, 3) (D), if given, is where the first relaxation starts instead (projected onto
+    the predictor's group): a better guess of the same state, e.g. the branch tangent's
+    (:meth:`ase_bubbles.protocol.continuation.Continuation.tangent_start`), which changes where
+    the optimiser starts and not what the default path's rules see.
+
     Returns
     -------
     (RelaxResult, float)
@@ -452,6 +481,7 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
     memo = {} if memo is None else memo
     group = impose_symmetry(atoms, symmetry_tol)
     predictor = atoms.positions.copy()
+    _start_at(atoms, start, group)
     decisions = []
     result = _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options)
     steps, value = result.steps, float("nan")
@@ -483,6 +513,12 @@ def stabilise(atoms, fmax, optimizer, max_steps, stability_tol=DEFAULT_STABILITY
                        decisions), value
 
 
+def _start_at(atoms, start, group):
+    """Move ``atoms`` to ``start`` (N, 3) (D; None: stay), made symmetric under ``group`` (None: none imposed)."""
+    if start is not None:
+        atoms.positions = start if group is None else group.positions(start, cap_separation(atoms), cell_axis(atoms))
+
+
 def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options):
     """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
     result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
@@ -492,14 +528,15 @@ def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience,
     return result
 
 
-def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None):
+def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=None, start=None):
     """One relaxation at the current L with optimiser ``name`` (default the settings' own), saddles left.
 
     ``settings`` is a :class:`ase_bubbles.protocol.settings.SweepSettings`; its
     optimiser ``options`` apply only to its own optimiser.  A
     ``CalculationFailed`` during the run is returned as an unconverged result
     (steps 0, residual force inf).  Returns ``(RelaxResult, lowest eigenvalue)``
-    (NaN without the stability test).
+    (NaN without the stability test).  ``start``: where the relaxation starts, the current positions
+    being the predictor (:func:`stabilise`).
     """
     first = resolve_optimizer(settings.optimizer, atoms)
     name = first if name is None else name
@@ -508,8 +545,9 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
         if settings.stability:
             return stabilise(atoms, settings.fmax, name, settings.max_steps, settings.stability_tol,
                              settings.max_kicks, memo=memo, observer=observer, patience=patience,
-                             symmetry_tol=settings.symmetry_tol, **options)
+                             symmetry_tol=settings.symmetry_tol, start=start, **options)
         group = impose_symmetry(atoms, settings.symmetry_tol)
+        _start_at(atoms, start, group)
         result = _relax_polished(atoms, settings.fmax, name, settings.max_steps, memo, observer, patience, group,
                                  options)
         result.group = group
@@ -518,7 +556,7 @@ def relax_once(atoms, settings, name=None, memo=None, observer=None, patience=No
         return RelaxResult(False, 0, float("inf"), f"calculation failed: {exc}"), float("nan")
 
 
-def relax_with_fallback(atoms, settings, memo=None, observer=None):
+def relax_with_fallback(atoms, settings, memo=None, observer=None, start=None, chain=None):
     """Relax at the current L: the settings' optimiser, then its fallbacks (:func:`fallback_chain`) from the same start.
 
     Parameters
@@ -531,6 +569,10 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
         Jacobian carried between 'newton' relaxations (see :func:`relax`).
     observer : callable, optional
         Called as ``observer(atoms)`` after every optimiser step (see :func:`relax`).
+    start : ndarray (N, 3), optional
+        Where each attempt starts (D); the current positions stay the predictor (:func:`stabilise`).
+    chain : sequence of str, optional
+        The optimisers tried in turn (default: :func:`fallback_chain` of the settings' optimiser).
 
     Returns
     -------
@@ -541,14 +583,14 @@ def relax_with_fallback(atoms, settings, memo=None, observer=None):
     """
     saved = atoms.positions.copy()
     spent, reasons = 0, []
-    chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms))
+    chain = list(fallback_chain(resolve_optimizer(settings.optimizer, atoms), atoms) if chain is None else chain)
     for position, name in enumerate(chain):
         atoms.positions = saved
         # a quasi-Newton fallback that is not the last hands over once it stalls (FALLBACK_PATIENCE steps
         # without halving the largest force) instead of spending max_steps; FIRE's dynamics need not
         # lower the force for long stretches (a column falling under gravity), so it keeps them all
         patience = FALLBACK_PATIENCE if position < len(chain) - 1 and name in ("bfgs", "lbfgs") else None
-        result, value = relax_once(atoms, settings, name, memo, observer, patience)
+        result, value = relax_once(atoms, settings, name, memo, observer, patience, start)
         result.steps += spent
         if result.converged:
             return result, value

@@ -21,7 +21,7 @@ from .symmetry import SYMMETRY_TOL
 
 #: Optimiser names accepted by :func:`ase_bubbles.protocol.relaxation.relax` and the sweeps (the keys of
 #: :data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`, and 'auto': :func:`~ase_bubbles.protocol.relaxation.resolve_optimizer`).
-OPTIMIZER_CHOICES = ("fire", "bfgs", "lbfgs", "newton", "auto")
+OPTIMIZER_CHOICES = ("fire", "bfgs", "lbfgs", "newton", "trust", "auto")
 #: Default optimiser: see :func:`ase_bubbles.protocol.relaxation.resolve_optimizer` and docs/accuracy_cost.md.
 DEFAULT_OPTIMIZER = "auto"
 #: Default force tolerance (force unit): well below the smallest forces of interest.
@@ -112,9 +112,10 @@ class SweepSettings:
     ----------
     fmax : float
         Force tolerance of each relaxation (k_b·D or γD), ≥ :data:`MIN_FMAX` = 1e-14.
-    optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
+    optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
         ASE optimiser of each relaxation (:data:`ase_bubbles.protocol.relaxation.OPTIMIZERS`);
-        'auto' is 'newton' up to N = 200, 'fire' beyond.
+        'auto' is :func:`ase_bubbles.protocol.relaxation.resolve_optimizer`: 'trust' for soft spheres
+        up to N = 50, 'newton' elsewhere where the Jacobian is analytic or N ≤ 200, 'fire' beyond.
     max_steps : int
         Optimiser steps per relaxation attempt, ≥ 1.
     stability : bool
