@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ase_bubbles.protocol.sweep import sweep
-from ase_bubbles.scene import BubblesSpec, CapsSpec, ConfinementSpec, ProtocolSpec, Scene, run_scene
+from ase_bubbles.scene import (BubblesSpec, CapsSpec, ConfinementSpec, GravitySpec, ProtocolSpec, Scene,
+                               run_scene)
 from ase_bubbles.system import make_system
 
 
@@ -61,8 +62,11 @@ def test_the_sweep_bar_names_the_phases_after_its_steps(bars):
 
 
 def test_a_relaxation_bar_has_a_total_and_the_force_target(bars):
+    # gravity along the axis: the evenly spaced start is no equilibrium, so the optimiser takes steps
+    # (a symmetric start relaxes by the flow alone, which is no optimiser's step)
     scene = Scene(name="rest", bubbles=BubblesSpec(n=4, model="soft"), confinement=ConfinementSpec(trap=0.4),
-                  caps=CapsSpec(length=3.6), protocol=ProtocolSpec(kind="relax", fmax=1e-8, max_steps=300))
+                  caps=CapsSpec(length=3.6), gravity=GravitySpec(g=0.05, direction=[0.0, 0.0, -1.0]),
+                  protocol=ProtocolSpec(kind="relax", fmax=1e-8, max_steps=300))
     run_scene(scene, progress=True)
     (bar,) = bars
     assert bar.total == 300 and bar.n >= 1
