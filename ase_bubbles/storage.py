@@ -1,6 +1,6 @@
 """Recording a sweep: an ASE trajectory and an HDF5 file, both written atomically.
 
-HDF5 conventions (schema version 2, shared by sweep and diagram files; the full
+HDF5 conventions (schema version 3, shared by sweep and diagram files; the full
 layout is in docs/files.md):
 
 - root attribute ``kind`` (``'sweep'`` or ``'diagram'``) and ``schema_version``
