@@ -78,6 +78,12 @@ def sweep_frames(path):
     missing = [key for key in ("length", "positions") if key not in data]
     if missing or "model" not in attrs:
         raise ValueError(f"{path} is not an ase_bubbles sweep file (no {', '.join(missing) or 'model'})")
+    return frames_of(data, attrs)
+
+
+def frames_of(data, attrs):
+    """The recorded states of a sweep read as ``(data, attrs)`` (:func:`ase_bubbles.storage.read_sweep`)
+    as a list of :class:`ase.Atoms` (D; the calculator's own energy, the trap attached)."""
     axis = np.asarray(attrs.get("axis", (1.5, 1.5)), dtype=float)
     diameters = np.asarray(attrs.get("diameters", np.ones(data["positions"].shape[1])), dtype=float)
     parameters = _parameters(attrs)

@@ -587,10 +587,11 @@ class SweepRecorder:
         """
         h5_path, traj_path = self.target(self.h5_path, complete), self.target(self.traj_path, complete)
         attrs = {**self.attrs, "complete": bool(complete)}
+        arrays = self.arrays() if h5_path or (complete and self.pictures) else None
         writes = [(traj_path, self._write_trajectory)]
         if complete:
-            writes += [(path, lambda p, draw=draw: draw(self.arrays(), attrs, p)) for path, draw in self.pictures]
-        writes.append((h5_path, lambda p: write_hdf5(p, self.arrays(), attrs)))
+            writes += [(path, lambda p, draw=draw: draw(arrays, attrs, p)) for path, draw in self.pictures]
+        writes.append((h5_path, lambda p: write_hdf5(p, arrays, attrs)))
         for path, write in writes:
             if not path:
                 continue

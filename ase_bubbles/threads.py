@@ -23,10 +23,13 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 BLAS_THREADS = 1
 
 
-def user_set_threads(environ=None):
-    """The first of :data:`THREAD_VARIABLES` set (non-empty) in ``environ`` (default ``os.environ``), or None."""
-    environ = os.environ if environ is None else environ
-    return next((name for name in THREAD_VARIABLES if environ.get(name)), None)
+#: The variables a diagram's worker processes get set to one thread (:mod:`ase_bubbles.protocol.workers`).
+WORKER_THREAD_VARIABLES = THREAD_VARIABLES[:3]
+
+
+def user_set_threads():
+    """The first of :data:`THREAD_VARIABLES` set (non-empty) in the environment, or None."""
+    return next((name for name in THREAD_VARIABLES if os.environ.get(name)), None)
 
 
 def blas_threads():

@@ -178,7 +178,15 @@ def check_outputs(paths, overwrite=False, images=(), hdf5=()):
             tempfile.TemporaryFile(dir=folder).close()
         except OSError as exc:
             raise ValueError(f"{name} {path!r}: cannot write in the folder {folder!r} ({exc.strerror})") from None
-        if os.path.exists(path) and not overwrite:
+        if not overwrite:
+            check_existing({name: path})
+
+
+def check_existing(paths):
+    """Refuse (``ValueError`` naming the option) an output of ``paths`` (option name → path, None
+    skipped) that exists: replacing it needs ``overwrite`` (:func:`check_outputs`)."""
+    for name, path in paths.items():
+        if path is not None and os.path.exists(path):
             how = "pass --overwrite" if name.startswith("--") else \
                 "pass overwrite=True (on the command line: --overwrite)"
-            raise ValueError(f"{name} {path!r} exists: choose another file or {how} to replace it")
+            raise ValueError(f"{name} {os.fspath(path)!r} exists: choose another file or {how} to replace it")

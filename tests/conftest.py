@@ -1,15 +1,13 @@
 import os
+import subprocess
+import sys
+import sysconfig
 
-# Tiny dense linear algebra is much slower with several BLAS threads on 2 cores.
+import pytest
+
+# Tiny dense linear algebra is much slower with several BLAS threads on 2 cores (set before numpy loads).
 for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
-
-
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import sysconfig  # noqa: E402
-
-import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")

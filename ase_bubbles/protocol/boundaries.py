@@ -56,12 +56,12 @@ from ase.calculators.calculator import CalculationFailed
 from ase.constraints import FixAtoms
 from scipy.optimize import brentq
 
-from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..caps import cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from ..trap import trap_of
 from ..validation import check_int, check_number
 from .stability import analytic_jacobian, dense_affordable, hessian, reduced_jacobian
-from .symmetry import group_of, mode_parity
+from .symmetry import group_of
 
 #: Central-difference step (D) of ∂F/∂L and ∂J/∂L at fixed centres.
 LENGTH_STEP = 1e-5
@@ -125,7 +125,6 @@ class ArcState:
     tangent: np.ndarray
     control: StepControl
     monitor: object = None
-    iterations: int = 0
 
 
 def unit_tangent(jacobian, previous, weight):
@@ -213,9 +212,8 @@ def solve_fixed(problem, guess, index, value, max_iterations=12):
 # The physics: the symmetry-reduced augmented system of a fold or pitchfork.
 # --------------------------------------------------------------------------------------------------
 
-def _projector(group, n, subgroup=None):
-    """The orthogonal projector (3N, 3N) onto the displacement fields even under every element."""
-    g = group if subgroup is None else subgroup
+def _projector(g, n):
+    """The orthogonal projector (3N, 3N) onto the displacement fields even under every element of the group ``g``."""
     p = np.zeros((3 * n, 3 * n))
     for matrix, perm in zip(g.matrices, g.perms):
         # (g v)[perm[i]] = R v[i]: the block (perm[i], i) of g's matrix is R
@@ -312,10 +310,10 @@ class AugmentedSystem:
         params = atoms.calc.parameters
         self.unit = float(params.get("k_b", params.get("gamma", 1.0)))
         self.axis = cell_axis(atoms)
-        self.diameters = bubble_diameters(atoms)
+        diameters = bubble_diameters(atoms)
         length = float(length)
         x = np.asarray(positions, dtype=float)
-        group = group_of(x, length, self.axis, diameters=self.diameters)
+        group = group_of(x, length, self.axis, diameters=diameters)
         v, stabiliser = _symmetrised_mode(group, mode)
         self.group, self.stabiliser = group, stabiliser
         self.kind = "fold" if stabiliser.order == group.order else "pitchfork"
@@ -326,7 +324,7 @@ class AugmentedSystem:
         rotation = rotation.ravel()
         rotation = None if np.linalg.norm(rotation) < 1e-8 else rotation / np.linalg.norm(rotation)
         self.S = _basis(p_g, rotation)
-        self.T = self.S if self.kind == "fold" else _basis(_projector(group, self.n, stabiliser) - p_g, rotation)
+        self.T = self.S if self.kind == "fold" else _basis(_projector(stabiliser, self.n) - p_g, rotation)
         self.m, self.p = self.S.shape[1], self.T.shape[1]
         if self.p == 0:
             raise BoundaryError("the critical mode has no component outside the rotation about the axis")
@@ -543,12 +541,6 @@ class BoundaryCurve:
                 found.append(float(y[-2]))
         return np.array(found)
 
-    def rows(self):
-        """One dict per point (CSV rows): kind, L, k, second eigenvalue, label, before, after."""
-        return [{"kind": self.kind, "L": float(L), "k": float(k), "second_eigenvalue": float(s), "label": lab,
-                 "before": self.before, "after": self.after} for L, k, s, lab in
-                zip(self.lengths, self.ks, self.second, self.labels)]
-
 
 def _locate(problem, state, weight, control, function, ds_hi):
     """Root s ∈ (0, ds_hi) of ``function(y(s))`` along the step from ``state`` (brentq on s), or of a
@@ -656,7 +648,7 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
                                    f"gained {gained}, lost {lost}"))
         _, gy = problem.linearise(y)
         tangent = unit_tangent(gy, state.tangent, weight)
-        state = ArcState(y, tangent, ctl.succeeded(info), mon, info)
+        state = ArcState(y, tangent, ctl.succeeded(info), mon)
         points.append(y)
         monitors.append(mon)
     x = problem.unpack(state.y)
@@ -958,10 +950,9 @@ def write_boundaries(path, curves):
 
     from ..storage import hdf5_output, output_lock, write_group
 
-    with h5py.File(path, "r") as h5:
-        model = str(h5.attrs["model"])
     # rewrite the whole file: copy every object but an old boundaries group, then add the new one
     with output_lock(path), h5py.File(path, "r") as src, hdf5_output(path) as dst:
+        model = str(src.attrs["model"])
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         for name in src:

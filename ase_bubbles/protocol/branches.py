@@ -95,8 +95,12 @@ def _same(atoms, a, b, length, tol, energies=None):
     return equivalent_distance(a, b, length, cell_axis(atoms), bubble_diameters(atoms)) <= tol
 
 
-def follow_branches(atoms, to, step, depth=1, width=8, kick=DEFAULT_KICK, same_tol=DEFAULT_SAME_TOL,
-                    bifurcation_tol=1e-6, main=None, **sweep_options):
+#: Branch generations and branches per parent followed by default (``branches={}``).
+BRANCH_DEFAULTS = {"depth": 1, "width": 8}
+
+
+def follow_branches(atoms, to, step, depth=BRANCH_DEFAULTS["depth"], width=BRANCH_DEFAULTS["width"],
+                    kick=DEFAULT_KICK, same_tol=DEFAULT_SAME_TOL, bifurcation_tol=1e-6, main=None, **sweep_options):
     """Compress ``atoms`` to ``to`` and follow every branch that leaves the path at a bifurcation.
 
     Parameters
@@ -281,10 +285,6 @@ def coexistence(tree):
         count.append(len(found))
         gap.append(float(main["energy"][s]) - min(energies) if energies else 0.0)
     return np.array(labels, dtype=object), np.array(count, dtype=int), np.array(gap, dtype=float)
-
-
-#: Branch generations and branches per parent followed by default (``branches={}``).
-BRANCH_DEFAULTS = {"depth": 1, "width": 8}
 
 
 def check_branches(branches, settings):

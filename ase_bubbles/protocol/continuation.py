@@ -133,7 +133,7 @@ class Continuation:
         atoms, memo = self.atoms, self.memo
         jacobian, lowest = memo.get("jacobian"), memo.get("lowest")
         if (not isinstance(jacobian, np.ndarray) or lowest is None or lowest[0] != atoms.positions.tobytes()
-                or not dense_affordable(atoms)):
+                or not self.referee):  # the chain's size does not change: dense_affordable once, at the start
             return None
         length, x = cap_separation(atoms), atoms.positions.copy()
         try:

@@ -331,7 +331,7 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     if out is not None:
         check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
     with output_lock(out):  # a second run writing ``out`` refuses at once
-        done, failed, replacing, damaged = _resumed(out, attrs, overwrite)
+        done, failed, replacing, damaged, stored_complete = _resumed(out, attrs, overwrite)
         run = DiagramRun(out, attrs, done, failed, replacing)
         requested = {round(float(k), 12) for k in ks}
         again = sorted(damaged - requested)  # damaged columns of the file that this run does not name
@@ -345,21 +345,13 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
             bar = tqdm(total=total, initial=total - len(todo), unit="column", desc=f"{model} N={n} diagram",
                        disable=None)
         try:
-            if todo or replacing or failed or not _stored_complete(out):
+            if todo or replacing or failed or not stored_complete:
                 run.compute(settings, todo, executor, workers, bar)
             # else nothing to compute or to write: the file stays as it is (its boundaries included)
         finally:
             if bar is not None:
                 bar.close()
         return run.result(ks)
-
-
-def _stored_complete(out):
-    """Whether the diagram file ``out`` (if any) says it is complete."""
-    if out is None or not os.path.exists(out):
-        return False
-    with h5py.File(out, "r") as h5:
-        return bool(h5.attrs.get("complete", False))
 
 
 def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params, **given):
@@ -407,13 +399,13 @@ class DamagedColumnWarning(UserWarning):
 
 
 def _resumed(out, attrs, overwrite):
-    """What an existing ``out`` contributes: ``(done, failed, replacing, damaged)`` — the intact finished and
-    failed columns of the same diagram (by k), whether ``out`` is to be replaced (another diagram or file,
-    with ``overwrite``), and the ks of its damaged columns (each named in a :class:`DamagedColumnWarning`),
-    to be computed again.  A ValueError for another file, or a diagram made with other settings (every
+    """What an existing ``out`` contributes: ``(done, failed, replacing, damaged, complete)`` — the intact
+    finished and failed columns of the same diagram (by k), whether ``out`` is to be replaced (another
+    diagram or file, with ``overwrite``), the ks of its damaged columns (each named in a
+    :class:`DamagedColumnWarning`), to be computed again, and whether the file says it is complete.  A ValueError for another file, or a diagram made with other settings (every
     stored setting is compared, flags included: a resume never mixes settings), without ``overwrite``."""
     if out is None or not os.path.exists(out):
-        return {}, {}, False, set()
+        return {}, {}, False, set(), False
     try:
         with _open_diagram(out) as (_, old):
             pass
@@ -421,7 +413,7 @@ def _resumed(out, attrs, overwrite):
         if not overwrite:
             raise ValueError(f"{out} exists and is not a diagram file ({exc}); choose another output "
                              "file, or overwrite=True (--overwrite) to replace it") from None
-        return {}, {}, True, set()
+        return {}, {}, True, set(), False
     differ = [key for key in sorted(set(attrs) | set(old))
               if key not in _RUN_RECORD and not same_value(old.get(key), attrs.get(key))]
     if differ and not overwrite:
@@ -437,7 +429,7 @@ def _resumed(out, attrs, overwrite):
         raise ValueError(f"{out} holds a diagram made with {', '.join(made)} (this run: {given}): {fix} to "
                          "resume it, choose another output file, or --overwrite (overwrite=True) to replace it")
     if differ:
-        return {}, {}, True, set()
+        return {}, {}, True, set(), False
     done, failed, damaged = {}, {}, set()
     requested = {column_name(float(k)): round(float(k), 12)  # the file's ks by column name
                  for k in np.atleast_1d(old.get("ks", [])) if isinstance(k, numbers.Real)}
@@ -462,7 +454,8 @@ def _resumed(out, attrs, overwrite):
                 else:
                     failed[k] = Column(k, data, str(group.attrs["reason"]))
     # failed columns are kept on record until computed again
-    return done, {k: c for k, c in failed.items() if k not in done}, False, damaged - set(done)
+    return (done, {k: c for k, c in failed.items() if k not in done}, False, damaged - set(done),
+            bool(old.get("complete", False)))
 
 
 def _setting_text(key, value):

@@ -340,7 +340,7 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
     return int(path.nfev)
 
 
-def polish(atoms, fmax, memo=None, symmetry=None, flow_end=False):
+def polish(atoms, fmax, symmetry=None, flow_end=False):
     """Newton steps from a relaxed state to :data:`POLISH` × ``fmax`` (force unit): the equilibrium itself.
 
     A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
@@ -523,7 +523,7 @@ def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience,
     """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
     result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
     if result.converged:
-        result.steps += polish(atoms, fmax, memo, group)
+        result.steps += polish(atoms, fmax, group)
         result.fmax = max_force(atoms)
     return result
 

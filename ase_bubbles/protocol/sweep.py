@@ -45,7 +45,7 @@ from ..storage import SCHEMA_VERSION, SweepRecorder, output_lock, same_value
 from ..system import model_name
 from ..trap import record_trap, trap_of
 from ..units import ENERGY_UNIT, FORCE_UNIT, LENGTH_UNIT
-from ..validation import check_number, check_outputs
+from ..validation import check_existing, check_number, check_outputs
 from .bifurcations import bifurcation_arrays, locate_bifurcations
 from .branches import branch_groups, branch_tree, check_branches
 from .continuation import Continuation
@@ -276,9 +276,9 @@ def locate_between(continuation, steps, settings):
         # the bisection's relaxations are refereed by the flow only inside the steps the flow decided: where
         # the corrector and the flow agreed on a step, they agree between its ends
         lengths = np.asarray(rows["length"], dtype=float)
-        flow_decided = [d.length for d in steps.decisions if d.kind == "decided by the flow"]
+        flow_decided = np.array([d.length for d in steps.decisions if d.kind == "decided by the flow"])
         brackets = [(min(lengths[s - 1], lengths[s]), max(lengths[s - 1], lengths[s]))
-                    for s in range(1, len(lengths)) if np.any(np.abs(lengths[s] - np.array(flow_decided)) < 1e-12)]
+                    for s in range(1, len(lengths)) if np.any(np.abs(lengths[s] - flow_decided) < 1e-12)]
 
         def relax_at(target):
             referee = any(lo - 1e-12 <= target <= hi + 1e-12 for lo, hi in brackets)
@@ -440,15 +440,17 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
 
     with output_lock(h5, traj, *(p for p, _ in pictures)), blas_threads():  # BLAS: ase_bubbles.threads
         main = _stored_main_path(h5, traj, attrs) if branches is not None else None
-        check_outputs({name: path for name, path in outputs.items() if main is None or name not in ("h5", "traj")},
-                      overwrite=overwrite)
+        if not overwrite:  # the folders were checked above: here only files that exist
+            check_existing({name: path for name, path in outputs.items()
+                            if main is None or name not in ("h5", "traj")})
         return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until,
                     progress, branches, main)
 
 
 def _stored_main_path(h5, traj, attrs):
-    """The finished main path of an interrupted ``sweep(branches=...)`` in ``h5`` — ``(data, frames)`` —
-    if that file holds this very sweep (every setting in ``attrs`` the same) without its tree; else None."""
+    """The finished main path of an interrupted ``sweep(branches=...)`` in ``h5`` — ``(data, frames,
+    stopped_at)`` — if that file holds this very sweep (every setting in ``attrs`` the same) without its
+    tree; else None."""
     from ..storage import read_sweep
 
     if not h5 or not os.path.exists(h5) or (traj and not os.path.exists(traj)):
@@ -465,10 +467,10 @@ def _stored_main_path(h5, traj, attrs):
 
         frames = read(traj, ":")
     else:
-        from ..aseio import sweep_frames
+        from ..aseio import frames_of
 
-        frames = sweep_frames(h5)
-    return (data, frames) if len(frames) == len(data["length"]) else None
+        frames = frames_of(data, stored)
+    return (data, frames, stored.get("stopped_at")) if len(frames) == len(data["length"]) else None
 
 
 def _draw_sweep(data, attrs, path):
@@ -481,13 +483,13 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
          branches, main=None):
     """The checked sweep of :func:`sweep`: continuation, records, checkpoints, the final write.
 
-    ``main``: the stored main path ``(data, frames)`` of an interrupted run with ``branches``
+    ``main``: the stored main path ``(data, frames, stopped_at)`` of an interrupted run with ``branches``
     (:func:`_stored_main_path`): the tree is built from it, nothing else is computed.
     """
     lengths = sweep_lengths(start, to, step)
     recorder = SweepRecorder(h5, traj, attrs, checkpoint_seconds, pictures)
     if main is not None:
-        recorder.load(*main)
+        recorder.load(*main[:2])
     attrs = recorder.attrs
     info = {"model": attrs["model"], "k": attrs["k"], "parameters": json.dumps(dict(atoms.calc.parameters)),
             "diameters": attrs["diameters"], "axis": attrs["axis"]}
@@ -505,7 +507,7 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
         elif main is None:
             stopped = adaptive_steps(continuation, steps, start, to, step, settings.min_step, until)
         else:
-            stopped = attrs.get("stopped_at")
+            stopped = main[2]
         if stopped is not None:
             attrs["stopped_at"] = float(stopped)
         if main is None:

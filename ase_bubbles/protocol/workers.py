@@ -18,6 +18,8 @@ import threading
 import time
 from contextlib import contextmanager
 
+from ..threads import WORKER_THREAD_VARIABLES
+
 
 #: Seconds between two checks of a worker's watchdog that its parent is alive.
 WATCHDOG_SECONDS = 0.5
@@ -87,7 +89,7 @@ def spawned_ignore_sigint(active):
 def default_executor(workers):
     """A process pool of fresh interpreters, one BLAS thread each (tiny matrices, 2 cores),
     whose workers exit when this process dies (:func:`exit_with_parent`)."""
-    saved = {var: os.environ.get(var) for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    saved = {var: os.environ.get(var) for var in WORKER_THREAD_VARIABLES}
     for var, value in saved.items():
         if value is None:
             os.environ[var] = "1"
