@@ -129,7 +129,7 @@ both off the axis) of each half of the core.
 """
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
@@ -695,6 +695,47 @@ def classify(positions, L=None, contacts=None, axis=None, params=None):
             L = cap_separation(atoms)
         if axis is None:
             axis = cell_axis(atoms)
+    key = _classify_key(positions, L, contacts, axis, params)
+    if key is None:
+        return _classify(positions, L, contacts, axis, params)
+    return _fresh(_CLASSIFIED.get(key, lambda: _classify(positions, L, contacts, axis, params)))
+
+
+#: The last classifications (:func:`classify`): a sweep classifies each state before and after its
+#: step and again when it records it.
+_CLASSIFIED = Recent(8)
+
+
+def _classify_key(positions, L, contacts, axis, params):
+    """The exact inputs of :func:`classify` as a key (bytes of the float centres, L, the contacts, the
+    axis and the thresholds); None where an input is not an array of numbers (it goes uncached and
+    is checked as usual)."""
+    try:
+        pos = np.ascontiguousarray(positions, dtype=float)
+        pieces = [pos.shape, pos.tobytes(), None if L is None else float(L), params]
+        for extra in (contacts, axis):
+            if extra is None:
+                pieces.append(None)
+            else:
+                array = np.ascontiguousarray(extra)
+                if array.dtype.kind not in "iuf":
+                    return None
+                pieces += [array.dtype.str, array.shape, array.tobytes()]
+    except (TypeError, ValueError):
+        return None
+    return tuple(pieces)
+
+
+def _fresh(kept):
+    """A copy of a kept :class:`Classification` whose arrays the caller may change without reaching it."""
+    return replace(kept, **{name: getattr(kept, name).copy() for name in _ARRAY_FIELDS})
+
+
+_ARRAY_FIELDS = ("bubble_contacts", "cap_contacts", "pairs", "order", "layer", "core")
+
+
+def _classify(positions, L, contacts, axis, params):
+    """:func:`classify` itself, computed (``params`` given, ``positions`` an array)."""
     pos = check_positions(positions)
     if pos.ndim != 2 or pos.shape[1] != 3 or len(pos) < 1:
         raise ValueError(f"positions must be an (N, 3) array with N >= 1, got shape {pos.shape}")

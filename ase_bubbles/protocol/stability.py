@@ -133,6 +133,9 @@ def hessian(atoms, step=1e-5, sparse=False):
         forward-difference matrix, dense inside).
     """
     calc = atoms.calc
+    if hasattr(calc, "hessian") and not sparse and getattr(calc, "stateless_probe", False):
+        return _HESSIANS.get(_hessian_key(atoms), lambda: _kept(calc.hessian(atoms)
+                                                                + np.diag(_trap_hessian_diagonal(atoms)))).copy()
     trap = _trap_hessian_diagonal(atoms)
     if hasattr(calc, "hessian"):
         if not sparse:
@@ -145,6 +148,28 @@ def hessian(atoms, step=1e-5, sparse=False):
     x0 = atoms.positions.copy()
     jac = forward_difference_jacobian(lambda x: _total_forces(atoms, x), x0, step)
     return SparseJacobian(jac) if sparse else jac
+
+
+#: The last few dense analytic Hessians (:func:`hessian`): a relaxation's first iterate, its polish and
+#: the stability test of the state it reaches ask for the Hessian of the same state.
+_HESSIANS = Recent(4)
+
+
+def _hessian_key(atoms):
+    """Everything a stateless calculator's dense Hessian and the trap's diagonal depend on, as exact bytes:
+    the calculator's class and parameters, centres, cell, diameters, fixed bubbles and the trap."""
+    calc, trap = atoms.calc, trap_of(atoms)
+    diameters = atoms.arrays.get("diameters")
+    fixed = tuple(np.asarray(c.index).tobytes() for c in atoms.constraints if isinstance(c, FixAtoms))
+    return (type(calc), repr(sorted(calc.parameters.items())), np.ascontiguousarray(atoms.positions).tobytes(),
+            atoms.cell.array.tobytes(), None if diameters is None else np.ascontiguousarray(diameters).tobytes(),
+            fixed, None if trap is None else (float(trap.k), None if trap.indices is None
+                                              else np.asarray(trap.indices).tobytes()))
+
+
+def _kept(array):
+    array.setflags(write=False)
+    return array
 
 
 def analytic_jacobian(atoms):
