@@ -275,15 +275,18 @@ class PseudoTransient(Optimizer):
 
 def projection_matrix(symmetry, positions):
     """The linear part P (3N, 3N) of an affine symmetry projection ``symmetry`` (positions (N, 3) →
-    the nearest symmetric state, D), column by column at ``positions``: P v = s(x + v) − s(x)."""
+    the nearest symmetric state, D), column by column at ``positions``: P v = s(x + v) − s(x).  A
+    ``symmetry`` that takes a stack of states (..., N, 3) (:meth:`~ase_bubbles.protocol.symmetry.Group.positions`)
+    gets the 3N displaced states at once (``stacks=True``: the same columns)."""
     x = np.asarray(positions, dtype=float)
     centre = symmetry(x)
     n3 = x.size
+    units = np.eye(n3).reshape((n3,) + x.shape)
+    if getattr(symmetry, "stacks", False):
+        return (symmetry(x + units) - centre).reshape(n3, n3).T.copy()
     matrix = np.empty((n3, n3))
     for column in range(n3):
-        unit = np.zeros(n3)
-        unit[column] = 1.0
-        matrix[:, column] = (symmetry(x + unit.reshape(x.shape)) - centre).ravel()
+        matrix[:, column] = (symmetry(x + units[column]) - centre).ravel()
     return matrix
 
 

@@ -198,6 +198,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
 
         def project(x):
             return symmetry.positions(x, length, axis)
+        project.stacks = True  # Group.positions projects a stack of states (N, 3) at once
         if newton:
             extra["symmetry"] = project
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})

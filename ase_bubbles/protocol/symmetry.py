@@ -230,7 +230,8 @@ class Group:
         return len(self.names)
 
     def vectors(self, field):
-        """P v: the group average of a vector field (N, 3), e.g. forces or a displacement."""
+        """P v: the group average of a vector field (N, 3), e.g. forces or a displacement (or of each of a
+        stack of fields, (..., N, 3))."""
         field = np.asarray(field, dtype=float)
         if self.order == 1:
             return field.copy()
@@ -239,18 +240,20 @@ class Group:
         return np.add.reduce(self.images(field), axis=0) / self.order
 
     def positions(self, positions, length, axis):
-        """P x of centres (N, 3) at cap separation ``length`` (D), axis (x, y) (D): the nearest symmetric state."""
+        """P x of centres (N, 3) at cap separation ``length`` (D), axis (x, y) (D): the nearest symmetric state
+        (of each of a stack of states, (..., N, 3))."""
         if self.order == 1:
             return np.array(positions, dtype=float)
         centre = np.array([axis[0], axis[1], 0.5 * length])
         return self.vectors(np.asarray(positions, dtype=float) - centre) + centre
 
     def images(self, field):
-        """g v for every element g (G, N, 3)."""
+        """g v for every element g (G, N, 3); for fields stacked as (..., N, 3), (G, ..., N, 3)."""
         field = np.asarray(field, dtype=float)
         out = np.empty((self.order,) + field.shape)
         # (g v)[perm[i]] = R v[i]: one stacked product (each element's the product field @ Rᵀ alone gives)
-        out[self._rows, self.perms] = field @ self._transposed
+        products = field @ self._transposed.reshape((self.order,) + (1,) * (field.ndim - 2) + (3, 3))
+        np.moveaxis(out, -2, 1)[self._rows, self.perms] = np.moveaxis(products, -2, 1)
         return out
 
     @cached_property
