@@ -177,3 +177,52 @@ def test_reduced_jacobian_is_the_fresh_projection_whatever_was_kept():
     assert not np.array_equal(check(atoms, jacobian), first)
     atoms.set_constraint([FixAtoms(indices=[0])] + list(atoms.constraints))
     assert check(atoms, jacobian).shape[0] < first.shape[0]
+
+
+def test_a_kept_hessian_is_the_fresh_one_of_whatever_changed():
+    """The dense soft-sphere Hessian of a repeated state is kept; it is the fresh calculator Hessian plus the
+    trap's k on x and y, and a change of the centres, L, a diameter, a calculator parameter, the trap
+    constant or a fixed bubble gives that state's own.  The caller may change what it gets."""
+    from ase.constraints import FixAtoms
+
+    from ase_bubbles.trap import trap_of
+
+    atoms = make_system("soft", 6, 0.3, length=4.5, seed=4)
+    stability._HESSIANS.clear()
+
+    def fresh(a):
+        trap = np.zeros((len(a), 3))
+        trap[:, :2] = trap_of(a).k
+        return a.calc.hessian(a) + np.diag(trap.ravel())
+
+    first = stability.hessian(atoms)
+    np.testing.assert_array_equal(first, fresh(atoms))
+    first[:] = 0.0  # the caller's copy
+    np.testing.assert_array_equal(stability.hessian(atoms), fresh(atoms))
+    assert len(stability._HESSIANS) == 1  # the repeated state was not computed again
+
+    def moved(a):
+        a.positions[2, 2] += 1e-3
+
+    def longer(a):  # the top cap lifted off the highest bubble (a Hooke cap's curvature is k_w while it touches)
+        a.cell[2, 2] = a.positions[:, 2].max() + 0.7
+
+    def wider(a):
+        a.arrays["diameters"] = np.full(len(a), 1.0)
+        a.arrays["diameters"][1] = 1.1
+
+    def stiffer_caps(a):
+        a.calc.set(k_w=3.0)
+
+    def weaker_trap(a):
+        trap_of(a).k = 0.1
+
+    def glued(a):
+        a.constraints = [FixAtoms(indices=[0])] + list(a.constraints)
+
+    for change in (moved, longer, wider, stiffer_caps, weaker_trap, glued):
+        before = stability.hessian(atoms)
+        change(atoms)
+        after = stability.hessian(atoms)
+        np.testing.assert_array_equal(after, fresh(atoms))
+        assert not np.array_equal(after, before), change.__name__

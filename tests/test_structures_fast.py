@@ -251,6 +251,7 @@ def test_reused_topology_gives_what_a_fresh_search_gives(monkeypatch):
     reused = [[classify_both(x, L, contacts, params) for x, L, contacts, params in cases] for _ in range(2)]
     assert len(structures._TOPOLOGIES) <= structures._TOPOLOGIES.size
     monkeypatch.setattr(structures, "_topology", structures._Topology)
+    structures._CLASSIFIED.clear()  # the last classifications kept would answer the last states again
     fresh = [classify_both(x, L, contacts, params) for x, L, contacts, params in cases]
     shared = sum(a.topology is b.topology for a, b in zip(reused[1][1:], reused[1][:-1]))
     assert shared > len(run.length) // 2  # the sweep's states did reuse their neighbours' search
@@ -276,3 +277,26 @@ def test_a_classification_can_be_changed_without_touching_the_next():
     assert again.topology is first.topology  # the same search, reused
     assert again.label == "zipper" and again.bubble_contacts.max() <= 4 and again.core.any()
     assert np.array_equal(local_labels(again, pos).label, labels) and "zipper" in labels
+
+
+def test_a_repeated_classification_is_the_fresh_one_of_its_own_inputs():
+    """classify keeps its last answers for exactly repeated inputs: the same state with other contacts,
+    thresholds, L or axis, or moved by 1e-12 D, is classified afresh, and every answer equals a fresh
+    classification (nothing kept) field by field."""
+    pos = ideal.build("zipper", 10)
+    L = ideal.ideal_length(pos)
+    moved = pos.copy()
+    moved[3, 0] += 1e-12
+    pairs = np.array([(i, i + 1) for i in range(9)])  # a chain's contacts only: no zipper
+    inputs = [dict(positions=pos, L=L), dict(positions=pos, L=L, contacts=pairs),
+              dict(positions=pos, L=L, params=ClassifierParams(contact_tol=0.2)),
+              dict(positions=pos, L=L + 0.5), dict(positions=pos, L=L, axis=(0.3, 0.0)),
+              dict(positions=moved, L=L)]
+    structures._CLASSIFIED.clear()
+    kept = [classify(**kwargs) for kwargs in inputs for _ in range(2)]
+    for kwargs, (a, b) in zip(inputs, zip(kept[::2], kept[1::2])):
+        structures._CLASSIFIED.clear()
+        want = classify(**kwargs)
+        same_classification(a, want)
+        same_classification(b, want)
+    assert {c.label for c in kept} >= {"zipper", "inhomogeneous"}  # the inputs do change the answer

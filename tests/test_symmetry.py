@@ -131,3 +131,71 @@ def test_operation_names_are_canonical():
     assert operation("mirror", np.radians(210.0)).name == "mirror at 30°"  # the same line as 30°
     assert operation("mirror", np.radians(-60.0), True).name == "mirror at 120° + reversal"
     assert operation("rotation", np.radians(-90.0)).name == "rotation 270°"
+
+
+GROUP_STATES = [lambda: ideal.straight_chain(6), lambda: ideal.zipper(10), lambda: ideal.triangular_330(12),
+                lambda: ideal.boerdijk_coxeter(10)]
+
+
+def plain_closure(n, generators):
+    """The closure by the plain queue (last in, first out; one product at a time), as a reference."""
+    elements = [(np.eye(3), np.arange(n))]
+    queue = [(op.matrix, np.asarray(perm)) for op, perm in generators]
+    while queue:
+        matrix, perm = queue.pop()
+        if any(np.array_equal(p, perm) and np.abs(m - matrix).max() < 1e-6 for m, p in elements):
+            continue
+        elements.append((matrix, perm))
+        for m2, p2 in list(elements):
+            queue.append((m2 @ matrix, p2[perm]))
+            queue.append((matrix @ m2, perm[p2]))
+    return elements
+
+
+@pytest.mark.parametrize("build", GROUP_STATES)
+def test_the_closure_finds_the_elements_of_the_plain_queue_in_its_order(build):
+    """The batched closure keeps the same elements, in the same order and with the same matrices, as taking
+    the queued products one by one: the order sets the summation order of the group average."""
+    from ase_bubbles.protocol.symmetry import _closure
+
+    pos, length = state(build())
+    found = symmetries(pos, length, (0.0, 0.0), 1e-5)
+    if np.hypot(pos[:, 0], pos[:, 1]).max() < 1e-5:
+        found = found + [(operation("rotation", 0.5 * np.pi), np.arange(len(pos)))]
+    group, plain = _closure(len(pos), found), plain_closure(len(pos), found)
+    assert group.order == len(plain)
+    for m, p, (m_ref, p_ref) in zip(group.matrices, group.perms, plain):
+        assert np.array_equal(m, m_ref) and np.array_equal(p, p_ref)
+
+
+@pytest.mark.parametrize("build", GROUP_STATES)
+def test_the_group_average_adds_the_images_one_by_one_and_a_stack_is_each_state_alone(build):
+    """P v = (1/|G|) Σ_g g v with the images added in the order of the elements, to the bit (the average of
+    forces and displacements along a relaxation must not depend on how it is evaluated); a stack of states
+    projected at once gives each state's projection; the projection matrix built from a stack is the one
+    built column by column, and it is the group average as a matrix."""
+    from ase_bubbles.protocol.optimize import projection_matrix
+
+    pos, length = state(build())
+    group = group_of(pos, length, (0.0, 0.0))
+    rng = np.random.default_rng(5)
+    fields = [pos, rng.standard_normal(pos.shape), 1e-7 * rng.standard_normal(pos.shape)]
+    for v in fields:
+        total = np.zeros_like(v)
+        for matrix, perm in zip(group.matrices, group.perms):
+            total[perm] += v @ matrix.T
+        assert np.array_equal(group.vectors(v), total / group.order)
+    stack = pos + 1e-3 * rng.standard_normal((4,) + pos.shape)
+    together = group.positions(stack, length, (0.0, 0.0))
+    for x, projected in zip(stack, together):
+        assert np.array_equal(projected, group.positions(x, length, (0.0, 0.0)))
+
+    def project(x):
+        return group.positions(x, length, (0.0, 0.0))
+
+    one_by_one = projection_matrix(project, stack[0])
+    project.stacks = True
+    at_once = projection_matrix(project, stack[0])
+    assert np.array_equal(at_once, one_by_one) and at_once.flags.c_contiguous
+    v = rng.standard_normal(pos.shape)
+    assert np.abs(at_once @ v.ravel() - group.vectors(v).ravel()).max() < 1e-12

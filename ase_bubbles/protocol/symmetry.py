@@ -53,11 +53,17 @@ def _planar(kind, angle):
 def operation(kind, angle, reversal=False):
     """The :class:`Operation` of a ``kind`` ('rotation' by ``angle``, 'mirror' across the line
     at ``angle`` rad from x), followed by the reversal z → L − z if ``reversal``."""
+    matrix = _matrix(kind, angle, reversal)
+    return Operation(matrix, _name(matrix))
+
+
+def _matrix(kind, angle, reversal):
+    """The matrix of :func:`operation` (its name is not needed to test it)."""
     matrix = np.eye(3)
     matrix[:2, :2] = _planar(kind, angle if kind == "rotation" else 2 * angle)
     if reversal:
         matrix[2, 2] = -1.0
-    return Operation(matrix, _name(matrix))
+    return matrix
 
 
 def _offsets(positions, length, axis):
@@ -162,12 +168,12 @@ def symmetries(positions, length, axis, tol=1e-4, diameters=None):
     for reversal in (False, True):
         for kind in ("rotation", "mirror"):
             for angle in _candidate_angles(x, x, kind, reversal):
-                op = operation(kind, angle, reversal)
+                matrix = _matrix(kind, angle, reversal)
                 if kind == "rotation" and not reversal and abs(np.angle(np.exp(1j * angle))) < 1e-6:
                     continue  # the identity
-                perm, dist = _match(x @ op.matrix.T, x, d)
-                if dist < tol and not any(np.allclose(op.matrix, o.matrix, atol=1e-3) for o, _ in found):
-                    found.append((op, perm))
+                perm, dist = _match(x @ matrix.T, x, d)
+                if dist < tol and not any(np.allclose(matrix, o.matrix, atol=1e-3) for o, _ in found):
+                    found.append((Operation(matrix, _name(matrix)), perm))
     return found
 
 
