@@ -231,8 +231,32 @@ def load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def kernels():
+    """The CPU family, numpy's SIMD dispatch (baseline + the extensions found) and the BLAS kernels in use:
+    what two machines' runs differ in below the Python level (docs/performance.md, why this machine is
+    slower)."""
+    family = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            family = next(("family " + line.split(":", 1)[1].strip() for line in f if line.startswith("cpu family")), "")
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_baseline__, __cpu_dispatch__, __cpu_features__
+
+        simd = "+".join(list(__cpu_baseline__) + [f for f in __cpu_dispatch__ if __cpu_features__.get(f)])
+    except ImportError:
+        simd = "unknown"
+    from threadpoolctl import threadpool_info
+
+    blas = ", ".join(f"{i['internal_api']} {i.get('architecture', '')}".strip() for i in threadpool_info()
+                     if i.get("user_api") == "blas")
+    return f"CPU {family or 'family unknown'}; numpy SIMD {simd}; BLAS {blas or 'none found'}"
+
+
 def main(quick, repeats):
     print(machine())
+    print(kernels())
     if importlib.util.find_spec("jax_md") is None:
         print("jax-md is not installed: nothing to compare (pip install '.[bench]' installs it).")
         return
