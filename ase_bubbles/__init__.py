@@ -7,8 +7,9 @@ or k/γ.  See :mod:`ase_bubbles.units`.
 ASE imports this package while it loads :mod:`ase.io` (the ``ase.ioformats``
 entry point, :mod:`ase_bubbles.plugin`) — and :mod:`ase.optimize` loads :mod:`ase.io`, so
 this can happen in the middle of ``from ase.optimize import FIRE``: modules imported here
-import neither :mod:`ase.io` nor :mod:`ase.optimize` at import time.  The protocol
-(:func:`relax`, :func:`sweep`, which need ASE's optimisers) is imported when first used.
+import neither :mod:`ase.io` nor :mod:`ase.optimize` at import time.  Every public name is
+imported when first used (``from ase_bubbles import sweep`` as before): the import itself loads
+only :mod:`ase_bubbles.plugin`, no scipy and no kernels.
 
 Public names (``__all__``), each documented on the page of the module that defines it:
 
@@ -25,16 +26,14 @@ Public names (``__all__``), each documented on the page of the module that defin
 
 __version__ = "0.1.0"
 
-from .calculators import MorseWitten, SoftSpheres  # noqa: E402  (registers the calculators with ASE)
-from .chain import make_chain  # noqa: E402
 from .plugin import install as _install  # noqa: E402
-from .system import make_system  # noqa: E402
-from .trap import RadialConfinement  # noqa: E402
 
 _install()  # calculators by name, body forces read back from ASE files (ase_bubbles.plugin)
 
-#: Public names of the protocol layer, imported on first use (module ``__getattr__``, PEP 562).
-_LAZY = {"relax": "protocol.relaxation", "sweep": "protocol.sweep"}
+#: Where each public name is defined: imported on first use (module ``__getattr__``, PEP 562), so
+#: that ``import ase_bubbles`` (and ``ase-bubbles --version``) loads neither scipy nor the kernels.
+_LAZY = {"MorseWitten": "calculators", "SoftSpheres": "calculators", "RadialConfinement": "trap",
+         "make_chain": "chain", "make_system": "system", "relax": "protocol.relaxation", "sweep": "protocol.sweep"}
 
 
 def __getattr__(name):
@@ -45,6 +44,10 @@ def __getattr__(name):
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 
 __all__ = ["MorseWitten", "SoftSpheres", "RadialConfinement", "make_chain", "make_system", "relax", "sweep", "__version__"]

@@ -27,10 +27,9 @@ from importlib import resources
 import numpy as np
 
 from . import __version__
-from .calculators import MODELS
+from .calculators import MODEL_CLASSES
 from .protocol.branches import BRANCH_DEFAULTS
 from .protocol.settings import DEFAULT_FMAX, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, OPTIMIZER_CHOICES
-from .protocol.sweep import SweepError
 from .validation import check_outputs, check_seed, make_folder
 
 #: Exit status of ``ase-bubbles`` (see the module doc).
@@ -162,7 +161,7 @@ def _settings(args, transition_tol, bifurcation_tol=None):
 
 
 def _add_sweep_options(p, required):
-    p.add_argument("--model", choices=sorted(MODELS), default=DEMO["model"],
+    p.add_argument("--model", choices=sorted(MODEL_CLASSES), default=DEMO["model"],
                    help="soft: soft spheres (Durian's bubble model); mw: Morse-Witten bubbles")
     p.add_argument("--n", type=_count, required=required, default=DEMO["n"], help="number of bubbles N")
     p.add_argument("--k", type=_nonnegative, default=None,
@@ -291,7 +290,7 @@ def build_parser():
                        description="Compress a chain from straight for each trap ratio, label every step, "
                                    "locate the transitions and write them to an HDF5 file column by column "
                                    "(a killed run started again skips the finished columns).")
-    p.add_argument("--model", choices=sorted(MODELS), default="mw",
+    p.add_argument("--model", choices=sorted(MODEL_CLASSES), default="mw",
                    help="soft: soft spheres; mw: Morse-Witten bubbles")
     p.add_argument("--n", type=_count, required=True, help="number of bubbles N")
     p.add_argument("--k", required=True, help="trap ratios k/gamma (mw) or k/k_b (soft): 'start:stop:step' "
@@ -364,7 +363,7 @@ def build_parser():
                        description="Trap ratio of a spinning tube, k = (rho_liquid - rho_particle) V omega^2, "
                                    "divided by gamma (mw) or k_b (soft); with --ratio the rpm that gives a "
                                    "ratio; with --length the cap separation in D (docs/units.md).")
-    p.add_argument("--model", choices=sorted(MODELS), default="mw", help="mw: bubbles (k/gamma); soft: k/k_b")
+    p.add_argument("--model", choices=sorted(MODEL_CLASSES), default="mw", help="mw: bubbles (k/gamma); soft: k/k_b")
     _add_lab_options(p, rpm_help="rotation rate of the tube, rpm")
     p.add_argument("--ratio", type=_nonnegative, default=None, help="instead of --rpm: the k/gamma or k/k_b wanted")
     p.add_argument("--length", type=_positive, default=None, help="cap separation in mm, printed as L/D")
@@ -478,7 +477,7 @@ def _check_start(args):
 def _run_sweep(args, out, traj, plot, overwrite=None):
     from .storage import partial_path
     from .system import make_system
-    from .protocol.sweep import sweep
+    from .protocol.sweep import SweepError, sweep
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
@@ -738,11 +737,12 @@ def _run_command(args):
 
 def main(argv=None):
     """Run ``ase-bubbles`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status (:data:`EXIT_CODES`)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)  # --version, --help: done here, nothing heavy imported (docs/performance.md)
     from .protocol.diagram import DiagramError
+    from .protocol.sweep import SweepError
     from .storage import OutputError
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     _branch_settings(parser, args)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning

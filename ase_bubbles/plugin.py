@@ -9,7 +9,9 @@ points of every installed package whenever :mod:`ase.io` (and so ``ase gui``,
 :func:`install`:
 
 - the calculators are registered with ASE under ``soft_spheres`` and
-  ``morse_witten`` (``get_calculator_class('morse_witten')``);
+  ``morse_witten`` (``get_calculator_class('morse_witten')``), each class imported at its first
+  look-up (:class:`LazyCalculators`), so that loading ``ase.io`` imports neither the kernels nor
+  scipy for this package;
 - ``ase.constraints.dict2constraint`` is wrapped so that the record a body force
   (:class:`~ase_bubbles.trap.RadialConfinement`, :class:`~ase_bubbles.gravity.Gravity`)
   writes into its constraint dict is rebuilt; every other dict goes to ASE's own
@@ -20,34 +22,41 @@ points of every installed package whenever :mod:`ase.io` (and so ``ase gui``,
   columns read) instead of the trap taken about bubbles all at the origin; a full row
   (``db.get(id=...)``) gives ASE's own answer, the trap included (:func:`row_constrained_forces`).
 
+Each of the three changes an ASE module; :func:`install` makes it at once if that module is
+loaded, else right after the module's own import (:class:`AfterImport`) — so ``import ase_bubbles``
+imports none of them (``ase.constraints`` loads scipy) and stays fast (``ase-bubbles --version``).
+
 ``import ase_bubbles`` runs :func:`install` too.  The ``ase.plugins`` entry
-point (:data:`__ase_plugins__`) lists the calculators in ``ase info --plugins``
+point (``__ase_plugins__``, built on first access) lists the calculators in ``ase info --plugins``
 (ASE's experimental plugin system of 3.29+, ``ase._4.plugins``).
 """
 
 import sys
 
-import ase.constraints
-import numpy as np
 from ase.utils.plugins import ExternalIOFormat
-
-from .bodyforce import RECORD_KEY, REGISTRY
 
 #: The sweep HDF5 file as an ASE format: ``ase.io.read('run.h5', ':')``, ``ase gui run.h5``
 #: (frames as :func:`ase_bubbles.aseio.sweep_frames` builds them; read only).
 sweep_format = ExternalIOFormat(desc="ase_bubbles sweep (HDF5)", code="+S", module="ase_bubbles.aseio",
                                 ext="h5")
 
+#: The calculators' ASE names and where their classes are (imported at the first look-up).
+CALCULATOR_CLASSES = {"soft_spheres": "ase_bubbles.calculators.softspheres:SoftSpheres",
+                      "morse_witten": "ase_bubbles.calculators.morsewitten:MorseWitten"}
+
 
 def dict2constraint(dct):
     """ASE's ``dict2constraint``, also rebuilding the body forces of ase_bubbles from their record."""
+    from . import gravity, trap  # noqa: F401  (fill the body-force registry)
+    from .bodyforce import RECORD_KEY, REGISTRY
+
     record = dct.get(RECORD_KEY) if isinstance(dct, dict) else None
     if record is not None and record.get("name") in REGISTRY:
         return REGISTRY[record["name"]](**record["kwargs"])
     return _ase_dict2constraint(dct)
 
 
-_ase_dict2constraint = ase.constraints.dict2constraint
+_ase_dict2constraint = None
 
 
 def row_constrained_forces(row):
@@ -58,6 +67,8 @@ def row_constrained_forces(row):
     NaN forces: its true fmax cannot be computed from what was read.  Every other row: ASE's own
     property (the calculator's stored forces plus every constraint's ``adjust_forces``).
     """
+    import numpy as np
+
     from .trap import RadialConfinement
 
     if row._constrained_forces is None and row.get("positions") is None and row.get("forces") is not None \
@@ -69,32 +80,51 @@ def row_constrained_forces(row):
 _ase_constrained_forces = None
 
 
-def install():
-    """Register the calculators, let ASE read the body forces back, guard database rows (idempotent)."""
+class LazyCalculators(dict):
+    """ASE's ``external_calculators`` (name → class), the calculators of ase_bubbles imported at
+    their first look-up (``name in``, ``[name]``: what ``get_calculator_class`` uses)."""
+
+    def __contains__(self, name):
+        return dict.__contains__(self, name) or name in CALCULATOR_CLASSES
+
+    def __missing__(self, name):
+        if name not in CALCULATOR_CLASSES:
+            raise KeyError(name)
+        from importlib import import_module
+
+        module, cls = CALCULATOR_CLASSES[name].split(":")
+        value = self[name] = getattr(import_module(module), cls)
+        return value
+
+
+def _register_calculators(module):
+    """Let ``ase.calculators.calculator`` find the calculators by name (idempotent; never ASE's own names)."""
+    if not hasattr(module, "register_calculator_class"):  # defined right after external_calculators
+        return False
+    if not isinstance(module.external_calculators, LazyCalculators):
+        module.external_calculators = LazyCalculators(module.external_calculators)
+    for name in CALCULATOR_CLASSES:
+        if name not in module.names:
+            module.names.append(name)
+    module.names.sort()
+    return True
+
+
+def _wrap_dict2constraint(module):
+    """Wrap ``ase.constraints.dict2constraint`` (its last definition: False before it exists)."""
     global _ase_dict2constraint
-    from . import gravity, trap  # noqa: F401  (fill the body-force registry)
-    from .calculators import register
-
-    register()
-    current = ase.constraints.dict2constraint
-    if current is not dict2constraint:
-        _ase_dict2constraint = current
-        ase.constraints.dict2constraint = dict2constraint
-    if not _guard_rows():
-        # ase.db.row is being imported (it imports ase.io, which loads this package): guard its rows
-        # at the first import after it is complete — a database backend, imported by ase.db.connect
-        # before any row exists.
-        if not any(isinstance(finder, _RowGuard) for finder in sys.meta_path):
-            sys.meta_path.insert(0, _RowGuard())
+    if not hasattr(module, "dict2constraint"):
+        return False
+    if module.dict2constraint is not dict2constraint:
+        _ase_dict2constraint = module.dict2constraint
+        module.dict2constraint = dict2constraint
+    return True
 
 
-def _guard_rows():
-    """Wrap ``AtomsRow.constrained_forces`` if ``ase.db.row`` can be imported whole; False while it is
-    being imported (circular: ase.db.row imports ase.io, which loads this package)."""
+def _guard_rows(module):
+    """Wrap ``AtomsRow.constrained_forces``; False while ``ase.db.row`` is being imported (circular:
+    ase.db.row imports ase.io, which loads this package)."""
     global _ase_constrained_forces
-    module = sys.modules.get("ase.db.row")
-    if module is None:
-        import ase.db.row as module  # 2 ms
     row_class = getattr(module, "AtomsRow", None)
     if row_class is None or not hasattr(module, "row2dct"):  # the module's last definition
         return False
@@ -105,16 +135,70 @@ def _guard_rows():
     return True
 
 
-class _RowGuard:
-    """A finder that finds nothing: on the first import after ``ase.db.row`` is complete it wraps
-    the rows (:func:`_guard_rows`) and removes itself."""
+#: What :func:`install` changes in ASE, by module: each function takes the module and returns
+#: whether it could (False: the module is not complete yet).
+PATCHES = {"ase.calculators.calculator": _register_calculators, "ase.constraints": _wrap_dict2constraint,
+           "ase.db.row": _guard_rows}
+
+
+class _PatchingLoader:
+    """The loader of a module of :data:`PATCHES`: the module's own loader, then the patch."""
+
+    def __init__(self, loader, finder):
+        self.loader, self.finder = loader, finder
+
+    def create_module(self, spec):
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module):
+        self.loader.exec_module(module)
+        self.finder.apply(module.__name__)
+
+    def __getattr__(self, name):  # get_source, is_package, ... of the module's own loader
+        return getattr(self.loader, name)
+
+
+class AfterImport:
+    """A meta-path finder that finds no module itself: it applies the :data:`PATCHES` still pending
+    once their modules are complete — right after the module's own import, or (a module caught half
+    imported, ``ase.db.row`` importing ``ase.io``) at the next import after it is complete — and
+    removes itself when none is left."""
+
+    def __init__(self, pending):
+        self.pending = set(pending)
+
+    def apply(self, name):
+        if PATCHES[name](sys.modules[name]):
+            self.pending.discard(name)
+        if not self.pending:
+            sys.meta_path[:] = [finder for finder in sys.meta_path if finder is not self]
 
     def find_spec(self, name, path=None, target=None):
-        module = sys.modules.get("ase.db.row")
-        if module is not None and hasattr(module, "row2dct"):
-            sys.meta_path[:] = [finder for finder in sys.meta_path if finder is not self]
-            _guard_rows()
+        for ready in [n for n in self.pending if n in sys.modules]:
+            self.apply(ready)
+        if name not in self.pending:
+            return None
+        for finder in sys.meta_path:
+            if finder is not self and hasattr(finder, "find_spec"):
+                spec = finder.find_spec(name, path, target)
+                if spec is not None:
+                    if hasattr(spec.loader, "exec_module"):
+                        spec.loader = _PatchingLoader(spec.loader, self)
+                    return spec
         return None
+
+
+def install():
+    """Register the calculators, let ASE read the body forces back, guard database rows (idempotent):
+    in each ASE module now if it is loaded, else once it is (:class:`AfterImport`)."""
+    pending = {name for name, patch in PATCHES.items() if name not in sys.modules or not patch(sys.modules[name])}
+    finder = next((f for f in sys.meta_path if isinstance(f, AfterImport)), None)
+    if finder is not None:
+        finder.pending = pending
+        if not pending:
+            sys.meta_path.remove(finder)
+    elif pending:
+        sys.meta_path.insert(0, AfterImport(pending))
 
 
 def _plugins():
@@ -123,8 +207,12 @@ def _plugins():
     except ImportError:  # ASE before 3.29: no plugin listing
         return set()
     citation = "Compression of a line of spheres or bubbles in a transverse confining potential"
-    return {CalculatorPlugin(name, citation=citation, implementation=f"ase_bubbles.calculators.{cls}")
-            for name, cls in (("soft_spheres", "SoftSpheres"), ("morse_witten", "MorseWitten"))}
+    return {CalculatorPlugin(name, citation=citation, implementation=f"ase_bubbles.calculators.{path.split(':')[1]}")
+            for name, path in CALCULATOR_CLASSES.items()}
 
 
-__ase_plugins__ = _plugins()
+def __getattr__(name):
+    if name == "__ase_plugins__":  # ase._4.plugins imports scipy: built when ASE asks (ase info --plugins)
+        value = globals()[name] = _plugins()
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

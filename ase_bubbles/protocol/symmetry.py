@@ -23,7 +23,6 @@ Units: lengths in D.  Matching uses :func:`scipy.optimize.linear_sum_assignment`
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..recent import Recent
 
@@ -68,6 +67,8 @@ def _offsets(positions, length, axis):
 
 def _match(image, target, diameters=None):
     """Permutation p (image[i] pairs with target[p[i]]) minimising the squared distances, and the largest one."""
+    from scipy.optimize import linear_sum_assignment  # here: the CLI's parser imports this module (no scipy)
+
     cost = ((image[:, None, :] - target[None, :, :]) ** 2).sum(axis=2)
     if diameters is not None:
         cost = cost + 1e6 * (np.abs(diameters[:, None] - diameters[None, :]) > 1e-9)
