@@ -327,6 +327,39 @@ def test_a_calculator_refuses_a_cylinder_narrower_than_its_largest_bubble():
             atoms.get_forces()
 
 
+@pytest.mark.parametrize("model", ["soft", "mw"])
+def test_the_cylinder_is_checked_once_per_system_and_again_after_a_change(model, monkeypatch):
+    """Force calls that move the bubbles reuse the checked wall; new diameters, a new cell or a new
+    ``cylinder_diameter`` are checked again, with the same error."""
+    import numpy as np
+
+    from ase_bubbles import make_system
+    from ase_bubbles.calculators import base
+
+    calls = []   # checks against the bubbles (the parameter alone is checked by set())
+    check = base.check_cylinder_diameter
+    monkeypatch.setattr(base, "check_cylinder_diameter",
+                        lambda *a, **k: ("largest" in k and calls.append(k)) or check(*a, **k))
+    atoms = make_system(model, 3, 0.4, length=2.9, cylinder_diameter=1.5)
+    calc, start = atoms.calc, len(calls)
+    for step in range(4):
+        atoms.positions[:, 0] += 0.01 * (-1) ** step
+        atoms.get_forces()
+        calc.probe(atoms.positions + 0.001)
+    assert len(calls) - start == 1            # once for the first calculation; moves and probes reuse it
+    atoms.set_cell(atoms.cell.array * [[1.1], [1.1], [1.0]])
+    atoms.get_forces()
+    assert len(calls) - start == 2            # the cell moves the axis: checked again
+    if model == "soft":                       # Morse–Witten bubbles are monodisperse
+        atoms.arrays["diameters"] = np.array([1.0, 1.6, 1.0])
+        with pytest.raises(ValueError, match=r"cylinder_diameter .* must lie in \(1.6, inf\), got 1.5"):
+            atoms.get_forces()
+        atoms.arrays["diameters"] = np.ones(3)
+    calc.set(cylinder_diameter=0.9)
+    with pytest.raises(ValueError, match=r"cylinder_diameter .* must lie in \(1, inf\), got 0.9"):
+        atoms.get_forces()
+
+
 def test_a_trap_on_missing_bubbles_names_them_in_get_forces_too():
     from ase_bubbles import RadialConfinement, make_system
 

@@ -131,3 +131,43 @@ def test_operation_names_are_canonical():
     assert operation("mirror", np.radians(210.0)).name == "mirror at 30°"  # the same line as 30°
     assert operation("mirror", np.radians(-60.0), True).name == "mirror at 120° + reversal"
     assert operation("rotation", np.radians(-90.0)).name == "rotation 270°"
+
+
+@pytest.mark.parametrize("build", [lambda: ideal.straight_chain(6), lambda: ideal.zipper(10),
+                                   lambda: ideal.twisted_zipper(10)])
+def test_parity_and_broken_symmetry_take_the_symmetries_already_found(build):
+    """Passing ``operations=symmetries(...)`` gives what each function finds by itself."""
+    from ase_bubbles.protocol.symmetry import broken_symmetry
+
+    pos, length = state(build())
+    rng = np.random.default_rng(3)
+    ops = symmetries(pos, length, (0.0, 0.0))
+    for mode in rng.normal(size=(4, *pos.shape)):
+        parity, op = mode_parity(mode, pos, length, (0.0, 0.0))
+        given = mode_parity(mode, pos, length, (0.0, 0.0), operations=ops)
+        assert given[0] == parity and getattr(given[1], "name", None) == getattr(op, "name", None)
+        assert broken_symmetry(mode, pos, length, (0.0, 0.0), operations=ops) == broken_symmetry(mode, pos, length,
+                                                                                                  (0.0, 0.0))
+
+
+def test_a_pitchfork_finds_the_symmetries_of_its_state_once(monkeypatch):
+    """Soft N = 6, k/k_b = 0.1: one pitchfork (the zig-zag buckling of the straight chain, odd under the
+    half turn and the reversal); its classification searches the state's symmetries once and passes
+    them to the parity and to the name of what breaks."""
+    from ase_bubbles.protocol import bifurcations
+    from ase_bubbles.protocol.sweep import sweep
+    from ase_bubbles.system import make_system
+
+    found, passed = [], []
+    real = bifurcations.symmetries
+    monkeypatch.setattr(bifurcations, "symmetries", lambda *a, **k: found.append(real(*a, **k)) or found[-1])
+    for name in ("mode_parity", "broken_symmetry"):
+        wrapped = getattr(bifurcations, name)
+        monkeypatch.setattr(bifurcations, name, lambda *a, _f=wrapped, _n=name, **k:
+                            passed.append((_n, k.get("operations"))) or _f(*a, **k))
+    l_c = 6 - 0.1 / (2 + 2 * np.cos(np.pi / 6) + 0.1) * 7  # docs/theory.md: the soft buckling length
+    result = sweep(make_system("soft", 6, 0.1), start=l_c + 0.08, to=l_c - 0.07, step=0.05, bifurcation_tol=1e-6)
+    assert list(result.bifurcation_kind) == ["pitchfork"]
+    assert list(result.data["bifurcation_symmetry"]) == ["rotation 180°, reversal"]
+    assert len(found) == 1 and [n for n, _ in passed] == ["mode_parity", "broken_symmetry"]
+    assert all(ops is found[0] for _, ops in passed)

@@ -40,8 +40,14 @@ from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
 WALL_PARAMETERS = {"caps": None, "cylinder_diameter": None}
 
 
+#: :meth:`BubbleCalculator.cylinder` not checked yet for the calculated atoms.
+_UNCHECKED = object()
+
+
 class BubbleCalculator(Calculator):
     """Base class: validates the geometry and dispatches to :meth:`compute`."""
+
+    _cylinder = _UNCHECKED  # the checked cylinder of self.atoms (BubbleCalculator.cylinder)
 
     implemented_properties = ["energy", "free_energy", "forces", "cap_forces", "contacts", "contact_pairs"]
     #: Name under which ASE knows the calculator (``get_calculator_class``), also written to files.
@@ -87,12 +93,27 @@ class BubbleCalculator(Calculator):
         """``(axis (2,), D_c)`` in D of the cylinder wall around ``atoms``' axis, or None.
 
         Raises ``ValueError`` if the cylinder is not wider than the largest bubble of ``atoms``.
+        For the calculated atoms (``self.atoms``: every force call and probe) it is checked once per
+        system — again after a change of the parameters, the diameters or the cell
+        (:meth:`calculate`), not on every force call.
         """
+        if atoms is self.atoms and self._cylinder is not _UNCHECKED:
+            return self._cylinder
         diameter = self.parameters.get("cylinder_diameter")
         if diameter is None:
-            return None
-        check_cylinder_diameter(diameter, largest=bubble_diameters(atoms).max())
-        return cell_axis(atoms), float(diameter)
+            found = None
+        else:
+            check_cylinder_diameter(diameter, largest=bubble_diameters(atoms).max())
+            axis = cell_axis(atoms)
+            axis.flags.writeable = False  # shared by every call until the system changes
+            found = axis, float(diameter)
+        if atoms is self.atoms:
+            self._cylinder = found
+        return found
+
+    def reset(self):
+        super().reset()
+        self._cylinder = _UNCHECKED  # checked again at the next calculation
 
     @staticmethod
     def cap_loads(loads, ends):
@@ -127,6 +148,8 @@ class BubbleCalculator(Calculator):
         # use_cache=False (__init__) stops get_property from making one too.
         if atoms is not None:
             self.atoms = atoms.copy()
+        if any(change != "positions" for change in system_changes):
+            self._cylinder = _UNCHECKED  # diameters ("numbers") or cell changed: check the wall again
         if len(self.atoms) < 1:
             raise ValueError("atoms must contain at least one bubble")
         positions = check_positions(self.atoms.positions)

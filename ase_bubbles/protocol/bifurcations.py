@@ -56,7 +56,7 @@ from scipy.optimize import brentq
 from ..caps import cap_separation, cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from .stability import dense_affordable, hessian, lowest_mode, reduced_jacobian
-from .symmetry import broken_symmetry, mode_parity
+from .symmetry import broken_symmetry, mode_parity, symmetries
 from .transitions import classify_atoms
 from ..validation import check_number
 
@@ -306,13 +306,14 @@ def _event(atoms, branch, upper, lower, params, landed=None):
                            mode, _label(atoms, xu, upper, params), after, "", xu, x_after)
     xl = branch.states[lower]
     ll = branch.value(lower)[0]
-    parity, _ = mode_parity(mode, xu, upper, branch.axis, diameters=bubble_diameters(atoms))
+    operations = symmetries(xu, upper, branch.axis, diameters=bubble_diameters(atoms))  # found once, used twice
+    parity, _ = mode_parity(mode, xu, upper, branch.axis, operations=operations)
     symmetry = ""
     if iu > 1e-9 and iu > 1e-6 * abs(lu):
         kind = "complex pair"
     elif parity < ODD:
         kind = "pitchfork"
-        symmetry = broken_symmetry(mode, xu, upper, branch.axis, diameters=bubble_diameters(atoms), odd=ODD)
+        symmetry = broken_symmetry(mode, xu, upper, branch.axis, odd=ODD, operations=operations)
     else:
         kind = "crossing"
     return Bifurcation(0.5 * (upper + lower), (upper, lower), kind, (lu, ll), iu, mode,

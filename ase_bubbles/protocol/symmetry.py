@@ -178,17 +178,20 @@ def image(op, perm, vectors):
     return out
 
 
-def mode_parity(mode, positions, length, axis, tol=1e-4, diameters=None):
+def mode_parity(mode, positions, length, axis, tol=1e-4, diameters=None, operations=None):
     """The most negative overlap ⟨g v, v⟩/⟨v, v⟩ of a mode with its images under the state's symmetries.
 
     −1: the mode is odd under some symmetry ``g`` of the state (moving along it breaks
     that symmetry — a pitchfork); +1: even under every symmetry found (or the state
-    has none).  Returns ``(parity, Operation or None)``.
+    has none).  ``operations``: the state's :func:`symmetries` if already found (at ``tol``).
+    Returns ``(parity, Operation or None)``.
     """
     v = np.asarray(mode, dtype=float).reshape(-1, 3)
     norm = float(np.vdot(v, v))
     best, which = 1.0, None
-    for op, perm in symmetries(positions, length, axis, tol, diameters):
+    if operations is None:
+        operations = symmetries(positions, length, axis, tol, diameters)
+    for op, perm in operations:
         overlap = float(np.vdot(image(op, perm, v), v)) / norm
         if overlap < best:
             best, which = overlap, op
@@ -331,7 +334,7 @@ def _canonical_order(op):
     return (bool(op.matrix[2, 2] < 0), bool(np.linalg.det(xy) < 0), angle)
 
 
-def broken_symmetry(mode, positions, length, axis, tol=1e-4, diameters=None, odd=-0.5):
+def broken_symmetry(mode, positions, length, axis, tol=1e-4, diameters=None, odd=-0.5, operations=None):
     """The canonical name of what a mode breaks: every symmetry operation of the state under which the
     mode is odd (⟨g v, v⟩/⟨v, v⟩ < ``odd``), in a fixed order (:func:`_canonical_order`), joined by ', ';
     '' if none.
@@ -341,13 +344,16 @@ def broken_symmetry(mode, positions, length, axis, tol=1e-4, diameters=None, odd
     on which of two equal overlaps round-off made the smaller.  For a state on the axis, invariant
     under every rotation, the mirrors are left out: whether a transverse mode is odd under the mirror
     that :func:`symmetries` lists as the representative depends on the mode's azimuth, which the
-    degenerate pair leaves to round-off.  Lengths in D.
+    degenerate pair leaves to round-off.  ``operations``: the state's :func:`symmetries` if already
+    found (at ``tol``).  Lengths in D.
     """
     v = np.asarray(mode, dtype=float).reshape(-1, 3)
     norm = float(np.vdot(v, v))
     x = _offsets(positions, length, axis)
     on_axis = np.hypot(x[:, 0], x[:, 1]).max() < tol  # every rotation: a transverse mode has any azimuth,
-    found = [op for op, perm in symmetries(positions, length, axis, tol, diameters)  # so no mirror is named
+    if operations is None:
+        operations = symmetries(positions, length, axis, tol, diameters)
+    found = [op for op, perm in operations  # so no mirror is named
              if not (on_axis and np.linalg.det(op.matrix[:2, :2]) < 0)
              and float(np.vdot(image(op, perm, v), v)) / norm < odd]
     return ", ".join(op.name for op in sorted(found, key=_canonical_order))
