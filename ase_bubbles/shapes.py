@@ -14,8 +14,11 @@ facet radius of docs/theory.md: Validity), so the facet is the cone θ < θ_c, w
 found as the closest approach of field and plane along the contact's own
 profile (the other contacts' smooth background held at its value at u_c).
 
-Lengths of the returned meshes are in D.
+Lengths of the returned meshes are in D.  Files: :func:`write_meshes` by suffix — OBJ (no
+dependency), VTU for ParaView, PLY and STL through meshio (the ``mesh`` extra).
 """
+
+import os
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -110,6 +113,59 @@ def write_obj(path, meshes):
             out.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices)
             out.writelines(f"f {a + base} {b + base} {c + base}\n" for a, b, c in faces)
             base += len(vertices)
+    return path
+
+
+#: Mesh files by suffix: Wavefront OBJ by the hand-written :func:`write_obj` (no dependency); VTU
+#: (ParaView), PLY and STL through meshio (the ``mesh`` extra, :func:`write_meshes`).
+MESH_FORMATS = {".obj": "obj", ".vtu": "vtu", ".ply": "ply", ".stl": "stl"}
+
+
+def mesh_format(path):
+    """The format :func:`write_meshes` writes ``path`` in (from its suffix), checked before any work.
+
+    Raises ``ValueError`` naming the suffix and the allowed ones, or saying how to install meshio if
+    the format needs it and it is missing.
+    """
+    suffix = os.path.splitext(os.fspath(path))[1].lower()
+    if suffix not in MESH_FORMATS:
+        raise ValueError(f"{os.fspath(path)!r}: a mesh file needs one of the suffixes {', '.join(MESH_FORMATS)}, "
+                         + (f"got {suffix!r}" if suffix else "got none"))
+    if MESH_FORMATS[suffix] != "obj":
+        try:
+            import meshio  # noqa: F401
+        except ImportError:
+            raise ValueError(f"writing {suffix} meshes needs meshio: pip install \"ase-bubbles[mesh]\" (or write .obj, "
+                             "which needs nothing)") from None
+    return MESH_FORMATS[suffix]
+
+
+def write_meshes(path, meshes):
+    """Write meshes [(vertices (V, 3) in D, faces (F, 3)), ...] as one file, the format by suffix.
+
+    ``.obj``: :func:`write_obj` (one object per bubble).  ``.vtu`` (ParaView), ``.ply``, ``.stl``:
+    through meshio (the ``mesh`` extra), one triangle surface of every bubble with the bubble's index
+    as the point data ``bubble`` (VTU, PLY) and the cell data ``bubble`` (VTU; PLY and STL keep no
+    cell data, STL no point data either).  Written atomically; lengths in D.  Raises ``ValueError``
+    (:func:`mesh_format`) before writing for a suffix of no mesh format, or without meshio.
+    """
+    kind = mesh_format(path)
+    if kind == "obj":
+        return write_obj(path, meshes)
+    import meshio
+
+    from .storage import atomic_write
+
+    starts = np.cumsum([0] + [len(v) for v, _ in meshes])
+    points = np.concatenate([np.asarray(v, dtype=float) for v, _ in meshes])
+    cells = np.concatenate([np.asarray(f) + start for (_, f), start in zip(meshes, starts)]).astype(np.int32)
+    per_point = np.repeat(np.arange(len(meshes), dtype=np.int32), np.diff(starts))
+    per_cell = np.repeat(np.arange(len(meshes), dtype=np.int32), [len(f) for _, f in meshes])
+    mesh = meshio.Mesh(points, [("triangle", cells)],
+                       point_data={} if kind == "stl" else {"bubble": per_point},
+                       cell_data={"bubble": [per_cell]} if kind == "vtu" else {})
+    with atomic_write(path) as tmp:
+        meshio.write(tmp, mesh, file_format=kind, **({"binary": True} if kind == "stl" else {}))
     return path
 
 
