@@ -101,4 +101,4 @@ def test_without_meshio_the_error_says_how_to_install_it_and_obj_still_works(tmp
     assert os.listdir(tmp_path) == []                                        # refused before writing
     assert mesh_format("b.OBJ") == "obj"
     write_meshes(str(tmp_path / "b.obj"), meshes)
-    assert open(tmp_path / "b.obj").read().count("\nv ") == 100
+    assert (tmp_path / "b.obj").read_text().count("\nv ") == 100
