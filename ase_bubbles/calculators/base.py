@@ -40,14 +40,10 @@ from ..walls import cap_planes, check_caps, check_cylinder_diameter, is_flat
 WALL_PARAMETERS = {"caps": None, "cylinder_diameter": None}
 
 
-#: :meth:`BubbleCalculator.cylinder` not checked yet for the calculated atoms.
-_UNCHECKED = object()
-
-
 class BubbleCalculator(Calculator):
     """Base class: validates the geometry and dispatches to :meth:`compute`."""
 
-    _cylinder = _UNCHECKED  # the checked cylinder of self.atoms (BubbleCalculator.cylinder)
+    _cylinder = None  # (the checked cylinder of self.atoms,), None before the check (BubbleCalculator.cylinder)
 
     implemented_properties = ["energy", "free_energy", "forces", "cap_forces", "contacts", "contact_pairs"]
     #: Name under which ASE knows the calculator (``get_calculator_class``), also written to files.
@@ -97,8 +93,8 @@ class BubbleCalculator(Calculator):
         system — again after a change of the parameters, the diameters or the cell
         (:meth:`calculate`), not on every force call.
         """
-        if atoms is self.atoms and self._cylinder is not _UNCHECKED:
-            return self._cylinder
+        if atoms is self.atoms and self._cylinder is not None:
+            return self._cylinder[0]
         diameter = self.parameters.get("cylinder_diameter")
         if diameter is None:
             found = None
@@ -108,12 +104,12 @@ class BubbleCalculator(Calculator):
             axis.flags.writeable = False  # shared by every call until the system changes
             found = axis, float(diameter)
         if atoms is self.atoms:
-            self._cylinder = found
+            self._cylinder = (found,)
         return found
 
     def reset(self):
         super().reset()
-        self._cylinder = _UNCHECKED  # checked again at the next calculation
+        self._cylinder = None  # checked again at the next calculation
 
     @staticmethod
     def cap_loads(loads, ends):
@@ -149,7 +145,7 @@ class BubbleCalculator(Calculator):
         if atoms is not None:
             self.atoms = atoms.copy()
         if any(change != "positions" for change in system_changes):
-            self._cylinder = _UNCHECKED  # diameters ("numbers") or cell changed: check the wall again
+            self._cylinder = None  # diameters ("numbers") or cell changed: check the wall again
         if len(self.atoms) < 1:
             raise ValueError("atoms must contain at least one bubble")
         positions = check_positions(self.atoms.positions)
