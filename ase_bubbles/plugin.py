@@ -191,7 +191,10 @@ class AfterImport:
 def install():
     """Register the calculators, let ASE read the body forces back, guard database rows (idempotent):
     in each ASE module now if it is loaded, else once it is (:class:`AfterImport`)."""
-    pending = {name for name, patch in PATCHES.items() if name not in sys.modules or not patch(sys.modules[name])}
+    pending = set()
+    for name, patch in PATCHES.items():
+        if name not in sys.modules or not patch(sys.modules[name]):  # not loaded, or caught half imported
+            pending.add(name)
     finder = next((f for f in sys.meta_path if isinstance(f, AfterImport)), None)
     if finder is not None:
         finder.pending = pending

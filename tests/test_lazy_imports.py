@@ -71,12 +71,14 @@ def test_ase_io_loads_the_plugin_but_not_the_kernels_until_a_calculator_is_asked
     loaded, same, fresh = run_python(
         "import json, sys\n"
         "import ase.io\n"
-        "before = sorted(m for m in ('ase_bubbles.kernels', 'ase_bubbles.calculators.morsewitten') if m in sys.modules)\n"
+        "heavy = ('ase_bubbles.kernels', 'ase_bubbles.calculators.morsewitten')\n"
+        "before = sorted(m for m in heavy if m in sys.modules)\n"
         "from ase.calculators.calculator import get_calculator_class, names\n"
         "cls = get_calculator_class('morse_witten')\n"
         "from ase_bubbles.calculators import MorseWitten, SoftSpheres\n"
         "same = [cls is MorseWitten, get_calculator_class('soft_spheres') is SoftSpheres,\n"
-        "        'morse_witten' in names, 'ase_bubbles.kernels' in sys.modules, 'ase-bubbles' in ase.io.formats.ioformats]\n"
+        "        'morse_witten' in names, 'ase_bubbles.kernels' in sys.modules,\n"
+        "        'ase-bubbles' in ase.io.formats.ioformats]\n"
         "from ase.calculators.calculator import register_calculator_class\n"
         "register_calculator_class('another_plugin', dict)   # another package registering after this one\n"
         "print(json.dumps([before, same, get_calculator_class('another_plugin') is dict]))")

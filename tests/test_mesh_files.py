@@ -87,7 +87,8 @@ def test_a_mesh_file_read_back_is_the_meshes_closed_with_their_volume(suffix, ch
 
 def test_a_suffix_of_no_mesh_format_is_refused_naming_it_and_the_allowed_ones(tmp_path):
     for name, got in (("bubbles.gltf", "got '.gltf'"), ("bubbles", "got none")):
-        with pytest.raises(ValueError, match=rf"a mesh file needs one of the suffixes \.obj, \.vtu, \.ply, \.stl, {got}"):
+        allowed = r"\.obj, \.vtu, \.ply, \.stl"
+        with pytest.raises(ValueError, match=rf"a mesh file needs one of the suffixes {allowed}, {got}"):
             write_meshes(str(tmp_path / name), [])
     assert os.listdir(tmp_path) == []
 
