@@ -349,10 +349,10 @@ def broken_symmetry(mode, positions, length, axis, tol=1e-4, diameters=None, odd
     """
     v = np.asarray(mode, dtype=float).reshape(-1, 3)
     norm = float(np.vdot(v, v))
-    x = _offsets(positions, length, axis)
-    on_axis = np.hypot(x[:, 0], x[:, 1]).max() < tol  # every rotation: a transverse mode has any azimuth,
     if operations is None:
         operations = symmetries(positions, length, axis, tol, diameters)
+    x = _offsets(positions, length, axis)
+    on_axis = np.hypot(x[:, 0], x[:, 1]).max() < tol  # every rotation: a transverse mode has any azimuth,
     found = [op for op, perm in operations  # so no mirror is named
              if not (on_axis and np.linalg.det(op.matrix[:2, :2]) < 0)
              and float(np.vdot(image(op, perm, v), v)) / norm < odd]
