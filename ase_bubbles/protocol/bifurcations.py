@@ -53,8 +53,9 @@ import scipy.linalg
 from ase.calculators.calculator import CalculationFailed
 from scipy.optimize import brentq
 
-from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..caps import cell_axis
 from ..chain import bubble_diameters
+from .parameters import CAP_SEPARATION
 from .stability import dense_affordable, hessian, lowest_mode, reduced_jacobian
 from .symmetry import broken_symmetry, mode_parity
 from .transitions import classify_atoms
@@ -131,7 +132,7 @@ def aligned_displacement(a, b, axis):
     return float(np.sqrt(((align(a, b, axis) - b) ** 2).sum(axis=1)).max())
 
 
-def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf):
+def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf, parameter=CAP_SEPARATION):
     """Newton's method on the forces: the equilibrium of the branch nearest the predictor, stable or a saddle.
 
     ``correct(target, predicted)`` sets L = ``target`` (D) and the positions to
@@ -146,12 +147,13 @@ def branch_corrector(atoms, fmax=1e-8, max_iterations=12, max_correction=np.inf)
     largest force is ≤ ``fmax`` (force unit); False if that takes more than
     ``max_iterations`` steps, an iteration does not halve the largest force (no
     Newton convergence: not this branch's basin), the state moves farther than
-    ``max_correction`` (D) from the predictor, or the calculator fails.
+    ``max_correction`` (D) from the predictor, or the calculator fails.  ``parameter``: what ``target``
+    is a value of (:mod:`ase_bubbles.protocol.parameters`; default L, or k at fixed L).
     """
     from .optimize import largest_force
 
     def correct(target, predicted):
-        set_cap_separation(atoms, target)
+        parameter.set(atoms, target)
         x0 = np.array(predicted, dtype=float)
         atoms.positions = x0
         try:
@@ -185,8 +187,9 @@ class _Branch:
     ``max_correction`` (D) of the predictor; otherwise the step is halved.
     """
 
-    def __init__(self, atoms, correct, length, positions, direction, max_correction, behind=None):
-        self.atoms, self.correct, self.direction = atoms, correct, direction
+    def __init__(self, atoms, correct, length, positions, direction, max_correction, behind=None,
+                 parameter=CAP_SEPARATION):
+        self.atoms, self.correct, self.direction, self.parameter = atoms, correct, direction, parameter
         self.axis = cell_axis(atoms)
         self.max_correction = max_correction
         self.start = float(length)
@@ -194,6 +197,11 @@ class _Branch:
         if behind is not None:  # an earlier state of the same branch, for the secant predictor
             self.states[float(behind[0])] = align(np.asarray(behind[1], dtype=float), self.states[self.start], self.axis)
         self.values = {}
+
+    def cap(self, length):
+        """The cap separation (D) of the state at ``length`` (a value of the parameter): ``length`` itself
+        for a sweep in L, the fixed L of the atoms for one in k (the reversal symmetry z → L − z needs it)."""
+        return length if self.parameter is CAP_SEPARATION else float(self.atoms.cell[2, 2])
 
     def _upstream(self, length):
         return sorted((L for L in self.states if (L - length) * self.direction < 0),
@@ -215,8 +223,7 @@ class _Branch:
         x = self.states[near[0]].copy()
         if len(near) == 2 and abs(near[0] - near[1]) <= 4 * abs(length - near[0]):
             return x + (x - self.states[near[1]]) * (length - near[0]) / (near[0] - near[1])
-        x[:, 2] *= length / near[0]
-        return x
+        return self.parameter.stretched(x, near[0], length)
 
     def relax(self, length):
         """Corrected state at ``length`` (D), or None if the branch was not found there.
@@ -235,7 +242,7 @@ class _Branch:
         length = float(length)
         if length not in self.values:
             self.atoms.positions = self.states[length]
-            set_cap_separation(self.atoms, length)
+            self.parameter.set(self.atoms, length)
             self.values[length] = critical_eigenvalue(self.atoms)
         return self.values[length]
 
@@ -286,9 +293,9 @@ class _Lost(RuntimeError):
     """The continuation found no state of the branch at this L."""
 
 
-def _label(atoms, positions, length, params):
+def _label(atoms, positions, length, params, parameter=CAP_SEPARATION):
     atoms.positions = positions
-    set_cap_separation(atoms, length)
+    parameter.set(atoms, length)
     return classify_atoms(atoms, params).label
 
 
@@ -301,22 +308,24 @@ def _event(atoms, branch, upper, lower, params, landed=None):
     lu, iu, mode = branch.value(upper)
     if landed is not None:
         L_after, x_after = landed
-        after = _label(atoms, x_after, L_after, params)
+        after = _label(atoms, x_after, L_after, params, branch.parameter)
         return Bifurcation(0.5 * (upper + lower), (upper, lower), "fold", (lu, critical_eigenvalue(atoms)[0]), iu,
-                           mode, _label(atoms, xu, upper, params), after, "", xu, x_after)
+                           mode, _label(atoms, xu, upper, params, branch.parameter), after, "", xu, x_after)
     xl = branch.states[lower]
     ll = branch.value(lower)[0]
-    parity, _ = mode_parity(mode, xu, upper, branch.axis, diameters=bubble_diameters(atoms))
+    parity, _ = mode_parity(mode, xu, branch.cap(upper), branch.axis, diameters=bubble_diameters(atoms))
     symmetry = ""
     if iu > 1e-9 and iu > 1e-6 * abs(lu):
         kind = "complex pair"
     elif parity < ODD:
         kind = "pitchfork"
-        symmetry = broken_symmetry(mode, xu, upper, branch.axis, diameters=bubble_diameters(atoms), odd=ODD)
+        symmetry = broken_symmetry(mode, xu, branch.cap(upper), branch.axis, diameters=bubble_diameters(atoms),
+                                   odd=ODD)
     else:
         kind = "crossing"
     return Bifurcation(0.5 * (upper + lower), (upper, lower), kind, (lu, ll), iu, mode,
-                       _label(atoms, xu, upper, params), _label(atoms, xl, lower, params), symmetry, xu, xl)
+                       _label(atoms, xu, upper, params, branch.parameter),
+                       _label(atoms, xl, lower, params, branch.parameter), symmetry, xu, xl)
 
 
 #: A branch end is confirmed if the recorded state after it lies farther than this (D) from the
@@ -331,11 +340,11 @@ def _jumped(atoms, correct, branch, end, lo, landed, tol, eig_tol):
     The recorded state ``landed`` at ``lo`` is continued back to ``end``: if it arrives at the branch's own
     state there (to 1e-3 D), it is the same branch and there is no fold.
     """
-    reverse = _Branch(atoms, correct, lo, landed, -branch.direction, branch.max_correction)
+    reverse = _Branch(atoms, correct, lo, landed, -branch.direction, branch.max_correction,
+                      parameter=branch.parameter)
     if reverse.follow(end, tol, -np.inf) is None:
         return aligned_displacement(reverse.states[end], branch.states[end], branch.axis) > 1e-3
-    stretched = branch.states[end].copy()
-    stretched[:, 2] *= lo / end
+    stretched = branch.parameter.stretched(branch.states[end], end, lo)
     return aligned_displacement(stretched, landed, branch.axis) > LANDING
 
 
@@ -370,28 +379,29 @@ def _search(atoms, correct, branch, hi, lo, recorded, tol, eig_tol, params):
     try:
         a, b = _root(branch, a, b, tol)
     except ValueError:  # brentq: no sign change left (λ within rounding of zero at the upper end)
-        warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: λ does not change sign "
-                      "in the final bracket", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"bifurcation between {branch.parameter.name} = {hi:.6g} and {lo:.6g} not located: λ does not "
+                      "change sign in the final bracket", RuntimeWarning, stacklevel=3)
         return None, False
     except _Lost as exc:
         # the branch ends inside the bracket, before λ reaches zero on it: locate that end (a fold)
         end = _branch_end(branch, a, exc.args[0], tol)
         if end is not None and _jumped(atoms, correct, branch, end[0], lo, recorded, tol, eig_tol):
             return _event(atoms, branch, *end, params, landed=(lo, recorded)), False
-        if end is not None and _stable(atoms, recorded, lo, eig_tol):
+        if end is not None and _stable(atoms, recorded, lo, eig_tol, branch.parameter):
             # the reverse continuation joins the recorded state to the branch: the corrector only failed at
             # a kink of the forces (a contact opening or closing), and λ ≥ 0 at both ends of the branch
             return None, False
-        warnings.warn(f"bifurcation between L = {hi:.6g} and {lo:.6g} D not located: the continuation lost "
-                      f"the branch at L = {exc.args[0]:.9g} D", RuntimeWarning, stacklevel=3)
+        name = branch.parameter.name
+        warnings.warn(f"bifurcation between {name} = {hi:.6g} and {lo:.6g} not located: the continuation lost "
+                      f"the branch at {name} = {exc.args[0]:.9g}", RuntimeWarning, stacklevel=3)
         return None, False
     return _event(atoms, branch, a, b, params), False
 
 
-def _stable(atoms, positions, length, eig_tol):
-    """Is the state ``positions`` at ``length`` (D) stable (λ ≥ −``eig_tol``, force per D)?"""
+def _stable(atoms, positions, length, eig_tol, parameter=CAP_SEPARATION):
+    """Is the state ``positions`` at ``length`` (D; a value of ``parameter``) stable (λ ≥ −``eig_tol``, force per D)?"""
     atoms.positions = positions
-    set_cap_separation(atoms, length)
+    parameter.set(atoms, length)
     return critical_eigenvalue(atoms)[0] >= -eig_tol
 
 
@@ -409,7 +419,7 @@ def _branch_end(branch, found, lost, tol):
 
 
 def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFAULT_EIG_TOL,
-                        max_correction=DEFAULT_MAX_CORRECTION, fmax=1e-8, params=None):
+                        max_correction=DEFAULT_MAX_CORRECTION, fmax=1e-8, params=None, parameter=CAP_SEPARATION):
     """Locate every loss of stability between consecutive recorded states of a sweep.
 
     The branch through each recorded state is continued towards the next recorded
@@ -437,6 +447,10 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
         Force tolerance of the corrector (force unit).
     params : ase_bubbles.structures.ClassifierParams, optional
         Classifier thresholds of the labels.
+    parameter : parameter object, optional
+        What the path varies (:mod:`ase_bubbles.protocol.parameters`): L (default) or k at fixed L;
+        ``lengths``, ``tol`` and the located values are then values of k (force per D), the branch
+        continued in k with the predictor of :meth:`~ase_bubbles.protocol.parameters.TrapStiffness.stretched`.
 
     Returns
     -------
@@ -448,24 +462,24 @@ def locate_bifurcations(atoms, lengths, positions, tol=DEFAULT_TOL, eig_tol=DEFA
     eig_tol = check_number("eig_tol (force/D)", eig_tol, low=0.0)
     max_correction = check_number("max_correction (D)", max_correction, low=0.0, low_open=True)
     lengths = np.asarray(lengths, dtype=float)
-    correct = branch_corrector(atoms, fmax, max_correction=2 * max_correction)
+    correct = branch_corrector(atoms, fmax, max_correction=2 * max_correction, parameter=parameter)
     found, smooth = [], False
     for s in range(1, len(lengths)):
         hi, lo = float(lengths[s - 1]), float(lengths[s])
         if hi == lo:
             continue
         behind = (lengths[s - 2], positions[s - 2]) if smooth else None
-        branch = _Branch(atoms, correct, hi, positions[s - 1], np.sign(lo - hi), max_correction, behind)
+        branch = _Branch(atoms, correct, hi, positions[s - 1], np.sign(lo - hi), max_correction, behind, parameter)
         try:
             event, smooth = _search(atoms, correct, branch, hi, lo, np.asarray(positions[s]), tol, eig_tol, params)
         except CalculationFailed as exc:  # a state of the search the model refuses
-            warnings.warn(f"bifurcation search between L = {hi:.6g} and {lo:.6g} D abandoned: {exc}", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn(f"bifurcation search between {parameter.name} = {hi:.6g} and {lo:.6g} abandoned: {exc}",
+                          RuntimeWarning, stacklevel=2)
             event, smooth = None, False
         if event is not None:
             found.append(event)
     atoms.positions = np.asarray(positions[-1])
-    set_cap_separation(atoms, float(lengths[-1]))
+    parameter.set(atoms, float(lengths[-1]))
     return found
 
 

@@ -1,4 +1,4 @@
-"""Natural-parameter continuation in L: one relaxed state per cap separation, its state kept in the open.
+"""Natural-parameter continuation in L (or k): one relaxed state per value, its state kept in the open.
 
 :class:`Continuation` holds what the continuation knows of the branch it is on — the
 force Jacobian the next Newton relaxation starts from and the lowest mode of the last
@@ -35,8 +35,8 @@ import numpy as np
 from ase.calculators.calculator import CalculationFailed
 
 from ..calculators import ModelValidityWarning
-from ..caps import cap_separation, compress_to, set_cap_separation
 from .default_path import Decision, branch_group
+from .parameters import CAP_SEPARATION
 from .optimize import largest_force
 from .relaxation import RelaxResult, fallback_chain, flow, max_force, relax_with_fallback
 from .stability import dense_affordable, reduced_jacobian, total_probe
@@ -44,8 +44,6 @@ from .transitions import classify_atoms
 
 #: States whose centres differ by less than this (D) are one state (the referee's record).
 SAME_STATE = 1e-6
-#: Cap displacement (D) of the central difference ∂F/∂L in :meth:`Continuation.tangent_start`.
-TANGENT_DELTA = 1e-6
 #: Largest move of any bubble (D) that :meth:`Continuation.tangent_start` predicts for one step; a larger
 #: one (a fold, where dx/dL diverges) is no prediction, and the affine predictor is used.
 TANGENT_MAX = 0.25
@@ -63,6 +61,11 @@ class Continuation:
         The chain, calculator and trap attached; moved in place from state to state.
     settings : ase_bubbles.protocol.settings.SweepSettings
         The relaxation and step-control settings (its optimiser already resolved from 'auto').
+    parameter : parameter object, optional
+        What the continuation varies (:mod:`ase_bubbles.protocol.parameters`): the cap separation L
+        (default, :data:`~ase_bubbles.protocol.parameters.CAP_SEPARATION`) or the trap stiffness k
+        (:data:`~ase_bubbles.protocol.parameters.TRAP_STIFFNESS`).  Targets are values of it (L in D, k in
+        force per D).
 
     Attributes
     ----------
@@ -83,8 +86,8 @@ class Continuation:
         own fallbacks; None: the sweep's own chain.
     """
 
-    def __init__(self, atoms, settings):
-        self.atoms, self.settings = atoms, settings
+    def __init__(self, atoms, settings, parameter=CAP_SEPARATION):
+        self.atoms, self.settings, self.parameter = atoms, settings, parameter
         self.memo = {}
         self.known = {} if atoms.positions.size <= KEEP_JACOBIANS_MAX else None
         self.referee = dense_affordable(atoms)
@@ -113,45 +116,39 @@ class Continuation:
                                        chain=self.event_chain if event else None)
 
     def tangent_start(self, target):
-        """The branch tangent's guess of the state at ``target`` (D), x + ΔL dx/dL, or None.
+        """The branch tangent's guess of the state at ``target`` (a value of the parameter), x + Δp dx/dp, or None.
 
-        At the relaxed state x(L), F(x, L) = 0; along the branch F(x + dx, L + dL) = 0, so to first order
+        At the relaxed state x(p), F(x, p) = 0; along the branch F(x + dx, p + dp) = 0, so to first order
 
-            J dx/dL = ∂F/∂L,    J = −∂F/∂x,
+            J dx/dp = ∂F/∂p,    J = −∂F/∂x,
 
         solved with the state's own Jacobian (the stability test's, in ``memo``: dense systems only,
         :func:`~ase_bubbles.protocol.stability.dense_affordable`) on the free coordinates
         (:func:`~ase_bubbles.protocol.stability.reduced_jacobian`, rotation about the axis left out);
-        ∂F/∂L (force per D) by a central difference in the cap position, δ = :data:`TANGENT_DELTA` D,
-        the positions held.  The affine predictor keeps each bubble's place between the caps; the
-        tangent also moves the chain as the branch does (a buckle deepening, a zipper sliding), so
-        the corrector starts nearer.  None (the affine predictor is used) where the Jacobian is not
-        this state's, is singular, or the tangent moves a bubble by more than :data:`TANGENT_MAX` D
-        (near a fold, where dx/dL diverges); :meth:`relax_at` also keeps the affine predictor where
-        the tangent's start has the larger largest force.  Units: lengths in D.
+        ∂F/∂p from the parameter (:mod:`ase_bubbles.protocol.parameters`: for L a central difference in
+        the cap position, the positions held; for k analytic).  The affine predictor keeps each bubble's
+        place between the caps; the tangent also moves the chain as the branch does (a buckle deepening,
+        a zipper sliding), so the corrector starts nearer.  None (the affine predictor is used) where the
+        Jacobian is not this state's, is singular, or the tangent moves a bubble by more than
+        :data:`TANGENT_MAX` D (near a fold, where dx/dp diverges); :meth:`relax_at` also keeps the affine
+        predictor where the tangent's start has the larger largest force.  Units: lengths in D.
         """
         atoms, memo = self.atoms, self.memo
         jacobian, lowest = memo.get("jacobian"), memo.get("lowest")
         if (not isinstance(jacobian, np.ndarray) or lowest is None or lowest[0] != atoms.positions.tobytes()
                 or not self.referee):  # the chain's size does not change: dense_affordable once, at the start
             return None
-        length, x = cap_separation(atoms), atoms.positions.copy()
+        here, x = self.parameter.value(atoms), atoms.positions.copy()
         try:
-            sides = []
-            for side in (length + TANGENT_DELTA, length - TANGENT_DELTA):
-                set_cap_separation(atoms, side)
-                sides.append(total_probe(atoms)(x)[1].ravel())
+            rate = self.parameter.force_rate(atoms, total_probe)
         except CalculationFailed:
             return None
-        finally:
-            set_cap_separation(atoms, length)
-            atoms.positions = x
         basis, reduced = reduced_jacobian(atoms, jacobian)
         try:
-            rate = basis @ np.linalg.solve(reduced, basis.T @ ((sides[0] - sides[1]) / (2 * TANGENT_DELTA)))
+            rate = basis @ np.linalg.solve(reduced, basis.T @ rate)
         except np.linalg.LinAlgError:
             return None
-        move = (target - length) * rate.reshape(-1, 3)
+        move = (target - here) * rate.reshape(-1, 3)
         if not np.isfinite(move).all() or np.sqrt((move ** 2).sum(axis=1).max()) > TANGENT_MAX:
             return None
         return x + move
@@ -168,20 +165,27 @@ class Continuation:
             return None
         return start if largest_force(there) < largest_force(here) else None
 
+    def _key(self):
+        """The current state's key in :attr:`known`: its positions, and (sweeps in k) the parameter's value
+        (a straight chain has the same positions at every k, not the same Jacobian)."""
+        key = self.atoms.positions.tobytes()
+        return key if self.parameter is CAP_SEPARATION else (key, self.parameter.value(self.atoms))
+
     def relax_at(self, target, referee=True, tangent=True):
-        """Move the cap to ``target`` (D) from the current state and relax there: ``(RelaxResult, λ_min)``.
+        """Move the parameter (the cap: L in D; or k) to ``target`` from the current state and relax there:
+        ``(RelaxResult, λ_min)``.
         ``referee``: False to keep the corrector's state even at a structural event.  ``tangent``: False to
         start the corrector at the affine predictor (:meth:`tangent_start` not tried)."""
-        atoms = self.atoms
-        key = atoms.positions.tobytes()
+        atoms, parameter = self.atoms, self.parameter
+        key = self._key()
         if self.known is not None and key in self.known:
             self.memo["jacobian"], self.memo["lowest"] = self.known[key]
-        referee = referee and self.referee and target != cap_separation(atoms)
+        referee = referee and self.referee and target != parameter.value(atoms)
         before = self.signature() if referee else None
         with warnings.catch_warnings():  # trial states, as in the corrector: the recorder warns
             warnings.simplefilter("ignore", ModelValidityWarning)
-            start = self.tangent_start(target) if tangent and target != cap_separation(atoms) else None
-            compress_to(atoms, target)
+            start = self.tangent_start(target) if tangent and target != parameter.value(atoms) else None
+            parameter.predict(atoms, target)
             start = self._better_start(start)
         predictor, memo_start = atoms.positions.copy(), dict(self.memo)
         outcome = self._corrector(start)
@@ -197,7 +201,10 @@ class Continuation:
             if outcome[0].converged and self.signature() != before:
                 outcome = self._referee(predictor, memo_start, outcome)
         if self.known is not None and self.memo.get("jacobian") is not None:
-            self.known[atoms.positions.tobytes()] = (self.memo["jacobian"], self.memo.get("lowest"))
+            self.known[self._key()] = (self.memo["jacobian"], self.memo.get("lowest"))
+        if parameter is not CAP_SEPARATION:  # the default path's decisions at this value of k, not at L
+            for decision in outcome[0].decisions:
+                decision.length = float(target)
         return outcome
 
     def _referee(self, predictor, memo_start, outcome):
@@ -224,7 +231,7 @@ class Continuation:
         decided[0].steps += outcome[0].steps
         moved = float(np.abs(atoms.positions - kept).max())
         if moved > SAME_STATE:
-            decided[0].decisions.append(Decision(cap_separation(atoms), "decided by the flow",
+            decided[0].decisions.append(Decision(self.parameter.value(atoms), "decided by the flow",
                                                  f"{moved:.3g} D from the corrector's state", 1.0, decided[1]))
         return decided
 
@@ -234,12 +241,12 @@ class Continuation:
         (steps and default-path decisions of every part counted); ``referee`` and ``tangent`` as for
         :meth:`relax_at`."""
         atoms = self.atoms
-        saved_positions, saved_length = atoms.positions.copy(), cap_separation(atoms)
+        saved_positions, saved_length = atoms.positions.copy(), self.parameter.value(atoms)
         result, value = self.relax_at(target, referee, tangent)
         if result.converged or level >= self.settings.refine or saved_length == target:
             return result, value
         atoms.positions = saved_positions
-        set_cap_separation(atoms, saved_length)
+        self.parameter.set(atoms, saved_length)
         first, _ = self.attempt(0.5 * (saved_length + target), level + 1, referee, tangent)
         second, value = self.attempt(target, level + 1, referee, tangent)
         return RelaxResult(second.converged, first.steps + second.steps + result.steps, second.fmax, second.reason,

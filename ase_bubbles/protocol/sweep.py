@@ -37,7 +37,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 
 from .. import __version__
 from ..calculators import ModelValidityWarning
-from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..caps import cap_separation, cell_axis
 from ..aseio import without_empty_text
 from ..chain import bubble_diameters
 from ..local_structure import local_labels
@@ -50,6 +50,7 @@ from .bifurcations import bifurcation_arrays, locate_bifurcations
 from .branches import branch_groups, branch_tree, check_branches
 from .continuation import Continuation
 from .default_path import decision_arrays
+from .parameters import CAP_SEPARATION, TRAP_STIFFNESS, parameter_named, renamed
 from .relaxation import resolve_optimizer
 from .settings import as_settings, check_options
 from .transitions import classify_atoms, locate_transitions, transition_arrays
@@ -106,7 +107,8 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
     radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
     structure = classify_atoms(atoms, classifier_params)
     local = local_labels(structure, atoms.positions, cell_axis(atoms))
-    row = {
+    trap = trap_of(atoms)
+    row = {"k": 0.0 if trap is None else float(trap.k),
         "length": float(length), "positions": atoms.positions.copy(), "energy": energy,
         "cap_force": np.asarray(res["cap_forces"], dtype=float),
         "contacts": np.asarray(res["contacts"], dtype=int), "converged": result.converged,
@@ -118,6 +120,7 @@ def recorded_state(atoms, length, result, value, info, classifier_params=None):
         "L": float(length), "converged": result.converged, "optimizer_steps": result.steps,
         "fmax": result.fmax, "cap_force": row["cap_force"].tolist(), "contacts": row["contacts"].tolist(),
         "lowest_eigenvalue": value, "structure": structure.label, "notation": structure.notation,
+        "k": row["k"],
     }
     own = float(res["energy"])  # the calculator's own, as get_*(apply_constraint=False) give them
     return row, DeferredFrame(atoms.copy(), own, res["forces"].copy(), (info, step_info))
@@ -183,8 +186,9 @@ class StepRecorder:
     default path's decisions of the recorded steps, the model-validity warning once, and the
     progress bar (``bar``, a tqdm bar or None)."""
 
-    def __init__(self, atoms, settings, recorder, info, bar=None):
+    def __init__(self, atoms, settings, recorder, info, bar=None, parameter=CAP_SEPARATION):
         self.atoms, self.settings, self.recorder, self.info, self.bar = atoms, settings, recorder, info, bar
+        self.parameter = parameter
         self.decisions = []
         self.warned = False
 
@@ -192,9 +196,13 @@ class StepRecorder:
     def rows(self):
         return self.recorder.rows
 
-    def record(self, length, result, value):
-        """Store the relaxed state at ``length`` (D): ``result`` its RelaxResult, ``value`` its λ_min."""
-        message = (f"step at L = {length:.6g} D did not converge ({result.reason}): max force "
+    def record(self, at, result, value):
+        """Store the relaxed state at ``at`` (the swept parameter's value: L in D, or k): ``result`` its
+        RelaxResult, ``value`` its λ_min."""
+        name = self.parameter.name
+        length = at if name == "L" else cap_separation(self.atoms)
+        where = f"L = {length:.6g} D" if name == "L" else f"k = {at:.6g} (L = {length:.6g} D)"
+        message = (f"step at {where} did not converge ({result.reason}): max force "
                    f"{result.fmax:.3g}, fmax {self.settings.fmax:.3g}, {result.steps} optimiser steps")
         if not result.converged and self.settings.on_failure == "raise":
             raise SweepError(message)
@@ -202,14 +210,14 @@ class StepRecorder:
         if not result.converged:  # after recorded_state, which stops the sweep if there is no state at all
             warnings.warn(message, RuntimeWarning, stacklevel=3)
         validity = getattr(self.atoms.calc, "validity_warning", None)
-        message = validity and validity(f"in the recorded state at L = {length:.6g} D")
+        message = validity and validity(f"in the recorded state at {where}")
         if message and not self.warned:
             self.warned = True
             warnings.warn(message, ModelValidityWarning, stacklevel=3)
         self.recorder.append(row, frame)
         self.decisions.extend(result.decisions)
         if self.bar is not None:
-            self.bar.set_postfix(L=f"{length:.3f}", contacts=int(row["contacts"].max()))
+            self.bar.set_postfix({name: f"{at:.3f}", "contacts": int(row["contacts"].max())})
             self.bar.update()
 
 
@@ -219,8 +227,8 @@ def stops(until, rows):
 
 
 def fixed_steps(continuation, steps, lengths, until=None):
-    """Relax and record at every length of ``lengths`` (D) in turn; returns the length (D) where ``until``
-    ended the sweep early, or None."""
+    """Relax and record at every value of ``lengths`` (of the continuation's parameter: L in D, or k) in turn;
+    returns the value where ``until`` ended the sweep early, or None."""
     for length in map(float, lengths):
         steps.record(length, *continuation.attempt(length))
         if stops(until, steps.rows):
@@ -230,8 +238,8 @@ def fixed_steps(continuation, steps, lengths, until=None):
 
 def adaptive_steps(continuation, steps, start, to, step, min_step, until=None):
     """Steps that double (up to ``step``) while the structure label and the contact numbers stay the same,
-    and are undone and halved (down to ``min_step``) where they change (D); ``until`` and the return value
-    as :func:`fixed_steps`."""
+    and are undone and halved (down to ``min_step``) where they change (D, or k for a sweep in k); ``until``
+    and the return value as :func:`fixed_steps`."""
     atoms = continuation.atoms
     length, h, rejected = float(start), step, 0
     steps.record(length, *continuation.attempt(length))
@@ -244,7 +252,7 @@ def adaptive_steps(continuation, steps, start, to, step, min_step, until=None):
         here = continuation.signature()
         if here != previous and h > min_step * (1 + 1e-9):
             atoms.positions = saved
-            set_cap_separation(atoms, length)
+            continuation.parameter.set(atoms, length)
             h = max(0.5 * h, min_step)
             rejected += result.steps  # charged to the next recorded step
             continue
@@ -270,12 +278,14 @@ def locate_between(continuation, steps, settings):
     (to ``settings.transition_tol``), the losses of stability (to ``settings.bifurcation_tol``), and the
     default path's decisions.  Leaves the chain at the last recorded state."""
     atoms, rows, params = continuation.atoms, steps.rows, settings.classifier_params
+    parameter = continuation.parameter
+    unit = "D" if parameter is CAP_SEPARATION else "in k"
     extra = {}
     if settings.transition_tol is not None:
-        show_phase(steps.bar, f"locating the transitions to {settings.transition_tol:g} D")
+        show_phase(steps.bar, f"locating the transitions to {settings.transition_tol:g} {unit}")
         # the bisection's relaxations are refereed by the flow only inside the steps the flow decided: where
         # the corrector and the flow agreed on a step, they agree between its ends
-        lengths = np.asarray(rows["length"], dtype=float)
+        lengths = np.asarray(rows[parameter.dataset], dtype=float)
         flow_decided = np.array([d.length for d in steps.decisions if d.kind == "decided by the flow"])
         brackets = [(min(lengths[s - 1], lengths[s]), max(lengths[s - 1], lengths[s]))
                     for s in range(1, len(lengths)) if np.any(np.abs(lengths[s] - flow_decided) < 1e-12)]
@@ -285,59 +295,92 @@ def locate_between(continuation, steps, settings):
             # from the affine predictor: the trials between two recorded states decide as the path's own rules
             # do, not by how far a branch tangent carries a state towards its fold
             return continuation.attempt(target, referee=referee, tangent=False)[0].converged
-        extra.update(transition_arrays(locate_transitions(
-            atoms, rows["length"], rows["positions"], rows["structure"], rows["contacts"], relax_at,
-            settings.transition_tol, params)))
-    extra.update(decision_arrays(steps.decisions))
+        extra.update(renamed(transition_arrays(locate_transitions(
+            atoms, rows[parameter.dataset], rows["positions"], rows["structure"], rows["contacts"], relax_at,
+            settings.transition_tol, params, parameter)), parameter))
+    extra.update(renamed(decision_arrays(steps.decisions), parameter))
     if settings.bifurcation_tol is not None:
-        show_phase(steps.bar, f"locating the bifurcations to {settings.bifurcation_tol:g} D")
-        extra.update(bifurcation_arrays(locate_bifurcations(
-            atoms, rows["length"], rows["positions"], tol=settings.bifurcation_tol, params=params), len(atoms)))
+        show_phase(steps.bar, f"locating the bifurcations to {settings.bifurcation_tol:g} {unit}")
+        extra.update(renamed(bifurcation_arrays(locate_bifurcations(
+            atoms, rows[parameter.dataset], rows["positions"], tol=settings.bifurcation_tol, params=params,
+            parameter=parameter), len(atoms)), parameter))
     return extra
 
 
-def _check_range(atoms, start, to):
+def _check_range(atoms, start, to, parameter=CAP_SEPARATION):
     """``(start, to)`` in D, checked: 0 < start ≤ the sum of the diameters (beyond, the bubbles do not touch
-    both caps), 0 < to ≤ that sum; finite positions."""
+    both caps), 0 < to ≤ that sum; finite positions.  For a sweep in k (``parameter``): a trap attached,
+    0 < start, to (trap ratios; start by default the trap's k) and the fixed L ≤ the sum of the diameters."""
     if atoms.calc is None:
         raise ValueError("atoms has no calculator: attach SoftSpheres or MorseWitten first")
     total = float(bubble_diameters(atoms).sum())
+    if parameter is TRAP_STIFFNESS:
+        if trap_of(atoms) is None:
+            raise ValueError("a sweep in k (vary='k') needs a RadialConfinement attached to atoms: its k is varied")
+        length = cap_separation(atoms)
+        if length > total + 1e-12:
+            raise ValueError(f"L (atoms.cell[2, 2]) must lie in (0, {total:g}] D (the sum of the diameters) for a "
+                             f"sweep in k at fixed L, got {length:g}")
+        start = trap_of(atoms).k if start is None else start
+        start = parameter.check("start (first trap ratio)", start)
+        to = parameter.check("to (last trap ratio)", to)
+        _check_atoms(atoms)
+        return start, to
     start = cap_separation(atoms) if start is None else check_number(
         "start (first cap separation in D)", start, low=0.0, low_open=True)
     if start > total + 1e-12:
         raise ValueError(f"start must lie in (0, {total:g}] D (the sum of the diameters), got {start:g}")
     to = check_number("to (final cap separation in D)", to, low=0.0, high=total, low_open=True)
+    _check_atoms(atoms)
+    return start, to
+
+
+def _check_atoms(atoms):
+    """Finite positions and constraints whose indices fit the atoms."""
     if not np.all(np.isfinite(atoms.positions)):
         raise ValueError("atoms.positions must be finite (NaN or infinite coordinates found)")
     for constraint in atoms.constraints:
         if hasattr(constraint, "check_indices"):
             constraint.check_indices(len(atoms))
-    return start, to
 
 
 def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None, stability=None, refine=None,
           on_failure=None, h5=None, traj=None, progress=False, checkpoint_seconds=10.0, extra_attrs=None,
           transition_tol=None, classifier_params=None, min_step=None, stability_tol=None, settings=None,
           bifurcation_tol=None, until=None, symmetry_tol=None, branches=None, plot=None, pictures=(),
-          overwrite=False, **options):
-    """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step.
+          overwrite=False, vary="L", **options):
+    """Compress (``to`` < ``start``) or expand a chain quasi-statically and record every step — or, with
+    ``vary='k'``, spin the tube up (k rising) or down at fixed L.
 
     The protocol options are one :class:`ase_bubbles.protocol.settings.SweepSettings`
     (``settings``, default ``SweepSettings()``); each keyword of it given here
     (``fmax``, ``optimizer``, ...) overrides the settings' value.
 
+    With ``vary='k'`` every length below (``to``, ``step``, ``start``, ``transition_tol``,
+    ``bifurcation_tol``, ``min_step``) is a trap ratio instead (k/k_b or k/γ, force per D), L stays at
+    ``atoms.cell[2, 2]``, and the continuation, its predictor (the positions kept, the branch tangent
+    from J dx/dk = ∂F/∂k, ∂F/∂k = −(x − x_a, y − y_a, 0) per bubble), the stability test, the default
+    path, the transitions and the bifurcations are those of a sweep in L
+    (:mod:`ase_bubbles.protocol.parameters`).  The file then holds ``sweep_parameter = 'k'`` and the
+    located events as ``transition_k``, ``transition_k_bracket``, ``bifurcation_k``, ... (docs/files.md).
+
     Parameters
     ----------
     atoms : ase.Atoms
-        The chain with its calculator and (usually) a :class:`RadialConfinement`.
+        The chain with its calculator and (usually; for ``vary='k'`` necessarily) a :class:`RadialConfinement`.
     to : float
-        Final cap separation L/D (> 0).
+        Final cap separation L/D (> 0); with ``vary='k'`` the final trap ratio (> 0).
     step : float
-        |ΔL| per recorded step in D (> 0).
+        |ΔL| per recorded step in D (> 0); with ``vary='k'`` |Δk| (> 0).
     start : float, optional
         First cap separation in D (default: the current ``atoms.cell[2, 2]``).
         Must not exceed the sum of the diameters: beyond it the bubbles do not
-        touch both caps and the chain is not held in z.
+        touch both caps and the chain is not held in z.  With ``vary='k'`` the first trap
+        ratio (default: the attached trap's k).
+    vary : {'L', 'k'}
+        The control parameter: 'L' (default), the cap separation at fixed k (compression, expansion);
+        'k', the trap ratio at fixed L (spin-up for ``to`` > ``start``, spin-down below).  ``branches``
+        needs 'L'.
     fmax : float
         Force tolerance of each relaxation (force unit; default 1e-6).
     optimizer : {'auto', 'newton', 'fire', 'bfgs', 'lbfgs'}
@@ -416,22 +459,30 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     SweepResult
     """
     # All checks before any work.
+    parameter = parameter_named(vary)
     settings = as_settings(settings).merged(
         options, fmax=fmax, optimizer=optimizer, max_steps=max_steps, stability=stability, refine=refine,
         on_failure=on_failure, transition_tol=transition_tol, classifier_params=classifier_params,
         min_step=min_step, stability_tol=stability_tol, bifurcation_tol=bifurcation_tol, symmetry_tol=symmetry_tol)
-    start, to = _check_range(atoms, start, to)
+    start, to = _check_range(atoms, start, to, parameter)
     settings = settings.replace(optimizer=resolve_optimizer(settings.optimizer, atoms))
     check_options(settings.optimizer, settings.options)
+    if parameter is TRAP_STIFFNESS:
+        step = parameter.check("step (|Δk|, trap ratio)", step)
     step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
     checkpoint_seconds = check_number("checkpoint_seconds (s)", checkpoint_seconds, low=0.0, low_open=True)
     if until is not None and not callable(until):
         raise ValueError(f"until must be None or a callable until(rows) -> bool, got {until!r}")
     branches = check_branches(branches, settings)
+    if branches is not None and parameter is not CAP_SEPARATION:
+        raise ValueError("branches follows the branches of a sweep in L only: use vary='L' with branches")
     named = {"plot": (plot, _draw_sweep), **{f"pictures[{i}]": tuple(p) for i, p in enumerate(pictures)}}
     pictures = [(path, draw) for path, draw in named.values() if path]
     attrs = {**system_attributes(atoms), **settings.attributes(), "sweep_step": step, "sweep_start": start,
-             "sweep_to": to, "optimizer_options": dict(settings.options), **(extra_attrs or {})}
+             "sweep_to": to, "sweep_parameter": parameter.name, "optimizer_options": dict(settings.options),
+             **(extra_attrs or {})}
+    if parameter is TRAP_STIFFNESS:
+        attrs.update(k=start, sweep_length=cap_separation(atoms))
     if branches is not None:
         attrs.update(branch_depth=branches["depth"], branch_width=branches["width"])
     outputs = {"h5": h5, "traj": traj, **{name: p for name, (p, _) in named.items()}}
@@ -444,7 +495,7 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
             check_existing({name: path for name, path in outputs.items()
                             if main is None or name not in ("h5", "traj")})
         return _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until,
-                    progress, branches, main)
+                    progress, branches, main, parameter)
 
 
 def _stored_main_path(h5, traj, attrs):
@@ -480,7 +531,7 @@ def _draw_sweep(data, attrs, path):
 
 
 def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_seconds, attrs, until, progress,
-         branches, main=None):
+         branches, main=None, parameter=CAP_SEPARATION):
     """The checked sweep of :func:`sweep`: continuation, records, checkpoints, the final write.
 
     ``main``: the stored main path ``(data, frames, stopped_at)`` of an interrupted run with ``branches``
@@ -499,8 +550,10 @@ def _run(atoms, settings, start, to, step, h5, traj, pictures, checkpoint_second
 
         bar = tqdm(total=len(lengths) if settings.min_step is None else None, unit="step",
                    desc=f"{attrs['model']} N={len(atoms)}", disable=None)
-    continuation = Continuation(atoms, settings)
-    steps = StepRecorder(atoms, settings, recorder, info, bar)
+    if parameter is not CAP_SEPARATION:
+        parameter.set(atoms, start)  # the first state is relaxed at the first value
+    continuation = Continuation(atoms, settings, parameter)
+    steps = StepRecorder(atoms, settings, recorder, info, bar, parameter)
     try:
         if main is None and settings.min_step is None:
             stopped = fixed_steps(continuation, steps, lengths, until)

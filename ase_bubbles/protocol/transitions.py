@@ -33,10 +33,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..caps import cap_separation, cell_axis, set_cap_separation
+from ..caps import cap_separation, cell_axis
 from ..chain import bubble_diameters
 from ..kernels.neighbours import candidate_pairs
 from ..structures import classify
+from .parameters import CAP_SEPARATION
 
 
 def calculator_contacts(atoms):
@@ -111,10 +112,12 @@ def signature(label, contacts):
     return label, tuple(sorted(int(c) for c in np.asarray(contacts).ravel()))
 
 
-def _relaxed_sample(atoms, upper, target, relax_at, params):
-    """Relax at ``target`` from the ``upper`` sample; the new Sample, or None if it did not converge."""
+def _relaxed_sample(atoms, upper, target, relax_at, params, parameter=CAP_SEPARATION):
+    """Relax at ``target`` from the ``upper`` sample; the new Sample, or None if it did not converge.
+    ``parameter``: what the sweep varies (:mod:`ase_bubbles.protocol.parameters`; a Sample's ``length`` is
+    its value)."""
     atoms.positions = upper.positions
-    set_cap_separation(atoms, upper.length)
+    parameter.set(atoms, upper.length)
     if not relax_at(target):
         return None
     label = classify_atoms(atoms, params).label
@@ -122,7 +125,7 @@ def _relaxed_sample(atoms, upper, target, relax_at, params):
                   signature(label, atoms.calc.results["contacts"]), recorded=False)
 
 
-def refine_step(atoms, upper, lower, relax_at, tol, params=None):
+def refine_step(atoms, upper, lower, relax_at, tol, params=None, parameter=CAP_SEPARATION):
     """The states inside the step ``upper`` → ``lower`` (two :class:`Sample`) needed to resolve it to ``tol``.
 
     Parameters
@@ -136,6 +139,9 @@ def refine_step(atoms, upper, lower, relax_at, tol, params=None):
         state; returns convergence.
     tol : float
         Length (D) below which a step whose ends differ is not split further.
+    parameter : parameter object
+        What the sweep varies (:mod:`ase_bubbles.protocol.parameters`, default L); ``tol``, the targets and
+        the samples' ``length`` are then values of it (k in force per D).
 
     Returns
     -------
@@ -145,11 +151,11 @@ def refine_step(atoms, upper, lower, relax_at, tol, params=None):
     """
     if upper.signature == lower.signature or abs(upper.length - lower.length) <= tol * (1 + 1e-9):
         return []
-    middle = _relaxed_sample(atoms, upper, 0.5 * (upper.length + lower.length), relax_at, params)
+    middle = _relaxed_sample(atoms, upper, 0.5 * (upper.length + lower.length), relax_at, params, parameter)
     if middle is None:
         return []
-    return (refine_step(atoms, upper, middle, relax_at, tol, params) + [middle]
-            + refine_step(atoms, middle, lower, relax_at, tol, params))
+    return (refine_step(atoms, upper, middle, relax_at, tol, params, parameter) + [middle]
+            + refine_step(atoms, middle, lower, relax_at, tol, params, parameter))
 
 
 def transitions_along(samples):
@@ -184,21 +190,23 @@ def check_chain(transitions, first_label, last_label):
                            + "; ".join(f"{t.length:.4g}: {t.before} -> {t.after}" for t in transitions))
 
 
-def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, tol, params=None):
+def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, tol, params=None,
+                       parameter=CAP_SEPARATION):
     """Every change of structure along recorded steps, hidden ones included; restores the last state.
 
-    ``lengths`` (D), ``positions``, ``labels`` and ``contacts`` are the recorded
-    steps in sweep order; ``relax_at`` and ``tol`` as in :func:`refine_step`.
+    ``lengths`` (D; or the values of ``parameter``, e.g. k for a sweep in k at fixed L), ``positions``,
+    ``labels`` and ``contacts`` are the recorded steps in sweep order; ``relax_at``, ``tol`` and
+    ``parameter`` as in :func:`refine_step`.
     Returns the chain of :class:`Transition` (checked by :func:`check_chain`).
     """
     recorded = [Sample(float(L), np.asarray(p), str(lab), signature(lab, c))
                 for L, p, lab, c in zip(lengths, positions, labels, contacts)]
     samples = recorded[:1]
     for upper, lower in zip(recorded[:-1], recorded[1:]):
-        interior = refine_step(atoms, upper, lower, relax_at, tol, params)
+        interior = refine_step(atoms, upper, lower, relax_at, tol, params, parameter)
         last = interior[-1] if interior else upper
         if last.signature != lower.signature:  # else the refinement stopped on a state like the recorded one
-            check = _relaxed_sample(atoms, last, lower.length, relax_at, params)
+            check = _relaxed_sample(atoms, last, lower.length, relax_at, params, parameter)
             lower.reached = check is not None and check.label == lower.label
             if not lower.reached:
                 # the refinement followed another branch than the sweep: keep only its states that carry
@@ -210,5 +218,5 @@ def locate_transitions(atoms, lengths, positions, labels, contacts, relax_at, to
     if recorded:
         check_chain(found, recorded[0].label, recorded[-1].label)
         atoms.positions = recorded[-1].positions
-        set_cap_separation(atoms, recorded[-1].length)
+        parameter.set(atoms, recorded[-1].length)
     return found
