@@ -92,10 +92,11 @@ def frames_of(data, attrs):
         atoms = Atoms(["X"] * len(diameters), positions=data["positions"][s],
                       cell=np.diag([2 * axis[0], 2 * axis[1], length]), pbc=False)
         atoms.new_array("diameters", diameters.copy())
-        trap = RadialConfinement(float(attrs.get("k", 0.0)), axis=axis)
+        k = float(data["k"][s]) if "k" in data else float(attrs.get("k", 0.0))  # a sweep in k: each step its own
+        trap = RadialConfinement(k, axis=axis)
         atoms.set_constraint(trap)
         record_trap(atoms)
-        atoms.info.update({"L": float(length), "model": attrs["model"], "k": float(attrs.get("k", 0.0)),
+        atoms.info.update({"L": float(length), "model": attrs["model"], "k": k,
                            "parameters": json.dumps(parameters)})
         for key in FRAME_KEYS:
             if key in data:

@@ -67,6 +67,8 @@ class _Parser(argparse.ArgumentParser):
 DEMO = {"model": "mw", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.05}
 #: Default bracket (D) of the located transitions: ±0.001 D, below the MW model's own error (docs/accuracy_cost.md).
 DEFAULT_TRANSITION_TOL = 0.002
+#: Step (D) of the compression that prepares the chain of ``sweep --vary k`` at ``--length``.
+PREPARE_STEP = 0.05
 
 
 def _positive(text):
@@ -169,11 +171,20 @@ def _add_sweep_options(p, required):
                    help="trap strength as the ratio k/k_b (soft) or k/gamma (mw)"
                         + ("; or give the experiment with --rpm" if required else f" (default {DEMO['k']:g}, "
                                                                                   "unless --rpm)"))
+    p.add_argument("--vary", choices=("L", "k"), default="L",
+                   help="the control parameter: L, the cap separation at fixed --k (compression, expansion; the "
+                        "default), or k, the trap ratio at fixed --length (spin-up, spin-down: --from, --to, --step "
+                        "and the brackets are then trap ratios)")
+    p.add_argument("--length", type=_positive, default=None,
+                   help="with --vary k: the fixed cap separation L/D; the chain is first compressed at k = --from "
+                        "from L = N to it in steps of 0.05 D (not recorded)")
     p.add_argument("--from", dest="start", type=_positive, default=None,
-                   help="first cap separation L/D (default N: just touching)")
-    p.add_argument("--to", type=_positive, required=required, default=DEMO["to"], help="last cap separation L/D")
+                   help="first cap separation L/D (default N: just touching); with --vary k the first trap ratio "
+                        "(default --k)")
+    p.add_argument("--to", type=_positive, required=required, default=DEMO["to"],
+                   help="last cap separation L/D; with --vary k the last trap ratio")
     p.add_argument("--step", type=_positive, required=required, default=DEMO["step"],
-                   help="|Delta L| per recorded step, in D")
+                   help="|Delta L| per recorded step, in D; with --vary k |Delta k|")
     p.add_argument("--fmax", type=_positive, default=DEFAULT_FMAX,
                    help="force tolerance of each relaxation, in k_b*D or gamma*D (default %(default)g)")
     _add_optimizer_option(p)
@@ -373,24 +384,25 @@ def build_parser():
     return parser
 
 
-def summary_table(data, max_rows=30):
-    """Text table of the steps where the structure label changes (lengths in D)."""
+def summary_table(data, vary="L", max_rows=30):
+    """Text table of the steps where the structure label changes (lengths in D; ``vary`` 'k': against k)."""
     labels = list(data["structure"])
     rows = [0] + [s for s in range(1, len(labels)) if labels[s] != labels[s - 1]]
     if len(rows) > max_rows:
         rows = rows[:: int(np.ceil(len(rows) / max_rows))]
     contacts = data["contacts"]
-    lines = [f"{'L/D':>8} {'structure':<15} {'cap force':>11} {'contacts mean/max':>18} {'max r':>8} {'converged':>9}"]
+    x = data["length"] if vary == "L" else data["k"]
+    lines = [f"{'L/D' if vary == 'L' else 'k':>8} {'structure':<15} {'cap force':>11} {'contacts mean/max':>18} {'max r':>8} {'converged':>9}"]
     for s in rows:
-        lines.append(f"{data['length'][s]:8.3f} {labels[s]:<15} {data['cap_force'][s].mean():11.4g} "
+        lines.append(f"{x[s]:8.3f} {labels[s]:<15} {data['cap_force'][s].mean():11.4g} "
                      f"{contacts[s].mean():11.2f} / {contacts[s].max():<4d} {data['max_radial'][s]:8.4f} "
                      f"{str(bool(data['converged'][s])):>9}")
     return "\n".join(lines)
 
 
 def transitions_text(data):
-    """'L: before -> after' items of the located transitions of a sweep's ``data`` (lengths in D)."""
-    lengths = data.get("transition_length", ())
+    """'L: before -> after' items of the located transitions of a sweep's ``data`` (lengths in D; k for a sweep in k)."""
+    lengths = data.get("transition_length", data.get("transition_k", ()))
     reproduced = data.get("transition_reproduced", np.ones(len(lengths), dtype=bool))
     items = [f"{x:.3f}: {a} -> {b}" + ("" if ok else " (not reproduced from the upper state: a branch choice)")
              for x, a, b, ok in zip(lengths, data.get("transition_from", ()), data.get("transition_to", ()),
@@ -399,9 +411,10 @@ def transitions_text(data):
 
 
 def bifurcations_text(data, prefix=""):
-    """'L: kind (before -> after)' items of the located bifurcations of a sweep's ``data`` (lengths in D)."""
+    """'L: kind (before -> after)' items of the located bifurcations of a sweep's ``data`` (lengths in D; k for
+    a sweep in k)."""
     items = [f"{x:.6f}: {kind} ({a} -> {b})" for x, kind, a, b in
-             zip(data.get(prefix + "bifurcation_length", ()), data.get(prefix + "bifurcation_kind", ()),
+             zip(data.get(prefix + "bifurcation_length", data.get(prefix + "bifurcation_k", ())), data.get(prefix + "bifurcation_kind", ()),
                  data.get(prefix + "bifurcation_from", ()), data.get(prefix + "bifurcation_to", ()))]
     return "; ".join(items) if items else "(none)"
 
@@ -475,6 +488,28 @@ def _check_start(args):
                          "--n bubbles: beyond it they do not touch both caps)")
 
 
+def _check_vary(args):
+    """--vary k: --length given (≤ N), --from or --k the first trap ratio, no --rpm; --length only with --vary k."""
+    if args.vary == "L":
+        if args.length is not None:
+            raise ValueError("--length is the fixed L of --vary k: drop it, or give --vary k")
+        return
+    if args.length is None:
+        raise ValueError("--vary k needs --length, the fixed cap separation L/D")
+    if args.length > args.n:
+        raise ValueError(f"--length {args.length:g} must not exceed N = {args.n} D (the length of the chain of --n "
+                         "bubbles: beyond it they do not touch both caps)")
+    if args.rpm is not None:
+        raise ValueError("--rpm gives one trap: with --vary k give the trap ratios as --from and --to")
+    if args.branches:
+        raise ValueError("--branches follows the branches of a sweep in L: drop it with --vary k")
+    if args.start is None and args.k is None:
+        raise ValueError("--vary k needs the first trap ratio: --from (or --k)")
+    if args.start is not None and args.k is not None and args.start != args.k:
+        raise ValueError(f"--from {args.start:g} and --k {args.k:g} both give the first trap ratio of --vary k: "
+                         "give one")
+
+
 def _run_sweep(args, out, traj, plot, overwrite=None):
     from .storage import partial_path
     from .system import make_system
@@ -482,7 +517,9 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
 
     if args.no_transitions and args.transition_tol is not None:
         raise ValueError("--transition-tol and --no-transitions exclude each other: give one")
-    _check_start(args)
+    _check_vary(args)
+    if args.vary == "L":
+        _check_start(args)
     _check_brackets(args)
     overwrite = args.overwrite if overwrite is None else overwrite
     # with --branches an interrupted run's file is resumed: sweep() tells it from a file to keep
@@ -490,25 +527,38 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
                   images=("--plot",), hdf5=("--out",))
     existed = {path for path in (out, traj) if path and os.path.exists(path)}
     params = _calculator_parameters(args)
-    k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
-    atoms = make_system(args.model, args.n, k, length=args.start, seed=args.seed, **params)
+    if args.vary == "k":
+        k = args.k if args.start is None else args.start
+        atoms = make_system(args.model, args.n, k, seed=args.seed, **params)
+        start = None
+    else:
+        k = _trap_ratio(args, default=None if args.command == "sweep" else DEMO["k"])
+        atoms = make_system(args.model, args.n, k, length=args.start, seed=args.seed, **params)
+        start = None
     t0 = time.perf_counter()
     tol, bifurcation_tol = _transition_tol(args), _bifurcation_tol(args)
     branches = {"depth": args.branch_depth, "width": args.branch_width} if args.branches else None
     try:
-        result = sweep(atoms, to=args.to, step=args.step, settings=_settings(args, tol, bifurcation_tol), h5=out,
-                       traj=traj, plot=plot, branches=branches, overwrite=overwrite, progress=not args.no_progress)
+        if args.vary == "k":  # the chain compressed at the first k from L = N to --length: the default path
+            from .protocol.settings import SweepSettings
+
+            sweep(atoms, to=args.length, step=PREPARE_STEP, settings=SweepSettings(
+                fmax=args.fmax, optimizer=args.optimizer, stability_tol=args.stability_tol))
+        result = sweep(atoms, to=args.to, step=args.step, start=start, settings=_settings(args, tol, bifurcation_tol),
+                       h5=out, traj=traj, plot=plot, branches=branches, overwrite=overwrite,
+                       progress=not args.no_progress, vary=args.vary)
     except SweepError as exc:
         files = [partial_path(p) if p in existed else p for p in (out, traj) if p]
         raise ValueError(_model_limit(exc, args, [p for p in files if os.path.exists(p)])) from exc
     elapsed = time.perf_counter() - t0
     if result.resumed:
         print(f"{out}: the main path ({len(result.length)} steps) of the interrupted run read; its branch tree built")
-    print(summary_table(result.data))
+    print(summary_table(result.data, args.vary))
+    where, unit = ("L/D", "D") if args.vary == "L" else ("k", "in k")
     if tol is not None:
-        print(f"transitions, bracket {tol:g} D (L/D: before -> after): {transitions_text(result.data)}")
+        print(f"transitions, bracket {tol:g} {unit} ({where}: before -> after): {transitions_text(result.data)}")
     if args.bifurcations or args.branches:
-        print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} D (L/D: kind (before -> after)): "
+        print(f"bifurcations, bracket {DEFAULT_BIFURCATION_TOL:g} {unit} ({where}: kind (before -> after)): "
               f"{bifurcations_text(result.data)}")
     if args.branches:
         print(branches_text(result.tree))

@@ -83,6 +83,27 @@ def plot_sweep(data, attrs, path):
     return path
 
 
+def along_parameter(data, attrs):
+    """``(data, x label)``: a sweep's datasets with its swept parameter's values in the place of the lengths.
+
+    For a sweep in L (``sweep_parameter`` 'L' or absent) ``data`` itself and 'L / D'; for one in k
+    (:func:`ase_bubbles.protocol.sweep.sweep` with ``vary='k'``) a copy whose ``length``,
+    ``transition_length``, ``transition_bracket``, ``bifurcation_length``, ... hold the trap ratios of
+    ``k``, ``transition_k``, ``transition_k_bracket``, ... (k/γ or k/k_b), and 'k/γ' or 'k/k_b'.
+    """
+    if attrs.get("sweep_parameter", "L") != "k":
+        return data, "L / D"
+    unit = trap_ratio({**attrs, "k": 1.0})
+    unit = 1.0 / unit if unit else 1.0
+    out = dict(data)
+    for key in list(data):
+        for suffix, target in (("_k_bracket", "_bracket"), ("_k", "_length")):
+            if key.endswith(suffix):
+                out[key[: -len(suffix)] + target] = np.asarray(data[key], dtype=float) / unit
+    out["length"] = np.asarray(data["k"], dtype=float) / unit
+    return out, ("k/γ" if attrs.get("model") == "mw" else "k/k_b") + f" (L = {float(attrs.get('sweep_length', 0)):.4g} D)"
+
+
 def sweep_figure(data, attrs):
     """A three-panel matplotlib figure of a sweep against L/D (compression reads left to right).
 
@@ -107,6 +128,7 @@ def sweep_figure(data, attrs):
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
+    data, xlabel = along_parameter(data, attrs)
     length = np.asarray(data["length"], dtype=float)
     if length.size == 0:
         raise ValueError("the sweep has no recorded step: nothing to plot")
@@ -123,7 +145,7 @@ def sweep_figure(data, attrs):
     if bad.any():
         ax_f.plot(length[bad], cap_force.mean(axis=1)[bad], "rx", ms=7, label="not converged")
     ax_f.set_ylabel(f"cap force [{pretty_unit(attrs.get('units_force', 'model unit'))}]")
-    ax_f.set_title(model_title(attrs))
+    ax_f.set_title(model_title(attrs, k=attrs.get("sweep_parameter", "L") != "k"))
 
     lengths = data.get("bifurcation_length", [])
     if len(lengths):  # on the cap force of the path, between the recorded steps around each
@@ -170,7 +192,7 @@ def sweep_figure(data, attrs):
                  ticks=np.arange(0, top + 1, step))
     ax_c.set_ylabel("bubble")
     ax_c.yaxis.get_major_locator().set_params(integer=True)
-    ax_c.set_xlabel("L / D")
+    ax_c.set_xlabel(xlabel)
 
     lengths = np.asarray(data.get("transition_length", []), dtype=float)
     reproduced = np.asarray(data.get("transition_reproduced", np.ones(len(lengths), bool))).astype(bool)

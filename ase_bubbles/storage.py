@@ -93,9 +93,9 @@ DATASET_UNITS = {
     "boundary_kind": "1", "boundary_from": "1", "boundary_to": "1", "boundary_symmetry": "1",
     "boundary_start": "D, 1", "name": "1", "detail": "1", "end_k": "1", "end_curve": "1",
     "switch_k": "1", "switch_curve": "1",
-    # a sweep's trap ratio k/k_b or k/γ per step, and the values and brackets of what a sweep in k
+    # a sweep's trap constant k (force per D) per step, and the values and brackets of what a sweep in k
     # locates (transition_k, transition_k_bracket, bifurcation_k, ...: ase_bubbles.protocol.parameters)
-    "k": "1", "k_bracket": "1",
+    "k": "stiffness", "k_bracket": "stiffness",
     "length": "D", "positions": "D", "energy": "energy", "cap_force": "force", "contacts": "1",
     "converged": "1", "fmax": "force", "optimizer_steps": "1", "lowest_eigenvalue": "stiffness",
     "max_radial": "D", "structure": "1", "notation": "1", "local_structure": "1", "local_notation": "1",
