@@ -38,6 +38,13 @@ again, with a :class:`DamagedColumnWarning` naming it (docs/files.md, "Resuming
 a diagram").  Files of schema 1 (attributes ``schema``, ``fmax``, ...) are
 still read.
 
+Rows (``rows=``): for each cap separation L_i a sweep in k at fixed L_i (spin-up,
+:func:`~ase_bubbles.protocol.sweep.sweep` with ``vary='k'``) over the range of ``ks``, the chain
+first compressed from straight at the smallest k to L_i; stored as ``rows/L=<L>`` (attribute
+``length``; the datasets of a sweep in k, :data:`ROW_DATASETS`; failed ones in ``failed_rows``), the
+root attributes ``rows`` (all requested L) and ``row_step``.  :func:`shared_labels` compares the
+labels of a row and the columns where their grids meet.
+
 Parallel workers exit by themselves within about a second when the process
 that started them dies (:func:`ase_bubbles.protocol.workers.exit_with_parent`).  With the default process
 pool (the ``spawn`` start method) a *script* that calls :func:`diagram` must
@@ -118,6 +125,14 @@ def parse_range(text):
     return values
 
 
+#: Datasets of a sweep in k kept in each row (``diagram(rows=...)``).
+ROW_DATASETS = ("k", "length", "structure", "notation", "cap_force", "contacts", "converged", "energy", "positions",
+                "transition_k", "transition_k_bracket", "transition_from", "transition_to", "transition_reproduced",
+                "bifurcation_k", "bifurcation_k_bracket", "bifurcation_kind", "bifurcation_eigenvalue",
+                "bifurcation_imag", "bifurcation_mode", "bifurcation_from", "bifurcation_to", "bifurcation_symmetry",
+                "local_structure", "local_notation")
+
+
 class DiagramError(RuntimeError):
     """The diagram's workers could not run (a worker process died, or a script lacks its main guard)."""
 
@@ -139,12 +154,28 @@ class Column:
 
 
 @dataclass
+class Row:
+    """One sweep in k of a diagram at the cap separation ``length`` (D): its datasets and, if it failed, why."""
+
+    length: float
+    data: dict
+    reason: str = ""
+
+    @property
+    def failed(self):
+        return bool(self.reason)
+
+
+@dataclass
 class Diagram:
-    """A stability diagram: root attributes, the finished columns and the failed ones, sorted by k."""
+    """A stability diagram: root attributes, the finished columns and the failed ones, sorted by k; the
+    finished rows and the failed ones (``diagram(rows=...)``), sorted by L."""
 
     attrs: dict
     columns: list
     failed: list = field(default_factory=list)
+    rows: list = field(default_factory=list)
+    failed_rows: list = field(default_factory=list)
 
     @property
     def ks(self):
@@ -156,6 +187,11 @@ def column_name(k):
     return f"k={k:.10g}"
 
 
+def row_name(length):
+    """The HDF5 group of the row at cap separation ``length`` (D): ``'L=<L>'``, 10 significant digits."""
+    return f"L={length:.10g}"
+
+
 def read_diagram(path):
     """Read a diagram HDF5 file into a :class:`Diagram`; ``ValueError`` naming ``path`` if it is no HDF5
     file or holds no diagram."""
@@ -164,7 +200,19 @@ def read_diagram(path):
                    for g in h5.get("columns", {}).values()]
         failed = [Column(float(g.attrs["k"]), read_group(g)[0], str(g.attrs["reason"]))
                   for g in h5.get("failed", {}).values()]
-    return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k))
+        rows, failed_rows = _stored_rows(h5)
+    return Diagram(attrs, sorted(columns, key=lambda c: c.k), sorted(failed, key=lambda c: c.k),
+                   sorted(rows.values(), key=lambda r: r.length), sorted(failed_rows.values(), key=lambda r: r.length))
+
+
+def _stored_rows(h5):
+    """The rows of an open diagram file: ``(finished, failed)``, dicts by L (rounded to 1e-12) of :class:`Row`."""
+    found = ({}, {})
+    for index, kind in enumerate(("rows", "failed_rows")):
+        for group in h5.get(kind, {}).values():
+            length = float(group.attrs["length"])
+            found[index][round(length, 12)] = Row(length, read_group(group)[0], str(group.attrs.get("reason", "")))
+    return found
 
 
 @contextmanager
@@ -188,9 +236,10 @@ def _open_diagram(path):
         yield h5, attrs
 
 
-def write_diagram(path, attrs, columns, failed=()):
-    """Write ``attrs``, the finished ``columns`` and the ``failed`` ones (lists of :class:`Column`)
-    to ``path`` atomically (:func:`ase_bubbles.storage.hdf5_output`)."""
+def write_diagram(path, attrs, columns, failed=(), rows=(), failed_rows=()):
+    """Write ``attrs``, the finished ``columns`` and the ``failed`` ones (lists of :class:`Column`), and the
+    ``rows`` and ``failed_rows`` (lists of :class:`Row`) to ``path`` atomically
+    (:func:`ase_bubbles.storage.hdf5_output`)."""
     with hdf5_output(path) as h5:
         write_group(h5, {}, attrs)
         for name, items in (("columns", columns), ("failed", failed)):
@@ -201,6 +250,13 @@ def write_diagram(path, attrs, columns, failed=()):
                 # datasets in name order, the order a read gives back: a resumed file is byte-identical
                 write_group(group.create_group(column_name(column.k)), dict(sorted(column.data.items())),
                             {"k": column.k, **extra}, model=attrs["model"])
+        for name, items in (("rows", rows), ("failed_rows", failed_rows)):
+            if items:
+                group = h5.create_group(name)
+            for row in items:
+                extra = {"reason": row.reason} if row.failed else {}
+                write_group(group.create_group(row_name(row.length)), dict(sorted(row.data.items())),
+                            {"length": row.length, **extra}, model=attrs["model"])
 
 
 def run_column(settings, k):
@@ -253,9 +309,74 @@ def run_column(settings, k):
     return Column(float(k), data)
 
 
+def run_row(settings, length):
+    """Compute one row (a top-level function, so that process pools can pickle it): the chain compressed
+    from straight at k = ``settings['row_ks'][0]`` (the smallest k of the diagram) from ``start`` to
+    ``length`` (D) in steps of ``step`` (D, neither transitions nor bifurcations located), then spun up
+    (:func:`~ase_bubbles.protocol.sweep.sweep` with ``vary='k'``) to ``settings['row_ks'][1]`` in steps of
+    ``settings['row_step']``, with the columns' sweep settings (their brackets as brackets in k); with
+    ``settings['row_spin'] == 'down'`` compressed at the largest k and spun down to the smallest.
+
+    A row whose sweep fails is returned as a failed :class:`Row` with the reason and the steps recorded
+    before the failure, as :func:`run_column` does.
+    """
+    from ..calculators import ModelValidityWarning
+    from .sweep import sweep
+    from ..system import make_system
+
+    low, high = settings["row_ks"]
+    if settings.get("row_spin") == "down":
+        low, high = high, low
+
+    def keep(data):
+        return {key: data[key] for key in ROW_DATASETS if key in data}
+
+    try:
+        atoms = make_system(settings["model"], settings["n"], low, length=settings["start"], seed=settings["seed"],
+                            **settings["params"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            sweep_settings = settings["sweep"]
+            sweep(atoms, to=length, step=settings["step"],
+                  settings=sweep_settings.replace(transition_tol=None, bifurcation_tol=None, min_step=None))
+            result = sweep(atoms, vary="k", to=high, step=settings["row_step"], settings=sweep_settings)
+    except Exception as exc:
+        partial = getattr(exc, "partial", None)
+        return Row(float(length), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")
+    return Row(float(length), keep(result.data))
+
+
+def run_task(settings, task):
+    """One task of a diagram's pool: a column (``task`` its k, :func:`run_column`) or a row (``('row', L)``,
+    :func:`run_row`)."""
+    if isinstance(task, tuple):
+        return run_row(settings, task[1])
+    return run_column(settings, task)
+
+
+def _task_order(task):
+    """Columns by k, then rows by L."""
+    return (1, task[1]) if isinstance(task, tuple) else (0, task)
+
+
+def shared_labels(result):
+    """The grid points a row and a column of the :class:`Diagram` ``result`` share (L matched to 1e-9 D, k to
+    1e-9): a list of ``(L, k, column label, row label)``."""
+    shared = []
+    for row in result.rows:
+        row_labels = {round(float(k), 9): str(label) for k, label in zip(row.data["k"], row.data["structure"])}
+        for column in result.columns:
+            label = row_labels.get(round(float(column.k), 9))
+            hit = np.flatnonzero(np.abs(np.asarray(column.data["length"], dtype=float) - row.length) <= 1e-9)
+            if label is not None and hit.size:
+                shared.append((row.length, column.k, str(column.data["structure"][hit[0]]), label))
+    return shared
+
+
 def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers=None, progress=False,
             transition_tol=None, fmax=None, optimizer=None, seed=0, min_step=None, stability_tol=None,
-            settings=None, bifurcation_tol=None, cycle=False, branches=None, overwrite=False, **params):
+            settings=None, bifurcation_tol=None, cycle=False, branches=None, overwrite=False, rows=None,
+            row_step=None, row_spin="up", **params):
     """Compute (or resume) a stability diagram: one compression sweep per value of ``ks``.
 
     Parameters
@@ -304,6 +425,17 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     overwrite : bool
         Replace an existing ``out`` that is not this diagram (another diagram,
         a sweep, any file); it is replaced once the first column is done.
+    rows : sequence of float, optional
+        Cap separations L/D (in (``to``, ``start``]) of rows: at each, a sweep in k at fixed L (spin-up) from
+        the smallest to the largest of ``ks`` (:func:`run_row`), stored as ``rows/L=<L>``; they run in
+        the same pool as the columns and are resumed likewise (a stored row is kept).
+    row_step : float, optional
+        |Δk| of the rows (default: the spacing of ``ks`` when it is even, so that rows and columns share
+        their grid points, :func:`shared_labels`).
+    row_spin : {'up', 'down'}
+        'up' (default): each row compressed at the smallest k and spun up; 'down': compressed at the largest
+        k and spun down (a straight chain then loses stability at a pitchfork the row locates, where a
+        spin-up sees the buckle vanish without one).
     **params :
         Calculator parameters (misspelt names are refused).
 
@@ -328,24 +460,31 @@ def diagram(model, n, ks, to, step, start=None, out=None, executor=None, workers
     ks, settings, attrs = _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, params,
                                    fmax=fmax, optimizer=optimizer, transition_tol=transition_tol, min_step=min_step,
                                    stability_tol=stability_tol, bifurcation_tol=bifurcation_tol)
+    rows = _checked_rows(rows, row_step, row_spin, ks, settings, attrs)
     if out is not None:
         check_outputs({"out": out}, overwrite=True)  # the folder exists and is writable
     with output_lock(out):  # a second run writing ``out`` refuses at once
         done, failed, replacing, damaged, stored_complete = _resumed(out, attrs, overwrite)
         run = DiagramRun(out, attrs, done, failed, replacing)
+        if not replacing and out is not None and os.path.exists(out):
+            with _open_diagram(out) as (h5, _):
+                run.rows, run.failed_rows = _stored_rows(h5)
         requested = {round(float(k), 12) for k in ks}
         again = sorted(damaged - requested)  # damaged columns of the file that this run does not name
         todo = [float(k) for k in ks if round(float(k), 12) not in run.done] + again
+        todo += [("row", L) for L in rows if round(L, 12) not in run.rows]
         run.attrs["ks"] = sorted(requested | set(run.done) | set(run.failed) | damaged)
+        if rows:
+            run.attrs["rows"] = sorted({round(L, 12) for L in rows} | set(run.rows) | set(run.failed_rows))
         bar = None
         if progress:
             from tqdm.auto import tqdm
 
-            total = len(ks) + len(again)
+            total = len(ks) + len(again) + len(rows)
             bar = tqdm(total=total, initial=total - len(todo), unit="column", desc=f"{model} N={n} diagram",
                        disable=None)
         try:
-            if todo or replacing or failed or not stored_complete:
+            if todo or replacing or failed or run.failed_rows or not stored_complete:
                 run.compute(settings, todo, executor, workers, bar)
             # else nothing to compute or to write: the file stays as it is (its boundaries included)
         finally:
@@ -384,8 +523,38 @@ def _checked(model, n, ks, to, step, start, settings, seed, cycle, branches, par
     return ks, settings, attrs
 
 
+def _checked_rows(rows, row_step, row_spin, ks, settings, attrs):
+    """The rows' L (D) checked, each in (``to``, ``start``] and > 0, and their k range, step and direction
+    (added to the column ``settings`` and to ``attrs``: ``row_step``, ``row_spin``); [] without rows."""
+    row_spin = check_choice("row_spin", row_spin, ("up", "down"))
+    if rows is None:
+        if row_step is not None or row_spin != "up":
+            raise ValueError("row_step and row_spin need rows (the cap separations of the sweeps in k)")
+        return []
+    rows = np.atleast_1d(np.asarray(rows, dtype=float))
+    if rows.size == 0 or not np.isfinite(rows).all():
+        raise ValueError(f"rows must be finite cap separations L/D, got {rows.tolist()}")
+    check_count("rows (number of rows)", rows.size, MAX_COLUMNS, "use fewer rows")
+    for length in rows:
+        check_number("rows (cap separation of a row in D)", length, low=settings["to"], high=settings["start"])
+    low, high = float(ks.min()), float(ks.max())
+    if not low > 0 or high == low:
+        raise ValueError(f"rows need ks spanning a range of trap ratios > 0 (the rows spin from the smallest k to the "
+                         f"largest), got {ks.tolist()}")
+    if row_step is None:
+        spacing = np.diff(np.sort(ks))
+        if np.abs(spacing - spacing[0]).max() > 1e-9 * max(1.0, high):
+            raise ValueError("ks are not evenly spaced: give row_step (the |Δk| of the rows)")
+        row_step = float(np.round(spacing[0], 12))
+    row_step = settings["sweep"].check_step(check_number("row_step (|Δk| of the rows, trap ratio)", row_step,
+                                                         low=0.0, low_open=True), low, high)
+    settings.update(row_ks=(low, high), row_step=row_step, row_spin=row_spin)
+    attrs.update(row_step=row_step, row_spin=row_spin)
+    return [float(length) for length in rows]
+
+
 #: Root attributes that record the run, not its settings: not compared on a resume.
-_RUN_RECORD = ("ks", "complete", "failed_ks", "package_version", "schema_version")
+_RUN_RECORD = ("ks", "complete", "failed_ks", "package_version", "schema_version", "rows", "failed_rows")
 #: The option of ``ase-bubbles diagram`` that gives each stored setting (named in messages).
 _OPTIONS = {"model": "--model", "n": "--n", "seed": "--seed", "sweep_start": "--from", "sweep_to": "--to",
             "sweep_step": "--step", "sweep_fmax": "--fmax", "sweep_optimizer": "--optimizer",
@@ -607,6 +776,7 @@ class DiagramRun:
 
     def __init__(self, out, attrs, done, failed, replacing):
         self.out, self.attrs, self.done, self.failed, self.replacing = out, attrs, done, failed, replacing
+        self.rows, self.failed_rows = {}, {}  # by L (rounded to 1e-12): diagram(rows=...)
         self.saved = None if replacing else len(done)  # columns in ``out`` at its last write
         self.write_failed = False
 
@@ -619,9 +789,12 @@ class DiagramRun:
         if self.out is None or self.write_failed:
             return
         try:
-            write_diagram(self.out, {**self.attrs, "complete": complete, "failed_ks": sorted(self.failed)},
+            write_diagram(self.out, {**self.attrs, "complete": complete, "failed_ks": sorted(self.failed),
+                                     **({"failed_rows": sorted(self.failed_rows)} if self.failed_rows else {})},
                           sorted(self.done.values(), key=lambda c: c.k),
-                          sorted(self.failed.values(), key=lambda c: c.k))
+                          sorted(self.failed.values(), key=lambda c: c.k),
+                          sorted(self.rows.values(), key=lambda r: r.length),
+                          sorted(self.failed_rows.values(), key=lambda r: r.length))
         except OutputError as exc:
             self.write_failed = True
             kept = ("the old file kept, nothing of this run in it" if self.saved is None else
@@ -631,10 +804,17 @@ class DiagramRun:
         self.saved = len(self.done)
 
     def take(self, future, k):
-        """Store a finished future's column at ``k`` (done or failed); False if it holds no column."""
+        """Store a finished future's column at ``k`` (done or failed) — or its row, ``k`` then ``('row', L)``;
+        False if it holds no column."""
         exc = future.exception()
         if isinstance(exc, (KeyboardInterrupt, SystemExit, BrokenProcessPool, cf.CancelledError)):
             return False
+        if isinstance(k, tuple):
+            row = Row(k[1], {}, f"{type(exc).__name__}: {exc}") if exc is not None else future.result()
+            key = round(row.length, 12)
+            (self.failed_rows if row.failed else self.rows)[key] = row
+            (self.rows if row.failed else self.failed_rows).pop(key, None)
+            return True
         column = Column(k, {}, f"{type(exc).__name__}: {exc}") if exc is not None else future.result()
         key = round(column.k, 12)
         (self.failed if column.failed else self.done)[key] = column
@@ -642,7 +822,8 @@ class DiagramRun:
         return True
 
     def compute(self, settings, todo, executor, workers, bar=None):
-        """Run the columns ``todo`` (:func:`run_column` with ``settings``) and save them as they finish; on
+        """Run the columns ``todo`` (:func:`run_task` with ``settings``: a column's k, or a row's ``('row', L)``)
+        and save them as they finish; on
         an interruption, save what finished meanwhile too, then re-raise.
 
         A process pool is given one column per worker at a time, the next as soon as one finishes: more
@@ -661,7 +842,7 @@ class DiagramRun:
                     with spawned_ignore_sigint(executor is None):  # the default pool spawns at submit
                         while waiting and len(running) < limit:
                             try:
-                                future = pool.submit(run_column, settings, waiting[0])
+                                future = pool.submit(run_task, settings, waiting[0])
                             except BrokenProcessPool as exc:  # a worker died since the last column
                                 _raise_for_workers(exc)
                             futures[future] = waiting.pop(0)
@@ -670,7 +851,8 @@ class DiagramRun:
                 try:
                     feed()
                     while running:
-                        finished = sorted(cf.wait(running, return_when=cf.FIRST_COMPLETED)[0], key=futures.get)
+                        finished = sorted(cf.wait(running, return_when=cf.FIRST_COMPLETED)[0],
+                                          key=lambda f: _task_order(futures[f]))
                         for future in finished:
                             _raise_for_workers(future.exception())
                         for future in finished:
@@ -690,14 +872,17 @@ class DiagramRun:
                     if stop is not None:
                         raise stop from exc
                     raise
-        self.save(complete=not self.failed)
+        self.save(complete=not self.failed and not self.failed_rows)
 
     def result(self, ks):
-        """The :class:`Diagram` of the columns of ``ks``."""
+        """The :class:`Diagram` of the columns of ``ks`` (and every row)."""
         wanted = {round(float(k), 12) for k in ks}
-        return Diagram({**self.attrs, "complete": not self.failed, "failed_ks": sorted(self.failed)},
+        return Diagram({**self.attrs, "complete": not self.failed and not self.failed_rows,
+                        "failed_ks": sorted(self.failed)},
                        sorted((c for key, c in self.done.items() if key in wanted), key=lambda c: c.k),
-                       sorted((c for key, c in self.failed.items() if key in wanted), key=lambda c: c.k))
+                       sorted((c for key, c in self.failed.items() if key in wanted), key=lambda c: c.k),
+                       sorted(self.rows.values(), key=lambda r: r.length),
+                       sorted(self.failed_rows.values(), key=lambda r: r.length))
 
 
 def _raise_for_workers(exc):
