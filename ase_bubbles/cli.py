@@ -327,6 +327,15 @@ def build_parser():
                         "--bifurcations); stored in --out as the group 'boundaries' (boundary_* datasets) and "
                         "drawn over --plot")
     p.add_argument("--boundaries-csv", default=None, help="with --boundaries: also write the curves' points as CSV")
+    p.add_argument("--rows", default=None,
+                   help="cap separations L/D of rows, 'start:stop:step' or 'a,b,c': at each a sweep in k at fixed L "
+                        "over the range of --k (the chain compressed at the smallest k, then spun up; see "
+                        "--row-spin), stored in --out as rows/L=<L>; the labels where rows and columns share a grid "
+                        "point are compared")
+    p.add_argument("--row-step", type=_positive, default=None,
+                   help="|Delta k| of the rows (default: the spacing of --k)")
+    p.add_argument("--row-spin", choices=("up", "down"), default="up",
+                   help="rows compressed at the smallest k and spun up (default), or at the largest and spun down")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the symmetry-breaking perturbation")
     _add_model_options(p)
@@ -587,13 +596,17 @@ def _run_diagram(args):
     check_outputs({"--boundaries-csv": args.boundaries_csv}, overwrite=args.overwrite)
     params = _calculator_parameters(args)
     t0 = time.perf_counter()
+    if args.rows is None and (args.row_step is not None or args.row_spin != "up"):
+        raise ValueError("--row-step and --row-spin need --rows")
+    rows = None if args.rows is None else parse_range(args.rows, "--rows (cap separations L/D)")
     try:
         result = diagram(args.model, args.n, ks, to=args.to, step=args.step, start=args.start, out=args.out,
                          workers=args.workers, progress=not args.no_progress, seed=args.seed,
                          settings=_settings(args, _transition_tol(args), _bifurcation_tol(args)),
                          cycle=args.cycle,
                          branches={"depth": args.branch_depth, "width": args.branch_width} if args.branches else None,
-                         overwrite=args.overwrite, **params)
+                         overwrite=args.overwrite, rows=rows, row_step=args.row_step, row_spin=args.row_spin,
+                         **params)
     except Terminated as stop:  # SIGTERM: the workers stopped, the finished columns saved
         print(f"ase-bubbles: terminated (SIGTERM); {args.out} holds every finished column: run the same "
               "command again to resume", file=sys.stderr)
@@ -637,6 +650,20 @@ def _run_diagram(args):
                   + (f" ({', '.join(f'{x:.3f}' for x in differ)})" if len(differ) else ""))
     for column in result.failed:
         print(f"{column.k:8.4g}  FAILED after {len(column.data.get('length', ()))} steps: {column.reason}")
+    if rows is not None:
+        from .protocol.diagram import shared_labels
+
+        print(f"{'L/D':>8}  row (spin-{args.row_spin}) transitions (k: before -> after)")
+        for row in result.rows:
+            print(f"{row.length:8.4g}  " + transitions_text(row.data))
+            if args.bifurcations:
+                print(f"{'':8}  bifurcations: " + bifurcations_text(row.data))
+        for row in result.failed_rows:
+            print(f"{row.length:8.4g}  row FAILED after {len(row.data.get('k', ()))} steps: {row.reason}")
+        shared = shared_labels(result)
+        differ = [f"(L {L:g}, k {k:g}): column {a}, row {b}" for L, k, a, b in shared if a != b]
+        print(f"rows and columns share {len(shared)} grid points; labels differ at {len(differ)}"
+              + (": " + "; ".join(differ) if differ else ""))
     bad = sum(int((~c.data["converged"].astype(bool)).sum()) for c in result.columns)
     print(f"{len(result.columns)} columns in {elapsed:.1f} s ({bad} unconverged steps"
           + (f", {len(result.failed)} columns failed: run the same command again to retry them" if result.failed

@@ -5,7 +5,9 @@ under each other OpenBLAS kernel (``OPENBLAS_CORETYPE``; OpenBLAS reads it when 
 so every run is its own process) and with the start moved by 1e-10 D (a seeded random
 displacement, several seeds); every run is compared step by step with the reference:
 the structure label at each recorded length, the located transitions (to their
-tolerance) and the located bifurcations (to 1e-6 D).  Prints a table; exit status 1 if
+tolerance) and the located bifurcations (to 1e-6 D).  The sweeps in k at fixed L (``vary='k'``,
+spin-up and spin-down, the chain first compressed at the first k) are compared likewise, their
+transitions and bifurcations in k (to 1e-3 and 1e-6).  Prints a table; exit status 1 if
 any run differs.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/reproducibility.py            # the sequences
@@ -36,6 +38,13 @@ SEQUENCES = [
     ("MW N=10 k=0.4 ΔL=0.05", "mw", 10, 0.4, 2.8, 0.05, {"transition_tol": 0.002, "bifurcation_tol": 1e-6}),
     ("MW N=10 k=0.8 ΔL=0.01", "mw", 10, 0.8, 4.0, 0.01, {}),
     ("MW N=12 k=0.085 ΔL=0.05", "mw", 12, 0.085, 3.5, 0.05, {}),
+    # sweeps in k at fixed L (vary='k'): compressed at the first k to L = prepare, then spun to ``to`` (k)
+    ("MW N=10 L=5 spin-up k 0.05→0.8", "mw", 10, 0.05, 0.8, 0.01,
+     {"vary": "k", "prepare": 5.0, "transition_tol": 1e-3, "bifurcation_tol": 1e-6}),
+    ("MW N=10 L=5 spin-down k 0.8→0.05", "mw", 10, 0.8, 0.05, 0.01,
+     {"vary": "k", "prepare": 5.0, "transition_tol": 1e-3, "bifurcation_tol": 1e-6}),
+    ("soft N=10 L=8 spin-down k 0.8→0.02", "soft", 10, 0.8, 0.02, 0.01,
+     {"vary": "k", "prepare": 8.0, "transition_tol": 1e-3, "bifurcation_tol": 1e-6}),
 ]
 #: The two 16-column diagrams (k = 0.05, 0.10, ..., 0.80), each as its columns' sweeps
 #: (:func:`ase_bubbles.protocol.diagram.run_column` makes the same ones).
@@ -52,15 +61,19 @@ warnings.simplefilter("ignore")
 from ase_bubbles import make_system, sweep
 model, n, ks, to, step, extra, seed, noise = json.loads(sys.argv[1])
 out = {"length": [], "structure": [], "transition": [], "bifurcation": []}
+prepare = extra.pop("prepare", None)
 for k in ks:
     atoms = make_system(model, n, k)
     if seed is not None:
         atoms.positions += noise * np.random.default_rng(seed).standard_normal(atoms.positions.shape)
+    if prepare is not None:  # a sweep in k: first compressed at k to L = prepare
+        sweep(atoms, to=prepare, step=0.05)
     d = sweep(atoms, to=to, step=step, **extra).data
-    out["length"] += d["length"].tolist()
+    value = "length" if extra.get("vary", "L") == "L" else "k"
+    out["length"] += d[value].tolist()
     out["structure"] += [str(s) for s in d["structure"]]
-    out["transition"] += [float(x) for x in d.get("transition_length", [])]
-    out["bifurcation"] += [float(x) for x in d.get("bifurcation_length", [])]
+    out["transition"] += [float(x) for x in d.get(f"transition_{value}", [])]
+    out["bifurcation"] += [float(x) for x in d.get(f"bifurcation_{value}", [])]
 print(json.dumps(out))
 """
 

@@ -231,3 +231,70 @@ def test_cli_vary_k(tmp_path, capsys):
                      "--out", str(tmp_path / "x.h5"), *argv]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_soft_diagram_rows_and_columns(tmp_path):
+    """A soft N = 5 diagram with columns (compressions at k_j) and rows (spin-downs at L_i): the same label
+    at each of the 15 shared grid points; the columns' pitchforks L_b(k_j) and the rows' k_b(L_i) lie on the
+    one analytic buckling curve (k_c(L_b) = k_j, k_b = k_c(L_i)), so the boundary located in either
+    direction is the same curve; the rows are stored, read back, and kept by a resume that adds one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ase_bubbles.protocol.diagram import diagram, read_diagram, shared_labels
+
+    out = tmp_path / "d.h5"
+    common = dict(to=4.4, step=0.1, start=5.0, out=str(out), bifurcation_tol=1e-7, transition_tol=1e-3,
+                  row_spin="down")
+    ks = [0.2, 0.3, 0.4, 0.5, 0.6]
+    with ThreadPoolExecutor(1) as pool:
+        result = diagram("soft", 5, ks, rows=[4.8, 4.6, 4.5], executor=pool, **common)
+    shared = shared_labels(result)
+    assert len(shared) == 15
+    assert [(L, k) for L, k, a, b in shared if a != b] == []
+    assert {b for *_, b in shared} == {"straight", "buckled"}
+    for column in result.columns:
+        for length in column.data["bifurcation_length"]:
+            assert abs(buckling_k(5, length) - column.k) < 1e-5
+    located = 0
+    for row in result.rows:
+        assert row.data["k"][0] == 0.6 and row.data["k"][-1] == pytest.approx(0.2, abs=1e-12)
+        assert np.all(row.data["length"] == row.length)
+        for k_b in row.data["bifurcation_k"]:
+            assert abs(k_b - buckling_k(5, row.length)) < 1e-6
+            located += 1
+    assert located == 2  # L = 4.6 and 4.5 (k_c(4.8) < 0.2)
+    stored = read_diagram(str(out))
+    assert [r.length for r in stored.rows] == [4.5, 4.6, 4.8]
+    assert stored.attrs["row_spin"] == "down" and stored.attrs["row_step"] == 0.1
+    assert list(stored.rows[1].data["structure"]) == list(result.rows[1].data["structure"])
+    with h5py.File(out) as h5:
+        assert h5["rows/L=4.6/bifurcation_k"].attrs["units"] == "k_b"
+    with ThreadPoolExecutor(1) as pool:
+        again = diagram("soft", 5, ks, rows=[4.8, 4.6, 4.5, 4.7], executor=pool, **common)
+    assert [r.length for r in again.rows] == [4.5, 4.6, 4.7, 4.8]
+    assert again.rows[1].data["bifurcation_k"] == pytest.approx(result.rows[1].data["bifurcation_k"], abs=0)
+    with pytest.raises(ValueError, match="row_step"):
+        diagram("soft", 5, ks, rows=[4.8], row_step=0.03, out=str(tmp_path / "e.h5"), to=4.4, step=0.1,
+                start=5.0, transition_tol=0.05)
+    with pytest.raises(ValueError, match="rows"):
+        diagram("soft", 5, ks, rows=[5.5], to=4.4, step=0.1, start=5.0)
+    with pytest.raises(ValueError, match="evenly spaced"):
+        diagram("soft", 5, [0.2, 0.3, 0.5], rows=[4.6], to=4.4, step=0.1, start=5.0)
+    assert not (tmp_path / "e.h5").exists()
+
+
+def test_mw_diagram_rows_and_columns():
+    """A small MW N = 8 diagram (k/γ 0.55–0.65, L 8 → 4.5) with a row spun up at L = 4.5: the same label
+    wherever the row and a column share a grid point, across two changes of structure."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ase_bubbles.protocol.diagram import diagram, shared_labels
+
+    with ThreadPoolExecutor(1) as pool:
+        result = diagram("mw", 8, [0.55, 0.6, 0.65], to=4.5, step=0.1, rows=[4.5], transition_tol=1e-3,
+                         executor=pool)
+    assert not result.failed and not result.failed_rows
+    shared = shared_labels(result)
+    assert len(shared) == 3
+    assert len({b for *_, b in shared}) == 3  # the row crosses two changes of structure
+    assert [(L, k, a, b) for L, k, a, b in shared if a != b] == []

@@ -105,23 +105,25 @@ def hysteresis_lengths(data):
                      if round(float(L), 9) in back and back[round(float(L), 9)] != label], dtype=float)
 
 
-def parse_range(text):
-    """``'a:b:c'`` → the values a, a+c, ... up to b inclusive; ``'a,b,c'`` or ``'a'`` → those values."""
+def parse_range(text, name="k"):
+    """``'a:b:c'`` → the values a, a+c, ... up to b inclusive; ``'a,b,c'`` or ``'a'`` → those values
+    (``name`` the option named in errors)."""
     try:
         if ":" in text:
             lo, hi, inc = (float(x) for x in text.split(":"))
             if not (np.isfinite([lo, hi, inc]).all() and inc > 0 and hi >= lo):
                 raise ValueError
             count = int(np.floor((hi - lo) / inc + 1e-9))
-            check_count(f"k {text!r} (number of columns)", count + 1, MAX_COLUMNS, "use a larger k step")
+            what, hint = ("columns", "use a larger k step") if name == "k" else ("values", "use a larger step")
+            check_count(f"{name} {text!r} (number of {what})", count + 1, MAX_COLUMNS, hint)
             return np.round(lo + inc * np.arange(count + 1), 12)
         values = np.array([float(x) for x in text.split(",")])
     except ValueError as exc:
         if "allowed" in str(exc):
             raise
-        raise ValueError(f"k must be 'start:stop:step' (step > 0, stop >= start) or a list 'a,b,c', got {text!r}")
+        raise ValueError(f"{name} must be 'start:stop:step' (step > 0, stop >= start) or a list 'a,b,c', got {text!r}")
     if not np.isfinite(values).all():
-        raise ValueError(f"k values must be finite, got {text!r}")
+        raise ValueError(f"{name} values must be finite, got {text!r}")
     return values
 
 
@@ -546,8 +548,11 @@ def _checked_rows(rows, row_step, row_spin, ks, settings, attrs):
         if np.abs(spacing - spacing[0]).max() > 1e-9 * max(1.0, high):
             raise ValueError("ks are not evenly spaced: give row_step (the |Δk| of the rows)")
         row_step = float(np.round(spacing[0], 12))
-    row_step = settings["sweep"].check_step(check_number("row_step (|Δk| of the rows, trap ratio)", row_step,
-                                                         low=0.0, low_open=True), low, high)
+    row_step = check_number("row_step (|Δk| of the rows, trap ratio)", row_step, low=0.0, low_open=True)
+    try:
+        row_step = settings["sweep"].check_step(row_step, low, high)
+    except ValueError as exc:  # the brackets are brackets in k in the rows
+        raise ValueError(f"row_step {row_step:g} (|Δk| of the rows): {exc}") from None
     settings.update(row_ks=(low, high), row_step=row_step, row_spin=row_spin)
     attrs.update(row_step=row_step, row_spin=row_spin)
     return [float(length) for length in rows]
