@@ -67,8 +67,6 @@ class _Parser(argparse.ArgumentParser):
 DEMO = {"model": "mw", "n": 10, "k": 0.4, "start": None, "to": 3.0, "step": 0.05}
 #: Default bracket (D) of the located transitions: ±0.001 D, below the MW model's own error (docs/accuracy_cost.md).
 DEFAULT_TRANSITION_TOL = 0.002
-#: Step (D) of the compression that prepares the chain of ``sweep --vary k`` at ``--length``.
-PREPARE_STEP = 0.05
 
 
 def _positive(text):
@@ -177,7 +175,7 @@ def _add_sweep_options(p, required):
                         "and the brackets are then trap ratios)")
     p.add_argument("--length", type=_positive, default=None,
                    help="with --vary k: the fixed cap separation L/D; the chain is first compressed at k = --from "
-                        "from L = N to it in steps of 0.05 D (not recorded)")
+                        "from L = N to it in steps of 0.05 D (not recorded, --min-step not used)")
     p.add_argument("--from", dest="start", type=_positive, default=None,
                    help="first cap separation L/D (default N: just touching); with --vary k the first trap ratio "
                         "(default --k)")
@@ -549,10 +547,9 @@ def _run_sweep(args, out, traj, plot, overwrite=None):
     branches = {"depth": args.branch_depth, "width": args.branch_width} if args.branches else None
     try:
         if args.vary == "k":  # the chain compressed at the first k from L = N to --length: the default path
-            from .protocol.settings import SweepSettings
+            from .protocol.sweep import compress_first
 
-            sweep(atoms, to=args.length, step=PREPARE_STEP, settings=SweepSettings(
-                fmax=args.fmax, optimizer=args.optimizer, stability_tol=args.stability_tol))
+            compress_first(atoms, args.length, _settings(args, None))
         result = sweep(atoms, to=args.to, step=args.step, start=start, settings=_settings(args, tol, bifurcation_tol),
                        h5=out, traj=traj, plot=plot, branches=branches, overwrite=overwrite,
                        progress=not args.no_progress, vary=args.vary)
@@ -689,7 +686,9 @@ def _run_scene(args):
         ok = int(data["converged"].sum())
         bad += len(data["converged"]) - ok
         print(f"{scene.name} N={run.n} {run.leg}: {len(data['length'])} steps ({ok} converged), "
-              f"L {data['length'][0]:.4g} -> {data['length'][-1]:.4g} D, last structure {data['structure'][-1]}, "
+              + (f"k {data['k'][0]:.4g} -> {data['k'][-1]:.4g} at L = {data['length'][0]:.4g} D"
+                 if run.leg == "spin" else f"L {data['length'][0]:.4g} -> {data['length'][-1]:.4g} D")
+              + f", last structure {data['structure'][-1]}, "
               f"cap forces {np.round(data['cap_force'][-1], 6).tolist()}")
     from .scene import gallery_path
 

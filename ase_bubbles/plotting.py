@@ -898,14 +898,17 @@ def plot_local_structure(data, attrs, path, dz=0.05):
     height = float(np.clip(0.06 * edges[-1], 4.5, 9.0))
     if len(length) > 1:
         fig, ax = plt.subplots(figsize=(9, height), constrained_layout=True)
-        order = np.argsort(length)
-        lx = length[order]
+        along, xlabel = along_parameter(data, attrs)  # a sweep in k: against k (z still up to each step's L)
+        x = np.asarray(along["length"], dtype=float)
+        order = np.argsort(x)
+        lx = x[order]
         xedges = np.concatenate([[lx[0] - 0.5 * (lx[1] - lx[0])], 0.5 * (lx[1:] + lx[:-1]),
                                  [lx[-1] + 0.5 * (lx[-1] - lx[-2])]])
         ax.pcolormesh(xedges, edges, grid[order].T + 1, cmap=cmap, vmin=0, vmax=len(LOCAL_LABELS),
                       shading="flat", rasterized=True)
-        ax.set_xlim(xedges[-1], xedges[0])
-        ax.set_xlabel("L / D")
+        spin_up = attrs.get("sweep_parameter", "L") == "k" and x[0] < x[-1]  # read in the order of the sweep
+        ax.set_xlim(xedges[0], xedges[-1]) if spin_up else ax.set_xlim(xedges[-1], xedges[0])
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("height z / D")
         ax.set_title(title)
         ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)

@@ -48,9 +48,9 @@ model's unit k_b·D or γD, angles in degrees)::
     anchor = "bottom"             # cap it is glued to: 'bottom' (fixed) | 'top' (moves with L)
 
     [protocol]
-    kind = "compress"             # 'relax' (default) | 'compress' | 'expand' | 'cycle'
-    to = 3.0                      # final L/D (compress, expand; cycle: the turning point)
-    step = 0.05                   # |ΔL| per recorded step (D)
+    kind = "compress"             # 'relax' (default) | 'compress' | 'expand' | 'cycle' | 'spin'
+    to = 3.0                      # final L/D (compress, expand; cycle: the turning point); spin: final k ratio
+    step = 0.05                   # |ΔL| per recorded step (D); spin: |Δk| (ratio)
     fmax = 1e-6                   # force tolerance (force unit)
     optimizer = "auto"            # 'auto' | 'trust' | 'newton' | 'fire' | 'bfgs' | 'lbfgs'
     max_steps = 5000
@@ -65,7 +65,9 @@ model's unit k_b·D or γD, angles in degrees)::
     gallery = "{name}-gallery.png"  # one picture: the final state of every N, named (final_states)
 
 A cycle compresses to ``to`` and expands back, writing each leg with
-``-compress`` / ``-expand`` before the file extension.  Errors name the dotted
+``-compress`` / ``-expand`` before the file extension.  A spin compresses the chain from just touching
+to ``caps.length`` at the first k (not recorded), holds L there and sweeps the trap from ``confinement.trap`` to ``to`` (spin-up above it, spin-down below; ratios k/k_b or
+k/γ) in steps of ``step`` (:func:`ase_bubbles.protocol.sweep.sweep` with ``vary='k'``).  Errors name the dotted
 field (``caps.top.angle``) and, for files, the line.
 """
 
@@ -89,7 +91,7 @@ from .pins import GluedBubbles
 from .protocol.relaxation import relax_with_fallback
 from .protocol.settings import (DEFAULT_FMAX, DEFAULT_MAX_STEPS, DEFAULT_OPTIMIZER, DEFAULT_STABILITY_TOL, SweepSettings,
                                 check_setting)
-from .protocol.sweep import SweepResult, recorded_state, sweep, system_attributes
+from .protocol.sweep import SweepResult, compress_first, recorded_state, sweep, system_attributes
 from .storage import SweepRecorder, output_lock
 from .system import DEFAULT_PERTURBATION, make_system
 from .trap import trap_of
@@ -101,7 +103,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-PROTOCOLS = ("relax", "compress", "expand", "cycle")
+PROTOCOLS = ("relax", "compress", "expand", "cycle", "spin")
 
 
 class SceneError(ValueError):
@@ -362,12 +364,13 @@ class ProtocolSpec:
 
     Attributes
     ----------
-    kind : {'relax', 'compress', 'expand', 'cycle'}
-        A cycle compresses to ``to`` and expands back to the initial L.
+    kind : {'relax', 'compress', 'expand', 'cycle', 'spin'}
+        A cycle compresses to ``to`` and expands back to the initial L; a spin sweeps the trap ratio at the
+        initial L (spin-up or spin-down, :func:`~ase_bubbles.protocol.sweep.sweep` with ``vary='k'``).
     to : float
-        Final cap separation L/D (not for relax).
+        Final cap separation L/D (not for relax); for a spin the final trap ratio k/k_b or k/γ (> 0).
     step : float
-        |ΔL| per recorded step in D.
+        |ΔL| per recorded step in D; for a spin |Δk| (a ratio).
     fmax : float
         Force tolerance in the model's force unit (k_b·D or γD).
     optimizer : {'auto', 'trust', 'newton', 'fire', 'bfgs', 'lbfgs'}
@@ -401,9 +404,12 @@ class ProtocolSpec:
             if self.to is not None:
                 raise SceneError(f"{path}.to is only for compress, expand and cycle", f"{path}.to")
         elif self.to is None:
-            raise SceneError(f"{path}.to is required for kind = {self.kind!r} (final L/D)", f"{path}.to")
-        self.to = _optional(f"{path}.to", self.to, units="L/D")
-        self.step = _check(f"{path}.step", check_number, f"{path}.step (D)", self.step, low=0.0, low_open=True)
+            what = "final trap ratio k/k_b or k/gamma" if self.kind == "spin" else "final L/D"
+            raise SceneError(f"{path}.to is required for kind = {self.kind!r} ({what})", f"{path}.to")
+        spin = self.kind == "spin"
+        self.to = _optional(f"{path}.to", self.to, units="k/k_b or k/gamma" if spin else "L/D")
+        self.step = _check(f"{path}.step", check_number, f"{path}.step ({'|Δk|, a ratio' if spin else 'D'})",
+                           self.step, low=0.0, low_open=True)
         for name in self.SETTINGS:
             setattr(self, name, _check(f"{path}.{name}", _prefixed_setting, path, name, getattr(self, name)))
 
@@ -495,14 +501,25 @@ class Scene:
         if kind == "relax":
             return
         if self.caps.top.kind == "none":
-            raise SceneError(f"protocol.kind = {kind!r} moves the top cap: caps.top.kind must not be 'none'",
+            what = "holds L with the top cap" if kind == "spin" else "moves the top cap"
+            raise SceneError(f"protocol.kind = {kind!r} {what}: caps.top.kind must not be 'none'",
                              "protocol.kind")
+        if kind == "spin":
+            trap = self.confinement.trap
+            if not trap:
+                raise SceneError("protocol.kind = 'spin' sweeps the trap: confinement.trap must be a ratio > 0 "
+                                 "(the first k)", "confinement.trap")
+            if to == trap:
+                raise SceneError(f"protocol.to = {to:g} must differ from confinement.trap = {trap:g} for a spin",
+                                 "protocol.to")
         for n in sizes:
             total = float(np.sum(self.bubbles.diameters)) if self.bubbles.diameters else float(n)
             start = total if self.caps.length is None else self.caps.length
             if start > total + 1e-12:
                 raise SceneError(f"caps.length = {start:g} exceeds the sum of the diameters ({total:g} D) for "
                                  f"n = {n}: a sweep needs every bubble held between the caps", "caps.length")
+            if kind == "spin":
+                continue
             if to > total + 1e-12:
                 raise SceneError(f"protocol.to must not exceed the sum of the diameters ({total:g} D), got {to:g}",
                                  "protocol.to")
@@ -802,7 +819,7 @@ def _state_attrs(atoms, scene):
 def _legs(protocol, start):
     """The legs of a protocol: (name, final L in D) — a cycle expands back to ``start``."""
     return {"relax": [("relax", None)], "compress": [("compress", protocol.to)], "expand": [("expand", protocol.to)],
-            "cycle": [("compress", protocol.to), ("expand", start)]}[protocol.kind]
+            "cycle": [("compress", protocol.to), ("expand", start)], "spin": [("spin", protocol.to)]}[protocol.kind]
 
 
 def run_scene(scene, outdir=None, progress=False, overwrite=False):
@@ -852,9 +869,15 @@ def run_scene(scene, outdir=None, progress=False, overwrite=False):
                         relaxed = _relax_at_rest(atoms, settings, observer)
                     result = _record_state(atoms, *relaxed, _state_attrs(atoms, scene), paths, pictures)
                 else:
-                    result = sweep(atoms, to=to, step=p.step, settings=settings, h5=paths["h5"], traj=paths["traj"],
-                                   pictures=pictures, overwrite=True, progress=progress,
-                                   extra_attrs={"scene": scene.to_dict(), "scene_leg": leg})
+                    if leg == "spin":  # at caps.length after a compression from just touching (not recorded)
+                        compress_first(atoms, cap_separation(atoms), settings)
+                    # a spin's ratios as trap constants (the ratio times the model's stiffness)
+                    unit = atoms.calc.parameters.get("k_b", atoms.calc.parameters.get("gamma", 1.0)) \
+                        if leg == "spin" else 1.0
+                    result = sweep(atoms, to=to * unit, step=p.step * unit, settings=settings, h5=paths["h5"],
+                                   traj=paths["traj"], pictures=pictures, overwrite=True, progress=progress,
+                                   extra_attrs={"scene": scene.to_dict(), "scene_leg": leg},
+                                   vary="k" if leg == "spin" else "L")
                 runs.append(SceneRun(n, leg, result, atoms.copy(), [v for v in paths.values() if v]))
             if chains is not None:
                 chains.update()

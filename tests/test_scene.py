@@ -337,7 +337,23 @@ def check_cycle_soft(runs, scene):
     assert differ  # hysteresis: at some L the two legs hold different structures
 
 
+def check_spin_soft(runs, scene):
+    """Spin-down at L = 4.6 D: straight while k > k_c(L), buckled below (the analytic threshold of
+    tests/test_ksweep.py), every step at that L."""
+    from test_ksweep import buckling_k
+
+    (run,) = runs
+    result = run.result
+    assert run.leg == "spin" and result.attrs["sweep_parameter"] == "k"
+    assert np.all(result.length == 4.6) and result.k[0] == 1.0 and result.k[-1] == pytest.approx(0.2, abs=1e-12)
+    assert result.converged.all()
+    k_c = buckling_k(5, 4.6)
+    assert all(label == "straight" for k, label in zip(result.k, result.structure) if k > k_c + 1e-3)
+    assert all(label == "buckled" for k, label in zip(result.k, result.structure) if k < k_c - 2e-3)
+
+
 EXAMPLE_CHECKS = {
+    "spin_soft": (check_spin_soft, {}),
     "figure3_mw_n10": (check_figure3_mw_n10, {}),
     "lathe": (check_lathe, {"n": [14, 15, 17]}),  # three of the ten sizes (the same protocol)
     "foam_column_cylinder": (check_foam_column_cylinder, {}),

@@ -498,6 +498,25 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
                     progress, branches, main, parameter)
 
 
+#: Step (D) of :func:`compress_first`, the compression that prepares a sweep in k at fixed L.
+PREPARE_STEP = 0.05
+
+
+def compress_first(atoms, length, settings=None, step=PREPARE_STEP):
+    """Prepare a sweep in k at L = ``length`` (D): the chain, straight and just touching (L = the sum of the
+    diameters; its centres stretched there affinely from where they are), compressed at its current k to
+    ``length`` in steps of ``step`` (D) — the default path, nothing recorded, neither transitions nor
+    bifurcations located.  ``settings``: the relaxation settings (default ``SweepSettings()``).
+    Returns the :class:`SweepResult` of the compression."""
+    from ..caps import compress_to
+
+    total = float(bubble_diameters(atoms).sum())
+    settings = as_settings(settings).replace(transition_tol=None, bifurcation_tol=None, min_step=None)
+    if cap_separation(atoms) != total:
+        compress_to(atoms, total)
+    return sweep(atoms, to=length, step=step, settings=settings)
+
+
 def _stored_main_path(h5, traj, attrs):
     """The finished main path of an interrupted ``sweep(branches=...)`` in ``h5`` — ``(data, frames,
     stopped_at)`` — if that file holds this very sweep (every setting in ``attrs`` the same) without its
