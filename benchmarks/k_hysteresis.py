@@ -20,7 +20,8 @@ import numpy as np
 from _common import machine
 
 from ase_bubbles.calculators import ModelValidityWarning
-from ase_bubbles.protocol.sweep import sweep
+from ase_bubbles.protocol.bifurcations import aligned_displacement
+from ase_bubbles.protocol.sweep import compress_first, sweep
 from ase_bubbles.system import make_system
 
 
@@ -44,10 +45,23 @@ def leg(atoms, vary, to, step, tol, name):
 
 
 def loop(forward, back, value):
-    """Grid values where the back leg's label differs from the forward one's (matched to 1e-9)."""
-    there = {round(float(x), 9): lab for x, lab in zip(forward.data[value], forward.structure)}
-    return np.array(sorted(float(x) for x, lab in zip(back.data[value], back.structure)
-                           if round(float(x), 9) in there and there[round(float(x), 9)] != lab))
+    """Grid values where the back leg's label differs from the forward one's, and those where its state does
+    (by more than 1e-3 D after the best rotation about the axis; matched to 1e-9)."""
+    there = {round(float(x), 9): s for s, x in enumerate(forward.data[value])}
+    labels, states = [], []
+    for s, x in enumerate(back.data[value]):
+        t = there.get(round(float(x), 9))
+        if t is None:
+            continue
+        if back.structure[s] != forward.structure[t]:
+            labels.append(float(x))
+        if aligned_displacement(back.positions[s], forward.positions[t], (1.5, 1.5)) > 1e-3:
+            states.append(float(x))
+    return np.array(sorted(labels)), np.array(sorted(states))
+
+
+def span(values, unit=""):
+    return f"{len(values)} grid values" + (f", {values.min():.3g} – {values.max():.3g}{unit}" if len(values) else "")
 
 
 def main():
@@ -65,43 +79,51 @@ def main():
     print(f"load before: {os.getloadavg()}")
     print(f"MW N = {args.n}; k loop at L = {args.length} D, k/γ {args.k_low} <-> {args.k_high} by {args.k_step}; "
           f"L loop at k/γ = {args.k}, L {args.n} <-> {args.to} by 0.05 D")
-    atoms = make_system("mw", args.n, args.k_low)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModelValidityWarning)
-        prepared = sweep(atoms, to=args.length, step=0.05)
-    print(f"\nprepared: compressed at k/γ = {args.k_low} to L = {args.length}: {prepared.structure[-1]}")
-    up, cpu_up = leg(atoms, "k", args.k_high, args.k_step, 1e-3, "spin-up")
-    down, cpu_down = leg(atoms, "k", args.k_low, args.k_step, 1e-3, "spin-down")
-    k_loop = loop(up, down, "k")
-    print(f"\nk loop: labels differ at {len(k_loop)} grid values"
-          + (f", k/γ {k_loop.min():.2f} – {k_loop.max():.2f}" if len(k_loop) else ""))
+    for first in (args.k_low, args.k_high):
+        atoms = make_system("mw", args.n, first)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            prepared = compress_first(atoms, args.length)
+        print(f"\nprepared: compressed at k/γ = {first} from L = N to {args.length}: {prepared.structure[-1]}")
+        last = args.k_high if first == args.k_low else args.k_low
+        names = ("spin-up", "spin-down") if first == args.k_low else ("spin-down", "spin-up")
+        forward, _ = leg(atoms, "k", last, args.k_step, 1e-3, f"{names[0]} from k/γ = {first}")
+        back, _ = leg(atoms, "k", first, args.k_step, 1e-3, f"{names[1]} back to {first}")
+        labels, states = loop(forward, back, "k")
+        print(f"\nk loop from k/γ = {first}: labels differ at {span(labels)}; states differ at {span(states)}")
+        if first == args.k_low:
+            up, down = forward, back
     atoms = make_system("mw", args.n, args.k)
     compression, cpu_c = leg(atoms, "L", args.to, 0.05, 0.002, f"compression at k/γ = {args.k}")
     decompression, cpu_d = leg(atoms, "L", float(args.n), 0.05, 0.002, "decompression")
-    l_loop = loop(compression, decompression, "length")
-    print(f"\nL loop: labels differ at {len(l_loop)} grid values"
-          + (f", L {l_loop.min():.2f} – {l_loop.max():.2f} D" if len(l_loop) else ""))
+    labels, states = loop(compression, decompression, "length")
+    print(f"\nL loop: labels differ at {span(labels, ' D')}; states differ at {span(states, ' D')}")
     print(f"load after: {os.getloadavg()}")
     if args.plot:
         import matplotlib.pyplot as plt
 
         from ase_bubbles.plotting import STRUCTURE_COLOURS
 
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+        fig, axes = plt.subplots(1, 2, figsize=(10, 2.9))
         for ax, legs, value, xlabel in ((axes[0], (up, down), "k", f"k/γ (L = {args.length} D)"),
                                         (axes[1], (compression, decompression), "length", f"L/D (k/γ = {args.k})")):
             labels = sorted({str(x) for result in legs for x in result.structure})
             colours = {lab: STRUCTURE_COLOURS.get(lab, '#ffffff') for lab in labels}
             for y, (result, name) in enumerate(zip(legs, ("forward", "back"))):
                 x = np.asarray(result.data[value])
-                ax.scatter(x, np.full(len(x), y), c=[colours[str(lab)] for lab in result.structure], s=12)
+                ax.scatter(x, np.full(len(x), y), c=[colours[str(lab)] for lab in result.structure], s=14,
+                           edgecolors="0.35", linewidths=0.3)
+                for t in result.data[f"transition_{value}"]:
+                    ax.plot([t, t], [y - 0.25, y + 0.25], color="crimson", lw=0.8)
             for lab in labels:
-                ax.scatter([], [], c=[colours[lab]], label=lab, s=12)
+                ax.scatter([], [], c=[colours[lab]], label=lab, s=14, edgecolors="0.35", linewidths=0.3)
             ax.set_yticks([0, 1], ["spin-up" if value == "k" else "compression",
                                    "spin-down" if value == "k" else "decompression"])
             ax.set_ylim(-0.6, 1.6)
             ax.set_xlabel(xlabel)
-            ax.legend(fontsize=6, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.3))
+            ax.legend(fontsize=6, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.32), frameon=False)
+        axes[0].set_title("spin-up / spin-down (red: located transitions)", fontsize=8)
+        axes[1].set_title("compression / decompression", fontsize=8)
         fig.tight_layout()
         fig.savefig(args.plot, dpi=120)
         print(f"wrote {args.plot}")
