@@ -170,9 +170,9 @@ def _add_sweep_options(p, required):
                         + ("; or give the experiment with --rpm" if required else f" (default {DEMO['k']:g}, "
                                                                                   "unless --rpm)"))
     p.add_argument("--vary", choices=("L", "k"), default="L",
-                   help="the control parameter: L, the cap separation at fixed --k (compression, expansion; the "
-                        "default), or k, the trap ratio at fixed --length (spin-up, spin-down: --from, --to, --step "
-                        "and the brackets are then trap ratios)")
+                   help="the control parameter: L, the cap separation at fixed --k (compression, expansion), or k, "
+                        "the trap ratio at fixed --length (spin-up, spin-down: --from, --to, --step and the brackets "
+                        "are then trap ratios); default %(default)s")
     p.add_argument("--length", type=_positive, default=None,
                    help="with --vary k: the fixed cap separation L/D; the chain is first compressed at k = --from "
                         "from L = N to it in steps of 0.05 D (not recorded, --min-step not used)")
@@ -333,7 +333,8 @@ def build_parser():
     p.add_argument("--row-step", type=_positive, default=None,
                    help="|Delta k| of the rows (default: the spacing of --k)")
     p.add_argument("--row-spin", choices=("up", "down"), default="up",
-                   help="rows compressed at the smallest k and spun up (default), or at the largest and spun down")
+                   help="rows compressed at the smallest k and spun up, or at the largest and spun down; default "
+                        "%(default)s")
     p.add_argument("--workers", type=_count, default=None, help="parallel processes (default: the CPU count)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the symmetry-breaking perturbation")
     _add_model_options(p)

@@ -261,6 +261,26 @@ def write_diagram(path, attrs, columns, failed=(), rows=(), failed_rows=()):
                             {"length": row.length, **extra}, model=attrs["model"])
 
 
+def _computed(settings, k, compute, datasets):
+    """``(data, reason)`` of one task of a diagram: ``compute(atoms, sweep_settings)`` (its datasets, a dict)
+    on the diagram's system at trap ratio ``k`` and L = ``settings['start']``, model-validity warnings
+    silenced; reason ''.  A task that fails (any ``Exception``) gives the ``datasets`` of the steps its
+    sweep recorded before the failure (the error's ``partial``) and the reason."""
+    from ..calculators import ModelValidityWarning
+    from ..system import make_system
+
+    try:
+        atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
+                            **settings["params"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelValidityWarning)
+            return compute(atoms, settings["sweep"]), ""
+    except Exception as exc:
+        partial = getattr(exc, "partial", None)
+        data = {} if partial is None else {key: partial.data[key] for key in datasets if key in partial.data}
+        return data, f"{type(exc).__name__}: {exc}"
+
+
 def run_column(settings, k):
     """Compute one column (a top-level function, so that process pools can pickle it).
 
@@ -273,42 +293,30 @@ def run_column(settings, k):
     the Morse–Witten model cannot hold the compression) is returned as a failed :class:`Column`
     with the reason and the steps recorded before the failure; it does not stop the other columns.
     """
-    from ..calculators import ModelValidityWarning
     from .settings import SweepSettings
     from .sweep import sweep
-    from ..system import make_system
 
     if "sweep" not in settings:
         names = [f.name for f in dataclasses.fields(SweepSettings)]
         settings = {**settings, "sweep": SweepSettings(**{key: settings[key] for key in names if key in settings})}
 
-    def keep(data):
-        return {key: data[key] for key in COLUMN_DATASETS if key in data}
+    def compute(atoms, sweep_settings):
+        result = sweep(atoms, to=settings["to"], step=settings["step"], settings=sweep_settings)
+        data = {key: result.data[key] for key in COLUMN_DATASETS if key in result.data}
+        if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
+            # the way back records its labels on the grid (no transitions or bifurcations located:
+            # a sweep from the compressed state does that, docs/structures.md); it runs before
+            # the branches, so that it does not depend on whether they are followed
+            back = sweep(atoms, to=settings["start"], step=settings["step"],
+                         settings=sweep_settings.replace(bifurcation_tol=None, transition_tol=None))
+            data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
+            data["hysteresis_length"] = hysteresis_lengths(data)
+        if settings.get("branches"):
+            tree = branch_tree(atoms, result, settings["to"], settings["step"], settings["branches"], sweep_settings)
+            data.update(branch_groups(tree))
+        return data
 
-    try:
-        atoms = make_system(settings["model"], settings["n"], k, length=settings["start"], seed=settings["seed"],
-                            **settings["params"])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ModelValidityWarning)
-            sweep_settings = settings["sweep"]
-            result = sweep(atoms, to=settings["to"], step=settings["step"], settings=sweep_settings)
-            data = keep(result.data)
-            if settings.get("cycle"):  # back from the most compressed state (where the sweep left atoms)
-                # the way back records its labels on the grid (no transitions or bifurcations located:
-                # a sweep from the compressed state does that, docs/structures.md); it runs before
-                # the branches, so that it does not depend on whether they are followed
-                back = sweep(atoms, to=settings["start"], step=settings["step"],
-                             settings=sweep_settings.replace(bifurcation_tol=None, transition_tol=None))
-                data.update({DECOMPRESSION + key: back.data[key] for key in COLUMN_DATASETS if key in back.data})
-                data["hysteresis_length"] = hysteresis_lengths(data)
-            if settings.get("branches"):
-                tree = branch_tree(atoms, result, settings["to"], settings["step"], settings["branches"],
-                                   sweep_settings)
-                data.update(branch_groups(tree))
-    except Exception as exc:
-        partial = getattr(exc, "partial", None)
-        return Column(float(k), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")
-    return Column(float(k), data)
+    return Column(float(k), *_computed(settings, k, compute, COLUMN_DATASETS))
 
 
 def run_row(settings, length):
@@ -322,30 +330,19 @@ def run_row(settings, length):
     A row whose sweep fails is returned as a failed :class:`Row` with the reason and the steps recorded
     before the failure, as :func:`run_column` does.
     """
-    from ..calculators import ModelValidityWarning
     from .sweep import sweep
-    from ..system import make_system
 
     low, high = settings["row_ks"]
     if settings.get("row_spin") == "down":
         low, high = high, low
 
-    def keep(data):
-        return {key: data[key] for key in ROW_DATASETS if key in data}
+    def compute(atoms, sweep_settings):
+        sweep(atoms, to=length, step=settings["step"],
+              settings=sweep_settings.replace(transition_tol=None, bifurcation_tol=None, min_step=None))
+        result = sweep(atoms, vary="k", to=high, step=settings["row_step"], settings=sweep_settings)
+        return {key: result.data[key] for key in ROW_DATASETS if key in result.data}
 
-    try:
-        atoms = make_system(settings["model"], settings["n"], low, length=settings["start"], seed=settings["seed"],
-                            **settings["params"])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ModelValidityWarning)
-            sweep_settings = settings["sweep"]
-            sweep(atoms, to=length, step=settings["step"],
-                  settings=sweep_settings.replace(transition_tol=None, bifurcation_tol=None, min_step=None))
-            result = sweep(atoms, vary="k", to=high, step=settings["row_step"], settings=sweep_settings)
-    except Exception as exc:
-        partial = getattr(exc, "partial", None)
-        return Row(float(length), keep(partial.data) if partial is not None else {}, f"{type(exc).__name__}: {exc}")
-    return Row(float(length), keep(result.data))
+    return Row(float(length), *_computed(settings, low, compute, ROW_DATASETS))
 
 
 def run_task(settings, task):
