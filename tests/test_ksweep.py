@@ -298,3 +298,18 @@ def test_mw_diagram_rows_and_columns():
     assert len(shared) == 3
     assert len({b for *_, b in shared}) == 3  # the row crosses two changes of structure
     assert [(L, k, a, b) for L, k, a, b in shared if a != b] == []
+
+
+def test_adaptive_spin_down_refines_at_the_threshold():
+    """Adaptive steps in k (min_step): the step that crosses k_c is undone and halved down to min_step, so
+    the recorded grid brackets the analytic threshold within min_step; labels as for fixed steps."""
+    atoms = make_system("soft", 5, 1.0, length=4.6)
+    result = quiet_sweep(atoms, vary="k", to=0.1, step=0.2, min_step=0.01)
+    k_c = buckling_k(5, 4.6)
+    k = np.asarray(result.k)
+    assert np.all(np.diff(k) < 0) and k[0] == 1.0 and k[-1] == pytest.approx(0.1, abs=1e-12)
+    assert np.all(result.length == 4.6)
+    change = int(np.flatnonzero(result.structure != result.structure[0])[0])
+    assert result.structure[0] == "straight" and result.structure[change] == "buckled"
+    assert k[change - 1] - k[change] <= 0.01 + 1e-12  # halved down to min_step where the label changes
+    assert k[change] - 2e-3 <= k_c <= k[change - 1] + 1e-12
