@@ -740,6 +740,13 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
                                        dk / 2 if back else dk, fill=False, hatch="...", edgecolor="k", lw=0, zorder=2))
         for x in column.data.get("hysteresis_length", []):
             ax.plot([x], [column.k], "|", color="k", ms=4, mew=0.8, zorder=3)
+    rows = getattr(diag, "rows", [])
+    for row in rows:  # sweeps in k at fixed L: each step a dot in its label's colour, transitions as ticks
+        k = np.asarray(row.data["k"], dtype=float) / trap_ratio({**diag.attrs, "k": 1.0})
+        ax.scatter(np.full(len(k), row.length), k, s=10, zorder=5, edgecolors="k", linewidths=0.4, gid="row",
+                   c=[STRUCTURE_COLOURS.get(str(label), "#ffffff") for label in row.data["structure"]])
+        for x in row.data.get("transition_k", []):
+            ax.plot([row.length], [x], "_", color="crimson", ms=9, mew=1.2, zorder=6)
     if overlay is not None:
         for column in overlay.columns:
             y = column.k * overlay_k_scale
@@ -786,6 +793,9 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
     if coexisting:
         handles.append(Patch(facecolor="w", edgecolor="k", hatch="...", lw=0.5,
                              label="≥ 2 stable homogeneous structures\n(colour: the plain path's)"))
+    if rows:
+        handles.append(plt.Line2D([], [], marker="o", ls="", mfc="w", mec="k", ms=4,
+                                  label="row: a sweep in k at fixed L\n(dot: its label; red tick: transition)"))
     if cycled:
         handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
                                   label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))

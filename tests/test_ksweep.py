@@ -272,6 +272,15 @@ def test_soft_diagram_rows_and_columns(tmp_path):
     with ThreadPoolExecutor(1) as pool:
         again = diagram("soft", 5, ks, rows=[4.8, 4.6, 4.5, 4.7], executor=pool, **common)
     assert [r.length for r in again.rows] == [4.5, 4.6, 4.7, 4.8]
+    from ase_bubbles.plotting import STRUCTURE_COLOURS, diagram_figure
+
+    dots = [c for c in diagram_figure(again).axes[0].collections if c.get_gid() == "row"]
+    assert len(dots) == 4  # one per row, a dot per step in its label's colour
+    from matplotlib.colors import to_rgba
+
+    row = again.rows[1]
+    assert [tuple(c) for c in dots[1].get_facecolors()] == [to_rgba(STRUCTURE_COLOURS[str(s)])
+                                                              for s in row.data["structure"]]
     assert again.rows[1].data["bifurcation_k"] == pytest.approx(result.rows[1].data["bifurcation_k"], abs=0)
     with pytest.raises(ValueError, match="row_step"):
         diagram("soft", 5, ks, rows=[4.8], row_step=0.03, out=str(tmp_path / "e.h5"), to=4.4, step=0.1,
