@@ -193,7 +193,7 @@ def test_bad_input_before_work(tmp_path):
         sweep(atoms, vary="k", to=0.2, step=0.1, start=0.0)
     with pytest.raises(ValueError, match="vary must be 'L'"):
         sweep(atoms, vary="x", to=0.2, step=0.1)
-    with pytest.raises(ValueError, match="bifurcation_tol"):
+    with pytest.raises(ValueError, match="bifurcation_tol.*in k, at most step = 0.01"):
         sweep(atoms, vary="k", to=0.2, step=0.01, bifurcation_tol=0.1)
     with pytest.raises(ValueError, match="branches"):
         sweep(atoms, vary="k", to=0.2, step=0.1, bifurcation_tol=1e-6, branches={})
@@ -231,6 +231,15 @@ def test_cli_vary_k(tmp_path, capsys):
                      "--out", str(tmp_path / "x.h5"), *argv]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+    for argv, message in ((["--row-step", "0.1"], "need --rows"), (["--rows", "4.6:4.5:0.1"], "--rows"),
+                          (["--rows", "6.0"], "rows"), (["--rows", "4.6", "--k", "0.2,0.3,0.5"], "evenly spaced")):
+        args = ["diagram", "--model", "soft", "--n", "5", "--k", "0.2:0.4:0.1", "--to", "4.4", "--step", "0.1",
+                "--out", str(tmp_path / "y.h5"), "--workers", "1", "--no-progress", *argv]
+        if "--k" in argv:
+            del args[5:7]
+        assert main(args) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "y.h5").exists()
 
 
 def test_soft_diagram_rows_and_columns(tmp_path):

@@ -469,7 +469,12 @@ def sweep(atoms, to, step, start=None, fmax=None, optimizer=None, max_steps=None
     check_options(settings.optimizer, settings.options)
     if parameter is TRAP_STIFFNESS:
         step = parameter.check("step (|Δk|, trap ratio)", step)
-    step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
+    try:
+        step = settings.check_step(step, start, to)  # against the settings' lengths and the number of steps
+    except ValueError as exc:
+        if parameter is CAP_SEPARATION:
+            raise
+        raise ValueError(f"{exc} (vary='k': the brackets and min_step are in k, at most step = {step:g})") from None
     checkpoint_seconds = check_number("checkpoint_seconds (s)", checkpoint_seconds, low=0.0, low_open=True)
     if until is not None and not callable(until):
         raise ValueError(f"until must be None or a callable until(rows) -> bool, got {until!r}")
