@@ -217,7 +217,7 @@ class StepRecorder:
         self.recorder.append(row, frame)
         self.decisions.extend(result.decisions)
         if self.bar is not None:
-            self.bar.set_postfix({name: f"{at:.3f}", "contacts": int(row["contacts"].max())})
+            self.bar.set_postfix(**{name: f"{at:.3f}", "contacts": int(row["contacts"].max())})
             self.bar.update()
 
 
