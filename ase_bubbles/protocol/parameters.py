@@ -18,7 +18,8 @@ these objects:
   per trapped bubble (docs/theory.md), so ∂F/∂k = −(x − x_a, y − y_a, 0); for L a central difference
   of the cap position (δ = :data:`RATE_DELTA` D), the positions held.
 
-Units: L in D; k as the ratio k/k_b (soft spheres) or k/γ (Morse–Witten), i.e. force per D; ∂F/∂L in
+Units: L in D; k the trap constant in force per D (:class:`~ase_bubbles.trap.RadialConfinement`: the ratio
+k/k_b or k/γ times the model's stiffness, so the ratio itself with the default k_b = γ = 1); ∂F/∂L in
 force per D, ∂F/∂k in D.
 """
 
@@ -38,20 +39,12 @@ class CapSeparation:
     name = "L"
     #: Name of the per-step dataset and of the located events' values (``transition_length``, ...).
     dataset = "length"
-    unit = "D"
-    #: The HDF5 ``units`` attribute of a value of this parameter.
-    units = "D"
-    description = "cap separation L/D"
 
     def value(self, atoms):
         return cap_separation(atoms)
 
     def set(self, atoms, value):
         set_cap_separation(atoms, value)
-
-    def check(self, name, value, low=0.0, high=None):
-        """``value`` checked as a cap separation (D, > 0, at most ``high``)."""
-        return check_number(f"{name} (cap separation in D)", value, low=low, high=high, low_open=True)
 
     def stretched(self, positions, old, new):
         """The affine predictor at L = ``new`` of ``positions`` at ``old`` (D): z scaled by new/old."""
@@ -85,9 +78,6 @@ class TrapStiffness:
 
     name = "k"
     dataset = "k"
-    unit = "k_b/D or gamma/D"
-    units = "1"
-    description = "trap ratio k/k_b or k/gamma"
 
     @staticmethod
     def trap(atoms):
@@ -103,9 +93,9 @@ class TrapStiffness:
         # the trap acts as a constraint, applied after the calculator at every call: no cached result to reset
         self.trap(atoms).k = check_number("k (trap constant, force per D)", value, low=0.0, low_open=True)
 
-    def check(self, name, value, low=0.0, high=None):
-        """``value`` checked as a trap ratio (> 0: a sweep in k needs a trap to hold the chain)."""
-        return check_number(f"{name} (trap ratio k/k_b or k/gamma, > 0)", value, low=low, high=high, low_open=True)
+    def check(self, name, value):
+        """``value`` checked as a trap constant (force per D, > 0: a sweep in k needs a trap to hold the chain)."""
+        return check_number(f"{name} (trap ratio k/k_b or k/gamma, > 0)", value, low=0.0, low_open=True)
 
     def stretched(self, positions, old, new):
         """The predictor at k = ``new`` of ``positions`` at ``old``: the same positions (a copy)."""
@@ -155,9 +145,3 @@ def renamed(arrays, parameter):
         out[key] = value
     return out
 
-
-def event_names(parameter, family):
-    """``(value, bracket)`` dataset names of the ``family`` ('transition', 'bifurcation', 'decision') of a
-    sweep in ``parameter``."""
-    names = renamed({f"{family}_length": None, f"{family}_bracket": None}, parameter)
-    return tuple(names)
