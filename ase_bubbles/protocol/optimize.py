@@ -407,40 +407,29 @@ class TrustRegion(Optimizer):
 
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         from scipy.optimize import minimize
-        from ase.calculators.calculator import CalculationFailed
 
         self.fmax = fmax
         atoms = self.atoms
         x0 = atoms.positions.ravel().copy()
         basis = self._basis()
         probe = total_probe(atoms)
-        cache = {}
-
-        def evaluate(y):
-            key = y.tobytes()
-            if key not in cache:
-                cache.clear()
-                try:
-                    energy, forces = probe((x0 + basis @ y).reshape(-1, 3))
-                except CalculationFailed:
-                    energy, forces = np.inf, None
-                if not np.isfinite(energy) or forces is None or not np.isfinite(forces).all():
-                    energy, forces = np.inf, None
-                cache[key] = (energy, forces)
-            return cache[key]
+        cache = _Evaluations(lambda y: _finite_probe(probe, (x0 + basis @ y).reshape(-1, 3)))
+        evaluate = cache.get
+        start_key = np.zeros(basis.shape[1]).tobytes()
+        hessians = _Evaluations(lambda y: hessian(_placed(atoms, x0 + basis @ y)), size=1)
+        hessians.put(start_key, self.jacobian)  # _basis's, at y = 0: SciPy's first curvature call reuses it
 
         def gradient(y):
             forces = evaluate(y)[1]
             return np.full(basis.shape[1], np.nan) if forces is None else -(basis.T @ forces.ravel())
 
         def curvature(y):
-            atoms.positions = (x0 + basis @ y).reshape(-1, 3)
-            self.jacobian = hessian(atoms)
+            self.jacobian = hessians.get(y)
             reduced = basis.T @ self.jacobian @ basis
             return 0.5 * (reduced + reduced.T)
 
         # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
-        cache[np.zeros(basis.shape[1]).tobytes()] = probe(atoms.positions)
+        cache.put(start_key, probe(atoms.positions))
         done = {"converged": largest_force(evaluate(np.zeros(basis.shape[1]))[1]) < fmax}
 
         def watch(intermediate_result):
@@ -463,3 +452,43 @@ class TrustRegion(Optimizer):
             self.message = "" if done["converged"] else f"trust-exact: {result.message}"
         atoms.positions = (x0 + basis @ y).reshape(-1, 3)
         return bool(done["converged"]) and largest_force(atoms.get_forces()) < fmax
+
+
+def _placed(atoms, x):
+    """``atoms`` moved to the positions ``x`` (3N,) (D)."""
+    atoms.positions = x.reshape(-1, 3)
+    return atoms
+
+
+def _finite_probe(probe, positions):
+    """``probe(positions)`` → (energy, forces (N, 3)); (inf, None) where the calculator refuses the state
+    (``CalculationFailed``) or returns non-finite values: a trial state the trust region must reject."""
+    from ase.calculators.calculator import CalculationFailed
+
+    try:
+        energy, forces = probe(positions)
+    except CalculationFailed:
+        return np.inf, None
+    if not np.isfinite(energy) or forces is None or not np.isfinite(forces).all():
+        return np.inf, None
+    return energy, forces
+
+
+class _Evaluations:
+    """The last few evaluations of ``function`` (y (F,) → value), keyed by y's bytes: SciPy's trust-region
+    asks for the energy, the gradient and, after a rejected trial, the current iterate again."""
+
+    def __init__(self, function, size=3):
+        self.function, self.size, self.values = function, int(size), {}
+
+    def put(self, key, value):
+        self.values.pop(key, None)
+        self.values[key] = value
+        while len(self.values) > self.size:
+            self.values.pop(next(iter(self.values)))
+
+    def get(self, y):
+        key = y.tobytes()
+        value = self.values.pop(key) if key in self.values else self.function(y)
+        self.put(key, value)
+        return value
