@@ -7,7 +7,7 @@ from ase.constraints import FixAtoms
 from ..chain import bubble_diameters
 from ..caps import cap_separation
 from ..kernels.jacobian import block_matrix
-from ..kernels.softspheres import (LAWS, cylinder_hessian, cylinder_overlaps, soft_sphere_forces,
+from ..kernels.softspheres import (LAWS, cylinder_hessian, cylinder_overlaps, overlap_gradients, soft_sphere_forces,
                                    soft_sphere_hessian)
 from ..validation import check_choice, check_number, check_positions
 from .base import WALL_PARAMETERS, BubbleCalculator
@@ -96,6 +96,24 @@ class SoftSpheres(BubbleCalculator):
             energy, forces, contacts = energy + e_c, forces + f_c, contacts + c_c
             extra["wall_force"] = load
         return float(energy), forces, cap_forces, contacts, extra
+
+    def overlap_gradients(self, atoms, reach):
+        """The contacts within ``reach`` (D) of touching: ``(rows (M, N, 3), overlaps (M,) in D, stiffness (M,)
+        in force per D)`` (:func:`ase_bubbles.kernels.softspheres.overlap_gradients`), for Hooke's law; None
+        for Hertz's (whose energy has no kink at contact).  Pinned coordinates have zero rows, as in
+        :meth:`hessian`."""
+        p = self.parameters
+        if p.law != "hooke":
+            return None
+        k_w = p.k_b if p.k_w is None else p.k_w
+        positions, diameters, length = check_positions(atoms.positions), bubble_diameters(atoms), cap_separation(atoms)
+        walls = self.wall_planes(atoms)
+        rows, overlaps, stiffness = overlap_gradients(positions, diameters, length, reach, p.k_b, k_w,
+                                                      None if walls is None else walls[0], self.cylinder(atoms))
+        fixed = [c.index for c in atoms.constraints if isinstance(c, FixAtoms)]
+        if fixed:
+            rows[:, np.concatenate(fixed)] = 0.0
+        return rows, overlaps, stiffness
 
     def hessian(self, atoms, sparse=False):
         """Analytic Hessian (3N, 3N) of the calculator's energy (trap excluded), force per D.

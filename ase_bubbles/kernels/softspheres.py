@@ -290,3 +290,71 @@ def _dense_hessian(positions, radii, length, k_b, k_w, law, planes=None):
     idx = np.arange(n)
     hess[idx, idx] = diagonal
     return hess.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+
+
+def overlap_gradients(positions, diameters, length, reach, k_b=1.0, k_w=1.0, planes=None, cylinder=None):
+    """Every contact within ``reach`` of touching: its overlap δ, gradient ∇δ and stiffness (Hooke's law).
+
+    The contacts of :func:`soft_sphere_forces` (pairs, the caps z = 0 and z = ``length`` or the
+    ``planes``, and a ``cylinder`` (axis (2,), D_c)) whose overlap exceeds −``reach`` — the ones
+    touching and the ones a displacement of ``reach`` could close (|∇δ·p| ≤ √2 |p|).  With
+    V = k δ²/2 their energy along any displacement p is Σ k max(0, δ + ∇δ·p)²/2 to first order
+    in δ: the piecewise quadratic model of :class:`ase_bubbles.protocol.optimize.TrustRegion`.
+
+    Parameters
+    ----------
+    positions : (N, 3) array
+        Centres in D.
+    diameters : (N,) array
+        Diameters in D.
+    length : float
+        Cap separation L in D (unused with ``planes``).
+    reach : float
+        Largest gap (D) of a contact included.
+    k_b, k_w : float
+        Pair and wall stiffness (k_b units: force per D).
+    planes : (W, 2, 3) array, optional
+        [point, inward unit normal] (D) replacing the flat caps.
+    cylinder : tuple, optional
+        ``(axis (2,), D_c)`` in D.
+
+    Returns
+    -------
+    rows : (M, N, 3) array
+        ∇δ of each contact (dimensionless).
+    overlaps : (M,) array
+        δ (D; negative: a gap).
+    stiffness : (M,) array
+        k of each contact (force per D).
+    """
+    n = len(positions)
+    radii = 0.5 * diameters
+    i, j, vec, dist = candidate_pairs(positions, 2.0 * radii.max() + reach)
+    delta = radii[i] + radii[j] - dist
+    keep = np.flatnonzero(delta > -reach)
+    i, j, vec, dist, delta = i[keep], j[keep], vec[keep], dist[keep], delta[keep]
+    rows = np.zeros((len(i), n, 3))
+    unit = vec / dist[:, None]  # δ = r_i + r_j − |x_j − x_i|: ∇_j δ = −u, ∇_i δ = u
+    rows[np.arange(len(i)), i] = unit
+    rows[np.arange(len(i)), j] = -unit
+    parts, overlaps, stiffness = [rows], [delta], [np.full(len(i), float(k_b))]
+    walls = [(radii - (positions - point) @ normal, normal) for point, normal in planes] if planes is not None \
+        else [(radii - positions[:, 2], np.array([0.0, 0.0, 1.0])),
+              (positions[:, 2] + radii - length, np.array([0.0, 0.0, -1.0]))]
+    for d_w, normal in walls:  # δ = r − (Y − P)·n: ∇δ = −n
+        on = np.flatnonzero(d_w > -reach)
+        wall_rows = np.zeros((len(on), n, 3))
+        wall_rows[np.arange(len(on)), on] = -normal
+        parts.append(wall_rows)
+        overlaps.append(d_w[on])
+        stiffness.append(np.full(len(on), float(k_w)))
+    if cylinder is not None:  # δ = r_perp + r − D_c/2: ∇δ = r̂
+        r, rhat = _radial(positions, cylinder[0])
+        d_c = r + radii - 0.5 * cylinder[1]
+        on = np.flatnonzero(d_c > -reach)
+        cyl_rows = np.zeros((len(on), n, 3))
+        cyl_rows[np.arange(len(on)), on, :2] = rhat[on]
+        parts.append(cyl_rows)
+        overlaps.append(d_c[on])
+        stiffness.append(np.full(len(on), float(k_w)))
+    return np.concatenate(parts), np.concatenate(overlaps), np.concatenate(stiffness)

@@ -332,31 +332,47 @@ def largest_force(forces):
 
 
 class TrustRegion(Optimizer):
-    """Newton's method on the energy, globalised by a trust region: SciPy's ``trust-exact``.
+    """Newton's method on the energy in a trust region, the contacts' kinks in the model.
 
     For systems whose forces are the gradient of their energy E (soft spheres; Morse–Witten
     with ``forces='gradient'``) with an analytic Hessian H = −∂F/∂x
-    (:func:`ase_bubbles.protocol.stability.hessian`).  Each iteration minimises the model
+    (:func:`ase_bubbles.protocol.stability.hessian`).  Each iteration minimises a model m(p) of
+    E(x + p) − E(x) in the ball |p| ≤ Δ and accepts the step where the energy falls by at least
+    0.15 of what the model predicts (ρ > 0.15); Δ grows ×2 after good steps that reach it
+    (ρ > 0.75) and shrinks ×1/4 after poor ones (ρ < 1/4) — the rules of SciPy's ``trust-exact``
+    (Moré & Sorensen, SIAM J. Sci. Stat. Comput. 4, 553 (1983); Nocedal & Wright, *Numerical
+    Optimization*, §4.3).
 
-        m(p) = E − F·p + ½ pᵀ H p   subject to   |p| ≤ Δ
+    The model.  With Hooke's law (soft spheres, a calculator with ``overlap_gradients``) the energy
+    of a contact of stiffness k and overlap δ is k max(0, δ)²/2: smooth except where a contact opens
+    or closes, and in near-hard states (k_b ≫ trap k) contacts open and close within one step.
+    Its quadratic Taylor model sees only the contacts touching at x: a step along a soft mode
+    runs into a contact a gap of 1e-5 D away, the energy rises k_b/k-fold more than predicted,
+    the step is refused and Δ shrinks by orders of magnitude (measured: soft spheres N = 10,
+    k/k_b = 1e-4, 88 iterations for one 0.1 D continuation step, most of them spent regaining Δ).
+    Here every contact within √2 Δ of touching (all those a step inside the ball can close) enters
+    with its first-order overlap:
 
-    exactly (Moré & Sorensen; :func:`scipy.optimize.minimize`, ``method='trust-exact'``) and
-    accepts the step where the energy falls by at least a fraction of what the model predicts;
-    Δ grows after good steps and shrinks after bad ones.  Unlike a pseudo-time shift set by the
-    softest or most unstable mode (:class:`PseudoTransient`), Δ is set by how far the quadratic
-    model holds, which in near-hard states (contact stiffness k_b ≫ trap k: a spectrum spanning
-    four to six decades) is the distance over which contacts stay put; a step that would close
-    or open a contact the model does not see raises the energy and is refused instead of taken.
-    Near the solution the Newton step lies inside Δ and the convergence is quadratic.
+        m(p) = g_r·p + ½ pᵀ H_r p + Σ_c ½ k_c [max(0, δ_c + ∇δ_c·p)² − max(0, δ_c)²],
+
+    g_r, H_r the gradient and Hessian without the touching contacts' k δ ∇δ and k ∇δ ∇δᵀ (their
+    geometric part, k δ ∇²δ, stays).  m is piecewise quadratic; it is minimised in the ball by
+    iterating on the set of contacts the step closes (a primal-dual active set: solve with the
+    set, recompute which δ_c + ∇δ_c·p > 0, until the set repeats; Hintermüller, Ito & Kunisch,
+    SIAM J. Optim. 13, 865 (2003)), each solve the exact ball-constrained quadratic step
+    (:func:`trust_step`).  Where no contact is within reach (or with Hertz's law, whose energy has
+    no kink, or another calculator) m is the Taylor model and the method is Moré–Sorensen's.
 
     The coordinates are those of :func:`~ase_bubbles.protocol.stability.free_basis` at the start
     (glued bubbles and the rotation about the axis left out) and, with ``symmetry`` given, only
     the symmetric ones: x = x₀ + B y with B (3N, F) orthonormal, so every iterate is symmetric
     and the trust region is the same ball in D in any basis.  A trial state the calculator
     refuses (``CalculationFailed``, e.g. a Morse–Witten overlap beyond the model) counts as
-    infinite energy and is rejected.  Convergence: every bubble's force below ``fmax`` (ASE's
-    criterion); a run that ends otherwise (``steps`` reached, or the trust region shrunk to
-    round-off) is unconverged with :attr:`message` saying why.
+    infinite energy and is rejected.  Where the predicted change is below the energy's round-off
+    (|m| < 64 ε |E|), the energy cannot judge a step: it is accepted if it lowers the largest force.
+    Each iteration (accepted or not) is one step.  Convergence: every bubble's force below ``fmax``
+    (ASE's criterion); a run that ends otherwise (``steps`` reached, or Δ shrunk to round-off) is
+    unconverged with :attr:`message` saying why.
 
     Parameters
     ----------
@@ -373,7 +389,9 @@ class TrustRegion(Optimizer):
         the coordinates searched.
     jacobian : ignored
         Taken for the interface of :class:`PseudoTransient` (the Hessian is recomputed at every
-        accepted iterate); :attr:`jacobian` holds the last one (force per D).
+        accepted iterate); :attr:`jacobian` is the one at the current positions (force per D).
+    contacts : bool
+        Put the contacts within reach into the model (above); False: the Taylor model alone.
     **kwargs :
         ``logfile``, ``trajectory``, ... of :class:`ase.optimize.optimize.Optimizer`.
 
@@ -382,7 +400,7 @@ class TrustRegion(Optimizer):
 
     defaults = {**Optimizer.defaults, "maxstep": 0.05}
 
-    def __init__(self, atoms, maxstep=None, max_radius=1.0, symmetry=None, jacobian=None, **kwargs):
+    def __init__(self, atoms, maxstep=None, max_radius=1.0, symmetry=None, jacobian=None, contacts=True, **kwargs):
         if getattr(atoms.calc, "parameters", {}).get("forces") == "contact":
             raise ValueError("TrustRegion needs forces that are the gradient of the energy: Morse-Witten contact "
                              "forces are not (use optimizer='newton', or forces='gradient')")
@@ -392,66 +410,173 @@ class TrustRegion(Optimizer):
         if not 0 < self.maxstep <= self.max_radius:
             raise ValueError(f"maxstep (D) must lie in (0, max_radius = {self.max_radius:g}], got {maxstep!r}")
         self.symmetry = symmetry
-        self.jacobian = None
+        self.contacts = bool(contacts)
+        self._jacobian = None
         self.message = ""
 
+    @property
+    def jacobian(self):
+        """The Hessian (3N, 3N) at the current positions (force per D), computed on demand."""
+        if self._jacobian is None:
+            self._jacobian = hessian(self.atoms)
+        return self._jacobian
+
     def step(self, forces=None):
-        raise NotImplementedError("TrustRegion runs SciPy's trust-exact as a whole: use run()")
+        raise NotImplementedError("TrustRegion keeps its trust radius and model between iterations: use run()")
 
     def _basis(self):
         """B (3N, F): orthonormal free (and, with ``symmetry``, symmetric) displacements."""
         atoms = self.atoms
-        self.jacobian = hessian(atoms)
+        self._jacobian = hessian(atoms)
         projection = None if self.symmetry is None else projection_matrix(self.symmetry, atoms.positions)
         return symmetric_basis(free_basis(atoms, self.jacobian), projection)
 
-    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        from scipy.optimize import minimize
+    def _model(self, basis, forces, radius):
+        """The model at the current positions in the coordinates y: (g_r (F,), H_r (F, F), rows (M, F),
+        overlaps (M,), stiffness (M,)) (:func:`contact_model`), the contacts within √2 ``radius`` (D)."""
+        reduced = basis.T @ self.jacobian @ basis
+        gradient = -(basis.T @ forces.ravel())
+        found = None
+        if self.contacts and hasattr(self.atoms.calc, "overlap_gradients"):
+            found = self.atoms.calc.overlap_gradients(self.atoms, np.sqrt(2.0) * radius)
+        if found is None:
+            found = (np.zeros((0, basis.shape[0])), np.zeros(0), np.zeros(0))
+        rows, overlaps, stiffness = found
+        return contact_model(gradient, 0.5 * (reduced + reduced.T), rows.reshape(len(overlaps), basis.shape[0]) @ basis, overlaps,
+                             stiffness)
 
+    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
         self.fmax = fmax
         atoms = self.atoms
         x0 = atoms.positions.ravel().copy()
         basis = self._basis()
         probe = total_probe(atoms)
-        cache = _Evaluations(lambda y: _finite_probe(probe, (x0 + basis @ y).reshape(-1, 3)))
-        evaluate = cache.get
-        start_key = np.zeros(basis.shape[1]).tobytes()
-        hessians = _Evaluations(lambda y: hessian(_placed(atoms, x0 + basis @ y)), size=1)
-        hessians.put(start_key, self.jacobian)  # _basis's, at y = 0: SciPy's first curvature call reuses it
-
-        def gradient(y):
-            forces = evaluate(y)[1]
-            return np.full(basis.shape[1], np.nan) if forces is None else -(basis.T @ forces.ravel())
-
-        def curvature(y):
-            self.jacobian = hessians.get(y)
-            reduced = basis.T @ self.jacobian @ basis
-            return 0.5 * (reduced + reduced.T)
-
         # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
-        cache.put(start_key, probe(atoms.positions))
-        done = {"converged": largest_force(evaluate(np.zeros(basis.shape[1]))[1]) < fmax}
-
-        def watch(intermediate_result):
+        energy, forces = probe(atoms.positions)
+        y, radius, model, self.message = np.zeros(basis.shape[1]), self.maxstep, None, ""
+        converged = largest_force(forces) < fmax
+        while not converged and basis.shape[1] and self.nsteps < steps:
+            if model is None:  # at a new iterate (the atoms are there): its Hessian (the start's is _basis's), contacts
+                model = self._model(basis, forces, radius)
+            p, predicted = model_step(*model, radius)
+            trial_energy, trial_forces = _finite_probe(probe, (x0 + basis @ (y + p)).reshape(-1, 3))
             self.nsteps += 1
-            atoms.positions = (x0 + basis @ intermediate_result.x).reshape(-1, 3)
+            ratio = step_ratio(energy, trial_energy, predicted, forces, trial_forces)
+            if ratio < 0.25:
+                radius *= 0.25
+            elif ratio > 0.75 and np.linalg.norm(p) >= 0.99 * radius:
+                radius = min(2.0 * radius, self.max_radius)
+            if ratio > 0.15:
+                y, energy, forces, model, self._jacobian = y + p, trial_energy, trial_forces, None, None
+            _placed(atoms, x0 + basis @ y)
             self.call_observers()
-            forces = evaluate(intermediate_result.x)[1]
-            if forces is not None and largest_force(forces) < fmax:
-                done["converged"] = True
-                raise StopIteration
+            converged = largest_force(forces) < fmax
+            if not converged and radius < RADIUS_FLOOR:
+                self.message = f"the trust radius shrank below {RADIUS_FLOOR:g} D (round-off)"
+                break
+        if not converged and not self.message:
+            self.message = f"fmax not reached in {self.nsteps} steps"
+        _placed(atoms, x0 + basis @ y)
+        return bool(converged) and largest_force(atoms.get_forces()) < fmax
 
-        y = np.zeros(basis.shape[1])
-        if not done["converged"] and basis.shape[1]:
-            with np.errstate(invalid="ignore", over="ignore"):
-                result = minimize(lambda v: evaluate(v)[0], y, jac=gradient, hess=curvature, method="trust-exact",
-                                  callback=watch, options={"gtol": 0.0, "maxiter": int(steps),
-                                                           "initial_trust_radius": self.maxstep,
-                                                           "max_trust_radius": self.max_radius})
-            y = result.x
-            self.message = "" if done["converged"] else f"trust-exact: {result.message}"
-        atoms.positions = (x0 + basis @ y).reshape(-1, 3)
-        return bool(done["converged"]) and largest_force(atoms.get_forces()) < fmax
+
+#: Smallest trust radius (D) before :class:`TrustRegion` stops: steps below it are round-off in positions ~1–100 D.
+RADIUS_FLOOR = 1e-13
+#: Active sets tried per :func:`model_step` (the set of contacts a step closes) before the last step is kept.
+MAX_ACTIVE_SETS = 20
+
+
+def contact_model(gradient, hessian_matrix, rows, overlaps, stiffness):
+    """The piecewise quadratic model of :class:`TrustRegion`, split into its smooth part and its contacts.
+
+    ``gradient`` g (F,) and ``hessian_matrix`` H (F, F) of the energy (force and force per D), ``rows``
+    ∇δ_c (M, F), ``overlaps`` δ_c (M,) (D), ``stiffness`` k_c (M,) (force per D).  Returns (g_r, H_r,
+    rows, overlaps, stiffness) with the touching contacts' (δ_c > 0) k δ ∇δ and k ∇δ ∇δᵀ taken out of
+    g and H, so that m(p) = g_r·p + ½ pᵀ H_r p + Σ_c ½ k_c [max(0, δ_c + ∇δ_c·p)² − max(0, δ_c)²].
+    """
+    on = overlaps > 0
+    loaded = rows[on] * stiffness[on, None]
+    return (gradient - loaded.T @ overlaps[on], hessian_matrix - loaded.T @ rows[on], rows, overlaps, stiffness)
+
+
+def model_value(p, gradient, hessian_matrix, rows, overlaps, stiffness):
+    """m(p) of :func:`contact_model`'s model (energy unit) at the step ``p`` (F,) (D)."""
+    touching = np.maximum(overlaps, 0.0)
+    closed = np.maximum(overlaps + rows @ p, 0.0)
+    return float(gradient @ p + 0.5 * p @ hessian_matrix @ p + 0.5 * stiffness @ (closed ** 2 - touching ** 2))
+
+
+def model_step(gradient, hessian_matrix, rows, overlaps, stiffness, radius):
+    """The step p (F,) (D) minimising :func:`contact_model`'s model in |p| ≤ ``radius`` (D), and −m(p).
+
+    The primal-dual active set: with A the contacts taken as closed (first the touching ones), the
+    model is the quadratic g_r + Σ_A k δ ∇δ, H_r + Σ_A k ∇δ ∇δᵀ, minimised in the ball by
+    :func:`trust_step`; A becomes the contacts with δ + ∇δ·p > 0, until it repeats (at most
+    :data:`MAX_ACTIVE_SETS` sets: the last step is kept, and −m(p) is the true model's either way).
+    """
+    active = overlaps > 0
+    for _ in range(MAX_ACTIVE_SETS):
+        loaded = rows[active] * stiffness[active, None]
+        matrix = hessian_matrix + loaded.T @ rows[active]
+        values, vectors = np.linalg.eigh(0.5 * (matrix + matrix.T))
+        p = trust_step(values, vectors, gradient + loaded.T @ overlaps[active], radius)
+        closed = overlaps + rows @ p > 0
+        if np.array_equal(closed, active):
+            break
+        active = closed
+    return p, -model_value(p, gradient, hessian_matrix, rows, overlaps, stiffness)
+
+
+def trust_step(values, vectors, gradient, radius):
+    """argmin g·p + ½ pᵀ H p over |p| ≤ Δ, with H = V diag(λ) Vᵀ (``values`` ascending, ``vectors``).
+
+    Moré & Sorensen (1983): the Newton step where H is positive definite and the step lies inside;
+    else p(μ) = −(H + μ)⁻¹ g with μ > max(0, −λ₁) the root of 1/|p(μ)| = 1/Δ (scipy's ``brentq``),
+    or, in the hard case (g without a component along the lowest eigenvectors, e.g. at a saddle),
+    μ = −λ₁ and the rest of the ball along the lowest eigenvector.  ``gradient`` in force units,
+    ``radius`` Δ in D; λ in force per D.
+    """
+    from scipy.optimize import brentq
+
+    along = vectors.T @ gradient
+    if values[0] > 0:
+        newton = along / values
+        if np.linalg.norm(newton) <= radius:
+            return -(vectors @ newton)
+    low = max(0.0, -float(values[0]))
+    size = float(np.linalg.norm(gradient))
+    scale = max(float(np.abs(values).max()), size / radius, np.finfo(float).tiny)
+    start = low + 1e-15 * scale
+
+    def excess(mu):
+        return 1.0 / radius - 1.0 / max(float(np.linalg.norm(along / (values + mu))), np.finfo(float).tiny)
+
+    if excess(start) > 0:  # |p(μ)| > Δ just above the pole: the root lies to the right
+        end = low + size / radius + 1e-15 * scale  # every λ + μ ≥ |g|/Δ there, so |p| ≤ Δ
+        mu = end if excess(end) > 0 else brentq(excess, start, end, xtol=1e-15 * scale, rtol=1e-12)
+        return -(vectors @ (along / (values + mu)))
+    # the hard case: the ball's boundary is not reached with μ > −λ₁; move along the lowest eigenvector
+    rest = values - values[0] > 1e-12 * scale
+    p = -(vectors[:, rest] @ (along[rest] / (values[rest] + low)))
+    if values[0] > 0:
+        return p
+    return p + np.sqrt(max(radius ** 2 - float(p @ p), 0.0)) * vectors[:, 0]
+
+
+def step_ratio(energy, trial_energy, predicted, forces, trial_forces):
+    """ρ = actual / predicted fall of the energy for a trust-region step (energies in the model's unit).
+
+    Below the energy's round-off (``predicted`` < 64 ε |E|) the energy cannot judge the step: ρ = 1 if
+    it lowers the largest force (``forces`` → ``trial_forces``, (N, 3)) without raising the energy beyond
+    that round-off, else 0.  A refused trial (``trial_forces`` None, infinite energy) gets −inf.
+    """
+    if trial_forces is None:
+        return -np.inf
+    noise = 64 * np.finfo(float).eps * max(abs(energy), abs(trial_energy))
+    if predicted <= noise:
+        lower = largest_force(trial_forces) < largest_force(forces) and trial_energy <= energy + noise
+        return 1.0 if lower else 0.0
+    return (energy - trial_energy) / predicted
 
 
 def _placed(atoms, x):
@@ -472,23 +597,3 @@ def _finite_probe(probe, positions):
     if not np.isfinite(energy) or forces is None or not np.isfinite(forces).all():
         return np.inf, None
     return energy, forces
-
-
-class _Evaluations:
-    """The last few evaluations of ``function`` (y (F,) → value), keyed by y's bytes: SciPy's trust-region
-    asks for the energy, the gradient and, after a rejected trial, the current iterate again."""
-
-    def __init__(self, function, size=3):
-        self.function, self.size, self.values = function, int(size), {}
-
-    def put(self, key, value):
-        self.values.pop(key, None)
-        self.values[key] = value
-        while len(self.values) > self.size:
-            self.values.pop(next(iter(self.values)))
-
-    def get(self, y):
-        key = y.tobytes()
-        value = self.values.pop(key) if key in self.values else self.function(y)
-        self.put(key, value)
-        return value
