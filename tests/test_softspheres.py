@@ -252,3 +252,35 @@ def test_dense_and_sparse_pair_paths_agree(law):
     np.testing.assert_allclose(dense[1], sparse[1], rtol=1e-13)
     np.testing.assert_array_equal(dense[2], sparse[2])
     np.testing.assert_array_equal(dense[3], sparse[3])
+
+
+@pytest.mark.parametrize("walls", ["flat", "slanted", "cylinder"])
+def test_overlap_gradients_give_the_energy_forces_and_their_own_derivative(walls):
+    """Hooke's law: Σ k max(0, δ)²/2 over the contacts of ``overlap_gradients`` is the calculator's energy and
+    −Σ k max(0, δ) ∇δ its forces; each ∇δ is the central difference of δ; a gap beyond ``reach`` is left out."""
+    atoms = jammed_cluster(5, n=10, law="hooke", polydisperse=True)
+    atoms.calc.set(k_w=0.7)
+    if walls == "slanted":
+        atoms.calc.set(caps={"bottom": {"angle": 10.0, "azimuth": 30.0}, "top": "flat"})
+    if walls == "cylinder":
+        atoms.calc.set(cylinder_diameter=1.2)
+    reach = 0.3
+    rows, overlaps, stiffness = atoms.calc.overlap_gradients(atoms, reach)
+    assert np.all(overlaps > -reach) and np.any(overlaps < 0) and np.any(overlaps > 0)
+    assert set(np.unique(stiffness)) == {1.0, 0.7}
+    touching = np.maximum(overlaps, 0.0)
+    assert 0.5 * stiffness @ touching ** 2 == pytest.approx(atoms.calc.get_potential_energy(atoms), rel=1e-12)
+    np.testing.assert_allclose(-np.einsum("m,mnk->nk", stiffness * touching, rows),
+                               atoms.get_forces(apply_constraint=False), atol=1e-12)
+    x0, h = atoms.positions.copy(), 1e-6
+    for a in (0, 7, x0.size - 1):
+        sides = []
+        for sign in (1, -1):
+            x = x0.copy()
+            x.flat[a] += sign * h
+            atoms.positions = x
+            sides.append(atoms.calc.overlap_gradients(atoms, reach)[1])
+        atoms.positions = x0
+        np.testing.assert_allclose(rows.reshape(len(rows), -1)[:, a], (sides[0] - sides[1]) / (2 * h), atol=1e-8)
+    atoms.calc.set(law="hertz")
+    assert atoms.calc.overlap_gradients(atoms, reach) is None

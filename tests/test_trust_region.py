@@ -1,4 +1,5 @@
-"""TrustRegion (Newton on the energy in SciPy's trust-exact) and the branch tangent of the continuation."""
+"""TrustRegion (Newton on the energy in a trust region, the contacts in its model) and the branch tangent of the
+continuation."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,8 @@ import pytest
 from ase_bubbles.caps import cap_separation, cell_axis, compress_to
 from ase_bubbles.protocol.continuation import Continuation
 from ase_bubbles.protocol.default_path import branch_group
-from ase_bubbles.protocol.optimize import PseudoTransient, TrustRegion, largest_force
+from ase_bubbles.protocol.optimize import (PseudoTransient, TrustRegion, contact_model, largest_force, model_step,
+                                           model_value, trust_step)
 from ase_bubbles.protocol.relaxation import max_force, relax
 from ase_bubbles.protocol.settings import SweepSettings
 from ase_bubbles.protocol.sweep import sweep
@@ -113,3 +115,81 @@ def test_the_tangent_is_a_better_start_on_a_regular_branch():
 def test_largest_force_is_the_ase_criterion():
     forces = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]])
     assert largest_force(forces) == 5.0
+
+
+def _kkt(matrix, gradient, p, radius):
+    """Moré & Sorensen's characterisation of the global minimiser of g·p + ½ pᵀHp in |p| ≤ Δ: (H + μ)p = −g with
+    μ ≥ 0, μ (Δ − |p|) = 0 and H + μ positive semidefinite; returns μ after asserting them."""
+    residual = -(gradient + matrix @ p)
+    mu = float(residual @ p / (p @ p)) if np.linalg.norm(p) > 0 else 0.0
+    np.testing.assert_allclose(matrix @ p + mu * p, -gradient, atol=1e-10 * (1 + np.abs(gradient).max()))
+    assert mu >= -1e-12 and np.linalg.norm(p) <= radius * (1 + 1e-10)
+    assert mu < 1e-10 or np.linalg.norm(p) == pytest.approx(radius, rel=1e-10)
+    assert np.linalg.eigvalsh(matrix + mu * np.eye(len(p)))[0] >= -1e-10
+    return mu
+
+
+@pytest.mark.parametrize("case", ["inside", "boundary", "indefinite", "hard"])
+def test_trust_step_is_the_global_minimiser_in_the_ball(case):
+    rng = np.random.default_rng(3)
+    q = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    values = {"inside": [1.0, 2, 3, 4, 5, 6], "boundary": [1e-3, 2, 3, 4, 5, 6], "indefinite": [-2.0, -1, 0, 1, 2, 3],
+              "hard": [-2.0, -1, 0, 1, 2, 3]}[case]
+    matrix = q @ np.diag(values) @ q.T
+    gradient = q @ rng.normal(size=6) * (0.05 if case == "inside" else 1.0)
+    if case == "hard":  # no component along the lowest eigenvector (a saddle's symmetric start)
+        gradient -= (q[:, 0] @ gradient) * q[:, 0]
+        gradient *= 0.1
+    radius = 0.5
+    p = trust_step(*np.linalg.eigh(matrix), gradient, radius)
+    mu = _kkt(matrix, gradient, p, radius)
+    if case == "inside":
+        np.testing.assert_allclose(p, -np.linalg.solve(matrix, gradient), atol=1e-12)
+        assert mu < 1e-10
+    if case == "hard":
+        assert mu == pytest.approx(2.0, rel=1e-9) and abs(p @ q[:, 0]) > 0.1
+
+
+def test_the_model_step_closes_a_gap_and_stops_on_the_contact():
+    """One coordinate, a soft spring (k = 1e-3) pulling it with force F = 1e-3 towards a stiff contact
+    (k_c = 1) a gap g = 1e-4 away: the minimiser of k p²/2 − F p + k_c max(0, p − g)²/2 is
+    p = (F + k_c g)/(k + k_c), on the contact; the Taylor model (no contact) would run to F/k = 1."""
+    k, force, stiff, gap = 1e-3, 1e-3, 1.0, 1e-4
+    model = contact_model(np.array([-force]), np.array([[k]]), np.array([[1.0]]), np.array([-gap]), np.array([stiff]))
+    p, predicted = model_step(*model, 0.5)
+    assert p[0] == pytest.approx((force + stiff * gap) / (k + stiff), rel=1e-12)
+    assert predicted == pytest.approx(-model_value(p, *model), rel=1e-12) and predicted > 0
+    # a touching contact (overlap 1e-4) that a force F = 5e-4 pulls open: E = k p²/2 − F p + k_c max(0, δ − p)²/2,
+    # gradient −F − k_c δ and curvature k + k_c at p = 0; the minimiser leaves the contact, p = F/k = 0.5 (the
+    # Taylor model's Newton step stops at p = (F + k_c δ)/(k + k_c) ≈ 6e-4, on the contact)
+    overlap, pull = 1e-4, 5e-4
+    model = contact_model(np.array([-pull - stiff * overlap]), np.array([[k + stiff]]), np.array([[-1.0]]),
+                          np.array([overlap]), np.array([stiff]))
+    p, _ = model_step(*model, 1.0)
+    assert p[0] == pytest.approx(pull / k, rel=1e-9)
+
+
+def test_the_contact_model_reaches_the_taylor_models_equilibrium():
+    """The same equilibrium (energy, free-coordinate radii) with and without the contacts in the model."""
+    atoms = _near_hard_state()
+    other = atoms.copy()
+    other.calc = type(atoms.calc)(**atoms.calc.parameters)
+    with_contacts, without = TrustRegion(atoms, logfile=None), TrustRegion(other, logfile=None, contacts=False)
+    assert with_contacts.run(fmax=1e-10, steps=500) and without.run(fmax=1e-10, steps=500)
+    assert atoms.get_potential_energy() == pytest.approx(other.get_potential_energy(), abs=1e-13)
+
+
+def test_newton_leaves_the_saddle_it_starts_at():
+    """A straight Morse–Witten chain compressed by 20 % is a saddle (the force 1e-6 γD); pseudo-transient Newton
+    leaves it along the flow, the force growing 1e5-fold, and converges to a stable state instead of stopping
+    after ``patience`` steps (issue 22: ASE's BFGS converges there)."""
+    atoms = make_system("mw", 10, 0.4)
+    compress_to(atoms, 8.0)
+    assert max_force(atoms) < 1e-5
+    result = relax(atoms, fmax=1e-8)
+    assert result.converged and result.fmax < 1e-8
+    from ase_bubbles.protocol.stability import lowest_mode
+
+    assert lowest_mode(atoms)[0] > -1e-6
+    radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
+    assert radial.max() > 0.1  # it buckled

@@ -28,7 +28,8 @@ iterate long left behind).  Newton's method can cycle where the forces are not
 smooth (contacts forming and breaking between iterates); a run whose largest
 force has not halved in ``patience`` steps stops unconverged (``stalled``), so
 that the caller can hand the state to another optimiser (the sweep's fallback, BFGS);
-while a run leaves the saddle it started at (the force growing under an unstable Jacobian) the count restarts.
+a step under an unstable Jacobian whose force is the run's largest so far (leaving a saddle along the flow) restarts
+that count.
 Long columns: beyond :data:`ase_bubbles.protocol.stability.DENSE_MAX` coordinates an
 analytic J is sparse (:class:`ase_bubbles.kernels.jacobian.SparseJacobian`) and
 each solve is one sparse LU (SuperLU) of the bordered matrix of J + I/τ, with the
@@ -121,7 +122,7 @@ class PseudoTransient(Optimizer):
         self.symmetry = symmetry
         self.last_finite = None
         self.stalled = False
-        self._halving, self._escaping = Halving(self.patience), True
+        self._halving, self._record = Halving(self.patience), 0.0
         self._reduced = self._factor = self._last = self._projection = None
 
     def initialize(self):
@@ -220,17 +221,15 @@ class PseudoTransient(Optimizer):
     def _patience(self, new):
         """Stop unconverged (``stalled``) once the largest force, ``new`` after this step, has not
         halved in ``patience`` steps.  A run that starts at a saddle leaves it along the flow, the force
-        growing at every step under an unstable Jacobian (from 1e-6 to 0.1 γD from an affinely
-        compressed straight Morse–Witten chain): until the force first falls, patience restarts from the
-        current force at each such step."""
+        growing under an unstable Jacobian (from 1e-6 to 0.1 γD from an affinely compressed straight
+        Morse–Witten chain): a step served by an unstable Jacobian whose force is the largest of the run
+        restarts the count from there."""
         done = self.nsteps + 1
-        best = self._halving.best
-        if self._escaping and self._reduced is not None and self._reduced[2] < 0 and best is not None \
-                and new > best[0]:
+        unstable = self._reduced is not None and self._reduced[2] < 0
+        if unstable and new > self._record:
             self._halving = Halving(self.patience)
             self._halving.stalled(done, new)
-            return
-        self._escaping = False
+        self._record = max(self._record, new)
         if self._halving.stalled(done, new, getattr(self, "fmax", 0.0)):
             self.stalled = True
             self.max_steps = done  # ends the run loop after this step, unconverged
@@ -242,11 +241,11 @@ class PseudoTransient(Optimizer):
             super().log(gradient)
 
     def irun(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        self._halving, self.stalled, self._escaping = Halving(self.patience), False, True  # within one run
+        self._halving, self.stalled, self._record = Halving(self.patience), False, 0.0  # within one run
         return super().irun(fmax=fmax, steps=steps)
 
     def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        self._halving, self.stalled, self._escaping = Halving(self.patience), False, True
+        self._halving, self.stalled, self._record = Halving(self.patience), False, 0.0
         if self.probe and not self.observers and self.trajectory is None:
             return self._probe_run(fmax, steps)
         return super().run(fmax=fmax, steps=steps)
