@@ -27,6 +27,19 @@ def jammed_cluster(seed, n=8, law="hooke", polydisperse=False, k=0.3):
     return atoms
 
 
+def central_difference(atoms, a, value, h=1e-6):
+    """(value() at x + h e_a − value() at x − h e_a) / 2h: the derivative of ``value`` along coordinate ``a``
+    (flat index into the positions, D) by central differences; the positions are restored."""
+    x0, sides = atoms.positions.copy(), []
+    for sign in (1, -1):
+        x = x0.copy()
+        x.flat[a] += sign * h
+        atoms.positions = x
+        sides.append(value())
+    atoms.positions = x0
+    return (sides[0] - sides[1]) / (2 * h)
+
+
 @pytest.mark.parametrize("law", ["hooke", "hertz"])
 @pytest.mark.parametrize("polydisperse", [False, True])
 def test_energy_force_consistency_with_trap(law, polydisperse):
@@ -105,16 +118,9 @@ def test_short_chain_dense_hessian_is_the_block_assembled_one(law, walls):
         dense = atoms.calc.hessian(atoms)
         assert isinstance(dense, np.ndarray) and dense.shape == (3 * n, 3 * n)
         np.testing.assert_allclose(dense, atoms.calc.hessian(atoms, sparse=True).toarray(), rtol=0, atol=1e-13)
-        x0, h = atoms.positions.copy(), 1e-6
-        for a in (0, 4, x0.size - 1):
-            out = []
-            for sign in (1, -1):
-                x = x0.copy()
-                x.flat[a] += sign * h
-                atoms.positions = x
-                out.append(atoms.get_forces(apply_constraint=False).ravel())
-            atoms.positions = x0
-            np.testing.assert_allclose(dense[:, a], -(out[0] - out[1]) / (2 * h), atol=1e-6)
+        for a in (0, 4, atoms.positions.size - 1):
+            slope = central_difference(atoms, a, lambda: atoms.get_forces(apply_constraint=False).ravel())
+            np.testing.assert_allclose(dense[:, a], -slope, atol=1e-6)
 
 
 @pytest.mark.parametrize("walls", ["flat", "slanted", "cylinder"])
@@ -272,15 +278,8 @@ def test_overlap_gradients_give_the_energy_forces_and_their_own_derivative(walls
     assert 0.5 * stiffness @ touching ** 2 == pytest.approx(atoms.calc.get_potential_energy(atoms), rel=1e-12)
     np.testing.assert_allclose(-np.einsum("m,mnk->nk", stiffness * touching, rows),
                                atoms.get_forces(apply_constraint=False), atol=1e-12)
-    x0, h = atoms.positions.copy(), 1e-6
-    for a in (0, 7, x0.size - 1):
-        sides = []
-        for sign in (1, -1):
-            x = x0.copy()
-            x.flat[a] += sign * h
-            atoms.positions = x
-            sides.append(atoms.calc.overlap_gradients(atoms, reach)[1])
-        atoms.positions = x0
-        np.testing.assert_allclose(rows.reshape(len(rows), -1)[:, a], (sides[0] - sides[1]) / (2 * h), atol=1e-8)
+    for a in (0, 7, atoms.positions.size - 1):
+        slope = central_difference(atoms, a, lambda: atoms.calc.overlap_gradients(atoms, reach)[1])
+        np.testing.assert_allclose(rows.reshape(len(rows), -1)[:, a], slope, atol=1e-8)
     atoms.calc.set(law="hertz")
     assert atoms.calc.overlap_gradients(atoms, reach) is None
