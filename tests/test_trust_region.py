@@ -180,11 +180,11 @@ def test_the_contact_model_reaches_the_taylor_models_equilibrium():
 
 
 def test_newton_leaves_the_saddle_it_starts_at():
-    """A straight Morse–Witten chain compressed by 20 % is a saddle (the force 1e-6 γD); pseudo-transient Newton
-    leaves it along the flow, the force growing 1e5-fold, and converges to a stable state instead of stopping
-    after ``patience`` steps (issue 22: ASE's BFGS converges there)."""
+    """A straight Morse–Witten chain compressed by 10 % is a saddle (the force 4e-7 γD); pseudo-transient Newton
+    leaves it along the flow, the force growing 1e4-fold, and converges to a stable buckled state instead of
+    stopping after ``patience`` steps (issue 22: FIRE converges there)."""
     atoms = make_system("mw", 10, 0.4)
-    compress_to(atoms, 8.0)
+    compress_to(atoms, 9.0)
     assert max_force(atoms) < 1e-5
     result = relax(atoms, fmax=1e-8)
     assert result.converged and result.fmax < 1e-8
