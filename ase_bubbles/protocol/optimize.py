@@ -464,8 +464,8 @@ class TrustRegion(Optimizer):
         # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
         energy, forces = probe(atoms.positions)
         y, radius, model, self.message = np.zeros(basis.shape[1]), self.maxstep, None, ""
-        converged = largest_force(forces) < fmax
-        while not converged and basis.shape[1] and self.nsteps < steps:
+        converged, last = largest_force(forces) < fmax, self.nsteps + steps  # at most ``steps`` in this run
+        while not converged and basis.shape[1] and self.nsteps < last:
             if model is None:  # at a new iterate (the atoms are there): its Hessian (the start's is _basis's), contacts
                 model = self._model(basis, forces, radius)
             p, predicted = model_step(*model, radius)
@@ -485,7 +485,7 @@ class TrustRegion(Optimizer):
                 self.message = f"the trust radius shrank below {RADIUS_FLOOR:g} D (round-off)"
                 break
         if not converged and not self.message:
-            self.message = f"fmax not reached in {self.nsteps} steps"
+            self.message = f"fmax not reached in {steps} steps"
         _placed(atoms, x0 + basis @ y)
         return bool(converged) and largest_force(atoms.get_forces()) < fmax
 
