@@ -83,6 +83,27 @@ def plot_sweep(data, attrs, path):
     return path
 
 
+def along_parameter(data, attrs):
+    """``(data, x label)``: a sweep's datasets with its swept parameter's values in the place of the lengths.
+
+    For a sweep in L (``sweep_parameter`` 'L' or absent) ``data`` itself and 'L / D'; for one in k
+    (:func:`ase_bubbles.protocol.sweep.sweep` with ``vary='k'``) a copy whose ``length``,
+    ``transition_length``, ``transition_bracket``, ``bifurcation_length``, ... hold the trap ratios of
+    ``k``, ``transition_k``, ``transition_k_bracket``, ... (k/γ or k/k_b), and 'k/γ' or 'k/k_b'.
+    """
+    if attrs.get("sweep_parameter", "L") != "k":
+        return data, "L / D"
+    unit = trap_ratio({**attrs, "k": 1.0})
+    unit = 1.0 / unit if unit else 1.0
+    out = dict(data)
+    for key in list(data):
+        for suffix, target in (("_k_bracket", "_bracket"), ("_k", "_length")):
+            if key.endswith(suffix):
+                out[key[: -len(suffix)] + target] = np.asarray(data[key], dtype=float) / unit
+    out["length"] = np.asarray(data["k"], dtype=float) / unit
+    return out, ("k/γ" if attrs.get("model") == "mw" else "k/k_b") + f" (L = {float(attrs.get('sweep_length', 0)):.4g} D)"
+
+
 def sweep_figure(data, attrs):
     """A three-panel matplotlib figure of a sweep against L/D (compression reads left to right).
 
@@ -107,6 +128,7 @@ def sweep_figure(data, attrs):
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
+    data, xlabel = along_parameter(data, attrs)
     length = np.asarray(data["length"], dtype=float)
     if length.size == 0:
         raise ValueError("the sweep has no recorded step: nothing to plot")
@@ -123,7 +145,7 @@ def sweep_figure(data, attrs):
     if bad.any():
         ax_f.plot(length[bad], cap_force.mean(axis=1)[bad], "rx", ms=7, label="not converged")
     ax_f.set_ylabel(f"cap force [{pretty_unit(attrs.get('units_force', 'model unit'))}]")
-    ax_f.set_title(model_title(attrs))
+    ax_f.set_title(model_title(attrs, k=attrs.get("sweep_parameter", "L") != "k"))
 
     lengths = data.get("bifurcation_length", [])
     if len(lengths):  # on the cap force of the path, between the recorded steps around each
@@ -170,7 +192,7 @@ def sweep_figure(data, attrs):
                  ticks=np.arange(0, top + 1, step))
     ax_c.set_ylabel("bubble")
     ax_c.yaxis.get_major_locator().set_params(integer=True)
-    ax_c.set_xlabel("L / D")
+    ax_c.set_xlabel(xlabel)
 
     lengths = np.asarray(data.get("transition_length", []), dtype=float)
     reproduced = np.asarray(data.get("transition_reproduced", np.ones(len(lengths), bool))).astype(bool)
@@ -718,6 +740,13 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
                                        dk / 2 if back else dk, fill=False, hatch="...", edgecolor="k", lw=0, zorder=2))
         for x in column.data.get("hysteresis_length", []):
             ax.plot([x], [column.k], "|", color="k", ms=4, mew=0.8, zorder=3)
+    rows = getattr(diag, "rows", [])
+    for row in rows:  # sweeps in k at fixed L: each step a dot in its label's colour, transitions as ticks
+        k = np.asarray(row.data["k"], dtype=float) / trap_ratio({**diag.attrs, "k": 1.0})
+        ax.scatter(np.full(len(k), row.length), k, s=10, zorder=5, edgecolors="k", linewidths=0.4, gid="row",
+                   c=[STRUCTURE_COLOURS.get(str(label), "#ffffff") for label in row.data["structure"]])
+        for x in row.data.get("transition_k", []):
+            ax.plot([row.length], [x], "_", color="crimson", ms=9, mew=1.2, zorder=6)
     if overlay is not None:
         for column in overlay.columns:
             y = column.k * overlay_k_scale
@@ -764,6 +793,9 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
     if coexisting:
         handles.append(Patch(facecolor="w", edgecolor="k", hatch="...", lw=0.5,
                              label="≥ 2 stable homogeneous structures\n(colour: the plain path's)"))
+    if rows:
+        handles.append(plt.Line2D([], [], marker="o", ls="", mfc="w", mec="k", ms=4,
+                                  label="row: a sweep in k at fixed L\n(dot: its label; red tick: transition)"))
     if cycled:
         handles.append(plt.Line2D([], [], marker="|", ls="", color="k",
                                   label="decompression differs\n(strips: lower half compression,\nupper half decompression)"))
@@ -876,14 +908,17 @@ def plot_local_structure(data, attrs, path, dz=0.05):
     height = float(np.clip(0.06 * edges[-1], 4.5, 9.0))
     if len(length) > 1:
         fig, ax = plt.subplots(figsize=(9, height), constrained_layout=True)
-        order = np.argsort(length)
-        lx = length[order]
+        along, xlabel = along_parameter(data, attrs)  # a sweep in k: against k (z still up to each step's L)
+        x = np.asarray(along["length"], dtype=float)
+        order = np.argsort(x)
+        lx = x[order]
         xedges = np.concatenate([[lx[0] - 0.5 * (lx[1] - lx[0])], 0.5 * (lx[1:] + lx[:-1]),
                                  [lx[-1] + 0.5 * (lx[-1] - lx[-2])]])
         ax.pcolormesh(xedges, edges, grid[order].T + 1, cmap=cmap, vmin=0, vmax=len(LOCAL_LABELS),
                       shading="flat", rasterized=True)
-        ax.set_xlim(xedges[-1], xedges[0])
-        ax.set_xlabel("L / D")
+        spin_up = attrs.get("sweep_parameter", "L") == "k" and x[0] < x[-1]  # read in the order of the sweep
+        ax.set_xlim(xedges[0], xedges[-1]) if spin_up else ax.set_xlim(xedges[-1], xedges[0])
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("height z / D")
         ax.set_title(title)
         ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
