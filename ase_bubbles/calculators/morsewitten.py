@@ -7,6 +7,7 @@ from ase.calculators.calculator import CalculationFailed
 
 from ..chain import bubble_diameters
 from ..kernels import contacts as ct
+from ..kernels import morse_witten as mw
 from ..kernels.morse_witten import F_MAX_MONOTONE
 from ..units import ENERGY_R_TO_D, FORCE_R_TO_D, RADIUS
 from ..validation import check_choice, check_int, check_number
@@ -243,6 +244,24 @@ class MorseWitten(BubbleCalculator):
             extra["wall_force"] = float(loads[len(ends)])
         forces = self._centre_forces(sol)
         return float(sol.energy * ENERGY_R_TO_D * p.gamma), forces, cap_forces, contacts, extra
+
+    def free_gaps(self, atoms=None):
+        """Every candidate contact's free gap: ``(pairs (C, 2), φ (C,) in D)`` of the last calculation.
+
+        φ_c = gap_c + n_c s(f_c): the surface gap along the centre line with the contact's own self
+        term left out (n_c = 2 sides, 1 for a cap; s the self displacement, docs/theory.md: The
+        displacement law) — the gap where the contact is open (f_c = 0), the indentation of its own
+        self term where it is closed (gap_c = 0), continuous where it opens or closes (docs/theory.md,
+        "Contact events").  Pairs in the kernel's numbering (i < 0: wall −1 − i, −1 the bottom cap,
+        −2 the top cap when only the caps are walls).
+        """
+        if atoms is not None:
+            self.get_property("forces", atoms)
+        sol = self._solution
+        if sol is None:
+            raise RuntimeError("free_gaps: no calculation yet")
+        sides = np.where(sol.pairs[:, 1] >= 0, 2.0, 1.0)
+        return sol.pairs, (sol.gaps + sides * mw.self_term(sol.forces)) * RADIUS
 
     def contact_geometry(self, atoms=None):
         """Contact points and displacements of the loaded contacts of the last calculation.

@@ -56,7 +56,7 @@ from ase.calculators.calculator import CalculationFailed
 from ase.constraints import FixAtoms
 from scipy.optimize import brentq
 
-from ..caps import cell_axis, set_cap_separation
+from ..caps import cap_separation, cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from ..trap import trap_of
 from ..validation import check_int, check_number
@@ -96,7 +96,10 @@ class StepControl:
 
     After a converged corrector the step is scaled by (target/iterations), at most ``growth`` and
     at least ½ (the BifurcationKit/AUTO rule that keeps the Newton iterations per point about
-    constant); after a failure it is halved; below ``ds_min`` the continuation stops.
+    constant); after a failure it is halved.  A curve that cannot make progress stops (named end
+    point, :func:`trace`) when the step falls below ``ds_min``, after ``max_halvings`` consecutive
+    failed correctors (the step cut 2^max_halvings-fold), or after ``max_failures`` failed correctors
+    in all (a curve that keeps failing at kinks: its budget).
     """
 
     ds: float = 0.02
@@ -105,6 +108,8 @@ class StepControl:
     target_iterations: int = 3
     max_iterations: int = 10
     growth: float = 1.6
+    max_halvings: int = 8
+    max_failures: int = 30
 
     def succeeded(self, iterations):
         factor = min(self.growth, max(0.5, self.target_iterations / max(iterations, 1)))
@@ -119,12 +124,15 @@ class StepControl:
 @dataclass(frozen=True)
 class ArcState:
     """One accepted point of the continuation: ``y`` (n+1,), its unit ``tangent`` (in the weighted norm),
-    the step control to use next, and the problem's ``monitor`` at y (test functions)."""
+    the step control to use next, the problem's ``monitor`` at y (test functions), and the failed
+    correctors since the last accepted point (``halvings``) and along the whole curve (``failures``)."""
 
     y: np.ndarray
     tangent: np.ndarray
     control: StepControl
     monitor: object = None
+    halvings: int = 0
+    failures: int = 0
 
 
 def unit_tangent(jacobian, previous, weight):
@@ -187,7 +195,7 @@ def solve_fixed(problem, guess, index, value, max_iterations=12):
     y[index] = value
     keep = np.arange(len(y)) != index
     previous = np.inf
-    for _ in range(max_iterations):
+    for iteration in range(1, max_iterations + 1):
         try:
             g, gy = problem.linearise(y)
             step = scipy.linalg.solve(gy[:, keep], -g)
@@ -202,7 +210,7 @@ def solve_fixed(problem, guess, index, value, max_iterations=12):
                 return y if np.abs(problem.residual(y)).max() <= problem.ftol else None
             except CalculationFailed:
                 return None
-        if size > 0.5 * previous and previous < 1e-3:
+        if iteration > 2 and size > 0.5 * previous and previous < 1e-3:
             return None
         previous = size
     return None
@@ -211,16 +219,6 @@ def solve_fixed(problem, guess, index, value, max_iterations=12):
 # --------------------------------------------------------------------------------------------------
 # The physics: the symmetry-reduced augmented system of a fold or pitchfork.
 # --------------------------------------------------------------------------------------------------
-
-def _projector(g, n):
-    """The orthogonal projector (3N, 3N) onto the displacement fields even under every element of the group ``g``."""
-    p = np.zeros((3 * n, 3 * n))
-    for matrix, perm in zip(g.matrices, g.perms):
-        # (g v)[perm[i]] = R v[i]: the block (perm[i], i) of g's matrix is R
-        for i in range(n):
-            p[3 * perm[i]:3 * perm[i] + 3, 3 * i:3 * i + 3] += matrix
-    return p / g.order
-
 
 def _basis(projector, remove=None):
     """Orthonormal basis of the range of a projector, with the unit vector ``remove`` projected out."""
@@ -262,10 +260,12 @@ class Monitor:
     """Test functions at a point of a curve.
 
     ``second`` the real part of the eigenvalue of J (free coordinates) with the smallest real part
-    once the critical one (the nearest to zero) is left out, ``second_imag`` its imaginary part,
-    ``second_even`` whether its mode is even under the state's group; ``quadratic`` the fold's
-    normal-form coefficient ψᵀ F_xx[v, v] on Fix(G) (0 for a pitchfork, whose coefficient vanishes
-    by symmetry); ``contacts`` the loaded contact pairs; ``label`` the structure of the state.
+    once the critical one (the nearest to zero; none on a contact-event curve) is left out,
+    ``second_imag`` its imaginary part, ``second_even`` whether its mode is even under the state's
+    group; ``quadratic`` the fold's normal-form coefficient ψᵀ F_xx[v, v] on Fix(G) (0 for a
+    pitchfork, whose coefficient vanishes by symmetry, and a contact event); ``contacts`` the loaded
+    contact pairs (a contact-event curve's own pair left out); ``label`` the structure of the state;
+    ``other`` (contact events only) J's lowest eigenvalue on the other side of the event.
     """
 
     second: float
@@ -275,28 +275,56 @@ class Monitor:
     contacts: tuple
     label: str = ""
     second_mode: np.ndarray = field(default=None, repr=False)
+    other: float = np.nan
 
 
-class AugmentedSystem:
-    """F(x; L, k) = 0, J v = 0, ⟨w0, w⟩ = 1 on the symmetry-reduced coordinates (module docstring).
+def contact_function(atoms, pair):
+    """The free gap φ (D) of the contact ``pair`` = (m, i) at the atoms' state (i < 0: cap −1 − i).
 
-    Unknowns y = (a (m), w (p), L, k): x = c(L) + S a, v = T w.  Equations (m + p + 1):
-    Sᵀ F(x) (force), Tᵀ J(x) T w (force per D), ⟨w0, w⟩ − 1.
+    φ > 0 is the surface gap of an open contact, φ < 0 the indentation of a closed one, and φ
+    passes through zero continuously where the contact opens or closes.  Soft spheres: the centre
+    distance minus the radii, φ = |x_m − x_i| − (d_m + d_i)/2 (caps: z_m − d_m/2, L − z_m − d_m/2).
+    Morse–Witten (:meth:`ase_bubbles.calculators.morsewitten.MorseWitten.free_gaps`): the gap along
+    the centre line with the contact's own force left out, φ = gap_c + n_c s(f_c), equal to the
+    gap where f_c = 0 and to the indentation n_c s(f_c) < 0 of the contact's own self term where
+    f_c > 0 (docs/theory.md, "Contact events").  ``nan`` if the pair is no candidate contact.
+    """
+    m, i = (int(v) for v in pair)
+    free_gaps = getattr(atoms.calc, "free_gaps", None)
+    if free_gaps is not None:
+        pairs, phi = free_gaps(atoms)
+        hit = np.flatnonzero((pairs[:, 0] == m) & (pairs[:, 1] == i))
+        return float(phi[hit[0]]) if hit.size else np.nan
+    x, d = atoms.positions, bubble_diameters(atoms)
+    if i >= 0:
+        return float(np.linalg.norm(x[m] - x[i]) - 0.5 * (d[m] + d[i]))
+    return float((x[m, 2] if i == -1 else cap_separation(atoms) - x[m, 2]) - 0.5 * d[m])
 
-    Parameters
-    ----------
-    atoms : ase.Atoms
-        With the model's calculator (analytic J: soft spheres, MW contact forces) and a
-        :class:`~ase_bubbles.trap.RadialConfinement`; positions, L and the trap's k are overwritten.
-    positions : array (N, 3)
-        A state at or near the fold or pitchfork (D).
-    mode : array (N, 3)
-        Its critical mode.
-    length, k : float
-        L (D) and the trap ratio of that state.
+
+def candidate_pairs(atoms):
+    """Every pair (m, i) whose :func:`contact_function` is defined at the atoms' state (MW: the contact
+    solve's candidates; soft spheres: all bubble pairs and bubble–cap pairs), (C, 2) int."""
+    free_gaps = getattr(atoms.calc, "free_gaps", None)
+    if free_gaps is not None:
+        return np.asarray(free_gaps(atoms)[0], dtype=int)
+    n = len(atoms)
+    m, i = np.triu_indices(n, 1)
+    caps = np.repeat(np.arange(n), 2), np.tile([-1, -2], n)
+    return np.concatenate([np.stack([m, i], axis=1), np.stack(caps, axis=1)]).astype(int)
+
+
+class _ReducedSystem:
+    """What the boundary problems share: the model, the trap, and the state's symmetry reduction
+    x = c(L) + S a (S an orthonormal basis of Fix(G), the rotation about the axis removed).
+
+    ``atoms`` needs an analytic dense J (soft spheres, MW contact forces, 3N ≤ 150) and a radial
+    trap on every bubble; ``positions`` (N, 3, D) fixes the group G at cap separation ``length`` (D).
     """
 
-    def __init__(self, atoms, positions, mode, length, k):
+    kind = ""
+    pair = None
+
+    def __init__(self, atoms, positions, length):
         if not analytic_jacobian(atoms) or not dense_affordable(atoms):
             raise ValueError("boundaries need an analytic, dense force Jacobian: soft spheres or Morse–Witten "
                              f"contact forces, 3N <= 150 (N = {len(atoms)} given)")
@@ -310,61 +338,22 @@ class AugmentedSystem:
         params = atoms.calc.parameters
         self.unit = float(params.get("k_b", params.get("gamma", 1.0)))
         self.axis = cell_axis(atoms)
-        diameters = bubble_diameters(atoms)
-        length = float(length)
         x = np.asarray(positions, dtype=float)
-        group = group_of(x, length, self.axis, diameters=diameters)
-        v, stabiliser = _symmetrised_mode(group, mode)
-        self.group, self.stabiliser = group, stabiliser
-        self.kind = "fold" if stabiliser.order == group.order else "pitchfork"
-        p_g = _projector(group, self.n)
+        self.group = group_of(x, float(length), self.axis, diameters=bubble_diameters(atoms))
         rotation = np.zeros((self.n, 3))
         offset = x[:, :2] - self.axis
         rotation[:, 0], rotation[:, 1] = -offset[:, 1], offset[:, 0]
         rotation = rotation.ravel()
-        rotation = None if np.linalg.norm(rotation) < 1e-8 else rotation / np.linalg.norm(rotation)
-        self.S = _basis(p_g, rotation)
-        self.T = self.S if self.kind == "fold" else _basis(_projector(stabiliser, self.n) - p_g, rotation)
-        self.m, self.p = self.S.shape[1], self.T.shape[1]
-        if self.p == 0:
-            raise BoundaryError("the critical mode has no component outside the rotation about the axis")
-        w = self.T.T @ v.ravel()
-        if np.linalg.norm(w) < 0.5:
-            raise BoundaryError(f"the critical mode lies outside its symmetry subspace (|T^T v| = "
-                                f"{np.linalg.norm(w):.3g}): not a simple {self.kind}")
-        self.w0 = w / (w @ w)
-        scale = np.abs(np.linalg.eigvals(self._reduced(self._jacobian(x, length, k)))).max()
-        self.scale = float(scale)
-        self.ftol = NEWTON_FTOL * max(self.scale, 1.0)
-        self.broken = tuple(name for name in group.names if name not in stabiliser.names)
-        orbit = group.images(v).reshape(group.order, -1)
-        singular = np.linalg.svd(orbit, compute_uv=False)
-        self.degeneracy = int(np.count_nonzero(singular > 1e-6 * singular[0]))
+        self.rotation = None if np.linalg.norm(rotation) < 1e-8 else rotation / np.linalg.norm(rotation)
+        self.S = _basis(self.group.projector(), self.rotation)
+        self.m = self.S.shape[1]
         self._cache = {}
-
-    # -- state and parameters -------------------------------------------------------------------
-    @property
-    def size(self):
-        return self.m + self.p + 2
 
     def centre(self, length):
         c = np.empty((self.n, 3))
         c[:, :2] = self.axis
         c[:, 2] = 0.5 * length
         return c
-
-    def pack(self, positions, mode, length, k):
-        """y from a state (N, 3), a mode (N, 3), L (D) and k: the projections on S and T."""
-        a = self.S.T @ (np.asarray(positions, dtype=float) - self.centre(length)).ravel()
-        w = self.T.T @ np.asarray(mode, dtype=float).ravel()
-        return np.concatenate([a, w / (self.w0 @ w), [length, k]])
-
-    def unpack(self, y):
-        """(positions (N, 3), mode (N, 3), L, k) of y."""
-        a, w = y[:self.m], y[self.m:self.m + self.p]
-        length, k = float(y[-2]), float(y[-1])
-        x = self.centre(length) + (self.S @ a).reshape(-1, 3)
-        return x, (self.T @ w).reshape(-1, 3), length, k
 
     def _set(self, x, length, k):
         check_number("L (cap separation on a boundary, D)", length, low=0.0, low_open=True)
@@ -384,6 +373,149 @@ class AugmentedSystem:
     def _reduced(self, jacobian):
         return reduced_jacobian(self.atoms, jacobian)[1]
 
+    def _force_rows(self, x, length, k, jac):
+        """The force block of G_y: (Sᵀ ∂F/∂a, Sᵀ ∂F/∂L at fixed a, Sᵀ ∂F/∂k) and F_L, dz = dx/dL."""
+        dz = np.zeros((self.n, 3))
+        dz[:, 2] = 0.5  # dx/dL at fixed a: the centre c(L) moves with L/2
+        dz = dz.ravel()
+        h = LENGTH_STEP
+        f_l = (self._forces(x, length + h, k) - self._forces(x, length - h, k)) / (2 * h)
+        f_k = np.zeros((self.n, 3))
+        f_k[:, :2] = -self.unit * (x[:, :2] - self.axis)
+        return -self.S.T @ jac @ self.S, self.S.T @ (f_l - jac @ dz), self.S.T @ f_k.ravel(), dz
+
+    def weight(self):
+        """Weights of the arclength's inner product: the state (and mode) coordinates share
+        :data:`STATE_WEIGHT`, L (D) and k (ratio) weigh 1 each."""
+        w = np.full(self.size, STATE_WEIGHT / (self.size - 2))
+        w[-2:] = 1.0
+        return w
+
+    def contacts(self, y):
+        """The loaded contact pairs at y (sorted tuples; the curve's own ``pair`` left out): the cheap
+        test of a contact switch (one force call)."""
+        from .transitions import calculator_contacts
+
+        x, _, length, k = self.unpack(y)
+        self._set(x, length, k)
+        self.atoms.get_forces()
+        pairs = calculator_contacts(self.atoms)
+        found = () if pairs is None else tuple(sorted(map(tuple, np.asarray(pairs, dtype=int).reshape(-1, 2))))
+        return tuple(p for p in found if p != self.pair)
+
+    def _spectrum(self, jac, vectors=True):
+        """Eigenvalues of the free-coordinate J, the critical ones (``degeneracy`` nearest zero) left out:
+        (index of the smallest real part among the rest, values, vectors or None, basis)."""
+        basis, matrix = reduced_jacobian(self.atoms, jac)
+        if vectors:
+            values, vecs = scipy.linalg.eig(matrix)
+        else:
+            values, vecs = scipy.linalg.eigvals(matrix), None
+        rest = np.argsort(np.abs(values))[self.degeneracy:]
+        return rest[int(np.argmin(values[rest].real))], values, vecs, basis
+
+    def second_value(self, y):
+        """The cheap test function of event location: the monitor's ``second`` over the scale of J
+        (one Jacobian and its eigenvalues: no eigenvectors, no labels)."""
+        x, _, length, k = self.unpack(y)
+        jac = self._jacobian(x, length, k)
+        index, values, _, _ = self._spectrum(jac, vectors=False)
+        return float(values[index].real) / self.scale
+
+    def _quadratic(self, y, jac, kmat):
+        return 0.0
+
+    def other_value(self, y):
+        return np.nan
+
+    def quadratic(self, y):
+        """The fold's normal-form coefficient at y (0 for other kinds): the cheap test of a cusp."""
+        self.linearise(y)
+        return self._quadratic(y, *self._last)
+
+    def monitor(self, y, params=None):
+        """The :class:`Monitor` at y (a converged point)."""
+        from .transitions import classify_atoms
+
+        self.linearise(y)
+        jac, kmat = self._last
+        x, _, length, k = self.unpack(y)
+        self._set(x, length, k)
+        index, values, vectors, basis = self._spectrum(jac)
+        mode2 = basis @ vectors[:, index]
+        mode2 = (mode2.real if np.abs(mode2.real).max() >= np.abs(mode2.imag).max() else mode2.imag).reshape(-1, 3)
+        even = bool(np.all(self.group.overlaps(mode2) > 0.5))
+        quadratic = self._quadratic(y, jac, kmat)
+        contacts = self.contacts(y)
+        try:
+            label = classify_atoms(self.atoms, params).label
+        except Exception:  # the label is information, never a reason to stop a curve
+            label = ""
+        return Monitor(float(values[index].real), float(abs(values[index].imag)), even, quadratic, contacts, label,
+                       mode2 / np.linalg.norm(mode2), self.other_value(y))
+
+
+class AugmentedSystem(_ReducedSystem):
+    """F(x; L, k) = 0, J v = 0, ⟨w0, w⟩ = 1 on the symmetry-reduced coordinates (module docstring).
+
+    Unknowns y = (a (m), w (p), L, k): x = c(L) + S a, v = T w.  Equations (m + p + 1):
+    Sᵀ F(x) (force), Tᵀ J(x) T w (force per D), ⟨w0, w⟩ − 1.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        With the model's calculator (analytic J: soft spheres, MW contact forces) and a
+        :class:`~ase_bubbles.trap.RadialConfinement`; positions, L and the trap's k are overwritten.
+    positions : array (N, 3)
+        A state at or near the fold or pitchfork (D).
+    mode : array (N, 3)
+        Its critical mode.
+    length, k : float
+        L (D) and the trap ratio of that state.
+    """
+
+    def __init__(self, atoms, positions, mode, length, k):
+        super().__init__(atoms, positions, length)
+        x = np.asarray(positions, dtype=float)
+        length = float(length)
+        group = self.group
+        v, stabiliser = _symmetrised_mode(group, mode)
+        self.stabiliser = stabiliser
+        self.kind = "fold" if stabiliser.order == group.order else "pitchfork"
+        self.T = self.S if self.kind == "fold" else _basis(stabiliser.projector() - group.projector(), self.rotation)
+        self.p = self.T.shape[1]
+        if self.p == 0:
+            raise BoundaryError("the critical mode has no component outside the rotation about the axis")
+        w = self.T.T @ v.ravel()
+        if np.linalg.norm(w) < 0.5:
+            raise BoundaryError(f"the critical mode lies outside its symmetry subspace (|T^T v| = "
+                                f"{np.linalg.norm(w):.3g}): not a simple {self.kind}")
+        self.w0 = w / (w @ w)
+        scale = np.abs(np.linalg.eigvals(self._reduced(self._jacobian(x, length, k)))).max()
+        self.scale = float(scale)
+        self.ftol = NEWTON_FTOL * max(self.scale, 1.0)
+        self.broken = tuple(name for name in group.names if name not in stabiliser.names)
+        orbit = group.images(v).reshape(group.order, -1)
+        singular = np.linalg.svd(orbit, compute_uv=False)
+        self.degeneracy = int(np.count_nonzero(singular > 1e-6 * singular[0]))
+
+    @property
+    def size(self):
+        return self.m + self.p + 2
+
+    def pack(self, positions, mode, length, k):
+        """y from a state (N, 3), a mode (N, 3), L (D) and k: the projections on S and T."""
+        a = self.S.T @ (np.asarray(positions, dtype=float) - self.centre(length)).ravel()
+        w = self.T.T @ np.asarray(mode, dtype=float).ravel()
+        return np.concatenate([a, w / (self.w0 @ w), [length, k]])
+
+    def unpack(self, y):
+        """(positions (N, 3), mode (N, 3), L, k) of y."""
+        a, w = y[:self.m], y[self.m:self.m + self.p]
+        length, k = float(y[-2]), float(y[-1])
+        x = self.centre(length) + (self.S @ a).reshape(-1, 3)
+        return x, (self.T @ w).reshape(-1, 3), length, k
+
     # -- the problem ----------------------------------------------------------------------------
     def residual(self, y):
         x, v, length, k = self.unpack(y)
@@ -398,27 +530,20 @@ class AugmentedSystem:
             return self._cache[key]
         x, v, length, k = self.unpack(y)
         vv = v.ravel()
-        dz = np.zeros((self.n, 3))
-        dz[:, 2] = 0.5  # dx/dL at fixed a: the centre c(L) moves with L/2
-        dz = dz.ravel()
         forces = self._forces(x, length, k)
         jac = self._jacobian(x, length, k)
         h = LENGTH_STEP
-        f_l = (self._forces(x, length + h, k) - self._forces(x, length - h, k)) / (2 * h)
         j_l = (self._jacobian(x, length + h, k) - self._jacobian(x, length - h, k)) / (2 * h)
         e = MODE_STEP / max(np.linalg.norm(vv), 1e-300)
         dv = (e * vv).reshape(-1, 3)
         kmat = (self._jacobian(x + dv, length, k) - self._jacobian(x - dv, length, k)) / (2 * e)  # d/dε J(x+εv)
-        f_k = np.zeros((self.n, 3))
-        f_k[:, :2] = -self.unit * (x[:, :2] - self.axis)
+        f_a, f_l, f_k, dz = self._force_rows(x, length, k, jac)
         j_k = np.zeros((self.n, 3))
         j_k[:, :2] = self.unit
         m, p = self.m, self.p
         g = np.concatenate([self.S.T @ forces, self.T.T @ (jac @ vv), [self.w0 @ y[m:m + p] - 1.0]])
         gy = np.zeros((m + p + 1, m + p + 2))
-        gy[:m, :m] = -self.S.T @ jac @ self.S
-        gy[:m, -2] = self.S.T @ (f_l - jac @ dz)
-        gy[:m, -1] = self.S.T @ f_k.ravel()
+        gy[:m, :m], gy[:m, -2], gy[:m, -1] = f_a, f_l, f_k
         gy[m:m + p, :m] = self.T.T @ kmat @ self.S
         gy[m:m + p, m:m + p] = self.T.T @ jac @ self.T
         gy[m:m + p, -2] = self.T.T @ (j_l @ vv + kmat @ dz)
@@ -428,47 +553,146 @@ class AugmentedSystem:
         self._last = (jac, kmat)
         return g, gy
 
-    def weight(self):
-        """Weights of the arclength's inner product: the state and mode coordinates share
-        :data:`STATE_WEIGHT`, L (D) and k (ratio) weigh 1 each."""
-        w = np.full(self.size, STATE_WEIGHT / (self.m + self.p))
-        w[-2:] = 1.0
-        return w
+    def _quadratic(self, y, jac, kmat):
+        if self.kind != "fold":
+            return 0.0
+        x, v, _, _ = self.unpack(y)
+        _, _, vt = np.linalg.svd((self.S.T @ jac @ self.S).T)
+        psi = vt[-1]
+        w = self.S.T @ v.ravel()
+        psi = psi if psi @ w >= 0 else -psi
+        return float(psi @ (self.S.T @ (kmat @ v.ravel())))
 
-    def monitor(self, y, params=None):
-        """The :class:`Monitor` at y (a converged point)."""
-        from .transitions import calculator_contacts, classify_atoms
 
-        self.linearise(y)
-        jac, kmat = self._last
-        x, v, length, k = self.unpack(y)
+#: Central-difference step (D) of the contact function's gradient in the state coordinates.
+GAP_STEP = 1e-6
+#: A contact event's two sides: the state moved along ∇φ to the free gap ±SIDE_GAP (D).
+SIDE_GAP = 1e-9
+
+
+class ContactEventSystem(_ReducedSystem):
+    """F(x; L, k) = 0, φ_c(x; L) = 0 on Fix(G): the states where the contact ``pair`` opens or closes.
+
+    Unknowns y = (a (m), L, k), x = c(L) + S a; equations (m + 1): Sᵀ F(x) (force) and
+    u φ_c(x) (:func:`contact_function`, times the force scale u of J so that one tolerance serves
+    both).  The pair's images under G open or close with it (by symmetry), so one condition
+    suffices.  ∂φ/∂a and ∂φ/∂L are central differences (steps :data:`GAP_STEP`, :data:`LENGTH_STEP`);
+    the rest as :class:`AugmentedSystem`.  The monitor's ``second`` is J's lowest eigenvalue
+    (a stable structure change while > 0).
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        As :class:`AugmentedSystem`.
+    positions : array (N, 3)
+        A state at or near the contact event (D).
+    pair : (int, int)
+        The contact (m, i), i < 0 a cap (−1 bottom, −2 top).
+    length, k : float
+        L (D) and the trap ratio of that state.
+    """
+
+    kind = "contact"
+    degeneracy = 0
+    stable_side = 1
+
+    def __init__(self, atoms, positions, pair, length, k):
+        super().__init__(atoms, positions, length)
+        self.pair = (int(pair[0]), int(pair[1]))
+        self.broken = ()
+        x = np.asarray(positions, dtype=float)
+        self.scale = float(np.abs(np.linalg.eigvals(self._reduced(self._jacobian(x, float(length), k)))).max())
+        self.ftol = NEWTON_FTOL * max(self.scale, 1.0)
+
+    @property
+    def size(self):
+        return self.m + 2
+
+    def pack(self, positions, mode, length, k):
+        a = self.S.T @ (np.asarray(positions, dtype=float) - self.centre(length)).ravel()
+        return np.concatenate([a, [length, k]])
+
+    def unpack(self, y):
+        """(positions (N, 3), None, L, k) of y."""
+        length, k = float(y[-2]), float(y[-1])
+        return self.centre(length) + (self.S @ y[:self.m]).reshape(-1, 3), None, length, k
+
+    def _phi(self, x, length, k):
         self._set(x, length, k)
-        basis, matrix = reduced_jacobian(self.atoms, jac)
-        values, vectors = scipy.linalg.eig(matrix)
-        # the critical eigenvalue and its images under the group (a degenerate pair such as the straight
-        # chain's x and y zig-zags is one critical eigenspace): the `degeneracy` eigenvalues nearest zero
-        rest = np.argsort(np.abs(values))[self.degeneracy:]
-        second = rest[int(np.argmin(values[rest].real))]
-        mode2 = basis @ vectors[:, second]
-        mode2 = (mode2.real if np.abs(mode2.real).max() >= np.abs(mode2.imag).max() else mode2.imag).reshape(-1, 3)
-        even = bool(np.all(self.group.overlaps(mode2) > 0.5))
-        quadratic = 0.0
-        if self.kind == "fold":
-            reduced = self.S.T @ jac @ self.S
-            _, _, vt = np.linalg.svd(reduced.T)
-            psi = vt[-1]
-            w = self.S.T @ v.ravel()
-            psi = psi if psi @ w >= 0 else -psi
-            quadratic = float(psi @ (self.S.T @ (kmat @ v.ravel())))
-        self.atoms.get_forces()
-        pairs = calculator_contacts(self.atoms)
-        contacts = () if pairs is None else tuple(sorted(map(tuple, np.asarray(pairs, dtype=int).reshape(-1, 2))))
-        try:
-            label = classify_atoms(self.atoms, params).label
-        except Exception:  # the label is information, never a reason to stop a curve
-            label = ""
-        return Monitor(float(values[second].real), float(abs(values[second].imag)), even, quadratic, contacts, label,
-                       mode2 / np.linalg.norm(mode2))
+        phi = contact_function(self.atoms, self.pair)
+        if not np.isfinite(phi):
+            raise CalculationFailed(f"the contact {self.pair} left the contact solve's candidates")
+        return self.scale * phi
+
+    def residual(self, y):
+        x, _, length, k = self.unpack(y)
+        return np.append(self.S.T @ self._forces(x, length, k), self._phi(x, length, k))
+
+    def _gradient(self, x, length, k):
+        """u ∇φ in the state coordinates a (m,) and at fixed a in L (central differences)."""
+        grad = np.empty(self.m)
+        for j in range(self.m):
+            step = (GAP_STEP * self.S[:, j]).reshape(-1, 3)
+            grad[j] = (self._phi(x + step, length, k) - self._phi(x - step, length, k)) / (2 * GAP_STEP)
+        h = LENGTH_STEP
+        dx = np.zeros((self.n, 3))
+        dx[:, 2] = 0.5 * h  # L at fixed a: the centre moves with L/2
+        return grad, (self._phi(x + dx, length + h, k) - self._phi(x - dx, length - h, k)) / (2 * h)
+
+    def side(self, y, sign):
+        """The state moved off the event along ∇φ to the free gap φ = ``sign`` :data:`SIDE_GAP` (D): the
+        contact open (+1) or closed (−1), for J on that side."""
+        x, _, length, k = self.unpack(y)
+        grad = self.linearise(y)[1][self.m, :self.m]
+        phi = self._phi(x, length, k) / self.scale
+        t = self.scale * (sign * SIDE_GAP - phi) / (grad @ grad)
+        return x + (t * (self.S @ grad)).reshape(-1, 3)
+
+    def linearise(self, y):
+        """(G(y), G_y(y)): the residual and its Jacobian (m + 1, m + 2).
+
+        J in the force rows (and the monitor's) is taken on the stable side of the event
+        (:meth:`side`, ``stable_side``): the MW contact stiffness 1/(2|s'(f)|) jumps from 0 to ~0.2 γ
+        over forces 0 to 1e-12 γD, so J at the event itself depends on round-off.
+        """
+        key = y.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        x, _, length, k = self.unpack(y)
+        forces = self._forces(x, length, k)
+        phi = self._phi(x, length, k)
+        grad, grad_l = self._gradient(x, length, k)
+        t = (self.scale * self.stable_side * SIDE_GAP - phi) / (grad @ grad)
+        jac = self._jacobian(x + (t * (self.S @ grad)).reshape(-1, 3), length, k)
+        f_a, f_l, f_k, _ = self._force_rows(x, length, k, jac)
+        m = self.m
+        gy = np.zeros((m + 1, m + 2))
+        gy[:m, :m], gy[:m, -2], gy[:m, -1] = f_a, f_l, f_k
+        gy[m, :m], gy[m, -2] = grad, grad_l
+        g = np.append(self.S.T @ forces, phi)
+        self._cache = {key: (g, gy)}
+        self._last = (jac, None)
+        return g, gy
+
+    def side_value(self, y, sign):
+        """J's lowest eigenvalue (force/D) on one side of the event (:meth:`side`)."""
+        x, _, length, k = self.unpack(y)
+        index, values, _, _ = self._spectrum(self._jacobian(self.side(y, sign), length, k), vectors=False)
+        return float(values[index].real)
+
+    def other_value(self, y):
+        """J's lowest eigenvalue on the other side of the event: negative where crossing the event
+        destabilises the state (a fold inside the stiffness's log layer, the path jumps), positive
+        where the structure changes without loss of stability."""
+        return self.side_value(y, -self.stable_side)
+
+    def second_value(self, y):
+        """The cheap test function: J's lowest eigenvalue on the stable side over the scale of J."""
+        self.linearise(y)
+        x, _, length, k = self.unpack(y)
+        self._set(x, length, k)
+        index, values, _, _ = self._spectrum(self._last[0], vectors=False)
+        return float(values[index].real) / self.scale
 
 
 # --------------------------------------------------------------------------------------------------
@@ -492,15 +716,17 @@ class EndPoint:
     detail: str = ""
     state: np.ndarray = field(default=None, repr=False)
     mode: np.ndarray = field(default=None, repr=False)  # the second critical mode at a codimension-2 point
+    pair: tuple = None  # the contact that switches at a 'contact kink'
 
 
 @dataclass
 class BoundaryCurve:
-    """A boundary in (L, k): ``kind`` ('fold' or 'pitchfork'), the points in order of arclength.
+    """A boundary in (L, k): ``kind`` ('fold', 'pitchfork' or 'contact'), the points in order of arclength.
 
     ``lengths`` (M,) in D and ``ks`` (M,) the trap ratios; ``states`` (M, N, 3) the critical states,
-    ``modes`` (M, N, 3) their unit critical modes; ``second`` (M,) the next eigenvalue (a stability
-    boundary where > 0); ``labels`` the critical state's structure per point; ``before``/``after``
+    ``modes`` (M, N, 3) their unit critical modes (None for a contact event); ``second`` (M,) the
+    next eigenvalue (a stability boundary where > 0; for a contact event J's lowest one: a change of
+    structure without loss of stability where > 0); ``pair`` the contact (m, i) of a contact event; ``labels`` the critical state's structure per point; ``before``/``after``
     the structures on either side (from the column it started on); ``broken`` the symmetry the
     mode breaks (pitchfork); ``ends`` the two ends (low arclength first), ``events`` the contact
     switches; ``start`` (L, k) of the column's bifurcation it was started from.
@@ -521,6 +747,7 @@ class BoundaryCurve:
     start: tuple = (np.nan, np.nan)
     system: object = field(default=None, repr=False)
     ys: np.ndarray = field(default=None, repr=False)
+    pair: tuple = None
 
     def at(self, k):
         """L (D) of the curve at trap ratio ``k``: every crossing, solved exactly (Newton at fixed k
@@ -544,7 +771,8 @@ class BoundaryCurve:
 
 def _locate(problem, state, weight, control, function, ds_hi):
     """Root s ∈ (0, ds_hi) of ``function(y(s))`` along the step from ``state`` (brentq on s), or of a
-    boolean change (bisection) if ``function`` returns bools: y at the root."""
+    boolean change (bisection) if ``function`` returns bools: y at the root.  ``function`` is one of
+    the problem's cheap tests (:meth:`~_ReducedSystem.second_value`, ``quadratic``, ``contacts``)."""
     cache = {}
 
     def point(s):
@@ -563,14 +791,46 @@ def _locate(problem, state, weight, control, function, ds_hi):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if function(point(mid)) == f0 else (lo, mid)
         return point(hi)
-    root = brentq(lambda s: function(state.y) if s == 0 else function(point(s)), 0.0, ds_hi, xtol=EVENT_TOL)
+    root = brentq(lambda s: f0 if s == 0 else function(point(s)), 0.0, ds_hi, xtol=EVENT_TOL)
     return point(root) if root > 0 else state.y
 
 
-def _second_test(problem, params):
-    def test(y):
-        return problem.monitor(y, params).second / problem.scale
-    return test
+#: Largest jump (arclength, as a multiple of the step at the first failure) tried across a contact kink.
+JUMPS = (1.0, 2.0, 4.0)
+
+
+def _contact_change(before, after):
+    gained, lost = sorted(set(after) - set(before)), sorted(set(before) - set(after))
+    return gained, lost, f"gained {gained}, lost {lost}"
+
+
+def _stalled(problem, state, weight, info):
+    """What to do where the corrector keeps failing from ``state``: ``((y, ds), None)`` a point across a
+    contact kink (the contact set on the predictor changes, and a corrector with a jump beyond it
+    converges there), or ``(None, EndPoint)``: 'contact kink' (the contacts change on the predictor
+    but no jump converges; ``pair`` the contact that switches, for a contact-event curve from here)
+    or 'step too small' (no contact changes: a genuine failure of Newton, ``detail`` its reason)."""
+    ctl = state.control
+    first = ctl.ds * 2.0 ** state.halvings  # the step that failed first
+    here = state.monitor.contacts
+    x = problem.unpack(state.y)
+    try:
+        ahead = problem.contacts(state.y + first * state.tangent)
+    except CalculationFailed:
+        ahead = here
+    if ahead == here:
+        return None, EndPoint("step too small", x[2], x[3], f"{state.halvings} halvings to ds = {ctl.ds:.3g}: {info}",
+                              x[0])
+    gained, lost, text = _contact_change(here, ahead)
+    for factor in JUMPS:
+        s = factor * first
+        y, _ = correct(problem, state.y + s * state.tangent, state.tangent, weight, state.y, s, 2 * ctl.max_iterations,
+                       max(0.5 * s, 1e-6))
+        if y is not None and problem.contacts(y) != here:
+            return (y, s), None
+    pair = (gained + lost)[0]
+    return None, EndPoint("contact kink", x[2], x[3], f"{text} ahead; no corrector across it ({info})", x[0],
+                          pair=tuple(int(v) for v in pair))
 
 
 def trace(problem, y0, direction, k_range, control=None, max_points=2000, params=None):
@@ -579,8 +839,12 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
 
     Returns ``(points [y, ...], monitors, end EndPoint, events [EndPoint, ...])``, the points
     starting with ``y0``.  The loop's state is an :class:`ArcState` (point, tangent, step control,
-    monitor): predictor y + ds t, corrector :func:`correct`, step control
-    :meth:`StepControl.succeeded` / :meth:`StepControl.failed`.
+    monitor, failure counts): predictor y + ds t, corrector :func:`correct`, step control
+    :meth:`StepControl.succeeded` / :meth:`StepControl.failed`.  A curve that cannot make progress
+    (the step below ``ds_min``, ``max_halvings`` consecutive failures) is passed to :func:`_stalled`:
+    it jumps across a contact kink or ends there ('contact kink', 'step too small'); after
+    ``max_failures`` failures in all it ends ('failure budget').  Events are located with the
+    problem's cheap tests, the full monitor computed only at accepted points.
     """
     control = StepControl() if control is None else control
     weight = problem.weight()
@@ -596,15 +860,24 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
     start_second = state.monitor.second
     while len(points) < max_points:
         ctl = state.control
+        taken = ctl.ds
         y, info = correct(problem, state.y + ctl.ds * state.tangent, state.tangent, weight, state.y, ctl.ds,
                           ctl.max_iterations, max(0.5 * ctl.ds, 1e-6))
         if y is None:
-            ctl = ctl.failed()
-            if ctl is None:
-                x = problem.unpack(state.y)
-                return points, monitors, EndPoint("newton failed", x[2], x[3], info), events
-            state = replace(state, control=ctl)
-            continue
+            x = problem.unpack(state.y)
+            if state.failures + 1 > ctl.max_failures:
+                return points, monitors, EndPoint("failure budget", x[2], x[3],
+                                                  f"{ctl.max_failures} failed correctors: {info}", x[0]), events
+            halved = ctl.failed()
+            if halved is not None and state.halvings + 1 < ctl.max_halvings:
+                state = replace(state, control=halved, halvings=state.halvings + 1, failures=state.failures + 1)
+                continue
+            jump, end = _stalled(problem, state, weight, info)
+            if end is not None:
+                return points, monitors, end, events
+            (y, taken), info = jump, ctl.target_iterations
+            ctl = replace(ctl, ds=ctl.ds * 2.0 ** state.halvings)
+            state = replace(state, failures=state.failures + 1)
         # the k range: the end point solved exactly at the bound
         bound = k_hi if y[-1] > k_hi else (k_lo if y[-1] < k_lo else None)
         if bound is not None:
@@ -623,7 +896,10 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
         # a second eigenvalue crossing zero: the curve's kind changes there
         if np.sign(mon.second) != np.sign(state.monitor.second) and \
                 max(abs(mon.second), abs(state.monitor.second)) > EIGEN_TOL * problem.scale:
-            at = _locate(problem, state, weight, ctl, _second_test(problem, params), ctl.ds)
+            try:
+                at = _locate(problem, state, weight, ctl, problem.second_value, taken)
+            except BoundaryError:
+                at = y  # the corrector fails inside the step (a kink): the accepted end of the step
             here = problem.monitor(at, params)
             other = "complex pair" if mon.second_imag > 1e-9 * problem.scale else (
                 "fold" if mon.second_even else "pitchfork")
@@ -634,21 +910,33 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
             return points, monitors, EndPoint(f"{problem.kind} meets {other}", float(at[-2]), float(at[-1]),
                                               detail, problem.unpack(at)[0], here.second_mode), events
         if problem.kind == "fold" and np.sign(mon.quadratic) != np.sign(state.monitor.quadratic):
-            at = _locate(problem, state, weight, ctl, lambda z: problem.monitor(z, params).quadratic, ctl.ds)
+            at = _locate(problem, state, weight, ctl, problem.quadratic, taken)
             points.append(at)
             monitors.append(problem.monitor(at, params))
             return points, monitors, EndPoint("cusp", float(at[-2]), float(at[-1]),
                                               "the fold's quadratic coefficient vanishes"), events
+        if problem.kind == "contact" and np.sign(mon.other) != np.sign(state.monitor.other):
+            # the other side's stability changes: the event turns from a change of structure into a fold
+            # (the path jumps) or back; the curve itself goes on
+            try:
+                at = _locate(problem, state, weight, ctl, lambda z: problem.other_value(z) / problem.scale, taken)
+            except (BoundaryError, ValueError):
+                at = y
+            name = "becomes a fold" if mon.other < 0 else "becomes a transition"
+            events.append(EndPoint(f"contact {name}", float(at[-2]), float(at[-1]),
+                                   f"J's lowest eigenvalue across the event {state.monitor.other:.3g} -> "
+                                   f"{mon.other:.3g}"))
         if mon.contacts != state.monitor.contacts:
             before = state.monitor.contacts
-            at = _locate(problem, state, weight, ctl, lambda z: problem.monitor(z, params).contacts == before, ctl.ds)
-            gained = sorted(set(problem.monitor(at, params).contacts) - set(before))
-            lost = sorted(set(before) - set(problem.monitor(at, params).contacts))
+            try:
+                at = _locate(problem, state, weight, ctl, lambda z: problem.contacts(z) == before, taken)
+            except BoundaryError:
+                at = y
             events.append(EndPoint("contact switch", float(at[-2]), float(at[-1]),
-                                   f"gained {gained}, lost {lost}"))
+                                   _contact_change(before, problem.contacts(at))[2]))
         _, gy = problem.linearise(y)
         tangent = unit_tangent(gy, state.tangent, weight)
-        state = ArcState(y, tangent, ctl.succeeded(info), mon)
+        state = ArcState(y, tangent, ctl.succeeded(info), mon, 0, state.failures)
         points.append(y)
         monitors.append(mon)
     x = problem.unpack(state.y)
@@ -692,23 +980,106 @@ def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, 
     if y0 is None:
         raise BoundaryError(f"the {system.kind} near L = {length:.9g} D, k = {k:g} did not converge "
                             "(augmented system at fixed k)")
+    return _both_ways(system, y0, k, (k_lo, k_hi), control, max_points, params, before, after)
+
+
+def _both_ways(system, y0, k, k_range, control, max_points, params, before, after):
+    """The :class:`BoundaryCurve` of ``system`` through its solved point ``y0`` (at trap ratio k): both
+    directions of k traced to their ends, the points in order of arclength."""
     halves = []
     for direction in (-1, 1):
-        if (direction < 0 and k <= k_lo) or (direction > 0 and k >= k_hi):
+        if (direction < 0 and k <= k_range[0]) or (direction > 0 and k >= k_range[1]):
             x0 = system.unpack(y0)
             halves.append(([y0], [system.monitor(y0, params)], EndPoint("k range", x0[2], x0[3]), []))
             continue
-        halves.append(trace(system, y0, direction, (k_lo, k_hi), control, max_points, params))
+        halves.append(trace(system, y0, direction, k_range, control, max_points, params))
     (down, mdown, end_down, ev_down), (up, mup, end_up, ev_up) = halves
     ys = np.array(down[::-1] + up[1:])
     monitors = mdown[::-1] + mup[1:]
     unpacked = [system.unpack(y) for y in ys]
     states = np.array([u[0] for u in unpacked])
-    modes = np.array([u[1] / np.linalg.norm(u[1]) for u in unpacked])
+    modes = None if system.kind == "contact" else np.array([u[1] / np.linalg.norm(u[1]) for u in unpacked])
     return BoundaryCurve(system.kind, ys[:, -2].copy(), ys[:, -1].copy(), states, modes,
                          np.array([m.second for m in monitors]), [m.label for m in monitors], [end_down, end_up],
                          ev_down[::-1] + ev_up, before, after, system.broken, (float(y0[-2]), float(y0[-1])),
-                         system, ys)
+                         system, ys, pair=system.pair)
+
+
+#: Newton iterations aimed at per point on a contact-event curve: near the event the residual's stiffness
+#: changes inside the contact's log layer, so Newton converges linearly (about 50-fold per iteration).
+CONTACT_ITERATIONS = 6
+#: A contact-event curve starts only from a state whose nearest contact event lies within this free gap (D).
+CONTACT_REACH = 1e-3
+
+
+def nearest_contact(atoms, positions, length):
+    """The candidate contact (m, i) with the smallest |φ| (:func:`contact_function`, D) at the state
+    ``positions`` (D) at cap separation ``length`` (D): ``(pair, φ)``."""
+    set_cap_separation(atoms, length)
+    atoms.positions = positions
+    atoms.get_forces()
+    pairs = candidate_pairs(atoms)
+    phi = np.array([contact_function(atoms, p) for p in pairs])
+    best = int(np.nanargmin(np.abs(phi)))
+    return (int(pairs[best, 0]), int(pairs[best, 1])), float(phi[best])
+
+
+def continue_contact_event(atoms, positions, length, k, k_range, pair=None, control=None, max_points=2000,
+                           params=None, before="", after=""):
+    """Trace the states where a contact opens or closes (F = 0, φ_c = 0: :class:`ContactEventSystem`)
+    through a state near such an event, in both directions of k within ``k_range``.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The system (:func:`ase_bubbles.system.make_system`); its positions, L and k are overwritten.
+    positions : array (N, 3)
+        An equilibrium at (or near) the event (D).
+    length, k : float
+        Its L (D) and trap ratio; k is held fixed while the start is solved.
+    k_range : (float, float)
+        The curve stops at these trap ratios.
+    pair : (int, int), optional
+        The contact (m, i) (i < 0: a cap); default the candidate with the smallest free gap |φ|,
+        which must lie within :data:`CONTACT_REACH` D.
+
+    Returns
+    -------
+    BoundaryCurve
+        Of kind 'contact', ``pair`` the contact.
+
+    Raises
+    ------
+    BoundaryError
+        If no contact event lies within reach or the start does not converge.
+    """
+    k = check_number("k (trap ratio of the start)", k, low=0.0)
+    length = check_number("length (L of the start, D)", length, low=0.0, low_open=True)
+    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
+    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
+    if not k_lo <= k <= k_hi:
+        raise ValueError(f"k of the start must lie in k_range [{k_lo:g}, {k_hi:g}], got {k:g}")
+    check_int("max_points", max_points, low=2)
+    positions = np.asarray(positions, dtype=float)
+    if pair is None:
+        pair, phi = nearest_contact(atoms, positions, length)
+        if not abs(phi) <= CONTACT_REACH:
+            raise BoundaryError(f"no contact event within {CONTACT_REACH:g} D of the state at L = {length:.9g} D, "
+                                f"k = {k:g} (nearest: {pair}, free gap {phi:.3g} D)")
+    system = ContactEventSystem(atoms, positions, pair, length, k)
+    x = system.group.positions(positions, length, system.axis)
+    y0 = None
+    for side in (1, -1):  # the stable side: where J's lowest eigenvalue is the larger
+        system.stable_side, system._cache = side, {}
+        y0 = solve_fixed(system, system.pack(x, None, length, k) if y0 is None else y0, system.size - 1, k)
+        if y0 is None:
+            raise BoundaryError(f"the contact event of {tuple(pair)} near L = {length:.9g} D, k = {k:g} did not "
+                                "converge (F = 0, φ = 0 at fixed k)")
+        if system.side_value(y0, 1) >= system.side_value(y0, -1):
+            system.stable_side, system._cache = 1, {}
+            break
+    control = StepControl(target_iterations=CONTACT_ITERATIONS, max_iterations=16) if control is None else control
+    return _both_ways(system, y0, k, (k_lo, k_hi), control, max_points, params, before, after)
 
 
 # --------------------------------------------------------------------------------------------------

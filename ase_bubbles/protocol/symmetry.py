@@ -253,6 +253,17 @@ class Group:
             out[g][perm] = field @ matrix.T
         return out
 
+    def projector(self):
+        """The orthogonal projector P (3N, 3N) onto the displacement fields even under every element,
+        P v = (1/|G|) Σ_g g v (the linear part of :meth:`positions`), built block by block: the block
+        (perm[i], i) of element g is its matrix R, since (g v)[perm[i]] = R v[i]."""
+        n = self.perms.shape[1]
+        p = np.zeros((n, 3, n, 3))
+        columns = np.arange(n)
+        for matrix, perm in zip(self.matrices, self.perms):
+            p[perm, :, columns, :] += matrix
+        return p.reshape(3 * n, 3 * n) / self.order
+
     def overlaps(self, field):
         """⟨g v, v⟩/⟨v, v⟩ for every element g (G,): +1 where v is even under g, −1 where odd."""
         field = np.asarray(field, dtype=float)
