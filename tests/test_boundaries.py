@@ -10,8 +10,8 @@ import warnings
 import numpy as np
 import pytest
 
-from ase_bubbles.protocol.boundaries import (BoundaryError, StepControl, boundary_arrays, continue_boundary,
-                                             write_csv)
+from ase_bubbles.protocol.boundaries import (BoundaryError, StepControl, boundary_arrays, boundary_curves,
+                                             column_check, continue_boundary, continue_contact_event, write_csv)
 from ase_bubbles.protocol.sweep import sweep
 from ase_bubbles.system import make_system
 
@@ -188,3 +188,98 @@ def test_cli_boundaries_need_bifurcations(tmp_path):
 
     assert main(["diagram", "--model", "soft", "--n", "4", "--k", "0.2", "--to", "3.3", "--step", "0.05",
                  "--boundaries", "--out", str(tmp_path / "d.h5"), "--no-progress"]) != 0
+
+
+# -- contact events and the whole-diagram check ---------------------------------------------------------------------
+
+#: A recorded equilibrium of the N = 10 MW compression at k/γ = 0.4, L = 4.25 D (structure 3-2-1, positions in D,
+#: rounded to 1e-12 D): the start of a short sweep that meets the column's fold at L ≈ 4.2044 D, where a contact
+#: opens and the state loses stability at a finite eigenvalue.
+N10_K04_L425 = np.array([
+    [1.337278447751, 1.274547784865, 0.461484577894], [1.025500768982, 1.657413429777, 1.295587121473],
+    [1.923344865378, 1.781781755857, 0.974563279737], [1.696453408565, 1.049927381982, 1.58741073687],
+    [1.033397146688, 1.361432008239, 2.249026359301], [1.712996913669, 1.950419848473, 1.932194820317],
+    [1.935378649198, 1.222320684624, 2.545438203695], [1.456479599856, 1.969670064131, 2.89973817804],
+    [1.210137299719, 1.093064989426, 3.189294535726], [1.669032900194, 1.639422052627, 3.78962178203]])
+
+
+def loaded_pairs(atoms):
+    atoms.get_forces()
+    return {tuple(int(v) for v in p) for p in atoms.calc.results["contact_pairs"]}
+
+
+@pytest.fixture(scope="module")
+def mw_contact_curve():
+    atoms = make_system("mw", 10, 0.4, length=4.25)
+    atoms.positions = N10_K04_L425
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = sweep(atoms, to=4.15, step=0.05, bifurcation_tol=1e-6)
+    assert list(result.bifurcation_kind) == ["fold"]
+    upper, length = result.bifurcation_upper_positions[0], result.bifurcation_bracket[0][0]
+    curve = continue_contact_event(atoms, upper, length, 0.4, (0.2, 0.45))
+    return atoms, result, curve
+
+
+def test_mw_contact_fold_is_a_contact_event(mw_contact_curve):
+    """The column's fold at finite λ: no fold of the augmented system there, but a contact-event curve
+    through it, on which every state is an equilibrium with the contact exactly at its switch."""
+    from ase_bubbles.caps import set_cap_separation
+
+    from ase_bubbles.trap import trap_of
+
+    atoms, result, curve = mw_contact_curve
+    assert result.bifurcation_eigenvalue[0][0] > 1e-3  # λ of the upper state: finite, not a smooth fold
+    with pytest.raises(BoundaryError):
+        continue_boundary(atoms, result.bifurcation_upper_positions[0], result.bifurcation_mode[0],
+                          result.bifurcation_bracket[0][0], 0.4, (0.3, 0.45))
+    assert curve.kind == "contact"
+    assert abs(curve.at(0.4)[0] - result.bifurcation_length[0]) < 1e-6  # through the column's located fold
+    m, i = curve.pair
+    probe = make_system("mw", 10, 0.4, length=4.25)
+    for x, L, k in zip(curve.states, curve.lengths, curve.ks):
+        set_cap_separation(probe, L)
+        trap_of(probe).k = k * probe.calc.parameters["gamma"]
+        probe.positions = x
+        assert np.abs(probe.get_forces()).max() < 1e-8  # F = 0 (γD)
+        sol = probe.calc._solution
+        c = np.flatnonzero((sol.pairs[:, 0] == m) & (sol.pairs[:, 1] == i))[0]
+        assert sol.forces[c] < 1e-9 and abs(sol.gaps[c]) < 1e-9  # the contact on the verge: f = gap = 0
+    # a continuous curve: neighbouring points close in (L, k) and in the state
+    steps = np.hypot(np.diff(curve.lengths), np.diff(curve.ks))
+    assert steps.max() <= 0.05 + 1e-12
+    assert np.sqrt(((np.diff(curve.states, axis=0)) ** 2).sum(axis=2)).max() < 0.05
+
+
+def test_mw_contact_event_either_side(mw_contact_curve):
+    """Where the event is a change of structure without loss of stability (k/γ below the point where
+    it becomes a fold), relaxations just above and below the curve are equilibria whose contact sets
+    differ by the curve's contact; at k/γ = 0.4 the state below does not stay on the branch."""
+    from ase_bubbles.caps import set_cap_separation
+    from ase_bubbles.caps import cell_axis
+    from ase_bubbles.protocol.bifurcations import aligned_displacement
+    from ase_bubbles.protocol.relaxation import relax
+    from ase_bubbles.trap import trap_of
+
+    atoms, _, curve = mw_contact_curve
+    turn = [e for e in curve.events if e.name == "contact becomes a transition"]
+    assert len(turn) == 1 and 0.2 < turn[0].k < 0.4
+    for k, both_stable in ((0.5 * (turn[0].k + curve.ks.min()), True), (0.4, False)):
+        L = curve.at(k)[0]
+        j = int(np.argmin(np.abs(curve.ks - k) + np.abs(curve.lengths - L)))
+        trap_of(atoms).k = k * atoms.calc.parameters["gamma"]
+        sides = []
+        for length in (L + 2e-3, L - 2e-3):
+            set_cap_separation(atoms, length)
+            atoms.positions = curve.states[j]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                relax(atoms, fmax=1e-9)
+            assert np.abs(atoms.get_forces()).max() <= 1e-8
+            sides.append((loaded_pairs(atoms), atoms.positions.copy()))
+        if both_stable:
+            changed = sides[0][0] ^ sides[1][0]
+            assert curve.pair in changed
+            assert aligned_displacement(sides[0][1], sides[1][1], cell_axis(atoms)) < 0.01
+        else:  # a fold: below the curve the path leaves the branch
+            assert aligned_displacement(sides[0][1], sides[1][1], cell_axis(atoms)) > 0.02

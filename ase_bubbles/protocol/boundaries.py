@@ -98,8 +98,9 @@ class StepControl:
     at least ½ (the BifurcationKit/AUTO rule that keeps the Newton iterations per point about
     constant); after a failure it is halved.  A curve that cannot make progress stops (named end
     point, :func:`trace`) when the step falls below ``ds_min``, after ``max_halvings`` consecutive
-    failed correctors (the step cut 2^max_halvings-fold), or after ``max_failures`` failed correctors
-    in all (a curve that keeps failing at kinks: its budget).
+    failed correctors (the step cut 2^max_halvings-fold), after ``max_crawl`` consecutive accepted
+    steps shorter than ``ds_crawl`` (a curve that crawls into a kink), or after ``max_failures``
+    failed correctors in all (a curve that keeps failing at kinks: its budget).
     """
 
     ds: float = 0.02
@@ -110,6 +111,8 @@ class StepControl:
     growth: float = 1.6
     max_halvings: int = 8
     max_failures: int = 30
+    ds_crawl: float = 1e-4
+    max_crawl: int = 20
 
     def succeeded(self, iterations):
         factor = min(self.growth, max(0.5, self.target_iterations / max(iterations, 1)))
@@ -133,6 +136,7 @@ class ArcState:
     monitor: object = None
     halvings: int = 0
     failures: int = 0
+    crawl: int = 0
 
 
 def unit_tangent(jacobian, previous, weight):
@@ -186,7 +190,7 @@ def correct(problem, predicted, tangent, weight, anchor, ds, max_iterations, max
     return None, f"no convergence in {max_iterations} Newton iterations"
 
 
-def solve_fixed(problem, guess, index, value, max_iterations=12):
+def solve_fixed(problem, guess, index, value, max_iterations=24):
     """Newton on G(y) = 0 with the coordinate ``index`` of y held at ``value``: y, or None if it fails.
 
     The square system of a natural-parameter solve (e.g. the curve at a given k).
@@ -210,7 +214,7 @@ def solve_fixed(problem, guess, index, value, max_iterations=12):
                 return y if np.abs(problem.residual(y)).max() <= problem.ftol else None
             except CalculationFailed:
                 return None
-        if iteration > 2 and size > 0.5 * previous and previous < 1e-3:
+        if iteration > 4 and size > 0.9 * previous and previous < 1e-3:
             return None
         previous = size
     return None
@@ -795,7 +799,9 @@ def _locate(problem, state, weight, control, function, ds_hi):
     return point(root) if root > 0 else state.y
 
 
-#: Largest jump (arclength, as a multiple of the step at the first failure) tried across a contact kink.
+#: Where the corrector stalls, the contacts are probed ahead on the tangent at these fractions of ``ds_max``.
+PROBES = (0.002, 0.02, 0.2)
+#: Jumps (arclength, as multiples of the distance to the contact change) tried across a contact kink.
 JUMPS = (1.0, 2.0, 4.0)
 
 
@@ -814,10 +820,15 @@ def _stalled(problem, state, weight, info):
     first = ctl.ds * 2.0 ** state.halvings  # the step that failed first
     here = state.monitor.contacts
     x = problem.unpack(state.y)
-    try:
-        ahead = problem.contacts(state.y + first * state.tangent)
-    except CalculationFailed:
-        ahead = here
+    ahead = here
+    for s in sorted({first, *(f * ctl.ds_max for f in PROBES)}):  # the contacts ahead on the tangent
+        try:
+            ahead = problem.contacts(state.y + s * state.tangent)
+        except CalculationFailed:
+            continue
+        if ahead != here:
+            first = max(first, s)
+            break
     if ahead == here:
         return None, EndPoint("step too small", x[2], x[3], f"{state.halvings} halvings to ds = {ctl.ds:.3g}: {info}",
                               x[0])
@@ -936,9 +947,22 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
                                    _contact_change(before, problem.contacts(at))[2]))
         _, gy = problem.linearise(y)
         tangent = unit_tangent(gy, state.tangent, weight)
-        state = ArcState(y, tangent, ctl.succeeded(info), mon, 0, state.failures)
+        crawl = state.crawl + 1 if taken < ctl.ds_crawl else 0
+        state = ArcState(y, tangent, ctl.succeeded(info), mon, 0, state.failures, crawl)
         points.append(y)
         monitors.append(mon)
+        if crawl > ctl.max_crawl:
+            jump, end = _stalled(problem, state, weight, f"{crawl} steps shorter than {ctl.ds_crawl:g}")
+            if end is not None:
+                return points, monitors, end, events
+            y, taken = jump
+            _, gy = problem.linearise(y)
+            state = ArcState(y, unit_tangent(gy, state.tangent, weight), replace(ctl, ds=taken), problem.monitor(y, params),
+                             0, state.failures)
+            events.append(EndPoint("contact switch", float(y[-2]), float(y[-1]),
+                                   "jumped across: " + _contact_change(monitors[-1].contacts, state.monitor.contacts)[2]))
+            points.append(y)
+            monitors.append(state.monitor)
     x = problem.unpack(state.y)
     return points, monitors, EndPoint("max points", x[2], x[3]), events
 
@@ -1088,8 +1112,12 @@ def continue_contact_event(atoms, positions, length, k, k_range, pair=None, cont
 
 #: A column's bifurcation lies on a curve already traced if the curve passes within this (D) of it.
 SAME_CURVE = 1e-5
+#: A column's fold or transition lies on a contact-event curve if the curve passes within this (D) of it:
+#: the column's bracket (:data:`~ase_bubbles.protocol.diagram` transition tolerance 0.002 D) — the fold of a
+#: contact lies inside the contact's log layer beyond the event, below any bracket.
+CONTACT_MATCH = 2e-3
 #: At most this many curves per diagram (restarts at codimension-2 points included).
-MAX_CURVES = 64
+MAX_CURVES = 256
 
 
 def _system_of(attrs, k, length):
@@ -1129,7 +1157,53 @@ def column_start(atoms, column, index, tol=1e-6):
     return min(near, key=lambda e: abs(e.length - stored))
 
 
-def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=2000, restart=True):
+def transition_start(atoms, column, index):
+    """The state on the near side of transition ``index`` of a diagram ``column`` and the contact that
+    switches there: ``(positions (N, 3), L (D), pair)``, or None if the transition is no contact event
+    of one branch (the branch is lost inside the bracket: a fold's jump; or no single contact changes).
+
+    The recorded step above the transition (then the one below) is continued along its branch
+    (:func:`ase_bubbles.protocol.bifurcations.branch_corrector`) to both ends of the transition's
+    bracket, and their contact sets compared.
+    """
+    from .bifurcations import DEFAULT_MAX_CORRECTION, _Branch, _Lost, branch_corrector
+    from .transitions import calculator_contacts
+
+    data = column.data
+    lengths, positions = np.asarray(data["length"], dtype=float), np.asarray(data["positions"], dtype=float)
+    upper, lower = (float(v) for v in data["transition_bracket"][index])
+    s = next((i for i in range(1, len(lengths)) if lengths[i - 1] >= upper - 1e-12 and lengths[i] <= lower + 1e-12),
+             None)
+    if s is None:
+        return None
+    correct = branch_corrector(atoms, 1e-8, max_correction=2 * DEFAULT_MAX_CORRECTION)
+    # the branch of the step above (a contact event on the path's branch), else of the step below (one on
+    # the branch the path landed on, e.g. a contact that forms on a buckled branch just after its pitchfork)
+    for near, ends in ((s - 1, (upper, lower)), (s, (lower, upper))):
+        branch = _Branch(atoms, correct, lengths[near], positions[near], np.sign(ends[1] - ends[0]),
+                         DEFAULT_MAX_CORRECTION)
+        sets = []
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                for length in ends:
+                    branch.eigenvalue(length)
+                    atoms.positions = branch.states[length]
+                    set_cap_separation(atoms, length)
+                    atoms.get_forces()
+                    pairs = calculator_contacts(atoms)
+                    sets.append(set() if pairs is None else
+                                set(map(tuple, np.asarray(pairs, dtype=int).reshape(-1, 2))))
+        except (_Lost, CalculationFailed):
+            continue
+        changed = sorted(sets[0] ^ sets[1])
+        if changed:
+            return branch.states[ends[0]], ends[0], tuple(int(v) for v in changed[0])
+    return None
+
+
+def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=2000, restart=True,
+                    transitions=True):
     """Every fold and pitchfork of a diagram as a curve in (L, k).
 
     Each column's bifurcations of ``kinds`` are taken in order of k; one that lies on a curve
@@ -1149,12 +1223,16 @@ def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=
         Of 'pitchfork', 'fold'.
     control : StepControl, optional
         Step control of the continuation.
+    transitions : bool
+        Also start a contact-event curve from each column's transition that no curve passes
+        through to :data:`CONTACT_MATCH` and that is a contact event of one branch
+        (:func:`transition_start`).
 
     Returns
     -------
     list of BoundaryCurve
-        Each with ``matches``: the (k, located L, curve L) of the columns' bifurcations it passes
-        through.
+        Each with ``matches``: the (k, located L, curve L) of the columns' bifurcations and
+        transitions it passes through (:func:`column_check` checks every column).
     """
     from .diagram import Diagram, read_diagram
 
@@ -1183,34 +1261,125 @@ def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=
             if kind not in kinds:
                 continue
             stored = float(data["bifurcation_length"][index])
-            if _match(curves, kind, column.k, stored):
+            if _match(curves, kind, column.k, stored) or (
+                    kind == "fold" and _match(curves, "contact", column.k, stored, CONTACT_MATCH)):
                 continue
             if len(curves) >= MAX_CURVES:
                 warnings.warn(f"boundary_curves: more than {MAX_CURVES} curves; the rest not traced", RuntimeWarning,
                               stacklevel=2)
                 return curves
             atoms = _system_of(attrs, column.k, stored)
+            sides = dict(before=str(data["bifurcation_from"][index]), after=str(data["bifurcation_to"][index]))
             try:
                 event = column_start(atoms, column, index)
-                curve = continue_boundary(atoms, event.upper, event.mode, event.bracket[0], column.k, (k_lo, k_hi),
-                                          control, max_points, before=str(data["bifurcation_from"][index]),
-                                          after=str(data["bifurcation_to"][index]))
+                curve = _start(atoms, event, column.k, (k_lo, k_hi), control, max_points, sides)
             except (BoundaryError, CalculationFailed, ValueError) as exc:
                 warnings.warn(f"boundary from the {kind} at L = {stored:.9g} D, k = {column.k:g} not traced: {exc}",
                               RuntimeWarning, stacklevel=2)
                 continue
             curve.matches = []
             curves.append(curve)
-            if not _match(curves, kind, column.k, stored):
+            if _match(curves, curve.kind, column.k, stored, CONTACT_MATCH if curve.kind == "contact" else SAME_CURVE):
+                pass
+            elif not _match(curves, kind, column.k, stored):
                 warnings.warn(f"the {kind} curve started at L = {stored:.9g} D, k = {column.k:g} does not pass "
                               f"through it to {SAME_CURVE:g} D", RuntimeWarning, stacklevel=2)
             if restart:
                 _restart(curves, atoms, (k_lo, k_hi), control, max_points)
+        if transitions:
+            _transition_curves(curves, attrs, column, (k_lo, k_hi), max_points, restart, control)
     return curves
 
 
-def _match(curves, kind, k, length):
-    """Record and return True if one of ``curves`` of ``kind`` passes through (k, length) to SAME_CURVE."""
+def _transition_curves(curves, attrs, column, k_range, max_points, restart, control):
+    """Contact-event curves from the transitions of ``column`` that no curve passes through."""
+    data = column.data
+    for index, stored in enumerate(np.asarray(data.get("transition_length", []), dtype=float)):
+        if any(_match(curves, kind, column.k, stored, CONTACT_MATCH) for kind in ("contact",) + KINDS):
+            continue
+        if len(curves) >= MAX_CURVES:
+            return
+        atoms = _system_of(attrs, column.k, stored)
+        start = transition_start(atoms, column, index)
+        if start is None:
+            continue
+        sides = dict(before=str(data["transition_from"][index]), after=str(data["transition_to"][index]))
+        try:
+            curve = continue_contact_event(atoms, start[0], start[1], column.k, k_range, start[2], None, max_points,
+                                           **sides)
+        except (BoundaryError, CalculationFailed, ValueError) as exc:
+            warnings.warn(f"contact event from the transition at L = {stored:.9g} D, k = {column.k:g} not traced: "
+                          f"{exc}", RuntimeWarning, stacklevel=3)
+            continue
+        curve.matches = []
+        curves.append(curve)
+        _match(curves, "contact", column.k, stored, CONTACT_MATCH)
+        if restart:
+            _restart(curves, atoms, k_range, control, max_points)
+
+
+def column_check(curves, source, k_range=None):
+    """The "every sampled column" check: for each column's fold, pitchfork and transition in the curves'
+    k range, the nearest curve point at that k.
+
+    Returns a list of ``(k, what, L located (D), kind of the nearest curve, |L_curve − L| (D))``,
+    ``what`` 'fold', 'pitchfork' or 'transition', the distance ``inf`` where no curve spans that k.
+    A column's fold or pitchfork should lie on a curve of its kind to its bracket (1e-6 D) or, a fold
+    where a contact opens or closes, on a contact-event curve to :data:`CONTACT_MATCH`; a transition
+    on some curve to :data:`CONTACT_MATCH` if it is a contact event or a fold's jump.
+    """
+    from .diagram import Diagram, read_diagram
+
+    diagram = source if isinstance(source, Diagram) else read_diagram(source)
+    if k_range is None:
+        k_range = (float(diagram.ks.min()), float(diagram.ks.max()))
+    rows = []
+    for column in diagram.columns:
+        if not k_range[0] <= column.k <= k_range[1]:
+            continue
+        data = column.data
+        events = [(str(kind), float(L)) for kind, L in zip(data.get("bifurcation_kind", []),
+                                                            data.get("bifurcation_length", []))
+                  if str(kind) in KINDS]
+        events += [("transition", float(L)) for L in data.get("transition_length", [])]
+        for what, length in events:
+            best = (None, np.inf)
+            for curve in curves:
+                if not curve.ks.min() <= column.k <= curve.ks.max() or not _near(curve, column.k, length):
+                    continue
+                try:
+                    found = curve.at(column.k)
+                except BoundaryError:
+                    continue
+                if found.size and np.abs(found - length).min() < best[1]:
+                    best = (curve.kind, float(np.abs(found - length).min()))
+            rows.append((float(column.k), what, length) + best)
+    return rows
+
+
+def _start(atoms, event, k, k_range, control, max_points, sides):
+    """The curve through a column's located fold or pitchfork ``event``: the fold or pitchfork itself
+    (:func:`continue_boundary`) if its augmented system has a solution there that passes through the
+    event, else — a loss of stability where a contact opens or closes, at finite λ — the contact event
+    (:func:`continue_contact_event`) if one lies within :data:`CONTACT_REACH` of the upper state."""
+    try:
+        curve = continue_boundary(atoms, event.upper, event.mode, event.bracket[0], k, k_range, control, max_points,
+                                  **sides)
+        found = curve.at(k)
+        if found.size and np.abs(found - event.length).min() <= SAME_CURVE:
+            return curve
+        failure = BoundaryError(f"the {curve.kind} curve does not pass through the event")
+    except BoundaryError as exc:
+        failure = exc
+    try:
+        return continue_contact_event(atoms, event.upper, event.bracket[0], k, k_range, None, None, max_points,
+                                      **sides)
+    except BoundaryError as exc:
+        raise BoundaryError(f"{failure}; and no contact event: {exc}") from exc
+
+
+def _match(curves, kind, k, length, tol=SAME_CURVE):
+    """Record and return True if one of ``curves`` of ``kind`` passes through (k, length) to ``tol`` (D)."""
     for curve in curves:
         if curve.kind != kind or not curve.ks.min() <= k <= curve.ks.max():
             continue
@@ -1220,7 +1389,7 @@ def _match(curves, kind, k, length):
             found = curve.at(k)
         except BoundaryError:
             continue
-        if found.size and np.abs(found - length).min() <= SAME_CURVE:
+        if found.size and np.abs(found - length).min() <= tol:
             curve.matches.append((float(k), float(length), float(found[np.argmin(np.abs(found - length))])))
             return True
     return False
@@ -1242,17 +1411,30 @@ def _near(curve, k, length):
     return False
 
 
+#: A fold or pitchfork that leaves a contact-event curve at a codimension-2 end is started this far
+#: (in k) beyond it, off the contact's kink.
+RESTART_STEP = 1e-3
+
+
 def _restart(curves, atoms, k_range, control, max_points):
     """Start the curve of the new critical mode at each codimension-2 end not yet restarted."""
     queue = [curves[-1]]
     while queue and len(curves) < MAX_CURVES:
         curve = queue.pop()
         for end in curve.ends:
-            if end.mode is None or getattr(end, "restarted", False):
+            if (end.mode is None and end.pair is None) or getattr(end, "restarted", False):
                 continue
             end.restarted = True
             try:
-                new = continue_boundary(atoms, end.state, end.mode, end.length, end.k, k_range, control, max_points)
+                if end.pair is not None:  # a contact kink: the contact event from here
+                    new = continue_contact_event(atoms, end.state, end.length, end.k, k_range, end.pair, None,
+                                                 max_points)
+                else:
+                    k = end.k
+                    if curve.kind == "contact":  # the fold leaves the contact line beyond the end: start it there
+                        k = float(np.clip(k + RESTART_STEP * (1 if end is curve.ends[1] else -1), *k_range))
+                    new = continue_boundary(atoms, end.state, end.mode, end.length, k, k_range, control,
+                                            max_points)
             except (BoundaryError, CalculationFailed, ValueError) as exc:
                 end.detail += f"; no curve restarted ({exc})"
                 continue
