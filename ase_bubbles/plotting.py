@@ -664,7 +664,8 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
     boundaries : dict, optional
         The ``boundary_*`` datasets (:func:`ase_bubbles.protocol.boundaries.boundary_arrays` or
         :func:`~ase_bubbles.protocol.boundaries.read_boundaries`): each curve drawn as a line in
-        (L, k) over the sampled columns (pitchforks solid, folds dashed), its end points as crosses.
+        (L, k) over the sampled columns (pitchforks solid, folds dashed, contact events dotted), its
+        end points as crosses.
 
     Returns
     -------
@@ -771,12 +772,13 @@ def diagram_figure(diag, hard_spheres=True, overlay=None, overlay_k_scale=0.5, b
         for i, kind in enumerate(boundaries["boundary_kind"]):
             mine = np.asarray(boundaries["boundary_curve"]) == i
             ax.plot(np.asarray(boundaries["boundary_length"])[mine], np.asarray(boundaries["boundary_k"])[mine],
-                    color="k", lw=1.0, ls="-" if kind == "pitchfork" else "--", zorder=5)
+                    color="k", lw=1.0, ls={"pitchfork": "-", "fold": "--"}.get(kind, ":"), zorder=5)
         ends = [j for j, name in enumerate(boundaries["boundary_end_name"]) if name != "k range"]
         ax.plot(np.asarray(boundaries["boundary_end_length"])[ends], np.asarray(boundaries["boundary_end_k"])[ends],
                 "kx", ms=6, zorder=6)
         handles += [plt.Line2D([], [], color="k", lw=1.0, label="pitchfork curve"),
                     plt.Line2D([], [], color="k", lw=1.0, ls="--", label="fold curve"),
+                    plt.Line2D([], [], color="k", lw=1.0, ls=":", label="contact-event curve"),
                     plt.Line2D([], [], color="k", marker="x", ls="", label="curve end (codim. 2, Newton)")]
     texts = [labels_of[i] if i in labels_of else h.get_label() for i, h in enumerate(handles)]
     ax.legend(handles, texts, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False,

@@ -21,7 +21,7 @@ import numpy as np
 
 from _common import machine
 
-from ase_bubbles.protocol.boundaries import boundary_curves, write_boundaries
+from ase_bubbles.protocol.boundaries import CONTACT_MATCH, boundary_curves, column_check, write_boundaries
 from ase_bubbles.protocol.diagram import diagram, parse_range, read_diagram
 
 
@@ -58,8 +58,20 @@ def main():
           f"largest |L_curve - L_located| at the columns {worst:.2e} D")
     for i, c in enumerate(curves):
         ends = "; ".join(f"{e.name} (L = {e.length:.6f}, k = {e.k:.6g})" for e in c.ends)
-        print(f"{i:3d} {c.kind:9s} {c.before} -> {c.after}: {len(c.ks)} points, L {c.lengths.min():.4f}-"
-              f"{c.lengths.max():.4f}, {len(c.matches)} columns, {len(c.events)} contact switches; ends: {ends}")
+        print(f"{i:3d} {c.kind:9s} {c.pair or ''} {c.before} -> {c.after}: {len(c.ks)} points, L {c.lengths.min():.4f}-"
+              f"{c.lengths.max():.4f}, k {c.ks.min():.4f}-{c.ks.max():.4f}, {len(c.matches)} columns, "
+              f"{len(c.events)} events; ends: {ends}")
+    # the "every sampled column" check: each column's fold, pitchfork and transition against the curves
+    rows = column_check(curves, diag)
+    print("| event | columns' events | on a curve of its kind to 1e-6 D | on a contact curve to 2e-3 D | "
+          "within 2e-3 D of any curve | none |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for what in ("pitchfork", "fold", "transition"):
+        mine = [r for r in rows if r[1] == what]
+        exact = sum(1 for r in mine if r[3] == what and r[4] <= 1e-6)
+        contact = sum(1 for r in mine if r[3] == "contact" and r[4] <= CONTACT_MATCH)
+        near = sum(1 for r in mine if r[4] <= CONTACT_MATCH)
+        print(f"| {what} | {len(mine)} | {exact} | {contact} | {near} | {sum(1 for r in mine if r[4] > CONTACT_MATCH)} |")
 
 
 if __name__ == "__main__":

@@ -283,3 +283,32 @@ def test_mw_contact_event_either_side(mw_contact_curve):
             assert aligned_displacement(sides[0][1], sides[1][1], cell_axis(atoms)) < 0.01
         else:  # a fold: below the curve the path leaves the branch
             assert aligned_displacement(sides[0][1], sides[1][1], cell_axis(atoms)) > 0.02
+
+
+@pytest.mark.parametrize("model, n, ks, start, to", [("mw", 6, [0.3, 0.5], 5.8, 4.6),
+                                                     ("soft", 4, [0.2, 0.3, 0.45], 3.9, 3.3)])
+def test_every_sampled_column(tmp_path, model, n, ks, start, to):
+    """Over a whole small diagram: at every column the curves pass through that column's located folds and
+    pitchforks to their 1e-6 D bracket (a curve of the same kind) and through its transitions to the
+    transition tolerance (each is a contact event or a fold's or pitchfork's change of structure);
+    ``curve.matches`` records the columns each curve was checked against."""
+    from ase_bubbles.protocol.boundaries import CONTACT_MATCH
+    from ase_bubbles.protocol.diagram import diagram
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = diagram(model, n, ks, start=start, to=to, step=0.05, transition_tol=0.002, bifurcation_tol=1e-6,
+                         out=str(tmp_path / "d.h5"), workers=1, progress=False)
+        curves = boundary_curves(result)
+    rows = column_check(curves, result)
+    bifurcations = [r for r in rows if r[1] != "transition"]
+    transitions = [r for r in rows if r[1] == "transition"]
+    assert len(bifurcations) >= len(ks) and len(transitions) >= len(ks)
+    assert {r[0] for r in rows} == set(ks)  # every column
+    for k, what, length, kind, distance in bifurcations:
+        assert kind == what and distance <= 1e-6, (k, what, length, kind, distance)
+    for k, what, length, kind, distance in transitions:
+        assert distance <= CONTACT_MATCH, (k, what, length, kind, distance)
+    for curve in curves:
+        assert len(curve.matches) >= len(ks) and all(abs(a - b) <= CONTACT_MATCH for _, a, b in curve.matches)
+        assert {e.name for e in curve.ends} == {"k range"}

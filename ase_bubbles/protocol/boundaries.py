@@ -580,7 +580,7 @@ class ContactEventSystem(_ReducedSystem):
     Unknowns y = (a (m), L, k), x = c(L) + S a; equations (m + 1): Sᵀ F(x) (force) and
     u φ_c(x) (:func:`contact_function`, times the force scale u of J so that one tolerance serves
     both).  The pair's images under G open or close with it (by symmetry), so one condition
-    suffices.  ∂φ/∂a and ∂φ/∂L are central differences (steps :data:`GAP_STEP`, :data:`LENGTH_STEP`);
+    suffices.  ∂φ/∂a and ∂φ/∂L are forward differences (steps :data:`GAP_STEP`, :data:`LENGTH_STEP`);
     the rest as :class:`AugmentedSystem`.  The monitor's ``second`` is J's lowest eigenvalue
     (a stable structure change while > 0).
 
@@ -632,16 +632,16 @@ class ContactEventSystem(_ReducedSystem):
         x, _, length, k = self.unpack(y)
         return np.append(self.S.T @ self._forces(x, length, k), self._phi(x, length, k))
 
-    def _gradient(self, x, length, k):
-        """u ∇φ in the state coordinates a (m,) and at fixed a in L (central differences)."""
+    def _gradient(self, x, length, k, phi):
+        """u ∇φ in the state coordinates a (m,) and at fixed a in L: forward differences from ``phi`` = u φ(x)
+        (steps :data:`GAP_STEP`, :data:`LENGTH_STEP`; their O(step) error only slows Newton)."""
         grad = np.empty(self.m)
         for j in range(self.m):
-            step = (GAP_STEP * self.S[:, j]).reshape(-1, 3)
-            grad[j] = (self._phi(x + step, length, k) - self._phi(x - step, length, k)) / (2 * GAP_STEP)
+            grad[j] = (self._phi(x + (GAP_STEP * self.S[:, j]).reshape(-1, 3), length, k) - phi) / GAP_STEP
         h = LENGTH_STEP
         dx = np.zeros((self.n, 3))
         dx[:, 2] = 0.5 * h  # L at fixed a: the centre moves with L/2
-        return grad, (self._phi(x + dx, length + h, k) - self._phi(x - dx, length - h, k)) / (2 * h)
+        return grad, (self._phi(x + dx, length + h, k) - phi) / h
 
     def side(self, y, sign):
         """The state moved off the event along ∇φ to the free gap φ = ``sign`` :data:`SIDE_GAP` (D): the
@@ -665,7 +665,7 @@ class ContactEventSystem(_ReducedSystem):
         x, _, length, k = self.unpack(y)
         forces = self._forces(x, length, k)
         phi = self._phi(x, length, k)
-        grad, grad_l = self._gradient(x, length, k)
+        grad, grad_l = self._gradient(x, length, k, phi)
         t = (self.scale * self.stable_side * SIDE_GAP - phi) / (grad @ grad)
         jac = self._jacobian(x + (t * (self.S @ grad)).reshape(-1, 3), length, k)
         f_a, f_l, f_k, _ = self._force_rows(x, length, k, jac)
@@ -707,11 +707,16 @@ class ContactEventSystem(_ReducedSystem):
 class EndPoint:
     """Where a curve stops or changes: ``name``, (``length`` D, ``k``), and what was found there.
 
-    Names: 'k range' (the requested k bound), 'newton failed' (``detail`` says why), 'model failed',
+    Names: 'k range' (the requested k bound), 'newton failed' (no point at the k bound), 'model failed',
+    'contact kink' (the corrector stalls where a contact switches and cannot cross: ``pair`` that
+    contact, the boundary goes on as its contact event), 'step too small' (stalled, no contact
+    changes; ``detail`` Newton's reason), 'failure budget' (too many failed correctors),
     'cusp' (a fold's quadratic coefficient vanishes), '<kind> meets fold' / '<kind> meets pitchfork' /
     '<kind> meets complex pair' (a second eigenvalue of J reaches zero: a codimension-2 point where
-    the curve's kind changes), 'max points'; 'contact switch' marks a change of the contact set
-    along the curve (MW: a kink of the curve, not an end).
+    the curve's kind changes; <kind> 'contact' where a contact event's stable side loses stability),
+    'max points'.  Events along a curve, not ends: 'contact switch' (a change of the contact set: a
+    kink of the curve), 'contact becomes a fold' / 'contact becomes a transition' (the stability of
+    a contact event's other side changes).
     """
 
     name: str
@@ -1465,7 +1470,8 @@ def boundary_arrays(curves):
     """HDF5-ready datasets of a list of curves (docs/files.md, ``boundary_*``): the points of all
     curves concatenated (``boundary_length`` D, ``boundary_k``, ``boundary_curve`` the curve index,
     ``boundary_second`` force/D, ``boundary_label``), one row per curve (``boundary_kind``,
-    ``boundary_from``, ``boundary_to``, ``boundary_symmetry``, ``boundary_start`` (L, k)), one per end
+    ``boundary_from``, ``boundary_to``, ``boundary_symmetry``, ``boundary_pair`` the contact 'm,i' of a
+    contact event, ``boundary_start`` (L, k)), one per end
     point (``boundary_end_curve``, ``boundary_end_name``, ``boundary_end_length``, ``boundary_end_k``,
     ``boundary_end_detail``) and per contact switch (``boundary_switch_*``)."""
     def rows(items, index):
@@ -1483,6 +1489,8 @@ def boundary_arrays(curves):
         "boundary_from": np.array([c.before for c in curves], dtype=object),
         "boundary_to": np.array([c.after for c in curves], dtype=object),
         "boundary_symmetry": np.array(["; ".join(c.broken) for c in curves], dtype=object),
+        "boundary_pair": np.array(["" if c.pair is None else f"{c.pair[0]},{c.pair[1]}" for c in curves],
+                                  dtype=object),
         "boundary_start": np.array([c.start for c in curves], dtype=float).reshape(-1, 2),
     }
     for prefix, items in (("boundary_end_", ends), ("boundary_switch_", switches)):

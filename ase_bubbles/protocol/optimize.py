@@ -275,7 +275,12 @@ class PseudoTransient(Optimizer):
 
 def projection_matrix(symmetry, positions):
     """The linear part P (3N, 3N) of an affine symmetry projection ``symmetry`` (positions (N, 3) →
-    the nearest symmetric state, D), column by column at ``positions``: P v = s(x + v) − s(x)."""
+    the nearest symmetric state, D): the group's own projector where the callable carries one
+    (``symmetry.projector()``, :meth:`ase_bubbles.protocol.symmetry.Group.projector`), else column by
+    column at ``positions``: P v = s(x + v) − s(x)."""
+    projector = getattr(symmetry, "projector", None)
+    if projector is not None:
+        return projector()
     x = np.asarray(positions, dtype=float)
     centre = symmetry(x)
     n3 = x.size

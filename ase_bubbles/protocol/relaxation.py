@@ -198,6 +198,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
 
         def project(x):
             return symmetry.positions(x, length, axis)
+        project.projector = symmetry.projector  # its linear part, for the optimizers' symmetric basis
         if newton:
             extra["symmetry"] = project
     opt = cls(atoms, logfile=None, **{**defaults, **options, **extra})
