@@ -90,7 +90,7 @@ ARRAY_ATTRIBUTES = {"diameters": "D", "ks": "1", "failed_ks": "1"}
 DATASET_UNITS = {
     # boundaries of a diagram (ase_bubbles.protocol.boundaries): k is the ratio k/k_b or k/γ
     "boundary_k": "1", "boundary_curve": "1", "boundary_second": "stiffness", "boundary_label": "1",
-    "boundary_kind": "1", "boundary_from": "1", "boundary_to": "1", "boundary_symmetry": "1",
+    "boundary_kind": "1", "boundary_from": "1", "boundary_to": "1", "boundary_symmetry": "1", "boundary_pair": "1",
     "boundary_start": "D, 1", "name": "1", "detail": "1", "end_k": "1", "end_curve": "1",
     "switch_k": "1", "switch_curve": "1",
     "length": "D", "positions": "D", "energy": "energy", "cap_force": "force", "contacts": "1",

@@ -217,7 +217,7 @@ def mw_contact_curve():
         result = sweep(atoms, to=4.15, step=0.05, bifurcation_tol=1e-6)
     assert list(result.bifurcation_kind) == ["fold"]
     upper, length = result.bifurcation_upper_positions[0], result.bifurcation_bracket[0][0]
-    curve = continue_contact_event(atoms, upper, length, 0.4, (0.2, 0.45))
+    curve = continue_contact_event(atoms, upper, length, 0.4, (0.23, 0.42))
     return atoms, result, curve
 
 
@@ -312,3 +312,13 @@ def test_every_sampled_column(tmp_path, model, n, ks, start, to):
     for curve in curves:
         assert len(curve.matches) >= len(ks) and all(abs(a - b) <= CONTACT_MATCH for _, a, b in curve.matches)
         assert {e.name for e in curve.ends} == {"k range"}
+
+
+def test_contact_curve_round_off(mw_contact_curve):
+    """A contact-event curve from a start perturbed by 1e-10 D is the same curve, far below the tolerances."""
+    atoms, result, curve = mw_contact_curve
+    start = result.bifurcation_upper_positions[0] + 1e-10 * np.random.default_rng(2).standard_normal((10, 3))
+    again = continue_contact_event(atoms, start, result.bifurcation_bracket[0][0], 0.4, (0.36, 0.42))
+    assert again.pair == curve.pair
+    for k in (0.37, 0.4, 0.415):
+        assert abs(again.at(k)[0] - curve.at(k)[0]) < 1e-10
