@@ -570,16 +570,19 @@ class AugmentedSystem(_ReducedSystem):
 
 #: Central-difference step (D) of the contact function's gradient in the state coordinates.
 GAP_STEP = 1e-6
-#: A contact event's two sides: the state moved along ∇φ to the free gap ±SIDE_GAP (D).
+#: A contact event's two sides: the state moved along ∇φ to the free gap ±SIDE_GAP (D); the curve itself
+#: lies on its stable side at φ = ±SIDE_GAP.
 SIDE_GAP = 1e-9
 
 
 class ContactEventSystem(_ReducedSystem):
-    """F(x; L, k) = 0, φ_c(x; L) = 0 on Fix(G): the states where the contact ``pair`` opens or closes.
+    """F(x; L, k) = 0, φ_c(x; L) = ±ε on Fix(G): the states where the contact ``pair`` opens or closes.
 
     Unknowns y = (a (m), L, k), x = c(L) + S a; equations (m + 1): Sᵀ F(x) (force) and
-    u φ_c(x) (:func:`contact_function`, times the force scale u of J so that one tolerance serves
-    both).  The pair's images under G open or close with it (by symmetry), so one condition
+    u (φ_c(x) − σ ε) (:func:`contact_function`, times the force scale u of J so that one tolerance
+    serves both), σ = ``stable_side`` and ε = :data:`SIDE_GAP`: the event displaced by 1e-9 D into
+    its stable side, where F is smooth and Newton converges quadratically (at φ = 0 itself J
+    depends on round-off, see :meth:`linearise`).  The pair's images under G open or close with it (by symmetry), so one condition
     suffices.  ∂φ/∂a and ∂φ/∂L are forward differences (steps :data:`GAP_STEP`, :data:`LENGTH_STEP`);
     the rest as :class:`AugmentedSystem`.  The monitor's ``second`` is J's lowest eigenvalue
     (a stable structure change while > 0).
@@ -626,7 +629,7 @@ class ContactEventSystem(_ReducedSystem):
         phi = contact_function(self.atoms, self.pair)
         if not np.isfinite(phi):
             raise CalculationFailed(f"the contact {self.pair} left the contact solve's candidates")
-        return self.scale * phi
+        return self.scale * (phi - self.stable_side * SIDE_GAP)
 
     def residual(self, y):
         x, _, length, k = self.unpack(y)
@@ -648,16 +651,16 @@ class ContactEventSystem(_ReducedSystem):
         contact open (+1) or closed (−1), for J on that side."""
         x, _, length, k = self.unpack(y)
         grad = self.linearise(y)[1][self.m, :self.m]
-        phi = self._phi(x, length, k) / self.scale
+        phi = self._phi(x, length, k) / self.scale + self.stable_side * SIDE_GAP
         t = self.scale * (sign * SIDE_GAP - phi) / (grad @ grad)
         return x + (t * (self.S @ grad)).reshape(-1, 3)
 
     def linearise(self, y):
         """(G(y), G_y(y)): the residual and its Jacobian (m + 1, m + 2).
 
-        J in the force rows (and the monitor's) is taken on the stable side of the event
-        (:meth:`side`, ``stable_side``): the MW contact stiffness 1/(2|s'(f)|) jumps from 0 to ~0.2 γ
-        over forces 0 to 1e-12 γD, so J at the event itself depends on round-off.
+        J in the force rows (and the monitor's) is taken on the stable side of the event, at
+        φ = σ ε (:meth:`side`; on the curve, the state itself): the MW contact stiffness 1/(2|s'(f)|)
+        jumps from 0 to ~0.2 γ over forces 0 to 1e-12 γD, so J at φ = 0 depends on round-off.
         """
         key = y.tobytes()
         if key in self._cache:
@@ -666,7 +669,7 @@ class ContactEventSystem(_ReducedSystem):
         forces = self._forces(x, length, k)
         phi = self._phi(x, length, k)
         grad, grad_l = self._gradient(x, length, k, phi)
-        t = (self.scale * self.stable_side * SIDE_GAP - phi) / (grad @ grad)
+        t = -phi / (grad @ grad)  # (zero on the curve: J at the state itself)
         jac = self._jacobian(x + (t * (self.S @ grad)).reshape(-1, 3), length, k)
         f_a, f_l, f_k, _ = self._force_rows(x, length, k, jac)
         m = self.m
