@@ -975,6 +975,18 @@ def trace(problem, y0, direction, k_range, control=None, max_points=2000, params
     return points, monitors, EndPoint("max points", x[2], x[3]), events
 
 
+def _start_arguments(k, length, k_range, max_points):
+    """The checked start of a curve: ``(k, length (D), (k_lo, k_hi))``, before any work."""
+    k = check_number("k (trap ratio of the start)", k, low=0.0)
+    length = check_number("length (L of the start, D)", length, low=0.0, low_open=True)
+    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
+    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
+    if not k_lo <= k <= k_hi:
+        raise ValueError(f"k of the start must lie in k_range [{k_lo:g}, {k_hi:g}], got {k:g}")
+    check_int("max_points", max_points, low=2)
+    return k, length, (k_lo, k_hi)
+
+
 def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, max_points=2000, params=None,
                       before="", after=""):
     """Trace the fold or pitchfork through a state in both directions of k, within ``k_range``.
@@ -999,13 +1011,7 @@ def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, 
     BoundaryError
         If the augmented system at the start has no solution near the given state.
     """
-    k = check_number("k (trap ratio of the start)", k, low=0.0)
-    length = check_number("length (L of the start, D)", length, low=0.0, low_open=True)
-    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
-    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
-    if not k_lo <= k <= k_hi:
-        raise ValueError(f"k of the start must lie in k_range [{k_lo:g}, {k_hi:g}], got {k:g}")
-    check_int("max_points", max_points, low=2)
+    k, length, (k_lo, k_hi) = _start_arguments(k, length, k_range, max_points)
     system = AugmentedSystem(atoms, positions, mode, length, k)
     x = system.group.positions(positions, length, system.axis)
     y0 = solve_fixed(system, system.pack(x, mode, length, k), system.size - 1, k)
@@ -1085,13 +1091,7 @@ def continue_contact_event(atoms, positions, length, k, k_range, pair=None, cont
     BoundaryError
         If no contact event lies within reach or the start does not converge.
     """
-    k = check_number("k (trap ratio of the start)", k, low=0.0)
-    length = check_number("length (L of the start, D)", length, low=0.0, low_open=True)
-    k_lo = check_number("k_range[0] (trap ratio)", k_range[0], low=0.0)
-    k_hi = check_number("k_range[1] (trap ratio)", k_range[1], low=k_lo, low_open=True)
-    if not k_lo <= k <= k_hi:
-        raise ValueError(f"k of the start must lie in k_range [{k_lo:g}, {k_hi:g}], got {k:g}")
-    check_int("max_points", max_points, low=2)
+    k, length, (k_lo, k_hi) = _start_arguments(k, length, k_range, max_points)
     positions = np.asarray(positions, dtype=float)
     if pair is None:
         pair, phi = nearest_contact(atoms, positions, length)
