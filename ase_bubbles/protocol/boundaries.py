@@ -1043,8 +1043,8 @@ def _both_ways(system, y0, k, k_range, control, max_points, params, before, afte
                          system, ys, pair=system.pair)
 
 
-#: Newton iterations aimed at per point on a contact-event curve: near the event the residual's stiffness
-#: changes inside the contact's log layer, so Newton converges linearly (about 50-fold per iteration).
+#: Newton iterations aimed at per point on a contact-event curve: a corrector whose iterates cross the
+#: contact's log layer (where the stiffness changes) converges only linearly there.
 CONTACT_ITERATIONS = 6
 #: A contact-event curve starts only from a state whose nearest contact event lies within this free gap (D).
 CONTACT_REACH = 1e-3
