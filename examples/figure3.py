@@ -32,8 +32,10 @@ def main():
     for n in (10, 12):
         t0 = time.perf_counter()
         out = os.path.join(outdir, f"figure3_n{n}.h5")
-        mw = diagram("mw", n, ks, to=2.8, step=0.05, transition_tol=0.002, bifurcation_tol=1e-6, progress=True,
-                     out=out)
+        with warnings.catch_warnings():  # brackets the bifurcation search cannot resolve are named, not errors
+            warnings.filterwarnings("ignore", message="bifurcation", category=RuntimeWarning)
+            mw = diagram("mw", n, ks, to=2.8, step=0.05, transition_tol=0.002, bifurcation_tol=1e-6, progress=True,
+                         out=out)
         curves = None
         if "--no-boundaries" not in sys.argv:
             t1 = time.process_time()
