@@ -194,11 +194,13 @@ def test_the_group_average_adds_the_images_one_by_one_and_a_stack_is_each_state_
         return group.positions(x, length, (0.0, 0.0))
 
     one_by_one = projection_matrix(project, stack[0])
-    project.stacks = True
-    at_once = projection_matrix(project, stack[0])
-    assert np.array_equal(at_once, one_by_one) and at_once.flags.c_contiguous
+    direct = group.projector()
+    assert np.abs(direct - one_by_one).max() < 1e-12
+    assert np.abs(direct @ direct - direct).max() < 1e-12 and np.abs(direct - direct.T).max() < 1e-12
+    project.projector = group.projector
+    assert np.array_equal(projection_matrix(project, stack[0]), direct)
     v = rng.standard_normal(pos.shape)
-    assert np.abs(at_once @ v.ravel() - group.vectors(v).ravel()).max() < 1e-12
+    assert np.abs(direct @ v.ravel() - group.vectors(v).ravel()).max() < 1e-12
 
 
 @pytest.mark.parametrize("build", [lambda: ideal.straight_chain(6), lambda: ideal.zipper(10),
