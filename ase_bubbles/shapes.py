@@ -101,8 +101,22 @@ def bubble_mesh(centre, directions, forces, offsets, resolution=2000):
     return np.asarray(centre, dtype=float) + RADIUS * rho[:, None] * sphere, faces
 
 
+def vertex_normals(vertices, faces):
+    """Outward unit normals (V, 3) at the vertices of a closed triangle mesh (faces oriented outwards):
+    the sum of the adjacent faces' (b − a) × (c − a), i.e. their normals weighted by twice their area."""
+    vertices = np.asarray(vertices, dtype=float)
+    faces = np.asarray(faces)
+    t = vertices[faces]
+    area_normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    sums = np.zeros_like(vertices)
+    for corner in range(3):
+        np.add.at(sums, faces[:, corner], area_normals)
+    return sums / np.linalg.norm(sums, axis=1, keepdims=True)
+
+
 def write_obj(path, meshes):
-    """Write meshes [(vertices, faces), ...] as one Wavefront OBJ, one object per bubble (D)."""
+    """Write meshes [(vertices, faces), ...] as one Wavefront OBJ, one object per bubble, with the
+    vertex normals of :func:`vertex_normals` (lengths in D)."""
     from .storage import atomic_write
 
     with atomic_write(path) as tmp, open(tmp, "w") as out:
@@ -111,7 +125,9 @@ def write_obj(path, meshes):
         for index, (vertices, faces) in enumerate(meshes):
             out.write(f"o bubble_{index}\n")
             out.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices)
-            out.writelines(f"f {a + base} {b + base} {c + base}\n" for a, b, c in faces)
+            out.writelines(f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertex_normals(vertices, faces))
+            out.writelines(f"f {a + base}//{a + base} {b + base}//{b + base} {c + base}//{c + base}\n"
+                           for a, b, c in faces)
             base += len(vertices)
     return path
 
@@ -146,7 +162,8 @@ def write_meshes(path, meshes):
     ``.obj``: :func:`write_obj` (one object per bubble).  ``.vtu`` (ParaView), ``.ply``, ``.stl``:
     through meshio (the ``mesh`` extra), one triangle surface of every bubble with the bubble's index
     as the point data ``bubble`` (VTU, PLY) and the cell data ``bubble`` (VTU; PLY and STL keep no
-    cell data, STL no point data either).  Written atomically; lengths in D.  Raises ``ValueError``
+    cell data, STL no point data either), and the outward vertex normals of :func:`vertex_normals`
+    (OBJ ``vn``, VTU ``normals``, PLY ``nx ny nz``; STL stores a normal per facet).  Written atomically; lengths in D.  Raises ``ValueError``
     (:func:`mesh_format`) before writing for a suffix of no mesh format, or without meshio.
     """
     kind = mesh_format(path)
@@ -161,8 +178,11 @@ def write_meshes(path, meshes):
     cells = np.concatenate([np.asarray(f) + start for (_, f), start in zip(meshes, starts)]).astype(np.int32)
     per_point = np.repeat(np.arange(len(meshes), dtype=np.int32), np.diff(starts))
     per_cell = np.repeat(np.arange(len(meshes), dtype=np.int32), [len(f) for _, f in meshes])
-    mesh = meshio.Mesh(points, [("triangle", cells)],
-                       point_data={} if kind == "stl" else {"bubble": per_point},
+    normals = np.concatenate([vertex_normals(v, f) for v, f in meshes])
+    point_data = {"vtu": {"bubble": per_point, "normals": normals},
+                  "ply": {"bubble": per_point, "nx": normals[:, 0], "ny": normals[:, 1], "nz": normals[:, 2]},
+                  "stl": {}}[kind]  # STL: a normal per facet, computed by meshio
+    mesh = meshio.Mesh(points, [("triangle", cells)], point_data=point_data,
                        cell_data={"bubble": [per_cell]} if kind == "vtu" else {})
     with atomic_write(path) as tmp:
         meshio.write(tmp, mesh, file_format=kind, **({"binary": True} if kind == "stl" else {}))

@@ -103,3 +103,24 @@ def test_without_meshio_the_error_says_how_to_install_it_and_obj_still_works(tmp
     assert mesh_format("b.OBJ") == "obj"
     write_meshes(str(tmp_path / "b.obj"), meshes)
     assert (tmp_path / "b.obj").read_text().count("\nv ") == 100
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".vtu", ".ply"])
+def test_a_mesh_file_carries_outward_unit_vertex_normals(suffix, chain, tmp_path):
+    """The normals read back are unit vectors pointing out of their bubble; on the free (spherical) bubble
+    they are the radial direction (v − c)/|v − c| to the mesh's resolution (independent of the faces)."""
+    meshio = pytest.importorskip("meshio")
+    meshes, centres = chain
+    read = meshio.read(write_meshes(str(tmp_path / f"bubbles{suffix}"), meshes))
+    data = read.point_data
+    normals = {".obj": lambda: data["obj:vn"], ".vtu": lambda: data["normals"],
+               ".ply": lambda: np.column_stack([data["nx"], data["ny"], data["nz"]])}[suffix]()
+    normals = np.asarray(normals, dtype=float)
+    assert np.abs(np.linalg.norm(normals, axis=1) - 1.0).max() < 1e-5
+    starts = np.cumsum([0] + [len(v) for v, _ in meshes])
+    for (vertices, _), centre, a, b in zip(meshes, centres, starts[:-1], starts[1:]):
+        assert (np.einsum("ij,ij->i", normals[a:b], vertices - centre) > 0).all()
+    radial = meshes[-1][0] - centres[-1]
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", normals[starts[-2]:], radial), -1.0, 1.0))
+    assert angle.max() < 0.05   # 500 vertices: edges ~0.16 rad apart

@@ -60,7 +60,10 @@ def test_write_obj(tmp_path):
     text = open(path).read().splitlines()
     assert sum(line.startswith("o ") for line in text) == 2
     assert sum(line.startswith("v ") for line in text) == 400
-    faces = [list(map(int, line.split()[1:])) for line in text if line.startswith("f ")]
+    assert sum(line.startswith("vn ") for line in text) == 400
+    corners = [[c.split("//") for c in line.split()[1:]] for line in text if line.startswith("f ")]
+    assert all(v == n for face in corners for v, n in face)   # each vertex with its own normal
+    faces = [[int(v) for v, _ in face] for face in corners]
     assert min(map(min, faces)) == 1 and max(map(max, faces)) == 400
 
 
