@@ -42,6 +42,7 @@ import numpy as np
 from ase.optimize.optimize import DEFAULT_MAX_STEPS, Optimizer
 
 from ..kernels import dense
+from ..recent import Recent
 from ..kernels.jacobian import SparseJacobian
 from .stability import (free_basis, free_coordinates, hessian, reduced_jacobian, rotation_penalty, sparse_lowest_mode,
                         stability_jacobian, total_probe)
@@ -307,9 +308,24 @@ def symmetric_basis(basis, projection):
     Bᵀ P B with eigenvalue 1.  ``basis`` itself where ``projection`` is None."""
     if projection is None:
         return basis
+    # the layouts too: they set BLAS's summation order in BᵀPB (see free_basis)
+    key = tuple((a.dtype.str, a.shape, a.strides, a.tobytes()) for a in (basis, projection))
+    return _SYMMETRIC.get(key, lambda: _symmetric_basis(basis, projection))
+
+
+#: The last few :func:`symmetric_basis` results, under the exact bytes of their inputs: a relaxation,
+#: its polish and the relaxation after a saddle ask for the same basis and projector (the on-axis
+#: chain's free basis does not change with the state), so a value found is the one a fresh one gives.
+_SYMMETRIC = Recent(4)
+
+
+def _symmetric_basis(basis, projection):
+    """:func:`symmetric_basis` computed (read-only)."""
     projected = basis.T @ projection @ basis
     values, vectors = np.linalg.eigh(0.5 * (projected + projected.T))
-    return basis @ vectors[:, values > 0.5]
+    out = basis @ vectors[:, values > 0.5]
+    out.setflags(write=False)
+    return out
 
 
 class Halving:

@@ -269,13 +269,21 @@ class Group:
     def projector(self):
         """The orthogonal projector P (3N, 3N) onto the displacement fields even under every element,
         P v = (1/|G|) Σ_g g v (the linear part of :meth:`positions`), built block by block: the block
-        (perm[i], i) of element g is its matrix R, since (g v)[perm[i]] = R v[i]."""
+        (perm[i], i) of element g is its matrix R, since (g v)[perm[i]] = R v[i].  Built once per group
+        (a relaxation, its polish and the stability test ask for it at every step); read-only."""
+        return self._projector
+
+    @cached_property
+    def _projector(self):
+        """:meth:`projector`'s matrix, built once (read-only)."""
         n = self.perms.shape[1]
         p = np.zeros((n, 3, n, 3))
         columns = np.arange(n)
         for matrix, perm in zip(self.matrices, self.perms):
             p[perm, :, columns, :] += matrix
-        return p.reshape(3 * n, 3 * n) / self.order
+        p = p.reshape(3 * n, 3 * n) / self.order
+        p.setflags(write=False)
+        return p
 
     @cached_property
     def _transposed(self):
