@@ -475,15 +475,55 @@ class TrustRegion(Optimizer):
         return contact_model(gradient, 0.5 * (reduced + reduced.T), rows.reshape(len(overlaps), basis.shape[0]) @ basis, overlaps,
                              stiffness)
 
-    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS):
-        self.fmax = fmax
+    def run(self, fmax=0.05, steps=DEFAULT_MAX_STEPS, then=None):
+        """Iterate until every bubble's force is below ``fmax`` (force unit), at most ``steps`` iterations.
+
+        ``then`` = (target, steps): once converged, carry on as a fresh run from the converged state
+        would — its basis and Hessian there, the first radius ``maxstep`` — to the force ``target``
+        within that many more iterations (the polish of :func:`ase_bubbles.protocol.relaxation.polish`
+        in the same run, without a second start: the converged state's forces are already known and
+        equal to the calculator's).  Its outcome is :attr:`then_result` = (the converged state's
+        positions (N, 3), its largest force, iterations, converged) — iterations None where the second
+        part raised (the atoms are back at the converged state) — and None where it was not needed
+        (already below ``target``) or the first part did not converge; :attr:`nsteps` counts the first part only.  Returns whether the
+        first part converged.
+        """
+        self.fmax, self.then_result = fmax, None
         atoms = self.atoms
-        x0 = atoms.positions.ravel().copy()
-        basis = self._basis()
         probe = total_probe(atoms)
         # the start is evaluated as any optimiser's first state: a calculator that refuses it raises here
         energy, forces = probe(atoms.positions)
-        y, radius, model, self.message = np.zeros(basis.shape[1]), self.maxstep, None, ""
+        self.message = ""
+        converged, energy, forces = self._iterate(probe, energy, forces, fmax, steps, self.maxstep, True)
+        if not converged and not self.message:
+            self.message = f"fmax not reached in {steps} steps"
+        if not converged or then is None:
+            return bool(converged) and largest_force(atoms.get_forces()) < fmax
+        target, more = then
+        before = largest_force(forces)
+        if before <= target:
+            return True
+        from ase.calculators.calculator import CalculationFailed
+
+        first, message, start = self.nsteps, self.message, atoms.positions.copy()
+        try:
+            reached = self._iterate(probe, energy, forces, target, more, self.defaults["maxstep"], False)[0]
+            reached = bool(reached) and largest_force(atoms.get_forces()) < target
+            self.then_result = (start, before, self.nsteps - first, reached)
+        except (CalculationFailed, ValueError):  # numpy's LinAlgError included: the caller runs it anew
+            atoms.positions = start
+            self.then_result = (start, before, None, False)
+        self.nsteps, self.message = first, message
+        return True
+
+    def _iterate(self, probe, energy, forces, fmax, steps, radius, observe):
+        """The trust-region iterations from the current positions (their ``energy`` and ``forces``) in the
+        basis there, first radius ``radius`` (D); observers called after each if ``observe``.  Leaves the
+        atoms at the last accepted iterate; returns (converged, its energy, its forces)."""
+        atoms = self.atoms
+        x0 = atoms.positions.ravel().copy()
+        basis = self._basis()
+        y, model = np.zeros(basis.shape[1]), None
         converged, last = largest_force(forces) < fmax, self.nsteps + steps  # at most ``steps`` in this run
         while not converged and basis.shape[1] and self.nsteps < last:
             if model is None:  # at a new iterate (the atoms are there): its Hessian (the start's is _basis's), contacts
@@ -499,15 +539,14 @@ class TrustRegion(Optimizer):
             if ratio > 0.15:
                 y, energy, forces, model, self._jacobian = y + p, trial_energy, trial_forces, None, None
             _placed(atoms, x0 + basis @ y)
-            self.call_observers()
+            if observe:
+                self.call_observers()
             converged = largest_force(forces) < fmax
             if not converged and radius < RADIUS_FLOOR:
                 self.message = f"the trust radius shrank below {RADIUS_FLOOR:g} D (round-off)"
                 break
-        if not converged and not self.message:
-            self.message = f"fmax not reached in {steps} steps"
         _placed(atoms, x0 + basis @ y)
-        return bool(converged) and largest_force(atoms.get_forces()) < fmax
+        return converged, energy, forces
 
 
 #: Smallest trust radius (D) before :class:`TrustRegion` stops: steps below it are round-off in positions ~1–100 D.

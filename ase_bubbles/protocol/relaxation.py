@@ -135,6 +135,7 @@ class RelaxResult:
     reason: str = ""
     group: object = None
     decisions: list = field(default_factory=list)
+    then: tuple = None  #: 'trust' with ``then``: :attr:`~ase_bubbles.protocol.optimize.TrustRegion.then_result`
 
 
 def max_force(atoms):
@@ -143,7 +144,7 @@ def max_force(atoms):
 
 
 def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAULT_MAX_STEPS, memo=None,
-          observer=None, patience=None, symmetry=None, **options):
+          observer=None, patience=None, symmetry=None, then=None, **options):
     """Relax ``atoms`` with an ASE optimiser set for reduced units.
 
     Parameters
@@ -170,6 +171,10 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         Imposed on every iterate: the positions are projected onto the group's symmetric states
         after each optimiser step (:meth:`~ase_bubbles.protocol.symmetry.Group.positions`), so a
         symmetric start stays symmetric to round-off instead of drifting.
+    then : (float, int), optional
+        'trust' only: once converged, carry on to this force (force unit) in at most this many more
+        iterations as a fresh run would (:meth:`~ase_bubbles.protocol.optimize.TrustRegion.run`);
+        its outcome is the result's ``then``.
     **options :
         Overrides of the optimiser's settings (e.g. ``maxstep`` in D, ``alpha``
         in force/D for BFGS).
@@ -221,7 +226,8 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         opt.attach(watch)
     try:
         with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is caught below
-            converged = bool(opt.run(fmax=fmax, steps=max_steps))
+            converged = bool(opt.run(fmax=fmax, steps=max_steps, then=then) if then is not None
+                             else opt.run(fmax=fmax, steps=max_steps))
     except ValueError as exc:  # numpy's LinAlgError included
         if not isinstance(exc, np.linalg.LinAlgError) and np.isfinite(atoms.positions).all():
             raise
@@ -235,7 +241,7 @@ def relax(atoms, fmax=DEFAULT_FMAX, optimizer=DEFAULT_OPTIMIZER, max_steps=DEFAU
         memo["jacobian"] = opt.jacobian
     reason = "" if converged else (f"stalled: the largest force did not halve in {patience} steps" if stalled
                                    else getattr(opt, "message", "") or "fmax not reached")
-    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), reason)
+    return RelaxResult(converged, int(opt.nsteps), max_force(atoms), reason, then=getattr(opt, "then_result", None))
 
 
 def leave_saddle(atoms, mode, largest=0.5, eigenvalue=None):
@@ -341,7 +347,7 @@ def flow(atoms, until_force, not_before=0.0, symmetry=None, fmax=None):
     return int(path.nfev)
 
 
-def polish(atoms, fmax, symmetry=None, flow_end=False):
+def polish(atoms, fmax, symmetry=None, flow_end=False, trusted=None):
     """Newton steps from a relaxed state to :data:`POLISH` × ``fmax`` (force unit): the equilibrium itself.
 
     A relaxation stops at the first iterate below its force tolerance; along a soft mode (λ_min
@@ -357,28 +363,50 @@ def polish(atoms, fmax, symmetry=None, flow_end=False):
     steps of the same flow, carry it on to the state the flow reaches).  Only
     where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
     long columns keep their corrector's state, as they keep its path); the state is kept as it was
-    if the steps do not lower the largest force.  Returns the steps taken.
+    if the steps do not lower the largest force.  ``trusted``: the trust region's part already run
+    by the relaxation itself (:attr:`RelaxResult.then`, :func:`polish_in_run`), the atoms at its end;
+    the rest is as here.  Returns the steps taken.
     """
     if not dense_affordable(atoms):
         return 0
-    reached, before = atoms.positions.copy(), max_force(atoms)
-    target = max(POLISH * fmax, MIN_FMAX)
-    if before <= target:
-        return 0
-    steps = 0
+    names, result = ("trust", "newton") if polishes_by_trust(atoms, flow_end) else ("newton",), None
+    if trusted is not None and trusted[2] is not None:
+        reached, before, steps, converged = trusted
+        names = () if converged else ("newton",)
+    else:
+        reached, before, steps = atoms.positions.copy(), max_force(atoms), 0
+        if before <= polish_target(fmax):
+            return 0
     try:
-        trust = not flow_end and resolve_optimizer("auto", atoms) == "trust"
-        for name in ("trust", "newton") if trust else ("newton",):
-            result = relax(atoms, target, name, POLISH_STEPS, None, symmetry=symmetry)
+        for name in names:
+            result = relax(atoms, polish_target(fmax), name, POLISH_STEPS, None, symmetry=symmetry)
             steps += result.steps
             if result.converged:
                 break
     except (CalculationFailed, ValueError):  # numpy's LinAlgError included
         atoms.positions = reached
         return steps
-    if result.fmax > before:
+    if (max_force(atoms) if result is None else result.fmax) > before:
         atoms.positions = reached
     return steps
+
+
+def polish_target(fmax):
+    """The force (force unit) :func:`polish` takes a state relaxed to ``fmax`` to: :data:`POLISH` × ``fmax``."""
+    return max(POLISH * fmax, MIN_FMAX)
+
+
+def polishes_by_trust(atoms, flow_end=False):
+    """Does :func:`polish` start with the trust region here (the dense Hessian affordable, 'auto' → 'trust')?"""
+    return not flow_end and dense_affordable(atoms) and resolve_optimizer("auto", atoms) == "trust"
+
+
+def polish_in_run(atoms, fmax, optimizer, options):
+    """The ``then`` of :func:`relax` that does :func:`polish`'s trust-region part in the relaxation's own
+    run — where both are the trust region with its default settings (no ``options``) — else None."""
+    if options or resolve_optimizer(optimizer, atoms) != "trust" or not polishes_by_trust(atoms):
+        return None
+    return polish_target(fmax), POLISH_STEPS
 
 
 def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
@@ -522,9 +550,10 @@ def _start_at(atoms, start, group):
 
 def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options):
     """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
-    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, **options)
+    then = polish_in_run(atoms, fmax, optimizer, options)
+    result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, then=then, **options)
     if result.converged:
-        result.steps += polish(atoms, fmax, group)
+        result.steps += polish(atoms, fmax, group, trusted=result.then)
         result.fmax = max_force(atoms)
     return result
 
