@@ -461,8 +461,16 @@ def group_of(positions, length, axis, tol=SYMMETRY_TOL, diameters=None):
         found = symmetries(x, length, axis, tol, diameters)
         if len(found) and np.hypot(*(x[:, :2] - np.asarray(axis, dtype=float)).T).max() < tol:
             found = found + [(operation("rotation", 0.5 * np.pi), np.arange(len(x)))]
-        return _closure(len(x), found)
+        generators = tuple((np.ascontiguousarray(op.matrix, dtype=float).tobytes(),
+                            np.ascontiguousarray(perm, dtype=np.int64).tobytes()) for op, perm in found)
+        return _CLOSURES.get((len(x), generators), lambda: _closure(len(x), found))
     return _GROUPS.get(key, find)
+
+
+#: The closures of the last few generator lists (:func:`_closure`), under their exact matrices and
+#: permutations: a sweep's consecutive states on the axis have the same generators (the square's
+#: representatives, the same matchings), so the group is built once, not at every step.
+_CLOSURES = Recent(8)
 
 
 def _golden_reference(n):
