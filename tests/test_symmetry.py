@@ -241,3 +241,26 @@ def test_a_pitchfork_finds_the_symmetries_of_its_state_once(monkeypatch):
     assert list(result.data["bifurcation_symmetry"]) == ["rotation 180°, reversal"]
     assert len(found) == 1 and [n for n, _ in passed] == ["mode_parity", "broken_symmetry"]
     assert all(ops is found[0] for _, ops in passed)
+
+
+def test_a_kept_closure_is_the_fresh_closure_of_the_new_state():
+    """group_of keeps the closure for repeated exact generators: two on-axis chains of different lengths (the
+    same generators) get the group a fresh closure of the second one's own symmetries gives, element by
+    element, and the projector is built once per group and cannot be changed."""
+    from ase_bubbles.protocol import symmetry
+
+    n = 6
+    first = np.zeros((n, 3))
+    first[:, 2] = 0.5 + np.arange(n)
+    second = first.copy()
+    second[:, 2] = 0.5 + 0.9 * np.arange(n)  # shorter, still on the axis and reversal-symmetric
+    a = group_of(first, float(n), (0.0, 0.0))
+    b = group_of(second, 0.9 * (n - 1) + 1.0, (0.0, 0.0))
+    found = symmetries(second, 0.9 * (n - 1) + 1.0, (0.0, 0.0), symmetry.SYMMETRY_TOL)
+    fresh = symmetry._closure(n, found + [(operation("rotation", 0.5 * np.pi), np.arange(n))])
+    assert b.order == fresh.order == a.order == 16
+    assert np.array_equal(b.matrices, fresh.matrices) and np.array_equal(b.perms, fresh.perms)
+    assert b.names == fresh.names
+    assert b.projector() is b.projector()
+    with pytest.raises(ValueError):
+        b.projector()[0, 0] = 1.0

@@ -193,3 +193,64 @@ def test_newton_leaves_the_saddle_it_starts_at():
     assert lowest_mode(atoms)[0] > -1e-6
     radial = np.linalg.norm(atoms.positions[:, :2] - cell_axis(atoms), axis=1)
     assert radial.max() > 0.1  # it buckled
+
+
+@pytest.mark.parametrize("near_hard", [False, True])
+def test_carrying_on_to_a_second_tolerance_is_a_fresh_second_run(near_hard):
+    """``run(fmax, then=(target, steps))``: the second part is what a new TrustRegion started at the state the
+    first part converged to does — the same iterates to the bit, the same count — with no second start
+    (the polish of relaxation.polish).  Buckled chains (off the axis: the free basis leaves out the rotation
+    about the axis, so it changes from state to state), with the symmetry imposed."""
+    if near_hard:
+        atoms = _near_hard_state()
+    else:
+        atoms = make_system("soft", 10, 0.4)
+        sweep(atoms, to=8.5, step=0.1)
+        compress_to(atoms, 8.4)
+    group = branch_group(atoms, 1e-5)
+    length, axis = cap_separation(atoms), cell_axis(atoms)
+    atoms.positions = group.positions(atoms.positions, length, axis)
+
+    def project(x):
+        return group.positions(x, length, axis)
+    project.projector = group.projector
+    fresh = atoms.copy()
+    fresh.calc = type(atoms.calc)(**atoms.calc.parameters)
+    first = TrustRegion(fresh, logfile=None, symmetry=project)
+    assert first.run(fmax=1e-3, steps=500)
+    converged_at, steps = fresh.positions.copy(), first.nsteps
+    second = TrustRegion(fresh, logfile=None, symmetry=project)
+    assert second.run(fmax=1e-12, steps=50)
+    assert second.nsteps > 0  # the first tolerance is not already the second's
+
+    opt = TrustRegion(atoms, logfile=None, symmetry=project)
+    assert opt.run(fmax=1e-3, steps=500, then=(1e-12, 50))
+    start, before, more, reached = opt.then_result
+    assert opt.nsteps == steps and more == second.nsteps and reached
+    assert np.array_equal(start, converged_at) and before == max_force(_at(fresh, start))
+    assert np.array_equal(atoms.positions, fresh.positions)
+    assert largest_force(atoms.get_forces()) < 1e-12
+
+
+def _at(atoms, positions):
+    """A copy of ``atoms`` (its own calculator) at ``positions``."""
+    other = atoms.copy()
+    other.calc = type(atoms.calc)(**atoms.calc.parameters)
+    other.positions = positions
+    return other
+
+
+def test_a_relaxation_polished_in_its_own_run_is_the_relaxation_then_the_polish():
+    """relaxation._relax_polished with the polish carried on in the trust region's run: the state and the
+    steps of relax() followed by polish() as separate runs."""
+    from ase_bubbles.protocol.relaxation import _relax_polished, polish
+
+    atoms = _near_hard_state()
+    other = _at(atoms, atoms.positions)
+    result = _relax_polished(atoms, 1e-6, "auto", 500, None, None, None, None, {})
+    assert result.converged and result.then is not None and result.then[2] > 0
+    plain = relax(other, 1e-6, "auto", 500)
+    assert plain.converged and plain.then is None
+    steps = plain.steps + polish(other, 1e-6)
+    assert result.steps == steps
+    assert np.array_equal(atoms.positions, other.positions)
