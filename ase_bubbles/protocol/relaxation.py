@@ -135,7 +135,7 @@ class RelaxResult:
     reason: str = ""
     group: object = None
     decisions: list = field(default_factory=list)
-    then: tuple = None  #: 'trust' with ``then``: :attr:`~ase_bubbles.protocol.optimize.TrustRegion.then_result`
+    then: tuple = None  #: 'trust' with ``then``: the trust region's ``then_result`` (:func:`relax`)
 
 
 def max_force(atoms):
@@ -364,22 +364,22 @@ def polish(atoms, fmax, symmetry=None, flow_end=False, trusted=None):
     where the dense Jacobian is affordable (:func:`~ase_bubbles.protocol.stability.dense_affordable`;
     long columns keep their corrector's state, as they keep its path); the state is kept as it was
     if the steps do not lower the largest force.  ``trusted``: the trust region's part already run
-    by the relaxation itself (:attr:`RelaxResult.then`, :func:`polish_in_run`), the atoms at its end;
+    by the relaxation itself (``RelaxResult.then``), the atoms at its end;
     the rest is as here.  Returns the steps taken.
     """
     if not dense_affordable(atoms):
         return 0
-    names, result = ("trust", "newton") if polishes_by_trust(atoms, flow_end) else ("newton",), None
+    names, result = ("trust", "newton") if _polishes_by_trust(atoms, flow_end) else ("newton",), None
     if trusted is not None and trusted[2] is not None:
         reached, before, steps, converged = trusted
         names = () if converged else ("newton",)
     else:
         reached, before, steps = atoms.positions.copy(), max_force(atoms), 0
-        if before <= polish_target(fmax):
+        if before <= _polish_target(fmax):
             return 0
     try:
         for name in names:
-            result = relax(atoms, polish_target(fmax), name, POLISH_STEPS, None, symmetry=symmetry)
+            result = relax(atoms, _polish_target(fmax), name, POLISH_STEPS, None, symmetry=symmetry)
             steps += result.steps
             if result.converged:
                 break
@@ -391,22 +391,22 @@ def polish(atoms, fmax, symmetry=None, flow_end=False, trusted=None):
     return steps
 
 
-def polish_target(fmax):
+def _polish_target(fmax):
     """The force (force unit) :func:`polish` takes a state relaxed to ``fmax`` to: :data:`POLISH` × ``fmax``."""
     return max(POLISH * fmax, MIN_FMAX)
 
 
-def polishes_by_trust(atoms, flow_end=False):
+def _polishes_by_trust(atoms, flow_end=False):
     """Does :func:`polish` start with the trust region here (the dense Hessian affordable, 'auto' → 'trust')?"""
     return not flow_end and dense_affordable(atoms) and resolve_optimizer("auto", atoms) == "trust"
 
 
-def polish_in_run(atoms, fmax, optimizer, options):
+def _polish_in_run(atoms, fmax, optimizer, options):
     """The ``then`` of :func:`relax` that does :func:`polish`'s trust-region part in the relaxation's own
     run — where both are the trust region with its default settings (no ``options``) — else None."""
-    if options or resolve_optimizer(optimizer, atoms) != "trust" or not polishes_by_trust(atoms):
+    if options or resolve_optimizer(optimizer, atoms) != "trust" or not _polishes_by_trust(atoms):
         return None
-    return polish_target(fmax), POLISH_STEPS
+    return _polish_target(fmax), POLISH_STEPS
 
 
 def descend(atoms, direction, eigenvalue, fmax, symmetry=None):
@@ -550,7 +550,7 @@ def _start_at(atoms, start, group):
 
 def _relax_polished(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, options):
     """:func:`relax`, then :func:`polish` where it converged (steps of both counted)."""
-    then = polish_in_run(atoms, fmax, optimizer, options)
+    then = _polish_in_run(atoms, fmax, optimizer, options)
     result = relax(atoms, fmax, optimizer, max_steps, memo, observer, patience, group, then=then, **options)
     if result.converged:
         result.steps += polish(atoms, fmax, group, trusted=result.then)
