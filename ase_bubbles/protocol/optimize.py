@@ -479,14 +479,14 @@ class TrustRegion(Optimizer):
         """Iterate until every bubble's force is below ``fmax`` (force unit), at most ``steps`` iterations.
 
         ``then`` = (target, steps): once converged, carry on as a fresh run from the converged state
-        would — its basis and Hessian there, the first radius ``maxstep`` — to the force ``target``
-        within that many more iterations (the polish of :func:`ase_bubbles.protocol.relaxation.polish`
+        would — its basis and Hessian there, the default first radius ``defaults['maxstep']`` (D) —
+        to the force ``target`` (force unit) within that many more iterations (the polish of :func:`ase_bubbles.protocol.relaxation.polish`
         in the same run, without a second start: the converged state's forces are already known and
         equal to the calculator's).  Its outcome is ``then_result`` = (the converged state's
         positions (N, 3), its largest force, iterations, converged) — iterations None where the second
         part raised (the atoms are back at the converged state) — and None where it was not needed
-        (already below ``target``) or the first part did not converge; :attr:`nsteps` counts the first part only.  Returns whether the
-        first part converged.
+        (already below ``target``) or the first part did not converge; :attr:`nsteps` counts the
+        first part only.  Returns whether the first part converged.
         """
         self.fmax, self.then_result = fmax, None
         atoms = self.atoms
