@@ -269,13 +269,21 @@ class Group:
     def projector(self):
         """The orthogonal projector P (3N, 3N) onto the displacement fields even under every element,
         P v = (1/|G|) Σ_g g v (the linear part of :meth:`positions`), built block by block: the block
-        (perm[i], i) of element g is its matrix R, since (g v)[perm[i]] = R v[i]."""
+        (perm[i], i) of element g is its matrix R, since (g v)[perm[i]] = R v[i].  Built once per group
+        (a relaxation, its polish and the stability test ask for it at every step); read-only."""
+        return self._projector
+
+    @cached_property
+    def _projector(self):
+        """:meth:`projector`'s matrix, built once (read-only)."""
         n = self.perms.shape[1]
         p = np.zeros((n, 3, n, 3))
         columns = np.arange(n)
         for matrix, perm in zip(self.matrices, self.perms):
             p[perm, :, columns, :] += matrix
-        return p.reshape(3 * n, 3 * n) / self.order
+        p = p.reshape(3 * n, 3 * n) / self.order
+        p.setflags(write=False)
+        return p
 
     @cached_property
     def _transposed(self):
@@ -453,8 +461,16 @@ def group_of(positions, length, axis, tol=SYMMETRY_TOL, diameters=None):
         found = symmetries(x, length, axis, tol, diameters)
         if len(found) and np.hypot(*(x[:, :2] - np.asarray(axis, dtype=float)).T).max() < tol:
             found = found + [(operation("rotation", 0.5 * np.pi), np.arange(len(x)))]
-        return _closure(len(x), found)
+        generators = tuple((np.ascontiguousarray(op.matrix, dtype=float).tobytes(),
+                            np.ascontiguousarray(perm, dtype=np.int64).tobytes()) for op, perm in found)
+        return _CLOSURES.get((len(x), generators), lambda: _closure(len(x), found))
     return _GROUPS.get(key, find)
+
+
+#: The closures of the last few generator lists (:func:`_closure`), under their exact matrices and
+#: permutations: a sweep's consecutive states on the axis have the same generators (the square's
+#: representatives, the same matchings), so the group is built once, not at every step.
+_CLOSURES = Recent(8)
 
 
 def _golden_reference(n):
