@@ -1011,6 +1011,12 @@ def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, 
     BoundaryError
         If the augmented system at the start has no solution near the given state.
     """
+    system, y0, k_range = _boundary_start(atoms, positions, mode, length, k, k_range, max_points)
+    return _both_ways(system, y0, float(y0[-1]), k_range, control, max_points, params, before, after)
+
+
+def _boundary_start(atoms, positions, mode, length, k, k_range, max_points):
+    """The solved start of :func:`continue_boundary`: ``(AugmentedSystem, y0, (k_lo, k_hi))``."""
     k, length, (k_lo, k_hi) = _start_arguments(k, length, k_range, max_points)
     system = AugmentedSystem(atoms, positions, mode, length, k)
     x = system.group.positions(positions, length, system.axis)
@@ -1018,7 +1024,42 @@ def continue_boundary(atoms, positions, mode, length, k, k_range, control=None, 
     if y0 is None:
         raise BoundaryError(f"the {system.kind} near L = {length:.9g} D, k = {k:g} did not converge "
                             "(augmented system at fixed k)")
-    return _both_ways(system, y0, k, (k_lo, k_hi), control, max_points, params, before, after)
+    return system, y0, (k_lo, k_hi)
+
+
+def _traced(curves, system, y0):
+    """The curve of ``curves`` that a solved start ``y0`` of ``system`` already lies on — the same kind,
+    contact pair and broken symmetry, passing within :data:`SAME_CURVE` (D) of it at its k — or None:
+    the start is not traced again (a boundary that several columns' events share)."""
+    length, k = float(y0[-2]), float(y0[-1])
+    for curve in curves:
+        if curve.kind != system.kind or curve.pair != system.pair or tuple(curve.broken) != tuple(system.broken):
+            continue
+        if not curve.ks.min() <= k <= curve.ks.max() or not _near(curve, k, length):
+            continue
+        try:
+            found = curve.at(k)
+        except BoundaryError:
+            continue
+        if not (found.size and np.abs(found - length).min() <= SAME_CURVE):
+            continue
+        if curve.modes is not None:  # and the same critical mode (two modes are critical where curves cross)
+            nearest = int(np.argmin(np.abs(curve.ks - k) + np.abs(curve.lengths - length)))
+            mode = system.unpack(y0)[1].ravel()
+            if abs(curve.modes[nearest].ravel() @ mode) < SAME_MODE * np.linalg.norm(mode):
+                continue
+        return curve
+    return None
+
+
+#: A start lies on a fold or pitchfork curve only if its critical mode overlaps the curve's at the nearest
+#: point by more than this (the two critical modes where two curves cross are orthogonal).
+SAME_MODE = 0.7
+
+
+def _contact_control(control=None):
+    """The step control of a contact-event curve: ``control``, default :data:`CONTACT_ITERATIONS` per point."""
+    return StepControl(target_iterations=CONTACT_ITERATIONS, max_iterations=16) if control is None else control
 
 
 def _both_ways(system, y0, k, k_range, control, max_points, params, before, after):
@@ -1091,6 +1132,13 @@ def continue_contact_event(atoms, positions, length, k, k_range, pair=None, cont
     BoundaryError
         If no contact event lies within reach or the start does not converge.
     """
+    system, y0, k_range = _contact_start(atoms, positions, length, k, k_range, pair, max_points)
+    return _both_ways(system, y0, float(y0[-1]), k_range, _contact_control(control), max_points, params, before,
+                      after)
+
+
+def _contact_start(atoms, positions, length, k, k_range, pair, max_points):
+    """The solved start of :func:`continue_contact_event`: ``(ContactEventSystem, y0, (k_lo, k_hi))``."""
     k, length, (k_lo, k_hi) = _start_arguments(k, length, k_range, max_points)
     positions = np.asarray(positions, dtype=float)
     if pair is None:
@@ -1110,8 +1158,7 @@ def continue_contact_event(atoms, positions, length, k, k_range, pair=None, cont
         if system.side_value(y0, 1) >= system.side_value(y0, -1):
             system.stable_side, system._cache = 1, {}
             break
-    control = StepControl(target_iterations=CONTACT_ITERATIONS, max_iterations=16) if control is None else control
-    return _both_ways(system, y0, k, (k_lo, k_hi), control, max_points, params, before, after)
+    return system, y0, (k_lo, k_hi)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1280,10 +1327,13 @@ def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=
             sides = dict(before=str(data["bifurcation_from"][index]), after=str(data["bifurcation_to"][index]))
             try:
                 event = column_start(atoms, column, index)
-                curve = _start(atoms, event, column.k, (k_lo, k_hi), control, max_points, sides)
+                curve = _start(curves, atoms, event, column.k, (k_lo, k_hi), control, max_points, sides)
             except (BoundaryError, CalculationFailed, ValueError) as exc:
                 warnings.warn(f"boundary from the {kind} at L = {stored:.9g} D, k = {column.k:g} not traced: {exc}",
                               RuntimeWarning, stacklevel=2)
+                continue
+            if any(c is curve for c in curves):  # the event's start lies on a curve already traced
+                _match([curve], curve.kind, column.k, stored, CONTACT_MATCH if curve.kind == "contact" else SAME_CURVE)
                 continue
             curve.matches = []
             curves.append(curve)
@@ -1313,8 +1363,12 @@ def _transition_curves(curves, attrs, column, k_range, max_points, restart, cont
             continue
         sides = dict(before=str(data["transition_from"][index]), after=str(data["transition_to"][index]))
         try:
-            curve = continue_contact_event(atoms, start[0], start[1], column.k, k_range, start[2], None, max_points,
-                                           **sides)
+            system, y0, _ = _contact_start(atoms, start[0], start[1], column.k, k_range, start[2], max_points)
+            known = _traced(curves, system, y0)
+            if known is not None:  # the transition's contact event lies on a curve already traced
+                _match([known], "contact", column.k, stored, CONTACT_MATCH)
+                continue
+            curve = _both_ways(system, y0, column.k, k_range, _contact_control(), max_points, None, **sides)
         except (BoundaryError, CalculationFailed, ValueError) as exc:
             warnings.warn(f"contact event from the transition at L = {stored:.9g} D, k = {column.k:g} not traced: "
                           f"{exc}", RuntimeWarning, stacklevel=3)
@@ -1365,14 +1419,19 @@ def column_check(curves, source, k_range=None):
     return rows
 
 
-def _start(atoms, event, k, k_range, control, max_points, sides):
+def _start(curves, atoms, event, k, k_range, control, max_points, sides):
     """The curve through a column's located fold or pitchfork ``event``: the fold or pitchfork itself
     (:func:`continue_boundary`) if its augmented system has a solution there that passes through the
     event, else — a loss of stability where a contact opens or closes, at finite λ — the contact event
-    (:func:`continue_contact_event`) if one lies within :data:`CONTACT_REACH` of the upper state."""
+    (:func:`continue_contact_event`) if one lies within :data:`CONTACT_REACH` of the upper state.  A
+    solved start that lies on one of ``curves`` (:func:`_traced`) returns that curve, not traced again."""
     try:
-        curve = continue_boundary(atoms, event.upper, event.mode, event.bracket[0], k, k_range, control, max_points,
-                                  **sides)
+        system, y0, k_range = _boundary_start(atoms, event.upper, event.mode, event.bracket[0], k, k_range,
+                                              max_points)
+        known = _traced(curves, system, y0) if abs(float(y0[-2]) - event.length) <= SAME_CURVE else None
+        if known is not None:
+            return known
+        curve = _both_ways(system, y0, k, k_range, control, max_points, None, **sides)
         found = curve.at(k)
         if found.size and np.abs(found - event.length).min() <= SAME_CURVE:
             return curve
@@ -1380,10 +1439,11 @@ def _start(atoms, event, k, k_range, control, max_points, sides):
     except BoundaryError as exc:
         failure = exc
     try:
-        return continue_contact_event(atoms, event.upper, event.bracket[0], k, k_range, None, None, max_points,
-                                      **sides)
+        system, y0, k_range = _contact_start(atoms, event.upper, event.bracket[0], k, k_range, None, max_points)
     except BoundaryError as exc:
         raise BoundaryError(f"{failure}; and no contact event: {exc}") from exc
+    return _traced(curves, system, y0) or _both_ways(system, y0, k, k_range, _contact_control(), max_points, None,
+                                                     **sides)
 
 
 def _match(curves, kind, k, length, tol=SAME_CURVE):
@@ -1435,14 +1495,17 @@ def _restart(curves, atoms, k_range, control, max_points):
             end.restarted = True
             try:
                 if end.pair is not None:  # a contact kink: the contact event from here
-                    new = continue_contact_event(atoms, end.state, end.length, end.k, k_range, end.pair, None,
-                                                 max_points)
+                    system, y0, _ = _contact_start(atoms, end.state, end.length, end.k, k_range, end.pair, max_points)
+                    step = _contact_control()
                 else:
                     k = end.k
                     if curve.kind == "contact":  # the fold leaves the contact line beyond the end: start it there
                         k = float(np.clip(k + RESTART_STEP * (1 if end is curve.ends[1] else -1), *k_range))
-                    new = continue_boundary(atoms, end.state, end.mode, end.length, k, k_range, control,
-                                            max_points)
+                    system, y0, _ = _boundary_start(atoms, end.state, end.mode, end.length, k, k_range, max_points)
+                    step = control
+                if _traced(curves, system, y0) is not None:
+                    continue
+                new = _both_ways(system, y0, float(y0[-1]), k_range, step, max_points, None, "", "")
             except (BoundaryError, CalculationFailed, ValueError) as exc:
                 end.detail += f"; no curve restarted ({exc})"
                 continue
