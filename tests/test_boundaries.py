@@ -322,3 +322,49 @@ def test_contact_curve_round_off(mw_contact_curve):
     assert again.pair == curve.pair
     for k in (0.37, 0.4, 0.415):
         assert abs(again.at(k)[0] - curve.at(k)[0]) < 1e-10
+
+
+def test_a_start_on_a_traced_curve_is_recognised(soft_curve, mw_contact_curve):
+    """A start solved at a point of a traced curve lies on it (the same curve is not traced twice); a start of
+    another contact, or of the curve's own critical mode rotated out of it, does not."""
+    from ase_bubbles.protocol.boundaries import _boundary_start, _contact_start, _traced
+
+    atoms, result, curve = soft_curve
+    j = len(curve.ks) // 3  # a point between the start and the end, at its own k
+    system, y0, _ = _boundary_start(atoms, curve.states[j], curve.modes[j], curve.lengths[j], curve.ks[j],
+                                    (0.01, 2.0), 2000)
+    assert abs(y0[-2] - buckling_length(5, curve.ks[j])) < 1e-8
+    assert _traced([curve], system, y0) is curve
+    # the partner zig-zag in the other transverse plane (x, y -> -y, x): the same threshold, another mode
+    mode = curve.modes[j]
+    other = np.stack([-mode[:, 1], mode[:, 0], mode[:, 2]], axis=1)
+    assert abs((other * mode).sum()) < 1e-8
+    system, y0, _ = _boundary_start(atoms, curve.states[j], other, curve.lengths[j], curve.ks[j], (0.01, 2.0), 2000)
+    assert abs(y0[-2] - buckling_length(5, curve.ks[j])) < 1e-8
+    assert _traced([curve], system, y0) is None
+
+    atoms, result, contact = mw_contact_curve
+    j = len(contact.ks) // 2
+    system, y0, _ = _contact_start(atoms, contact.states[j], contact.lengths[j], contact.ks[j], (0.23, 0.42),
+                                   contact.pair, 2000)
+    assert _traced([contact], system, y0) is contact
+    system.pair = (contact.pair[0], contact.pair[1] + 1)
+    assert _traced([contact], system, y0) is None
+
+
+def test_no_boundary_traced_twice():
+    """Over a small MW diagram whose neighbouring columns share their contact events: no two curves of the
+    same kind and contact coincide (each shared event traced once, the other columns matched to it)."""
+    from ase_bubbles.protocol.boundaries import _same
+    from ase_bubbles.protocol.diagram import diagram
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = diagram("mw", 6, [0.3, 0.35, 0.4], start=5.8, to=4.6, step=0.05, transition_tol=0.002,
+                         bifurcation_tol=1e-6, workers=1, progress=False)
+        curves = boundary_curves(result)
+    assert curves
+    for a in curves:
+        for b in curves:
+            if a is not b and a.kind == b.kind and a.pair == b.pair:
+                assert not _same(a, b), (a.kind, a.pair, a.start, b.start)
