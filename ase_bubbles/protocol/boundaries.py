@@ -1264,7 +1264,9 @@ def boundary_curves(source, k_range=None, kinds=KINDS, control=None, max_points=
     Each column's bifurcations of ``kinds`` are taken in order of k; one that lies on a curve
     already traced (the curve, solved at the column's k, within :data:`SAME_CURVE` D of it) is
     only recorded as a match, any other starts a new curve (:func:`continue_boundary`, both
-    directions of k).  With ``restart``, a curve that ends where a second eigenvalue reaches zero
+    directions of k) — unless its start, solved at the column's k, lies on a curve already traced
+    (the same kind, contact pair, broken symmetry and critical mode: a contact event that several
+    columns' folds, pitchforks or transitions share), which is then only recorded as a match.  With ``restart``, a curve that ends where a second eigenvalue reaches zero
     (a fold meeting a pitchfork, two pitchforks) starts a curve of the new critical mode there.
 
     Parameters
