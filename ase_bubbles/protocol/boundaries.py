@@ -60,6 +60,7 @@ from ..caps import cap_separation, cell_axis, set_cap_separation
 from ..chain import bubble_diameters
 from ..trap import trap_of
 from ..validation import check_int, check_number
+from .parameters import TRAP_STIFFNESS
 from .stability import analytic_jacobian, dense_affordable, hessian, reduced_jacobian
 from .symmetry import group_of
 
@@ -384,9 +385,8 @@ class _ReducedSystem:
         dz = dz.ravel()
         h = LENGTH_STEP
         f_l = (self._forces(x, length + h, k) - self._forces(x, length - h, k)) / (2 * h)
-        f_k = np.zeros((self.n, 3))
-        f_k[:, :2] = -self.unit * (x[:, :2] - self.axis)
-        return -self.S.T @ jac @ self.S, self.S.T @ (f_l - jac @ dz), self.S.T @ f_k.ravel(), dz
+        f_k = self.unit * TRAP_STIFFNESS.force_rate(self.atoms)  # the atoms hold x (set by _forces)
+        return -self.S.T @ jac @ self.S, self.S.T @ (f_l - jac @ dz), self.S.T @ f_k, dz
 
     def weight(self):
         """Weights of the arclength's inner product: the state (and mode) coordinates share
